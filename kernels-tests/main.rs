@@ -1,0 +1,12 @@
+//! Kernel tests: every op on the GPU against the CPU (f32, fresh random inputs, NaN-poisoned
+//! outputs), and every CPU backward against central finite differences in f64.
+mod common;
+
+mod conv2d;
+mod loss;
+mod matmul;
+mod nn;
+mod optim;
+mod reduce;
+mod rl;
+mod runtime;

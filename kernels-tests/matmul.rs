@@ -1,0 +1,277 @@
+//! matmul and linear: GPU (both kernels) against CPU, and the linear backward against finite
+//! differences.
+use crate::common::*;
+use pcr_gpu::backend::cpu::{linear::matmul, CpuBackend};
+use pcr_gpu::backend::gpu::MatmulKernel;
+use pcr_gpu::backend::{Backend, LinearOps, MatmulShape};
+
+fn gpu_vs_cpu(seed: u64, s: MatmulShape, bias: bool, acc: bool, kernel: MatmulKernel) {
+    let mut g = gpu();
+    let mut c = CpuBackend::new();
+    let a = to32(&randv(seed, s.m * s.k, 1.0));
+    let b = to32(&randv(seed + 1, s.k * s.n, 1.0));
+    let bi = to32(&randv(seed + 2, s.n, 1.0));
+    let c0 = to32(&randv(seed + 3, s.m * s.n, 1.0));
+    let (ac, ag) = up2(&mut c, &mut g, &a);
+    let (bc, bg) = up2(&mut c, &mut g, &b);
+    let (bic, big) = up2(&mut c, &mut g, &bi);
+    let (cc, cg) = if acc {
+        init2(&mut c, &mut g, &c0)
+    } else {
+        out2(&mut c, &mut g, s.m * s.n)
+    };
+    let bias_c = bias.then(|| bic.view());
+    let bias_g = bias.then(|| big.view());
+    c.matmul(ac.view(), bc.view(), bias_c, cc.view(), s, acc)
+        .unwrap();
+    g.matmul_with(kernel, ag.view(), bg.view(), bias_g, cg.view(), s, acc)
+        .unwrap();
+    let want = read(&mut c, cc);
+    let got = read(&mut *g, cg);
+    assert_close32(
+        &format!("matmul {s:?} bias={bias} acc={acc} {kernel:?}"),
+        &got,
+        &want,
+        GPU_TOL,
+    );
+}
+
+fn shapes() -> Vec<MatmulShape> {
+    let mut v = Vec::new();
+    for &(m, n, k) in &[(5, 70, 33), (1, 1, 1), (67, 3, 129), (130, 65, 17)] {
+        for ta in [false, true] {
+            for tb in [false, true] {
+                v.push(MatmulShape {
+                    m,
+                    n,
+                    k,
+                    trans_a: ta,
+                    trans_b: tb,
+                });
+            }
+        }
+    }
+    v
+}
+
+#[test]
+fn matmul_odd_shapes_gpu_matches_cpu() {
+    for kernel in [MatmulKernel::Reg, MatmulKernel::Tiled] {
+        for (i, s) in shapes().into_iter().enumerate() {
+            gpu_vs_cpu(10 * i as u64, s, i % 2 == 0, i % 3 == 0, kernel);
+        }
+    }
+}
+
+/// The layer shapes of the agent at batch 4: encoder fc (forward, weight grad, input grad), the
+/// critic's 1024-wide hidden layer, and a Q head's first layer (F + |A| = 56 inputs).
+#[test]
+fn linear_layer_shapes_gpu_matches_cpu() {
+    let n = 4;
+    for kernel in [MatmulKernel::Reg, MatmulKernel::Tiled] {
+        for &(inp, out) in &[(32 * 35 * 35, 50), (1024, 1024), (56, 1024), (1024, 1)] {
+            let fwd = MatmulShape {
+                m: n,
+                n: out,
+                k: inp,
+                trans_a: false,
+                trans_b: true,
+            };
+            let dx = MatmulShape {
+                m: n,
+                n: inp,
+                k: out,
+                trans_a: false,
+                trans_b: false,
+            };
+            let dw = MatmulShape {
+                m: out,
+                n: inp,
+                k: n,
+                trans_a: true,
+                trans_b: false,
+            };
+            gpu_vs_cpu(1, fwd, true, false, kernel);
+            gpu_vs_cpu(2, dx, false, true, kernel);
+            gpu_vs_cpu(3, dw, false, false, kernel);
+        }
+    }
+}
+
+/// Whole linear forward + backward through the trait on both backends.
+#[test]
+fn linear_bwd_gpu_matches_cpu() {
+    let (n, inp, out) = (7, 45, 19);
+    let mut g = gpu();
+    let mut c = CpuBackend::new();
+    let x = to32(&randv(1, n * inp, 1.0));
+    let w = to32(&randv(2, out * inp, 0.5));
+    let b = to32(&randv(3, out, 0.5));
+    let dy = to32(&randv(4, n * out, 1.0));
+    let (xc, xg) = up2(&mut c, &mut g, &x);
+    // Weights and bias as ranges of one flat buffer, as the networks keep them.
+    let flat: Vec<f32> = [w.clone(), b.clone()].concat();
+    let (pc, pg) = up2(&mut c, &mut g, &flat);
+    let (dyc, dyg) = up2(&mut c, &mut g, &dy);
+    let (yc, yg) = out2(&mut c, &mut g, n * out);
+    let (dxc, dxg) = out2(&mut c, &mut g, n * inp);
+    let (gc, gg) = out2(&mut c, &mut g, flat.len());
+    let wl = out * inp;
+    c.linear_fwd(
+        xc.view(),
+        pc.slice(0, wl),
+        pc.slice(wl, out),
+        yc.view(),
+        n,
+        inp,
+        out,
+    )
+    .unwrap();
+    g.linear_fwd(
+        xg.view(),
+        pg.slice(0, wl),
+        pg.slice(wl, out),
+        yg.view(),
+        n,
+        inp,
+        out,
+    )
+    .unwrap();
+    c.linear_bwd(
+        xc.view(),
+        pc.slice(0, wl),
+        dyc.view(),
+        Some(dxc.view()),
+        gc.slice(0, wl),
+        gc.slice(wl, out),
+        n,
+        inp,
+        out,
+        false,
+    )
+    .unwrap();
+    g.linear_bwd(
+        xg.view(),
+        pg.slice(0, wl),
+        dyg.view(),
+        Some(dxg.view()),
+        gg.slice(0, wl),
+        gg.slice(wl, out),
+        n,
+        inp,
+        out,
+        false,
+    )
+    .unwrap();
+    assert_close32("linear y", &read(&mut *g, yg), &read(&mut c, yc), GPU_TOL);
+    assert_close32(
+        "linear dx",
+        &read(&mut *g, dxg),
+        &read(&mut c, dxc),
+        GPU_TOL,
+    );
+    assert_close32(
+        "linear dw|db",
+        &read(&mut *g, gg),
+        &read(&mut c, gc),
+        GPU_TOL,
+    );
+}
+
+/// The CPU linear backward (as the trait composes it from matmul and sum_axes) in f64 against
+/// central differences of L = sum(dy * y).
+#[test]
+fn linear_bwd_cpu_matches_finite_differences() {
+    let (n, inp, out) = (3, 5, 4);
+    let x = randv(1, n * inp, 1.0);
+    let w = randv(2, out * inp, 1.0);
+    let b = randv(3, out, 1.0);
+    let dy = randv(4, n * out, 1.0);
+    let fwd = MatmulShape {
+        m: n,
+        n: out,
+        k: inp,
+        trans_a: false,
+        trans_b: true,
+    };
+    let loss = |x: &[f64], w: &[f64], b: &[f64]| {
+        let mut y = vec![0.0; n * out];
+        matmul(x, w, Some(b), &mut y, fwd, false);
+        dot(&y, &dy)
+    };
+    let mut dx = vec![0.0; n * inp];
+    matmul(
+        &dy,
+        &w,
+        None,
+        &mut dx,
+        MatmulShape {
+            m: n,
+            n: inp,
+            k: out,
+            trans_a: false,
+            trans_b: false,
+        },
+        false,
+    );
+    let mut dw = vec![0.0; out * inp];
+    matmul(
+        &dy,
+        &x,
+        None,
+        &mut dw,
+        MatmulShape {
+            m: out,
+            n: inp,
+            k: n,
+            trans_a: true,
+            trans_b: false,
+        },
+        false,
+    );
+    let mut db = vec![0.0; out];
+    pcr_gpu::backend::cpu::reduce::sum_axes(&dy, &mut db, n, out, 1, 1.0, false);
+    assert_close("dx", &dx, &fd_grad(&x, 1e-6, |x| loss(x, &w, &b)), FD_TOL);
+    assert_close("dw", &dw, &fd_grad(&w, 1e-6, |w| loss(&x, w, &b)), FD_TOL);
+    assert_close("db", &db, &fd_grad(&b, 1e-6, |b| loss(&x, &w, b)), FD_TOL);
+}
+
+#[test]
+fn matmul_rejects_bad_shapes() {
+    let mut c = CpuBackend::new();
+    let a = c.alloc_f32(6).unwrap();
+    let b = c.alloc_f32(6).unwrap();
+    let y = c.alloc_f32(4).unwrap();
+    let s = MatmulShape {
+        m: 2,
+        n: 2,
+        k: 4,
+        trans_a: false,
+        trans_b: false,
+    };
+    let e = c
+        .matmul(a.view(), b.view(), None, y.view(), s, false)
+        .unwrap_err();
+    assert!(
+        e.to_string().contains("matmul") && e.to_string().contains("expected 8"),
+        "{e}"
+    );
+    let mut g = gpu();
+    let a = g.alloc_f32(6).unwrap();
+    let b = g.alloc_f32(6).unwrap();
+    let y = g.alloc_f32(4).unwrap();
+    assert!(g
+        .matmul(a.view(), b.view(), None, y.view(), s, false)
+        .is_err());
+    // Output aliasing an input is refused too.
+    let s2 = MatmulShape {
+        m: 2,
+        n: 1,
+        k: 3,
+        trans_a: false,
+        trans_b: false,
+    };
+    assert!(g
+        .matmul(a.slice(0, 6), a.slice(0, 3), None, a.slice(0, 2), s2, false)
+        .is_err());
+}

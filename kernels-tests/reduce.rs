@@ -1,0 +1,58 @@
+//! sum_axes: GPU against CPU for the layouts the agent uses, and against a plain sum.
+use crate::common::*;
+use pcr_gpu::backend::cpu::CpuBackend;
+use pcr_gpu::backend::ReduceOps;
+
+#[test]
+fn sum_axes_gpu_matches_cpu() {
+    // (outer, mid, inner): column sums, a total, conv-bias style, and a long total.
+    for (i, &(o, m, inn)) in [
+        (7, 13, 1),
+        (1, 1, 1000),
+        (3, 5, 37),
+        (1, 1, 300_001),
+        (513, 1024, 1),
+    ]
+    .iter()
+    .enumerate()
+    {
+        for acc in [false, true] {
+            let mut g = gpu();
+            let mut c = CpuBackend::new();
+            let x = to32(&randv(i as u64, o * m * inn, 1.0));
+            let (xc, xg) = up2(&mut c, &mut g, &x);
+            let (yc, yg) = if acc {
+                init2(&mut c, &mut g, &to32(&randv(99, m, 1.0)))
+            } else {
+                out2(&mut c, &mut g, m)
+            };
+            c.sum_axes(xc.view(), yc.view(), o, m, inn, 0.5, acc)
+                .unwrap();
+            g.sum_axes(xg.view(), yg.view(), o, m, inn, 0.5, acc)
+                .unwrap();
+            let want = read(&mut c, yc);
+            assert_close32(
+                &format!("sum_axes {o}x{m}x{inn} acc={acc}"),
+                &read(&mut *g, yg),
+                &want,
+                GPU_TOL,
+            );
+            if !acc {
+                // And against an f64 sum of the same layout.
+                let x64 = to64(&x);
+                let exact: Vec<f64> = (0..m)
+                    .map(|b| {
+                        0.5 * (0..o)
+                            .map(|a| {
+                                x64[(a * m + b) * inn..(a * m + b + 1) * inn]
+                                    .iter()
+                                    .sum::<f64>()
+                            })
+                            .sum::<f64>()
+                    })
+                    .collect();
+                assert_close("sum_axes vs f64", &to64(&want), &exact, 1e-5);
+            }
+        }
+    }
+}

@@ -1,0 +1,1 @@
+// adam: forward and backward entry points.

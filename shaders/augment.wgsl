@@ -1,0 +1,1 @@
+// augment: forward and backward entry points.

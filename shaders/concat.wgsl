@@ -1,0 +1,1 @@
+// concat: forward and backward entry points.

@@ -1,0 +1,1 @@
+// conv2d: forward and backward entry points.

@@ -1,0 +1,1 @@
+// cosine: forward and backward entry points.

@@ -1,0 +1,1 @@
+// ema: forward and backward entry points.

@@ -1,0 +1,1 @@
+// infonce: forward and backward entry points.

@@ -1,0 +1,1 @@
+// layernorm: forward and backward entry points.

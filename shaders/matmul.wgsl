@@ -1,0 +1,116 @@
+// matmul: c[m, n] (+)= op(a) op(b) (+ bias[n]) on strided row/column views, so one kernel serves
+// x W^T (forward), dY W (input gradient) and dY^T X (weight gradient).
+// Two variants, chosen by adapter type on the host:
+//   matmul_reg   — 64x64 output tile per workgroup, 4x4 per invocation, operands straight from
+//                  storage. No workgroup memory or barriers: those are costly on lavapipe.
+//   matmul_tiled — the same tile staged through workgroup memory in K-steps of 16, for real GPUs.
+struct Params {
+    m: u32, n: u32, k: u32, flags: u32,        // flags: bit 0 accumulate into c, bit 1 add bias
+    a_off: u32, b_off: u32, c_off: u32, bias_off: u32,
+    rsa: u32, csa: u32, rsb: u32, csb: u32,    // element (i, kk) of op(a) is a[a_off + i*rsa + kk*csa]
+}
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> a: array<f32>;
+@group(0) @binding(2) var<storage, read> b: array<f32>;
+@group(0) @binding(3) var<storage, read> bias: array<f32>;
+@group(0) @binding(4) var<storage, read_write> c: array<f32>;
+
+const TILE: u32 = 64u;
+const BK: u32 = 16u;
+
+fn store_row(row: u32, col0: u32, v: vec4<f32>) {
+    if (row >= p.m) { return; }
+    var r = v;
+    let base = p.c_off + row * p.n;
+    for (var j = 0u; j < 4u; j++) {
+        let col = col0 + 16u * j;
+        if (col < p.n) {
+            var x = r[j];
+            if ((p.flags & 2u) != 0u) { x += bias[p.bias_off + col]; }
+            if ((p.flags & 1u) != 0u) { x += c[base + col]; }
+            c[base + col] = x;
+        }
+    }
+}
+
+@compute @workgroup_size(16, 16)
+fn matmul_reg(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wg.y * TILE + lid.y;
+    let col0 = wg.x * TILE + lid.x;
+    // Rows and columns past the edge read a clamped (valid) address and are never stored, which keeps
+    // the inner loop free of branches.
+    let r0 = p.a_off + min(row0, p.m - 1u) * p.rsa;
+    let r1 = p.a_off + min(row0 + 16u, p.m - 1u) * p.rsa;
+    let r2 = p.a_off + min(row0 + 32u, p.m - 1u) * p.rsa;
+    let r3 = p.a_off + min(row0 + 48u, p.m - 1u) * p.rsa;
+    let c0 = p.b_off + min(col0, p.n - 1u) * p.csb;
+    let c1 = p.b_off + min(col0 + 16u, p.n - 1u) * p.csb;
+    let c2 = p.b_off + min(col0 + 32u, p.n - 1u) * p.csb;
+    let c3 = p.b_off + min(col0 + 48u, p.n - 1u) * p.csb;
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
+    var ao = 0u;
+    var bo = 0u;
+    for (var kk = 0u; kk < p.k; kk++) {
+        let bv = vec4<f32>(b[c0 + bo], b[c1 + bo], b[c2 + bo], b[c3 + bo]);
+        acc0 = fma(vec4<f32>(a[r0 + ao]), bv, acc0);
+        acc1 = fma(vec4<f32>(a[r1 + ao]), bv, acc1);
+        acc2 = fma(vec4<f32>(a[r2 + ao]), bv, acc2);
+        acc3 = fma(vec4<f32>(a[r3 + ao]), bv, acc3);
+        ao += p.csa;
+        bo += p.rsb;
+    }
+    store_row(row0, col0, acc0);
+    store_row(row0 + 16u, col0, acc1);
+    store_row(row0 + 32u, col0, acc2);
+    store_row(row0 + 48u, col0, acc3);
+}
+
+var<workgroup> sa: array<f32, 1024>;   // [BK][TILE], k-major
+var<workgroup> sb: array<f32, 1024>;   // [BK][TILE]
+
+@compute @workgroup_size(16, 16)
+fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>,
+                @builtin(local_invocation_index) li: u32) {
+    let row_base = wg.y * TILE;
+    let col_base = wg.x * TILE;
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
+    for (var k0 = 0u; k0 < p.k; k0 += BK) {
+        // 256 invocations stage 1024 values of each operand: 4 apiece, zero past the edges.
+        for (var e = 0u; e < 4u; e++) {
+            let idx = li + 256u * e;
+            let t = idx / TILE;     // k within the step
+            let u = idx % TILE;     // row (for a) or column (for b) within the tile
+            let kk = k0 + t;
+            let row = row_base + u;
+            let col = col_base + u;
+            var av = 0.0;
+            if (kk < p.k && row < p.m) { av = a[p.a_off + row * p.rsa + kk * p.csa]; }
+            var bv = 0.0;
+            if (kk < p.k && col < p.n) { bv = b[p.b_off + kk * p.rsb + col * p.csb]; }
+            sa[idx] = av;
+            sb[idx] = bv;
+        }
+        workgroupBarrier();
+        for (var t = 0u; t < BK; t++) {
+            let bv = vec4<f32>(sb[t * TILE + lid.x], sb[t * TILE + lid.x + 16u],
+                               sb[t * TILE + lid.x + 32u], sb[t * TILE + lid.x + 48u]);
+            acc0 = fma(vec4<f32>(sa[t * TILE + lid.y]), bv, acc0);
+            acc1 = fma(vec4<f32>(sa[t * TILE + lid.y + 16u]), bv, acc1);
+            acc2 = fma(vec4<f32>(sa[t * TILE + lid.y + 32u]), bv, acc2);
+            acc3 = fma(vec4<f32>(sa[t * TILE + lid.y + 48u]), bv, acc3);
+        }
+        workgroupBarrier();
+    }
+    let row0 = row_base + lid.y;
+    let col0 = col_base + lid.x;
+    store_row(row0, col0, acc0);
+    store_row(row0 + 16u, col0, acc1);
+    store_row(row0 + 32u, col0, acc2);
+    store_row(row0 + 48u, col0, acc3);
+}

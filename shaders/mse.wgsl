@@ -1,0 +1,1 @@
+// mse: forward and backward entry points.

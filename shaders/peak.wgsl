@@ -1,0 +1,1 @@
+// peak: forward and backward entry points.

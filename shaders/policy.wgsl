@@ -1,0 +1,1 @@
+// policy: forward and backward entry points.

@@ -1,0 +1,1 @@
+// qtarget: forward and backward entry points.

@@ -1,0 +1,44 @@
+// reduce: out[b] (+)= scale * sum_{i, j} x[i, b, j] over x viewed as [outer, mid, inner].
+// One workgroup per output element; each invocation sums a strided share, then a tree in workgroup
+// memory. No atomics, so the result is the same bits every run.
+struct Params {
+    outer: u32, mid: u32, inner: u32, acc: u32,
+    x_off: u32, out_off: u32, scale: f32, _pad: u32,
+}
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> x: array<f32>;
+@group(0) @binding(2) var<storage, read_write> out: array<f32>;
+
+var<workgroup> part: array<f32, 256>;
+
+@compute @workgroup_size(256)
+fn sum_axes(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+            @builtin(local_invocation_index) li: u32) {
+    let b = wg.x + wg.y * nwg.x;
+    let total = p.outer * p.inner;
+    var s = 0.0;
+    if (b < p.mid) {
+        if (p.inner == 1u) {
+            for (var i = li; i < total; i += 256u) {
+                s += x[p.x_off + i * p.mid + b];
+            }
+        } else {
+            for (var e = li; e < total; e += 256u) {
+                let i = e / p.inner;
+                let j = e - i * p.inner;
+                s += x[p.x_off + (i * p.mid + b) * p.inner + j];
+            }
+        }
+    }
+    part[li] = s;
+    workgroupBarrier();
+    for (var w = 128u; w > 0u; w >>= 1u) {
+        if (li < w) { part[li] += part[li + w]; }
+        workgroupBarrier();
+    }
+    if (li == 0u && b < p.mid) {
+        var v = p.scale * part[0];
+        if (p.acc != 0u) { v += out[p.out_off + b]; }
+        out[p.out_off + b] = v;
+    }
+}

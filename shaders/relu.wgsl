@@ -1,0 +1,1 @@
+// relu: forward and backward entry points.

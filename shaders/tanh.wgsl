@@ -1,0 +1,1 @@
+// tanh: forward and backward entry points.

@@ -1,0 +1,237 @@
+//! The CPU backend: every op in plain Rust. The kernels are free functions generic over `Scalar`
+//! (f32 for the backend, f64 for finite-difference tests); `CpuBackend` runs them at once on its
+//! buffers.
+pub mod conv;
+pub mod linear;
+pub mod loss;
+pub mod nn;
+pub mod optim;
+pub mod reduce;
+pub mod rl;
+
+use super::{Backend, Buf, DType, View};
+use crate::{Error, Result};
+
+/// The element types the CPU kernels run in.
+pub trait Scalar:
+    num_traits::Float
+    + num_traits::FromPrimitive
+    + std::iter::Sum
+    + Send
+    + Sync
+    + std::fmt::Debug
+    + 'static
+{
+    /// `c = alpha * a b + beta * c` on strided matrices (matrixmultiply's sgemm/dgemm).
+    /// # Safety
+    /// The pointers and strides must describe valid `m x k`, `k x n` and `m x n` matrices, `c` not
+    /// overlapping `a` or `b`.
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn gemm(
+        m: usize,
+        k: usize,
+        n: usize,
+        alpha: Self,
+        a: *const Self,
+        rsa: isize,
+        csa: isize,
+        b: *const Self,
+        rsb: isize,
+        csb: isize,
+        beta: Self,
+        c: *mut Self,
+        rsc: isize,
+        csc: isize,
+    );
+    fn lit(x: f64) -> Self {
+        Self::from_f64(x).unwrap()
+    }
+}
+
+impl Scalar for f32 {
+    unsafe fn gemm(
+        m: usize,
+        k: usize,
+        n: usize,
+        alpha: f32,
+        a: *const f32,
+        rsa: isize,
+        csa: isize,
+        b: *const f32,
+        rsb: isize,
+        csb: isize,
+        beta: f32,
+        c: *mut f32,
+        rsc: isize,
+        csc: isize,
+    ) {
+        matrixmultiply::sgemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc)
+    }
+}
+
+impl Scalar for f64 {
+    unsafe fn gemm(
+        m: usize,
+        k: usize,
+        n: usize,
+        alpha: f64,
+        a: *const f64,
+        rsa: isize,
+        csa: isize,
+        b: *const f64,
+        rsb: isize,
+        csb: isize,
+        beta: f64,
+        c: *mut f64,
+        rsc: isize,
+        csc: isize,
+    ) {
+        matrixmultiply::dgemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc)
+    }
+}
+
+enum Storage {
+    F32(Vec<f32>),
+    U32(Vec<u32>),
+    /// Taken by an op as an output while it runs.
+    Taken,
+}
+
+/// Runs every op at once on host memory, in f32.
+#[derive(Default)]
+pub struct CpuBackend {
+    bufs: Vec<Storage>,
+}
+
+impl CpuBackend {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// An input view as a slice. Fails if the buffer is an output of the same op: inputs and outputs
+    /// of one op never share a buffer (the GPU forbids it within a dispatch too).
+    pub(crate) fn f(&self, v: View) -> Result<&[f32]> {
+        match &self.bufs[v.buf.id as usize] {
+            Storage::F32(d) => Ok(&d[v.off..v.off + v.len]),
+            Storage::U32(_) => Err(Error::Shape {
+                op: "cpu",
+                msg: "a u32 buffer where f32 was expected".into(),
+            }),
+            Storage::Taken => Err(aliasing()),
+        }
+    }
+
+    pub(crate) fn u(&self, v: View) -> Result<&[u32]> {
+        match &self.bufs[v.buf.id as usize] {
+            Storage::U32(d) => Ok(&d[v.off..v.off + v.len]),
+            Storage::F32(_) => Err(Error::Shape {
+                op: "cpu",
+                msg: "an f32 buffer where u32 was expected".into(),
+            }),
+            Storage::Taken => Err(aliasing()),
+        }
+    }
+
+    /// Takes an output buffer for the duration of an op; give it back with `put`.
+    pub(crate) fn take(&mut self, b: Buf) -> Result<Vec<f32>> {
+        match std::mem::replace(&mut self.bufs[b.id as usize], Storage::Taken) {
+            Storage::F32(d) => Ok(d),
+            Storage::U32(d) => {
+                self.bufs[b.id as usize] = Storage::U32(d);
+                Err(Error::Shape {
+                    op: "cpu",
+                    msg: "a u32 buffer as an f32 output".into(),
+                })
+            }
+            Storage::Taken => Err(aliasing()),
+        }
+    }
+
+    pub(crate) fn put(&mut self, b: Buf, d: Vec<f32>) {
+        self.bufs[b.id as usize] = Storage::F32(d);
+    }
+
+    /// Runs `k` with `out` taken as a mutable slice and the backend readable for inputs.
+    pub(crate) fn with_out(
+        &mut self,
+        out: View,
+        k: impl FnOnce(&Self, &mut [f32]) -> Result<()>,
+    ) -> Result<()> {
+        let mut d = self.take(out.buf)?;
+        let r = k(self, &mut d[out.off..out.off + out.len]);
+        self.put(out.buf, d);
+        r
+    }
+}
+
+fn aliasing() -> Error {
+    Error::Shape {
+        op: "cpu",
+        msg: "an op's input shares a buffer with its output".into(),
+    }
+}
+
+/// `y = x` or `y += x`, the `acc` convention of every gradient op.
+pub fn store<T: Scalar>(dst: &mut T, v: T, acc: bool) {
+    if acc {
+        *dst = *dst + v;
+    } else {
+        *dst = v;
+    }
+}
+
+impl Backend for CpuBackend {
+    fn describe(&self) -> String {
+        "cpu".into()
+    }
+
+    fn alloc(&mut self, len: usize, dtype: DType) -> Result<Buf> {
+        let id = self.bufs.len() as u32;
+        self.bufs.push(match dtype {
+            DType::F32 => Storage::F32(vec![0.0; len]),
+            DType::U32 => Storage::U32(vec![0; len]),
+        });
+        Ok(Buf { id, len, dtype })
+    }
+
+    fn write(&mut self, dst: View, data: &[f32]) -> Result<()> {
+        super::check_len("write", "data", dst, data.len())?;
+        self.with_out(dst, |_, o| {
+            o.copy_from_slice(data);
+            Ok(())
+        })
+    }
+
+    fn write_u32(&mut self, dst: View, data: &[u32]) -> Result<()> {
+        super::check_len("write_u32", "data", dst, data.len())?;
+        match &mut self.bufs[dst.buf.id as usize] {
+            Storage::U32(d) => {
+                d[dst.off..dst.off + dst.len].copy_from_slice(data);
+                Ok(())
+            }
+            _ => Err(Error::Shape {
+                op: "write_u32",
+                msg: "not a u32 buffer".into(),
+            }),
+        }
+    }
+
+    fn read(&mut self, src: View) -> Result<Vec<f32>> {
+        Ok(self.f(src)?.to_vec())
+    }
+
+    fn read_u32(&mut self, src: View) -> Result<Vec<u32>> {
+        Ok(self.u(src)?.to_vec())
+    }
+
+    fn fill(&mut self, dst: View, value: f32) -> Result<()> {
+        self.with_out(dst, |_, o| {
+            o.fill(value);
+            Ok(())
+        })
+    }
+
+    fn sync(&mut self) -> Result<()> {
+        Ok(())
+    }
+}

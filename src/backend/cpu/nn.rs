@@ -1,0 +1,1 @@
+//! nn ops on the CPU.

@@ -1,0 +1,44 @@
+//! Reductions on the CPU.
+use super::{store, CpuBackend, Scalar};
+use crate::backend::{check_len, ReduceOps, View};
+use crate::Result;
+
+/// `out[b] (+)= scale * sum_{i, j} x[i, b, j]` over `x: [outer, mid, inner]`.
+pub fn sum_axes<T: Scalar>(
+    x: &[T],
+    out: &mut [T],
+    outer: usize,
+    mid: usize,
+    inner: usize,
+    scale: T,
+    acc: bool,
+) {
+    for (b, o) in out.iter_mut().enumerate().take(mid) {
+        let mut s = T::zero();
+        for i in 0..outer {
+            let base = (i * mid + b) * inner;
+            s = s + x[base..base + inner].iter().copied().sum::<T>();
+        }
+        store(o, scale * s, acc);
+    }
+}
+
+impl ReduceOps for CpuBackend {
+    fn sum_axes(
+        &mut self,
+        x: View,
+        out: View,
+        outer: usize,
+        mid: usize,
+        inner: usize,
+        scale: f32,
+        acc: bool,
+    ) -> Result<()> {
+        check_len("sum_axes", "x", x, outer * mid * inner)?;
+        check_len("sum_axes", "out", out, mid)?;
+        self.with_out(out, |me, o| {
+            sum_axes(me.f(x)?, o, outer, mid, inner, scale, acc);
+            Ok(())
+        })
+    }
+}

@@ -1,0 +1,106 @@
+//! matmul on the GPU (shaders/matmul.wgsl).
+use super::GpuBackend;
+use crate::backend::linear::check_matmul;
+use crate::backend::{LinearOps, MatmulShape, View};
+use crate::Result;
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    m: u32,
+    n: u32,
+    k: u32,
+    flags: u32,
+    a_off: u32,
+    b_off: u32,
+    c_off: u32,
+    bias_off: u32,
+    rsa: u32,
+    csa: u32,
+    rsb: u32,
+    csb: u32,
+}
+
+/// Which matmul kernel an adapter runs; see shaders/matmul.wgsl.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MatmulKernel {
+    Reg,
+    Tiled,
+}
+
+impl MatmulKernel {
+    pub fn entry(self) -> &'static str {
+        match self {
+            MatmulKernel::Reg => "matmul::matmul_reg",
+            MatmulKernel::Tiled => "matmul::matmul_tiled",
+        }
+    }
+}
+
+impl GpuBackend {
+    /// Workgroup memory pays on real GPUs and costs on lavapipe.
+    pub fn matmul_kernel(&self) -> MatmulKernel {
+        match std::env::var("PCR_MATMUL").as_deref() {
+            Ok("reg") => MatmulKernel::Reg,
+            Ok("tiled") => MatmulKernel::Tiled,
+            _ if self.is_cpu_adapter() => MatmulKernel::Reg,
+            _ => MatmulKernel::Tiled,
+        }
+    }
+
+    /// `matmul` with an explicit kernel choice (tests run both).
+    #[allow(clippy::too_many_arguments)]
+    pub fn matmul_with(
+        &mut self,
+        kernel: MatmulKernel,
+        a: View,
+        b: View,
+        bias: Option<View>,
+        c: View,
+        s: MatmulShape,
+        acc: bool,
+    ) -> Result<()> {
+        check_matmul(a, b, bias, c, s)?;
+        if s.m == 0 || s.n == 0 {
+            return Ok(());
+        }
+        let (rsa, csa) = if s.trans_a { (1, s.m) } else { (s.k, 1) };
+        let (rsb, csb) = if s.trans_b { (1, s.k) } else { (s.n, 1) };
+        let p = Params {
+            m: s.m as u32,
+            n: s.n as u32,
+            k: s.k as u32,
+            flags: acc as u32 | (bias.is_some() as u32) << 1,
+            a_off: a.off as u32,
+            b_off: b.off as u32,
+            c_off: c.off as u32,
+            bias_off: bias.map_or(0, |v| v.off as u32),
+            rsa: rsa as u32,
+            csa: csa as u32,
+            rsb: rsb as u32,
+            csb: csb as u32,
+        };
+        let groups = [s.n.div_ceil(64) as u32, s.m.div_ceil(64) as u32, 1];
+        let bias_buf = bias.map_or(a.buf, |v| v.buf);
+        self.dispatch(
+            kernel.entry(),
+            bytemuck::bytes_of(&p),
+            &[a.buf, b.buf, bias_buf, c.buf],
+            groups,
+        )
+    }
+}
+
+impl LinearOps for GpuBackend {
+    fn matmul(
+        &mut self,
+        a: View,
+        b: View,
+        bias: Option<View>,
+        c: View,
+        s: MatmulShape,
+        acc: bool,
+    ) -> Result<()> {
+        self.matmul_with(self.matmul_kernel(), a, b, bias, c, s, acc)
+    }
+}

@@ -1,0 +1,647 @@
+//! The wgpu backend: adapter choice, the pipeline registry, buffers, and dispatch recording.
+//!
+//! Ops record dispatches; `sync`, `read` and `write` submit them. Each dispatch gets a 256-byte slot
+//! of one uniform arena for its parameters (shapes, element offsets of its views), so views into flat
+//! buffers need no aligned binding offsets.
+mod conv;
+
+mod linear;
+mod loss;
+mod nn;
+mod optim;
+mod reduce;
+pub mod registry;
+mod rl;
+
+pub use linear::MatmulKernel;
+
+use super::{Backend, Buf, DType, View};
+use crate::{Error, Result};
+use registry::{Reflected, Registry};
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
+
+/// Workgroup size of the 1-D elementwise kernels (`@workgroup_size(256)` in the shaders).
+pub const WG: u32 = 256;
+const UNIFORM_SLOT: usize = 256;
+
+/// One adapter as `pcr-gpu devices` shows it.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AdapterSummary {
+    pub name: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+    pub driver_info: String,
+}
+
+fn instance() -> wgpu::Instance {
+    wgpu::Instance::new(wgpu::InstanceDescriptor {
+        backends: wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY),
+        ..wgpu::InstanceDescriptor::new_without_display_handle()
+    })
+}
+
+fn summary(a: &wgpu::Adapter) -> AdapterSummary {
+    let i = a.get_info();
+    AdapterSummary {
+        name: i.name,
+        backend: format!("{:?}", i.backend),
+        device_type: format!("{:?}", i.device_type),
+        driver: i.driver,
+        driver_info: i.driver_info,
+    }
+}
+
+fn type_rank(t: wgpu::DeviceType) -> u8 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 3,
+        wgpu::DeviceType::Other => 4,
+    }
+}
+
+/// Every adapter, in the order they are preferred: discrete, integrated, virtual, CPU.
+pub fn adapters() -> Vec<wgpu::Adapter> {
+    let mut v = pollster::block_on(instance().enumerate_adapters(wgpu::Backends::all()));
+    v.sort_by_key(|a| type_rank(a.get_info().device_type));
+    v
+}
+
+/// The preferred adapter, or the first whose name contains `wanted` (case-insensitive). `None` falls
+/// back to `PCR_ADAPTER`.
+pub fn choose_adapter(wanted: Option<&str>) -> Result<wgpu::Adapter> {
+    let env = std::env::var("PCR_ADAPTER").ok().filter(|s| !s.is_empty());
+    let wanted = wanted.map(str::to_string).or(env);
+    let all = adapters();
+    let names: Vec<String> = all
+        .iter()
+        .map(|a| {
+            let i = a.get_info();
+            format!("{} ({:?}, {:?})", i.name, i.backend, i.device_type)
+        })
+        .collect();
+    let available = if names.is_empty() {
+        "none found".to_string()
+    } else {
+        format!("available: {}", names.join("; "))
+    };
+    let pick = match &wanted {
+        Some(w) => {
+            let w = w.to_lowercase();
+            all.into_iter()
+                .find(|a| a.get_info().name.to_lowercase().contains(&w))
+        }
+        None => all.into_iter().next(),
+    };
+    pick.ok_or(Error::NoAdapter {
+        wanted: wanted
+            .map(|w| format!(" matching '{w}'"))
+            .unwrap_or_default(),
+        available,
+    })
+}
+
+/// The limits the kernels need: the defaults raised to what the shaders declare, and buffer sizes as
+/// large as the adapter allows (the replay buffer is the one big allocation).
+pub fn required_limits(adapter: &wgpu::Adapter, shaders: &[Reflected]) -> Result<wgpu::Limits> {
+    let have = adapter.limits();
+    let mut need = wgpu::Limits::default();
+    let storage = shaders
+        .iter()
+        .map(|r| {
+            r.slots
+                .iter()
+                .filter(|s| **s != registry::Slot::Uniform)
+                .count() as u32
+        })
+        .max()
+        .unwrap_or(0);
+    let inv = shaders.iter().map(|r| r.max_invocations).max().unwrap_or(0);
+    let wg_bytes = shaders.iter().map(|r| r.workgroup_bytes).max().unwrap_or(0);
+    let dims: Vec<u32> = (0..3)
+        .map(|d| shaders.iter().map(|r| r.max_wg_dim[d]).max().unwrap_or(0))
+        .collect();
+    let checks: [(&'static str, u64, u64); 6] = [
+        (
+            "storage buffers per shader stage",
+            storage as u64,
+            have.max_storage_buffers_per_shader_stage as u64,
+        ),
+        (
+            "invocations per workgroup",
+            inv as u64,
+            have.max_compute_invocations_per_workgroup as u64,
+        ),
+        (
+            "workgroup storage bytes",
+            wg_bytes as u64,
+            have.max_compute_workgroup_storage_size as u64,
+        ),
+        (
+            "workgroup size x",
+            dims[0] as u64,
+            have.max_compute_workgroup_size_x as u64,
+        ),
+        (
+            "workgroup size y",
+            dims[1] as u64,
+            have.max_compute_workgroup_size_y as u64,
+        ),
+        (
+            "workgroup size z",
+            dims[2] as u64,
+            have.max_compute_workgroup_size_z as u64,
+        ),
+    ];
+    for (what, n, limit) in checks {
+        if n > limit {
+            return Err(Error::Limit {
+                op: "device",
+                what,
+                need: n,
+                limit,
+            });
+        }
+    }
+    need.max_storage_buffers_per_shader_stage =
+        need.max_storage_buffers_per_shader_stage.max(storage);
+    need.max_compute_invocations_per_workgroup =
+        need.max_compute_invocations_per_workgroup.max(inv);
+    need.max_compute_workgroup_storage_size = need.max_compute_workgroup_storage_size.max(wg_bytes);
+    need.max_compute_workgroup_size_x = need.max_compute_workgroup_size_x.max(dims[0]);
+    need.max_compute_workgroup_size_y = need.max_compute_workgroup_size_y.max(dims[1]);
+    need.max_compute_workgroup_size_z = need.max_compute_workgroup_size_z.max(dims[2]);
+    need.max_storage_buffer_binding_size = have.max_storage_buffer_binding_size;
+    need.max_buffer_size = have.max_buffer_size;
+    Ok(need)
+}
+
+struct Recorded {
+    pipeline: usize,
+    uniform_off: usize,
+    uniform_len: usize,
+    bufs: Vec<u32>,
+    groups: [u32; 3],
+}
+
+/// Per-op GPU time from timestamp queries, when profiling is on.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct OpTime {
+    pub calls: u64,
+    pub total_ms: f64,
+}
+
+pub struct GpuBackend {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    pub limits: wgpu::Limits,
+    registry: Registry,
+    bufs: Vec<(wgpu::Buffer, DType)>,
+    pending: Vec<Recorded>,
+    uniform_bytes: Vec<u8>,
+    uniform: wgpu::Buffer,
+    errors: Arc<Mutex<Vec<String>>>,
+    timestamps: bool,
+    profiling: bool,
+    profile: BTreeMap<String, OpTime>,
+    /// Bytes sent host to device by `write`, for the per-update transfer counter.
+    pub bytes_up: u64,
+    /// Bytes read back by `read`.
+    pub bytes_down: u64,
+}
+
+impl GpuBackend {
+    /// Opens the preferred adapter (or `wanted`) and compiles every shader.
+    pub fn new(wanted: Option<&str>) -> Result<Self> {
+        let adapter = choose_adapter(wanted)?;
+        Self::from_adapter(adapter)
+    }
+
+    pub fn from_adapter(adapter: wgpu::Adapter) -> Result<Self> {
+        let info = adapter.get_info();
+        let shaders = registry::reflect_all()?;
+        let limits = required_limits(&adapter, &shaders)?;
+        let timestamps = adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
+        let features = if timestamps {
+            wgpu::Features::TIMESTAMP_QUERY
+        } else {
+            wgpu::Features::empty()
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("pcr-gpu"),
+            required_features: features,
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| Error::Device {
+            adapter: info.name.clone(),
+            reason: e.to_string(),
+        })?;
+        let errors = Arc::new(Mutex::new(Vec::new()));
+        let sink = errors.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            sink.lock().unwrap().push(e.to_string());
+        }));
+        let checked =
+            cfg!(debug_assertions) || std::env::var("PCR_SHADER_CHECKS").is_ok_and(|v| v == "1");
+        let registry = Registry::build(&device, &shaders, checked);
+        let uniform = Self::make_uniform(&device, 64 * UNIFORM_SLOT);
+        let profiling = timestamps && std::env::var("PCR_PROFILE").is_ok_and(|v| v == "1");
+        let gpu = GpuBackend {
+            device,
+            queue,
+            info,
+            limits,
+            registry,
+            bufs: Vec::new(),
+            pending: Vec::new(),
+            uniform_bytes: Vec::new(),
+            uniform,
+            errors,
+            timestamps,
+            profiling,
+            profile: BTreeMap::new(),
+            bytes_up: 0,
+            bytes_down: 0,
+        };
+        gpu.check_errors()?;
+        Ok(gpu)
+    }
+
+    fn make_uniform(device: &wgpu::Device, size: usize) -> wgpu::Buffer {
+        device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("uniform arena"),
+            size: size as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
+    }
+
+    pub fn adapter_name(&self) -> &str {
+        &self.info.name
+    }
+
+    pub fn is_cpu_adapter(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
+    pub fn has_timestamps(&self) -> bool {
+        self.timestamps
+    }
+
+    /// Times every dispatch with timestamp queries (one pass per dispatch, so slower). Returns false
+    /// where the adapter has no timestamp queries.
+    pub fn set_profiling(&mut self, on: bool) -> bool {
+        self.profiling = on && self.timestamps;
+        self.profiling
+    }
+
+    /// Accumulated GPU time per pipeline since the last call, and resets it.
+    pub fn take_profile(&mut self) -> BTreeMap<String, OpTime> {
+        std::mem::take(&mut self.profile)
+    }
+
+    fn check_errors(&self) -> Result<()> {
+        let mut e = self.errors.lock().unwrap();
+        if e.is_empty() {
+            Ok(())
+        } else {
+            let msg = e.join("; ");
+            e.clear();
+            Err(Error::Gpu(msg))
+        }
+    }
+
+    pub(crate) fn raw(&self, b: Buf) -> &wgpu::Buffer {
+        &self.bufs[b.id as usize].0
+    }
+
+    /// Records one dispatch of `key` ("file::entry") with `params` as its uniform block and `bufs` as
+    /// bindings 1.. in order.
+    pub(crate) fn dispatch(
+        &mut self,
+        key: &str,
+        params: &[u8],
+        bufs: &[Buf],
+        groups: [u32; 3],
+    ) -> Result<()> {
+        let op: &'static str = "dispatch";
+        let pipeline = self.registry.get(key).ok_or_else(|| Error::Shader {
+            name: key.to_string(),
+            msg: "no such entry point in the registry".into(),
+        })?;
+        let file = &self.registry.files[self.registry.pipelines[pipeline].file];
+        crate::error::ensure(op, file.slots.len() == bufs.len() + 1, || {
+            format!(
+                "{key} binds {} storage buffers, {} given",
+                file.slots.len() - 1,
+                bufs.len()
+            )
+        })?;
+        crate::error::ensure(op, params.len() <= UNIFORM_SLOT, || {
+            format!("{key}: uniform block of {} bytes", params.len())
+        })?;
+        let maxg = self.limits.max_compute_workgroups_per_dimension;
+        for g in groups {
+            if g > maxg {
+                return Err(Error::Limit {
+                    op: "dispatch",
+                    what: "workgroups per dimension",
+                    need: g as u64,
+                    limit: maxg as u64,
+                });
+            }
+        }
+        if groups.contains(&0) {
+            return Ok(());
+        }
+        let uniform_off = self.uniform_bytes.len();
+        self.uniform_bytes.extend_from_slice(params);
+        // Uniform bindings must be 16-byte sized and 256-byte aligned.
+        let uniform_len = params.len().div_ceil(16) * 16;
+        self.uniform_bytes.resize(uniform_off + UNIFORM_SLOT, 0);
+        self.pending.push(Recorded {
+            pipeline,
+            uniform_off,
+            uniform_len: uniform_len.max(16),
+            bufs: bufs.iter().map(|b| b.id).collect(),
+            groups,
+        });
+        Ok(())
+    }
+
+    /// Workgroups for `threads` invocations of a `WG`-wide kernel, spread over x and y when x alone
+    /// would pass the per-dimension limit. Kernels rebuild the index as `gid.x + gid.y * nwg.x * WG`.
+    pub(crate) fn groups_1d(&self, threads: usize) -> [u32; 3] {
+        let wgs = threads.div_ceil(WG as usize) as u64;
+        let maxg = self.limits.max_compute_workgroups_per_dimension as u64;
+        if wgs <= maxg {
+            [wgs as u32, 1, 1]
+        } else {
+            let y = wgs.div_ceil(maxg);
+            [wgs.div_ceil(y) as u32, y as u32, 1]
+        }
+    }
+
+    /// Submits everything recorded so far.
+    pub fn flush(&mut self) -> Result<()> {
+        if self.pending.is_empty() {
+            return Ok(());
+        }
+        if self.uniform.size() < self.uniform_bytes.len() as u64 {
+            let size = self.uniform_bytes.len().next_power_of_two();
+            self.uniform = Self::make_uniform(&self.device, size);
+        }
+        self.queue
+            .write_buffer(&self.uniform, 0, &self.uniform_bytes);
+        let pending = std::mem::take(&mut self.pending);
+        let groups: Vec<wgpu::BindGroup> = pending
+            .iter()
+            .map(|r| {
+                let p = &self.registry.pipelines[r.pipeline];
+                let layout = &self.registry.files[p.file].layout;
+                let mut entries = vec![wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: &self.uniform,
+                        offset: r.uniform_off as u64,
+                        size: std::num::NonZeroU64::new(r.uniform_len as u64),
+                    }),
+                }];
+                for (i, &id) in r.bufs.iter().enumerate() {
+                    entries.push(wgpu::BindGroupEntry {
+                        binding: i as u32 + 1,
+                        resource: self.bufs[id as usize].0.as_entire_binding(),
+                    });
+                }
+                self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: None,
+                    layout,
+                    entries: &entries,
+                })
+            })
+            .collect();
+        let mut enc = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        let n = pending.len();
+        let query = if self.profiling {
+            let qs = self.device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: None,
+                ty: wgpu::QueryType::Timestamp,
+                count: 2 * n as u32,
+            });
+            Some(qs)
+        } else {
+            None
+        };
+        if let Some(qs) = &query {
+            for (i, (r, bg)) in pending.iter().zip(&groups).enumerate() {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: None,
+                    timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
+                        query_set: qs,
+                        beginning_of_pass_write_index: Some(2 * i as u32),
+                        end_of_pass_write_index: Some(2 * i as u32 + 1),
+                    }),
+                });
+                pass.set_pipeline(&self.registry.pipelines[r.pipeline].pipeline);
+                pass.set_bind_group(0, bg, &[]);
+                pass.dispatch_workgroups(r.groups[0], r.groups[1], r.groups[2]);
+            }
+        } else {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: None,
+                timestamp_writes: None,
+            });
+            for (r, bg) in pending.iter().zip(&groups) {
+                pass.set_pipeline(&self.registry.pipelines[r.pipeline].pipeline);
+                pass.set_bind_group(0, bg, &[]);
+                pass.dispatch_workgroups(r.groups[0], r.groups[1], r.groups[2]);
+            }
+        }
+        let resolved = query.as_ref().map(|qs| {
+            let bytes = 16 * n as u64;
+            let resolve = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: None,
+                size: bytes,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            let staging = self.staging(bytes);
+            enc.resolve_query_set(qs, 0..2 * n as u32, &resolve, 0);
+            enc.copy_buffer_to_buffer(&resolve, 0, &staging, 0, bytes);
+            staging
+        });
+        self.queue.submit(Some(enc.finish()));
+        self.uniform_bytes.clear();
+        if let Some(staging) = resolved {
+            let ticks: Vec<u64> = bytemuck::cast_slice(&self.map_read(&staging)?).to_vec();
+            let period = self.queue.get_timestamp_period() as f64;
+            for (i, r) in pending.iter().enumerate() {
+                let dt = ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * period / 1e6;
+                let e = self
+                    .profile
+                    .entry(self.registry.pipelines[r.pipeline].key.clone())
+                    .or_default();
+                e.calls += 1;
+                e.total_ms += dt;
+            }
+        }
+        self.check_errors()
+    }
+
+    fn staging(&self, bytes: u64) -> wgpu::Buffer {
+        self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("staging"),
+            size: bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
+    }
+
+    fn map_read(&self, staging: &wgpu::Buffer) -> Result<Vec<u8>> {
+        let slice = staging.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Gpu(e.to_string()))?;
+        rx.recv()
+            .map_err(|e| Error::Gpu(e.to_string()))?
+            .map_err(|e| Error::Gpu(e.to_string()))?;
+        let out = slice
+            .get_mapped_range()
+            .map_err(|e| Error::Gpu(e.to_string()))?
+            .to_vec();
+        staging.unmap();
+        Ok(out)
+    }
+
+    fn read_bytes(&mut self, src: View) -> Result<Vec<u8>> {
+        self.flush()?;
+        let bytes = 4 * src.len as u64;
+        if bytes == 0 {
+            return Ok(Vec::new());
+        }
+        let staging = self.staging(bytes);
+        let mut enc = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        enc.copy_buffer_to_buffer(self.raw(src.buf), 4 * src.off as u64, &staging, 0, bytes);
+        self.queue.submit(Some(enc.finish()));
+        let out = self.map_read(&staging)?;
+        self.bytes_down += bytes;
+        self.check_errors()?;
+        Ok(out)
+    }
+
+    fn write_bytes(&mut self, dst: View, bytes: &[u8]) -> Result<()> {
+        crate::error::ensure("write", bytes.len() == 4 * dst.len, || {
+            format!("{} values into a view of {}", bytes.len() / 4, dst.len)
+        })?;
+        // write_buffer lands before the next submission's commands: flush what was recorded first so
+        // the write is ordered after it.
+        self.flush()?;
+        if !bytes.is_empty() {
+            self.queue
+                .write_buffer(&self.bufs[dst.buf.id as usize].0, 4 * dst.off as u64, bytes);
+            self.bytes_up += bytes.len() as u64;
+        }
+        Ok(())
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct FillParams {
+    off: u32,
+    len: u32,
+    value: f32,
+    _pad: u32,
+}
+
+impl Backend for GpuBackend {
+    fn describe(&self) -> String {
+        format!("gpu:{}", self.info.name)
+    }
+
+    fn alloc(&mut self, len: usize, dtype: DType) -> Result<Buf> {
+        // A zero-length binding is invalid, so every buffer has at least one element.
+        let bytes = 4 * len.max(1) as u64;
+        if bytes > self.limits.max_buffer_size {
+            return Err(Error::Limit {
+                op: "alloc",
+                what: "buffer bytes",
+                need: bytes,
+                limit: self.limits.max_buffer_size,
+            });
+        }
+        if bytes > self.limits.max_storage_buffer_binding_size {
+            return Err(Error::Limit {
+                op: "alloc",
+                what: "storage binding bytes",
+                need: bytes,
+                limit: self.limits.max_storage_buffer_binding_size,
+            });
+        }
+        let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: None,
+            size: bytes,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let id = self.bufs.len() as u32;
+        self.bufs.push((buffer, dtype));
+        Ok(Buf { id, len, dtype })
+    }
+
+    fn write(&mut self, dst: View, data: &[f32]) -> Result<()> {
+        super::check_dtype("write", "dst", dst, DType::F32)?;
+        self.write_bytes(dst, bytemuck::cast_slice(data))
+    }
+
+    fn write_u32(&mut self, dst: View, data: &[u32]) -> Result<()> {
+        super::check_dtype("write_u32", "dst", dst, DType::U32)?;
+        self.write_bytes(dst, bytemuck::cast_slice(data))
+    }
+
+    fn read(&mut self, src: View) -> Result<Vec<f32>> {
+        super::check_dtype("read", "src", src, DType::F32)?;
+        Ok(bytemuck::pod_collect_to_vec(&self.read_bytes(src)?))
+    }
+
+    fn read_u32(&mut self, src: View) -> Result<Vec<u32>> {
+        super::check_dtype("read_u32", "src", src, DType::U32)?;
+        Ok(bytemuck::pod_collect_to_vec(&self.read_bytes(src)?))
+    }
+
+    fn fill(&mut self, dst: View, value: f32) -> Result<()> {
+        let p = FillParams {
+            off: dst.off as u32,
+            len: dst.len as u32,
+            value,
+            _pad: 0,
+        };
+        let g = self.groups_1d(dst.len);
+        self.dispatch("fill::fill", bytemuck::bytes_of(&p), &[dst.buf], g)
+    }
+
+    fn sync(&mut self) -> Result<()> {
+        self.flush()?;
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Gpu(e.to_string()))?;
+        self.check_errors()
+    }
+}

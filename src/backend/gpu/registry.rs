@@ -1,0 +1,241 @@
+//! Every shader in `shaders/`, compiled once at start-up: one explicit bind-group layout per file
+//! (reflected with naga, so entry points of one file share it) and one pipeline per entry point.
+use crate::{Error, Result};
+use std::collections::HashMap;
+
+/// The shader files, by op name. Binding 0 of each is its uniform block; bindings 1.. are storage
+/// buffers, passed to `GpuBackend::dispatch` in binding order.
+pub const SHADERS: &[(&str, &str)] = &[
+    ("fill", include_str!("../../../shaders/fill.wgsl")),
+    ("peak", include_str!("../../../shaders/peak.wgsl")),
+    ("matmul", include_str!("../../../shaders/matmul.wgsl")),
+    ("reduce", include_str!("../../../shaders/reduce.wgsl")),
+    ("conv2d", include_str!("../../../shaders/conv2d.wgsl")),
+    ("relu", include_str!("../../../shaders/relu.wgsl")),
+    ("tanh", include_str!("../../../shaders/tanh.wgsl")),
+    ("layernorm", include_str!("../../../shaders/layernorm.wgsl")),
+    ("concat", include_str!("../../../shaders/concat.wgsl")),
+    ("mse", include_str!("../../../shaders/mse.wgsl")),
+    ("cosine", include_str!("../../../shaders/cosine.wgsl")),
+    ("infonce", include_str!("../../../shaders/infonce.wgsl")),
+    ("policy", include_str!("../../../shaders/policy.wgsl")),
+    ("qtarget", include_str!("../../../shaders/qtarget.wgsl")),
+    ("adam", include_str!("../../../shaders/adam.wgsl")),
+    ("ema", include_str!("../../../shaders/ema.wgsl")),
+    ("augment", include_str!("../../../shaders/augment.wgsl")),
+];
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Slot {
+    Uniform,
+    StorageRead,
+    StorageReadWrite,
+}
+
+/// What a parsed shader file declares and needs.
+pub struct Reflected {
+    pub name: &'static str,
+    pub source: &'static str,
+    /// By binding number, from 0, with no gaps.
+    pub slots: Vec<Slot>,
+    pub entries: Vec<String>,
+    pub max_invocations: u32,
+    pub max_wg_dim: [u32; 3],
+    pub workgroup_bytes: u32,
+}
+
+/// Parses and validates every shader without a device, so the limits they need are known before the
+/// device is requested.
+pub fn reflect_all() -> Result<Vec<Reflected>> {
+    SHADERS.iter().map(|&(n, s)| reflect(n, s)).collect()
+}
+
+pub fn reflect(name: &'static str, source: &'static str) -> Result<Reflected> {
+    let err = |msg: String| Error::Shader {
+        name: name.to_string(),
+        msg,
+    };
+    let module = naga::front::wgsl::parse_str(source).map_err(|e| err(e.emit_to_string(source)))?;
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::all(),
+    )
+    .validate(&module)
+    .map_err(|e| err(e.emit_to_string(source)))?;
+    let mut layouter = naga::proc::Layouter::default();
+    layouter
+        .update(module.to_ctx())
+        .map_err(|e| err(format!("{e:?}")))?;
+    let mut slots: Vec<Option<Slot>> = Vec::new();
+    let mut workgroup_bytes = 0;
+    for (_, g) in module.global_variables.iter() {
+        match g.space {
+            naga::AddressSpace::WorkGroup => workgroup_bytes += layouter[g.ty].size,
+            naga::AddressSpace::Uniform | naga::AddressSpace::Storage { .. } => {
+                let rb = g
+                    .binding
+                    .as_ref()
+                    .ok_or_else(|| err("resource without a binding".into()))?;
+                if rb.group != 0 {
+                    return Err(err(format!(
+                        "binding in group {}, only group 0 is used",
+                        rb.group
+                    )));
+                }
+                let slot = match g.space {
+                    naga::AddressSpace::Uniform => Slot::Uniform,
+                    naga::AddressSpace::Storage { access } => {
+                        if access.contains(naga::StorageAccess::STORE) {
+                            Slot::StorageReadWrite
+                        } else {
+                            Slot::StorageRead
+                        }
+                    }
+                    _ => unreachable!(),
+                };
+                let b = rb.binding as usize;
+                if slots.len() <= b {
+                    slots.resize(b + 1, None);
+                }
+                slots[b] = Some(slot);
+            }
+            _ => {}
+        }
+    }
+    let slots: Vec<Slot> = slots
+        .into_iter()
+        .enumerate()
+        .map(|(i, s)| {
+            s.ok_or_else(|| err(format!("binding {i} is missing: bindings must be 0..n")))
+        })
+        .collect::<Result<_>>()?;
+    if !slots.is_empty() && slots[0] != Slot::Uniform {
+        return Err(err("binding 0 must be the uniform block".into()));
+    }
+    let mut max_invocations = 0;
+    let mut max_wg_dim = [0u32; 3];
+    let mut entries = Vec::new();
+    for ep in &module.entry_points {
+        let ws = ep.workgroup_size;
+        max_invocations = max_invocations.max(ws[0] * ws[1] * ws[2]);
+        for d in 0..3 {
+            max_wg_dim[d] = max_wg_dim[d].max(ws[d]);
+        }
+        entries.push(ep.name.clone());
+    }
+    Ok(Reflected {
+        name,
+        source,
+        slots,
+        entries,
+        max_invocations,
+        max_wg_dim,
+        workgroup_bytes,
+    })
+}
+
+pub struct ShaderFile {
+    pub layout: wgpu::BindGroupLayout,
+    pub slots: Vec<Slot>,
+}
+
+pub struct Pipeline {
+    pub pipeline: wgpu::ComputePipeline,
+    pub file: usize,
+    pub key: String,
+}
+
+/// Pipelines by `"file::entry"`.
+pub struct Registry {
+    pub files: Vec<ShaderFile>,
+    pub pipelines: Vec<Pipeline>,
+    pub index: HashMap<String, usize>,
+}
+
+impl Registry {
+    pub fn build(device: &wgpu::Device, shaders: &[Reflected], checked: bool) -> Registry {
+        let mut files = Vec::new();
+        let mut pipelines = Vec::new();
+        let mut index = HashMap::new();
+        for (fi, r) in shaders.iter().enumerate() {
+            let entries: Vec<wgpu::BindGroupLayoutEntry> = r
+                .slots
+                .iter()
+                .enumerate()
+                .map(|(i, s)| wgpu::BindGroupLayoutEntry {
+                    binding: i as u32,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: match s {
+                            Slot::Uniform => wgpu::BufferBindingType::Uniform,
+                            Slot::StorageRead => {
+                                wgpu::BufferBindingType::Storage { read_only: true }
+                            }
+                            Slot::StorageReadWrite => {
+                                wgpu::BufferBindingType::Storage { read_only: false }
+                            }
+                        },
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                })
+                .collect();
+            let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some(r.name),
+                entries: &entries,
+            });
+            let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(r.name),
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            });
+            let desc = wgpu::ShaderModuleDescriptor {
+                label: Some(r.name),
+                source: wgpu::ShaderSource::Wgsl(r.source.into()),
+            };
+            // Kernels guard their own indices; the runtime checks wgpu adds cost up to a third of a
+            // matmul's speed. Debug builds (and PCR_SHADER_CHECKS=1) keep them to catch indexing bugs.
+            let module = if checked {
+                device.create_shader_module(desc)
+            } else {
+                // SAFETY: every kernel bounds its indices by the shape it is given, and the host checks
+                // that each view fits its buffer before a dispatch is recorded.
+                unsafe {
+                    device
+                        .create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked())
+                }
+            };
+            for e in &r.entries {
+                let key = format!("{}::{}", r.name, e);
+                let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(&key),
+                    layout: Some(&pl),
+                    module: &module,
+                    entry_point: Some(e),
+                    compilation_options: Default::default(),
+                    cache: None,
+                });
+                index.insert(key.clone(), pipelines.len());
+                pipelines.push(Pipeline {
+                    pipeline,
+                    file: fi,
+                    key,
+                });
+            }
+            files.push(ShaderFile {
+                layout,
+                slots: r.slots.clone(),
+            });
+        }
+        Registry {
+            files,
+            pipelines,
+            index,
+        }
+    }
+
+    pub fn get(&self, key: &str) -> Option<usize> {
+        self.index.get(key).copied()
+    }
+}

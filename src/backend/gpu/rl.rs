@@ -1,0 +1,1 @@
+//! rl ops on the GPU.

@@ -1,0 +1,111 @@
+//! Matrix multiply and the linear layer built on it.
+use super::{ReduceOps, View};
+use crate::Result;
+
+/// `c[m, n] (+)= op(a) op(b) (+ bias[n])`, op(a) is `[m, k]`: `a` is stored `[m, k]`, or `[k, m]` when
+/// `trans_a`; `b` is stored `[k, n]`, or `[n, k]` when `trans_b`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MatmulShape {
+    pub m: usize,
+    pub n: usize,
+    pub k: usize,
+    pub trans_a: bool,
+    pub trans_b: bool,
+}
+
+impl MatmulShape {
+    pub fn flops(&self) -> f64 {
+        2.0 * self.m as f64 * self.n as f64 * self.k as f64
+    }
+}
+
+pub trait LinearOps: ReduceOps {
+    /// `c (+)= op(a) op(b) + bias`, bias broadcast over rows. `acc` adds to `c` instead of overwriting.
+    fn matmul(
+        &mut self,
+        a: View,
+        b: View,
+        bias: Option<View>,
+        c: View,
+        s: MatmulShape,
+        acc: bool,
+    ) -> Result<()>;
+
+    /// `y[n, out] = x[n, inp] w[out, inp]^T + b[out]` (PyTorch's nn.Linear layout).
+    fn linear_fwd(
+        &mut self,
+        x: View,
+        w: View,
+        b: View,
+        y: View,
+        n: usize,
+        inp: usize,
+        out: usize,
+    ) -> Result<()> {
+        let s = MatmulShape {
+            m: n,
+            n: out,
+            k: inp,
+            trans_a: false,
+            trans_b: true,
+        };
+        self.matmul(x, w, Some(b), y, s, false)
+    }
+
+    /// `dx[n, inp] (+)= dy w`, `dw[out, inp] (+)= dy^T x`, `db[out] (+)= sum over rows of dy`.
+    /// `dx` is optional: the first layer of a network needs no input gradient.
+    #[allow(clippy::too_many_arguments)]
+    fn linear_bwd(
+        &mut self,
+        x: View,
+        w: View,
+        dy: View,
+        dx: Option<View>,
+        dw: View,
+        db: View,
+        n: usize,
+        inp: usize,
+        out: usize,
+        acc: bool,
+    ) -> Result<()> {
+        if let Some(dx) = dx {
+            let s = MatmulShape {
+                m: n,
+                n: inp,
+                k: out,
+                trans_a: false,
+                trans_b: false,
+            };
+            self.matmul(dy, w, None, dx, s, acc)?;
+        }
+        let s = MatmulShape {
+            m: out,
+            n: inp,
+            k: n,
+            trans_a: true,
+            trans_b: false,
+        };
+        self.matmul(dy, x, None, dw, s, acc)?;
+        self.sum_axes(dy, db, n, out, 1, 1.0, acc)
+    }
+}
+
+/// The lengths every backend checks before a matmul.
+pub(crate) fn check_matmul(
+    a: View,
+    b: View,
+    bias: Option<View>,
+    c: View,
+    s: MatmulShape,
+) -> Result<()> {
+    use super::check_len;
+    check_len("matmul", "a", a, s.m * s.k)?;
+    check_len("matmul", "b", b, s.k * s.n)?;
+    check_len("matmul", "c", c, s.m * s.n)?;
+    if let Some(bias) = bias {
+        check_len("matmul", "bias", bias, s.n)?;
+    }
+    crate::error::ensure("matmul", c.buf != a.buf && c.buf != b.buf, || {
+        "the output shares a buffer with an input".into()
+    })
+}

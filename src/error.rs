@@ -1,0 +1,34 @@
+//! Library errors: each names what went wrong and, where there is one, the fix.
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum Error {
+    #[error("no GPU adapter{wanted}: {available}. Install a Vulkan driver (scripts/setup installs lavapipe), or pass --backend cpu")]
+    NoAdapter { wanted: String, available: String },
+    #[error("could not open a device on adapter '{adapter}': {reason}")]
+    Device { adapter: String, reason: String },
+    #[error("{op}: shape mismatch: {msg}")]
+    Shape { op: &'static str, msg: String },
+    #[error("{op}: {what} = {need} exceeds the adapter's limit of {limit}")]
+    Limit {
+        op: &'static str,
+        what: &'static str,
+        need: u64,
+        limit: u64,
+    },
+    #[error("shader {name}: {msg}")]
+    Shader { name: String, msg: String },
+    #[error("GPU error: {0}")]
+    Gpu(String),
+}
+
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Shape check helper: `ensure(op, cond, || format!(..))`.
+pub fn ensure(op: &'static str, cond: bool, msg: impl FnOnce() -> String) -> Result<()> {
+    if cond {
+        Ok(())
+    } else {
+        Err(Error::Shape { op, msg: msg() })
+    }
+}
