@@ -56,7 +56,7 @@ fn shapes() -> Vec<MatmulShape> {
 
 #[test]
 fn matmul_odd_shapes_gpu_matches_cpu() {
-    for kernel in [MatmulKernel::Reg, MatmulKernel::Tiled] {
+    for kernel in [MatmulKernel::Reg, MatmulKernel::Rows, MatmulKernel::Tiled] {
         for (i, s) in shapes().into_iter().enumerate() {
             gpu_vs_cpu(10 * i as u64, s, i % 2 == 0, i % 3 == 0, kernel);
         }
@@ -68,7 +68,7 @@ fn matmul_odd_shapes_gpu_matches_cpu() {
 #[test]
 fn linear_layer_shapes_gpu_matches_cpu() {
     let n = 4;
-    for kernel in [MatmulKernel::Reg, MatmulKernel::Tiled] {
+    for kernel in [MatmulKernel::Reg, MatmulKernel::Rows, MatmulKernel::Tiled] {
         for &(inp, out) in &[(32 * 35 * 35, 50), (1024, 1024), (56, 1024), (1024, 1)] {
             let fwd = MatmulShape {
                 m: n,

@@ -114,3 +114,53 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
     store_row(row0 + 32u, col0, acc2);
     store_row(row0 + 48u, col0, acc3);
 }
+
+// matmul_rows — for lavapipe: a workgroup owns 8 rows of c (so every load of `a` has one address
+// for the whole workgroup, which the driver turns into a scalar load and a broadcast instead of a
+// gather), and each of its 64 invocations 4 columns, 64 apart, so loads of `b` are contiguous
+// across neighbouring invocations.
+@compute @workgroup_size(64)
+fn matmul_rows(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wg.y * 8u;
+    let col0 = wg.x * 256u + lid.x;
+    var ra: array<u32, 8>;
+    for (var i = 0u; i < 8u; i++) {
+        ra[i] = p.a_off + min(row0 + i, p.m - 1u) * p.rsa;
+    }
+    let c0 = p.b_off + min(col0, p.n - 1u) * p.csb;
+    let c1 = p.b_off + min(col0 + 64u, p.n - 1u) * p.csb;
+    let c2 = p.b_off + min(col0 + 128u, p.n - 1u) * p.csb;
+    let c3 = p.b_off + min(col0 + 192u, p.n - 1u) * p.csb;
+    var acc: array<vec4<f32>, 8>;
+    for (var i = 0u; i < 8u; i++) { acc[i] = vec4<f32>(0.0); }
+    var ao = 0u;
+    var bo = 0u;
+    for (var kk = 0u; kk < p.k; kk++) {
+        let bv = vec4<f32>(b[c0 + bo], b[c1 + bo], b[c2 + bo], b[c3 + bo]);
+        acc[0] = fma(vec4<f32>(a[ra[0] + ao]), bv, acc[0]);
+        acc[1] = fma(vec4<f32>(a[ra[1] + ao]), bv, acc[1]);
+        acc[2] = fma(vec4<f32>(a[ra[2] + ao]), bv, acc[2]);
+        acc[3] = fma(vec4<f32>(a[ra[3] + ao]), bv, acc[3]);
+        acc[4] = fma(vec4<f32>(a[ra[4] + ao]), bv, acc[4]);
+        acc[5] = fma(vec4<f32>(a[ra[5] + ao]), bv, acc[5]);
+        acc[6] = fma(vec4<f32>(a[ra[6] + ao]), bv, acc[6]);
+        acc[7] = fma(vec4<f32>(a[ra[7] + ao]), bv, acc[7]);
+        ao += p.csa;
+        bo += p.rsb;
+    }
+    for (var i = 0u; i < 8u; i++) {
+        let row = row0 + i;
+        if (row < p.m) {
+            let base = p.c_off + row * p.n;
+            for (var j = 0u; j < 4u; j++) {
+                let col = col0 + 64u * j;
+                if (col < p.n) {
+                    var x = acc[i][j];
+                    if ((p.flags & 2u) != 0u) { x += bias[p.bias_off + col]; }
+                    if ((p.flags & 1u) != 0u) { x += c[base + col]; }
+                    c[base + col] = x;
+                }
+            }
+        }
+    }
+}

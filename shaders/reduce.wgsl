@@ -1,6 +1,8 @@
 // reduce: out[b] (+)= scale * sum_{i, j} x[i, b, j] over x viewed as [outer, mid, inner].
-// One workgroup per output element; each invocation sums a strided share, then a tree in workgroup
-// memory. No atomics, so the result is the same bits every run.
+// sum_axes: one workgroup per output element; each invocation sums a strided share, then a tree in
+// workgroup memory. sum_axes_serial: one invocation per output summing in order, for short sums
+// (bias gradients over a batch), where a workgroup and its barriers per output cost more than the
+// work. No atomics in either, so the result is the same bits every run.
 struct Params {
     outer: u32, mid: u32, inner: u32, acc: u32,
     x_off: u32, out_off: u32, scale: f32, _pad: u32,
@@ -41,4 +43,20 @@ fn sum_axes(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: 
         if (p.acc != 0u) { v += out[p.out_off + b]; }
         out[p.out_off + b] = v;
     }
+}
+
+@compute @workgroup_size(256)
+fn sum_axes_serial(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = gid.x + gid.y * nwg.x * 256u;
+    if (b >= p.mid) { return; }
+    var s = 0.0;
+    for (var i = 0u; i < p.outer; i++) {
+        let base = p.x_off + (i * p.mid + b) * p.inner;
+        for (var j = 0u; j < p.inner; j++) {
+            s += x[base + j];
+        }
+    }
+    var v = p.scale * s;
+    if (p.acc != 0u) { v += out[p.out_off + b]; }
+    out[p.out_off + b] = v;
 }

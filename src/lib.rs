@@ -1,6 +1,7 @@
 //! pcr-gpu: Predictive Consistent Representations on RAD-SAC, with every training op as a WGSL compute
 //! shader (backend::gpu) and a CPU twin (backend::cpu).
 pub mod backend;
+pub mod bench;
 pub mod error;
 
 pub use error::{Error, Result};

@@ -1,1 +1,164 @@
-fn main() {}
+//! The `pcr-gpu` command line: parses, builds a configuration, calls the library.
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use pcr_gpu::backend::cpu::CpuBackend;
+use pcr_gpu::backend::gpu::{self, GpuBackend};
+use pcr_gpu::bench;
+
+#[derive(Parser)]
+#[command(
+    name = "pcr-gpu",
+    version,
+    about = "PCR on RAD-SAC from pixels, on any GPU (wgpu) or the CPU"
+)]
+struct Cli {
+    /// Use the first adapter whose name contains this (case-insensitive); see `pcr-gpu devices`.
+    #[arg(long, global = true, env = "PCR_ADAPTER")]
+    adapter: Option<String>,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// List every GPU adapter: backend, type, driver, the limits pcr-gpu requests, features used.
+    Devices {
+        /// One JSON object per adapter instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCmd,
+    },
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum BackendKind {
+    Gpu,
+    Cpu,
+}
+
+#[derive(Subcommand)]
+enum BenchCmd {
+    /// Every op at the agent's shapes: one JSON line per op and shape.
+    Ops {
+        #[arg(long, value_enum, default_value = "gpu")]
+        backend: BackendKind,
+        /// Batch size of the shapes (the paper trains at 512).
+        #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(1..=4096))]
+        batch: u32,
+        /// Only ops whose name contains this.
+        #[arg(long)]
+        filter: Option<String>,
+        /// Timed samples per op (the median is reported).
+        #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=1000))]
+        samples: u32,
+    },
+}
+
+fn devices(json: bool, wanted: Option<&str>) -> Result<()> {
+    let all = gpu::adapters();
+    if all.is_empty() {
+        anyhow::bail!(
+            "no GPU adapter found: install a Vulkan driver (scripts/setup installs lavapipe), or use --backend cpu"
+        );
+    }
+    let chosen = gpu::choose_adapter(wanted).ok().map(|a| a.get_info().name);
+    for a in &all {
+        let r = gpu::report(a)?;
+        let mark = chosen.as_deref() == Some(r.summary.name.as_str());
+        if json {
+            let mut v = serde_json::to_value(&r)?;
+            v["selected"] = serde_json::Value::Bool(mark);
+            println!("{v}");
+            continue;
+        }
+        let s = &r.summary;
+        println!(
+            "{} {} [{} {}] driver: {} {}",
+            if mark { "*" } else { " " },
+            s.name,
+            s.backend,
+            s.device_type,
+            s.driver,
+            s.driver_info
+        );
+        for l in &r.limits {
+            println!(
+                "      {:<40} adapter {:>12}  requested {:>12}",
+                l.name, l.adapter, l.requested
+            );
+        }
+        for (f, has) in &r.features {
+            println!("      feature {f:<32} {}", if *has { "yes" } else { "no" });
+        }
+        if let Some(u) = &r.unusable {
+            println!("      unusable: {u}");
+        }
+    }
+    if !json {
+        println!("(* = the adapter pcr-gpu uses; override with --adapter NAME or PCR_ADAPTER)");
+    }
+    Ok(())
+}
+
+fn bench_ops(
+    backend: BackendKind,
+    adapter: Option<&str>,
+    batch: usize,
+    filter: Option<&str>,
+    samples: usize,
+) -> Result<()> {
+    let results = match backend {
+        BackendKind::Gpu => {
+            let mut g = GpuBackend::new(adapter).context("opening the GPU")?;
+            let peak = g.peak_gflops(5)?;
+            let name = g.adapter_name().to_string();
+            eprintln!("{name}: FMA peak probe {peak:.1} GFLOP/s");
+            let cases = bench::cases(&mut g, batch)?;
+            bench::run_cases(&mut g, cases, filter, samples, &name, peak)?
+        }
+        BackendKind::Cpu => {
+            let mut c = CpuBackend::new();
+            let peak = bench::cpu_peak_gflops();
+            let name = format!(
+                "cpu ({} threads)",
+                std::thread::available_parallelism()?.get()
+            );
+            eprintln!("{name}: sgemm 1024^3 peak {peak:.1} GFLOP/s");
+            let cases = bench::cases(&mut c, batch)?;
+            bench::run_cases(&mut c, cases, filter, samples, &name, peak)?
+        }
+    };
+    for r in results {
+        println!("{}", serde_json::to_string(&r)?);
+    }
+    Ok(())
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let r = match &cli.cmd {
+        Cmd::Devices { json } => devices(*json, cli.adapter.as_deref()),
+        Cmd::Bench { what } => match what {
+            BenchCmd::Ops {
+                backend,
+                batch,
+                filter,
+                samples,
+            } => bench_ops(
+                *backend,
+                cli.adapter.as_deref(),
+                *batch as usize,
+                filter.as_deref(),
+                *samples as usize,
+            ),
+        },
+    };
+    if let Err(e) = r {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

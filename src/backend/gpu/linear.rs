@@ -25,6 +25,7 @@ struct Params {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum MatmulKernel {
     Reg,
+    Rows,
     Tiled,
 }
 
@@ -32,17 +33,21 @@ impl MatmulKernel {
     pub fn entry(self) -> &'static str {
         match self {
             MatmulKernel::Reg => "matmul::matmul_reg",
+            MatmulKernel::Rows => "matmul::matmul_rows",
             MatmulKernel::Tiled => "matmul::matmul_tiled",
         }
     }
 }
 
 impl GpuBackend {
-    /// Workgroup memory pays on real GPUs and costs on lavapipe.
-    pub fn matmul_kernel(&self) -> MatmulKernel {
+    /// Workgroup memory pays on real GPUs and costs on lavapipe; there, `Rows` wins once `c` is wide
+    /// enough to fill its 256 columns per workgroup. `PCR_MATMUL=reg|rows|tiled` overrides.
+    pub fn matmul_kernel(&self, s: MatmulShape) -> MatmulKernel {
         match std::env::var("PCR_MATMUL").as_deref() {
             Ok("reg") => MatmulKernel::Reg,
+            Ok("rows") => MatmulKernel::Rows,
             Ok("tiled") => MatmulKernel::Tiled,
+            _ if self.is_cpu_adapter() && s.n >= 128 => MatmulKernel::Rows,
             _ if self.is_cpu_adapter() => MatmulKernel::Reg,
             _ => MatmulKernel::Tiled,
         }
@@ -80,7 +85,10 @@ impl GpuBackend {
             rsb: rsb as u32,
             csb: csb as u32,
         };
-        let groups = [s.n.div_ceil(64) as u32, s.m.div_ceil(64) as u32, 1];
+        let groups = match kernel {
+            MatmulKernel::Rows => [s.n.div_ceil(256) as u32, s.m.div_ceil(8) as u32, 1],
+            _ => [s.n.div_ceil(64) as u32, s.m.div_ceil(64) as u32, 1],
+        };
         let bias_buf = bias.map_or(a.buf, |v| v.buf);
         self.dispatch(
             kernel.entry(),
@@ -101,6 +109,6 @@ impl LinearOps for GpuBackend {
         s: MatmulShape,
         acc: bool,
     ) -> Result<()> {
-        self.matmul_with(self.matmul_kernel(), a, b, bias, c, s, acc)
+        self.matmul_with(self.matmul_kernel(s), a, b, bias, c, s, acc)
     }
 }

@@ -9,6 +9,7 @@ mod linear;
 mod loss;
 mod nn;
 mod optim;
+mod peak;
 mod reduce;
 pub mod registry;
 mod rl;
@@ -42,7 +43,27 @@ fn instance() -> wgpu::Instance {
     })
 }
 
-fn summary(a: &wgpu::Adapter) -> AdapterSummary {
+/// One limit: what the adapter offers and what pcr-gpu requests of it.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct LimitUse {
+    pub name: &'static str,
+    pub adapter: u64,
+    pub requested: u64,
+}
+
+/// Everything `pcr-gpu devices` prints about an adapter.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AdapterReport {
+    #[serde(flatten)]
+    pub summary: AdapterSummary,
+    pub limits: Vec<LimitUse>,
+    /// Features pcr-gpu uses when present, and whether this adapter has them.
+    pub features: Vec<(&'static str, bool)>,
+    /// Why the kernels cannot run here, if they cannot.
+    pub unusable: Option<String>,
+}
+
+pub fn summary(a: &wgpu::Adapter) -> AdapterSummary {
     let i = a.get_info();
     AdapterSummary {
         name: i.name,
@@ -51,6 +72,63 @@ fn summary(a: &wgpu::Adapter) -> AdapterSummary {
         driver: i.driver,
         driver_info: i.driver_info,
     }
+}
+
+/// The adapter with the limits the kernels would request of it.
+pub fn report(a: &wgpu::Adapter) -> Result<AdapterReport> {
+    let shaders = registry::reflect_all()?;
+    let have = a.limits();
+    let (need, unusable) = match required_limits(a, &shaders) {
+        Ok(l) => (l, None),
+        Err(e) => (wgpu::Limits::default(), Some(e.to_string())),
+    };
+    let l = |name, h: u64, r: u64| LimitUse {
+        name,
+        adapter: h,
+        requested: r,
+    };
+    let limits = vec![
+        l(
+            "max_storage_buffers_per_shader_stage",
+            have.max_storage_buffers_per_shader_stage as u64,
+            need.max_storage_buffers_per_shader_stage as u64,
+        ),
+        l(
+            "max_compute_invocations_per_workgroup",
+            have.max_compute_invocations_per_workgroup as u64,
+            need.max_compute_invocations_per_workgroup as u64,
+        ),
+        l(
+            "max_compute_workgroup_storage_size",
+            have.max_compute_workgroup_storage_size as u64,
+            need.max_compute_workgroup_storage_size as u64,
+        ),
+        l(
+            "max_compute_workgroups_per_dimension",
+            have.max_compute_workgroups_per_dimension as u64,
+            need.max_compute_workgroups_per_dimension as u64,
+        ),
+        l(
+            "max_storage_buffer_binding_size",
+            have.max_storage_buffer_binding_size,
+            need.max_storage_buffer_binding_size,
+        ),
+        l(
+            "max_buffer_size",
+            have.max_buffer_size,
+            need.max_buffer_size,
+        ),
+    ];
+    let f = a.features();
+    Ok(AdapterReport {
+        summary: summary(a),
+        limits,
+        features: vec![(
+            "TIMESTAMP_QUERY",
+            f.contains(wgpu::Features::TIMESTAMP_QUERY),
+        )],
+        unusable,
+    })
 }
 
 fn type_rank(t: wgpu::DeviceType) -> u8 {

@@ -16,6 +16,9 @@ struct Params {
     _pad: u32,
 }
 
+/// Longest sum given to one invocation (a batch of 4096 rows).
+const SERIAL_MAX: usize = 4096;
+
 impl ReduceOps for GpuBackend {
     fn sum_axes(
         &mut self,
