@@ -1,7 +1,7 @@
 //! sum_axes: GPU against CPU for the layouts the agent uses, and against a plain sum.
 use crate::common::*;
 use pcr_gpu::backend::cpu::CpuBackend;
-use pcr_gpu::backend::ReduceOps;
+use pcr_gpu::backend::{Backend, ReduceOps};
 
 #[test]
 fn sum_axes_gpu_matches_cpu() {
@@ -55,4 +55,33 @@ fn sum_axes_gpu_matches_cpu() {
             }
         }
     }
+}
+
+/// Both reduction kernels are reached (checked through the per-op timestamp profile, which this
+/// also tests where the adapter has timestamp queries).
+#[test]
+fn sum_axes_uses_both_kernels_and_profiling_reports_them() {
+    let mut g = gpu();
+    if !g.set_profiling(true) {
+        eprintln!("adapter has no timestamp queries; skipping");
+        return;
+    }
+    g.take_profile();
+    let x = g.upload(&vec![1.0; 5000 * 70]).unwrap();
+    let y = g.alloc_f32(70).unwrap();
+    g.sum_axes(x.slice(0, 350), y.view(), 5, 70, 1, 1.0, false)
+        .unwrap();
+    g.sum_axes(x.view(), y.view(), 5000, 70, 1, 1.0, false)
+        .unwrap();
+    g.sync().unwrap();
+    let prof = g.take_profile();
+    g.set_profiling(false);
+    for key in ["reduce::sum_axes_serial", "reduce::sum_axes"] {
+        let t = prof
+            .get(key)
+            .unwrap_or_else(|| panic!("{key} not in {prof:?}"));
+        assert_eq!(t.calls, 1);
+        assert!(t.total_ms > 0.0);
+    }
+    assert_eq!(read(&mut *g, y), vec![5000.0; 70]);
 }

@@ -18,6 +18,8 @@ pub enum Error {
     },
     #[error("shader {name}: {msg}")]
     Shader { name: String, msg: String },
+    #[error("{0}: run scripts/setup")]
+    Setup(String),
     #[error("GPU error: {0}")]
     Gpu(String),
 }

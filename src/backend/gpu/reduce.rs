@@ -45,7 +45,13 @@ impl ReduceOps for GpuBackend {
             scale,
             _pad: 0,
         };
-        // One workgroup per output, spread over x and y past the per-dimension limit.
+        // Short sums with many outputs: one invocation each. Otherwise one workgroup per output,
+        // spread over x and y past the per-dimension limit.
+        if outer * inner <= SERIAL_MAX && mid >= 64 {
+            let g = self.groups_1d(mid);
+            let bufs = [x.buf, out.buf];
+            return self.dispatch("reduce::sum_axes_serial", bytemuck::bytes_of(&p), &bufs, g);
+        }
         let maxg = self.limits.max_compute_workgroups_per_dimension as usize;
         let y = mid.div_ceil(maxg).max(1);
         let groups = [mid.div_ceil(y) as u32, y as u32, 1];
