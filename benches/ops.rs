@@ -22,7 +22,7 @@ fn run_backend<B: Backend>(
         .sample_size(10)
         .measurement_time(Duration::from_secs(2));
     for mut case in all {
-        if filter.is_some_and(|f| !case.op.contains(f)) {
+        if filter.is_some_and(|f| !case.op.contains(f) && !case.shape.contains(f)) {
             continue;
         }
         group.throughput(Throughput::Elements(case.flops as u64));

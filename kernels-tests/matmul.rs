@@ -38,7 +38,15 @@ fn gpu_vs_cpu(seed: u64, s: MatmulShape, bias: bool, acc: bool, kernel: MatmulKe
 
 fn shapes() -> Vec<MatmulShape> {
     let mut v = Vec::new();
-    for &(m, n, k) in &[(5, 70, 33), (1, 1, 1), (67, 3, 129), (130, 65, 17)] {
+    // (3, 5, 3001) and (70, 9, 4100) are cut into K-splits.
+    for &(m, n, k) in &[
+        (5, 70, 33),
+        (1, 1, 1),
+        (67, 3, 129),
+        (130, 65, 17),
+        (3, 5, 3001),
+        (70, 9, 4100),
+    ] {
         for ta in [false, true] {
             for tb in [false, true] {
                 v.push(MatmulShape {
@@ -56,7 +64,12 @@ fn shapes() -> Vec<MatmulShape> {
 
 #[test]
 fn matmul_odd_shapes_gpu_matches_cpu() {
-    for kernel in [MatmulKernel::Reg, MatmulKernel::Rows, MatmulKernel::Tiled] {
+    for kernel in [
+        MatmulKernel::Reg,
+        MatmulKernel::Rows,
+        MatmulKernel::Rows4,
+        MatmulKernel::Tiled,
+    ] {
         for (i, s) in shapes().into_iter().enumerate() {
             gpu_vs_cpu(10 * i as u64, s, i % 2 == 0, i % 3 == 0, kernel);
         }
@@ -68,7 +81,12 @@ fn matmul_odd_shapes_gpu_matches_cpu() {
 #[test]
 fn linear_layer_shapes_gpu_matches_cpu() {
     let n = 4;
-    for kernel in [MatmulKernel::Reg, MatmulKernel::Rows, MatmulKernel::Tiled] {
+    for kernel in [
+        MatmulKernel::Reg,
+        MatmulKernel::Rows,
+        MatmulKernel::Rows4,
+        MatmulKernel::Tiled,
+    ] {
         for &(inp, out) in &[(32 * 35 * 35, 50), (1024, 1024), (56, 1024), (1024, 1)] {
             let fwd = MatmulShape {
                 m: n,

@@ -1,13 +1,22 @@
 // matmul: c[m, n] (+)= op(a) op(b) (+ bias[n]) on strided row/column views, so one kernel serves
 // x W^T (forward), dY W (input gradient) and dY^T X (weight gradient).
-// Two variants, chosen by adapter type on the host:
-//   matmul_reg   — 64x64 output tile per workgroup, 4x4 per invocation, operands straight from
-//                  storage. No workgroup memory or barriers: those are costly on lavapipe.
-//   matmul_tiled — the same tile staged through workgroup memory in K-steps of 16, for real GPUs.
+//
+// Split-K: workgroup z sums k in [z*kc, min(k, (z+1)*kc)) and writes its partial to the z-th
+// [m, n] slab of c; the host then adds the slabs with reduce::sum_axes (a tree, so no atomics).
+// Without a split, kc = k and there is one slab. Bias goes into slab 0 only.
+//
+// Variants, chosen by adapter type and shape on the host:
+//   matmul_reg   64x64 tile per workgroup, 4x4 per invocation, operands straight from storage.
+//   matmul_rows  8 (or 4, matmul_rows4) rows of c per workgroup, so every load of `a` has one address
+//                across the workgroup (a scalar load and a broadcast on lavapipe, not a gather), and
+//                4 columns per invocation 64 apart, so loads of `b` are contiguous across invocations.
+//   matmul_tiled the 64x64 tile staged through workgroup memory in K-steps of 16, for real GPUs.
+// No workgroup memory or barriers in the first two: those are costly on lavapipe.
 struct Params {
     m: u32, n: u32, k: u32, flags: u32,        // flags: bit 0 accumulate into c, bit 1 add bias
     a_off: u32, b_off: u32, c_off: u32, bias_off: u32,
     rsa: u32, csa: u32, rsb: u32, csb: u32,    // element (i, kk) of op(a) is a[a_off + i*rsa + kk*csa]
+    kc: u32, _p0: u32, _p1: u32, _p2: u32,     // k per split
 }
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
@@ -18,25 +27,31 @@ struct Params {
 const TILE: u32 = 64u;
 const BK: u32 = 16u;
 
-fn store_row(row: u32, col0: u32, v: vec4<f32>) {
+// Stores 4 columns col0 + step*j of one row of slab z.
+fn store4(z: u32, row: u32, col0: u32, step: u32, v: vec4<f32>) {
     if (row >= p.m) { return; }
-    var r = v;
-    let base = p.c_off + row * p.n;
+    let base = p.c_off + z * p.m * p.n + row * p.n;
     for (var j = 0u; j < 4u; j++) {
-        let col = col0 + 16u * j;
+        let col = col0 + step * j;
         if (col < p.n) {
-            var x = r[j];
-            if ((p.flags & 2u) != 0u) { x += bias[p.bias_off + col]; }
+            var x = v[j];
+            if ((p.flags & 2u) != 0u && z == 0u) { x += bias[p.bias_off + col]; }
             if ((p.flags & 1u) != 0u) { x += c[base + col]; }
             c[base + col] = x;
         }
     }
 }
 
+fn k_range(z: u32) -> vec2<u32> {
+    let k0 = z * p.kc;
+    return vec2<u32>(k0, min(p.k, k0 + p.kc));
+}
+
 @compute @workgroup_size(16, 16)
 fn matmul_reg(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let row0 = wg.y * TILE + lid.y;
     let col0 = wg.x * TILE + lid.x;
+    let kr = k_range(wg.z);
     // Rows and columns past the edge read a clamped (valid) address and are never stored, which keeps
     // the inner loop free of branches.
     let r0 = p.a_off + min(row0, p.m - 1u) * p.rsa;
@@ -51,9 +66,9 @@ fn matmul_reg(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id
     var acc1 = vec4<f32>(0.0);
     var acc2 = vec4<f32>(0.0);
     var acc3 = vec4<f32>(0.0);
-    var ao = 0u;
-    var bo = 0u;
-    for (var kk = 0u; kk < p.k; kk++) {
+    var ao = kr.x * p.csa;
+    var bo = kr.x * p.rsb;
+    for (var kk = kr.x; kk < kr.y; kk++) {
         let bv = vec4<f32>(b[c0 + bo], b[c1 + bo], b[c2 + bo], b[c3 + bo]);
         acc0 = fma(vec4<f32>(a[r0 + ao]), bv, acc0);
         acc1 = fma(vec4<f32>(a[r1 + ao]), bv, acc1);
@@ -62,10 +77,79 @@ fn matmul_reg(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id
         ao += p.csa;
         bo += p.rsb;
     }
-    store_row(row0, col0, acc0);
-    store_row(row0 + 16u, col0, acc1);
-    store_row(row0 + 32u, col0, acc2);
-    store_row(row0 + 48u, col0, acc3);
+    store4(wg.z, row0, col0, 16u, acc0);
+    store4(wg.z, row0 + 16u, col0, 16u, acc1);
+    store4(wg.z, row0 + 32u, col0, 16u, acc2);
+    store4(wg.z, row0 + 48u, col0, 16u, acc3);
+}
+
+@compute @workgroup_size(64)
+fn matmul_rows(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wg.y * 8u;
+    let col0 = wg.x * 256u + lid.x;
+    let kr = k_range(wg.z);
+    var ra: array<u32, 8>;
+    for (var i = 0u; i < 8u; i++) {
+        ra[i] = p.a_off + min(row0 + i, p.m - 1u) * p.rsa;
+    }
+    let c0 = p.b_off + min(col0, p.n - 1u) * p.csb;
+    let c1 = p.b_off + min(col0 + 64u, p.n - 1u) * p.csb;
+    let c2 = p.b_off + min(col0 + 128u, p.n - 1u) * p.csb;
+    let c3 = p.b_off + min(col0 + 192u, p.n - 1u) * p.csb;
+    var acc: array<vec4<f32>, 8>;
+    for (var i = 0u; i < 8u; i++) { acc[i] = vec4<f32>(0.0); }
+    var ao = kr.x * p.csa;
+    var bo = kr.x * p.rsb;
+    for (var kk = kr.x; kk < kr.y; kk++) {
+        let bv = vec4<f32>(b[c0 + bo], b[c1 + bo], b[c2 + bo], b[c3 + bo]);
+        acc[0] = fma(vec4<f32>(a[ra[0] + ao]), bv, acc[0]);
+        acc[1] = fma(vec4<f32>(a[ra[1] + ao]), bv, acc[1]);
+        acc[2] = fma(vec4<f32>(a[ra[2] + ao]), bv, acc[2]);
+        acc[3] = fma(vec4<f32>(a[ra[3] + ao]), bv, acc[3]);
+        acc[4] = fma(vec4<f32>(a[ra[4] + ao]), bv, acc[4]);
+        acc[5] = fma(vec4<f32>(a[ra[5] + ao]), bv, acc[5]);
+        acc[6] = fma(vec4<f32>(a[ra[6] + ao]), bv, acc[6]);
+        acc[7] = fma(vec4<f32>(a[ra[7] + ao]), bv, acc[7]);
+        ao += p.csa;
+        bo += p.rsb;
+    }
+    for (var i = 0u; i < 8u; i++) {
+        store4(wg.z, row0 + i, col0, 64u, acc[i]);
+    }
+}
+
+@compute @workgroup_size(64)
+fn matmul_rows4(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wg.y * 4u;
+    let col0 = wg.x * 256u + lid.x;
+    let kr = k_range(wg.z);
+    let r0 = p.a_off + min(row0, p.m - 1u) * p.rsa;
+    let r1 = p.a_off + min(row0 + 1u, p.m - 1u) * p.rsa;
+    let r2 = p.a_off + min(row0 + 2u, p.m - 1u) * p.rsa;
+    let r3 = p.a_off + min(row0 + 3u, p.m - 1u) * p.rsa;
+    let c0 = p.b_off + min(col0, p.n - 1u) * p.csb;
+    let c1 = p.b_off + min(col0 + 64u, p.n - 1u) * p.csb;
+    let c2 = p.b_off + min(col0 + 128u, p.n - 1u) * p.csb;
+    let c3 = p.b_off + min(col0 + 192u, p.n - 1u) * p.csb;
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
+    var ao = kr.x * p.csa;
+    var bo = kr.x * p.rsb;
+    for (var kk = kr.x; kk < kr.y; kk++) {
+        let bv = vec4<f32>(b[c0 + bo], b[c1 + bo], b[c2 + bo], b[c3 + bo]);
+        acc0 = fma(vec4<f32>(a[r0 + ao]), bv, acc0);
+        acc1 = fma(vec4<f32>(a[r1 + ao]), bv, acc1);
+        acc2 = fma(vec4<f32>(a[r2 + ao]), bv, acc2);
+        acc3 = fma(vec4<f32>(a[r3 + ao]), bv, acc3);
+        ao += p.csa;
+        bo += p.rsb;
+    }
+    store4(wg.z, row0, col0, 64u, acc0);
+    store4(wg.z, row0 + 1u, col0, 64u, acc1);
+    store4(wg.z, row0 + 2u, col0, 64u, acc2);
+    store4(wg.z, row0 + 3u, col0, 64u, acc3);
 }
 
 var<workgroup> sa: array<f32, 1024>;   // [BK][TILE], k-major
@@ -76,11 +160,12 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
                 @builtin(local_invocation_index) li: u32) {
     let row_base = wg.y * TILE;
     let col_base = wg.x * TILE;
+    let kr = k_range(wg.z);
     var acc0 = vec4<f32>(0.0);
     var acc1 = vec4<f32>(0.0);
     var acc2 = vec4<f32>(0.0);
     var acc3 = vec4<f32>(0.0);
-    for (var k0 = 0u; k0 < p.k; k0 += BK) {
+    for (var k0 = kr.x; k0 < kr.y; k0 += BK) {
         // 256 invocations stage 1024 values of each operand: 4 apiece, zero past the edges.
         for (var e = 0u; e < 4u; e++) {
             let idx = li + 256u * e;
@@ -90,9 +175,9 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
             let row = row_base + u;
             let col = col_base + u;
             var av = 0.0;
-            if (kk < p.k && row < p.m) { av = a[p.a_off + row * p.rsa + kk * p.csa]; }
+            if (kk < kr.y && row < p.m) { av = a[p.a_off + row * p.rsa + kk * p.csa]; }
             var bv = 0.0;
-            if (kk < p.k && col < p.n) { bv = b[p.b_off + kk * p.rsb + col * p.csb]; }
+            if (kk < kr.y && col < p.n) { bv = b[p.b_off + kk * p.rsb + col * p.csb]; }
             sa[idx] = av;
             sb[idx] = bv;
         }
@@ -109,58 +194,8 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
     }
     let row0 = row_base + lid.y;
     let col0 = col_base + lid.x;
-    store_row(row0, col0, acc0);
-    store_row(row0 + 16u, col0, acc1);
-    store_row(row0 + 32u, col0, acc2);
-    store_row(row0 + 48u, col0, acc3);
-}
-
-// matmul_rows — for lavapipe: a workgroup owns 8 rows of c (so every load of `a` has one address
-// for the whole workgroup, which the driver turns into a scalar load and a broadcast instead of a
-// gather), and each of its 64 invocations 4 columns, 64 apart, so loads of `b` are contiguous
-// across neighbouring invocations.
-@compute @workgroup_size(64)
-fn matmul_rows(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
-    let row0 = wg.y * 8u;
-    let col0 = wg.x * 256u + lid.x;
-    var ra: array<u32, 8>;
-    for (var i = 0u; i < 8u; i++) {
-        ra[i] = p.a_off + min(row0 + i, p.m - 1u) * p.rsa;
-    }
-    let c0 = p.b_off + min(col0, p.n - 1u) * p.csb;
-    let c1 = p.b_off + min(col0 + 64u, p.n - 1u) * p.csb;
-    let c2 = p.b_off + min(col0 + 128u, p.n - 1u) * p.csb;
-    let c3 = p.b_off + min(col0 + 192u, p.n - 1u) * p.csb;
-    var acc: array<vec4<f32>, 8>;
-    for (var i = 0u; i < 8u; i++) { acc[i] = vec4<f32>(0.0); }
-    var ao = 0u;
-    var bo = 0u;
-    for (var kk = 0u; kk < p.k; kk++) {
-        let bv = vec4<f32>(b[c0 + bo], b[c1 + bo], b[c2 + bo], b[c3 + bo]);
-        acc[0] = fma(vec4<f32>(a[ra[0] + ao]), bv, acc[0]);
-        acc[1] = fma(vec4<f32>(a[ra[1] + ao]), bv, acc[1]);
-        acc[2] = fma(vec4<f32>(a[ra[2] + ao]), bv, acc[2]);
-        acc[3] = fma(vec4<f32>(a[ra[3] + ao]), bv, acc[3]);
-        acc[4] = fma(vec4<f32>(a[ra[4] + ao]), bv, acc[4]);
-        acc[5] = fma(vec4<f32>(a[ra[5] + ao]), bv, acc[5]);
-        acc[6] = fma(vec4<f32>(a[ra[6] + ao]), bv, acc[6]);
-        acc[7] = fma(vec4<f32>(a[ra[7] + ao]), bv, acc[7]);
-        ao += p.csa;
-        bo += p.rsb;
-    }
-    for (var i = 0u; i < 8u; i++) {
-        let row = row0 + i;
-        if (row < p.m) {
-            let base = p.c_off + row * p.n;
-            for (var j = 0u; j < 4u; j++) {
-                let col = col0 + 64u * j;
-                if (col < p.n) {
-                    var x = acc[i][j];
-                    if ((p.flags & 2u) != 0u) { x += bias[p.bias_off + col]; }
-                    if ((p.flags & 1u) != 0u) { x += c[base + col]; }
-                    c[base + col] = x;
-                }
-            }
-        }
-    }
+    store4(wg.z, row0, col0, 16u, acc0);
+    store4(wg.z, row0 + 16u, col0, 16u, acc1);
+    store4(wg.z, row0 + 32u, col0, 16u, acc2);
+    store4(wg.z, row0 + 48u, col0, 16u, acc3);
 }

@@ -155,7 +155,7 @@ pub fn cases<B: Backend + LinearOps + ReduceOps + 'static>(
     Ok(cases)
 }
 
-/// Runs the cases whose op name contains `filter` and returns one result each.
+/// Runs the cases whose op name or shape contains `filter` and returns one result each.
 pub fn run_cases<B: Backend>(
     b: &mut B,
     cases: Vec<Case<B>>,
@@ -171,7 +171,7 @@ pub fn run_cases<B: Backend>(
     };
     let mut out = Vec::new();
     for mut c in cases {
-        if filter.is_some_and(|f| !c.op.contains(f)) {
+        if filter.is_some_and(|f| !c.op.contains(f) && !c.shape.contains(f)) {
             continue;
         }
         let ms = time_ms(b, samples, &mut c.run)?;

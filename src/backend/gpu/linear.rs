@@ -1,7 +1,7 @@
 //! matmul on the GPU (shaders/matmul.wgsl).
 use super::GpuBackend;
 use crate::backend::linear::check_matmul;
-use crate::backend::{LinearOps, MatmulShape, View};
+use crate::backend::{LinearOps, MatmulShape, ReduceOps, View};
 use crate::Result;
 
 #[repr(C)]
@@ -19,6 +19,8 @@ struct Params {
     csa: u32,
     rsb: u32,
     csb: u32,
+    kc: u32,
+    _pad: [u32; 3],
 }
 
 /// Which matmul kernel an adapter runs; see shaders/matmul.wgsl.
@@ -26,6 +28,7 @@ struct Params {
 pub enum MatmulKernel {
     Reg,
     Rows,
+    Rows4,
     Tiled,
 }
 
@@ -34,6 +37,7 @@ impl MatmulKernel {
         match self {
             MatmulKernel::Reg => "matmul::matmul_reg",
             MatmulKernel::Rows => "matmul::matmul_rows",
+            MatmulKernel::Rows4 => "matmul::matmul_rows4",
             MatmulKernel::Tiled => "matmul::matmul_tiled",
         }
     }
@@ -46,6 +50,7 @@ impl GpuBackend {
         match std::env::var("PCR_MATMUL").as_deref() {
             Ok("reg") => MatmulKernel::Reg,
             Ok("rows") => MatmulKernel::Rows,
+            Ok("rows4") => MatmulKernel::Rows4,
             Ok("tiled") => MatmulKernel::Tiled,
             _ if self.is_cpu_adapter() && s.n >= 128 => MatmulKernel::Rows,
             _ if self.is_cpu_adapter() => MatmulKernel::Reg,
@@ -71,31 +76,61 @@ impl GpuBackend {
         }
         let (rsa, csa) = if s.trans_a { (1, s.m) } else { (s.k, 1) };
         let (rsb, csb) = if s.trans_b { (1, s.k) } else { (s.n, 1) };
+        let (gx, gy) = match kernel {
+            MatmulKernel::Rows => (s.n.div_ceil(256), s.m.div_ceil(8)),
+            MatmulKernel::Rows4 => (s.n.div_ceil(256), s.m.div_ceil(4)),
+            MatmulKernel::Reg | MatmulKernel::Tiled => (s.n.div_ceil(64), s.m.div_ceil(64)),
+        };
+        let splits = self.k_splits(gx * gy, s.k);
+        let kc = s.k.div_ceil(splits).max(1);
+        let splits = s.k.div_ceil(kc).max(1);
+        // Split partials go to scratch slabs and are added into c by a tree reduction afterwards.
+        let (out, out_off, flags) = if splits > 1 {
+            let scratch = self.scratch(splits * s.m * s.n)?;
+            (scratch, 0, (bias.is_some() as u32) << 1)
+        } else {
+            (c.buf, c.off, acc as u32 | (bias.is_some() as u32) << 1)
+        };
         let p = Params {
             m: s.m as u32,
             n: s.n as u32,
             k: s.k as u32,
-            flags: acc as u32 | (bias.is_some() as u32) << 1,
+            flags,
             a_off: a.off as u32,
             b_off: b.off as u32,
-            c_off: c.off as u32,
+            c_off: out_off as u32,
             bias_off: bias.map_or(0, |v| v.off as u32),
             rsa: rsa as u32,
             csa: csa as u32,
             rsb: rsb as u32,
             csb: csb as u32,
+            kc: kc as u32,
+            _pad: [0; 3],
         };
-        let groups = match kernel {
-            MatmulKernel::Rows => [s.n.div_ceil(256) as u32, s.m.div_ceil(8) as u32, 1],
-            _ => [s.n.div_ceil(64) as u32, s.m.div_ceil(64) as u32, 1],
-        };
+        let groups = [gx as u32, gy as u32, splits as u32];
         let bias_buf = bias.map_or(a.buf, |v| v.buf);
         self.dispatch(
             kernel.entry(),
             bytemuck::bytes_of(&p),
-            &[a.buf, b.buf, bias_buf, c.buf],
+            &[a.buf, b.buf, bias_buf, out],
             groups,
-        )
+        )?;
+        if splits > 1 {
+            let parts = out.slice(0, splits * s.m * s.n);
+            self.sum_axes(parts, c, splits, s.m * s.n, 1, 1.0, acc)?;
+        }
+        Ok(())
+    }
+
+    /// How many K-slices to cut a matmul into so that `tiles` output tiles still fill the device:
+    /// a few workgroups per thread on lavapipe, a few hundred on a GPU. Long K only.
+    fn k_splits(&self, tiles: usize, k: usize) -> usize {
+        let want = if self.is_cpu_adapter() { 8 } else { 512 };
+        if tiles >= want || k < 2048 {
+            1
+        } else {
+            (want / tiles).min(k / 512).clamp(1, 64)
+        }
     }
 }
 

@@ -286,6 +286,8 @@ pub struct GpuBackend {
     timestamps: bool,
     profiling: bool,
     profile: BTreeMap<String, OpTime>,
+    /// Split-K partial sums of matmul, grown on first need and then reused.
+    scratch: Option<Buf>,
     /// Bytes sent host to device by `write`, for the per-update transfer counter.
     pub bytes_up: u64,
     /// Bytes read back by `read`.
@@ -345,6 +347,7 @@ impl GpuBackend {
             timestamps,
             profiling,
             profile: BTreeMap::new(),
+            scratch: None,
             bytes_up: 0,
             bytes_down: 0,
         };
@@ -393,6 +396,19 @@ impl GpuBackend {
             let msg = e.join("; ");
             e.clear();
             Err(Error::Gpu(msg))
+        }
+    }
+
+    /// A scratch buffer of at least `len` elements. Work already recorded keeps the old buffer
+    /// alive, so growing it never disturbs a pending dispatch.
+    pub(crate) fn scratch(&mut self, len: usize) -> Result<Buf> {
+        match self.scratch {
+            Some(b) if b.len >= len => Ok(b),
+            _ => {
+                let b = self.alloc(len, DType::F32)?;
+                self.scratch = Some(b);
+                Ok(b)
+            }
         }
     }
 
