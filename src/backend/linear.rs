@@ -32,6 +32,7 @@ pub trait LinearOps: ReduceOps {
     ) -> Result<()>;
 
     /// `y[n, out] = x[n, inp] w[out, inp]^T + b[out]` (PyTorch's nn.Linear layout).
+    #[allow(clippy::too_many_arguments)]
     fn linear_fwd(
         &mut self,
         x: View,
