@@ -1,1 +1,477 @@
-//! nn tests.
+//! relu, tanh, layernorm, concat/split: GPU against CPU (odd and real shapes, NaN-poisoned outputs,
+//! acc), every CPU backward against central finite differences in f64, and bad shapes.
+use crate::common::*;
+use pcr_gpu::backend::cpu::{nn as k, CpuBackend};
+use pcr_gpu::backend::{Backend, Buf, NnOps, View};
+use pcr_gpu::Result;
+
+#[derive(Clone, Copy, Debug)]
+enum Act {
+    Relu,
+    Tanh,
+}
+
+fn act_fwd<B: NnOps>(b: &mut B, a: Act, x: View, y: View) -> Result<()> {
+    match a {
+        Act::Relu => b.relu_fwd(x, y),
+        Act::Tanh => b.tanh_fwd(x, y),
+    }
+}
+
+fn act_bwd<B: NnOps>(b: &mut B, a: Act, y: View, dy: View, dx: View, acc: bool) -> Result<()> {
+    match a {
+        Act::Relu => b.relu_bwd(y, dy, dx, acc),
+        Act::Tanh => b.tanh_bwd(y, dy, dx, acc),
+    }
+}
+
+fn act_gpu_vs_cpu(a: Act, seed: u64, x: &[f32]) {
+    let len = x.len();
+    let mut g = gpu();
+    let mut c = CpuBackend::new();
+    let dy = to32(&randv(seed, len, 1.0));
+    let (xc, xg) = up2(&mut c, &mut g, x);
+    let (dyc, dyg) = up2(&mut c, &mut g, &dy);
+    let (yc, yg) = out2(&mut c, &mut g, len);
+    act_fwd(&mut c, a, xc.view(), yc.view()).unwrap();
+    act_fwd(&mut *g, a, xg.view(), yg.view()).unwrap();
+    let want = read(&mut c, yc);
+    assert_close32(
+        &format!("{a:?} fwd len {len}"),
+        &read(&mut *g, yg),
+        &want,
+        GPU_TOL,
+    );
+    for acc in [false, true] {
+        let (dxc, dxg) = if acc {
+            init2(&mut c, &mut g, &to32(&randv(seed + 1, len, 1.0)))
+        } else {
+            out2(&mut c, &mut g, len)
+        };
+        act_bwd(&mut c, a, yc.view(), dyc.view(), dxc.view(), acc).unwrap();
+        act_bwd(&mut *g, a, yg.view(), dyg.view(), dxg.view(), acc).unwrap();
+        assert_close32(
+            &format!("{a:?} bwd len {len} acc={acc}"),
+            &read(&mut *g, dxg),
+            &read(&mut c, dxc),
+            GPU_TOL,
+        );
+    }
+}
+
+/// Odd lengths, and the agent's at batch 4: the F = 50 feature and the 1024-wide hidden layers.
+#[test]
+fn relu_tanh_gpu_matches_cpu() {
+    for a in [Act::Relu, Act::Tanh] {
+        for (i, &len) in [1000, 1, 257, 4 * 50, 4 * 1024].iter().enumerate() {
+            act_gpu_vs_cpu(a, 10 * i as u64, &to32(&randv(i as u64, len, 3.0)));
+        }
+    }
+}
+
+/// tanh far into saturation (no inf / inf) and near zero (no lost digits).
+#[test]
+fn tanh_extreme_inputs_gpu_matches_cpu() {
+    let x = [
+        -100.0, -50.0, -20.0, -9.0, -0.5, -0.1, -1e-3, -1e-6, 0.0, 1e-6, 1e-3, 0.0999, 0.1, 0.5,
+        9.0, 20.0, 50.0, 100.0,
+    ];
+    act_gpu_vs_cpu(Act::Tanh, 5, &x);
+    let mut g = gpu();
+    let xg = g.upload(&x).unwrap();
+    let yg = g.alloc_f32(x.len()).unwrap();
+    g.tanh_fwd(xg.view(), yg.view()).unwrap();
+    // Element-wise relative error too: small outputs must be accurate, not just small.
+    for (&xi, &yi) in x.iter().zip(&read(&mut *g, yg)) {
+        let want = (xi as f64).tanh();
+        assert!(
+            (yi as f64 - want).abs() <= 1e-6 * want.abs().max(1e-30),
+            "tanh({xi}) = {yi}, want {want}"
+        );
+    }
+}
+
+/// Inputs at least `gap` from zero, clear of relu's kink.
+fn away_from_zero(v: Vec<f64>, gap: f64) -> Vec<f64> {
+    v.into_iter().map(|x| x + gap * x.signum()).collect()
+}
+
+#[test]
+fn relu_tanh_bwd_cpu_matches_finite_differences() {
+    let len = 23;
+    let x = away_from_zero(randv(1, len, 2.0), 0.1);
+    let dy = randv(2, len, 1.0);
+    type Fwd = fn(&[f64], &mut [f64]);
+    type Bwd = fn(&[f64], &[f64], &mut [f64], bool);
+    let ops: [(&str, Fwd, Bwd); 2] = [
+        ("relu", k::relu_fwd, k::relu_bwd),
+        ("tanh", k::tanh_fwd, k::tanh_bwd),
+    ];
+    for (name, fwd, bwd) in ops {
+        let loss = |x: &[f64]| {
+            let mut y = vec![0.0; len];
+            fwd(x, &mut y);
+            dot(&y, &dy)
+        };
+        let mut y = vec![0.0; len];
+        fwd(&x, &mut y);
+        let mut dx = vec![0.0; len];
+        bwd(&y, &dy, &mut dx, false);
+        assert_close(name, &dx, &fd_grad(&x, 1e-6, loss), FD_TOL);
+        // acc adds to what is there.
+        let mut dx2 = vec![1.0; len];
+        bwd(&y, &dy, &mut dx2, true);
+        let want: Vec<f64> = dx.iter().map(|d| d + 1.0).collect();
+        assert_close(&format!("{name} acc"), &dx2, &want, 1e-15);
+    }
+}
+
+/// mean and rstd as ranges of one buffer, or each its own; dgain and dbias likewise.
+fn layernorm_case(seed: u64, n: usize, f: usize, shared: bool, acc: bool) {
+    let what = format!("layernorm n={n} f={f} shared={shared} acc={acc}");
+    let mut g = gpu();
+    let mut c = CpuBackend::new();
+    // A row mean away from zero and gains around 1, as after training starts.
+    let x: Vec<f32> = to32(&randv(seed, n * f, 2.0))
+        .iter()
+        .map(|v| v + 0.7)
+        .collect();
+    let gain: Vec<f32> = to32(&randv(seed + 1, f, 0.5))
+        .iter()
+        .map(|v| v + 1.0)
+        .collect();
+    let bias = to32(&randv(seed + 2, f, 0.5));
+    let dy = to32(&randv(seed + 3, n * f, 1.0));
+    let (xc, xg) = up2(&mut c, &mut g, &x);
+    let (gc, gg) = up2(&mut c, &mut g, &gain);
+    let (bc, bg) = up2(&mut c, &mut g, &bias);
+    let (dyc, dyg) = up2(&mut c, &mut g, &dy);
+    let (yc, yg) = out2(&mut c, &mut g, n * f);
+    // Two views on each backend: either ranges of one buffer (after a 3-element gap) or two buffers.
+    let pair = |c: &mut CpuBackend, g: &mut pcr_gpu::backend::gpu::GpuBackend, len: usize| {
+        let init = |b: &mut dyn FnMut(usize) -> (Buf, Buf)| -> [(View, View); 2] {
+            if shared {
+                let (bc, bg) = b(3 + 2 * len);
+                [
+                    (bc.slice(3, len), bg.slice(3, len)),
+                    (bc.slice(3 + len, len), bg.slice(3 + len, len)),
+                ]
+            } else {
+                let (ac, ag) = b(len);
+                let (bc, bg) = b(len);
+                [(ac.view(), ag.view()), (bc.view(), bg.view())]
+            }
+        };
+        init(&mut |l| out2(c, g, l))
+    };
+    let [(mc, mg), (rc, rg)] = pair(&mut c, &mut g, n);
+    c.layernorm_fwd(xc.view(), gc.view(), bc.view(), yc.view(), mc, rc, n, f)
+        .unwrap();
+    g.layernorm_fwd(xg.view(), gg.view(), bg.view(), yg.view(), mg, rg, n, f)
+        .unwrap();
+    for (name, vc, vg) in [
+        ("y", yc.view(), yg.view()),
+        ("mean", mc, mg),
+        ("rstd", rc, rg),
+    ] {
+        assert_close32(
+            &format!("{what} {name}"),
+            &read(&mut *g, vg),
+            &read(&mut c, vc),
+            GPU_TOL,
+        );
+    }
+    let [(dgc, dgg), (dbc, dbg)] = pair(&mut c, &mut g, f);
+    let (dxc, dxg) = out2(&mut c, &mut g, n * f);
+    if acc {
+        let v = to32(&randv(seed + 4, n * f, 1.0));
+        c.write(dxc.view(), &v).unwrap();
+        g.write(dxg.view(), &v).unwrap();
+        for (i, (vc, vg)) in [(dgc, dgg), (dbc, dbg)].into_iter().enumerate() {
+            let v = to32(&randv(seed + 5 + i as u64, f, 1.0));
+            c.write(vc, &v).unwrap();
+            g.write(vg, &v).unwrap();
+        }
+    }
+    c.layernorm_bwd(
+        xc.view(),
+        gc.view(),
+        mc,
+        rc,
+        dyc.view(),
+        dxc.view(),
+        dgc,
+        dbc,
+        n,
+        f,
+        acc,
+    )
+    .unwrap();
+    g.layernorm_bwd(
+        xg.view(),
+        gg.view(),
+        mg,
+        rg,
+        dyg.view(),
+        dxg.view(),
+        dgg,
+        dbg,
+        n,
+        f,
+        acc,
+    )
+    .unwrap();
+    for (name, vc, vg) in [
+        ("dx", dxc.view(), dxg.view()),
+        ("dgain", dgc, dgg),
+        ("dbias", dbc, dbg),
+    ] {
+        assert_close32(
+            &format!("{what} {name}"),
+            &read(&mut *g, vg),
+            &read(&mut c, vc),
+            GPU_TOL,
+        );
+    }
+}
+
+/// Odd shapes (f past one workgroup, n past one workgroup for the parameter-gradient tree) and the
+/// agent's LayerNorm(50) at batches 2, 4, 8.
+#[test]
+fn layernorm_gpu_matches_cpu() {
+    let shapes = [(7, 300), (300, 5), (1, 1), (2, 50), (4, 50), (8, 50)];
+    for (i, &(n, f)) in shapes.iter().enumerate() {
+        for (shared, acc) in [(false, false), (true, false), (true, true), (false, true)] {
+            layernorm_case(100 * i as u64, n, f, shared, acc);
+        }
+    }
+}
+
+#[test]
+fn layernorm_bwd_cpu_matches_finite_differences() {
+    let (n, f) = (3, 7);
+    let x: Vec<f64> = randv(1, n * f, 2.0).iter().map(|v| v + 0.3).collect();
+    let gain: Vec<f64> = randv(2, f, 0.5).iter().map(|v| v + 1.0).collect();
+    let bias = randv(3, f, 0.5);
+    let dy = randv(4, n * f, 1.0);
+    let fwd = |x: &[f64], g: &[f64], b: &[f64]| {
+        let (mut y, mut m, mut r) = (vec![0.0; n * f], vec![0.0; n], vec![0.0; n]);
+        k::layernorm_fwd(x, g, b, &mut y, &mut m, &mut r, n, f);
+        (y, m, r)
+    };
+    let loss = |x: &[f64], g: &[f64], b: &[f64]| dot(&fwd(x, g, b).0, &dy);
+    let (_, m, r) = fwd(&x, &gain, &bias);
+    let (mut dx, mut dg, mut db) = (vec![0.0; n * f], vec![0.0; f], vec![0.0; f]);
+    k::layernorm_bwd(
+        &x, &gain, &m, &r, &dy, &mut dx, &mut dg, &mut db, n, f, false,
+    );
+    let h = 1e-6;
+    assert_close(
+        "dx",
+        &dx,
+        &fd_grad(&x, h, |x| loss(x, &gain, &bias)),
+        FD_TOL,
+    );
+    assert_close(
+        "dgain",
+        &dg,
+        &fd_grad(&gain, h, |g| loss(&x, g, &bias)),
+        FD_TOL,
+    );
+    assert_close(
+        "dbias",
+        &db,
+        &fd_grad(&bias, h, |b| loss(&x, &gain, b)),
+        FD_TOL,
+    );
+    // acc adds every gradient to what is there.
+    let (mut dx2, mut dg2, mut db2) = (vec![1.0; n * f], vec![1.0; f], vec![1.0; f]);
+    k::layernorm_bwd(
+        &x, &gain, &m, &r, &dy, &mut dx2, &mut dg2, &mut db2, n, f, true,
+    );
+    for (name, got, want) in [("dx", dx2, dx), ("dgain", dg2, dg), ("dbias", db2, db)] {
+        let want: Vec<f64> = want.iter().map(|v| v + 1.0).collect();
+        assert_close(&format!("{name} acc"), &got, &want, 1e-15);
+    }
+}
+
+fn concat_split_case(seed: u64, n: usize, fa: usize, fb: usize) {
+    let what = format!("concat n={n} fa={fa} fb={fb}");
+    let mut g = gpu();
+    let mut c = CpuBackend::new();
+    let w = fa + fb;
+    let a = to32(&randv(seed, n * fa, 1.0));
+    let b = to32(&randv(seed + 1, n * fb, 1.0));
+    let (ac, ag) = up2(&mut c, &mut g, &a);
+    let (bc, bg) = up2(&mut c, &mut g, &b);
+    let (oc, og) = out2(&mut c, &mut g, 2 + n * w);
+    let (oc, og) = (oc.slice(2, n * w), og.slice(2, n * w));
+    c.concat(ac.view(), bc.view(), oc, n, fa, fb).unwrap();
+    g.concat(ag.view(), bg.view(), og, n, fa, fb).unwrap();
+    let want = read(&mut c, oc);
+    assert_close32(&what, &read(&mut *g, og), &want, GPU_TOL);
+    let exact: Vec<f32> = (0..n)
+        .flat_map(|i| [&a[i * fa..(i + 1) * fa], &b[i * fb..(i + 1) * fb]].concat())
+        .collect();
+    assert_eq!(want, exact, "{what}: CPU concat");
+
+    let src = to32(&randv(seed + 2, n * w, 1.0));
+    let (sc, sg) = up2(&mut c, &mut g, &src);
+    // (a, b wanted, both in one buffer, acc)
+    for (wa, wb, one_buf, acc) in [
+        (true, true, false, false),
+        (true, true, true, false),
+        (true, true, true, true),
+        (true, false, false, true),
+        (false, true, false, false),
+    ] {
+        let what = format!("split n={n} fa={fa} fb={fb} a={wa} b={wb} one_buf={one_buf} acc={acc}");
+        let init = to32(&randv(seed + 3, 1 + n * w, 1.0));
+        let (dc, dg) = if acc {
+            init2(&mut c, &mut g, &init)
+        } else {
+            out2(&mut c, &mut g, 1 + n * w)
+        };
+        // da and db after a 1-element gap, in that buffer or each in its own.
+        let (dac, dag) = (dc.slice(1, n * fa), dg.slice(1, n * fa));
+        let (dbc, dbg) = if one_buf {
+            (dc.slice(1 + n * fa, n * fb), dg.slice(1 + n * fa, n * fb))
+        } else if acc {
+            let (x, y) = init2(&mut c, &mut g, &init[..n * fb]);
+            (x.view(), y.view())
+        } else {
+            let (x, y) = out2(&mut c, &mut g, n * fb);
+            (x.view(), y.view())
+        };
+        let pick = |on: bool, v: View| on.then_some(v);
+        c.split(sc.view(), pick(wa, dac), pick(wb, dbc), n, fa, fb, acc)
+            .unwrap();
+        g.split(sg.view(), pick(wa, dag), pick(wb, dbg), n, fa, fb, acc)
+            .unwrap();
+        for (on, name, vc, vg) in [(wa, "da", dac, dag), (wb, "db", dbc, dbg)] {
+            let (got, want) = (read(&mut *g, vg), read(&mut c, vc));
+            if on {
+                assert_close32(&format!("{what} {name}"), &got, &want, GPU_TOL);
+            } else {
+                // Skipped outputs stay as they were (NaN poison or the initial values) on both.
+                assert!(
+                    got.iter()
+                        .zip(&want)
+                        .all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan())),
+                    "{what}: {name} was written"
+                );
+            }
+        }
+    }
+}
+
+/// Odd shapes and the Q head's input (z: F = 50, action: |A| = 6 or 1) at batches 2, 4.
+#[test]
+fn concat_split_gpu_matches_cpu() {
+    for (i, &(n, fa, fb)) in [(7, 300, 37), (3, 1, 257), (4, 50, 6), (2, 50, 1)]
+        .iter()
+        .enumerate()
+    {
+        concat_split_case(10 * i as u64, n, fa, fb);
+    }
+}
+
+/// split is concat's adjoint: its outputs are the gradient of L = sum(dy * concat(a, b)).
+#[test]
+fn split_cpu_matches_finite_differences_of_concat() {
+    let (n, fa, fb) = (3, 4, 5);
+    let a = randv(1, n * fa, 1.0);
+    let b = randv(2, n * fb, 1.0);
+    let dy = randv(3, n * (fa + fb), 1.0);
+    let loss = |a: &[f64], b: &[f64]| {
+        let mut out = vec![0.0; n * (fa + fb)];
+        k::concat(a, b, &mut out, n, fa, fb);
+        dot(&out, &dy)
+    };
+    let (mut da, mut db) = (vec![0.0; n * fa], vec![0.0; n * fb]);
+    k::split(&dy, Some(&mut da), Some(&mut db), n, fa, fb, false);
+    assert_close("da", &da, &fd_grad(&a, 1e-6, |a| loss(a, &b)), FD_TOL);
+    assert_close("db", &db, &fd_grad(&b, 1e-6, |b| loss(&a, b)), FD_TOL);
+}
+
+fn bad_shapes<B: Backend + NnOps>(be: &mut B) {
+    let x = be.upload(&[1.0; 12]).unwrap();
+    let y = be.alloc_f32(12).unwrap();
+    let small = be.alloc_f32(5).unwrap();
+    let stats = be.alloc_f32(8).unwrap();
+    let err = |r: Result<()>, op: &str, name: &str| {
+        let e = r.expect_err("a bad shape must be an error").to_string();
+        assert!(e.contains(op) && e.contains(name), "{e}");
+    };
+    err(be.relu_fwd(x.view(), small.view()), "relu_fwd", "x");
+    err(
+        be.tanh_bwd(y.view(), small.view(), x.slice(0, 12), false),
+        "tanh_bwd",
+        "dy",
+    );
+    // Output in the input's buffer.
+    err(be.relu_fwd(x.slice(0, 6), x.slice(6, 6)), "relu_fwd", "x");
+    err(
+        be.layernorm_fwd(
+            x.view(),
+            small.view(),
+            small.view(),
+            y.view(),
+            stats.slice(0, 3),
+            stats.slice(3, 3),
+            3,
+            4,
+        ),
+        "layernorm_fwd",
+        "gain",
+    );
+    // Overlapping outputs.
+    let g4 = be.upload(&[1.0; 4]).unwrap();
+    err(
+        be.layernorm_fwd(
+            x.view(),
+            g4.view(),
+            g4.view(),
+            y.view(),
+            stats.slice(0, 3),
+            stats.slice(2, 3),
+            3,
+            4,
+        ),
+        "layernorm_fwd",
+        "overlap",
+    );
+    err(
+        be.layernorm_bwd(
+            x.view(),
+            g4.view(),
+            stats.slice(0, 3),
+            stats.slice(3, 3),
+            x.view(),
+            y.view(),
+            small.slice(0, 4),
+            small.slice(0, 1),
+            3,
+            4,
+            false,
+        ),
+        "layernorm_bwd",
+        "dbias",
+    );
+    err(
+        be.concat(x.slice(0, 6), x.slice(6, 6), small.view(), 3, 2, 2),
+        "concat",
+        "out",
+    );
+    err(
+        be.split(x.view(), Some(small.view()), None, 3, 2, 2, false),
+        "split",
+        "a",
+    );
+}
+
+#[test]
+fn nn_ops_reject_bad_shapes() {
+    bad_shapes(&mut CpuBackend::new());
+    bad_shapes(&mut *gpu());
+}

@@ -1,1 +1,41 @@
-// tanh: forward and backward entry points.
+// tanh: y = tanh(x); backward dx (+)= dy * (1 - y^2), from the forward output y.
+struct Params {
+    len: u32, x_off: u32, dy_off: u32, out_off: u32,
+    acc: u32, _p0: u32, _p1: u32, _p2: u32,
+}
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> x: array<f32>;    // x (forward) or y (backward)
+@group(0) @binding(2) var<storage, read> dy: array<f32>;   // backward only
+@group(0) @binding(3) var<storage, read_write> out: array<f32>;
+
+// Not the builtin: drivers may evaluate it as (e^2x - 1) / (e^2x + 1), which is inf / inf past
+// |x| ~ 44 and loses relative precision near 0. exp(-2|x|) never overflows, and the odd series
+// covers small |x| (its next term, 17 x^7 / 315, is under 1e-7 x there).
+fn tanh_safe(v: f32) -> f32 {
+    let a = abs(v);
+    if (a < 0.1) {
+        let a2 = a * a;
+        return v * (1.0 - a2 * (1.0 / 3.0 - a2 * (2.0 / 15.0)));
+    }
+    let t = exp(-2.0 * a);
+    return sign(v) * (1.0 - t) / (1.0 + t);
+}
+
+@compute @workgroup_size(256)
+fn tanh_fwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * 256u;
+    if (i < p.len) {
+        out[p.out_off + i] = tanh_safe(x[p.x_off + i]);
+    }
+}
+
+@compute @workgroup_size(256)
+fn tanh_bwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * 256u;
+    if (i < p.len) {
+        let y = x[p.x_off + i];
+        var g = dy[p.dy_off + i] * (1.0 - y * y);
+        if (p.acc != 0u) { g += out[p.out_off + i]; }
+        out[p.out_off + i] = g;
+    }
+}

@@ -1,5 +1,6 @@
 //! Activations, LayerNorm, and feature concatenation.
-use super::View;
+use super::{check_dtype, check_len, DType, View};
+use crate::error::ensure;
 use crate::Result;
 
 /// PyTorch's LayerNorm default.
@@ -59,4 +60,144 @@ pub trait NnOps {
         fb: usize,
         acc: bool,
     ) -> Result<()>;
+}
+
+/// The buffer rules of every op in this family and `loss`: all tensors are f32, no output shares a
+/// buffer with an input (wgpu refuses read + read_write of one buffer in a dispatch), and outputs
+/// that share a buffer do not overlap.
+pub(crate) fn check_io(
+    op: &'static str,
+    ins: &[(&str, View)],
+    outs: &[(&str, View)],
+) -> Result<()> {
+    for &(name, v) in ins.iter().chain(outs) {
+        check_dtype(op, name, v, DType::F32)?;
+    }
+    for &(o, ov) in outs {
+        for &(i, iv) in ins {
+            ensure(op, ov.buf != iv.buf, || {
+                format!("output {o} shares a buffer with input {i}")
+            })?;
+        }
+    }
+    for (k, &(a, av)) in outs.iter().enumerate() {
+        for &(b, bv) in &outs[k + 1..] {
+            let overlap = av.buf == bv.buf
+                && av.len > 0
+                && bv.len > 0
+                && av.off < bv.off + bv.len
+                && bv.off < av.off + av.len;
+            ensure(op, !overlap, || format!("outputs {a} and {b} overlap"))?;
+        }
+    }
+    Ok(())
+}
+
+/// relu/tanh forward (`x -> y`) or backward (`y, dy -> dx`).
+pub(crate) fn check_eltwise(
+    op: &'static str,
+    ins: &[(&str, View)],
+    out: (&str, View),
+) -> Result<()> {
+    for &(name, v) in ins {
+        check_len(op, name, v, out.1.len)?;
+    }
+    check_io(op, ins, &[out])
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn check_layernorm_fwd(
+    x: View,
+    gain: View,
+    bias: View,
+    y: View,
+    mean: View,
+    rstd: View,
+    n: usize,
+    f: usize,
+) -> Result<()> {
+    const OP: &str = "layernorm_fwd";
+    check_len(OP, "x", x, n * f)?;
+    check_len(OP, "gain", gain, f)?;
+    check_len(OP, "bias", bias, f)?;
+    check_len(OP, "y", y, n * f)?;
+    check_len(OP, "mean", mean, n)?;
+    check_len(OP, "rstd", rstd, n)?;
+    check_io(
+        OP,
+        &[("x", x), ("gain", gain), ("bias", bias)],
+        &[("y", y), ("mean", mean), ("rstd", rstd)],
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn check_layernorm_bwd(
+    x: View,
+    gain: View,
+    mean: View,
+    rstd: View,
+    dy: View,
+    dx: View,
+    dgain: View,
+    dbias: View,
+    n: usize,
+    f: usize,
+) -> Result<()> {
+    const OP: &str = "layernorm_bwd";
+    check_len(OP, "x", x, n * f)?;
+    check_len(OP, "gain", gain, f)?;
+    check_len(OP, "mean", mean, n)?;
+    check_len(OP, "rstd", rstd, n)?;
+    check_len(OP, "dy", dy, n * f)?;
+    check_len(OP, "dx", dx, n * f)?;
+    check_len(OP, "dgain", dgain, f)?;
+    check_len(OP, "dbias", dbias, f)?;
+    check_io(
+        OP,
+        &[
+            ("x", x),
+            ("gain", gain),
+            ("mean", mean),
+            ("rstd", rstd),
+            ("dy", dy),
+        ],
+        &[("dx", dx), ("dgain", dgain), ("dbias", dbias)],
+    )
+}
+
+pub(crate) fn check_concat(
+    a: View,
+    b: View,
+    out: View,
+    n: usize,
+    fa: usize,
+    fb: usize,
+) -> Result<()> {
+    const OP: &str = "concat";
+    check_len(OP, "a", a, n * fa)?;
+    check_len(OP, "b", b, n * fb)?;
+    check_len(OP, "out", out, n * (fa + fb))?;
+    check_io(OP, &[("a", a), ("b", b)], &[("out", out)])
+}
+
+pub(crate) fn check_split(
+    src: View,
+    a: Option<View>,
+    b: Option<View>,
+    n: usize,
+    fa: usize,
+    fb: usize,
+) -> Result<()> {
+    const OP: &str = "split";
+    check_len(OP, "src", src, n * (fa + fb))?;
+    let mut outs = Vec::new();
+    if let Some(a) = a {
+        check_len(OP, "a", a, n * fa)?;
+        outs.push(("a", a));
+    }
+    if let Some(b) = b {
+        check_len(OP, "b", b, n * fb)?;
+        outs.push(("b", b));
+    }
+    check_io(OP, &[("src", src)], &outs)
 }

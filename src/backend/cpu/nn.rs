@@ -1,1 +1,321 @@
 //! nn ops on the CPU.
+use super::{store, CpuBackend, Scalar};
+use crate::backend::nn::{
+    check_concat, check_eltwise, check_layernorm_bwd, check_layernorm_fwd, check_split,
+};
+use crate::backend::{Buf, NnOps, View, LAYERNORM_EPS};
+use crate::{Error, Result};
+
+impl CpuBackend {
+    /// `with_out` for several outputs, some possibly ranges of one buffer: each buffer is taken once
+    /// and cut into the (disjoint) output slices.
+    pub(crate) fn with_outs<const N: usize>(
+        &mut self,
+        outs: [View; N],
+        k: impl FnOnce(&Self, [&mut [f32]; N]) -> Result<()>,
+    ) -> Result<()> {
+        let mut taken: Vec<(Buf, Vec<f32>)> = Vec::new();
+        for v in &outs {
+            if taken.iter().all(|(b, _)| *b != v.buf) {
+                match self.take(v.buf) {
+                    Ok(d) => taken.push((v.buf, d)),
+                    Err(e) => {
+                        for (b, d) in taken {
+                            self.put(b, d);
+                        }
+                        return Err(e);
+                    }
+                }
+            }
+        }
+        let r = (|| {
+            let mut slots: [Option<&mut [f32]>; N] = std::array::from_fn(|_| None);
+            for (b, d) in taken.iter_mut() {
+                let mut idx: Vec<usize> = (0..N).filter(|&i| outs[i].buf == *b).collect();
+                idx.sort_by_key(|&i| outs[i].off);
+                let mut rest: &mut [f32] = d.as_mut_slice();
+                let mut pos = 0;
+                for i in idx {
+                    let v = outs[i];
+                    if v.off < pos {
+                        return Err(Error::Shape {
+                            op: "cpu",
+                            msg: "two outputs of an op overlap".into(),
+                        });
+                    }
+                    let tail = std::mem::take(&mut rest).split_at_mut(v.off - pos).1;
+                    let (mine, tail) = tail.split_at_mut(v.len);
+                    slots[i] = Some(mine);
+                    rest = tail;
+                    pos = v.off + v.len;
+                }
+            }
+            k(
+                self,
+                slots.map(|s| s.expect("every output is in a taken buffer")),
+            )
+        })();
+        for (b, d) in taken {
+            self.put(b, d);
+        }
+        r
+    }
+}
+
+/// `y = max(x, 0)`, letting NaN through (like PyTorch) so a bad input stays visible.
+pub fn relu_fwd<T: Scalar>(x: &[T], y: &mut [T]) {
+    for (y, &x) in y.iter_mut().zip(x) {
+        *y = if x < T::zero() { T::zero() } else { x };
+    }
+}
+
+/// `dx (+)= dy * (y > 0)`.
+pub fn relu_bwd<T: Scalar>(y: &[T], dy: &[T], dx: &mut [T], acc: bool) {
+    for ((dx, &y), &dy) in dx.iter_mut().zip(y).zip(dy) {
+        store(dx, if y > T::zero() { dy } else { T::zero() }, acc);
+    }
+}
+
+pub fn tanh_fwd<T: Scalar>(x: &[T], y: &mut [T]) {
+    for (y, &x) in y.iter_mut().zip(x) {
+        *y = x.tanh();
+    }
+}
+
+/// `dx (+)= dy * (1 - y^2)`.
+pub fn tanh_bwd<T: Scalar>(y: &[T], dy: &[T], dx: &mut [T], acc: bool) {
+    for ((dx, &y), &dy) in dx.iter_mut().zip(y).zip(dy) {
+        store(dx, dy * (T::one() - y * y), acc);
+    }
+}
+
+/// LayerNorm over rows of `x[n, f]`, two-pass biased variance (PyTorch's), eps `LAYERNORM_EPS`.
+#[allow(clippy::too_many_arguments)]
+pub fn layernorm_fwd<T: Scalar>(
+    x: &[T],
+    gain: &[T],
+    bias: &[T],
+    y: &mut [T],
+    mean: &mut [T],
+    rstd: &mut [T],
+    n: usize,
+    f: usize,
+) {
+    let ft = T::from_usize(f).unwrap();
+    let eps = T::lit(LAYERNORM_EPS as f64);
+    for i in 0..n {
+        let xr = &x[i * f..(i + 1) * f];
+        let m = xr.iter().copied().sum::<T>() / ft;
+        let var = xr.iter().map(|&a| (a - m) * (a - m)).sum::<T>() / ft;
+        let r = T::one() / (var + eps).sqrt();
+        for (j, yv) in y[i * f..(i + 1) * f].iter_mut().enumerate() {
+            *yv = (xr[j] - m) * r * gain[j] + bias[j];
+        }
+        mean[i] = m;
+        rstd[i] = r;
+    }
+}
+
+/// With `xhat = (x - mean) rstd` and `g = dy gain`: `dx = rstd (g - mean_row(g) - xhat
+/// mean_row(g xhat))`; `dgain = sum_rows(dy xhat)`, `dbias = sum_rows(dy)`.
+#[allow(clippy::too_many_arguments)]
+pub fn layernorm_bwd<T: Scalar>(
+    x: &[T],
+    gain: &[T],
+    mean: &[T],
+    rstd: &[T],
+    dy: &[T],
+    dx: &mut [T],
+    dgain: &mut [T],
+    dbias: &mut [T],
+    n: usize,
+    f: usize,
+    acc: bool,
+) {
+    let ft = T::from_usize(f).unwrap();
+    let xhat = |i: usize, j: usize| (x[i * f + j] - mean[i]) * rstd[i];
+    for i in 0..n {
+        let (mut s1, mut s2) = (T::zero(), T::zero());
+        for j in 0..f {
+            let g = dy[i * f + j] * gain[j];
+            s1 = s1 + g;
+            s2 = s2 + g * xhat(i, j);
+        }
+        let (s1, s2) = (s1 / ft, s2 / ft);
+        for j in 0..f {
+            let g = dy[i * f + j] * gain[j];
+            store(
+                &mut dx[i * f + j],
+                rstd[i] * (g - s1 - xhat(i, j) * s2),
+                acc,
+            );
+        }
+    }
+    for j in 0..f {
+        let (mut sg, mut sb) = (T::zero(), T::zero());
+        for i in 0..n {
+            sg = sg + dy[i * f + j] * xhat(i, j);
+            sb = sb + dy[i * f + j];
+        }
+        store(&mut dgain[j], sg, acc);
+        store(&mut dbias[j], sb, acc);
+    }
+}
+
+pub fn concat<T: Scalar>(a: &[T], b: &[T], out: &mut [T], n: usize, fa: usize, fb: usize) {
+    let w = fa + fb;
+    for i in 0..n {
+        out[i * w..i * w + fa].copy_from_slice(&a[i * fa..(i + 1) * fa]);
+        out[i * w + fa..(i + 1) * w].copy_from_slice(&b[i * fb..(i + 1) * fb]);
+    }
+}
+
+/// `a (+)= src[:, ..fa]`, `b (+)= src[:, fa..]`.
+pub fn split<T: Scalar>(
+    src: &[T],
+    a: Option<&mut [T]>,
+    b: Option<&mut [T]>,
+    n: usize,
+    fa: usize,
+    fb: usize,
+    acc: bool,
+) {
+    let w = fa + fb;
+    for (dst, col, width) in [(a, 0, fa), (b, fa, fb)] {
+        let Some(dst) = dst else { continue };
+        for i in 0..n {
+            for j in 0..width {
+                store(&mut dst[i * width + j], src[i * w + col + j], acc);
+            }
+        }
+    }
+}
+
+impl NnOps for CpuBackend {
+    fn relu_fwd(&mut self, x: View, y: View) -> Result<()> {
+        check_eltwise("relu_fwd", &[("x", x)], ("y", y))?;
+        self.with_out(y, |me, o| {
+            relu_fwd(me.f(x)?, o);
+            Ok(())
+        })
+    }
+
+    fn relu_bwd(&mut self, y: View, dy: View, dx: View, acc: bool) -> Result<()> {
+        check_eltwise("relu_bwd", &[("y", y), ("dy", dy)], ("dx", dx))?;
+        self.with_out(dx, |me, o| {
+            relu_bwd(me.f(y)?, me.f(dy)?, o, acc);
+            Ok(())
+        })
+    }
+
+    fn tanh_fwd(&mut self, x: View, y: View) -> Result<()> {
+        check_eltwise("tanh_fwd", &[("x", x)], ("y", y))?;
+        self.with_out(y, |me, o| {
+            tanh_fwd(me.f(x)?, o);
+            Ok(())
+        })
+    }
+
+    fn tanh_bwd(&mut self, y: View, dy: View, dx: View, acc: bool) -> Result<()> {
+        check_eltwise("tanh_bwd", &[("y", y), ("dy", dy)], ("dx", dx))?;
+        self.with_out(dx, |me, o| {
+            tanh_bwd(me.f(y)?, me.f(dy)?, o, acc);
+            Ok(())
+        })
+    }
+
+    fn layernorm_fwd(
+        &mut self,
+        x: View,
+        gain: View,
+        bias: View,
+        y: View,
+        mean: View,
+        rstd: View,
+        n: usize,
+        f: usize,
+    ) -> Result<()> {
+        check_layernorm_fwd(x, gain, bias, y, mean, rstd, n, f)?;
+        self.with_outs([y, mean, rstd], |me, [yo, mo, ro]| {
+            layernorm_fwd(me.f(x)?, me.f(gain)?, me.f(bias)?, yo, mo, ro, n, f);
+            Ok(())
+        })
+    }
+
+    fn layernorm_bwd(
+        &mut self,
+        x: View,
+        gain: View,
+        mean: View,
+        rstd: View,
+        dy: View,
+        dx: View,
+        dgain: View,
+        dbias: View,
+        n: usize,
+        f: usize,
+        acc: bool,
+    ) -> Result<()> {
+        check_layernorm_bwd(x, gain, mean, rstd, dy, dx, dgain, dbias, n, f)?;
+        self.with_outs([dx, dgain, dbias], |me, [dxo, dgo, dbo]| {
+            layernorm_bwd(
+                me.f(x)?,
+                me.f(gain)?,
+                me.f(mean)?,
+                me.f(rstd)?,
+                me.f(dy)?,
+                dxo,
+                dgo,
+                dbo,
+                n,
+                f,
+                acc,
+            );
+            Ok(())
+        })
+    }
+
+    fn concat(
+        &mut self,
+        a: View,
+        b: View,
+        out: View,
+        n: usize,
+        fa: usize,
+        fb: usize,
+    ) -> Result<()> {
+        check_concat(a, b, out, n, fa, fb)?;
+        self.with_out(out, |me, o| {
+            concat(me.f(a)?, me.f(b)?, o, n, fa, fb);
+            Ok(())
+        })
+    }
+
+    fn split(
+        &mut self,
+        src: View,
+        a: Option<View>,
+        b: Option<View>,
+        n: usize,
+        fa: usize,
+        fb: usize,
+        acc: bool,
+    ) -> Result<()> {
+        check_split(src, a, b, n, fa, fb)?;
+        match (a, b) {
+            (Some(a), Some(b)) => self.with_outs([a, b], |me, [ao, bo]| {
+                split(me.f(src)?, Some(ao), Some(bo), n, fa, fb, acc);
+                Ok(())
+            }),
+            (Some(a), None) => self.with_out(a, |me, ao| {
+                split(me.f(src)?, Some(ao), None, n, fa, fb, acc);
+                Ok(())
+            }),
+            (None, Some(b)) => self.with_out(b, |me, bo| {
+                split(me.f(src)?, None, Some(bo), n, fa, fb, acc);
+                Ok(())
+            }),
+            (None, None) => Ok(()),
+        }
+    }
+}

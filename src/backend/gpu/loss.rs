@@ -1,1 +1,214 @@
-//! loss ops on the GPU.
+//! loss ops on the GPU (shaders/mse.wgsl, cosine.wgsl, infonce.wgsl; InfoNCE's products go through
+//! the matmul op).
+use super::nn::by_buffer;
+use super::GpuBackend;
+use crate::backend::loss::{
+    check_cosine, check_infonce_bwd, check_infonce_fwd, check_mse_bwd, check_mse_fwd,
+};
+use crate::backend::{InfoNceScratch, LinearOps, LossOps, MatmulShape, View};
+use crate::Result;
+use bytemuck::bytes_of;
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct MseParams {
+    len: u32,
+    p_off: u32,
+    t_off: u32,
+    out_off: u32,
+    acc: u32,
+    scale: f32,
+    _pad: [u32; 2],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct CosParams {
+    n: u32,
+    f: u32,
+    p_off: u32,
+    t_off: u32,
+    out_off: u32,
+    acc: u32,
+    scale: f32,
+    _pad: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct NceParams {
+    n: u32,
+    src_off: u32,
+    prob_off: u32,
+    loss_off: u32,
+    dl_off: u32,
+    mask: u32,
+    scale: f32,
+    _pad: u32,
+}
+
+/// `c[m, n] = a[m, k] b[...]`, `b` stored `[n, k]` when `trans_b`, `a` stored `[k, m]` when `trans_a`.
+fn shape(m: usize, n: usize, k: usize, trans_a: bool, trans_b: bool) -> MatmulShape {
+    MatmulShape {
+        m,
+        n,
+        k,
+        trans_a,
+        trans_b,
+    }
+}
+
+impl LossOps for GpuBackend {
+    fn mse_fwd(&mut self, p: View, t: View, loss: View) -> Result<()> {
+        check_mse_fwd(p, t, loss)?;
+        let pr = MseParams {
+            len: p.len as u32,
+            p_off: p.off as u32,
+            t_off: t.off as u32,
+            out_off: loss.off as u32,
+            ..Default::default()
+        };
+        self.dispatch(
+            "mse::mse_fwd",
+            bytes_of(&pr),
+            &[p.buf, t.buf, loss.buf],
+            [1, 1, 1],
+        )
+    }
+
+    fn mse_bwd(&mut self, p: View, t: View, scale: f32, dp: View, acc: bool) -> Result<()> {
+        check_mse_bwd(p, t, dp)?;
+        let pr = MseParams {
+            len: p.len as u32,
+            p_off: p.off as u32,
+            t_off: t.off as u32,
+            out_off: dp.off as u32,
+            acc: acc as u32,
+            scale,
+            _pad: [0; 2],
+        };
+        let g = self.groups_1d(p.len);
+        self.dispatch("mse::mse_bwd", bytes_of(&pr), &[p.buf, t.buf, dp.buf], g)
+    }
+
+    fn cosine_fwd(&mut self, p: View, t: View, loss: View, n: usize, f: usize) -> Result<()> {
+        check_cosine("cosine_fwd", p, t, ("loss", loss), 1, n, f)?;
+        let pr = CosParams {
+            n: n as u32,
+            f: f as u32,
+            p_off: p.off as u32,
+            t_off: t.off as u32,
+            out_off: loss.off as u32,
+            ..Default::default()
+        };
+        self.dispatch(
+            "cosine::cosine_fwd",
+            bytes_of(&pr),
+            &[p.buf, t.buf, loss.buf],
+            [1, 1, 1],
+        )
+    }
+
+    fn cosine_bwd(
+        &mut self,
+        p: View,
+        t: View,
+        scale: f32,
+        dp: View,
+        n: usize,
+        f: usize,
+        acc: bool,
+    ) -> Result<()> {
+        check_cosine("cosine_bwd", p, t, ("dp", dp), n * f, n, f)?;
+        let pr = CosParams {
+            n: n as u32,
+            f: f as u32,
+            p_off: p.off as u32,
+            t_off: t.off as u32,
+            out_off: dp.off as u32,
+            acc: acc as u32,
+            scale,
+            _pad: 0,
+        };
+        let g = self.groups_rows(n);
+        self.dispatch(
+            "cosine::cosine_bwd",
+            bytes_of(&pr),
+            &[p.buf, t.buf, dp.buf],
+            g,
+        )
+    }
+
+    fn infonce_fwd(
+        &mut self,
+        q: View,
+        k: View,
+        w: View,
+        loss: View,
+        s: InfoNceScratch,
+        n: usize,
+        f: usize,
+    ) -> Result<()> {
+        check_infonce_fwd(q, k, w, loss, &s, n, f)?;
+        self.matmul(k, w, None, s.kw, shape(n, f, f, false, true), false)?;
+        // The logits wait in dlogits until the backward overwrites them.
+        self.matmul(q, s.kw, None, s.dlogits, shape(n, n, f, false, true), false)?;
+        for (out, mask) in by_buffer(&[(s.prob, 1), (loss, 2)]) {
+            let pr = NceParams {
+                n: n as u32,
+                src_off: s.dlogits.off as u32,
+                prob_off: s.prob.off as u32,
+                loss_off: loss.off as u32,
+                mask,
+                ..Default::default()
+            };
+            self.dispatch(
+                "infonce::softmax_xent",
+                bytes_of(&pr),
+                &[s.dlogits.buf, out],
+                [1, 1, 1],
+            )?;
+        }
+        Ok(())
+    }
+
+    fn infonce_bwd(
+        &mut self,
+        q: View,
+        k: View,
+        w: View,
+        s: InfoNceScratch,
+        scale: f32,
+        dq: View,
+        dw: View,
+        n: usize,
+        f: usize,
+        acc: bool,
+    ) -> Result<()> {
+        check_infonce_bwd(q, k, w, &s, dq, dw, n, f)?;
+        let pr = NceParams {
+            n: n as u32,
+            src_off: s.prob.off as u32,
+            dl_off: s.dlogits.off as u32,
+            scale,
+            ..Default::default()
+        };
+        let g = self.groups_1d(n * n);
+        self.dispatch(
+            "infonce::dlogits",
+            bytes_of(&pr),
+            &[s.prob.buf, s.dlogits.buf],
+            g,
+        )?;
+        self.matmul(s.dlogits, s.kw, None, dq, shape(n, f, n, false, false), acc)?;
+        self.matmul(
+            s.dlogits,
+            k,
+            None,
+            s.dlk,
+            shape(n, f, n, false, false),
+            false,
+        )?;
+        self.matmul(q, s.dlk, None, dw, shape(f, f, n, true, false), acc)
+    }
+}

@@ -1,1 +1,273 @@
-//! nn ops on the GPU.
+//! nn ops on the GPU (shaders/relu.wgsl, tanh.wgsl, layernorm.wgsl, concat.wgsl).
+use super::GpuBackend;
+use crate::backend::nn::{
+    check_concat, check_eltwise, check_layernorm_bwd, check_layernorm_fwd, check_split,
+};
+use crate::backend::{Buf, NnOps, View, LAYERNORM_EPS};
+use crate::Result;
+use bytemuck::bytes_of;
+
+/// Outputs grouped by buffer, each with the mask bits of the outputs that live in it: kernels with
+/// several outputs write them all through one read_write binding, one dispatch per buffer, so no
+/// buffer is bound twice.
+pub(super) fn by_buffer(outs: &[(View, u32)]) -> Vec<(Buf, u32)> {
+    let mut v: Vec<(Buf, u32)> = Vec::new();
+    for &(view, bit) in outs {
+        match v.iter_mut().find(|(b, _)| *b == view.buf) {
+            Some((_, m)) => *m |= bit,
+            None => v.push((view.buf, bit)),
+        }
+    }
+    v
+}
+
+impl GpuBackend {
+    /// One workgroup per row (or column), spread over x and y past the per-dimension limit; kernels
+    /// rebuild the index as `wg.x + wg.y * nwg.x`.
+    pub(super) fn groups_rows(&self, rows: usize) -> [u32; 3] {
+        let maxg = self.limits.max_compute_workgroups_per_dimension as usize;
+        let y = rows.div_ceil(maxg).max(1);
+        [rows.div_ceil(y) as u32, y as u32, 1]
+    }
+
+    /// relu/tanh: `out = f(x)` or `out (+)= g(x, dy)`.
+    fn eltwise(
+        &mut self,
+        key: &str,
+        x: View,
+        dy: Option<View>,
+        out: View,
+        acc: bool,
+    ) -> Result<()> {
+        let p = EwParams {
+            len: out.len as u32,
+            x_off: x.off as u32,
+            dy_off: dy.map_or(0, |v| v.off as u32),
+            out_off: out.off as u32,
+            acc: acc as u32,
+            _pad: [0; 3],
+        };
+        let dyb = dy.map_or(x.buf, |v| v.buf);
+        let g = self.groups_1d(out.len);
+        self.dispatch(key, bytes_of(&p), &[x.buf, dyb, out.buf], g)
+    }
+}
+
+/// relu.wgsl and tanh.wgsl share this layout.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct EwParams {
+    len: u32,
+    x_off: u32,
+    dy_off: u32,
+    out_off: u32,
+    acc: u32,
+    _pad: [u32; 3],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct LnParams {
+    n: u32,
+    f: u32,
+    x_off: u32,
+    gain_off: u32,
+    bias_off: u32,
+    mean_off: u32,
+    rstd_off: u32,
+    dy_off: u32,
+    y_off: u32,
+    dx_off: u32,
+    dg_off: u32,
+    db_off: u32,
+    mask: u32,
+    acc: u32,
+    eps: f32,
+    _pad: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct CatParams {
+    n: u32,
+    fa: u32,
+    fb: u32,
+    a_off: u32,
+    b_off: u32,
+    out_off: u32,
+    acc: u32,
+    col0: u32,
+    width: u32,
+    _pad: [u32; 3],
+}
+
+impl NnOps for GpuBackend {
+    fn relu_fwd(&mut self, x: View, y: View) -> Result<()> {
+        check_eltwise("relu_fwd", &[("x", x)], ("y", y))?;
+        self.eltwise("relu::relu_fwd", x, None, y, false)
+    }
+
+    fn relu_bwd(&mut self, y: View, dy: View, dx: View, acc: bool) -> Result<()> {
+        check_eltwise("relu_bwd", &[("y", y), ("dy", dy)], ("dx", dx))?;
+        self.eltwise("relu::relu_bwd", y, Some(dy), dx, acc)
+    }
+
+    fn tanh_fwd(&mut self, x: View, y: View) -> Result<()> {
+        check_eltwise("tanh_fwd", &[("x", x)], ("y", y))?;
+        self.eltwise("tanh::tanh_fwd", x, None, y, false)
+    }
+
+    fn tanh_bwd(&mut self, y: View, dy: View, dx: View, acc: bool) -> Result<()> {
+        check_eltwise("tanh_bwd", &[("y", y), ("dy", dy)], ("dx", dx))?;
+        self.eltwise("tanh::tanh_bwd", y, Some(dy), dx, acc)
+    }
+
+    fn layernorm_fwd(
+        &mut self,
+        x: View,
+        gain: View,
+        bias: View,
+        y: View,
+        mean: View,
+        rstd: View,
+        n: usize,
+        f: usize,
+    ) -> Result<()> {
+        check_layernorm_fwd(x, gain, bias, y, mean, rstd, n, f)?;
+        let groups = self.groups_rows(n);
+        for (out, mask) in by_buffer(&[(y, 1), (mean, 2), (rstd, 4)]) {
+            let p = LnParams {
+                n: n as u32,
+                f: f as u32,
+                x_off: x.off as u32,
+                gain_off: gain.off as u32,
+                bias_off: bias.off as u32,
+                mean_off: mean.off as u32,
+                rstd_off: rstd.off as u32,
+                y_off: y.off as u32,
+                mask,
+                eps: LAYERNORM_EPS,
+                ..Default::default()
+            };
+            // mean, rstd and dy are not read here: x fills their slots.
+            let bufs = [x.buf, gain.buf, bias.buf, x.buf, x.buf, x.buf, out];
+            self.dispatch("layernorm::layernorm_fwd", bytes_of(&p), &bufs, groups)?;
+        }
+        Ok(())
+    }
+
+    fn layernorm_bwd(
+        &mut self,
+        x: View,
+        gain: View,
+        mean: View,
+        rstd: View,
+        dy: View,
+        dx: View,
+        dgain: View,
+        dbias: View,
+        n: usize,
+        f: usize,
+        acc: bool,
+    ) -> Result<()> {
+        check_layernorm_bwd(x, gain, mean, rstd, dy, dx, dgain, dbias, n, f)?;
+        let base = LnParams {
+            n: n as u32,
+            f: f as u32,
+            x_off: x.off as u32,
+            gain_off: gain.off as u32,
+            mean_off: mean.off as u32,
+            rstd_off: rstd.off as u32,
+            dy_off: dy.off as u32,
+            dx_off: dx.off as u32,
+            dg_off: dgain.off as u32,
+            db_off: dbias.off as u32,
+            acc: acc as u32,
+            eps: LAYERNORM_EPS,
+            ..Default::default()
+        };
+        // bias is not read by the backward: x fills its slot.
+        let ins = [x.buf, gain.buf, x.buf, mean.buf, rstd.buf, dy.buf];
+        let bufs = |out: Buf| {
+            let mut b = ins.to_vec();
+            b.push(out);
+            b
+        };
+        let rows = self.groups_rows(n);
+        self.dispatch(
+            "layernorm::layernorm_bwd_dx",
+            bytes_of(&base),
+            &bufs(dx.buf),
+            rows,
+        )?;
+        let cols = self.groups_rows(f);
+        for (out, mask) in by_buffer(&[(dgain, 1), (dbias, 2)]) {
+            let p = LnParams { mask, ..base };
+            self.dispatch(
+                "layernorm::layernorm_bwd_param",
+                bytes_of(&p),
+                &bufs(out),
+                cols,
+            )?;
+        }
+        Ok(())
+    }
+
+    fn concat(
+        &mut self,
+        a: View,
+        b: View,
+        out: View,
+        n: usize,
+        fa: usize,
+        fb: usize,
+    ) -> Result<()> {
+        check_concat(a, b, out, n, fa, fb)?;
+        let p = CatParams {
+            n: n as u32,
+            fa: fa as u32,
+            fb: fb as u32,
+            a_off: a.off as u32,
+            b_off: b.off as u32,
+            out_off: out.off as u32,
+            ..Default::default()
+        };
+        let g = self.groups_1d(out.len);
+        self.dispatch("concat::concat", bytes_of(&p), &[a.buf, b.buf, out.buf], g)
+    }
+
+    fn split(
+        &mut self,
+        src: View,
+        a: Option<View>,
+        b: Option<View>,
+        n: usize,
+        fa: usize,
+        fb: usize,
+        acc: bool,
+    ) -> Result<()> {
+        check_split(src, a, b, n, fa, fb)?;
+        for (dst, col0, width) in [(a, 0, fa), (b, fa, fb)] {
+            let Some(dst) = dst else { continue };
+            let p = CatParams {
+                n: n as u32,
+                fa: fa as u32,
+                fb: fb as u32,
+                a_off: src.off as u32,
+                out_off: dst.off as u32,
+                acc: acc as u32,
+                col0: col0 as u32,
+                width: width as u32,
+                ..Default::default()
+            };
+            let g = self.groups_1d(n * width);
+            self.dispatch(
+                "concat::split",
+                bytes_of(&p),
+                &[src.buf, src.buf, dst.buf],
+                g,
+            )?;
+        }
+        Ok(())
+    }
+}
