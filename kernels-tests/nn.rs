@@ -2,7 +2,8 @@
 //! acc), every CPU backward against central finite differences in f64, and bad shapes.
 use crate::common::*;
 use pcr_gpu::backend::cpu::{nn as k, CpuBackend};
-use pcr_gpu::backend::{Backend, Buf, NnOps, View};
+use pcr_gpu::backend::gpu::GpuBackend;
+use pcr_gpu::backend::{Backend, NnOps, View};
 use pcr_gpu::Result;
 
 #[derive(Clone, Copy, Debug)]
@@ -73,7 +74,7 @@ fn relu_tanh_gpu_matches_cpu() {
 #[test]
 fn tanh_extreme_inputs_gpu_matches_cpu() {
     let x = [
-        -100.0, -50.0, -20.0, -9.0, -0.5, -0.1, -1e-3, -1e-6, 0.0, 1e-6, 1e-3, 0.0999, 0.1, 0.5,
+        -100.0, -50.0, -20.0, -9.0, -0.5, -0.1, -1e-3, -1e-6, 0.0, 1e-6, 1e-3, 0.2499, 0.25, 0.5,
         9.0, 20.0, 50.0, 100.0,
     ];
     act_gpu_vs_cpu(Act::Tanh, 5, &x);
@@ -81,11 +82,13 @@ fn tanh_extreme_inputs_gpu_matches_cpu() {
     let xg = g.upload(&x).unwrap();
     let yg = g.alloc_f32(x.len()).unwrap();
     g.tanh_fwd(xg.view(), yg.view()).unwrap();
-    // Element-wise relative error too: small outputs must be accurate, not just small.
+    // Element-wise relative error too: small outputs must be accurate, not just small. The bound
+    // leaves room for a few ulps of the driver's exp (Vulkan allows 3 + 2|x|); cancellation in
+    // 1 - exp(-2x) would exceed it a thousandfold at 1e-6.
     for (&xi, &yi) in x.iter().zip(&read(&mut *g, yg)) {
         let want = (xi as f64).tanh();
         assert!(
-            (yi as f64 - want).abs() <= 1e-6 * want.abs().max(1e-30),
+            (yi as f64 - want).abs() <= 1e-5 * want.abs().max(1e-30),
             "tanh({xi}) = {yi}, want {want}"
         );
     }
@@ -126,12 +129,28 @@ fn relu_tanh_bwd_cpu_matches_finite_differences() {
     }
 }
 
+/// Two poisoned outputs of `len` on each backend: ranges of one buffer (after a 3-element gap), or
+/// each in its own.
+fn pair2(c: &mut CpuBackend, g: &mut GpuBackend, len: usize, shared: bool) -> [(View, View); 2] {
+    if shared {
+        let (bc, bg) = out2(c, g, 3 + 2 * len);
+        [
+            (bc.slice(3, len), bg.slice(3, len)),
+            (bc.slice(3 + len, len), bg.slice(3 + len, len)),
+        ]
+    } else {
+        let (ac, ag) = out2(c, g, len);
+        let (bc, bg) = out2(c, g, len);
+        [(ac.view(), ag.view()), (bc.view(), bg.view())]
+    }
+}
+
 /// mean and rstd as ranges of one buffer, or each its own; dgain and dbias likewise.
 fn layernorm_case(seed: u64, n: usize, f: usize, shared: bool, acc: bool) {
     let what = format!("layernorm n={n} f={f} shared={shared} acc={acc}");
     let mut g = gpu();
     let mut c = CpuBackend::new();
-    // A row mean away from zero and gains around 1, as after training starts.
+    // Rows with a mean away from zero, gains around 1 (their init).
     let x: Vec<f32> = to32(&randv(seed, n * f, 2.0))
         .iter()
         .map(|v| v + 0.7)
@@ -147,24 +166,7 @@ fn layernorm_case(seed: u64, n: usize, f: usize, shared: bool, acc: bool) {
     let (bc, bg) = up2(&mut c, &mut g, &bias);
     let (dyc, dyg) = up2(&mut c, &mut g, &dy);
     let (yc, yg) = out2(&mut c, &mut g, n * f);
-    // Two views on each backend: either ranges of one buffer (after a 3-element gap) or two buffers.
-    let pair = |c: &mut CpuBackend, g: &mut pcr_gpu::backend::gpu::GpuBackend, len: usize| {
-        let init = |b: &mut dyn FnMut(usize) -> (Buf, Buf)| -> [(View, View); 2] {
-            if shared {
-                let (bc, bg) = b(3 + 2 * len);
-                [
-                    (bc.slice(3, len), bg.slice(3, len)),
-                    (bc.slice(3 + len, len), bg.slice(3 + len, len)),
-                ]
-            } else {
-                let (ac, ag) = b(len);
-                let (bc, bg) = b(len);
-                [(ac.view(), ag.view()), (bc.view(), bg.view())]
-            }
-        };
-        init(&mut |l| out2(c, g, l))
-    };
-    let [(mc, mg), (rc, rg)] = pair(&mut c, &mut g, n);
+    let [(mc, mg), (rc, rg)] = pair2(&mut c, &mut g, n, shared);
     c.layernorm_fwd(xc.view(), gc.view(), bc.view(), yc.view(), mc, rc, n, f)
         .unwrap();
     g.layernorm_fwd(xg.view(), gg.view(), bg.view(), yg.view(), mg, rg, n, f)
@@ -181,7 +183,7 @@ fn layernorm_case(seed: u64, n: usize, f: usize, shared: bool, acc: bool) {
             GPU_TOL,
         );
     }
-    let [(dgc, dgg), (dbc, dbg)] = pair(&mut c, &mut g, f);
+    let [(dgc, dgg), (dbc, dbg)] = pair2(&mut c, &mut g, f, shared);
     let (dxc, dxg) = out2(&mut c, &mut g, n * f);
     if acc {
         let v = to32(&randv(seed + 4, n * f, 1.0));

@@ -9,13 +9,13 @@ struct Params {
 @group(0) @binding(3) var<storage, read_write> out: array<f32>;
 
 // Not the builtin: drivers may evaluate it as (e^2x - 1) / (e^2x + 1), which is inf / inf past
-// |x| ~ 44 and loses relative precision near 0. exp(-2|x|) never overflows, and the odd series
-// covers small |x| (its next term, 17 x^7 / 315, is under 1e-7 x there).
+// |x| ~ 44 and loses relative precision near 0. exp(-2|x|) never overflows; below |x| = 0.25, where
+// 1 - exp(-2|x|) would cancel, the odd series to x^7 is used (its next term is under 4e-7 relative).
 fn tanh_safe(v: f32) -> f32 {
     let a = abs(v);
-    if (a < 0.1) {
+    if (a < 0.25) {
         let a2 = a * a;
-        return v * (1.0 - a2 * (1.0 / 3.0 - a2 * (2.0 / 15.0)));
+        return v * (1.0 - a2 * (1.0 / 3.0 - a2 * (2.0 / 15.0 - a2 * (17.0 / 315.0))));
     }
     let t = exp(-2.0 * a);
     return sign(v) * (1.0 - t) / (1.0 + t);
