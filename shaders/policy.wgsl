@@ -1,1 +1,99 @@
-// policy: forward and backward entry points.
+// policy: RAD's squashed-Gaussian head over x[n, 2a] = (mu | log_std_raw) per row.
+//   log_std = MIN + (MAX - MIN)(tanh(raw) + 1) / 2, u = mu + exp(log_std) eps, action = tanh(u),
+//   logp = sum(-eps^2 / 2 - log_std) - a log(2 pi) / 2 - sum log(relu(1 - action^2) + 1e-6).
+// One invocation per row (a is small: 1..6). Every output goes through the one read_write binding
+// `y` at its own offset, so outputs that are ranges of one buffer take one dispatch; outputs in
+// different buffers take one dispatch each, `mask` saying which this one writes.
+struct Params {
+    n: u32, a: u32, mask: u32, acc: u32,          // mask: 1 action, 2 logp, 4 mean_action
+    x_off: u32, eps_off: u32, act_off: u32, dact_off: u32,
+    dlogp_off: u32, y_act: u32, y_logp: u32, y_mean: u32,
+    y_dx: u32, _p0: u32, _p1: u32, _p2: u32,
+}
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> x: array<f32>;
+@group(0) @binding(2) var<storage, read> eps: array<f32>;
+@group(0) @binding(3) var<storage, read> act: array<f32>;
+@group(0) @binding(4) var<storage, read> dact: array<f32>;
+@group(0) @binding(5) var<storage, read> dlogp: array<f32>;
+@group(0) @binding(6) var<storage, read_write> y: array<f32>;
+
+const LOG_STD_MIN: f32 = -10.0;
+const LOG_STD_MAX: f32 = 2.0;
+const HALF_LOG_2PI: f32 = 0.9189385332046727;
+
+// The built-in tanh's precision is the driver's (some overflow to NaN for large |v|). Taylor series
+// to v^13 below 0.5 (relative error ~1e-7), exp of a non-positive argument above (exactly +-1 once
+// it underflows).
+fn tanh_s(v: f32) -> f32 {
+    let av = abs(v);
+    if (av < 0.5) {
+        let v2 = v * v;
+        var q = 21844.0 / 6081075.0;
+        q = q * v2 - 1382.0 / 155925.0;
+        q = q * v2 + 62.0 / 2835.0;
+        q = q * v2 - 17.0 / 315.0;
+        q = q * v2 + 2.0 / 15.0;
+        q = q * v2 - 1.0 / 3.0;
+        q = q * v2 + 1.0;
+        return v * q;
+    }
+    let e = exp(-2.0 * av);
+    let t = (1.0 - e) / (1.0 + e);
+    return select(-t, t, v >= 0.0);
+}
+
+fn row_index(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    return gid.x + gid.y * nwg.x * 256u;
+}
+
+@compute @workgroup_size(256)
+fn policy_fwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = row_index(gid, nwg);
+    if (i >= p.n) { return; }
+    let a = p.a;
+    let xr = p.x_off + i * 2u * a;
+    var lp = -f32(a) * HALF_LOG_2PI;
+    for (var j = 0u; j < a; j++) {
+        let mu = x[xr + j];
+        let ls = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (tanh_s(x[xr + a + j]) + 1.0);
+        let e = eps[p.eps_off + i * a + j];
+        let ac = tanh_s(mu + exp(ls) * e);
+        lp = lp - 0.5 * e * e - ls - log(max(1.0 - ac * ac, 0.0) + 1e-6);
+        if ((p.mask & 1u) != 0u) { y[p.y_act + i * a + j] = ac; }
+        if ((p.mask & 4u) != 0u) { y[p.y_mean + i * a + j] = tanh_s(mu); }
+    }
+    if ((p.mask & 2u) != 0u) { y[p.y_logp + i] = lp; }
+}
+
+// dx (+)= d/dx [sum(daction * action) + sum(dlogp * logp)], eps fixed, action from the forward.
+@compute @workgroup_size(256)
+fn policy_bwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = row_index(gid, nwg);
+    if (i >= p.n) { return; }
+    let a = p.a;
+    let xr = p.x_off + i * 2u * a;
+    let dr = p.y_dx + i * 2u * a;
+    let dl = dlogp[p.dlogp_off + i];
+    for (var j = 0u; j < a; j++) {
+        let t = tanh_s(x[xr + a + j]);
+        let ls = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (t + 1.0);
+        let e = eps[p.eps_off + i * a + j];
+        let ac = act[p.act_off + i * a + j];
+        let q = 1.0 - ac * ac;
+        var g_act = dact[p.dact_off + i * a + j];
+        // relu's gradient is 0 at and below 0.
+        if (q > 0.0) { g_act += dl * 2.0 * ac / (q + 1e-6); }
+        let g_u = g_act * q;
+        let g_ls = g_u * exp(ls) * e - dl;
+        let g_raw = g_ls * 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (1.0 - t * t);
+        var g_mu_out = g_u;
+        var g_raw_out = g_raw;
+        if (p.acc != 0u) {
+            g_mu_out += y[dr + j];
+            g_raw_out += y[dr + a + j];
+        }
+        y[dr + j] = g_mu_out;
+        y[dr + a + j] = g_raw_out;
+    }
+}

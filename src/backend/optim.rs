@@ -1,5 +1,6 @@
 //! Adam and EMA over flat parameter buffers, one dispatch each, per-range hyperparameter.
-use super::View;
+use super::{check_dtype, DType, View};
+use crate::error::ensure;
 use crate::Result;
 
 /// Most ranges one Adam or EMA dispatch takes (they travel in the op's uniform block).
@@ -37,4 +38,83 @@ pub trait OptimOps {
     ) -> Result<()>;
     /// `target = tau * online + (1 - tau) * target` on each range (offsets into both views).
     fn ema(&mut self, online: View, target: View, ranges: &[Range]) -> Result<()>;
+}
+
+/// At most `MAX_RANGES` ranges, each inside every view, none overlapping another (the GPU updates
+/// them in parallel). Returns the total element count.
+pub(crate) fn check_ranges(
+    op: &'static str,
+    ranges: &[Range],
+    views: &[(&str, View)],
+) -> Result<usize> {
+    ensure(op, ranges.len() <= MAX_RANGES, || {
+        format!("{} ranges, at most {MAX_RANGES}", ranges.len())
+    })?;
+    for (k, r) in ranges.iter().enumerate() {
+        let end = r.off.checked_add(r.len);
+        for (name, v) in views {
+            ensure(op, end.is_some_and(|e| e <= v.len), || {
+                format!(
+                    "range {k} ({}..{}+{}) passes the end of {name} ({} elements)",
+                    r.off, r.off, r.len, v.len
+                )
+            })?;
+        }
+    }
+    let mut sorted: Vec<&Range> = ranges.iter().filter(|r| r.len > 0).collect();
+    sorted.sort_by_key(|r| r.off);
+    for w in sorted.windows(2) {
+        ensure(op, w[0].off + w[0].len <= w[1].off, || {
+            format!(
+                "ranges at {} (+{}) and {} overlap",
+                w[0].off, w[0].len, w[1].off
+            )
+        })?;
+    }
+    Ok(ranges.iter().map(|r| r.len).sum())
+}
+
+fn check_distinct(op: &'static str, views: &[(&str, View)]) -> Result<()> {
+    for (k, (an, a)) in views.iter().enumerate() {
+        check_dtype(op, an, *a, DType::F32)?;
+        for (bn, b) in &views[k + 1..] {
+            ensure(op, a.buf != b.buf, || {
+                format!("{an} and {bn} share a buffer")
+            })?;
+        }
+    }
+    Ok(())
+}
+
+pub(crate) fn check_adam(
+    params: View,
+    grads: View,
+    m: View,
+    v: View,
+    ranges: &[Range],
+    p: AdamParams,
+) -> Result<usize> {
+    let op = "adam";
+    let views = [("params", params), ("grads", grads), ("m", m), ("v", v)];
+    check_distinct(op, &views)?;
+    ensure(op, p.step >= 1, || "step is 1-based, got 0".into())?;
+    check_ranges(op, ranges, &views)
+}
+
+pub(crate) fn check_ema(online: View, target: View, ranges: &[Range]) -> Result<usize> {
+    let op = "ema";
+    let views = [("online", online), ("target", target)];
+    check_distinct(op, &views)?;
+    check_ranges(op, ranges, &views)
+}
+
+impl AdamParams {
+    /// PyTorch's scalars for step `t`, in f64 as Python computes them: `lr / (1 - b1^t)` for each
+    /// range's learning rate goes through `step_size`, and `sqrt(1 - b2^t)`.
+    pub fn step_size(&self, lr: f32) -> f64 {
+        lr as f64 / (1.0 - (self.beta1 as f64).powf(self.step as f64))
+    }
+    pub fn bc2_sqrt(&self) -> f64 {
+        (1.0 - (self.beta2 as f64).powf(self.step as f64)).sqrt()
+    }
 }

@@ -1,1 +1,71 @@
-//! optim ops on the CPU.
+//! Adam and EMA on the CPU.
+use super::rl::with_outs;
+use super::{CpuBackend, Scalar};
+use crate::backend::optim::{check_adam, check_ema};
+use crate::backend::{AdamParams, OptimOps, Range, View};
+use crate::Result;
+
+/// One Adam step on each range (PyTorch's formula, see `OptimOps::adam`); elements outside every
+/// range are not touched.
+pub fn adam<T: Scalar>(
+    params: &mut [T],
+    grads: &[T],
+    m: &mut [T],
+    v: &mut [T],
+    ranges: &[Range],
+    p: AdamParams,
+) {
+    let (b1, b2, eps) = (
+        T::lit(p.beta1 as f64),
+        T::lit(p.beta2 as f64),
+        T::lit(p.eps as f64),
+    );
+    let bc2_sqrt = T::lit(p.bc2_sqrt());
+    for r in ranges {
+        let step_size = T::lit(p.step_size(r.value));
+        for e in r.off..r.off + r.len {
+            let g = grads[e];
+            let mi = b1 * m[e] + (T::one() - b1) * g;
+            let vi = b2 * v[e] + (T::one() - b2) * g * g;
+            m[e] = mi;
+            v[e] = vi;
+            params[e] = params[e] - step_size * mi / (vi.sqrt() / bc2_sqrt + eps);
+        }
+    }
+}
+
+/// `target = tau * online + (1 - tau) * target` on each range, tau being the range's value.
+pub fn ema<T: Scalar>(online: &[T], target: &mut [T], ranges: &[Range]) {
+    for r in ranges {
+        let tau = T::lit(r.value as f64);
+        for e in r.off..r.off + r.len {
+            target[e] = tau * online[e] + (T::one() - tau) * target[e];
+        }
+    }
+}
+
+impl OptimOps for CpuBackend {
+    fn adam(
+        &mut self,
+        params: View,
+        grads: View,
+        m: View,
+        v: View,
+        ranges: &[Range],
+        p: AdamParams,
+    ) -> Result<()> {
+        check_adam(params, grads, m, v, ranges, p)?;
+        with_outs(self, [params, m, v], |me, [pd, md, vd]| {
+            adam(pd, me.f(grads)?, md, vd, ranges, p);
+            Ok(())
+        })
+    }
+
+    fn ema(&mut self, online: View, target: View, ranges: &[Range]) -> Result<()> {
+        check_ema(online, target, ranges)?;
+        self.with_out(target, |me, t| {
+            ema(me.f(online)?, t, ranges);
+            Ok(())
+        })
+    }
+}

@@ -1,1 +1,362 @@
-//! rl ops on the CPU.
+//! SAC's ops on the CPU: the squashed-Gaussian policy head, min2 and the TD target, augmentation.
+use super::{store, CpuBackend, Scalar};
+use crate::backend::rl::{
+    check_augment, check_min2_bwd, check_min2_fwd, check_policy_bwd, check_policy_fwd,
+    check_td_target,
+};
+use crate::backend::{AugmentMode, AugmentShape, RlOps, View, LOG_STD_MAX, LOG_STD_MIN};
+use crate::{Error, Result};
+
+/// Runs `k` with every output view as its own mutable slice, taking each buffer once, so outputs
+/// that are disjoint ranges of one buffer work. The views must not overlap (the checks ensure it).
+pub(crate) fn with_outs<const N: usize>(
+    be: &mut CpuBackend,
+    outs: [View; N],
+    k: impl FnOnce(&CpuBackend, [&mut [f32]; N]) -> Result<()>,
+) -> Result<()> {
+    let mut bufs = Vec::new();
+    for v in &outs {
+        if !bufs.contains(&v.buf) {
+            bufs.push(v.buf);
+        }
+    }
+    let mut taken: Vec<Vec<f32>> = Vec::with_capacity(bufs.len());
+    for b in &bufs {
+        match be.take(*b) {
+            Ok(d) => taken.push(d),
+            Err(e) => {
+                for (b, d) in bufs.iter().zip(taken) {
+                    be.put(*b, d);
+                }
+                return Err(e);
+            }
+        }
+    }
+    let r = {
+        let mut slots: Vec<Option<&mut [f32]>> = (0..N).map(|_| None).collect();
+        for (b, data) in bufs.iter().zip(taken.iter_mut()) {
+            let mut mine: Vec<usize> = (0..N).filter(|&i| outs[i].buf == *b).collect();
+            mine.sort_by_key(|&i| outs[i].off);
+            let mut rest: &mut [f32] = data;
+            let mut pos = 0;
+            for i in mine {
+                let v = outs[i];
+                if v.len == 0 {
+                    slots[i] = Some(&mut []);
+                    continue;
+                }
+                let (_, tail) = std::mem::take(&mut rest).split_at_mut(v.off - pos);
+                let (s, tail) = tail.split_at_mut(v.len);
+                slots[i] = Some(s);
+                rest = tail;
+                pos = v.off + v.len;
+            }
+        }
+        let arr: Vec<&mut [f32]> = slots.into_iter().map(|s| s.unwrap()).collect();
+        match arr.try_into() {
+            Ok(arr) => k(be, arr),
+            Err(_) => unreachable!("one slice per output"),
+        }
+    };
+    for (b, d) in bufs.iter().zip(taken) {
+        be.put(*b, d);
+    }
+    r
+}
+
+fn squash_log_std<T: Scalar>(raw: T) -> (T, T) {
+    let t = raw.tanh();
+    let (lo, hi) = (T::lit(LOG_STD_MIN as f64), T::lit(LOG_STD_MAX as f64));
+    (lo + T::lit(0.5) * (hi - lo) * (t + T::one()), t)
+}
+
+/// `x[n, 2a] = (mu | log_std_raw)` to the action, its log-probability and the mean action.
+pub fn policy_fwd<T: Scalar>(
+    x: &[T],
+    eps: &[T],
+    action: &mut [T],
+    logp: &mut [T],
+    mean_action: &mut [T],
+    n: usize,
+    a: usize,
+) {
+    let half_log_2pi = T::lit(0.5 * (2.0 * std::f64::consts::PI).ln());
+    for i in 0..n {
+        let xr = &x[i * 2 * a..(i + 1) * 2 * a];
+        let mut lp = -T::lit(a as f64) * half_log_2pi;
+        for j in 0..a {
+            let mu = xr[j];
+            let (ls, _) = squash_log_std(xr[a + j]);
+            let e = eps[i * a + j];
+            let act = (mu + ls.exp() * e).tanh();
+            let q = (T::one() - act * act).max(T::zero());
+            lp = lp - T::lit(0.5) * e * e - ls - (q + T::lit(1e-6)).ln();
+            action[i * a + j] = act;
+            mean_action[i * a + j] = mu.tanh();
+        }
+        logp[i] = lp;
+    }
+}
+
+/// `dx (+)=` the gradient of `sum(daction * action) + sum(dlogp * logp)`, eps fixed; `action` is the
+/// forward's.
+#[allow(clippy::too_many_arguments)]
+pub fn policy_bwd<T: Scalar>(
+    x: &[T],
+    eps: &[T],
+    action: &[T],
+    daction: &[T],
+    dlogp: &[T],
+    dx: &mut [T],
+    n: usize,
+    a: usize,
+    acc: bool,
+) {
+    let half_range = T::lit(0.5 * (LOG_STD_MAX - LOG_STD_MIN) as f64);
+    for i in 0..n {
+        let dl = dlogp[i];
+        for j in 0..a {
+            let (ls, t) = squash_log_std(x[i * 2 * a + a + j]);
+            let e = eps[i * a + j];
+            let act = action[i * a + j];
+            let q = T::one() - act * act;
+            let mut g_act = daction[i * a + j];
+            // d/d act of -log(relu(1 - act^2) + 1e-6); relu's gradient is 0 at and below 0.
+            if q > T::zero() {
+                g_act = g_act + dl * T::lit(2.0) * act / (q + T::lit(1e-6));
+            }
+            let g_u = g_act * q;
+            let g_ls = g_u * ls.exp() * e - dl;
+            let g_raw = g_ls * half_range * (T::one() - t * t);
+            store(&mut dx[i * 2 * a + j], g_u, acc);
+            store(&mut dx[i * 2 * a + a + j], g_raw, acc);
+        }
+    }
+}
+
+/// Which of the two gets the gradient: q1 on a tie, as `torch.min` does.
+fn first_is_min<T: Scalar>(q1: T, q2: T) -> bool {
+    q1 <= q2
+}
+
+pub fn min2_fwd<T: Scalar>(q1: &[T], q2: &[T], out: &mut [T]) {
+    for ((o, &a), &b) in out.iter_mut().zip(q1).zip(q2) {
+        *o = if first_is_min(a, b) { a } else { b };
+    }
+}
+
+pub fn min2_bwd<T: Scalar>(
+    q1: &[T],
+    q2: &[T],
+    dout: &[T],
+    dq1: &mut [T],
+    dq2: &mut [T],
+    acc: bool,
+) {
+    for i in 0..q1.len() {
+        let first = first_is_min(q1[i], q2[i]);
+        let (g1, g2) = if first {
+            (dout[i], T::zero())
+        } else {
+            (T::zero(), dout[i])
+        };
+        store(&mut dq1[i], g1, acc);
+        store(&mut dq2[i], g2, acc);
+    }
+}
+
+/// `y = r + discount * not_done * (min(q1, q2) - exp(log_alpha[0]) * logp)`.
+#[allow(clippy::too_many_arguments)]
+pub fn td_target<T: Scalar>(
+    r: &[T],
+    not_done: &[T],
+    q1: &[T],
+    q2: &[T],
+    logp: &[T],
+    log_alpha: &[T],
+    y: &mut [T],
+    discount: T,
+) {
+    let alpha = log_alpha[0].exp();
+    for i in 0..r.len() {
+        let m = if first_is_min(q1[i], q2[i]) {
+            q1[i]
+        } else {
+            q2[i]
+        };
+        y[i] = r[i] + discount * not_done[i] * (m - alpha * logp[i]);
+    }
+}
+
+/// Byte `b` of a buffer of u32 words holding bytes little-endian.
+pub fn byte_at(words: &[u32], b: usize) -> u8 {
+    (words[b / 4] >> (8 * (b % 4))) as u8
+}
+
+/// Gathers frames `idx` (stacked per sample) into `out` as f32 / 255, cropped or translated by
+/// `offsets`; an index or offset out of range is an error and leaves `out` unwritten.
+pub fn augment<T: Scalar>(
+    frames: &[u32],
+    idx: &[u32],
+    offsets: &[u32],
+    out: &mut [T],
+    s: AugmentShape,
+) -> Result<()> {
+    let fb = s.frame_bytes();
+    let nframes = 4 * frames.len() / fb.max(1);
+    let bad = |msg: String| Error::Shape { op: "augment", msg };
+    if let Some((k, &f)) = idx.iter().enumerate().find(|(_, &f)| f as usize >= nframes) {
+        return Err(bad(format!(
+            "frame index {f} (idx[{k}]) is past the {nframes} frames"
+        )));
+    }
+    let maxo = s.max_offset();
+    if let Some((k, &o)) = offsets.iter().enumerate().find(|(_, &o)| o as usize > maxo) {
+        return Err(bad(format!(
+            "offset {o} (offsets[{k}]) is past {maxo} for {:?} {} -> {}",
+            s.mode, s.src, s.out
+        )));
+    }
+    let (src, o) = (s.src, s.out);
+    let full = T::lit(255.0);
+    let plane = o * o;
+    for i in 0..s.n {
+        let (row, col) = (offsets[2 * i] as usize, offsets[2 * i + 1] as usize);
+        for k in 0..s.stack {
+            let base = idx[i * s.stack + k] as usize * fb;
+            for c in 0..s.channels {
+                let dst = &mut out[((i * s.stack + k) * s.channels + c) * plane..][..plane];
+                let chan = base + c * src * src;
+                for y in 0..o {
+                    for x in 0..o {
+                        let v = match s.mode {
+                            AugmentMode::Crop => {
+                                Some(byte_at(frames, chan + (y + row) * src + x + col))
+                            }
+                            AugmentMode::Translate => {
+                                let inside =
+                                    (row..row + src).contains(&y) && (col..col + src).contains(&x);
+                                inside.then(|| byte_at(frames, chan + (y - row) * src + x - col))
+                            }
+                        };
+                        dst[y * o + x] = v.map_or(T::zero(), |b| T::lit(b as f64) / full);
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+impl RlOps for CpuBackend {
+    fn policy_fwd(
+        &mut self,
+        x: View,
+        eps: View,
+        action: View,
+        logp: View,
+        mean_action: View,
+        n: usize,
+        a: usize,
+    ) -> Result<()> {
+        check_policy_fwd(x, eps, action, logp, mean_action, n, a)?;
+        with_outs(self, [action, logp, mean_action], |me, [ac, lp, ma]| {
+            policy_fwd(me.f(x)?, me.f(eps)?, ac, lp, ma, n, a);
+            Ok(())
+        })
+    }
+
+    fn policy_bwd(
+        &mut self,
+        x: View,
+        eps: View,
+        action: View,
+        daction: View,
+        dlogp: View,
+        dx: View,
+        n: usize,
+        a: usize,
+        acc: bool,
+    ) -> Result<()> {
+        check_policy_bwd(x, eps, action, daction, dlogp, dx, n, a)?;
+        self.with_out(dx, |me, o| {
+            policy_bwd(
+                me.f(x)?,
+                me.f(eps)?,
+                me.f(action)?,
+                me.f(daction)?,
+                me.f(dlogp)?,
+                o,
+                n,
+                a,
+                acc,
+            );
+            Ok(())
+        })
+    }
+
+    fn min2_fwd(&mut self, q1: View, q2: View, out: View) -> Result<()> {
+        check_min2_fwd(q1, q2, out)?;
+        self.with_out(out, |me, o| {
+            min2_fwd(me.f(q1)?, me.f(q2)?, o);
+            Ok(())
+        })
+    }
+
+    fn min2_bwd(
+        &mut self,
+        q1: View,
+        q2: View,
+        dout: View,
+        dq1: View,
+        dq2: View,
+        acc: bool,
+    ) -> Result<()> {
+        check_min2_bwd(q1, q2, dout, dq1, dq2)?;
+        with_outs(self, [dq1, dq2], |me, [g1, g2]| {
+            min2_bwd(me.f(q1)?, me.f(q2)?, me.f(dout)?, g1, g2, acc);
+            Ok(())
+        })
+    }
+
+    fn td_target(
+        &mut self,
+        r: View,
+        not_done: View,
+        q1: View,
+        q2: View,
+        logp: View,
+        log_alpha: View,
+        y: View,
+        discount: f32,
+    ) -> Result<()> {
+        check_td_target(r, not_done, q1, q2, logp, log_alpha, y)?;
+        self.with_out(y, |me, o| {
+            td_target(
+                me.f(r)?,
+                me.f(not_done)?,
+                me.f(q1)?,
+                me.f(q2)?,
+                me.f(logp)?,
+                me.f(log_alpha)?,
+                o,
+                discount,
+            );
+            Ok(())
+        })
+    }
+
+    fn augment(
+        &mut self,
+        frames: View,
+        idx: View,
+        offsets: View,
+        out: View,
+        s: AugmentShape,
+    ) -> Result<()> {
+        check_augment(frames, idx, offsets, out, s)?;
+        self.with_out(out, |me, o| {
+            augment(me.u(frames)?, me.u(idx)?, me.u(offsets)?, o, s)
+        })
+    }
+}

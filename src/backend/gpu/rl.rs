@@ -1,1 +1,293 @@
-//! rl ops on the GPU.
+//! SAC's ops on the GPU (shaders/policy.wgsl, shaders/qtarget.wgsl, shaders/augment.wgsl).
+use super::GpuBackend;
+use crate::backend::rl::{
+    check_augment, check_min2_bwd, check_min2_fwd, check_policy_bwd, check_policy_fwd,
+    check_td_target,
+};
+use crate::backend::{AugmentMode, AugmentShape, Buf, RlOps, View};
+use crate::{Error, Result};
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct PolicyParams {
+    n: u32,
+    a: u32,
+    mask: u32,
+    acc: u32,
+    x_off: u32,
+    eps_off: u32,
+    act_off: u32,
+    dact_off: u32,
+    dlogp_off: u32,
+    y_act: u32,
+    y_logp: u32,
+    y_mean: u32,
+    y_dx: u32,
+    _pad: [u32; 3],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct QParams {
+    n: u32,
+    mask: u32,
+    acc: u32,
+    _p0: u32,
+    q1_off: u32,
+    q2_off: u32,
+    c_off: u32,
+    nd_off: u32,
+    logp_off: u32,
+    la_off: u32,
+    y_off: u32,
+    y2_off: u32,
+    discount: f32,
+    _pad: [u32; 3],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct AugmentParams {
+    n: u32,
+    stack: u32,
+    channels: u32,
+    src: u32,
+    out: u32,
+    mode: u32,
+    nframes: u32,
+    total: u32,
+    fr_off: u32,
+    idx_off: u32,
+    ofs_off: u32,
+    out_off: u32,
+    max_ofs: u32,
+    _pad: [u32; 3],
+}
+
+/// Outputs grouped by buffer, each group with the mask bits of the outputs it holds: one dispatch
+/// per group writes them all through the shader's single read_write binding.
+fn group_by_buffer(outs: &[(View, u32)]) -> Vec<(Buf, u32)> {
+    let mut groups: Vec<(Buf, u32)> = Vec::new();
+    for (v, bit) in outs {
+        match groups.iter_mut().find(|(b, _)| *b == v.buf) {
+            Some((_, mask)) => *mask |= bit,
+            None => groups.push((v.buf, *bit)),
+        }
+    }
+    groups
+}
+
+/// Element indices the kernels form in u32.
+fn fits_u32(op: &'static str, what: &'static str, n: usize) -> Result<()> {
+    if n > u32::MAX as usize {
+        return Err(Error::Limit {
+            op,
+            what,
+            need: n as u64,
+            limit: u32::MAX as u64,
+        });
+    }
+    Ok(())
+}
+
+impl RlOps for GpuBackend {
+    fn policy_fwd(
+        &mut self,
+        x: View,
+        eps: View,
+        action: View,
+        logp: View,
+        mean_action: View,
+        n: usize,
+        a: usize,
+    ) -> Result<()> {
+        check_policy_fwd(x, eps, action, logp, mean_action, n, a)?;
+        let base = PolicyParams {
+            n: n as u32,
+            a: a as u32,
+            x_off: x.off as u32,
+            eps_off: eps.off as u32,
+            y_act: action.off as u32,
+            y_logp: logp.off as u32,
+            y_mean: mean_action.off as u32,
+            ..Default::default()
+        };
+        let g = self.groups_1d(n);
+        for (buf, mask) in group_by_buffer(&[(action, 1), (logp, 2), (mean_action, 4)]) {
+            let p = PolicyParams { mask, ..base };
+            self.dispatch(
+                "policy::policy_fwd",
+                bytemuck::bytes_of(&p),
+                &[x.buf, eps.buf, x.buf, x.buf, x.buf, buf],
+                g,
+            )?;
+        }
+        Ok(())
+    }
+
+    fn policy_bwd(
+        &mut self,
+        x: View,
+        eps: View,
+        action: View,
+        daction: View,
+        dlogp: View,
+        dx: View,
+        n: usize,
+        a: usize,
+        acc: bool,
+    ) -> Result<()> {
+        check_policy_bwd(x, eps, action, daction, dlogp, dx, n, a)?;
+        let p = PolicyParams {
+            n: n as u32,
+            a: a as u32,
+            acc: acc as u32,
+            x_off: x.off as u32,
+            eps_off: eps.off as u32,
+            act_off: action.off as u32,
+            dact_off: daction.off as u32,
+            dlogp_off: dlogp.off as u32,
+            y_dx: dx.off as u32,
+            ..Default::default()
+        };
+        let g = self.groups_1d(n);
+        self.dispatch(
+            "policy::policy_bwd",
+            bytemuck::bytes_of(&p),
+            &[x.buf, eps.buf, action.buf, daction.buf, dlogp.buf, dx.buf],
+            g,
+        )
+    }
+
+    fn min2_fwd(&mut self, q1: View, q2: View, out: View) -> Result<()> {
+        check_min2_fwd(q1, q2, out)?;
+        let p = QParams {
+            n: q1.len as u32,
+            q1_off: q1.off as u32,
+            q2_off: q2.off as u32,
+            y_off: out.off as u32,
+            ..Default::default()
+        };
+        let g = self.groups_1d(q1.len);
+        self.dispatch(
+            "qtarget::min2_fwd",
+            bytemuck::bytes_of(&p),
+            &[q1.buf, q2.buf, q1.buf, q1.buf, q1.buf, q1.buf, out.buf],
+            g,
+        )
+    }
+
+    fn min2_bwd(
+        &mut self,
+        q1: View,
+        q2: View,
+        dout: View,
+        dq1: View,
+        dq2: View,
+        acc: bool,
+    ) -> Result<()> {
+        check_min2_bwd(q1, q2, dout, dq1, dq2)?;
+        let base = QParams {
+            n: q1.len as u32,
+            acc: acc as u32,
+            q1_off: q1.off as u32,
+            q2_off: q2.off as u32,
+            c_off: dout.off as u32,
+            y_off: dq1.off as u32,
+            y2_off: dq2.off as u32,
+            ..Default::default()
+        };
+        let g = self.groups_1d(q1.len);
+        for (buf, mask) in group_by_buffer(&[(dq1, 1), (dq2, 2)]) {
+            let p = QParams { mask, ..base };
+            self.dispatch(
+                "qtarget::min2_bwd",
+                bytemuck::bytes_of(&p),
+                &[q1.buf, q2.buf, dout.buf, q1.buf, q1.buf, q1.buf, buf],
+                g,
+            )?;
+        }
+        Ok(())
+    }
+
+    fn td_target(
+        &mut self,
+        r: View,
+        not_done: View,
+        q1: View,
+        q2: View,
+        logp: View,
+        log_alpha: View,
+        y: View,
+        discount: f32,
+    ) -> Result<()> {
+        check_td_target(r, not_done, q1, q2, logp, log_alpha, y)?;
+        let p = QParams {
+            n: r.len as u32,
+            q1_off: q1.off as u32,
+            q2_off: q2.off as u32,
+            c_off: r.off as u32,
+            nd_off: not_done.off as u32,
+            logp_off: logp.off as u32,
+            la_off: log_alpha.off as u32,
+            y_off: y.off as u32,
+            discount,
+            ..Default::default()
+        };
+        let g = self.groups_1d(r.len);
+        self.dispatch(
+            "qtarget::td_target",
+            bytemuck::bytes_of(&p),
+            &[
+                q1.buf,
+                q2.buf,
+                r.buf,
+                not_done.buf,
+                logp.buf,
+                log_alpha.buf,
+                y.buf,
+            ],
+            g,
+        )
+    }
+
+    fn augment(
+        &mut self,
+        frames: View,
+        idx: View,
+        offsets: View,
+        out: View,
+        s: AugmentShape,
+    ) -> Result<()> {
+        let nframes = check_augment(frames, idx, offsets, out, s)?;
+        // Byte addresses within the frames view and output indices are u32 in the kernel.
+        fits_u32("augment", "frames bytes", 4 * frames.len)?;
+        fits_u32("augment", "output elements", s.out_len())?;
+        let p = AugmentParams {
+            n: s.n as u32,
+            stack: s.stack as u32,
+            channels: s.channels as u32,
+            src: s.src as u32,
+            out: s.out as u32,
+            mode: match s.mode {
+                AugmentMode::Crop => 0,
+                AugmentMode::Translate => 1,
+            },
+            nframes: nframes.min(u32::MAX as usize) as u32,
+            total: s.out_len() as u32,
+            fr_off: frames.off as u32,
+            idx_off: idx.off as u32,
+            ofs_off: offsets.off as u32,
+            out_off: out.off as u32,
+            max_ofs: s.max_offset() as u32,
+            _pad: [0; 3],
+        };
+        let g = self.groups_1d(s.out_len());
+        self.dispatch(
+            "augment::augment",
+            bytemuck::bytes_of(&p),
+            &[frames.buf, idx.buf, offsets.buf, out.buf],
+            g,
+        )
+    }
+}
