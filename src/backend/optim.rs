@@ -23,6 +23,8 @@ pub struct AdamParams {
     pub step: u32,
 }
 
+/// Both ops take at most `MAX_RANGES` ranges, each inside every view and none overlapping another
+/// (an error otherwise); elements outside every range are left as they are.
 pub trait OptimOps {
     /// PyTorch's Adam (no weight decay) on the given ranges of `params`:
     /// `m = b1 m + (1 - b1) g`, `v = b2 v + (1 - b2) g^2`,
