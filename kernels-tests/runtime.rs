@@ -38,3 +38,17 @@ fn poisoned_output_fails_the_comparison() {
     let want = vec![1.0, 2.0];
     assert!(rel_err(&[1.0, f64::NAN], &want).is_infinite());
 }
+
+/// Past 65535 workgroups of 256 the 1-D kernels spread over a 2-D grid; every element must still be
+/// written exactly once (the last one too).
+#[test]
+fn one_d_kernels_cover_a_two_d_grid() {
+    let mut g = gpu();
+    let n = 65535 * 256 + 1000;
+    let b = g.alloc_f32(n + 1).unwrap();
+    g.fill(b.view(), 0.0).unwrap();
+    g.fill(b.slice(0, n), 3.0).unwrap();
+    let v = read(&mut *g, b);
+    assert!(v[..n].iter().all(|&x| x == 3.0));
+    assert_eq!(v[n], 0.0, "wrote past the view");
+}
