@@ -3,7 +3,10 @@
 //! Each case is timed as the median of several samples; a sample runs the op enough times back to
 //! back (then one sync) to last at least ~10 ms, so submit overhead is amortised the way a training
 //! update amortises it.
-use crate::backend::{Backend, LinearOps, MatmulShape, ReduceOps, View};
+use crate::backend::{
+    AdamParams, AugmentMode, AugmentShape, Backend, DType, InfoNceScratch, LinearOps, LossOps,
+    MatmulShape, NnOps, OptimOps, Range, ReduceOps, RlOps, View,
+};
 use crate::Result;
 use std::time::Instant;
 
@@ -113,44 +116,340 @@ fn linear_cases<B: Backend + LinearOps + 'static>(
         shape: format!("{label} x[{n},{inp}] w[{out},{inp}]"),
         flops: fwd.flops(),
         bytes: None,
-        run: Box::new(move |b| b.matmul(x, w, Some(bias), y, fwd, false)),
+        run: Box::new(move |b: &mut B| b.matmul(x, w, Some(bias), y, fwd, false)),
     });
     cases.push(Case {
         op: "linear_bwd_dx",
         shape: format!("{label} dy[{n},{out}] w[{out},{inp}]"),
         flops: sdx.flops(),
         bytes: None,
-        run: Box::new(move |b| b.matmul(dy, w, None, dx, sdx, false)),
+        run: Box::new(move |b: &mut B| b.matmul(dy, w, None, dx, sdx, false)),
     });
     cases.push(Case {
         op: "linear_bwd_dw",
         shape: format!("{label} dy[{n},{out}]^T x[{n},{inp}]"),
         flops: sdw.flops(),
         bytes: None,
-        run: Box::new(move |b| b.matmul(dy, x, None, dw, sdw, false)),
+        run: Box::new(move |b: &mut B| b.matmul(dy, x, None, dw, sdw, false)),
     });
     Ok(())
 }
 
-/// Every op at the agent's shapes for a batch of `n` (the paper trains at 512).
-pub fn cases<B: Backend + LinearOps + ReduceOps + 'static>(
-    b: &mut B,
-    n: usize,
-) -> Result<Vec<Case<B>>> {
+/// A memory-bound case: `flops` counted loosely (one per element touched), `bytes` what moves.
+fn mem_case<B>(
+    op: &'static str,
+    shape: String,
+    flops: f64,
+    bytes: f64,
+    run: impl FnMut(&mut B) -> Result<()> + 'static,
+) -> Case<B> {
+    Case {
+        op,
+        shape,
+        flops,
+        bytes: Some(bytes),
+        run: Box::new(run),
+    }
+}
+
+/// The op families every backend implements, as the benchmark cases need them.
+pub trait BenchOps: Backend + LinearOps + ReduceOps + NnOps + LossOps + RlOps + OptimOps {}
+impl<T: Backend + LinearOps + ReduceOps + NnOps + LossOps + RlOps + OptimOps> BenchOps for T {}
+
+/// Every op at the agent's shapes for a batch of `n` (the paper trains at 512): F = 50 features,
+/// H = 1024 hidden, |A| = 6 (cheetah, walker, finger... the widest action), 84 x 84 crops.
+pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>> {
+    const F: usize = 50;
+    const H: usize = 1024;
+    const A: usize = 6;
     let mut cases = Vec::new();
-    // Encoder fc at 84 x 84 (35 x 35 x 32 features) and the critic's hidden layer.
-    linear_cases(b, &mut cases, n, 32 * 35 * 35, 50, "encoder_fc")?;
-    linear_cases(b, &mut cases, n, 1024, 1024, "hidden")?;
+    // Encoder fc at 84 x 84 (35 x 35 x 32 features), the critic's hidden layer, a Q head's input.
+    linear_cases(b, &mut cases, n, 32 * 35 * 35, F, "encoder_fc")?;
+    linear_cases(b, &mut cases, n, H, H, "hidden")?;
+    linear_cases(b, &mut cases, n, F + A, H, "q_in")?;
     {
-        let x = filled(b, n * 1024, 8)?;
-        let o = filled(b, 1024, 9)?;
+        let x = filled(b, n * H, 8)?;
+        let o = filled(b, H, 9)?;
+        cases.push(mem_case(
+            "sum_axes",
+            format!("columns of [{n},{H}]"),
+            (n * H) as f64,
+            4.0 * (n * H + H) as f64,
+            move |b: &mut B| b.sum_axes(x, o, n, H, 1, 1.0, false),
+        ));
+    }
+    // Activations on the first conv's output, the largest activation of the update.
+    let act = n * 32 * 41 * 41;
+    {
+        let x = filled(b, act, 10)?;
+        let y = filled(b, act, 11)?;
+        let dy = filled(b, act, 12)?;
+        let dx = filled(b, act, 13)?;
+        let shape = format!("[{n},32,41,41]");
+        let by = 8.0 * act as f64;
+        cases.push(mem_case(
+            "relu_fwd",
+            shape.clone(),
+            act as f64,
+            by,
+            move |b: &mut B| b.relu_fwd(x, y),
+        ));
+        cases.push(mem_case(
+            "relu_bwd",
+            shape.clone(),
+            act as f64,
+            1.5 * by,
+            move |b: &mut B| b.relu_bwd(y, dy, dx, false),
+        ));
+        cases.push(mem_case(
+            "tanh_fwd",
+            shape,
+            act as f64,
+            by,
+            move |b: &mut B| b.tanh_fwd(x, y),
+        ));
+    }
+    {
+        let x = filled(b, n * F, 14)?;
+        let g = filled(b, F, 15)?;
+        let bi = filled(b, F, 16)?;
+        let y = filled(b, n * F, 17)?;
+        let mean = filled(b, n, 18)?;
+        let rstd = filled(b, n, 19)?;
+        let dy = filled(b, n * F, 20)?;
+        let dx = filled(b, n * F, 21)?;
+        let dg = filled(b, 2 * F, 22)?;
+        let by = 4.0 * (3 * n * F) as f64;
+        cases.push(mem_case(
+            "layernorm_fwd",
+            format!("[{n},{F}]"),
+            (8 * n * F) as f64,
+            by,
+            move |b: &mut B| b.layernorm_fwd(x, g, bi, y, mean, rstd, n, F),
+        ));
+        cases.push(mem_case(
+            "layernorm_bwd",
+            format!("[{n},{F}]"),
+            (12 * n * F) as f64,
+            by,
+            move |b: &mut B| {
+                b.layernorm_bwd(
+                    x,
+                    g,
+                    mean,
+                    rstd,
+                    dy,
+                    dx,
+                    dg.slice(0, F),
+                    dg.slice(F, F),
+                    n,
+                    F,
+                    false,
+                )
+            },
+        ));
+        let t = filled(b, n * F, 23)?;
+        let loss = filled(b, 1, 24)?;
+        cases.push(mem_case(
+            "cosine_fwd",
+            format!("[{n},{F}]"),
+            (6 * n * F) as f64,
+            8.0 * (n * F) as f64,
+            move |b: &mut B| b.cosine_fwd(x, t, loss, n, F),
+        ));
+        cases.push(mem_case(
+            "cosine_bwd",
+            format!("[{n},{F}]"),
+            (10 * n * F) as f64,
+            12.0 * (n * F) as f64,
+            move |b: &mut B| b.cosine_bwd(x, t, 1.0, dx, n, F, false),
+        ));
+        let w = filled(b, F * F, 25)?;
+        let kw = filled(b, n * F, 26)?;
+        let prob = filled(b, n * n, 27)?;
+        let dl = filled(b, n * n, 28)?;
+        let dlk = filled(b, n * F, 29)?;
+        let dw = filled(b, F * F, 30)?;
+        let sc = InfoNceScratch {
+            kw,
+            prob,
+            dlogits: dl,
+            dlk,
+        };
+        let fwd_flops = (2 * n * F * F + 2 * n * n * F + 4 * n * n) as f64;
         cases.push(Case {
-            op: "sum_axes",
-            shape: format!("columns of [{n},1024]"),
-            flops: (n * 1024) as f64,
-            bytes: Some(4.0 * (n * 1024 + 1024) as f64),
-            run: Box::new(move |b| b.sum_axes(x, o, n, 1024, 1, 1.0, false)),
+            op: "infonce_fwd",
+            shape: format!("[{n},{F}] w[{F},{F}]"),
+            flops: fwd_flops,
+            bytes: None,
+            run: Box::new(move |b: &mut B| b.infonce_fwd(x, t, w, loss, sc, n, F)),
         });
+        cases.push(Case {
+            op: "infonce_bwd",
+            shape: format!("[{n},{F}] w[{F},{F}]"),
+            flops: (2 * n * n * F * 2 + 2 * n * F * F) as f64,
+            bytes: None,
+            run: Box::new(move |b: &mut B| b.infonce_bwd(x, t, w, sc, 1.0, dx, dw, n, F, false)),
+        });
+    }
+    {
+        let q = filled(b, n, 31)?;
+        let t = filled(b, n, 32)?;
+        let loss = filled(b, 1, 33)?;
+        let dq = filled(b, n, 34)?;
+        cases.push(mem_case(
+            "mse_fwd",
+            format!("[{n}]"),
+            (3 * n) as f64,
+            8.0 * n as f64,
+            move |b: &mut B| b.mse_fwd(q, t, loss),
+        ));
+        cases.push(mem_case(
+            "mse_bwd",
+            format!("[{n}]"),
+            (3 * n) as f64,
+            12.0 * n as f64,
+            move |b: &mut B| b.mse_bwd(q, t, 1.0, dq, false),
+        ));
+        let r = filled(b, n, 35)?;
+        let nd = filled(b, n, 36)?;
+        let lp = filled(b, n, 37)?;
+        let la = filled(b, 1, 38)?;
+        let y = filled(b, n, 39)?;
+        cases.push(mem_case(
+            "td_target",
+            format!("[{n}]"),
+            (6 * n) as f64,
+            24.0 * n as f64,
+            move |b: &mut B| b.td_target(r, nd, q, t, lp, la, y, 0.99),
+        ));
+        cases.push(mem_case(
+            "min2_fwd",
+            format!("[{n}]"),
+            n as f64,
+            12.0 * n as f64,
+            move |b: &mut B| b.min2_fwd(q, t, y),
+        ));
+    }
+    {
+        let x = filled(b, n * 2 * A, 40)?;
+        let eps = filled(b, n * A, 41)?;
+        let act = filled(b, n * A, 42)?;
+        let lp = filled(b, n, 43)?;
+        let mean = filled(b, n * A, 44)?;
+        let da = filled(b, n * A, 45)?;
+        let dlp = filled(b, n, 46)?;
+        let dx = filled(b, n * 2 * A, 47)?;
+        cases.push(mem_case(
+            "policy_fwd",
+            format!("[{n},{}]", 2 * A),
+            (30 * n * A) as f64,
+            4.0 * (5 * n * A) as f64,
+            move |b: &mut B| b.policy_fwd(x, eps, act, lp, mean, n, A),
+        ));
+        cases.push(mem_case(
+            "policy_bwd",
+            format!("[{n},{}]", 2 * A),
+            (40 * n * A) as f64,
+            4.0 * (6 * n * A) as f64,
+            move |b: &mut B| b.policy_bwd(x, eps, act, da, dlp, dx, n, A, false),
+        ));
+    }
+    {
+        // The critic's parameters at 84 x 84: encoder (~1.97M) and two Q heads (~1.11M each).
+        let len = 32 * 9 * 9
+            + 3 * 32 * 32 * 9
+            + 4 * 32
+            + 32 * 35 * 35 * F
+            + 3 * F
+            + 2 * ((F + A) * H + H * H + H + 2 * H + 1);
+        let p = filled(b, len, 48)?;
+        let g = filled(b, len, 49)?;
+        let m = filled(b, len, 50)?;
+        let v = b.alloc(len, DType::F32)?.view();
+        b.fill(v, 0.01)?;
+        let t = filled(b, len, 51)?;
+        let ranges = [Range {
+            off: 0,
+            len,
+            value: 1e-3,
+        }];
+        let mut step = 0u32;
+        cases.push(mem_case(
+            "adam",
+            format!("{len} params"),
+            (12 * len) as f64,
+            28.0 * len as f64,
+            move |b: &mut B| {
+                step += 1;
+                b.adam(
+                    p,
+                    g,
+                    m,
+                    v,
+                    &ranges,
+                    AdamParams {
+                        beta1: 0.9,
+                        beta2: 0.999,
+                        eps: 1e-8,
+                        step,
+                    },
+                )
+            },
+        ));
+        let tau = [Range {
+            off: 0,
+            len,
+            value: 0.01,
+        }];
+        cases.push(mem_case(
+            "ema",
+            format!("{len} params"),
+            (3 * len) as f64,
+            12.0 * len as f64,
+            move |b: &mut B| b.ema(p, t, &tau),
+        ));
+    }
+    for (mode, out, label) in [
+        (AugmentMode::Crop, 84, "crop 100->84"),
+        (AugmentMode::Translate, 108, "translate 100->108"),
+    ] {
+        let s = AugmentShape {
+            n,
+            stack: 3,
+            channels: 3,
+            src: 100,
+            out,
+            mode,
+        };
+        let frames = (n * 3 + 3).max(4);
+        let words = (frames * s.frame_bytes()).div_ceil(4);
+        let fr = b.alloc(words, DType::U32)?.view();
+        b.write_u32(
+            fr,
+            &(0..words as u32)
+                .map(|i| i.wrapping_mul(2654435761))
+                .collect::<Vec<_>>(),
+        )?;
+        let idx = b
+            .upload_u32(&(0..(n * 3) as u32).collect::<Vec<_>>())?
+            .view();
+        let offs = b
+            .upload_u32(
+                &(0..(2 * n) as u32)
+                    .map(|i| i % (s.max_offset() as u32 + 1))
+                    .collect::<Vec<_>>(),
+            )?
+            .view();
+        let o = b.alloc_f32(s.out_len())?.view();
+        let len = s.out_len() as f64;
+        cases.push(mem_case(
+            "augment",
+            format!("[{n},9,{out},{out}] {label}"),
+            len,
+            5.0 * len,
+            move |b: &mut B| b.augment(fr, idx, offs, o, s),
+        ));
     }
     Ok(cases)
 }
