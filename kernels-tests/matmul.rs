@@ -2,7 +2,7 @@
 //! differences.
 use crate::common::*;
 use pcr_gpu::backend::cpu::{linear::matmul, CpuBackend};
-use pcr_gpu::backend::gpu::MatmulKernel;
+use pcr_gpu::backend::gpu::{vec_nn_ok, MatmulKernel};
 use pcr_gpu::backend::{Backend, LinearOps, MatmulShape};
 
 fn gpu_vs_cpu(seed: u64, s: MatmulShape, bias: bool, acc: bool, kernel: MatmulKernel) {
@@ -62,18 +62,83 @@ fn shapes() -> Vec<MatmulShape> {
     v
 }
 
+/// Every kernel that can run the shape (the vec kernels need 4-aligned dimensions; the test views
+/// start at offset 0).
+fn kernels_for(s: MatmulShape) -> Vec<MatmulKernel> {
+    let mut v = vec![MatmulKernel::Reg, MatmulKernel::Rows, MatmulKernel::Tiled];
+    let mut c = CpuBackend::new();
+    let a = c.alloc_f32(s.m * s.k).unwrap().view();
+    let b = c.alloc_f32(s.k * s.n).unwrap().view();
+    if vec_nn_ok(a, b, s) {
+        v.push(MatmulKernel::VecNN);
+    }
+    v
+}
+
 #[test]
 fn matmul_odd_shapes_gpu_matches_cpu() {
-    for kernel in [
-        MatmulKernel::Reg,
-        MatmulKernel::Rows,
-        MatmulKernel::Rows4,
-        MatmulKernel::Tiled,
+    let mut all = shapes();
+    // 4-aligned odd shapes for the vec kernels, split-K included.
+    for &(m, n, k) in &[
+        (9, 20, 36),
+        (3, 260, 4100),
+        (70, 12, 8),
+        (12, 20, 36),
+        (20, 300, 4200),
     ] {
-        for (i, s) in shapes().into_iter().enumerate() {
+        for ta in [false, true] {
+            for tb in [false, true] {
+                all.push(MatmulShape {
+                    m,
+                    n,
+                    k,
+                    trans_a: ta,
+                    trans_b: tb,
+                });
+            }
+        }
+    }
+    for (i, s) in all.into_iter().enumerate() {
+        for kernel in kernels_for(s) {
             gpu_vs_cpu(10 * i as u64, s, i % 2 == 0, i % 3 == 0, kernel);
         }
     }
+}
+
+#[test]
+fn vec_kernel_refuses_unaligned_views() {
+    let mut g = gpu();
+    let a = g.alloc_f32(64).unwrap();
+    let b = g.alloc_f32(64).unwrap();
+    let c = g.alloc_f32(64).unwrap();
+    let s = MatmulShape {
+        m: 4,
+        n: 4,
+        k: 2,
+        trans_a: true,
+        trans_b: false,
+    };
+    let e = g.matmul_with(
+        MatmulKernel::VecNN,
+        a.slice(0, 8),
+        b.slice(1, 8),
+        None,
+        c.slice(0, 16),
+        s,
+        false,
+    );
+    assert!(e.unwrap_err().to_string().contains("4-aligned"));
+    // The same shape aligned runs.
+    g.matmul_with(
+        MatmulKernel::VecNN,
+        a.slice(0, 8),
+        b.slice(4, 8),
+        None,
+        c.slice(0, 16),
+        s,
+        false,
+    )
+    .unwrap();
 }
 
 /// The layer shapes of the agent at batch 4: encoder fc (forward, weight grad, input grad), the
@@ -81,36 +146,35 @@ fn matmul_odd_shapes_gpu_matches_cpu() {
 #[test]
 fn linear_layer_shapes_gpu_matches_cpu() {
     let n = 4;
-    for kernel in [
-        MatmulKernel::Reg,
-        MatmulKernel::Rows,
-        MatmulKernel::Rows4,
-        MatmulKernel::Tiled,
-    ] {
-        for &(inp, out) in &[(32 * 35 * 35, 50), (1024, 1024), (56, 1024), (1024, 1)] {
-            let fwd = MatmulShape {
-                m: n,
-                n: out,
-                k: inp,
-                trans_a: false,
-                trans_b: true,
-            };
-            let dx = MatmulShape {
-                m: n,
-                n: inp,
-                k: out,
-                trans_a: false,
-                trans_b: false,
-            };
-            let dw = MatmulShape {
-                m: out,
-                n: inp,
-                k: n,
-                trans_a: true,
-                trans_b: false,
-            };
+    for &(inp, out) in &[(32 * 35 * 35, 50), (1024, 1024), (56, 1024), (1024, 1)] {
+        let fwd = MatmulShape {
+            m: n,
+            n: out,
+            k: inp,
+            trans_a: false,
+            trans_b: true,
+        };
+        let dx = MatmulShape {
+            m: n,
+            n: inp,
+            k: out,
+            trans_a: false,
+            trans_b: false,
+        };
+        let dw = MatmulShape {
+            m: out,
+            n: inp,
+            k: n,
+            trans_a: true,
+            trans_b: false,
+        };
+        for kernel in kernels_for(fwd) {
             gpu_vs_cpu(1, fwd, true, false, kernel);
+        }
+        for kernel in kernels_for(dx) {
             gpu_vs_cpu(2, dx, false, true, kernel);
+        }
+        for kernel in kernels_for(dw) {
             gpu_vs_cpu(3, dw, false, false, kernel);
         }
     }

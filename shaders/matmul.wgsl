@@ -7,11 +7,13 @@
 //
 // Variants, chosen by adapter type and shape on the host:
 //   matmul_reg   64x64 tile per workgroup, 4x4 per invocation, operands straight from storage.
-//   matmul_rows  8 (or 4, matmul_rows4) rows of c per workgroup, so every load of `a` has one address
-//                across the workgroup (a scalar load and a broadcast on lavapipe, not a gather), and
-//                4 columns per invocation 64 apart, so loads of `b` are contiguous across invocations.
+//   matmul_rows  8 rows of c per workgroup, 4 columns per invocation 64 apart.
+//   matmul_vec_nn a transposed (stored [k, m]) and b not: per k, one vec4 of b (4 columns) and two
+//                vec4s of a (8 rows) feed 8 vec4 FMAs. Needs 4-aligned views, m and n.
 //   matmul_tiled the 64x64 tile staged through workgroup memory in K-steps of 16, for real GPUs.
-// No workgroup memory or barriers in the first two: those are costly on lavapipe.
+// No workgroup memory or barriers except in matmul_tiled: those are costly on lavapipe. There every
+// storage-buffer load, uniform or not, is a loop over the SIMD lanes with a bounds check per lane,
+// and a vec4 load costs about what a scalar one does, so these kernels maximise FMAs per load.
 struct Params {
     m: u32, n: u32, k: u32, flags: u32,        // flags: bit 0 accumulate into c, bit 1 add bias
     a_off: u32, b_off: u32, c_off: u32, bias_off: u32,
@@ -23,6 +25,9 @@ struct Params {
 @group(0) @binding(2) var<storage, read> b: array<f32>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> c: array<f32>;
+// The same buffers as a and b, read four floats at a time (the vec kernels need 4-aligned views).
+@group(0) @binding(5) var<storage, read> a4: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read> b4: array<vec4<f32>>;
 
 const TILE: u32 = 64u;
 const BK: u32 = 16u;
@@ -118,40 +123,6 @@ fn matmul_rows(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
     }
 }
 
-@compute @workgroup_size(64)
-fn matmul_rows4(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
-    let row0 = wg.y * 4u;
-    let col0 = wg.x * 256u + lid.x;
-    let kr = k_range(wg.z);
-    let r0 = p.a_off + min(row0, p.m - 1u) * p.rsa;
-    let r1 = p.a_off + min(row0 + 1u, p.m - 1u) * p.rsa;
-    let r2 = p.a_off + min(row0 + 2u, p.m - 1u) * p.rsa;
-    let r3 = p.a_off + min(row0 + 3u, p.m - 1u) * p.rsa;
-    let c0 = p.b_off + min(col0, p.n - 1u) * p.csb;
-    let c1 = p.b_off + min(col0 + 64u, p.n - 1u) * p.csb;
-    let c2 = p.b_off + min(col0 + 128u, p.n - 1u) * p.csb;
-    let c3 = p.b_off + min(col0 + 192u, p.n - 1u) * p.csb;
-    var acc0 = vec4<f32>(0.0);
-    var acc1 = vec4<f32>(0.0);
-    var acc2 = vec4<f32>(0.0);
-    var acc3 = vec4<f32>(0.0);
-    var ao = kr.x * p.csa;
-    var bo = kr.x * p.rsb;
-    for (var kk = kr.x; kk < kr.y; kk++) {
-        let bv = vec4<f32>(b[c0 + bo], b[c1 + bo], b[c2 + bo], b[c3 + bo]);
-        acc0 = fma(vec4<f32>(a[r0 + ao]), bv, acc0);
-        acc1 = fma(vec4<f32>(a[r1 + ao]), bv, acc1);
-        acc2 = fma(vec4<f32>(a[r2 + ao]), bv, acc2);
-        acc3 = fma(vec4<f32>(a[r3 + ao]), bv, acc3);
-        ao += p.csa;
-        bo += p.rsb;
-    }
-    store4(wg.z, row0, col0, 64u, acc0);
-    store4(wg.z, row0 + 1u, col0, 64u, acc1);
-    store4(wg.z, row0 + 2u, col0, 64u, acc2);
-    store4(wg.z, row0 + 3u, col0, 64u, acc3);
-}
-
 var<workgroup> sa: array<f32, 1024>;   // [BK][TILE], k-major
 var<workgroup> sb: array<f32, 1024>;   // [BK][TILE]
 
@@ -198,4 +169,38 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
     store4(wg.z, row0 + 16u, col0, 16u, acc1);
     store4(wg.z, row0 + 32u, col0, 16u, acc2);
     store4(wg.z, row0 + 48u, col0, 16u, acc3);
+}
+
+@compute @workgroup_size(64)
+fn matmul_vec_nn(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wg.y * 8u;
+    let col0 = wg.x * 256u + lid.x * 4u;
+    let kr = k_range(wg.z);
+    // m is a multiple of 4, so a clamped block of 4 rows stays inside the row.
+    var ao0 = (p.a_off + min(row0, p.m - 4u) + kr.x * p.csa) / 4u;
+    var ao1 = (p.a_off + min(row0 + 4u, p.m - 4u) + kr.x * p.csa) / 4u;
+    let astep = p.csa / 4u;
+    var bo = (p.b_off + min(col0, p.n - 4u) + kr.x * p.rsb) / 4u;
+    let bstep = p.rsb / 4u;
+    var acc: array<vec4<f32>, 8>;
+    for (var i = 0u; i < 8u; i++) { acc[i] = vec4<f32>(0.0); }
+    for (var kk = kr.x; kk < kr.y; kk++) {
+        let bv = b4[bo];
+        let a0 = a4[ao0];
+        let a1 = a4[ao1];
+        acc[0] = fma(vec4<f32>(a0.x), bv, acc[0]);
+        acc[1] = fma(vec4<f32>(a0.y), bv, acc[1]);
+        acc[2] = fma(vec4<f32>(a0.z), bv, acc[2]);
+        acc[3] = fma(vec4<f32>(a0.w), bv, acc[3]);
+        acc[4] = fma(vec4<f32>(a1.x), bv, acc[4]);
+        acc[5] = fma(vec4<f32>(a1.y), bv, acc[5]);
+        acc[6] = fma(vec4<f32>(a1.z), bv, acc[6]);
+        acc[7] = fma(vec4<f32>(a1.w), bv, acc[7]);
+        ao0 += astep;
+        ao1 += astep;
+        bo += bstep;
+    }
+    for (var i = 0u; i < 8u; i++) {
+        store4(wg.z, row0 + i, col0, 1u, acc[i]);
+    }
 }

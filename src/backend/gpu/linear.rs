@@ -28,7 +28,7 @@ struct Params {
 pub enum MatmulKernel {
     Reg,
     Rows,
-    Rows4,
+    VecNN,
     Tiled,
 }
 
@@ -37,28 +37,45 @@ impl MatmulKernel {
         match self {
             MatmulKernel::Reg => "matmul::matmul_reg",
             MatmulKernel::Rows => "matmul::matmul_rows",
-            MatmulKernel::Rows4 => "matmul::matmul_rows4",
+            MatmulKernel::VecNN => "matmul::matmul_vec_nn",
             MatmulKernel::Tiled => "matmul::matmul_tiled",
+        }
+    }
+
+    /// Workgroups along n and m.
+    fn grid(self, s: MatmulShape) -> (usize, usize) {
+        match self {
+            MatmulKernel::Rows | MatmulKernel::VecNN => (s.n.div_ceil(256), s.m.div_ceil(8)),
+            MatmulKernel::Reg | MatmulKernel::Tiled => (s.n.div_ceil(64), s.m.div_ceil(64)),
         }
     }
 }
 
 impl GpuBackend {
-    /// Workgroup memory pays on real GPUs and costs on lavapipe; there, `Rows` wins once `c` is wide
-    /// enough to fill its 256 columns per workgroup. `PCR_MATMUL=reg|rows|tiled` overrides.
-    pub fn matmul_kernel(&self, s: MatmulShape) -> MatmulKernel {
+    /// Workgroup memory pays on real GPUs and costs on lavapipe. There, the weight gradient
+    /// (a transposed) takes the vec4 kernel where aligned, and wide outputs the row kernel (measured
+    /// at batch 128 in the foundation issue's note). `PCR_MATMUL=reg|rows|vec|tiled` overrides where
+    /// the kernel applies.
+    pub fn matmul_kernel(&self, a: View, b: View, s: MatmulShape) -> MatmulKernel {
         match std::env::var("PCR_MATMUL").as_deref() {
-            Ok("reg") => MatmulKernel::Reg,
-            Ok("rows") => MatmulKernel::Rows,
-            Ok("rows4") => MatmulKernel::Rows4,
-            Ok("tiled") => MatmulKernel::Tiled,
-            _ if self.is_cpu_adapter() && s.n >= 128 => MatmulKernel::Rows,
-            _ if self.is_cpu_adapter() => MatmulKernel::Reg,
-            _ => MatmulKernel::Tiled,
+            Ok("reg") => return MatmulKernel::Reg,
+            Ok("rows") => return MatmulKernel::Rows,
+            Ok("vec") if vec_nn_ok(a, b, s) => return MatmulKernel::VecNN,
+            Ok("tiled") => return MatmulKernel::Tiled,
+            _ => {}
+        }
+        if !self.is_cpu_adapter() {
+            MatmulKernel::Tiled
+        } else if vec_nn_ok(a, b, s) {
+            MatmulKernel::VecNN
+        } else if s.n >= 128 {
+            MatmulKernel::Rows
+        } else {
+            MatmulKernel::Reg
         }
     }
 
-    /// `matmul` with an explicit kernel choice (tests run both).
+    /// `matmul` with an explicit kernel choice (tests run every kernel).
     #[allow(clippy::too_many_arguments)]
     pub fn matmul_with(
         &mut self,
@@ -71,16 +88,17 @@ impl GpuBackend {
         acc: bool,
     ) -> Result<()> {
         check_matmul(a, b, bias, c, s)?;
+        crate::error::ensure(
+            "matmul",
+            kernel != MatmulKernel::VecNN || vec_nn_ok(a, b, s),
+            || format!("{kernel:?} needs 4-aligned views, m and n for {s:?}"),
+        )?;
         if s.m == 0 || s.n == 0 {
             return Ok(());
         }
         let (rsa, csa) = if s.trans_a { (1, s.m) } else { (s.k, 1) };
         let (rsb, csb) = if s.trans_b { (1, s.k) } else { (s.n, 1) };
-        let (gx, gy) = match kernel {
-            MatmulKernel::Rows => (s.n.div_ceil(256), s.m.div_ceil(8)),
-            MatmulKernel::Rows4 => (s.n.div_ceil(256), s.m.div_ceil(4)),
-            MatmulKernel::Reg | MatmulKernel::Tiled => (s.n.div_ceil(64), s.m.div_ceil(64)),
-        };
+        let (gx, gy) = kernel.grid(s);
         let splits = self.k_splits(gx * gy, s.k);
         let kc = s.k.div_ceil(splits).max(1);
         let splits = s.k.div_ceil(kc).max(1);
@@ -112,7 +130,7 @@ impl GpuBackend {
         self.dispatch(
             kernel.entry(),
             bytemuck::bytes_of(&p),
-            &[a.buf, b.buf, bias_buf, out],
+            &[a.buf, b.buf, bias_buf, out, a.buf, b.buf],
             groups,
         )?;
         if splits > 1 {
@@ -134,6 +152,11 @@ impl GpuBackend {
     }
 }
 
+/// matmul_vec_nn reads b (not transposed) and a (transposed, stored [k, m]) as vec4 rows.
+pub fn vec_nn_ok(a: View, b: View, s: MatmulShape) -> bool {
+    s.trans_a && !s.trans_b && a.off % 4 == 0 && b.off % 4 == 0 && s.m % 4 == 0 && s.n % 4 == 0
+}
+
 impl LinearOps for GpuBackend {
     fn matmul(
         &mut self,
@@ -144,6 +167,6 @@ impl LinearOps for GpuBackend {
         s: MatmulShape,
         acc: bool,
     ) -> Result<()> {
-        self.matmul_with(self.matmul_kernel(s), a, b, bias, c, s, acc)
+        self.matmul_with(self.matmul_kernel(a, b, s), a, b, bias, c, s, acc)
     }
 }

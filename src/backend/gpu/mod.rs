@@ -14,7 +14,7 @@ mod reduce;
 pub mod registry;
 mod rl;
 
-pub use linear::MatmulKernel;
+pub use linear::{vec_nn_ok, MatmulKernel};
 
 use super::{Backend, Buf, DType, View};
 use crate::{Error, Result};
@@ -669,8 +669,9 @@ impl Backend for GpuBackend {
     }
 
     fn alloc(&mut self, len: usize, dtype: DType) -> Result<Buf> {
-        // A zero-length binding is invalid, so every buffer has at least one element.
-        let bytes = 4 * len.max(1) as u64;
+        // A zero-length binding is invalid, and kernels that read vec4s bind any buffer as an array of
+        // 16-byte elements: sizes are rounded up to a whole number of those.
+        let bytes = (4 * len as u64).max(16).div_ceil(16) * 16;
         if bytes > self.limits.max_buffer_size {
             return Err(Error::Limit {
                 op: "alloc",
