@@ -154,7 +154,7 @@ impl GpuBackend {
 
 /// matmul_vec_nn reads b (not transposed) and a (transposed, stored [k, m]) as vec4 rows.
 pub fn vec_nn_ok(a: View, b: View, s: MatmulShape) -> bool {
-    s.trans_a && !s.trans_b && a.off % 4 == 0 && b.off % 4 == 0 && s.m % 4 == 0 && s.n % 4 == 0
+    s.trans_a && !s.trans_b && [a.off, b.off, s.m, s.n].iter().all(|x| x.is_multiple_of(4))
 }
 
 impl LinearOps for GpuBackend {
