@@ -1,1 +1,275 @@
-//! conv2d tests.
+//! conv2d: GPU against CPU (forward, dx, dw, db) at odd shapes and the encoder's layer shapes, the
+//! CPU backward against finite differences, and shape errors.
+use crate::common::*;
+use pcr_gpu::backend::cpu::conv::{conv2d_bwd_b, conv2d_bwd_w, conv2d_bwd_x, conv2d_fwd};
+use pcr_gpu::backend::cpu::CpuBackend;
+use pcr_gpu::backend::{Backend, Conv2dOps, Conv2dShape};
+
+fn shape(n: usize, c_in: usize, c_out: usize, h: usize, w: usize, stride: usize) -> Conv2dShape {
+    Conv2dShape {
+        n,
+        c_in,
+        h,
+        w,
+        c_out,
+        stride,
+    }
+}
+
+/// Forward and backward on both backends from the same random inputs. The gradients are ranges of
+/// one flat buffer `[dx | dw | db]` (as a network's gradient buffer holds them), NaN-poisoned, or
+/// holding random start values when `acc`.
+fn gpu_vs_cpu(seed: u64, s: Conv2dShape, acc: bool, with_dx: bool) {
+    let mut g = gpu();
+    let mut c = CpuBackend::new();
+    let what = format!("{s:?} acc={acc} dx={with_dx}");
+    let x = to32(&randv(seed, s.x_len(), 1.0));
+    let w = to32(&randv(seed + 1, s.w_len(), 0.5));
+    let b = to32(&randv(seed + 2, s.c_out, 0.5));
+    let dy = to32(&randv(seed + 3, s.y_len(), 1.0));
+    let (xc, xg) = up2(&mut c, &mut g, &x);
+    let (wc, wg) = up2(&mut c, &mut g, &w);
+    let (bc, bg) = up2(&mut c, &mut g, &b);
+    let (dyc, dyg) = up2(&mut c, &mut g, &dy);
+    let (yc, yg) = out2(&mut c, &mut g, s.y_len());
+    c.conv2d_fwd(xc.view(), wc.view(), bc.view(), yc.view(), s)
+        .unwrap();
+    g.conv2d_fwd(xg.view(), wg.view(), bg.view(), yg.view(), s)
+        .unwrap();
+    assert_close32(
+        &format!("conv2d y {what}"),
+        &read(&mut *g, yg),
+        &read(&mut c, yc),
+        GPU_TOL,
+    );
+
+    let xl = if with_dx { s.x_len() } else { 0 };
+    let total = xl + s.w_len() + s.c_out;
+    let (gc, gg) = if acc {
+        init2(&mut c, &mut g, &to32(&randv(seed + 4, total, 1.0)))
+    } else {
+        out2(&mut c, &mut g, total)
+    };
+    let dx = |v: pcr_gpu::backend::Buf| with_dx.then(|| v.slice(0, xl));
+    c.conv2d_bwd(
+        xc.view(),
+        wc.view(),
+        dyc.view(),
+        dx(gc),
+        gc.slice(xl, s.w_len()),
+        gc.slice(xl + s.w_len(), s.c_out),
+        s,
+        acc,
+    )
+    .unwrap();
+    g.conv2d_bwd(
+        xg.view(),
+        wg.view(),
+        dyg.view(),
+        dx(gg),
+        gg.slice(xl, s.w_len()),
+        gg.slice(xl + s.w_len(), s.c_out),
+        s,
+        acc,
+    )
+    .unwrap();
+    let got = read(&mut *g, gg);
+    let want = read(&mut c, gc);
+    let parts = [
+        ("dx", 0, xl),
+        ("dw", xl, s.w_len()),
+        ("db", xl + s.w_len(), s.c_out),
+    ];
+    for (name, off, len) in parts {
+        if len > 0 {
+            assert_close32(
+                &format!("conv2d {name} {what}"),
+                &got[off..off + len],
+                &want[off..off + len],
+                GPU_TOL,
+            );
+        }
+    }
+}
+
+#[test]
+fn conv2d_odd_shapes_gpu_matches_cpu() {
+    let shapes = [
+        shape(3, 5, 7, 13, 13, 1),
+        shape(3, 5, 7, 13, 13, 2),
+        shape(2, 3, 9, 11, 8, 1),
+        shape(2, 3, 9, 10, 15, 2),
+        shape(1, 1, 1, 3, 3, 1),
+        shape(2, 1, 5, 4, 3, 2),
+        // More pixels than one workgroup's tile, and a channel count past one tile.
+        shape(2, 10, 13, 17, 12, 1),
+    ];
+    for (i, &s) in shapes.iter().enumerate() {
+        let seed = 10 * i as u64;
+        gpu_vs_cpu(seed, s, false, true);
+        gpu_vs_cpu(seed + 5, s, true, true);
+        gpu_vs_cpu(seed + 7, s, i % 2 == 0, false);
+    }
+}
+
+/// The encoder's four layers at batch 2 for an 84 x 84 input: 9 -> 32 stride 2, then three
+/// 32 -> 32 stride 1 (84 -> 41 -> 39 -> 37 -> 35).
+#[test]
+fn conv2d_encoder_shapes_gpu_matches_cpu() {
+    let layers = [
+        shape(2, 9, 32, 84, 84, 2),
+        shape(2, 32, 32, 41, 41, 1),
+        shape(2, 32, 32, 39, 39, 1),
+        shape(2, 32, 32, 37, 37, 1),
+    ];
+    for (i, &s) in layers.iter().enumerate() {
+        // The first layer never needs dx in the agent; the others take the acc path once.
+        gpu_vs_cpu(100 + i as u64, s, i == 2, i > 0);
+    }
+}
+
+/// The CPU backward in f64 against central differences of L = sum(dy * conv(x, w, b)).
+#[test]
+fn conv2d_bwd_cpu_matches_finite_differences() {
+    for (i, s) in [shape(2, 2, 3, 7, 6, 1), shape(2, 2, 3, 7, 8, 2)]
+        .into_iter()
+        .enumerate()
+    {
+        let seed = 50 + 10 * i as u64;
+        let x = randv(seed, s.x_len(), 1.0);
+        let w = randv(seed + 1, s.w_len(), 1.0);
+        let b = randv(seed + 2, s.c_out, 1.0);
+        let dy = randv(seed + 3, s.y_len(), 1.0);
+        let loss = |x: &[f64], w: &[f64], b: &[f64]| {
+            let mut y = vec![0.0; s.y_len()];
+            conv2d_fwd(x, w, b, &mut y, s);
+            dot(&y, &dy)
+        };
+        let mut dx = vec![0.0; s.x_len()];
+        let mut dw = vec![0.0; s.w_len()];
+        let mut db = vec![0.0; s.c_out];
+        conv2d_bwd_x(&w, &dy, &mut dx, s, false);
+        conv2d_bwd_w(&x, &dy, &mut dw, s, false);
+        conv2d_bwd_b(&dy, &mut db, s, false);
+        let h = 1e-6;
+        let what = format!("{s:?}");
+        let fdx = fd_grad(&x, h, |x| loss(x, &w, &b));
+        assert_close(&format!("dx {what}"), &dx, &fdx, FD_TOL);
+        let fdw = fd_grad(&w, h, |w| loss(&x, w, &b));
+        assert_close(&format!("dw {what}"), &dw, &fdw, FD_TOL);
+        let fdb = fd_grad(&b, h, |b| loss(&x, &w, b));
+        assert_close(&format!("db {what}"), &db, &fdb, FD_TOL);
+
+        // acc adds to what is there.
+        let start: Vec<f64> = randv(seed + 4, s.w_len(), 1.0);
+        let mut dw2 = start.clone();
+        conv2d_bwd_w(&x, &dy, &mut dw2, s, true);
+        let want: Vec<f64> = start.iter().zip(&dw).map(|(a, b)| a + b).collect();
+        assert_close(&format!("dw acc {what}"), &dw2, &want, 1e-12);
+        let start: Vec<f64> = randv(seed + 5, s.x_len(), 1.0);
+        let mut dx2 = start.clone();
+        conv2d_bwd_x(&w, &dy, &mut dx2, s, true);
+        let want: Vec<f64> = start.iter().zip(&dx).map(|(a, b)| a + b).collect();
+        assert_close(&format!("dx acc {what}"), &dx2, &want, 1e-12);
+    }
+}
+
+/// The forward in f64 against a direct 7-deep loop, so the im2col layout is checked on its own.
+#[test]
+fn conv2d_fwd_cpu_matches_direct_loop() {
+    for s in [shape(2, 3, 4, 9, 7, 1), shape(2, 3, 4, 9, 10, 2)] {
+        let x = randv(1, s.x_len(), 1.0);
+        let w = randv(2, s.w_len(), 1.0);
+        let b = randv(3, s.c_out, 1.0);
+        let mut y = vec![0.0; s.y_len()];
+        conv2d_fwd(&x, &w, &b, &mut y, s);
+        let (ho, wo) = (s.ho(), s.wo());
+        let mut want = vec![0.0; s.y_len()];
+        for n in 0..s.n {
+            for co in 0..s.c_out {
+                for oy in 0..ho {
+                    for ox in 0..wo {
+                        let mut v = b[co];
+                        for ci in 0..s.c_in {
+                            for ky in 0..3 {
+                                for kx in 0..3 {
+                                    let xi = ((n * s.c_in + ci) * s.h + oy * s.stride + ky) * s.w
+                                        + ox * s.stride
+                                        + kx;
+                                    v += x[xi] * w[((co * s.c_in + ci) * 3 + ky) * 3 + kx];
+                                }
+                            }
+                        }
+                        want[((n * s.c_out + co) * ho + oy) * wo + ox] = v;
+                    }
+                }
+            }
+        }
+        assert_close(&format!("y {s:?}"), &y, &want, 1e-12);
+    }
+}
+
+#[test]
+fn conv2d_rejects_bad_shapes() {
+    let s = shape(2, 3, 4, 9, 9, 1);
+    fn check<B: Backend + Conv2dOps>(be: &mut B, s: Conv2dShape) {
+        let x = be.alloc_f32(s.x_len()).unwrap();
+        let w = be.alloc_f32(s.w_len()).unwrap();
+        let b = be.alloc_f32(s.c_out).unwrap();
+        let y = be.alloc_f32(s.y_len()).unwrap();
+        let g = be.alloc_f32(s.x_len() + s.w_len() + s.c_out).unwrap();
+        let (xv, wv, bv, yv) = (x.view(), w.view(), b.view(), y.view());
+        // Sanity: the right shapes pass.
+        be.conv2d_fwd(xv, wv, bv, yv, s).unwrap();
+        let e = be
+            .conv2d_fwd(x.slice(0, s.x_len() - 1), wv, bv, yv, s)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("conv2d_fwd") && e.contains("x has"), "{e}");
+        let e = be
+            .conv2d_fwd(xv, wv, bv, y.slice(0, 5), s)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("y has"), "{e}");
+        for bad in [
+            Conv2dShape { stride: 3, ..s },
+            Conv2dShape { h: 2, ..s },
+            Conv2dShape { c_in: 0, ..s },
+        ] {
+            assert!(be.conv2d_fwd(xv, wv, bv, yv, bad).is_err(), "{bad:?}");
+        }
+        // Output aliasing an input.
+        assert!(be.conv2d_fwd(xv, wv, bv, x.slice(0, s.y_len()), s).is_err());
+        let (wl, xl) = (s.w_len(), s.x_len());
+        let dw = g.slice(xl, wl);
+        let db = g.slice(xl + wl, s.c_out);
+        let e = be
+            .conv2d_bwd(xv, wv, y.slice(0, 7), None, dw, db, s, false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("conv2d_bwd") && e.contains("dy has"), "{e}");
+        // Overlapping outputs in one buffer.
+        let e = be
+            .conv2d_bwd(
+                xv,
+                wv,
+                yv,
+                Some(g.slice(0, xl)),
+                g.slice(1, wl),
+                db,
+                s,
+                false,
+            )
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("overlap"), "{e}");
+        assert!(be
+            .conv2d_bwd(xv, wv, yv, None, w.slice(0, wl), db, s, false)
+            .is_err());
+        // Disjoint ranges of one buffer are fine.
+        be.conv2d_bwd(xv, wv, yv, Some(g.slice(0, xl)), dw, db, s, false)
+            .unwrap();
+    }
+    check(&mut CpuBackend::new(), s);
+    check(&mut *gpu(), s);
+}

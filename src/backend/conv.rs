@@ -52,3 +52,81 @@ pub trait Conv2dOps {
         acc: bool,
     ) -> Result<()>;
 }
+
+fn check_shape(op: &'static str, s: Conv2dShape) -> Result<()> {
+    crate::error::ensure(op, s.stride == 1 || s.stride == 2, || {
+        format!("stride {} (only 1 and 2)", s.stride)
+    })?;
+    crate::error::ensure(op, s.h >= 3 && s.w >= 3, || {
+        format!("input {}x{} is smaller than the 3x3 kernel", s.h, s.w)
+    })?;
+    crate::error::ensure(op, s.c_in > 0 && s.c_out > 0, || {
+        format!("{} input and {} output channels", s.c_in, s.c_out)
+    })?;
+    // The GPU kernels index in u32.
+    let biggest = s.x_len().max(s.y_len()).max(s.w_len());
+    crate::error::ensure(op, biggest <= u32::MAX as usize, || {
+        format!("{biggest} elements in one tensor (more than u32 indexing allows)")
+    })
+}
+
+fn distinct(op: &'static str, out: (&str, View), inputs: &[(&str, View)]) -> Result<()> {
+    for (name, v) in inputs {
+        crate::error::ensure(op, out.1.buf != v.buf, || {
+            format!("output {} shares a buffer with input {name}", out.0)
+        })?;
+    }
+    Ok(())
+}
+
+/// The checks every backend runs before a conv2d forward.
+pub(crate) fn check_conv2d_fwd(x: View, w: View, b: View, y: View, s: Conv2dShape) -> Result<()> {
+    use super::check_len;
+    const OP: &str = "conv2d_fwd";
+    check_shape(OP, s)?;
+    check_len(OP, "x", x, s.x_len())?;
+    check_len(OP, "w", w, s.w_len())?;
+    check_len(OP, "b", b, s.c_out)?;
+    check_len(OP, "y", y, s.y_len())?;
+    distinct(OP, ("y", y), &[("x", x), ("w", w), ("b", b)])
+}
+
+/// The checks every backend runs before a conv2d backward. Outputs may share one buffer (a flat
+/// gradient buffer) as long as their ranges do not overlap.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn check_conv2d_bwd(
+    x: View,
+    w: View,
+    dy: View,
+    dx: Option<View>,
+    dw: View,
+    db: View,
+    s: Conv2dShape,
+) -> Result<()> {
+    use super::check_len;
+    const OP: &str = "conv2d_bwd";
+    check_shape(OP, s)?;
+    check_len(OP, "x", x, s.x_len())?;
+    check_len(OP, "w", w, s.w_len())?;
+    check_len(OP, "dy", dy, s.y_len())?;
+    check_len(OP, "dw", dw, s.w_len())?;
+    check_len(OP, "db", db, s.c_out)?;
+    if let Some(dx) = dx {
+        check_len(OP, "dx", dx, s.x_len())?;
+    }
+    let inputs = [("x", x), ("w", w), ("dy", dy)];
+    let outs: Vec<(&str, View)> = [("dx", dx), ("dw", Some(dw)), ("db", Some(db))]
+        .into_iter()
+        .filter_map(|(n, v)| v.map(|v| (n, v)))
+        .collect();
+    for (i, &o) in outs.iter().enumerate() {
+        distinct(OP, o, &inputs)?;
+        for &(name, v) in &outs[i + 1..] {
+            let overlap = o.1.buf == v.buf && o.1.off < v.off + v.len && v.off < o.1.off + o.1.len;
+            crate::error::ensure(OP, !overlap, || {
+                format!("outputs {} and {name} overlap", o.0)
+            })?;
+        }
+    }
+    Ok(())
+}
