@@ -3,6 +3,7 @@
 mod common;
 
 mod conv2d;
+mod encoder;
 mod loss;
 mod matmul;
 mod nn;
