@@ -4,8 +4,8 @@
 //! back (then one sync) to last at least ~10 ms, so submit overhead is amortised the way a training
 //! update amortises it.
 use crate::backend::{
-    AdamParams, AugmentMode, AugmentShape, Backend, DType, InfoNceScratch, LinearOps, LossOps,
-    MatmulShape, NnOps, OptimOps, Range, ReduceOps, RlOps, View,
+    AdamParams, AugmentMode, AugmentShape, Backend, Conv2dOps, Conv2dShape, DType, InfoNceScratch,
+    LinearOps, MatmulShape, Range, View,
 };
 use crate::Result;
 use std::time::Instant;
@@ -153,8 +153,8 @@ fn mem_case<B>(
 }
 
 /// The op families every backend implements, as the benchmark cases need them.
-pub trait BenchOps: Backend + LinearOps + ReduceOps + NnOps + LossOps + RlOps + OptimOps {}
-impl<T: Backend + LinearOps + ReduceOps + NnOps + LossOps + RlOps + OptimOps> BenchOps for T {}
+pub trait BenchOps: crate::backend::Ops {}
+impl<T: crate::backend::Ops> BenchOps for T {}
 
 /// Every op at the agent's shapes for a batch of `n` (the paper trains at 512): F = 50 features,
 /// H = 1024 hidden, |A| = 6 (cheetah, walker, finger... the widest action), 84 x 84 crops.
@@ -163,6 +163,59 @@ pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>>
     const H: usize = 1024;
     const A: usize = 6;
     let mut cases = Vec::new();
+    // The encoder's four convs at 84 x 84 (9 -> 32 stride 2, then 32 -> 32 three times).
+    let (mut c_in, mut h) = (9, 84);
+    for (l, stride) in [2, 1, 1, 1].into_iter().enumerate() {
+        let s = Conv2dShape {
+            n,
+            c_in,
+            h,
+            w: h,
+            c_out: 32,
+            stride,
+        };
+        let x = filled(b, s.x_len(), 60 + l as u32)?;
+        let w = filled(b, s.w_len(), 70 + l as u32)?;
+        let bias = filled(b, 32, 80)?;
+        let y = filled(b, s.y_len(), 90)?;
+        let dy = filled(b, s.y_len(), 91)?;
+        let dx = filled(b, s.x_len(), 92)?;
+        let dw = filled(b, s.w_len() + 32, 93)?;
+        let shape = format!(
+            "conv{} [{n},{c_in},{h},{h}] -> [{n},32,{o},{o}] s{stride}",
+            l + 1,
+            o = s.ho()
+        );
+        cases.push(Case {
+            op: "conv2d_fwd",
+            shape: shape.clone(),
+            flops: s.flops(),
+            bytes: None,
+            run: Box::new(move |b: &mut B| b.conv2d_fwd(x, w, bias, y, s)),
+        });
+        // The first conv takes pixels, so the agent never asks for its input gradient.
+        let dxo = (l > 0).then_some(dx);
+        cases.push(Case {
+            op: "conv2d_bwd",
+            shape,
+            flops: s.flops() * if l > 0 { 2.0 } else { 1.0 },
+            bytes: None,
+            run: Box::new(move |b: &mut B| {
+                b.conv2d_bwd(
+                    x,
+                    w,
+                    dy,
+                    dxo,
+                    dw.slice(0, s.w_len()),
+                    dw.slice(s.w_len(), 32),
+                    s,
+                    false,
+                )
+            }),
+        });
+        c_in = 32;
+        h = s.ho();
+    }
     // Encoder fc at 84 x 84 (35 x 35 x 32 features), the critic's hidden layer, a Q head's input.
     linear_cases(b, &mut cases, n, 32 * 35 * 35, F, "encoder_fc")?;
     linear_cases(b, &mut cases, n, H, H, "hidden")?;
