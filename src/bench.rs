@@ -4,8 +4,8 @@
 //! back (then one sync) to last at least ~10 ms, so submit overhead is amortised the way a training
 //! update amortises it.
 use crate::backend::{
-    AdamParams, AugmentMode, AugmentShape, Backend, Conv2dOps, Conv2dShape, DType, InfoNceScratch,
-    LinearOps, MatmulShape, Range, View,
+    AdamParams, AugmentMode, AugmentShape, Backend, Conv2dShape, DType, InfoNceScratch, LinearOps,
+    MatmulShape, Range, View,
 };
 use crate::Result;
 use std::time::Instant;
