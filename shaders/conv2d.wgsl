@@ -1,23 +1,32 @@
-// conv2d: 3x3, stride 1 or 2, no padding, NCHW, weight [c_out, c_in, 3, 3]. No workgroup memory in
-// the forward and input-gradient kernels (costly on lavapipe); no atomics anywhere.
-//   conv2d_fwd — y = conv(x, w) + b as an implicit GEMM: a workgroup owns 128 output pixels x 8
-//                output channels, an invocation 2 pixels x 8 channels in vec4 registers; the im2col
-//                index is stepped through the 3x3 window, never stored. Lanes differ by pixel, so
-//                the weight loads are uniform across a workgroup.
-//   conv2d_dx  — dx as a direct gather, the same shape turned around: an invocation owns 2 input
-//                pixels x 8 input channels and sums over the taps and output channels that reach
-//                them (a tap outside dy, or off the stride-2 grid, reads a valid address and is
-//                zeroed).
-//   conv2d_dw  — dw as an implicit GEMM reduced over batch x output pixels: a workgroup owns one
-//                input channel's 9 taps x 4 output channels; its 64 invocations stride over the
-//                pixels, then 9 of them sum the 64 partials from workgroup memory in a fixed order.
+// conv2d: 3x3, stride 1 or 2, no padding, NCHW, weight [c_out, c_in, 3, 3]. No atomics; workgroup
+// memory only for conv2d_dw's final sum.
+//
+// The kernels are register-tiled on row segments: an invocation owns SEG consecutive pixels of one
+// row, so each input row it touches is loaded once and reused by all 3 taps of every pixel (on
+// lavapipe a storage load inside a loop costs a per-lane loop, so loads per FMA set the speed).
+// Lanes differ by segment and share channels, so weight loads are uniform across a workgroup.
+// Accumulators are arrays indexed only by constants once the fixed-count loops unroll (stores go
+// through helpers called with constant indices for that reason); a dynamic index would demote
+// them to memory.
+//   conv2d_fwd_s1/_s2 — y = conv(x, w) + b as an implicit GEMM (the im2col index is stepped through
+//                       the window, never stored): a workgroup owns 64 segments x 8 output
+//                       channels, an invocation SEG pixels x 8 channels.
+//   conv2d_dx_s1      — dx as a direct gather over dy: an invocation owns SEG dx pixels x 8 input
+//                       channels; per (output channel, ky) it loads the SEG + 2 dy values its taps
+//                       reach, zero outside dy.
+//   conv2d_dx_s2      — dx at stride 2 (only the first layer has it, and the agent never asks for
+//                       it there): 2 pixels x 8 channels per invocation, each tap tested against the
+//                       stride grid.
+//   conv2d_dw_s1/_s2  — dw as an implicit GEMM reduced over batch x output pixels: a workgroup owns
+//                       one input channel's 9 taps x 4 output channels; its 64 invocations stride
+//                       over the segments, then 9 of them sum the 64 partials in a fixed order.
 // Bindings: fwd (x, w, b, y), dx (dy, w, -, dx), dw (x, -, dy, dw); unused slots repeat an input.
 struct Params {
     n: u32, c_in: u32, h: u32, w: u32,
     c_out: u32, ho: u32, wo: u32, stride: u32,
     src_off: u32, wts_off: u32, aux_off: u32, dst_off: u32,
     acc: u32,
-    // conv2d_dw: 64 output pixels as (samples, rows, columns), for stepping without divisions.
+    // conv2d_dw: 64 work items as (samples, rows, segments), for stepping without divisions.
     step_b: u32, step_y: u32, step_x: u32,
 }
 @group(0) @binding(0) var<uniform> p: Params;
@@ -26,78 +35,174 @@ struct Params {
 @group(0) @binding(3) var<storage, read> aux: array<f32>;
 @group(0) @binding(4) var<storage, read_write> dst: array<f32>;
 
-// Offset in x of the window origin of output pixel q (flat over n, ho, wo).
-fn fwd_origin(q: u32) -> u32 {
-    let hwo = p.ho * p.wo;
-    let b = q / hwo;
-    let r = q - b * hwo;
-    let oy = r / p.wo;
-    let ox = r - oy * p.wo;
-    return p.src_off + b * p.c_in * p.h * p.w + (oy * p.w + ox) * p.stride;
+// Pixels per row segment. Host code (gpu/conv.rs) tiles with the same number.
+const SEG: u32 = 8u;
+
+// Row segment g (flat over samples, rows, segments of a `rows` x `cols` grid), clamped to the last
+// one: (sample, row, first column).
+fn segment(g: u32, total: u32, rows: u32, cols: u32) -> vec3<u32> {
+    let nseg = (cols + SEG - 1u) / SEG;
+    let gc = min(g, total - 1u);
+    let r = gc / nseg;
+    let b = r / rows;
+    return vec3<u32>(b, r - b * rows, (gc - r * nseg) * SEG);
 }
 
-fn fwd_store(q: u32, co: u32, v: vec4<f32>) {
-    let hwo = p.ho * p.wo;
-    if (q >= p.n * hwo) { return; }
-    let b = q / hwo;
-    let base = p.dst_off + (b * p.c_out + co) * hwo + (q - b * hwo);
+// The 8 weight rows (clamped to the last channel) a tile of channels ch..ch+7 reads, `stride`
+// apart, as two vec4s of base offsets.
+fn weight_rows(ch: u32, count: u32, stride: u32) -> array<vec4<u32>, 2> {
+    let last = count - 1u;
+    let o = p.wts_off;
+    return array<vec4<u32>, 2>(
+        vec4<u32>(o + min(ch, last) * stride, o + min(ch + 1u, last) * stride,
+                  o + min(ch + 2u, last) * stride, o + min(ch + 3u, last) * stride),
+        vec4<u32>(o + min(ch + 4u, last) * stride, o + min(ch + 5u, last) * stride,
+                  o + min(ch + 6u, last) * stride, o + min(ch + 7u, last) * stride));
+}
+
+fn wload(r: vec4<u32>, k: u32) -> vec4<f32> {
+    return vec4<f32>(wts[r.x + k], wts[r.y + k], wts[r.z + k], wts[r.w + k]);
+}
+
+// y (or dx) at `base + c * plane` for the 4 channels ch..ch+3 that exist; `bias` from aux, or `acc`
+// adds to what is there.
+fn store4(base: u32, plane: u32, ch: u32, count: u32, v: vec4<f32>, bias: bool) {
     for (var c = 0u; c < 4u; c++) {
-        if (co + c < p.c_out) {
-            dst[base + c * hwo] = v[c] + aux[p.aux_off + co + c];
+        if (ch + c < count) {
+            let i = base + c * plane;
+            var x = v[c];
+            if (bias) { x += aux[p.aux_off + ch + c]; }
+            if (p.acc != 0u) { x += dst[i]; }
+            dst[i] = x;
         }
+    }
+}
+
+fn fwd_seg(wg: vec3<u32>, li: u32, s: u32) {
+    let nseg = (p.wo + SEG - 1u) / SEG;
+    let total = p.n * p.ho * nseg;
+    let g = wg.x * 64u + li;
+    let e = segment(g, total, p.ho, p.wo);
+    let hw = p.h * p.w;
+    let kk = p.c_in * 9u;
+    var xr = p.src_off + e.x * p.c_in * hw + e.y * s * p.w;
+    let c0 = e.z * s;
+    let wl = p.w - 1u;
+    let co = wg.y * 8u;
+    let wr = weight_rows(co, p.c_out, kk);
+    var acc: array<vec4<f32>, 16>;   // [pixel][channels 0-3, 4-7]
+    let nx = (SEG - 1u) * s + 3u;
+    var k = 0u;
+    for (var ci = 0u; ci < p.c_in; ci++) {
+        for (var ky = 0u; ky < 3u; ky++) {
+            // Columns past the row's end are clamped: they only feed pixels that are not stored.
+            var xv: array<f32, 17>;
+            for (var j = 0u; j < nx; j++) {
+                xv[j] = src[xr + min(c0 + j, wl)];
+            }
+            for (var kx = 0u; kx < 3u; kx++) {
+                let wa = wload(wr[0], k);
+                let wb = wload(wr[1], k);
+                for (var i = 0u; i < SEG; i++) {
+                    let v = vec4<f32>(xv[i * s + kx]);
+                    acc[2u * i] = fma(v, wa, acc[2u * i]);
+                    acc[2u * i + 1u] = fma(v, wb, acc[2u * i + 1u]);
+                }
+                k += 1u;
+            }
+            xr += p.w;
+        }
+        xr += hw - 3u * p.w;
+    }
+    if (g >= total) { return; }
+    let hwo = p.ho * p.wo;
+    let base = p.dst_off + (e.x * p.c_out + co) * hwo + e.y * p.wo + e.z;
+    fwd_store(base, hwo, e.z, co, acc[0], acc[1], 0u);
+    fwd_store(base, hwo, e.z, co, acc[2], acc[3], 1u);
+    fwd_store(base, hwo, e.z, co, acc[4], acc[5], 2u);
+    fwd_store(base, hwo, e.z, co, acc[6], acc[7], 3u);
+    fwd_store(base, hwo, e.z, co, acc[8], acc[9], 4u);
+    fwd_store(base, hwo, e.z, co, acc[10], acc[11], 5u);
+    fwd_store(base, hwo, e.z, co, acc[12], acc[13], 6u);
+    fwd_store(base, hwo, e.z, co, acc[14], acc[15], 7u);
+}
+
+fn fwd_store(base: u32, hwo: u32, ox0: u32, co: u32, lo: vec4<f32>, hi: vec4<f32>, i: u32) {
+    if (ox0 + i < p.wo) {
+        store4(base + i, hwo, co, p.c_out, lo, true);
+        store4(base + i + 4u * hwo, hwo, co + 4u, p.c_out, hi, true);
     }
 }
 
 @compute @workgroup_size(64)
-fn conv2d_fwd(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
-    let npix = p.n * p.ho * p.wo;
-    let hw = p.h * p.w;
-    let kk = p.c_in * 9u;
-    let q0 = wg.x * 128u + li;
-    let q1 = q0 + 64u;
-    // Pixels past the end read a clamped (valid) window and are never stored: the loop stays
-    // branch-free. Likewise channels past c_out read the last channel's weights.
-    var x0 = fwd_origin(min(q0, npix - 1u));
-    var x1 = fwd_origin(min(q1, npix - 1u));
-    let co = wg.y * 8u;
-    let last = p.c_out - 1u;
-    let w0 = p.wts_off + min(co, last) * kk;
-    let w1 = p.wts_off + min(co + 1u, last) * kk;
-    let w2 = p.wts_off + min(co + 2u, last) * kk;
-    let w3 = p.wts_off + min(co + 3u, last) * kk;
-    let w4 = p.wts_off + min(co + 4u, last) * kk;
-    let w5 = p.wts_off + min(co + 5u, last) * kk;
-    let w6 = p.wts_off + min(co + 6u, last) * kk;
-    let w7 = p.wts_off + min(co + 7u, last) * kk;
-    var a0 = vec4<f32>(0.0);
-    var a1 = vec4<f32>(0.0);
-    var b0 = vec4<f32>(0.0);
-    var b1 = vec4<f32>(0.0);
-    let plane_step = hw - 3u * p.w;
+fn conv2d_fwd_s1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    fwd_seg(wg, li, 1u);
+}
+
+@compute @workgroup_size(64)
+fn conv2d_fwd_s2(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    fwd_seg(wg, li, 2u);
+}
+
+@compute @workgroup_size(64)
+fn conv2d_dx_s1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    let nseg = (p.w + SEG - 1u) / SEG;
+    let total = p.n * p.h * nseg;
+    let g = wg.x * 64u + li;
+    let e = segment(g, total, p.h, p.w);
+    let hwo = p.ho * p.wo;
+    let ci = wg.y * 8u;
+    let wr = weight_rows(ci, p.c_in, 9u);
+    let wstep = p.c_in * 9u;
+    let wol = i32(p.wo) - 1;
+    let hol = i32(p.ho) - 1;
+    var acc: array<vec4<f32>, 16>;
+    var dr = p.src_off + e.x * p.c_out * hwo;
     var k = 0u;
-    for (var ci = 0u; ci < p.c_in; ci++) {
+    for (var co = 0u; co < p.c_out; co++) {
         for (var ky = 0u; ky < 3u; ky++) {
+            let oy = i32(e.y) - i32(ky);
+            let row_ok = (oy >= 0) & (oy <= hol);
+            let ro = dr + u32(clamp(oy, 0, hol)) * p.wo;
+            // dv[j] is dy at column ix0 - 2 + j; outside dy it reads a valid address and is zeroed.
+            var dv: array<f32, 10>;
+            for (var j = 0u; j < SEG + 2u; j++) {
+                let ox = i32(e.z + j) - 2;
+                let ok = row_ok & (ox >= 0) & (ox <= wol);
+                dv[j] = select(0.0, src[ro + u32(clamp(ox, 0, wol))], ok);
+            }
             for (var kx = 0u; kx < 3u; kx++) {
-                let wl = vec4<f32>(wts[w0 + k], wts[w1 + k], wts[w2 + k], wts[w3 + k]);
-                let wh = vec4<f32>(wts[w4 + k], wts[w5 + k], wts[w6 + k], wts[w7 + k]);
-                let v0 = vec4<f32>(src[x0 + kx]);
-                let v1 = vec4<f32>(src[x1 + kx]);
-                a0 = fma(v0, wl, a0);
-                a1 = fma(v0, wh, a1);
-                b0 = fma(v1, wl, b0);
-                b1 = fma(v1, wh, b1);
+                let wa = wload(wr[0], k);
+                let wb = wload(wr[1], k);
+                for (var i = 0u; i < SEG; i++) {
+                    let v = vec4<f32>(dv[i + 2u - kx]);
+                    acc[2u * i] = fma(v, wa, acc[2u * i]);
+                    acc[2u * i + 1u] = fma(v, wb, acc[2u * i + 1u]);
+                }
                 k += 1u;
             }
-            x0 += p.w;
-            x1 += p.w;
         }
-        x0 += plane_step;
-        x1 += plane_step;
+        dr += hwo;
+        k += wstep - 9u;
     }
-    fwd_store(q0, co, a0);
-    fwd_store(q0, co + 4u, a1);
-    fwd_store(q1, co, b0);
-    fwd_store(q1, co + 4u, b1);
+    if (g >= total) { return; }
+    let hw = p.h * p.w;
+    let base = p.dst_off + (e.x * p.c_in + ci) * hw + e.y * p.w + e.z;
+    dx_store(base, hw, e.z, ci, acc[0], acc[1], 0u);
+    dx_store(base, hw, e.z, ci, acc[2], acc[3], 1u);
+    dx_store(base, hw, e.z, ci, acc[4], acc[5], 2u);
+    dx_store(base, hw, e.z, ci, acc[6], acc[7], 3u);
+    dx_store(base, hw, e.z, ci, acc[8], acc[9], 4u);
+    dx_store(base, hw, e.z, ci, acc[10], acc[11], 5u);
+    dx_store(base, hw, e.z, ci, acc[12], acc[13], 6u);
+    dx_store(base, hw, e.z, ci, acc[14], acc[15], 7u);
+}
+
+fn dx_store(base: u32, hw: u32, ix0: u32, ci: u32, lo: vec4<f32>, hi: vec4<f32>, i: u32) {
+    if (ix0 + i < p.w) {
+        store4(base + i, hw, ci, p.c_in, lo, false);
+        store4(base + i + 4u * hw, hw, ci + 4u, p.c_in, hi, false);
+    }
 }
 
 // Input pixel q (flat over n, h, w) as (sample, row, column).
@@ -110,7 +215,7 @@ fn dx_pixel(q: u32) -> vec3<u32> {
 }
 
 // Offset within a dy plane of the output pixel that tap (ky, kx) of input pixel (iy, ix) comes
-// from, and whether there is one.
+// from (0 if none), and whether there is one: iy - ky must be on the stride grid and inside dy.
 fn dx_tap(iy: u32, ix: u32, ky: u32, kx: u32) -> vec2<u32> {
     let ny = i32(iy) - i32(ky);
     let nx = i32(ix) - i32(kx);
@@ -118,27 +223,20 @@ fn dx_tap(iy: u32, ix: u32, ky: u32, kx: u32) -> vec2<u32> {
     let m = i32(sh);
     let oy = ny >> sh;
     let ox = nx >> sh;
-    let ok = ny >= 0 && nx >= 0 && (ny & m) == 0 && (nx & m) == 0 && oy < i32(p.ho)
-        && ox < i32(p.wo);
+    let ok = (ny >= 0) & (nx >= 0) & ((ny & m) == 0) & ((nx & m) == 0) & (oy < i32(p.ho))
+        & (ox < i32(p.wo));
     return vec2<u32>(select(0u, u32(oy) * p.wo + u32(ox), ok), u32(ok));
 }
 
-fn dx_store(q: u32, ci: u32, v: vec4<f32>) {
+fn dx_store_px(q: u32, ci: u32, v: vec4<f32>) {
     let hw = p.h * p.w;
     if (q >= p.n * hw) { return; }
     let b = q / hw;
-    let base = p.dst_off + (b * p.c_in + ci) * hw + (q - b * hw);
-    for (var c = 0u; c < 4u; c++) {
-        if (ci + c < p.c_in) {
-            var x = v[c];
-            if (p.acc != 0u) { x += dst[base + c * hw]; }
-            dst[base + c * hw] = x;
-        }
-    }
+    store4(p.dst_off + (b * p.c_in + ci) * hw + (q - b * hw), hw, ci, p.c_in, v, false);
 }
 
 @compute @workgroup_size(64)
-fn conv2d_dx(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+fn conv2d_dx_s2(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     let hw = p.h * p.w;
     let hwo = p.ho * p.wo;
     let npx = p.n * hw;
@@ -149,15 +247,7 @@ fn conv2d_dx(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_ind
     let d0 = p.src_off + e0.x * p.c_out * hwo;
     let d1 = p.src_off + e1.x * p.c_out * hwo;
     let ci = wg.y * 8u;
-    let last = p.c_in - 1u;
-    let w0 = p.wts_off + min(ci, last) * 9u;
-    let w1 = p.wts_off + min(ci + 1u, last) * 9u;
-    let w2 = p.wts_off + min(ci + 2u, last) * 9u;
-    let w3 = p.wts_off + min(ci + 3u, last) * 9u;
-    let w4 = p.wts_off + min(ci + 4u, last) * 9u;
-    let w5 = p.wts_off + min(ci + 5u, last) * 9u;
-    let w6 = p.wts_off + min(ci + 6u, last) * 9u;
-    let w7 = p.wts_off + min(ci + 7u, last) * 9u;
+    let wr = weight_rows(ci, p.c_in, 9u);
     let wstep = p.c_in * 9u;
     var a0 = vec4<f32>(0.0);
     var a1 = vec4<f32>(0.0);
@@ -173,98 +263,117 @@ fn conv2d_dx(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_ind
             var g1 = d1 + t1.x;
             var k = ky * 3u + kx;
             for (var co = 0u; co < p.c_out; co++) {
-                let wl = vec4<f32>(wts[w0 + k], wts[w1 + k], wts[w2 + k], wts[w3 + k]);
-                let wh = vec4<f32>(wts[w4 + k], wts[w5 + k], wts[w6 + k], wts[w7 + k]);
+                let wa = wload(wr[0], k);
+                let wb = wload(wr[1], k);
                 let v0 = vec4<f32>(select(0.0, src[g0], ok0));
                 let v1 = vec4<f32>(select(0.0, src[g1], ok1));
-                a0 = fma(v0, wl, a0);
-                a1 = fma(v0, wh, a1);
-                b0 = fma(v1, wl, b0);
-                b1 = fma(v1, wh, b1);
+                a0 = fma(v0, wa, a0);
+                a1 = fma(v0, wb, a1);
+                b0 = fma(v1, wa, b0);
+                b1 = fma(v1, wb, b1);
                 g0 += hwo;
                 g1 += hwo;
                 k += wstep;
             }
         }
     }
-    dx_store(q0, ci, a0);
-    dx_store(q0, ci + 4u, a1);
-    dx_store(q1, ci, b0);
-    dx_store(q1, ci + 4u, b1);
+    dx_store_px(q0, ci, a0);
+    dx_store_px(q0, ci + 4u, a1);
+    dx_store_px(q1, ci, b0);
+    dx_store_px(q1, ci + 4u, b1);
 }
 
 var<workgroup> red: array<vec4<f32>, 576>;   // [64 invocations][9 taps], 4 output channels each
 
-@compute @workgroup_size(64)
-fn conv2d_dw(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+// Kernel row ky of one dw work item: the input row `xr`, `g` the segment's dy for 4 channels.
+fn dw_row(t: ptr<function, array<vec4<f32>, 9>>, g: ptr<function, array<vec4<f32>, 8>>, s: u32,
+          ky: u32, xr: u32, xc: u32) {
+    let nx = (SEG - 1u) * s + 3u;
+    let wl = p.w - 1u;
+    var xv: array<f32, 17>;
+    for (var j = 0u; j < nx; j++) {
+        xv[j] = src[xr + min(xc + j, wl)];
+    }
+    for (var kx = 0u; kx < 3u; kx++) {
+        var a = (*t)[ky * 3u + kx];
+        for (var i = 0u; i < SEG; i++) {
+            a = fma(vec4<f32>(xv[i * s + kx]), (*g)[i], a);
+        }
+        (*t)[ky * 3u + kx] = a;
+    }
+}
+
+fn dw_seg(wg: vec3<u32>, li: u32, s: u32) {
     let hw = p.h * p.w;
     let hwo = p.ho * p.wo;
+    let nseg = (p.wo + SEG - 1u) / SEG;
     let ci = wg.x;
     let co = wg.y * 4u;
     let last = p.c_out - 1u;
-    let c0 = min(co, last) * hwo;
-    let c1 = min(co + 1u, last) * hwo;
-    let c2 = min(co + 2u, last) * hwo;
-    let c3 = min(co + 3u, last) * hwo;
-    var b = li / hwo;
-    let r = li - b * hwo;
-    var oy = r / p.wo;
-    var ox = r - oy * p.wo;
-    var t0 = vec4<f32>(0.0);
-    var t1 = vec4<f32>(0.0);
-    var t2 = vec4<f32>(0.0);
-    var t3 = vec4<f32>(0.0);
-    var t4 = vec4<f32>(0.0);
-    var t5 = vec4<f32>(0.0);
-    var t6 = vec4<f32>(0.0);
-    var t7 = vec4<f32>(0.0);
-    var t8 = vec4<f32>(0.0);
-    let w1 = p.w;
-    let w2 = 2u * p.w;
+    let cp = vec4<u32>(min(co, last), min(co + 1u, last), min(co + 2u, last), min(co + 3u, last))
+        * hwo;
+    let rs = p.ho * nseg;
+    var b = li / rs;
+    let r = li - b * rs;
+    var oy = r / nseg;
+    var sx = r - oy * nseg;
+    let wol = p.wo - 1u;
+    var t: array<vec4<f32>, 9>;
     loop {
         if (b >= p.n) { break; }
-        let xb = p.src_off + (b * p.c_in + ci) * hw + (oy * p.w + ox) * p.stride;
-        let gb = p.aux_off + b * p.c_out * hwo + oy * p.wo + ox;
-        let g = vec4<f32>(aux[gb + c0], aux[gb + c1], aux[gb + c2], aux[gb + c3]);
-        t0 = fma(vec4<f32>(src[xb]), g, t0);
-        t1 = fma(vec4<f32>(src[xb + 1u]), g, t1);
-        t2 = fma(vec4<f32>(src[xb + 2u]), g, t2);
-        t3 = fma(vec4<f32>(src[xb + w1]), g, t3);
-        t4 = fma(vec4<f32>(src[xb + w1 + 1u]), g, t4);
-        t5 = fma(vec4<f32>(src[xb + w1 + 2u]), g, t5);
-        t6 = fma(vec4<f32>(src[xb + w2]), g, t6);
-        t7 = fma(vec4<f32>(src[xb + w2 + 1u]), g, t7);
-        t8 = fma(vec4<f32>(src[xb + w2 + 2u]), g, t8);
-        // Next pixel 64 on: each digit stays below twice its base, so one carry each.
-        ox += p.step_x;
-        if (ox >= p.wo) { ox -= p.wo; oy += 1u; }
+        let ox0 = sx * SEG;
+        // dy of the 4 channels at the segment's pixels; pixels past the row are zero.
+        var g: array<vec4<f32>, 8>;
+        let gb = p.aux_off + b * p.c_out * hwo + oy * p.wo;
+        for (var i = 0u; i < SEG; i++) {
+            let o = gb + min(ox0 + i, wol);
+            let v = vec4<f32>(aux[o + cp.x], aux[o + cp.y], aux[o + cp.z], aux[o + cp.w]);
+            g[i] = select(vec4<f32>(0.0), v, ox0 + i <= wol);
+        }
+        let xr = p.src_off + (b * p.c_in + ci) * hw + oy * s * p.w;
+        dw_row(&t, &g, s, 0u, xr, ox0 * s);
+        dw_row(&t, &g, s, 1u, xr + p.w, ox0 * s);
+        dw_row(&t, &g, s, 2u, xr + 2u * p.w, ox0 * s);
+        // Next item 64 on, in (sample, row, segment) digits; each stays below twice its base.
+        sx += p.step_x;
+        if (sx >= nseg) { sx -= nseg; oy += 1u; }
         oy += p.step_y;
         if (oy >= p.ho) { oy -= p.ho; b += 1u; }
         b += p.step_b;
     }
     let o = li * 9u;
-    red[o] = t0;
-    red[o + 1u] = t1;
-    red[o + 2u] = t2;
-    red[o + 3u] = t3;
-    red[o + 4u] = t4;
-    red[o + 5u] = t5;
-    red[o + 6u] = t6;
-    red[o + 7u] = t7;
-    red[o + 8u] = t8;
+    red[o] = t[0];
+    red[o + 1u] = t[1];
+    red[o + 2u] = t[2];
+    red[o + 3u] = t[3];
+    red[o + 4u] = t[4];
+    red[o + 5u] = t[5];
+    red[o + 6u] = t[6];
+    red[o + 7u] = t[7];
+    red[o + 8u] = t[8];
     workgroupBarrier();
     if (li < 9u) {
-        var s = vec4<f32>(0.0);
+        var sum = vec4<f32>(0.0);
         for (var i = 0u; i < 64u; i++) {
-            s += red[i * 9u + li];
+            sum += red[i * 9u + li];
         }
         for (var c = 0u; c < 4u; c++) {
             if (co + c < p.c_out) {
                 let idx = p.dst_off + ((co + c) * p.c_in + ci) * 9u + li;
-                var v = s[c];
+                var v = sum[c];
                 if (p.acc != 0u) { v += dst[idx]; }
                 dst[idx] = v;
             }
         }
     }
+}
+
+@compute @workgroup_size(64)
+fn conv2d_dw_s1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    dw_seg(wg, li, 1u);
+}
+
+@compute @workgroup_size(64)
+fn conv2d_dw_s2(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    dw_seg(wg, li, 2u);
 }

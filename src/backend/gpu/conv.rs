@@ -25,51 +25,54 @@ struct Params {
     step_x: u32,
 }
 
-/// Pixels and channels one workgroup of conv2d_fwd / conv2d_dx covers.
-const PIX_TILE: usize = 128;
-const CH_TILE: usize = 8;
-/// Output channels per conv2d_dw workgroup, and its invocations (the pixel stride).
+/// Pixels per row segment (`SEG` in the shader), invocations per workgroup, channels per
+/// invocation of the forward and dx kernels, output channels per dw workgroup.
+const SEG: usize = 8;
+const WG: usize = 64;
+const CH: usize = 8;
 const DW_CH: usize = 4;
-const DW_WG: usize = 64;
 
 fn params(s: Conv2dShape, src: View, wts: View, aux: View, dst: View, acc: bool) -> Params {
-    let (ho, wo) = (s.ho(), s.wo());
-    let rem = DW_WG % (ho * wo);
     Params {
         n: s.n as u32,
         c_in: s.c_in as u32,
         h: s.h as u32,
         w: s.w as u32,
         c_out: s.c_out as u32,
-        ho: ho as u32,
-        wo: wo as u32,
+        ho: s.ho() as u32,
+        wo: s.wo() as u32,
         stride: s.stride as u32,
         src_off: src.off as u32,
         wts_off: wts.off as u32,
         aux_off: aux.off as u32,
         dst_off: dst.off as u32,
         acc: acc as u32,
-        step_b: (DW_WG / (ho * wo)) as u32,
-        step_y: (rem / wo) as u32,
-        step_x: (rem % wo) as u32,
+        step_b: 0,
+        step_y: 0,
+        step_x: 0,
     }
+}
+
+/// Workgroups for `segs` row segments (64 per workgroup) by `channels` in tiles of `CH`.
+fn seg_groups(segs: usize, channels: usize) -> [u32; 3] {
+    [segs.div_ceil(WG) as u32, channels.div_ceil(CH) as u32, 1]
 }
 
 impl Conv2dOps for GpuBackend {
     fn conv2d_fwd(&mut self, x: View, w: View, b: View, y: View, s: Conv2dShape) -> Result<()> {
         check_conv2d_fwd(x, w, b, y, s)?;
         let p = params(s, x, w, b, y, false);
-        let npix = s.n * s.ho() * s.wo();
-        let groups = [
-            npix.div_ceil(PIX_TILE) as u32,
-            s.c_out.div_ceil(CH_TILE) as u32,
-            1,
-        ];
+        let key = if s.stride == 1 {
+            "conv2d::conv2d_fwd_s1"
+        } else {
+            "conv2d::conv2d_fwd_s2"
+        };
+        let segs = s.n * s.ho() * s.wo().div_ceil(SEG);
         self.dispatch(
-            "conv2d::conv2d_fwd",
+            key,
             bytemuck::bytes_of(&p),
             &[x.buf, w.buf, b.buf, y.buf],
-            groups,
+            seg_groups(segs, s.c_out),
         )
     }
 
@@ -87,25 +90,39 @@ impl Conv2dOps for GpuBackend {
         check_conv2d_bwd(x, w, dy, dx, dw, db, s)?;
         if let Some(dx) = dx {
             let p = params(s, dy, w, dy, dx, acc);
-            let groups = [
-                (s.n * s.h * s.w).div_ceil(PIX_TILE) as u32,
-                s.c_in.div_ceil(CH_TILE) as u32,
-                1,
-            ];
+            let (key, groups) = if s.stride == 1 {
+                let segs = s.n * s.h * s.w.div_ceil(SEG);
+                ("conv2d::conv2d_dx_s1", seg_groups(segs, s.c_in))
+            } else {
+                // Two pixels per invocation.
+                let px = s.n * s.h * s.w;
+                ("conv2d::conv2d_dx_s2", seg_groups(px.div_ceil(2), s.c_in))
+            };
             self.dispatch(
-                "conv2d::conv2d_dx",
+                key,
                 bytemuck::bytes_of(&p),
                 &[dy.buf, w.buf, dy.buf, dx.buf],
                 groups,
             )?;
         }
-        let p = params(s, x, x, dy, dw, acc);
-        let groups = [s.c_in as u32, s.c_out.div_ceil(DW_CH) as u32, 1];
+        let mut p = params(s, x, x, dy, dw, acc);
+        // The stride of 64 work items in (sample, row, segment) digits.
+        let nseg = s.wo().div_ceil(SEG);
+        let per_sample = s.ho() * nseg;
+        let rem = WG % per_sample;
+        p.step_b = (WG / per_sample) as u32;
+        p.step_y = (rem / nseg) as u32;
+        p.step_x = (rem % nseg) as u32;
+        let key = if s.stride == 1 {
+            "conv2d::conv2d_dw_s1"
+        } else {
+            "conv2d::conv2d_dw_s2"
+        };
         self.dispatch(
-            "conv2d::conv2d_dw",
+            key,
             bytemuck::bytes_of(&p),
             &[x.buf, x.buf, dy.buf, dw.buf],
-            groups,
+            [s.c_in as u32, s.c_out.div_ceil(DW_CH) as u32, 1],
         )?;
         self.sum_axes(dy, db, s.n, s.c_out, s.ho() * s.wo(), 1.0, acc)
     }
