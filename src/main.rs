@@ -55,6 +55,10 @@ enum BenchCmd {
         /// Timed samples per op (the median is reported).
         #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=1000))]
         samples: u32,
+        /// Also time every dispatch with timestamp queries and print GPU time per pipeline
+        /// (stderr, one JSON line each). Dispatches then run one per pass, so the op timings slow.
+        #[arg(long)]
+        profile: bool,
     },
 }
 
@@ -110,6 +114,7 @@ fn bench_ops(
     batch: usize,
     filter: Option<&str>,
     samples: usize,
+    profile: bool,
 ) -> Result<()> {
     let results = match backend {
         BackendKind::Gpu => {
@@ -118,9 +123,22 @@ fn bench_ops(
             let name = g.adapter_name().to_string();
             eprintln!("{name}: FMA peak probe {peak:.1} GFLOP/s");
             let cases = bench::cases(&mut g, batch)?;
-            bench::run_cases(&mut g, cases, filter, samples, &name, peak)?
+            if profile && !g.set_profiling(true) {
+                anyhow::bail!("{name} has no timestamp queries: run without --profile");
+            }
+            let r = bench::run_cases(&mut g, cases, filter, samples, &name, peak)?;
+            for (pipeline, t) in g.take_profile() {
+                let mean_ms = t.total_ms / t.calls as f64;
+                let line = serde_json::json!({"pipeline": pipeline, "calls": t.calls,
+                    "total_ms": t.total_ms, "mean_ms": mean_ms});
+                eprintln!("{line}");
+            }
+            r
         }
         BackendKind::Cpu => {
+            if profile {
+                anyhow::bail!("--profile times GPU dispatches: use it with --backend gpu");
+            }
             let mut c = CpuBackend::new();
             let peak = bench::cpu_peak_gflops();
             let name = format!(
@@ -148,12 +166,14 @@ fn main() {
                 batch,
                 filter,
                 samples,
+                profile,
             } => bench_ops(
                 *backend,
                 cli.adapter.as_deref(),
                 *batch as usize,
                 filter.as_deref(),
                 *samples as usize,
+                *profile,
             ),
         },
     };
