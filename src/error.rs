@@ -22,6 +22,12 @@ pub enum Error {
     Setup(String),
     #[error("GPU error: {0}")]
     Gpu(String),
+    /// A bad task name, action, episode file or argument of the DeepMind Control environments.
+    #[error("{0}")]
+    Env(String),
+    /// MuJoCo raised a warning that dm_control treats as a physics error (e.g. bad qacc).
+    #[error("physics error: {0}")]
+    Physics(String),
 }
 
 pub type Result<T> = std::result::Result<T, Error>;

@@ -27,6 +27,17 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Replay an episode file through a DeepMind Control task: rewards, discounts, observations.
+    EnvReplay {
+        /// EPISODE.json: {"task", "seed", "init"?, "actions", "frames_at"?}.
+        episode: std::path::PathBuf,
+        /// RESULT.json, written atomically (no partial file on error).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Write the camera-0 frames of `frames_at` here as frame-K.png.
+        #[arg(long)]
+        frames_dir: Option<std::path::PathBuf>,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -138,10 +149,30 @@ fn bench_ops(
     Ok(())
 }
 
+fn env_replay(
+    episode: &std::path::Path,
+    out: &std::path::Path,
+    frames_dir: Option<&std::path::Path>,
+) -> Result<()> {
+    use pcr_gpu::env::replay;
+    if frames_dir.is_some() {
+        anyhow::bail!("--frames-dir: rendering is not implemented yet in this build");
+    }
+    let ep = replay::read_episode(episode)?;
+    let outcome = replay::replay(&ep)?;
+    replay::write_atomic(out, serde_json::to_string(&outcome)?.as_bytes())?;
+    Ok(())
+}
+
 fn main() {
     let cli = Cli::parse();
     let r = match &cli.cmd {
         Cmd::Devices { json } => devices(*json, cli.adapter.as_deref()),
+        Cmd::EnvReplay {
+            episode,
+            out,
+            frames_dir,
+        } => env_replay(episode, out, frames_dir.as_deref()),
         Cmd::Bench { what } => match what {
             BenchCmd::Ops {
                 backend,

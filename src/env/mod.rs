@@ -1,7 +1,234 @@
-//! DeepMind Control tasks on MuJoCo. This part locates what `scripts/setup` installed; the tasks
-//! themselves follow ../shared/DMC_TASKS.md.
+//! DeepMind Control tasks on MuJoCo, seed for seed identical to dm_control 1.0.50 (the
+//! specification is ../shared/DMC_TASKS.md): the task RNG, `tolerance`, the physics wrapper, one
+//! file per domain, and the control loop ([`Env`]). Also locates what `scripts/setup` installed.
 use crate::{Error, Result};
 use std::path::PathBuf;
+
+mod ball_in_cup;
+mod cartpole;
+mod cheetah;
+mod finger;
+pub mod physics;
+mod randomizers;
+mod reacher;
+pub mod replay;
+pub mod rewards;
+pub mod rng;
+mod walker;
+
+pub use physics::Physics;
+pub use rng::RandomState;
+
+/// The tasks, named `domain-task`.
+pub const TASKS: [&str; 6] = [
+    "cartpole-swingup",
+    "reacher-easy",
+    "cheetah-run",
+    "walker-walk",
+    "ball_in_cup-catch",
+    "finger-spin",
+];
+
+/// What a domain file provides: the episode initialisation, reward and flat observation.
+pub(crate) trait Task {
+    fn obs_dim(&self) -> usize;
+    /// Runs between `physics.reset()` and the final forward; may edit the model.
+    fn initialize_episode(&mut self, p: &mut Physics, rng: &mut RandomState) -> Result<()>;
+    fn reward(&self, p: &Physics) -> f64;
+    /// Writes the observation dict's values, concatenated in dm_control's key order.
+    fn observe(&self, p: &Physics, out: &mut [f64]);
+}
+
+/// What one `step` returned: dm_control's TimeStep without the observation (see [`Env::observation`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TimeStep {
+    /// None on the first step of an episode (a reset).
+    pub reward: Option<f64>,
+    pub discount: Option<f64>,
+    pub first: bool,
+    pub last: bool,
+}
+
+/// One task with dm_control's `control.Environment` loop (§1.3): the RNG is seeded once and every
+/// reset draws from it in sequence; episodes last 1000 control steps.
+pub struct Env {
+    name: &'static str,
+    physics: Physics,
+    task: Box<dyn Task + Send>,
+    rng: RandomState,
+    n_sub_steps: usize,
+    step_limit: f64,
+    step_count: u64,
+    reset_next: bool,
+    obs: Vec<f64>,
+}
+
+impl std::fmt::Debug for Env {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Env")
+            .field("task", &self.name)
+            .field("step_count", &self.step_count)
+            .finish()
+    }
+}
+
+impl Env {
+    /// `suite.load(domain, task, task_kwargs={'random': seed})`, not yet reset.
+    pub fn new(task: &str, seed: u32) -> Result<Env> {
+        let name = TASKS.iter().copied().find(|t| *t == task).ok_or_else(|| {
+            Error::Env(format!(
+                "unknown task '{task}'; valid tasks: {}",
+                TASKS.join(", ")
+            ))
+        })?;
+        let (domain, control_dt, time_limit) = match name {
+            "cartpole-swingup" => ("cartpole", None, 10.0),
+            "reacher-easy" => ("reacher", None, 20.0),
+            "cheetah-run" => ("cheetah", None, 10.0),
+            "walker-walk" => ("walker", Some(0.025), 25.0),
+            "ball_in_cup-catch" => ("ball_in_cup", Some(0.02), 20.0),
+            _ => ("finger", Some(0.02), 20.0),
+        };
+        let physics = Physics::load(domain)?;
+        let task: Box<dyn Task + Send> = match domain {
+            "cartpole" => Box::new(cartpole::Swingup::new(&physics)?),
+            "reacher" => Box::new(reacher::Easy::new(&physics)?),
+            "cheetah" => Box::new(cheetah::Run::new(&physics)?),
+            "walker" => Box::new(walker::Walk::new(&physics)?),
+            "ball_in_cup" => Box::new(ball_in_cup::Catch::new(&physics)?),
+            _ => Box::new(finger::Spin::new(&physics)?),
+        };
+        let dt = physics.m().opt.timestep;
+        let n_sub_steps = match control_dt {
+            Some(c) => {
+                let n = (c / dt).round();
+                if (n * dt - c).abs() > 1e-8 {
+                    return Err(Error::Env(format!(
+                        "{name}: control timestep {c} is not a multiple of {dt}"
+                    )));
+                }
+                n as usize
+            }
+            None => 1,
+        };
+        let obs = vec![0.0; task.obs_dim()];
+        Ok(Env {
+            name,
+            step_limit: time_limit / (dt * n_sub_steps as f64),
+            physics,
+            task,
+            rng: RandomState::new(seed),
+            n_sub_steps,
+            step_count: 0,
+            reset_next: true,
+            obs,
+        })
+    }
+
+    pub fn name(&self) -> &'static str {
+        self.name
+    }
+    pub fn action_dim(&self) -> usize {
+        self.physics.nu()
+    }
+    pub fn obs_dim(&self) -> usize {
+        self.obs.len()
+    }
+    pub fn n_sub_steps(&self) -> usize {
+        self.n_sub_steps
+    }
+    /// Control steps per episode (1000 for all six).
+    pub fn step_limit(&self) -> f64 {
+        self.step_limit
+    }
+    pub fn physics(&self) -> &Physics {
+        &self.physics
+    }
+    /// For state injection; call [`Env::refresh_observation`] after editing.
+    pub fn physics_mut(&mut self) -> &mut Physics {
+        &mut self.physics
+    }
+    /// The observation of the current state (flat, dm_control's key order).
+    pub fn observation(&self) -> &[f64] {
+        &self.obs
+    }
+    pub fn refresh_observation(&mut self) {
+        self.task.observe(&self.physics, &mut self.obs);
+    }
+    /// The reward of the current state.
+    pub fn reward(&self) -> f64 {
+        self.task.reward(&self.physics)
+    }
+
+    /// Starts an episode: reset, the task's draws from the shared RNG, forward.
+    pub fn reset(&mut self) -> Result<TimeStep> {
+        self.step_count = 0;
+        self.reset_next = false;
+        // dm_control swallows physics errors of the reset itself (reset_context).
+        let _ = self.physics.reset();
+        if let Err(e) = self
+            .task
+            .initialize_episode(&mut self.physics, &mut self.rng)
+            .and_then(|_| self.physics.forward())
+        {
+            self.reset_next = true;
+            return Err(e);
+        }
+        self.refresh_observation();
+        Ok(TimeStep {
+            reward: None,
+            discount: None,
+            first: true,
+            last: false,
+        })
+    }
+
+    /// One control step: `ctrl = action` (f64, unclipped), `n_sub_steps` physics steps, then reward
+    /// and observation of the new state. After the last step (or before the first) it resets
+    /// instead, ignoring the action, as dm_control does. No allocation.
+    pub fn step(&mut self, action: &[f64]) -> Result<TimeStep> {
+        if self.reset_next {
+            return self.reset();
+        }
+        let nu = self.physics.nu();
+        if action.len() != nu {
+            return Err(Error::Env(format!(
+                "{}: action has {} values, expected {nu}",
+                self.name,
+                action.len()
+            )));
+        }
+        if let Some((i, a)) = action.iter().enumerate().find(|(_, a)| !a.is_finite()) {
+            return Err(Error::Env(format!(
+                "{}: action[{i}] = {a} is not finite",
+                self.name
+            )));
+        }
+        if let Some((i, a)) = action.iter().enumerate().find(|(_, a)| a.abs() > 1.0) {
+            return Err(Error::Env(format!(
+                "{}: action[{i}] = {a} is outside [-1, 1]",
+                self.name
+            )));
+        }
+        self.physics.ctrl_mut().copy_from_slice(action);
+        if let Err(e) = self.physics.step(self.n_sub_steps) {
+            // MuJoCo reset the data on a bad state; the episode cannot go on.
+            self.reset_next = true;
+            return Err(e);
+        }
+        let reward = self.task.reward(&self.physics);
+        self.refresh_observation();
+        self.step_count += 1;
+        let last = self.step_count as f64 >= self.step_limit;
+        self.reset_next = last;
+        Ok(TimeStep {
+            reward: Some(reward),
+            discount: Some(1.0),
+            first: false,
+            last,
+        })
+    }
+}
 
 /// Where `scripts/setup` unpacked MuJoCo and the suite XMLs: `PCR_ASSETS_DIR` at run time, else the
 /// repository's `.deps/` as recorded at build time (.cargo/config.toml).

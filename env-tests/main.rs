@@ -1,0 +1,328 @@
+//! Parity of the Rust DeepMind Control tasks with the real dm_control 1.0.50 on mujoco 3.17.0.
+//! The references come from env-tests/reference.py in the venv of scripts/dmc-venv, both run here
+//! on first use (cached under target/env-refs/<hash of reference.py>/).
+use pcr_gpu::env::{replay, Env, TASKS};
+use serde_json::Value;
+use std::hash::{Hash, Hasher};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The reference folder, generated once per version of reference.py.
+fn refs() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let script = root().join("env-tests/reference.py");
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        std::fs::read(&script).unwrap().hash(&mut h);
+        let dir = root()
+            .join("target/env-refs")
+            .join(format!("{:016x}", h.finish()));
+        if !dir.join(".complete").is_file() {
+            let ok = Command::new(root().join("scripts/dmc-venv"))
+                .status()
+                .unwrap();
+            assert!(ok.success(), "scripts/dmc-venv failed");
+            let ok = Command::new(root().join(".venv/bin/python"))
+                .arg(&script)
+                .arg(&dir)
+                .env_remove("MUJOCO_GL")
+                .status()
+                .unwrap();
+            assert!(ok.success(), "env-tests/reference.py failed");
+        }
+        dir
+    })
+}
+
+fn load(name: &str) -> Value {
+    let p = refs().join(name);
+    serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap()
+}
+
+fn nums(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+/// Largest |a - b| / max(1, |b|) (relative, absolute near zero).
+fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() / y.abs().max(1.0))
+        .fold(0.0, f64::max)
+}
+
+fn check_model(task: &str) {
+    let env = Env::new(task, 0).unwrap();
+    let want = std::fs::read(refs().join(format!("{task}.mjb"))).unwrap();
+    let got = env.physics().mjb();
+    assert!(
+        got == want,
+        "{task}: compiled model differs from dm_control's"
+    );
+}
+
+fn check_resets(task: &str) {
+    let r = load(&format!("{task}.resets.json"));
+    let mut env = Env::new(task, r["seed"].as_u64().unwrap() as u32).unwrap();
+    for (k, want) in r["resets"].as_array().unwrap().iter().enumerate() {
+        let ts = env.reset().unwrap();
+        assert!(ts.first && ts.reward.is_none());
+        let p = env.physics();
+        // Resets are bit for bit: same draws, same binary.
+        assert_eq!(p.qpos(), nums(&want["qpos"]), "{task} reset {k} qpos");
+        assert_eq!(p.qvel(), nums(&want["qvel"]), "{task} reset {k} qvel");
+        assert_eq!(p.act(), nums(&want["act"]), "{task} reset {k} act");
+        assert_eq!(
+            p.time(),
+            want["time"].as_f64().unwrap(),
+            "{task} reset {k} time"
+        );
+        assert_eq!(
+            env.observation(),
+            nums(&want["obs"]),
+            "{task} reset {k} obs"
+        );
+        for (key, row) in want["model"].as_object().unwrap() {
+            let got = replay::get_model_row(env.physics_mut(), key).unwrap();
+            assert_eq!(got, nums(row), "{task} reset {k} {key}");
+        }
+    }
+}
+
+/// Replays `<task>.<kind>.episode.json` in-process and compares with dm_control's outcome.
+fn check_episode(task: &str, kind: &str) {
+    let ep = replay::read_episode(&refs().join(format!("{task}.{kind}.episode.json"))).unwrap();
+    let want = load(&format!("{task}.{kind}.expected.json"));
+    let got = replay::replay(&ep).unwrap();
+    let wr = want["rewards"].as_array().unwrap();
+    assert_eq!(got.rewards.len(), wr.len());
+    let (mut dr, mut dobs) = (0.0f64, 0.0f64);
+    for (k, (g, w)) in got.rewards.iter().zip(wr).enumerate() {
+        let d = (g.unwrap() - w.as_f64().unwrap()).abs();
+        assert!(d <= 1e-9, "{task} {kind} step {k}: reward {g:?} vs {w}");
+        dr = dr.max(d);
+        assert_eq!(got.discounts[k], Some(1.0));
+    }
+    for (k, (g, w)) in got
+        .observations
+        .iter()
+        .zip(want["observations"].as_array().unwrap())
+        .enumerate()
+    {
+        let d = rel_diff(g, &nums(w));
+        assert!(d <= 1e-9, "{task} {kind} obs {k}: rel diff {d}");
+        dobs = dobs.max(d);
+    }
+    eprintln!(
+        "{task} {kind}: {} steps, max |reward diff| {dr:e}, max rel obs diff {dobs:e}",
+        got.rewards.len()
+    );
+}
+
+macro_rules! parity {
+    ($($m:ident => $task:literal),* $(,)?) => {$(
+        mod $m {
+            #[test]
+            fn compiled_model_is_dm_controls() { super::check_model($task) }
+            #[test]
+            fn consecutive_resets_from_a_seed() { super::check_resets($task) }
+            #[test]
+            fn episode_from_a_seed() { super::check_episode($task, "seed") }
+            #[test]
+            fn episode_from_an_injected_state() { super::check_episode($task, "init") }
+        }
+    )*};
+}
+
+parity! {
+    cartpole_swingup => "cartpole-swingup",
+    reacher_easy => "reacher-easy",
+    cheetah_run => "cheetah-run",
+    walker_walk => "walker-walk",
+    ball_in_cup_catch => "ball_in_cup-catch",
+    finger_spin => "finger-spin",
+}
+
+#[test]
+fn episodes_end_after_1000_steps_and_the_next_step_resets() {
+    for task in TASKS {
+        let mut env = Env::new(task, 1).unwrap();
+        assert_eq!(env.step_limit(), 1000.0, "{task}");
+        env.reset().unwrap();
+        let a = vec![0.0; env.action_dim()];
+        for k in 1..=1000 {
+            let ts = env.step(&a).unwrap();
+            assert_eq!(ts.last, k == 1000, "{task} step {k}");
+        }
+        let ts = env.step(&a).unwrap();
+        assert!(ts.first && ts.reward.is_none(), "{task}");
+    }
+}
+
+#[test]
+fn bad_actions_are_errors() {
+    let mut env = Env::new("walker-walk", 0).unwrap();
+    env.reset().unwrap();
+    let e = env.step(&[0.0; 5]).unwrap_err().to_string();
+    assert!(e.contains("expected 6"), "{e}");
+    let mut a = [0.0; 6];
+    a[2] = f64::NAN;
+    assert!(env.step(&a).unwrap_err().to_string().contains("not finite"));
+    a[2] = f64::INFINITY;
+    assert!(env.step(&a).is_err());
+    a[2] = 1.5;
+    assert!(env.step(&a).unwrap_err().to_string().contains("[-1, 1]"));
+    a[2] = 1.0;
+    env.step(&a).unwrap();
+}
+
+#[test]
+fn unknown_task_lists_the_valid_names() {
+    let e = Env::new("cheetah-walk", 0).unwrap_err().to_string();
+    for t in TASKS {
+        assert!(e.contains(t), "{e}");
+    }
+}
+
+#[test]
+fn a_bad_state_is_a_physics_error() {
+    let mut env = Env::new("cheetah-run", 0).unwrap();
+    env.reset().unwrap();
+    env.physics_mut().qvel_mut()[3] = 1e300;
+    let e = env.step(&[0.0; 6]).unwrap_err().to_string();
+    assert!(
+        e.contains("physics error") && e.contains("mjWARN_BAD"),
+        "{e}"
+    );
+}
+
+// ---- the env-replay command ----
+
+fn cli(args: &[&std::ffi::OsStr]) -> (bool, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_pcr-gpu"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pcr-env-tests-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+#[test]
+fn env_replay_cli_matches_dm_control() {
+    for (task, kind) in [
+        ("cheetah-run", "init"),
+        ("reacher-easy", "init"),
+        ("finger-spin", "seed"),
+    ] {
+        let ep = refs().join(format!("{task}.{kind}.episode.json"));
+        let out = tmp(&format!("{task}-{kind}.result.json"));
+        let (ok, err) = cli(&[
+            "env-replay".as_ref(),
+            ep.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ]);
+        assert!(ok, "{err}");
+        let got: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        let want = load(&format!("{task}.{kind}.expected.json"));
+        for (g, w) in got["rewards"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(want["rewards"].as_array().unwrap())
+        {
+            assert!((g.as_f64().unwrap() - w.as_f64().unwrap()).abs() <= 1e-9);
+        }
+        assert_eq!(got["discounts"], want["discounts"]);
+        let (go, wo) = (
+            got["observations"].as_array().unwrap(),
+            want["observations"].as_array().unwrap(),
+        );
+        assert_eq!(go.len(), wo.len());
+        for (g, w) in go.iter().zip(wo) {
+            assert!(rel_diff(&nums(g), &nums(w)) <= 1e-9);
+        }
+    }
+}
+
+/// Runs env-replay on `episode` text; asserts a one-line error containing `needle` and no output file.
+fn replay_fails(episode: &str, needle: &str) {
+    let ep = tmp(&format!("bad-{:x}.json", episode.len() * 31 + needle.len()));
+    std::fs::write(&ep, episode).unwrap();
+    let out = tmp(&format!(
+        "bad-{:x}.result.json",
+        episode.len() * 31 + needle.len()
+    ));
+    let (ok, err) = cli(&[
+        "env-replay".as_ref(),
+        ep.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    assert!(!ok, "{episode}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains(needle), "{err}");
+    assert!(!out.exists(), "partial result for {episode}");
+    let leftovers = std::fs::read_dir(out.parent().unwrap())
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .contains(".tmp-")
+        })
+        .count();
+    assert_eq!(leftovers, 0);
+}
+
+#[test]
+fn env_replay_bad_input_is_a_one_line_error_without_output() {
+    replay_fails(
+        "{\"task\": \"cheetah-run\", \"seed\": 1, \"actions\": [[0,0]",
+        "malformed",
+    );
+    replay_fails(
+        "{\"task\": \"cheetah-run\", \"seed\": -1, \"actions\": []}",
+        "malformed",
+    );
+    replay_fails("{\"task\": \"cheetah-run\", \"seed\": 1}", "actions");
+    replay_fails(
+        "{\"task\": \"dog-run\", \"seed\": 1, \"actions\": []}",
+        "walker-walk, ball_in_cup-catch",
+    );
+    replay_fails(
+        "{\"task\": \"cheetah-run\", \"seed\": 1, \"actions\": [[0,0,0,0,0,0],[0,0]]}",
+        "action 1",
+    );
+    replay_fails(
+        "{\"task\": \"reacher-easy\", \"seed\": 1, \"init\": {\"model\": {\"geom_pos:nothing\": [0,0,0]}}, \"actions\": []}",
+        "geom_pos:nothing",
+    );
+    replay_fails(
+        "{\"task\": \"reacher-easy\", \"seed\": 1, \"init\": {\"model\": {\"geom_colour:target\": [0,0,0]}}, \"actions\": []}",
+        "unknown field",
+    );
+    replay_fails(
+        "{\"task\": \"reacher-easy\", \"seed\": 1, \"init\": {\"qpos\": [0]}, \"actions\": []}",
+        "init.qpos",
+    );
+}

@@ -1,0 +1,285 @@
+//! A thin owner of one MuJoCo model and data with dm_control's `Physics` semantics
+//! (DMC_TASKS.md §1.2): forward with actuation disabled, the legacy step sequence, and
+//! MuJoCo warnings turned into errors.
+use crate::{Error, Result};
+use mujoco_rs::mujoco_c::{self as c, mjData, mjModel, mjtObj};
+use mujoco_rs::prelude::*;
+use std::ffi::CString;
+
+const NWARN: usize = c::mjtWarning::mjNWARNING as usize;
+const WARN_NAMES: [&str; NWARN] = [
+    "mjWARN_INERTIA",
+    "mjWARN_CONTACTFULL",
+    "mjWARN_CNSTRFULL",
+    "mjWARN_BADQPOS",
+    "mjWARN_BADQVEL",
+    "mjWARN_BADQACC",
+    "mjWARN_BADCTRL",
+];
+
+/// The last text MuJoCo warned with. dm_control routes MuJoCo's warnings to its logger; here they
+/// are kept (not printed) so a CLI error stays one line, and quoted in physics errors.
+static LAST_WARNING: std::sync::Mutex<String> = std::sync::Mutex::new(String::new());
+
+unsafe extern "C" fn keep_warning(msg: *const std::os::raw::c_char) {
+    if !msg.is_null() {
+        let text = std::ffi::CStr::from_ptr(msg).to_string_lossy();
+        if let Ok(mut w) = LAST_WARNING.lock() {
+            w.clear();
+            w.push_str(text.trim());
+        }
+    }
+}
+
+/// Installs [`keep_warning`] as MuJoCo's (process-wide) warning callback, once.
+fn quiet_warnings() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    // SAFETY: written once, before this crate loads any model.
+    ONCE.call_once(|| unsafe { c::mju_user_warning = Some(keep_warning) });
+}
+
+/// The last MuJoCo warning text (e.g. cheetah's `settotalmass` deprecation at load).
+pub fn last_warning() -> String {
+    LAST_WARNING.lock().map(|w| w.clone()).unwrap_or_default()
+}
+
+pub struct Physics {
+    data: MjData<Box<MjModel>>,
+}
+
+/// A read-only view of `n` numbers at MuJoCo pointer `p`.
+///
+/// # Safety
+/// `p` must point at `n` valid values that outlive the returned slice.
+unsafe fn view<'a, T>(p: *const T, n: usize) -> &'a [T] {
+    if n == 0 {
+        &[]
+    } else {
+        std::slice::from_raw_parts(p, n)
+    }
+}
+
+/// # Safety
+/// As [`view`], and nothing else may alias the values while the slice lives.
+unsafe fn view_mut<'a, T>(p: *mut T, n: usize) -> &'a mut [T] {
+    if n == 0 {
+        &mut []
+    } else {
+        std::slice::from_raw_parts_mut(p, n)
+    }
+}
+
+impl Physics {
+    /// Loads `suite/<domain>.xml` by path, which compiles byte-identically to dm_control's
+    /// string-plus-assets load (§1.1), then runs the construction-time forward.
+    pub fn load(domain: &str) -> Result<Physics> {
+        quiet_warnings();
+        let path = super::domain_xml(domain)?;
+        let model =
+            MjModel::from_xml(&path).map_err(|e| Error::Env(format!("{}: {e}", path.display())))?;
+        let mut p = Physics {
+            data: MjData::new(Box::new(model)),
+        };
+        p.forward()?;
+        Ok(p)
+    }
+
+    pub fn m(&self) -> &mjModel {
+        self.data.model().ffi()
+    }
+
+    pub fn d(&self) -> &mjData {
+        self.data.ffi()
+    }
+
+    fn ptrs(&mut self) -> (*const mjModel, *mut mjData) {
+        let m = self.data.model().ffi() as *const mjModel;
+        // SAFETY: the pointer is only handed to MuJoCo calls while `self` is mutably borrowed.
+        let d = unsafe { self.data.ffi_mut() } as *mut mjData;
+        (m, d)
+    }
+
+    /// Mutable model, for the task-time edits dm_control makes (target placement, damping, colours).
+    pub fn m_mut(&mut self) -> &mut mjModel {
+        // SAFETY: only array contents are edited, never sizes or addresses.
+        unsafe { self.data.model_mut().ffi_mut() }
+    }
+
+    pub fn d_mut(&mut self) -> &mut mjData {
+        // SAFETY: mjData stays consistent with the unchanged model.
+        unsafe { self.data.ffi_mut() }
+    }
+
+    pub fn nq(&self) -> usize {
+        self.m().nq as usize
+    }
+    pub fn nv(&self) -> usize {
+        self.m().nv as usize
+    }
+    pub fn nu(&self) -> usize {
+        self.m().nu as usize
+    }
+    pub fn na(&self) -> usize {
+        self.m().na as usize
+    }
+
+    pub fn qpos(&self) -> &[f64] {
+        // SAFETY: mjData.qpos holds nq values for the model's lifetime.
+        unsafe { view(self.d().qpos, self.nq()) }
+    }
+    pub fn qpos_mut(&mut self) -> &mut [f64] {
+        let n = self.nq();
+        unsafe { view_mut(self.d_mut().qpos, n) }
+    }
+    pub fn qvel(&self) -> &[f64] {
+        unsafe { view(self.d().qvel, self.nv()) }
+    }
+    pub fn qvel_mut(&mut self) -> &mut [f64] {
+        let n = self.nv();
+        unsafe { view_mut(self.d_mut().qvel, n) }
+    }
+    pub fn act(&self) -> &[f64] {
+        unsafe { view(self.d().act, self.na()) }
+    }
+    pub fn act_mut(&mut self) -> &mut [f64] {
+        let n = self.na();
+        unsafe { view_mut(self.d_mut().act, n) }
+    }
+    pub fn ctrl(&self) -> &[f64] {
+        unsafe { view(self.d().ctrl, self.nu()) }
+    }
+    pub fn ctrl_mut(&mut self) -> &mut [f64] {
+        let n = self.nu();
+        unsafe { view_mut(self.d_mut().ctrl, n) }
+    }
+    pub fn qacc_warmstart_mut(&mut self) -> &mut [f64] {
+        let n = self.nv();
+        unsafe { view_mut(self.d_mut().qacc_warmstart, n) }
+    }
+    pub fn qacc_warmstart(&self) -> &[f64] {
+        unsafe { view(self.d().qacc_warmstart, self.nv()) }
+    }
+    pub fn sensordata(&self) -> &[f64] {
+        unsafe { view(self.d().sensordata, self.m().nsensordata as usize) }
+    }
+    pub fn xpos(&self, body: usize) -> [f64; 3] {
+        let v = unsafe { view(self.d().xpos, 3 * self.m().nbody as usize) };
+        [v[3 * body], v[3 * body + 1], v[3 * body + 2]]
+    }
+    pub fn xmat(&self, body: usize) -> &[f64] {
+        let v = unsafe { view(self.d().xmat, 9 * self.m().nbody as usize) };
+        &v[9 * body..9 * body + 9]
+    }
+    pub fn geom_xpos(&self, geom: usize) -> [f64; 3] {
+        let v = unsafe { view(self.d().geom_xpos, 3 * self.m().ngeom as usize) };
+        [v[3 * geom], v[3 * geom + 1], v[3 * geom + 2]]
+    }
+    pub fn site_xpos(&self, site: usize) -> [f64; 3] {
+        let v = unsafe { view(self.d().site_xpos, 3 * self.m().nsite as usize) };
+        [v[3 * site], v[3 * site + 1], v[3 * site + 2]]
+    }
+    pub fn ncon(&self) -> usize {
+        self.d().ncon as usize
+    }
+    pub fn time(&self) -> f64 {
+        self.d().time
+    }
+    pub fn set_time(&mut self, t: f64) {
+        self.d_mut().time = t;
+    }
+
+    /// The id of a named object, or an error naming it.
+    pub fn id(&self, kind: mjtObj, name: &str) -> Result<usize> {
+        let cname = CString::new(name).map_err(|_| Error::Env(format!("bad name {name:?}")))?;
+        // SAFETY: valid model and NUL-terminated name.
+        let id = unsafe { c::mj_name2id(self.m(), kind as i32, cname.as_ptr()) };
+        if id < 0 {
+            Err(Error::Env(format!(
+                "no {kind:?} named '{name}' in the model"
+            )))
+        } else {
+            Ok(id as usize)
+        }
+    }
+
+    /// Address of a named sensor's first value in `sensordata`.
+    pub fn sensor_adr(&self, name: &str) -> Result<usize> {
+        let id = self.id(mjtObj::mjOBJ_SENSOR, name)?;
+        Ok(unsafe { *self.m().sensor_adr.add(id) } as usize)
+    }
+
+    fn warnings(&self) -> [i32; NWARN] {
+        std::array::from_fn(|i| self.d().warning[i].number)
+    }
+
+    /// dm_control's `check_invalid_state`: any warning counter that grew is a physics error.
+    fn check(&self, before: &[i32; NWARN]) -> Result<()> {
+        let after = self.warnings();
+        if after.iter().zip(before).any(|(a, b)| a > b) {
+            let names: Vec<&str> = (0..NWARN)
+                .filter(|&i| after[i] > before[i])
+                .map(|i| WARN_NAMES[i])
+                .collect();
+            return Err(Error::Physics(format!(
+                "MuJoCo warning {} at time {} ({})",
+                names.join(", "),
+                self.time(),
+                last_warning()
+            )));
+        }
+        Ok(())
+    }
+
+    /// `mj_forward` with actuation disabled (the flag is saved and restored around the call).
+    pub fn forward(&mut self) -> Result<()> {
+        let before = self.warnings();
+        let saved = self.m().opt.disableflags;
+        self.m_mut().opt.disableflags = saved | c::mjtDisableBit::mjDSBL_ACTUATION as i32;
+        let (m, d) = self.ptrs();
+        // SAFETY: valid model and data of that model.
+        unsafe { c::mj_forward(m, d) };
+        self.m_mut().opt.disableflags = saved;
+        self.check(&before)
+    }
+
+    /// `mj_resetData` then the actuation-free forward.
+    pub fn reset(&mut self) -> Result<()> {
+        let (m, d) = self.ptrs();
+        unsafe { c::mj_resetData(m, d) };
+        self.forward()
+    }
+
+    /// dm_control's legacy `step(n)`: non-RK4 `mj_step2, mj_step x (n-1)`, RK4 `mj_step x n`,
+    /// then `mj_step1` so position/velocity quantities match the new state. The leading `mj_step2`
+    /// uses whatever stage the last forward/step1 left (cheetah's settling depends on this).
+    pub fn step(&mut self, n: usize) -> Result<()> {
+        let before = self.warnings();
+        let rk4 = self.m().opt.integrator == c::mjtIntegrator::mjINT_RK4 as i32;
+        let (m, d) = self.ptrs();
+        // SAFETY: valid model and data of that model.
+        unsafe {
+            if rk4 {
+                for _ in 0..n {
+                    c::mj_step(m, d);
+                }
+            } else {
+                c::mj_step2(m, d);
+                for _ in 1..n {
+                    c::mj_step(m, d);
+                }
+            }
+            c::mj_step1(m, d);
+        }
+        self.check(&before)
+    }
+
+    /// The compiled model as MuJoCo's MJB bytes (for model-parity checks).
+    pub fn mjb(&self) -> Vec<u8> {
+        let mut buf = vec![0u8; self.data.model().size()];
+        self.data
+            .model()
+            .save_to_buffer(&mut buf)
+            .expect("buffer sized by mj_sizeModel");
+        buf
+    }
+}

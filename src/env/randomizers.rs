@@ -1,0 +1,60 @@
+//! dm_control's `randomize_limited_and_rotational_joints` (DMC_TASKS.md §1.5).
+use super::physics::Physics;
+use super::rng::RandomState;
+use crate::{Error, Result};
+use mujoco_rs::mujoco_c::mjtJoint;
+
+/// Numpy's pi, so an unlimited hinge is drawn from `uniform(-pi, pi)` exactly.
+const PI: f64 = std::f64::consts::PI;
+
+fn normalize(v: &mut [f64]) {
+    let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    v.iter_mut().for_each(|x| *x /= n);
+}
+
+/// Draws every joint in id order: limited hinge/slide uniform in range, unlimited hinge in
+/// [-pi, pi), unlimited ball a normalised Gaussian quaternion, free joints a normalised uniform
+/// quaternion; unlimited slides keep qpos0. No forward is run.
+pub fn randomize_limited_and_rotational_joints(
+    p: &mut Physics,
+    rng: &mut RandomState,
+) -> Result<()> {
+    let njnt = p.m().njnt as usize;
+    for j in 0..njnt {
+        let (ty, limited, lo, hi, adr) = unsafe {
+            let m = p.m();
+            (
+                *m.jnt_type.add(j),
+                *m.jnt_limited.add(j),
+                *m.jnt_range.add(2 * j),
+                *m.jnt_range.add(2 * j + 1),
+                *m.jnt_qposadr.add(j) as usize,
+            )
+        };
+        let hinge = ty == mjtJoint::mjJNT_HINGE as i32;
+        let slide = ty == mjtJoint::mjJNT_SLIDE as i32;
+        let ball = ty == mjtJoint::mjJNT_BALL as i32;
+        let free = ty == mjtJoint::mjJNT_FREE as i32;
+        if limited {
+            if hinge || slide {
+                p.qpos_mut()[adr] = rng.uniform(lo, hi);
+            } else if ball {
+                // Not in any of the six tasks; kept out rather than approximated.
+                return Err(Error::Env("limited ball joints are not supported".into()));
+            }
+        } else if hinge {
+            p.qpos_mut()[adr] = rng.uniform(-PI, PI);
+        } else if ball {
+            let mut q = [0.0; 4];
+            q.iter_mut().for_each(|x| *x = rng.standard_normal());
+            normalize(&mut q);
+            p.qpos_mut()[adr..adr + 4].copy_from_slice(&q);
+        } else if free {
+            let mut q = [0.0; 4];
+            q.iter_mut().for_each(|x| *x = rng.random_sample());
+            normalize(&mut q);
+            p.qpos_mut()[adr + 3..adr + 7].copy_from_slice(&q);
+        }
+    }
+    Ok(())
+}

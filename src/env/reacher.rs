@@ -1,0 +1,67 @@
+//! reacher-easy (DMC_TASKS.md §3.2).
+use super::physics::Physics;
+use super::randomizers::randomize_limited_and_rotational_joints;
+use super::rng::RandomState;
+use super::Task;
+use crate::Result;
+use mujoco_rs::mujoco_c::mjtObj;
+
+pub struct Easy {
+    target: usize,
+    finger: usize,
+}
+
+impl Easy {
+    pub fn new(p: &Physics) -> Result<Self> {
+        Ok(Easy {
+            target: p.id(mjtObj::mjOBJ_GEOM, "target")?,
+            finger: p.id(mjtObj::mjOBJ_GEOM, "finger")?,
+        })
+    }
+
+    fn to_target(&self, p: &Physics) -> [f64; 2] {
+        let t = p.geom_xpos(self.target);
+        let f = p.geom_xpos(self.finger);
+        [t[0] - f[0], t[1] - f[1]]
+    }
+}
+
+impl Task for Easy {
+    fn obs_dim(&self) -> usize {
+        6
+    }
+
+    fn initialize_episode(&mut self, p: &mut Physics, rng: &mut RandomState) -> Result<()> {
+        let t = self.target;
+        unsafe { *p.m_mut().geom_size.add(3 * t) = 0.05 };
+        randomize_limited_and_rotational_joints(p, rng)?;
+        let angle = rng.uniform(0.0, 2.0 * std::f64::consts::PI);
+        let radius = rng.uniform(0.05, 0.20);
+        // sin to x, cos to y, as dm_control writes it; the edit persists in the model.
+        unsafe {
+            let pos = p.m_mut().geom_pos;
+            *pos.add(3 * t) = radius * angle.sin();
+            *pos.add(3 * t + 1) = radius * angle.cos();
+        }
+        Ok(())
+    }
+
+    fn reward(&self, p: &Physics) -> f64 {
+        let radii = unsafe {
+            *p.m().geom_size.add(3 * self.target) + *p.m().geom_size.add(3 * self.finger)
+        };
+        let [dx, dy] = self.to_target(p);
+        let dist = (dx * dx + dy * dy).sqrt();
+        if (0.0..=radii).contains(&dist) {
+            1.0
+        } else {
+            0.0
+        }
+    }
+
+    fn observe(&self, p: &Physics, out: &mut [f64]) {
+        out[0..2].copy_from_slice(p.qpos());
+        out[2..4].copy_from_slice(&self.to_target(p));
+        out[4..6].copy_from_slice(p.qvel());
+    }
+}
