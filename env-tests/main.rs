@@ -8,6 +8,34 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
+/// Counts this thread's heap allocations, to show that stepping allocates nothing.
+struct Counting;
+
+thread_local! {
+    static ALLOCS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+unsafe impl std::alloc::GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: std::alloc::Layout) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        std::alloc::System.alloc(l)
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: std::alloc::Layout) {
+        std::alloc::System.dealloc(p, l)
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: std::alloc::Layout, n: usize) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        std::alloc::System.realloc(p, l, n)
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocs() -> usize {
+    ALLOCS.with(|c| c.get())
+}
+
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
@@ -140,6 +168,8 @@ macro_rules! parity {
             fn episode_from_a_seed() { super::check_episode($task, "seed") }
             #[test]
             fn episode_from_an_injected_state() { super::check_episode($task, "init") }
+            #[test]
+            fn episode_with_actions_beyond_the_bounds() { super::check_episode($task, "wide") }
         }
     )*};
 }
@@ -170,6 +200,147 @@ fn episodes_end_after_1000_steps_and_the_next_step_resets() {
 }
 
 #[test]
+fn stepping_does_not_allocate() {
+    for task in TASKS {
+        let mut env = Env::new(task, 2).unwrap();
+        env.reset().unwrap();
+        let mut a = vec![0.0; env.action_dim()];
+        let before = allocs();
+        for k in 0..999 {
+            a.iter_mut()
+                .enumerate()
+                .for_each(|(i, x)| *x = ((k * 7 + i * 3) % 11) as f64 / 5.0 - 1.0);
+            env.step(&a).unwrap();
+        }
+        assert_eq!(allocs(), before, "{task} allocated while stepping");
+    }
+}
+
+/// DMC_TASKS.md §3's regression vectors (seed 0, zero actions): needs no Python.
+#[test]
+fn spec_regression_vectors() {
+    let run = |task: &str| {
+        let mut env = Env::new(task, 0).unwrap();
+        env.reset().unwrap();
+        let first = env.observation().to_vec();
+        let a = vec![0.0; env.action_dim()];
+        let r: Vec<f64> = (0..1000)
+            .map(|_| env.step(&a).unwrap().reward.unwrap())
+            .collect();
+        env.step(&a).unwrap(); // resets
+        (first, r, env.observation().to_vec())
+    };
+    let close = |a: f64, b: f64| assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{a} vs {b}");
+    let (o, r, o2) = run("cartpole-swingup");
+    let want = [
+        0.01764052345967664,
+        -0.9999919937211129,
+        -0.00400156140443228,
+        0.00978737984105739,
+        0.02240893199201458,
+    ];
+    o.iter().zip(want).for_each(|(a, b)| close(*a, b));
+    close(r[0], 4.456978832458468e-06);
+    close(r[1], 4.921382654167288e-06);
+    close(r[2], 5.39306710857604e-06);
+    close(r.iter().sum(), 0.006238153100303726);
+    let want2 = [
+        0.01867557990149967,
+        -0.9999522467773417,
+        0.00977262323770826,
+        0.00950088417525589,
+        -0.00151357208297698,
+    ];
+    o2.iter().zip(want2).for_each(|(a, b)| close(*a, b));
+    let (o, _, o2) = run("reacher-easy");
+    let want = [
+        0.3067042906681201,
+        1.2018441467133076,
+        -0.20113404106212918,
+        -0.2612111992624871,
+        0.0,
+        0.0,
+    ];
+    o.iter().zip(want).for_each(|(a, b)| close(*a, b));
+    let want2 = [
+        -0.47969104306747123,
+        0.8148264423328095,
+        -0.14954925845556213,
+        -0.15390314123866175,
+        0.0,
+        0.0,
+    ];
+    o2.iter().zip(want2).for_each(|(a, b)| close(*a, b));
+    let (o, r, _) = run("cheetah-run");
+    let want = [
+        -0.092551987930597726,
+        0.02846808983042565,
+        -0.057436446250771496,
+        -0.013366517123521828,
+    ];
+    o.iter().zip(want).for_each(|(a, b)| close(*a, b));
+    close(r[0], 0.0007357974138362255);
+    close(r.iter().sum(), 0.13117087514676506);
+    let (o, r, _) = run("walker-walk");
+    let want = [
+        0.9533337806844939,
+        0.3019183707656911,
+        0.6658834557459182,
+        -0.746055777649281,
+    ];
+    o.iter().zip(want).for_each(|(a, b)| close(*a, b));
+    close(o[14], 1.3);
+    close(r[0], 0.16569445376426029);
+    close(r.iter().sum(), 18.154302454736463);
+    let (o, r, o2) = run("ball_in_cup-catch");
+    assert_eq!(&o[..2], &[0.0, 0.0]);
+    close(o[2], 0.01952540157092991);
+    close(o[3], 0.41455680991172583);
+    assert_eq!(r.iter().sum::<f64>(), 995.0);
+    close(o2[2], -0.024965115494923);
+    close(o2[3], 0.46753190023462393);
+    let (o, _, o2) = run("finger-spin");
+    let want = [
+        0.1874303998527398,
+        0.8262678508653991,
+        -0.07822655792748252,
+        0.10382969534202735,
+    ];
+    o.iter().zip(want).for_each(|(a, b)| close(*a, b));
+    assert!(o[4..].iter().all(|&x| x == 0.0));
+    let want2 = [
+        -0.23964790493988297,
+        1.5043003324944344,
+        -0.02942357836713153,
+        -0.1266264310326769,
+    ];
+    o2.iter().zip(want2).for_each(|(a, b)| close(*a, b));
+}
+
+#[test]
+fn model_rows_read_back_what_was_written() {
+    let mut env = Env::new("finger-spin", 0).unwrap();
+    let p = env.physics_mut();
+    for (key, row) in [
+        ("dof_damping:hinge", vec![0.25]),
+        ("site_rgba:tip", vec![0.5, 0.25, 0.125, 0.0]),
+        ("mat_rgba:self", vec![0.0, 0.5, 0.25, 1.0]),
+        ("body_pos:spinner", vec![0.2, 0.0, 0.5]),
+        ("light_pos:light", vec![0.0, 0.0, 3.0]),
+    ] {
+        if key.starts_with("light_pos")
+            && p.id(mujoco_rs::mujoco_c::mjtObj::mjOBJ_LIGHT, "light")
+                .is_err()
+        {
+            continue;
+        }
+        replay::set_model_row(p, key, &row).unwrap();
+        assert_eq!(replay::get_model_row(p, key).unwrap(), row, "{key}");
+    }
+    assert!(replay::set_model_row(p, "dof_damping:hinge", &[1.0, 2.0]).is_err());
+}
+
+#[test]
 fn bad_actions_are_errors() {
     let mut env = Env::new("walker-walk", 0).unwrap();
     env.reset().unwrap();
@@ -180,10 +351,10 @@ fn bad_actions_are_errors() {
     assert!(env.step(&a).unwrap_err().to_string().contains("not finite"));
     a[2] = f64::INFINITY;
     assert!(env.step(&a).is_err());
+    // Out of [-1, 1] is applied as given, as in dm_control (the "wide" episodes check the values).
     a[2] = 1.5;
-    assert!(env.step(&a).unwrap_err().to_string().contains("[-1, 1]"));
-    a[2] = 1.0;
     env.step(&a).unwrap();
+    assert_eq!(env.physics().ctrl()[2], 1.5);
 }
 
 #[test]

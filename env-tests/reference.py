@@ -5,6 +5,7 @@ Usage: reference.py OUT_DIR. Writes, per task T (e.g. cheetah-run):
   T.resets.json          RESET_SEED and N_RESETS consecutive resets: state, observation, edited model rows
   T.seed.episode.json    an EPISODE.json (pcr-gpu env-replay format) from a seed, 1000 actions
   T.init.episode.json    an EPISODE.json with "init": a state captured mid-episode from another seed
+  T.wide.episode.json    300 actions in [-1.5, 1.5): dm_control applies them unclipped (MuJoCo clamps)
   T.*.expected.json      what dm_control returned for each episode: rewards, discounts, observations
 and OUT_DIR/.complete last. Physics only: no rendering, so MUJOCO_GL is not needed.
 """
@@ -42,9 +43,10 @@ def model_rows(env, task):
     return {f"{f}:{n}": np.asarray(getattr(named, f)[n], dtype=np.float64).ravel().tolist() for f, n in EDITED.get(task, [])}
 
 
-def actions(nu, steps, seed):
+def actions(nu, steps, seed, bound=1.0):
     # float32 like a gym Box(-1, 1) agent, replayed as f64.
-    return np.random.RandomState(seed).uniform(-1, 1, size=(steps, nu)).astype(np.float32).astype(np.float64).tolist()
+    a = np.random.RandomState(seed).uniform(-bound, bound, size=(steps, nu))
+    return a.astype(np.float32).astype(np.float64).tolist()
 
 
 def run(env, acts, first_obs):
@@ -86,6 +88,12 @@ def main(out):
         first = flat(env.reset().observation)
         dump(os.path.join(out, f"{task}.seed.episode.json"), {"task": task, "seed": EPISODE_SEED, "actions": acts})
         dump(os.path.join(out, f"{task}.seed.expected.json"), run(env, acts, first))
+
+        env = load(task, EPISODE_SEED + 1)
+        acts = actions(nu, 300, 10, bound=1.5)
+        first = flat(env.reset().observation)
+        dump(os.path.join(out, f"{task}.wide.episode.json"), {"task": task, "seed": EPISODE_SEED + 1, "actions": acts})
+        dump(os.path.join(out, f"{task}.wide.expected.json"), run(env, acts, first))
 
         # A mid-episode state of another seed, injected into a fresh env reset with INIT_SEED.
         src = load(task, INIT_SOURCE_SEED)

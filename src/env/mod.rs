@@ -134,6 +134,10 @@ impl Env {
     pub fn obs_dim(&self) -> usize {
         self.obs.len()
     }
+    /// The action spec: every actuator of the six tasks has ctrlrange [-1, 1].
+    pub fn action_bounds(&self) -> (f64, f64) {
+        (-1.0, 1.0)
+    }
     pub fn n_sub_steps(&self) -> usize {
         self.n_sub_steps
     }
@@ -184,7 +188,10 @@ impl Env {
     }
 
     /// One control step: `ctrl = action` (f64, unclipped), `n_sub_steps` physics steps, then reward
-    /// and observation of the new state. After the last step (or before the first) it resets
+    /// and observation of the new state. The action space is [-1, 1] ([`Env::action_bounds`]), but
+    /// like dm_control a finite value outside it is applied as given: MuJoCo clamps it to
+    /// ctrlrange, and cartpole's control cost sees the raw value. Wrong length or a non-finite
+    /// value is an error. After the last step (or before the first) it resets
     /// instead, ignoring the action, as dm_control does. No allocation.
     pub fn step(&mut self, action: &[f64]) -> Result<TimeStep> {
         if self.reset_next {
@@ -201,12 +208,6 @@ impl Env {
         if let Some((i, a)) = action.iter().enumerate().find(|(_, a)| !a.is_finite()) {
             return Err(Error::Env(format!(
                 "{}: action[{i}] = {a} is not finite",
-                self.name
-            )));
-        }
-        if let Some((i, a)) = action.iter().enumerate().find(|(_, a)| a.abs() > 1.0) {
-            return Err(Error::Env(format!(
-                "{}: action[{i}] = {a} is outside [-1, 1]",
                 self.name
             )));
         }

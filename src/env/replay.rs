@@ -67,6 +67,9 @@ const FIELDS: &[(&str, mjtObj, usize)] = &[
     ("actuator_ctrlrange", mjtObj::mjOBJ_ACTUATOR, 2),
     ("cam_pos", mjtObj::mjOBJ_CAMERA, 3),
     ("cam_quat", mjtObj::mjOBJ_CAMERA, 4),
+    ("light_pos", mjtObj::mjOBJ_LIGHT, 3),
+    ("light_dir", mjtObj::mjOBJ_LIGHT, 3),
+    ("mat_rgba", mjtObj::mjOBJ_MATERIAL, 4),
 ];
 
 enum Row {
@@ -130,6 +133,9 @@ fn model_row(p: &mut Physics, key: &str) -> Result<(Row, usize)> {
             "actuator_ctrlrange" => Row::F64(m.actuator_ctrlrange.add(at)),
             "cam_pos" => Row::F64(m.cam_pos.add(at)),
             "cam_quat" => Row::F64(m.cam_quat.add(at)),
+            "light_pos" => Row::F64(m.light_pos.add(at)),
+            "light_dir" => Row::F64(m.light_dir.add(at)),
+            "mat_rgba" => Row::F32(m.mat_rgba.add(at)),
             // The colour rows are float32 in mjModel.
             "geom_rgba" => Row::F32(m.geom_rgba.add(at)),
             _ => Row::F32(m.site_rgba.add(at)),
