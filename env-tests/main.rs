@@ -273,7 +273,7 @@ fn spec_regression_vectors() {
     o2.iter().zip(want2).for_each(|(a, b)| close(*a, b));
     let (o, r, _) = run("cheetah-run");
     let want = [
-        -0.092551987930597726,
+        -0.09255198793059773,
         0.02846808983042565,
         -0.057436446250771496,
         -0.013366517123521828,
@@ -495,5 +495,13 @@ fn env_replay_bad_input_is_a_one_line_error_without_output() {
     replay_fails(
         "{\"task\": \"reacher-easy\", \"seed\": 1, \"init\": {\"qpos\": [0]}, \"actions\": []}",
         "init.qpos",
+    );
+    replay_fails(
+        "{\"task\": \"cheetah-run\", \"seed\": 1, \"init\": {\"qvel\": [0,0,0,1e300,0,0,0,0,0]}, \"actions\": [[0,0,0,0,0,0]]}",
+        "physics error",
+    );
+    replay_fails(
+        "{\"task\": \"cheetah-run\", \"seed\": 1, \"actions\": [], \"typo\": 1}",
+        "unknown field",
     );
 }
