@@ -51,6 +51,12 @@ fn refs() -> &'static Path {
             .join("target/env-refs")
             .join(format!("{:016x}", h.finish()));
         if !dir.join(".complete").is_file() {
+            // References of older generator versions are ~80 MB each (the MJB models): drop them.
+            if let Ok(old) = std::fs::read_dir(dir.parent().unwrap()) {
+                for e in old.flatten() {
+                    let _ = std::fs::remove_dir_all(e.path());
+                }
+            }
             let ok = Command::new(root().join("scripts/dmc-venv"))
                 .status()
                 .unwrap();
@@ -101,28 +107,24 @@ fn check_model(task: &str) {
 
 fn check_resets(task: &str) {
     let r = load(&format!("{task}.resets.json"));
-    let mut env = Env::new(task, r["seed"].as_u64().unwrap() as u32).unwrap();
-    for (k, want) in r["resets"].as_array().unwrap().iter().enumerate() {
-        let ts = env.reset().unwrap();
-        assert!(ts.first && ts.reward.is_none());
-        let p = env.physics();
-        // Resets are bit for bit: same draws, same binary.
-        assert_eq!(p.qpos(), nums(&want["qpos"]), "{task} reset {k} qpos");
-        assert_eq!(p.qvel(), nums(&want["qvel"]), "{task} reset {k} qvel");
-        assert_eq!(p.act(), nums(&want["act"]), "{task} reset {k} act");
-        assert_eq!(
-            p.time(),
-            want["time"].as_f64().unwrap(),
-            "{task} reset {k} time"
-        );
-        assert_eq!(
-            env.observation(),
-            nums(&want["obs"]),
-            "{task} reset {k} obs"
-        );
-        for (key, row) in want["model"].as_object().unwrap() {
-            let got = replay::get_model_row(env.physics_mut(), key).unwrap();
-            assert_eq!(got, nums(row), "{task} reset {k} {key}");
+    for s in r["seeds"].as_array().unwrap() {
+        let seed = s["seed"].as_u64().unwrap() as u32;
+        let mut env = Env::new(task, seed).unwrap();
+        for (k, want) in s["resets"].as_array().unwrap().iter().enumerate() {
+            let ts = env.reset().unwrap();
+            assert!(ts.first && ts.reward.is_none());
+            let p = env.physics();
+            let at = format!("{task} seed {seed} reset {k}");
+            // Resets are bit for bit: same draws, same binary.
+            assert_eq!(p.qpos(), nums(&want["qpos"]), "{at} qpos");
+            assert_eq!(p.qvel(), nums(&want["qvel"]), "{at} qvel");
+            assert_eq!(p.act(), nums(&want["act"]), "{at} act");
+            assert_eq!(p.time(), want["time"].as_f64().unwrap(), "{at} time");
+            assert_eq!(env.observation(), nums(&want["obs"]), "{at} obs");
+            for (key, row) in want["model"].as_object().unwrap() {
+                let got = replay::get_model_row(env.physics_mut(), key).unwrap();
+                assert_eq!(got, nums(row), "{at} {key}");
+            }
         }
     }
 }

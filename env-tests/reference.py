@@ -2,7 +2,7 @@
 
 Usage: reference.py OUT_DIR. Writes, per task T (e.g. cheetah-run):
   T.mjb                  the compiled model before any reset (mj_saveModel bytes)
-  T.resets.json          RESET_SEED and N_RESETS consecutive resets: state, observation, edited model rows
+  T.resets.json          for each of RESET_SEEDS, N_RESETS consecutive resets: state, observation, edited model rows
   T.seed.episode.json    an EPISODE.json (pcr-gpu env-replay format) from a seed, 1000 actions
   T.init.episode.json    an EPISODE.json with "init": a state captured mid-episode from another seed
   T.wide.episode.json    300 actions in [-1.5, 1.5): dm_control applies them unclipped (MuJoCo clamps)
@@ -18,7 +18,7 @@ import numpy as np
 from dm_control import suite
 
 TASKS = ["cartpole-swingup", "reacher-easy", "cheetah-run", "walker-walk", "ball_in_cup-catch", "finger-spin"]
-RESET_SEED, N_RESETS = 5, 6
+RESET_SEEDS, N_RESETS = [5, 0, 2**32 - 1], 6
 EPISODE_SEED, EPISODE_STEPS = 0, 1000
 INIT_SOURCE_SEED, INIT_AFTER, INIT_SEED, INIT_STEPS = 3, 57, 11, 300
 
@@ -67,20 +67,24 @@ def dump(path, obj):
 def main(out):
     os.makedirs(out, exist_ok=True)
     for task in TASKS:
-        env = load(task, RESET_SEED)
+        env = load(task, RESET_SEEDS[0])
         m = env.physics.model.ptr
         buf = np.zeros(mujoco.mj_sizeModel(m), dtype=np.uint8)
         mujoco.mj_saveModel(m, None, buf)
         with open(os.path.join(out, f"{task}.mjb"), "wb") as f:
             f.write(buf.tobytes())
 
-        resets = []
-        for _ in range(N_RESETS):
-            ts = env.reset()
-            d = env.physics.data
-            resets.append({"qpos": d.qpos.tolist(), "qvel": d.qvel.tolist(), "act": d.act.tolist(),
-                           "time": float(d.time), "obs": flat(ts.observation), "model": model_rows(env, task)})
-        dump(os.path.join(out, f"{task}.resets.json"), {"task": task, "seed": RESET_SEED, "resets": resets})
+        by_seed = []
+        for seed in RESET_SEEDS:
+            env = load(task, seed)
+            resets = []
+            for _ in range(N_RESETS):
+                ts = env.reset()
+                d = env.physics.data
+                resets.append({"qpos": d.qpos.tolist(), "qvel": d.qvel.tolist(), "act": d.act.tolist(),
+                               "time": float(d.time), "obs": flat(ts.observation), "model": model_rows(env, task)})
+            by_seed.append({"seed": seed, "resets": resets})
+        dump(os.path.join(out, f"{task}.resets.json"), {"task": task, "seeds": by_seed})
 
         nu = env.action_spec().shape[0]
         env = load(task, EPISODE_SEED)
