@@ -507,3 +507,18 @@ fn env_replay_bad_input_is_a_one_line_error_without_output() {
         "unknown field",
     );
 }
+
+#[test]
+fn an_env_can_move_to_another_thread() {
+    fn is_send<T: Send>() {}
+    is_send::<Env>();
+    let mut env = Env::new("finger-spin", 4).unwrap();
+    env.reset().unwrap();
+    let obs = std::thread::spawn(move || {
+        env.step(&[0.5, -0.5]).unwrap();
+        env.observation().to_vec()
+    })
+    .join()
+    .unwrap();
+    assert_eq!(obs.len(), 9);
+}
