@@ -522,3 +522,24 @@ fn an_env_can_move_to_another_thread() {
     .unwrap();
     assert_eq!(obs.len(), 9);
 }
+
+/// Informal control-step rate (the real benchmark is issue 3's `bench env`):
+/// `cargo test --release --test env -- --ignored --nocapture step_rate`.
+#[test]
+#[ignore]
+fn step_rate() {
+    for task in TASKS {
+        let mut env = Env::new(task, 0).unwrap();
+        env.reset().unwrap();
+        let a = vec![0.0; env.action_dim()];
+        let t = std::time::Instant::now();
+        for _ in 0..10_000 {
+            env.step(&a).unwrap();
+        }
+        let s = t.elapsed().as_secs_f64();
+        eprintln!(
+            "{task}: {:.0} control steps/s (incl. resets every 1000)",
+            10_000.0 / s
+        );
+    }
+}
