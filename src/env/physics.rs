@@ -100,12 +100,12 @@ impl Physics {
     }
 
     /// Mutable model, for the task-time edits dm_control makes (target placement, damping, colours).
-    pub fn m_mut(&mut self) -> &mut mjModel {
+    pub(crate) fn m_mut(&mut self) -> &mut mjModel {
         // SAFETY: only array contents are edited, never sizes or addresses.
         unsafe { self.data.model_mut().ffi_mut() }
     }
 
-    pub fn d_mut(&mut self) -> &mut mjData {
+    pub(crate) fn d_mut(&mut self) -> &mut mjData {
         // SAFETY: mjData stays consistent with the unchanged model.
         unsafe { self.data.ffi_mut() }
     }
