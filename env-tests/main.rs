@@ -1,0 +1,545 @@
+//! Parity of the Rust DeepMind Control tasks with the real dm_control 1.0.50 on mujoco 3.17.0.
+//! The references come from env-tests/reference.py in the venv of scripts/dmc-venv, both run here
+//! on first use (cached under target/env-refs/<hash of reference.py>/).
+use pcr_gpu::env::{replay, Env, TASKS};
+use serde_json::Value;
+use std::hash::{Hash, Hasher};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+/// Counts this thread's heap allocations, to show that stepping allocates nothing.
+struct Counting;
+
+thread_local! {
+    static ALLOCS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+unsafe impl std::alloc::GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: std::alloc::Layout) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        std::alloc::System.alloc(l)
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: std::alloc::Layout) {
+        std::alloc::System.dealloc(p, l)
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: std::alloc::Layout, n: usize) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        std::alloc::System.realloc(p, l, n)
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocs() -> usize {
+    ALLOCS.with(|c| c.get())
+}
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The reference folder, generated once per version of reference.py.
+fn refs() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let script = root().join("env-tests/reference.py");
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        std::fs::read(&script).unwrap().hash(&mut h);
+        let dir = root()
+            .join("target/env-refs")
+            .join(format!("{:016x}", h.finish()));
+        if !dir.join(".complete").is_file() {
+            // References of older generator versions are ~80 MB each (the MJB models): drop them.
+            if let Ok(old) = std::fs::read_dir(dir.parent().unwrap()) {
+                for e in old.flatten() {
+                    let _ = std::fs::remove_dir_all(e.path());
+                }
+            }
+            let ok = Command::new(root().join("scripts/dmc-venv"))
+                .status()
+                .unwrap();
+            assert!(ok.success(), "scripts/dmc-venv failed");
+            let ok = Command::new(root().join(".venv/bin/python"))
+                .arg(&script)
+                .arg(&dir)
+                .env_remove("MUJOCO_GL")
+                .status()
+                .unwrap();
+            assert!(ok.success(), "env-tests/reference.py failed");
+        }
+        dir
+    })
+}
+
+fn load(name: &str) -> Value {
+    let p = refs().join(name);
+    serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap()
+}
+
+fn nums(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+/// Largest |a - b| / max(1, |b|) (relative, absolute near zero).
+fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() / y.abs().max(1.0))
+        .fold(0.0, f64::max)
+}
+
+fn check_model(task: &str) {
+    let env = Env::new(task, 0).unwrap();
+    let want = std::fs::read(refs().join(format!("{task}.mjb"))).unwrap();
+    let got = env.physics().mjb();
+    assert!(
+        got == want,
+        "{task}: compiled model differs from dm_control's"
+    );
+}
+
+fn check_resets(task: &str) {
+    let r = load(&format!("{task}.resets.json"));
+    for s in r["seeds"].as_array().unwrap() {
+        let seed = s["seed"].as_u64().unwrap() as u32;
+        let mut env = Env::new(task, seed).unwrap();
+        for (k, want) in s["resets"].as_array().unwrap().iter().enumerate() {
+            let ts = env.reset().unwrap();
+            assert!(ts.first && ts.reward.is_none());
+            let p = env.physics();
+            let at = format!("{task} seed {seed} reset {k}");
+            // Resets are bit for bit: same draws, same binary.
+            assert_eq!(p.qpos(), nums(&want["qpos"]), "{at} qpos");
+            assert_eq!(p.qvel(), nums(&want["qvel"]), "{at} qvel");
+            assert_eq!(p.act(), nums(&want["act"]), "{at} act");
+            assert_eq!(p.time(), want["time"].as_f64().unwrap(), "{at} time");
+            assert_eq!(env.observation(), nums(&want["obs"]), "{at} obs");
+            for (key, row) in want["model"].as_object().unwrap() {
+                let got = replay::get_model_row(env.physics_mut(), key).unwrap();
+                assert_eq!(got, nums(row), "{at} {key}");
+            }
+        }
+    }
+}
+
+/// Replays `<task>.<kind>.episode.json` in-process and compares with dm_control's outcome.
+fn check_episode(task: &str, kind: &str) {
+    let ep = replay::read_episode(&refs().join(format!("{task}.{kind}.episode.json"))).unwrap();
+    let want = load(&format!("{task}.{kind}.expected.json"));
+    let got = replay::replay(&ep).unwrap();
+    let wr = want["rewards"].as_array().unwrap();
+    assert_eq!(got.rewards.len(), wr.len());
+    let (mut dr, mut dobs) = (0.0f64, 0.0f64);
+    for (k, (g, w)) in got.rewards.iter().zip(wr).enumerate() {
+        let d = (g.unwrap() - w.as_f64().unwrap()).abs();
+        assert!(d <= 1e-9, "{task} {kind} step {k}: reward {g:?} vs {w}");
+        dr = dr.max(d);
+        assert_eq!(got.discounts[k], Some(1.0));
+    }
+    for (k, (g, w)) in got
+        .observations
+        .iter()
+        .zip(want["observations"].as_array().unwrap())
+        .enumerate()
+    {
+        let d = rel_diff(g, &nums(w));
+        assert!(d <= 1e-9, "{task} {kind} obs {k}: rel diff {d}");
+        dobs = dobs.max(d);
+    }
+    eprintln!(
+        "{task} {kind}: {} steps, max |reward diff| {dr:e}, max rel obs diff {dobs:e}",
+        got.rewards.len()
+    );
+}
+
+macro_rules! parity {
+    ($($m:ident => $task:literal),* $(,)?) => {$(
+        mod $m {
+            #[test]
+            fn compiled_model_is_dm_controls() { super::check_model($task) }
+            #[test]
+            fn consecutive_resets_from_a_seed() { super::check_resets($task) }
+            #[test]
+            fn episode_from_a_seed() { super::check_episode($task, "seed") }
+            #[test]
+            fn episode_from_an_injected_state() { super::check_episode($task, "init") }
+            #[test]
+            fn episode_with_actions_beyond_the_bounds() { super::check_episode($task, "wide") }
+        }
+    )*};
+}
+
+parity! {
+    cartpole_swingup => "cartpole-swingup",
+    reacher_easy => "reacher-easy",
+    cheetah_run => "cheetah-run",
+    walker_walk => "walker-walk",
+    ball_in_cup_catch => "ball_in_cup-catch",
+    finger_spin => "finger-spin",
+}
+
+#[test]
+fn episodes_end_after_1000_steps_and_the_next_step_resets() {
+    for task in TASKS {
+        let mut env = Env::new(task, 1).unwrap();
+        assert_eq!(env.step_limit(), 1000.0, "{task}");
+        env.reset().unwrap();
+        let a = vec![0.0; env.action_dim()];
+        for k in 1..=1000 {
+            let ts = env.step(&a).unwrap();
+            assert_eq!(ts.last, k == 1000, "{task} step {k}");
+        }
+        let ts = env.step(&a).unwrap();
+        assert!(ts.first && ts.reward.is_none(), "{task}");
+    }
+}
+
+#[test]
+fn stepping_does_not_allocate() {
+    for task in TASKS {
+        let mut env = Env::new(task, 2).unwrap();
+        env.reset().unwrap();
+        let mut a = vec![0.0; env.action_dim()];
+        let before = allocs();
+        for k in 0..999 {
+            a.iter_mut()
+                .enumerate()
+                .for_each(|(i, x)| *x = ((k * 7 + i * 3) % 11) as f64 / 5.0 - 1.0);
+            env.step(&a).unwrap();
+        }
+        assert_eq!(allocs(), before, "{task} allocated while stepping");
+    }
+}
+
+/// DMC_TASKS.md §3's regression vectors (seed 0, zero actions): needs no Python.
+#[test]
+fn spec_regression_vectors() {
+    let run = |task: &str| {
+        let mut env = Env::new(task, 0).unwrap();
+        env.reset().unwrap();
+        let first = env.observation().to_vec();
+        let a = vec![0.0; env.action_dim()];
+        let r: Vec<f64> = (0..1000)
+            .map(|_| env.step(&a).unwrap().reward.unwrap())
+            .collect();
+        env.step(&a).unwrap(); // resets
+        (first, r, env.observation().to_vec())
+    };
+    let close = |a: f64, b: f64| assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{a} vs {b}");
+    let (o, r, o2) = run("cartpole-swingup");
+    let want = [
+        0.01764052345967664,
+        -0.9999919937211129,
+        -0.00400156140443228,
+        0.00978737984105739,
+        0.02240893199201458,
+    ];
+    o.iter().zip(want).for_each(|(a, b)| close(*a, b));
+    close(r[0], 4.456978832458468e-06);
+    close(r[1], 4.921382654167288e-06);
+    close(r[2], 5.39306710857604e-06);
+    close(r.iter().sum(), 0.006238153100303726);
+    let want2 = [
+        0.01867557990149967,
+        -0.9999522467773417,
+        0.00977262323770826,
+        0.00950088417525589,
+        -0.00151357208297698,
+    ];
+    o2.iter().zip(want2).for_each(|(a, b)| close(*a, b));
+    let (o, _, o2) = run("reacher-easy");
+    let want = [
+        0.3067042906681201,
+        1.2018441467133076,
+        -0.20113404106212918,
+        -0.2612111992624871,
+        0.0,
+        0.0,
+    ];
+    o.iter().zip(want).for_each(|(a, b)| close(*a, b));
+    let want2 = [
+        -0.47969104306747123,
+        0.8148264423328095,
+        -0.14954925845556213,
+        -0.15390314123866175,
+        0.0,
+        0.0,
+    ];
+    o2.iter().zip(want2).for_each(|(a, b)| close(*a, b));
+    let (o, r, _) = run("cheetah-run");
+    let want = [
+        -0.09255198793059773,
+        0.02846808983042565,
+        -0.057436446250771496,
+        -0.013366517123521828,
+    ];
+    o.iter().zip(want).for_each(|(a, b)| close(*a, b));
+    close(r[0], 0.0007357974138362255);
+    close(r.iter().sum(), 0.13117087514676506);
+    let (o, r, _) = run("walker-walk");
+    let want = [
+        0.9533337806844939,
+        0.3019183707656911,
+        0.6658834557459182,
+        -0.746055777649281,
+    ];
+    o.iter().zip(want).for_each(|(a, b)| close(*a, b));
+    close(o[14], 1.3);
+    close(r[0], 0.16569445376426029);
+    close(r.iter().sum(), 18.154302454736463);
+    let (o, r, o2) = run("ball_in_cup-catch");
+    assert_eq!(&o[..2], &[0.0, 0.0]);
+    close(o[2], 0.01952540157092991);
+    close(o[3], 0.41455680991172583);
+    assert_eq!(r.iter().sum::<f64>(), 995.0);
+    close(o2[2], -0.024965115494923);
+    close(o2[3], 0.46753190023462393);
+    let (o, _, o2) = run("finger-spin");
+    let want = [
+        0.1874303998527398,
+        0.8262678508653991,
+        -0.07822655792748252,
+        0.10382969534202735,
+    ];
+    o.iter().zip(want).for_each(|(a, b)| close(*a, b));
+    assert!(o[4..].iter().all(|&x| x == 0.0));
+    let want2 = [
+        -0.23964790493988297,
+        1.5043003324944344,
+        -0.02942357836713153,
+        -0.1266264310326769,
+    ];
+    o2.iter().zip(want2).for_each(|(a, b)| close(*a, b));
+}
+
+#[test]
+fn model_rows_read_back_what_was_written() {
+    let mut env = Env::new("finger-spin", 0).unwrap();
+    let p = env.physics_mut();
+    for (key, row) in [
+        ("dof_damping:hinge", vec![0.25]),
+        ("site_rgba:tip", vec![0.5, 0.25, 0.125, 0.0]),
+        ("mat_rgba:self", vec![0.0, 0.5, 0.25, 1.0]),
+        ("body_pos:spinner", vec![0.2, 0.0, 0.5]),
+        ("light_pos:light", vec![0.0, 0.0, 3.0]),
+    ] {
+        if key.starts_with("light_pos")
+            && p.id(mujoco_rs::mujoco_c::mjtObj::mjOBJ_LIGHT, "light")
+                .is_err()
+        {
+            continue;
+        }
+        replay::set_model_row(p, key, &row).unwrap();
+        assert_eq!(replay::get_model_row(p, key).unwrap(), row, "{key}");
+    }
+    assert!(replay::set_model_row(p, "dof_damping:hinge", &[1.0, 2.0]).is_err());
+}
+
+#[test]
+fn bad_actions_are_errors() {
+    let mut env = Env::new("walker-walk", 0).unwrap();
+    env.reset().unwrap();
+    let e = env.step(&[0.0; 5]).unwrap_err().to_string();
+    assert!(e.contains("expected 6"), "{e}");
+    let mut a = [0.0; 6];
+    a[2] = f64::NAN;
+    assert!(env.step(&a).unwrap_err().to_string().contains("not finite"));
+    a[2] = f64::INFINITY;
+    assert!(env.step(&a).is_err());
+    // Out of [-1, 1] is applied as given, as in dm_control (the "wide" episodes check the values).
+    a[2] = 1.5;
+    env.step(&a).unwrap();
+    assert_eq!(env.physics().ctrl()[2], 1.5);
+}
+
+#[test]
+fn unknown_task_lists_the_valid_names() {
+    let e = Env::new("cheetah-walk", 0).unwrap_err().to_string();
+    for t in TASKS {
+        assert!(e.contains(t), "{e}");
+    }
+}
+
+#[test]
+fn a_bad_state_is_a_physics_error() {
+    let mut env = Env::new("cheetah-run", 0).unwrap();
+    env.reset().unwrap();
+    env.physics_mut().qvel_mut()[3] = 1e300;
+    let e = env.step(&[0.0; 6]).unwrap_err().to_string();
+    assert!(
+        e.contains("physics error") && e.contains("mjWARN_BAD"),
+        "{e}"
+    );
+}
+
+// ---- the env-replay command ----
+
+fn cli(args: &[&std::ffi::OsStr]) -> (bool, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_pcr-gpu"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pcr-env-tests-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+#[test]
+fn env_replay_cli_matches_dm_control() {
+    for (task, kind) in [
+        ("cheetah-run", "init"),
+        ("reacher-easy", "init"),
+        ("finger-spin", "seed"),
+    ] {
+        let ep = refs().join(format!("{task}.{kind}.episode.json"));
+        let out = tmp(&format!("{task}-{kind}.result.json"));
+        let (ok, err) = cli(&[
+            "env-replay".as_ref(),
+            ep.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ]);
+        assert!(ok, "{err}");
+        let got: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        let want = load(&format!("{task}.{kind}.expected.json"));
+        for (g, w) in got["rewards"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(want["rewards"].as_array().unwrap())
+        {
+            assert!((g.as_f64().unwrap() - w.as_f64().unwrap()).abs() <= 1e-9);
+        }
+        assert_eq!(got["discounts"], want["discounts"]);
+        let (go, wo) = (
+            got["observations"].as_array().unwrap(),
+            want["observations"].as_array().unwrap(),
+        );
+        assert_eq!(go.len(), wo.len());
+        for (g, w) in go.iter().zip(wo) {
+            assert!(rel_diff(&nums(g), &nums(w)) <= 1e-9);
+        }
+    }
+}
+
+/// Runs env-replay on `episode` text; asserts a one-line error containing `needle` and no output file.
+fn replay_fails(episode: &str, needle: &str) {
+    let ep = tmp(&format!("bad-{:x}.json", episode.len() * 31 + needle.len()));
+    std::fs::write(&ep, episode).unwrap();
+    let out = tmp(&format!(
+        "bad-{:x}.result.json",
+        episode.len() * 31 + needle.len()
+    ));
+    let (ok, err) = cli(&[
+        "env-replay".as_ref(),
+        ep.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    assert!(!ok, "{episode}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains(needle), "{err}");
+    assert!(!out.exists(), "partial result for {episode}");
+    let leftovers = std::fs::read_dir(out.parent().unwrap())
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .contains(".tmp-")
+        })
+        .count();
+    assert_eq!(leftovers, 0);
+}
+
+#[test]
+fn env_replay_bad_input_is_a_one_line_error_without_output() {
+    replay_fails(
+        "{\"task\": \"cheetah-run\", \"seed\": 1, \"actions\": [[0,0]",
+        "malformed",
+    );
+    replay_fails(
+        "{\"task\": \"cheetah-run\", \"seed\": -1, \"actions\": []}",
+        "malformed",
+    );
+    replay_fails("{\"task\": \"cheetah-run\", \"seed\": 1}", "actions");
+    replay_fails(
+        "{\"task\": \"dog-run\", \"seed\": 1, \"actions\": []}",
+        "walker-walk, ball_in_cup-catch",
+    );
+    replay_fails(
+        "{\"task\": \"cheetah-run\", \"seed\": 1, \"actions\": [[0,0,0,0,0,0],[0,0]]}",
+        "action 1",
+    );
+    replay_fails(
+        "{\"task\": \"reacher-easy\", \"seed\": 1, \"init\": {\"model\": {\"geom_pos:nothing\": [0,0,0]}}, \"actions\": []}",
+        "geom_pos:nothing",
+    );
+    replay_fails(
+        "{\"task\": \"reacher-easy\", \"seed\": 1, \"init\": {\"model\": {\"geom_colour:target\": [0,0,0]}}, \"actions\": []}",
+        "unknown field",
+    );
+    replay_fails(
+        "{\"task\": \"reacher-easy\", \"seed\": 1, \"init\": {\"qpos\": [0]}, \"actions\": []}",
+        "init.qpos",
+    );
+    replay_fails(
+        "{\"task\": \"cheetah-run\", \"seed\": 1, \"init\": {\"qvel\": [0,0,0,1e300,0,0,0,0,0]}, \"actions\": [[0,0,0,0,0,0]]}",
+        "physics error",
+    );
+    replay_fails(
+        "{\"task\": \"cheetah-run\", \"seed\": 1, \"actions\": [], \"typo\": 1}",
+        "unknown field",
+    );
+}
+
+#[test]
+fn an_env_can_move_to_another_thread() {
+    fn is_send<T: Send>() {}
+    is_send::<Env>();
+    let mut env = Env::new("finger-spin", 4).unwrap();
+    env.reset().unwrap();
+    let obs = std::thread::spawn(move || {
+        env.step(&[0.5, -0.5]).unwrap();
+        env.observation().to_vec()
+    })
+    .join()
+    .unwrap();
+    assert_eq!(obs.len(), 9);
+}
+
+/// Informal control-step rate (the real benchmark is issue 3's `bench env`):
+/// `cargo test --release --test env -- --ignored --nocapture step_rate`.
+#[test]
+#[ignore]
+fn step_rate() {
+    for task in TASKS {
+        let mut env = Env::new(task, 0).unwrap();
+        env.reset().unwrap();
+        let a = vec![0.0; env.action_dim()];
+        let t = std::time::Instant::now();
+        for _ in 0..10_000 {
+            env.step(&a).unwrap();
+        }
+        let s = t.elapsed().as_secs_f64();
+        eprintln!(
+            "{task}: {:.0} control steps/s (incl. resets every 1000)",
+            10_000.0 / s
+        );
+    }
+}
