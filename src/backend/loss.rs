@@ -1,5 +1,5 @@
 //! Losses: each forward writes a scalar `loss[1]`, each backward the gradient of `scale * loss`.
-use super::nn::check_io;
+use super::nn::check_f32_io;
 use super::{check_len, View};
 use crate::error::ensure;
 use crate::Result;
@@ -75,14 +75,14 @@ pub(crate) fn check_mse_fwd(p: View, t: View, loss: View) -> Result<()> {
     const OP: &str = "mse_fwd";
     check_len(OP, "t", t, p.len)?;
     check_len(OP, "loss", loss, 1)?;
-    check_io(OP, &[("p", p), ("t", t)], &[("loss", loss)])
+    check_f32_io(OP, &[("p", p), ("t", t)], &[("loss", loss)])
 }
 
 pub(crate) fn check_mse_bwd(p: View, t: View, dp: View) -> Result<()> {
     const OP: &str = "mse_bwd";
     check_len(OP, "t", t, p.len)?;
     check_len(OP, "dp", dp, p.len)?;
-    check_io(OP, &[("p", p), ("t", t)], &[("dp", dp)])
+    check_f32_io(OP, &[("p", p), ("t", t)], &[("dp", dp)])
 }
 
 pub(crate) fn check_cosine(
@@ -97,7 +97,7 @@ pub(crate) fn check_cosine(
     check_len(op, "p", p, n * f)?;
     check_len(op, "t", t, n * f)?;
     check_len(op, out.0, out.1, out_len)?;
-    check_io(op, &[("p", p), ("t", t)], &[out])
+    check_f32_io(op, &[("p", p), ("t", t)], &[out])
 }
 
 fn check_scratch(op: &'static str, s: &InfoNceScratch, n: usize, f: usize) -> Result<()> {
@@ -133,7 +133,7 @@ pub(crate) fn check_infonce_fwd(
     check_len(OP, "w", w, f * f)?;
     check_len(OP, "loss", loss, 1)?;
     check_scratch(OP, s, n, f)?;
-    check_io(
+    check_f32_io(
         OP,
         &[("q", q), ("k", k), ("w", w)],
         &[
@@ -173,7 +173,7 @@ pub(crate) fn check_infonce_bwd(
     check_len(OP, "dq", dq, n * f)?;
     check_len(OP, "dw", dw, f * f)?;
     check_scratch(OP, s, n, f)?;
-    check_io(
+    check_f32_io(
         OP,
         &[
             ("q", q),

@@ -158,3 +158,38 @@ pub fn check_dtype(op: &'static str, name: &str, v: View, want: DType) -> Result
         format!("{name} is {:?}, expected {want:?}", v.buf.dtype)
     })
 }
+
+pub(crate) fn check_f32(op: &'static str, views: &[(&str, View)]) -> Result<()> {
+    views
+        .iter()
+        .try_for_each(|(name, v)| check_dtype(op, name, *v, DType::F32))
+}
+
+/// The buffer rules of every op: no output shares a buffer with an input (wgpu refuses read and
+/// read_write of one buffer in a dispatch; the CPU backend takes outputs out while an op runs), and
+/// outputs that share a buffer do not overlap (backends may write them through one binding, in any
+/// order). Inputs may alias each other.
+pub(crate) fn check_io(
+    op: &'static str,
+    ins: &[(&str, View)],
+    outs: &[(&str, View)],
+) -> Result<()> {
+    for &(o, ov) in outs {
+        for &(i, iv) in ins {
+            crate::error::ensure(op, ov.buf != iv.buf, || {
+                format!("output {o} shares a buffer with input {i}")
+            })?;
+        }
+    }
+    for (k, &(a, av)) in outs.iter().enumerate() {
+        for &(b, bv) in &outs[k + 1..] {
+            let overlap = av.buf == bv.buf
+                && av.len > 0
+                && bv.len > 0
+                && av.off < bv.off + bv.len
+                && bv.off < av.off + av.len;
+            crate::error::ensure(op, !overlap, || format!("outputs {a} and {b} overlap"))?;
+        }
+    }
+    Ok(())
+}

@@ -1,6 +1,5 @@
 //! Activations, LayerNorm, and feature concatenation.
-use super::{check_dtype, check_len, DType, View};
-use crate::error::ensure;
+use super::{check_f32, check_io, check_len, View};
 use crate::Result;
 
 /// PyTorch's LayerNorm default.
@@ -62,35 +61,15 @@ pub trait NnOps {
     ) -> Result<()>;
 }
 
-/// The buffer rules of every op in this family and `loss`: all tensors are f32, no output shares a
-/// buffer with an input (wgpu refuses read + read_write of one buffer in a dispatch), and outputs
-/// that share a buffer do not overlap.
-pub(crate) fn check_io(
+/// The buffer rules of every op in this family and `loss`: all tensors are f32, plus `check_io`.
+pub(crate) fn check_f32_io(
     op: &'static str,
     ins: &[(&str, View)],
     outs: &[(&str, View)],
 ) -> Result<()> {
-    for &(name, v) in ins.iter().chain(outs) {
-        check_dtype(op, name, v, DType::F32)?;
-    }
-    for &(o, ov) in outs {
-        for &(i, iv) in ins {
-            ensure(op, ov.buf != iv.buf, || {
-                format!("output {o} shares a buffer with input {i}")
-            })?;
-        }
-    }
-    for (k, &(a, av)) in outs.iter().enumerate() {
-        for &(b, bv) in &outs[k + 1..] {
-            let overlap = av.buf == bv.buf
-                && av.len > 0
-                && bv.len > 0
-                && av.off < bv.off + bv.len
-                && bv.off < av.off + av.len;
-            ensure(op, !overlap, || format!("outputs {a} and {b} overlap"))?;
-        }
-    }
-    Ok(())
+    check_f32(op, ins)?;
+    check_f32(op, outs)?;
+    check_io(op, ins, outs)
 }
 
 /// relu/tanh forward (`x -> y`) or backward (`y, dy -> dx`).
@@ -102,7 +81,7 @@ pub(crate) fn check_eltwise(
     for &(name, v) in ins {
         check_len(op, name, v, out.1.len)?;
     }
-    check_io(op, ins, &[out])
+    check_f32_io(op, ins, &[out])
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -123,7 +102,7 @@ pub(crate) fn check_layernorm_fwd(
     check_len(OP, "y", y, n * f)?;
     check_len(OP, "mean", mean, n)?;
     check_len(OP, "rstd", rstd, n)?;
-    check_io(
+    check_f32_io(
         OP,
         &[("x", x), ("gain", gain), ("bias", bias)],
         &[("y", y), ("mean", mean), ("rstd", rstd)],
@@ -152,7 +131,7 @@ pub(crate) fn check_layernorm_bwd(
     check_len(OP, "dx", dx, n * f)?;
     check_len(OP, "dgain", dgain, f)?;
     check_len(OP, "dbias", dbias, f)?;
-    check_io(
+    check_f32_io(
         OP,
         &[
             ("x", x),
@@ -177,7 +156,7 @@ pub(crate) fn check_concat(
     check_len(OP, "a", a, n * fa)?;
     check_len(OP, "b", b, n * fb)?;
     check_len(OP, "out", out, n * (fa + fb))?;
-    check_io(OP, &[("a", a), ("b", b)], &[("out", out)])
+    check_f32_io(OP, &[("a", a), ("b", b)], &[("out", out)])
 }
 
 pub(crate) fn check_split(
@@ -199,5 +178,5 @@ pub(crate) fn check_split(
         check_len(OP, "b", b, n * fb)?;
         outs.push(("b", b));
     }
-    check_io(OP, &[("src", src)], &outs)
+    check_f32_io(OP, &[("src", src)], &outs)
 }

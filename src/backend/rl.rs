@@ -1,5 +1,5 @@
 //! SAC's own ops: the squashed-Gaussian policy head, the clipped double-Q target, and augmentation.
-use super::{check_dtype, check_len, DType, View};
+use super::{check_dtype, check_f32, check_io, check_len, DType, View};
 use crate::Result;
 
 /// log_std is squashed into `[LOG_STD_MIN, LOG_STD_MAX]` as RAD does.
@@ -101,39 +101,6 @@ pub trait RlOps {
     ) -> Result<()>;
 }
 
-/// Every output's buffer differs from every input's, and outputs that share a buffer do not overlap
-/// (each backend may write them through one binding, in any order).
-pub(crate) fn check_io(
-    op: &'static str,
-    outs: &[(&str, View)],
-    ins: &[(&str, View)],
-) -> Result<()> {
-    for (on, o) in outs {
-        for (iname, i) in ins {
-            crate::error::ensure(op, o.buf != i.buf, || {
-                format!("output {on} shares a buffer with input {iname}")
-            })?;
-        }
-    }
-    for (k, (an, a)) in outs.iter().enumerate() {
-        for (bn, b) in &outs[k + 1..] {
-            let disjoint = a.buf != b.buf
-                || a.len == 0
-                || b.len == 0
-                || a.off + a.len <= b.off
-                || b.off + b.len <= a.off;
-            crate::error::ensure(op, disjoint, || format!("outputs {an} and {bn} overlap"))?;
-        }
-    }
-    Ok(())
-}
-
-fn check_f32(op: &'static str, views: &[(&str, View)]) -> Result<()> {
-    views
-        .iter()
-        .try_for_each(|(name, v)| check_dtype(op, name, *v, DType::F32))
-}
-
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn check_policy_fwd(
     x: View,
@@ -158,7 +125,7 @@ pub(crate) fn check_policy_fwd(
     let ins = [("x", x), ("eps", eps)];
     check_f32(op, &outs)?;
     check_f32(op, &ins)?;
-    check_io(op, &outs, &ins)
+    check_io(op, &ins, &outs)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -189,7 +156,7 @@ pub(crate) fn check_policy_bwd(
     ];
     check_f32(op, &outs)?;
     check_f32(op, &ins)?;
-    check_io(op, &outs, &ins)
+    check_io(op, &ins, &outs)
 }
 
 pub(crate) fn check_min2_fwd(q1: View, q2: View, out: View) -> Result<()> {
@@ -201,7 +168,7 @@ pub(crate) fn check_min2_fwd(q1: View, q2: View, out: View) -> Result<()> {
     let ins = [("q1", q1), ("q2", q2)];
     check_f32(op, &outs)?;
     check_f32(op, &ins)?;
-    check_io(op, &outs, &ins)
+    check_io(op, &ins, &outs)
 }
 
 pub(crate) fn check_min2_bwd(q1: View, q2: View, dout: View, dq1: View, dq2: View) -> Result<()> {
@@ -215,7 +182,7 @@ pub(crate) fn check_min2_bwd(q1: View, q2: View, dout: View, dq1: View, dq2: Vie
     let ins = [("q1", q1), ("q2", q2), ("dout", dout)];
     check_f32(op, &outs)?;
     check_f32(op, &ins)?;
-    check_io(op, &outs, &ins)
+    check_io(op, &ins, &outs)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -247,7 +214,7 @@ pub(crate) fn check_td_target(
     ];
     check_f32(op, &outs)?;
     check_f32(op, &ins)?;
-    check_io(op, &outs, &ins)
+    check_io(op, &ins, &outs)
 }
 
 impl AugmentShape {

@@ -164,6 +164,66 @@ impl CpuBackend {
     }
 }
 
+impl CpuBackend {
+    /// `with_out` for several outputs, some possibly ranges of one buffer: each buffer is taken once
+    /// and cut into the (disjoint) output slices.
+    pub(crate) fn with_outs<const N: usize>(
+        &mut self,
+        outs: [View; N],
+        k: impl FnOnce(&Self, [&mut [f32]; N]) -> Result<()>,
+    ) -> Result<()> {
+        let mut taken: Vec<(Buf, Vec<f32>)> = Vec::new();
+        for v in &outs {
+            if taken.iter().all(|(b, _)| *b != v.buf) {
+                match self.take(v.buf) {
+                    Ok(d) => taken.push((v.buf, d)),
+                    Err(e) => {
+                        for (b, d) in taken {
+                            self.put(b, d);
+                        }
+                        return Err(e);
+                    }
+                }
+            }
+        }
+        let r = (|| {
+            let mut slots: [Option<&mut [f32]>; N] = std::array::from_fn(|_| None);
+            for (b, d) in taken.iter_mut() {
+                let mut idx: Vec<usize> = (0..N).filter(|&i| outs[i].buf == *b).collect();
+                idx.sort_by_key(|&i| outs[i].off);
+                let mut rest: &mut [f32] = d.as_mut_slice();
+                let mut pos = 0;
+                for i in idx {
+                    let v = outs[i];
+                    if v.len == 0 {
+                        slots[i] = Some(&mut []);
+                        continue;
+                    }
+                    if v.off < pos {
+                        return Err(Error::Shape {
+                            op: "cpu",
+                            msg: "two outputs of an op overlap".into(),
+                        });
+                    }
+                    let tail = std::mem::take(&mut rest).split_at_mut(v.off - pos).1;
+                    let (mine, tail) = tail.split_at_mut(v.len);
+                    slots[i] = Some(mine);
+                    rest = tail;
+                    pos = v.off + v.len;
+                }
+            }
+            k(
+                self,
+                slots.map(|s| s.expect("every output is in a taken buffer")),
+            )
+        })();
+        for (b, d) in taken {
+            self.put(b, d);
+        }
+        r
+    }
+}
+
 fn aliasing() -> Error {
     Error::Shape {
         op: "cpu",

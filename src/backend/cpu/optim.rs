@@ -1,5 +1,4 @@
 //! Adam and EMA on the CPU.
-use super::rl::with_outs;
 use super::{CpuBackend, Scalar};
 use crate::backend::optim::{check_adam, check_ema};
 use crate::backend::{AdamParams, OptimOps, Range, View};
@@ -55,7 +54,7 @@ impl OptimOps for CpuBackend {
         p: AdamParams,
     ) -> Result<()> {
         check_adam(params, grads, m, v, ranges, p)?;
-        with_outs(self, [params, m, v], |me, [pd, md, vd]| {
+        self.with_outs([params, m, v], |me, [pd, md, vd]| {
             adam(pd, me.f(grads)?, md, vd, ranges, p);
             Ok(())
         })

@@ -7,63 +7,6 @@ use crate::backend::rl::{
 use crate::backend::{AugmentMode, AugmentShape, RlOps, View, LOG_STD_MAX, LOG_STD_MIN};
 use crate::{Error, Result};
 
-/// Runs `k` with every output view as its own mutable slice, taking each buffer once, so outputs
-/// that are disjoint ranges of one buffer work. The views must not overlap (the checks ensure it).
-pub(crate) fn with_outs<const N: usize>(
-    be: &mut CpuBackend,
-    outs: [View; N],
-    k: impl FnOnce(&CpuBackend, [&mut [f32]; N]) -> Result<()>,
-) -> Result<()> {
-    let mut bufs = Vec::new();
-    for v in &outs {
-        if !bufs.contains(&v.buf) {
-            bufs.push(v.buf);
-        }
-    }
-    let mut taken: Vec<Vec<f32>> = Vec::with_capacity(bufs.len());
-    for b in &bufs {
-        match be.take(*b) {
-            Ok(d) => taken.push(d),
-            Err(e) => {
-                for (b, d) in bufs.iter().zip(taken) {
-                    be.put(*b, d);
-                }
-                return Err(e);
-            }
-        }
-    }
-    let r = {
-        let mut slots: Vec<Option<&mut [f32]>> = (0..N).map(|_| None).collect();
-        for (b, data) in bufs.iter().zip(taken.iter_mut()) {
-            let mut mine: Vec<usize> = (0..N).filter(|&i| outs[i].buf == *b).collect();
-            mine.sort_by_key(|&i| outs[i].off);
-            let mut rest: &mut [f32] = data;
-            let mut pos = 0;
-            for i in mine {
-                let v = outs[i];
-                if v.len == 0 {
-                    slots[i] = Some(&mut []);
-                    continue;
-                }
-                let (_, tail) = std::mem::take(&mut rest).split_at_mut(v.off - pos);
-                let (s, tail) = tail.split_at_mut(v.len);
-                slots[i] = Some(s);
-                rest = tail;
-                pos = v.off + v.len;
-            }
-        }
-        let arr: Vec<&mut [f32]> = slots.into_iter().map(|s| s.unwrap()).collect();
-        match arr.try_into() {
-            Ok(arr) => k(be, arr),
-            Err(_) => unreachable!("one slice per output"),
-        }
-    };
-    for (b, d) in bufs.iter().zip(taken) {
-        be.put(*b, d);
-    }
-    r
-}
-
 fn squash_log_std<T: Scalar>(raw: T) -> (T, T) {
     let t = raw.tanh();
     let (lo, hi) = (T::lit(LOG_STD_MIN as f64), T::lit(LOG_STD_MAX as f64));
@@ -260,7 +203,7 @@ impl RlOps for CpuBackend {
         a: usize,
     ) -> Result<()> {
         check_policy_fwd(x, eps, action, logp, mean_action, n, a)?;
-        with_outs(self, [action, logp, mean_action], |me, [ac, lp, ma]| {
+        self.with_outs([action, logp, mean_action], |me, [ac, lp, ma]| {
             policy_fwd(me.f(x)?, me.f(eps)?, ac, lp, ma, n, a);
             Ok(())
         })
@@ -313,7 +256,7 @@ impl RlOps for CpuBackend {
         acc: bool,
     ) -> Result<()> {
         check_min2_bwd(q1, q2, dout, dq1, dq2)?;
-        with_outs(self, [dq1, dq2], |me, [g1, g2]| {
+        self.with_outs([dq1, dq2], |me, [g1, g2]| {
             min2_bwd(me.f(q1)?, me.f(q2)?, me.f(dout)?, g1, g2, acc);
             Ok(())
         })

@@ -1,6 +1,6 @@
 //! loss ops on the GPU (shaders/mse.wgsl, cosine.wgsl, infonce.wgsl; InfoNCE's products go through
 //! the matmul op).
-use super::nn::by_buffer;
+use super::outputs_by_buffer;
 use super::GpuBackend;
 use crate::backend::loss::{
     check_cosine, check_infonce_bwd, check_infonce_fwd, check_mse_bwd, check_mse_fwd,
@@ -153,7 +153,7 @@ impl LossOps for GpuBackend {
         self.matmul(k, w, None, s.kw, shape(n, f, f, false, true), false)?;
         // The logits wait in dlogits until the backward overwrites them.
         self.matmul(q, s.kw, None, s.dlogits, shape(n, n, f, false, true), false)?;
-        for (out, mask) in by_buffer(&[(s.prob, 1), (loss, 2)]) {
+        for (out, mask) in outputs_by_buffer(&[(s.prob, 1), (loss, 2)]) {
             let pr = NceParams {
                 n: n as u32,
                 src_off: s.dlogits.off as u32,

@@ -654,6 +654,20 @@ impl GpuBackend {
     }
 }
 
+/// Outputs grouped by buffer, each with the mask bits of the outputs that live in it: kernels with
+/// several outputs write them all through one read_write binding, one dispatch per buffer, so no
+/// buffer is bound twice.
+pub(crate) fn outputs_by_buffer(outs: &[(View, u32)]) -> Vec<(Buf, u32)> {
+    let mut v: Vec<(Buf, u32)> = Vec::new();
+    for &(view, bit) in outs {
+        match v.iter_mut().find(|(b, _)| *b == view.buf) {
+            Some((_, m)) => *m |= bit,
+            None => v.push((view.buf, bit)),
+        }
+    }
+    v
+}
+
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 struct FillParams {

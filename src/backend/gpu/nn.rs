@@ -1,25 +1,11 @@
 //! nn ops on the GPU (shaders/relu.wgsl, tanh.wgsl, layernorm.wgsl, concat.wgsl).
-use super::GpuBackend;
+use super::{outputs_by_buffer, GpuBackend};
 use crate::backend::nn::{
     check_concat, check_eltwise, check_layernorm_bwd, check_layernorm_fwd, check_split,
 };
 use crate::backend::{Buf, NnOps, View, LAYERNORM_EPS};
 use crate::Result;
 use bytemuck::bytes_of;
-
-/// Outputs grouped by buffer, each with the mask bits of the outputs that live in it: kernels with
-/// several outputs write them all through one read_write binding, one dispatch per buffer, so no
-/// buffer is bound twice.
-pub(super) fn by_buffer(outs: &[(View, u32)]) -> Vec<(Buf, u32)> {
-    let mut v: Vec<(Buf, u32)> = Vec::new();
-    for &(view, bit) in outs {
-        match v.iter_mut().find(|(b, _)| *b == view.buf) {
-            Some((_, m)) => *m |= bit,
-            None => v.push((view.buf, bit)),
-        }
-    }
-    v
-}
 
 impl GpuBackend {
     /// One workgroup per row (or column), spread over x and y past the per-dimension limit; kernels
@@ -135,7 +121,7 @@ impl NnOps for GpuBackend {
     ) -> Result<()> {
         check_layernorm_fwd(x, gain, bias, y, mean, rstd, n, f)?;
         let groups = self.groups_rows(n);
-        for (out, mask) in by_buffer(&[(y, 1), (mean, 2), (rstd, 4)]) {
+        for (out, mask) in outputs_by_buffer(&[(y, 1), (mean, 2), (rstd, 4)]) {
             let p = LnParams {
                 n: n as u32,
                 f: f as u32,
@@ -201,7 +187,7 @@ impl NnOps for GpuBackend {
             rows,
         )?;
         let cols = self.groups_rows(f);
-        for (out, mask) in by_buffer(&[(dgain, 1), (dbias, 2)]) {
+        for (out, mask) in outputs_by_buffer(&[(dgain, 1), (dbias, 2)]) {
             let p = LnParams { mask, ..base };
             self.dispatch(
                 "layernorm::layernorm_bwd_param",

@@ -1,10 +1,10 @@
 //! SAC's ops on the GPU (shaders/policy.wgsl, shaders/qtarget.wgsl, shaders/augment.wgsl).
-use super::GpuBackend;
+use super::{outputs_by_buffer, GpuBackend};
 use crate::backend::rl::{
     check_augment, check_min2_bwd, check_min2_fwd, check_policy_bwd, check_policy_fwd,
     check_td_target,
 };
-use crate::backend::{AugmentMode, AugmentShape, Buf, RlOps, View};
+use crate::backend::{AugmentMode, AugmentShape, RlOps, View};
 use crate::{Error, Result};
 
 #[repr(C)]
@@ -64,19 +64,6 @@ struct AugmentParams {
     _pad: [u32; 3],
 }
 
-/// Outputs grouped by buffer, each group with the mask bits of the outputs it holds: one dispatch
-/// per group writes them all through the shader's single read_write binding.
-fn group_by_buffer(outs: &[(View, u32)]) -> Vec<(Buf, u32)> {
-    let mut groups: Vec<(Buf, u32)> = Vec::new();
-    for (v, bit) in outs {
-        match groups.iter_mut().find(|(b, _)| *b == v.buf) {
-            Some((_, mask)) => *mask |= bit,
-            None => groups.push((v.buf, *bit)),
-        }
-    }
-    groups
-}
-
 /// Element indices the kernels form in u32.
 fn fits_u32(op: &'static str, what: &'static str, n: usize) -> Result<()> {
     if n > u32::MAX as usize {
@@ -113,7 +100,7 @@ impl RlOps for GpuBackend {
             ..Default::default()
         };
         let g = self.groups_1d(n);
-        for (buf, mask) in group_by_buffer(&[(action, 1), (logp, 2), (mean_action, 4)]) {
+        for (buf, mask) in outputs_by_buffer(&[(action, 1), (logp, 2), (mean_action, 4)]) {
             let p = PolicyParams { mask, ..base };
             self.dispatch(
                 "policy::policy_fwd",
@@ -198,7 +185,7 @@ impl RlOps for GpuBackend {
             ..Default::default()
         };
         let g = self.groups_1d(q1.len);
-        for (buf, mask) in group_by_buffer(&[(dq1, 1), (dq2, 2)]) {
+        for (buf, mask) in outputs_by_buffer(&[(dq1, 1), (dq2, 2)]) {
             let p = QParams { mask, ..base };
             self.dispatch(
                 "qtarget::min2_bwd",
