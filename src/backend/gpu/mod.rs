@@ -483,6 +483,14 @@ impl GpuBackend {
         }
     }
 
+    /// One workgroup per row (or column), spread over x and y past the per-dimension limit; kernels
+    /// rebuild the index as `wg.x + wg.y * nwg.x`.
+    pub(crate) fn groups_rows(&self, rows: usize) -> [u32; 3] {
+        let maxg = self.limits.max_compute_workgroups_per_dimension as usize;
+        let y = rows.div_ceil(maxg).max(1);
+        [rows.div_ceil(y) as u32, y as u32, 1]
+    }
+
     /// Submits everything recorded so far.
     pub fn flush(&mut self) -> Result<()> {
         if self.pending.is_empty() {

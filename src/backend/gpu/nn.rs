@@ -8,14 +8,6 @@ use crate::Result;
 use bytemuck::bytes_of;
 
 impl GpuBackend {
-    /// One workgroup per row (or column), spread over x and y past the per-dimension limit; kernels
-    /// rebuild the index as `wg.x + wg.y * nwg.x`.
-    pub(super) fn groups_rows(&self, rows: usize) -> [u32; 3] {
-        let maxg = self.limits.max_compute_workgroups_per_dimension as usize;
-        let y = rows.div_ceil(maxg).max(1);
-        [rows.div_ceil(y) as u32, y as u32, 1]
-    }
-
     /// relu/tanh: `out = f(x)` or `out (+)= g(x, dy)`.
     fn eltwise(
         &mut self,

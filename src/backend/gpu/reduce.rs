@@ -52,9 +52,7 @@ impl ReduceOps for GpuBackend {
             let bufs = [x.buf, out.buf];
             return self.dispatch("reduce::sum_axes_serial", bytemuck::bytes_of(&p), &bufs, g);
         }
-        let maxg = self.limits.max_compute_workgroups_per_dimension as usize;
-        let y = mid.div_ceil(maxg).max(1);
-        let groups = [mid.div_ceil(y) as u32, y as u32, 1];
+        let groups = self.groups_rows(mid);
         self.dispatch(
             "reduce::sum_axes",
             bytemuck::bytes_of(&p),
