@@ -58,8 +58,10 @@ fn im2col_plane<T: Scalar>(x: &[T], col: &mut [T], s: Conv2dShape) {
             if st == 1 {
                 out.copy_from_slice(&src[..wo]);
             } else {
-                for (o, &v) in out.iter_mut().zip(src.iter().step_by(st)) {
-                    *o = v;
+                // Indexed rather than step_by, so the loop vectorizes.
+                let src = &src[..2 * wo - 1];
+                for (o, v) in out.iter_mut().enumerate() {
+                    *v = src[2 * o];
                 }
             }
         }
@@ -73,8 +75,15 @@ fn col2im_plane<T: Scalar>(col: &[T], dx: &mut [T], s: Conv2dShape) {
         let (ky, kx) = (t / 3, t % 3);
         for (oy, src) in row.chunks(wo).enumerate() {
             let dst = &mut dx[(oy * st + ky) * w + kx..];
-            for (d, &v) in dst.iter_mut().step_by(st).zip(src) {
-                *d = *d + v;
+            if st == 1 {
+                // A plain zip, which vectorizes (step_by does not).
+                for (d, &v) in dst[..wo].iter_mut().zip(src) {
+                    *d = *d + v;
+                }
+            } else {
+                for (d, &v) in dst.iter_mut().step_by(st).zip(src) {
+                    *d = *d + v;
+                }
             }
         }
     }
@@ -184,40 +193,62 @@ pub fn conv2d_bwd_x<T: Scalar>(w: &[T], dy: &[T], dx: &mut [T], s: Conv2dShape, 
     }
 }
 
-/// `dw (+)= conv2d_w_grad`: im2col per chunk, then one GEMM per sample accumulating into dw.
+/// One sample `[c_in, h, w]` to the pixel-major column matrix `colt[ho * wo][9 * c_in]`, taps
+/// outer and channels inner, via the transposed sample `xt[h * w][c_in]`: each (pixel, tap) is then
+/// one contiguous copy of `c_in` values.
+fn im2col_t<T: Scalar>(x: &[T], xt: &mut [T], colt: &mut [T], s: Conv2dShape) {
+    let (c, hw, wo, st) = (s.c_in, s.h * s.w, s.wo(), s.stride);
+    for (ci, plane) in x.chunks(hw).enumerate() {
+        for (t, &v) in plane.iter().enumerate() {
+            xt[t * c + ci] = v;
+        }
+    }
+    for (q, row) in colt.chunks_mut(9 * c).enumerate() {
+        let (oy, ox) = (q / wo, q % wo);
+        for (tap, dst) in row.chunks_mut(c).enumerate() {
+            let t = (oy * st + tap / 3) * s.w + ox * st + tap % 3;
+            dst.copy_from_slice(&xt[t * c..(t + 1) * c]);
+        }
+    }
+}
+
+/// `dw (+)= conv2d_w_grad`: per sample `dw += dy_b col_b` with the column matrix pixel-major, so
+/// both GEMM operands pack by contiguous copies (a plane-major im2col would leave matrixmultiply a
+/// transposing element-by-element pack of the big operand).
 pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, acc: bool) {
     let (hw, hwo, kk) = (s.h * s.w, s.ho() * s.wo(), s.c_in * 9);
-    if s.n == 0 {
-        if !acc {
-            dw.fill(T::zero());
-        }
-        return;
-    }
+    // dw with taps outer, channels inner: [c_out][9][c_in].
+    let mut dwt = vec![T::zero(); s.c_out * kk];
     let cb = chunk_samples(s);
-    let mut col = vec![T::zero(); cb * kk * hwo];
+    let mut colt = vec![T::zero(); cb * hwo * kk];
+    let chw = s.c_in * hw;
     for start in (0..s.n).step_by(cb) {
         let nb = cb.min(s.n - start);
-        let xs = &x[start * s.c_in * hw..];
-        par_chunks(&mut col[..nb * kk * hwo], 9 * hwo, |u, c| {
-            im2col_plane(&xs[u * hw..(u + 1) * hw], c, s)
+        let xs = &x[start * chw..];
+        par_chunks(&mut colt[..nb * hwo * kk], hwo * kk, |i, c| {
+            let mut xt = vec![T::zero(); chw];
+            im2col_t(&xs[i * chw..(i + 1) * chw], &mut xt, c, s)
         });
         for i in 0..nb {
-            let beta = if acc || start + i > 0 {
-                T::one()
-            } else {
-                T::zero()
-            };
-            // dw[c_out, kk] += dy_b[c_out, hwo] col_i^T[hwo, kk]
+            let beta = if start + i > 0 { T::one() } else { T::zero() };
+            // dwt[c_out, kk] += dy_b[c_out, hwo] colt_i[hwo, kk]
             gemm(
                 (s.c_out, hwo, kk),
                 &dy[(start + i) * s.c_out * hwo..],
                 (hwo, 1),
-                &col[i * kk * hwo..],
-                (1, hwo),
+                &colt[i * hwo * kk..],
+                (kk, 1),
                 beta,
-                dw,
+                &mut dwt,
                 (kk, 1),
             );
+        }
+    }
+    for (out, src) in dw.chunks_mut(kk).zip(dwt.chunks(kk)) {
+        for ci in 0..s.c_in {
+            for tap in 0..9 {
+                super::store(&mut out[ci * 9 + tap], src[tap * s.c_in + ci], acc);
+            }
         }
     }
 }
