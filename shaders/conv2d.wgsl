@@ -319,21 +319,24 @@ fn dw_seg(wg: vec3<u32>, li: u32, s: u32) {
     var sx = r - oy * nseg;
     let wol = p.wo - 1u;
     var t: array<vec4<f32>, 9>;
-    loop {
-        if (b >= p.n) { break; }
-        let ox0 = sx * SEG;
-        // dy of the 4 channels at the segment's pixels; pixels past the row are zero.
-        var g: array<vec4<f32>, 8>;
-        let gb = p.aux_off + b * p.c_out * hwo + oy * p.wo;
-        for (var i = 0u; i < SEG; i++) {
-            let o = gb + min(ox0 + i, wol);
-            let v = vec4<f32>(aux[o + cp.x], aux[o + cp.y], aux[o + cp.z], aux[o + cp.w]);
-            g[i] = select(vec4<f32>(0.0), v, ox0 + i <= wol);
+    // A uniform trip count, so the barrier below is in uniform control flow.
+    let iters = (p.n * rs + 63u) / 64u;
+    for (var it = 0u; it < iters; it++) {
+        if (b < p.n) {
+            let ox0 = sx * SEG;
+            // dy of the 4 channels at the segment's pixels; pixels past the row are zero.
+            var g: array<vec4<f32>, 8>;
+            let gb = p.aux_off + b * p.c_out * hwo + oy * p.wo;
+            for (var i = 0u; i < SEG; i++) {
+                let o = gb + min(ox0 + i, wol);
+                let v = vec4<f32>(aux[o + cp.x], aux[o + cp.y], aux[o + cp.z], aux[o + cp.w]);
+                g[i] = select(vec4<f32>(0.0), v, ox0 + i <= wol);
+            }
+            let xr = p.src_off + (b * p.c_in + ci) * hw + oy * s * p.w;
+            dw_row(&t, &g, s, 0u, xr, ox0 * s);
+            dw_row(&t, &g, s, 1u, xr + p.w, ox0 * s);
+            dw_row(&t, &g, s, 2u, xr + 2u * p.w, ox0 * s);
         }
-        let xr = p.src_off + (b * p.c_in + ci) * hw + oy * s * p.w;
-        dw_row(&t, &g, s, 0u, xr, ox0 * s);
-        dw_row(&t, &g, s, 1u, xr + p.w, ox0 * s);
-        dw_row(&t, &g, s, 2u, xr + 2u * p.w, ox0 * s);
         // Next item 64 on, in (sample, row, segment) digits; each stays below twice its base.
         sx += p.step_x;
         if (sx >= nseg) { sx -= nseg; oy += 1u; }

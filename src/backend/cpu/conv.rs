@@ -133,6 +133,13 @@ fn gemm<T: Scalar>(
 /// `y[n, c_out, ho, wo] = conv(x, w) + b`.
 pub fn conv2d_fwd<T: Scalar>(x: &[T], w: &[T], b: &[T], y: &mut [T], s: Conv2dShape) {
     let (hw, hwo, kk) = (s.h * s.w, s.ho() * s.wo(), s.c_in * 9);
+    // w^T[kk, c_out], so each GEMM packs it by contiguous copies.
+    let mut wt = vec![T::zero(); kk * s.c_out];
+    for (co, row) in w.chunks(kk).enumerate() {
+        for (k, &v) in row.iter().enumerate() {
+            wt[k * s.c_out + co] = v;
+        }
+    }
     let cb = chunk_samples(s);
     let mut col = vec![T::zero(); cb * kk * hwo];
     for start in (0..s.n).step_by(cb) {
@@ -152,8 +159,8 @@ pub fn conv2d_fwd<T: Scalar>(x: &[T], w: &[T], b: &[T], y: &mut [T], s: Conv2dSh
                 (hwo, kk, s.c_out),
                 &col[i * kk * hwo..],
                 (1, hwo),
-                w,
-                (1, kk),
+                &wt,
+                (s.c_out, 1),
                 T::one(),
                 yb,
                 (1, hwo),
@@ -220,23 +227,32 @@ pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, 
     // dw with taps outer, channels inner: [c_out][9][c_in].
     let mut dwt = vec![T::zero(); s.c_out * kk];
     let cb = chunk_samples(s);
-    let mut colt = vec![T::zero(); cb * hwo * kk];
-    let chw = s.c_in * hw;
+    // Per sample: colt[hwo][kk], then dy_b^T[hwo][c_out] (contiguous for the GEMM's packing too).
+    let per = hwo * (kk + s.c_out);
+    let mut cols = vec![T::zero(); cb * per];
+    let (chw, ohw) = (s.c_in * hw, s.c_out * hwo);
     for start in (0..s.n).step_by(cb) {
         let nb = cb.min(s.n - start);
-        let xs = &x[start * chw..];
-        par_chunks(&mut colt[..nb * hwo * kk], hwo * kk, |i, c| {
+        par_chunks(&mut cols[..nb * per], per, |i, c| {
+            let (colt, dyt) = c.split_at_mut(hwo * kk);
+            let b = start + i;
             let mut xt = vec![T::zero(); chw];
-            im2col_t(&xs[i * chw..(i + 1) * chw], &mut xt, c, s)
+            im2col_t(&x[b * chw..(b + 1) * chw], &mut xt, colt, s);
+            for (co, plane) in dy[b * ohw..(b + 1) * ohw].chunks(hwo).enumerate() {
+                for (q, &v) in plane.iter().enumerate() {
+                    dyt[q * s.c_out + co] = v;
+                }
+            }
         });
         for i in 0..nb {
             let beta = if start + i > 0 { T::one() } else { T::zero() };
+            let c = &cols[i * per..(i + 1) * per];
             // dwt[c_out, kk] += dy_b[c_out, hwo] colt_i[hwo, kk]
             gemm(
                 (s.c_out, hwo, kk),
-                &dy[(start + i) * s.c_out * hwo..],
-                (hwo, 1),
-                &colt[i * hwo * kk..],
+                &c[hwo * kk..],
+                (1, s.c_out),
+                c,
                 (kk, 1),
                 beta,
                 &mut dwt,
