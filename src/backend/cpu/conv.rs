@@ -1,6 +1,7 @@
-//! conv2d on the CPU: im2col + matrixmultiply's threaded GEMM, one GEMM per sample. The batch is
-//! walked in chunks of a few samples whose column buffer stays in cache; im2col and col2im of a
-//! chunk are split over the cores (the GEMMs thread themselves).
+//! conv2d on the CPU: im2col + matrixmultiply's threaded GEMM, one GEMM per sample, with operand
+//! layouts matrixmultiply packs by contiguous copies (its general-stride pack goes element by
+//! element, serially). The batch is walked in chunks of a few samples whose column buffers stay in
+//! cache; im2col and col2im of a chunk are split over the cores (the GEMMs thread themselves).
 use super::reduce::sum_axes;
 use super::{CpuBackend, Scalar};
 use crate::backend::conv::{check_conv2d_bwd, check_conv2d_fwd};
@@ -58,7 +59,7 @@ fn im2col_plane<T: Scalar>(x: &[T], col: &mut [T], s: Conv2dShape) {
             if st == 1 {
                 out.copy_from_slice(&src[..wo]);
             } else {
-                // Indexed rather than step_by, so the loop vectorizes.
+                // Stride 2, indexed rather than step_by so the loop vectorizes.
                 let src = &src[..2 * wo - 1];
                 for (o, v) in out.iter_mut().enumerate() {
                     *v = src[2 * o];
@@ -101,11 +102,12 @@ fn gemm<T: Scalar>(
     c: &mut [T],
     (rsc, csc): (usize, usize),
 ) {
-    let last = |r: usize, cs: usize, rs: usize, cst: usize| (r - 1) * rs + (cs - 1) * cst;
-    if m == 0 || n == 0 || k == 0 {
-        assert!(k > 0 || m == 0 || n == 0, "gemm with k = 0");
+    // Every conv GEMM has k > 0 (channels or pixels), so beta never has to be applied alone.
+    assert!(k > 0);
+    if m == 0 || n == 0 {
         return;
     }
+    let last = |r: usize, cs: usize, rs: usize, cst: usize| (r - 1) * rs + (cs - 1) * cst;
     assert!(last(m, k, rsa, csa) < a.len());
     assert!(last(k, n, rsb, csb) < b.len());
     assert!(last(m, n, rsc, csc) < c.len());
@@ -200,28 +202,44 @@ pub fn conv2d_bwd_x<T: Scalar>(w: &[T], dy: &[T], dx: &mut [T], s: Conv2dShape, 
     }
 }
 
+/// `dst[cols][rows] = src[rows][cols]`, in 8 x 8 tiles so both sides stay within a few cache lines.
+fn transpose<T: Scalar>(src: &[T], rows: usize, cols: usize, dst: &mut [T]) {
+    const B: usize = 8;
+    for r0 in (0..rows).step_by(B) {
+        let r1 = (r0 + B).min(rows);
+        for c0 in (0..cols).step_by(B) {
+            let c1 = (c0 + B).min(cols);
+            for r in r0..r1 {
+                let row = &src[r * cols..(r + 1) * cols];
+                for c in c0..c1 {
+                    dst[c * rows + r] = row[c];
+                }
+            }
+        }
+    }
+}
+
 /// One sample `[c_in, h, w]` to the pixel-major column matrix `colt[ho * wo][9 * c_in]`, taps
 /// outer and channels inner, via the transposed sample `xt[h * w][c_in]`: each (pixel, tap) is then
 /// one contiguous copy of `c_in` values.
 fn im2col_t<T: Scalar>(x: &[T], xt: &mut [T], colt: &mut [T], s: Conv2dShape) {
     let (c, hw, wo, st) = (s.c_in, s.h * s.w, s.wo(), s.stride);
-    for (ci, plane) in x.chunks(hw).enumerate() {
-        for (t, &v) in plane.iter().enumerate() {
-            xt[t * c + ci] = v;
-        }
-    }
+    transpose(x, c, hw, xt);
     for (q, row) in colt.chunks_mut(9 * c).enumerate() {
         let (oy, ox) = (q / wo, q % wo);
         for (tap, dst) in row.chunks_mut(c).enumerate() {
             let t = (oy * st + tap / 3) * s.w + ox * st + tap % 3;
-            dst.copy_from_slice(&xt[t * c..(t + 1) * c]);
+            // An inline loop: a memcpy call per 32 values costs more than the copy.
+            for (d, &v) in dst.iter_mut().zip(&xt[t * c..(t + 1) * c]) {
+                *d = v;
+            }
         }
     }
 }
 
-/// `dw (+)= conv2d_w_grad`: per sample `dw += dy_b col_b` with the column matrix pixel-major, so
-/// both GEMM operands pack by contiguous copies (a plane-major im2col would leave matrixmultiply a
-/// transposing element-by-element pack of the big operand).
+/// `dw (+)= conv2d_w_grad`: per sample `dw += dy_b col_b` with the column matrix and dy_b both
+/// pixel-major, so both GEMM operands pack by contiguous copies (plane-major ones would leave
+/// matrixmultiply a serial element-by-element pack of each).
 pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, acc: bool) {
     let (hw, hwo, kk) = (s.h * s.w, s.ho() * s.wo(), s.c_in * 9);
     // dw with taps outer, channels inner: [c_out][9][c_in].
@@ -238,11 +256,7 @@ pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, 
             let b = start + i;
             let mut xt = vec![T::zero(); chw];
             im2col_t(&x[b * chw..(b + 1) * chw], &mut xt, colt, s);
-            for (co, plane) in dy[b * ohw..(b + 1) * ohw].chunks(hwo).enumerate() {
-                for (q, &v) in plane.iter().enumerate() {
-                    dyt[q * s.c_out + co] = v;
-                }
-            }
+            transpose(&dy[b * ohw..(b + 1) * ohw], s.c_out, hwo, dyt);
         });
         for i in 0..nb {
             let beta = if start + i > 0 { T::one() } else { T::zero() };
