@@ -1,7 +1,9 @@
-//! conv2d on the CPU: im2col + matrixmultiply's threaded GEMM, one GEMM per sample, with operand
-//! layouts matrixmultiply packs by contiguous copies (its general-stride pack goes element by
-//! element, serially). The batch is walked in chunks of a few samples whose column buffers stay in
-//! cache; im2col and col2im of a chunk are split over the cores (the GEMMs thread themselves).
+//! conv2d on the CPU: im2col + matrixmultiply's GEMM. The batch is split into one contiguous run
+//! of samples per core, and each core runs its GEMMs itself: every call is cut small enough
+//! (`k * (m + n) < 2^15`) that matrixmultiply 0.3 keeps it on the calling thread. Its own threading
+//! would fork and join per 256-deep block of these skinny products (32 output channels), pack one
+//! operand serially, and stall whenever the other core is busy. Operand layouts are chosen so that
+//! matrixmultiply packs by contiguous copies (its general-stride pack goes element by element).
 use super::reduce::sum_axes;
 use super::{CpuBackend, Scalar};
 use crate::backend::conv::{check_conv2d_bwd, check_conv2d_fwd};
@@ -9,44 +11,36 @@ use crate::backend::{Conv2dOps, Conv2dShape, View};
 use crate::Result;
 use std::sync::OnceLock;
 
-/// Column-buffer elements per chunk: a few MB, so im2col's output is still in cache for the GEMM.
-const CHUNK_ELEMS: usize = 1 << 20;
+/// matrixmultiply threads a call once `k * (m + n)` reaches this.
+const SERIAL_GEMM: usize = 1 << 15;
 
 fn threads() -> usize {
     static N: OnceLock<usize> = OnceLock::new();
     *N.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }
 
-/// `f(i, chunk)` for every `len`-element chunk of `data`, in contiguous runs, one per core.
-fn par_chunks<T: Send>(data: &mut [T], len: usize, f: impl Fn(usize, &mut [T]) + Sync) {
-    let count = data.len().div_ceil(len);
-    let nt = threads().min(count);
-    if nt <= 1 {
-        data.chunks_mut(len).enumerate().for_each(|(i, c)| f(i, c));
-        return;
-    }
-    let per = count.div_ceil(nt);
+/// `f(first, run)` on one contiguous run of `len`-element units of `data` per core (`first` is the
+/// index of the run's first unit); the results in run order.
+fn par_runs<T: Send, R: Send>(
+    data: &mut [T],
+    len: usize,
+    f: impl Fn(usize, &mut [T]) -> R + Sync,
+) -> Vec<R> {
+    let count = data.len() / len.max(1);
+    let nt = threads().clamp(1, count.max(1));
+    let per = count.div_ceil(nt).max(1);
     let f = &f;
     std::thread::scope(|sc| {
-        let mut runs = data.chunks_mut(per * len).enumerate();
-        let (_, mine) = runs.next().unwrap();
-        for (r, run) in runs {
-            sc.spawn(move || {
-                for (i, c) in run.chunks_mut(len).enumerate() {
-                    f(r * per + i, c);
-                }
-            });
-        }
-        for (i, c) in mine.chunks_mut(len).enumerate() {
-            f(i, c);
-        }
-    });
-}
-
-/// Samples per chunk.
-fn chunk_samples(s: Conv2dShape) -> usize {
-    let col = s.c_in * 9 * s.ho() * s.wo();
-    (CHUNK_ELEMS / col).clamp(1, s.n.max(1))
+        let mut runs = data.chunks_mut(per * len.max(1));
+        let mine = runs.next().unwrap_or_default();
+        let rest: Vec<_> = runs
+            .enumerate()
+            .map(|(r, run)| sc.spawn(move || f((r + 1) * per, run)))
+            .collect();
+        let mut out = vec![f(0, mine)];
+        out.extend(rest.into_iter().map(|h| h.join().unwrap()));
+        out
+    })
 }
 
 /// One input plane `[h, w]` to its 9 rows of the column matrix, `col[tap][ho * wo]`.
@@ -132,74 +126,76 @@ fn gemm<T: Scalar>(
     }
 }
 
+/// Rows `m` of a GEMM with `k` deep and `n` wide that keep a call on the calling thread.
+fn serial_rows(k: usize, n: usize) -> usize {
+    ((SERIAL_GEMM - 1) / k).saturating_sub(n).max(1)
+}
+
 /// `y[n, c_out, ho, wo] = conv(x, w) + b`.
 pub fn conv2d_fwd<T: Scalar>(x: &[T], w: &[T], b: &[T], y: &mut [T], s: Conv2dShape) {
     let (hw, hwo, kk) = (s.h * s.w, s.ho() * s.wo(), s.c_in * 9);
+    let (chw, ohw) = (s.c_in * hw, s.c_out * hwo);
     // w^T[kk, c_out], so each GEMM packs it by contiguous copies.
     let mut wt = vec![T::zero(); kk * s.c_out];
-    for (co, row) in w.chunks(kk).enumerate() {
-        for (k, &v) in row.iter().enumerate() {
-            wt[k * s.c_out + co] = v;
-        }
-    }
-    let cb = chunk_samples(s);
-    let mut col = vec![T::zero(); cb * kk * hwo];
-    for start in (0..s.n).step_by(cb) {
-        let nb = cb.min(s.n - start);
-        let xs = &x[start * s.c_in * hw..];
-        par_chunks(&mut col[..nb * kk * hwo], 9 * hwo, |u, c| {
-            im2col_plane(&xs[u * hw..(u + 1) * hw], c, s)
-        });
-        for i in 0..nb {
-            let yb = &mut y[(start + i) * s.c_out * hwo..][..s.c_out * hwo];
+    transpose(w, s.c_out, kk, &mut wt);
+    let rows = serial_rows(kk, s.c_out);
+    par_runs(y, ohw, |first, ys| {
+        let mut col = vec![T::zero(); kk * hwo];
+        for (i, yb) in ys.chunks_mut(ohw).enumerate() {
+            let xb = &x[(first + i) * chw..(first + i + 1) * chw];
+            for (plane, c) in xb.chunks(hw).zip(col.chunks_mut(9 * hwo)) {
+                im2col_plane(plane, c, s);
+            }
             for (plane, &bias) in yb.chunks_mut(hwo).zip(b) {
                 plane.fill(bias);
             }
-            // y_b^T[hwo, c_out] += col_i^T[hwo, kk] w^T[kk, c_out]: the long pixel axis is the
-            // GEMM's m, which matrixmultiply splits over threads.
-            gemm(
-                (hwo, kk, s.c_out),
-                &col[i * kk * hwo..],
-                (1, hwo),
-                &wt,
-                (s.c_out, 1),
-                T::one(),
-                yb,
-                (1, hwo),
-            );
+            // y_b^T[p, c_out] += col^T[p, kk] w^T[kk, c_out], a block of pixels p at a time.
+            for p0 in (0..hwo).step_by(rows) {
+                gemm(
+                    (rows.min(hwo - p0), kk, s.c_out),
+                    &col[p0..],
+                    (1, hwo),
+                    &wt,
+                    (s.c_out, 1),
+                    T::one(),
+                    &mut yb[p0..],
+                    (1, hwo),
+                );
+            }
         }
-    }
+    });
 }
 
 /// `dx (+)= conv2d_x_grad`: per sample `dcol = w^T dy` by GEMM, then col2im.
 pub fn conv2d_bwd_x<T: Scalar>(w: &[T], dy: &[T], dx: &mut [T], s: Conv2dShape, acc: bool) {
     let (hw, hwo, kk) = (s.h * s.w, s.ho() * s.wo(), s.c_in * 9);
-    if !acc {
-        dx.fill(T::zero());
-    }
-    let cb = chunk_samples(s);
-    let mut col = vec![T::zero(); cb * kk * hwo];
-    for start in (0..s.n).step_by(cb) {
-        let nb = cb.min(s.n - start);
-        for i in 0..nb {
-            // dcol_i^T[hwo, kk] = dy_b^T[hwo, c_out] w[c_out, kk]
-            gemm(
-                (hwo, s.c_out, kk),
-                &dy[(start + i) * s.c_out * hwo..],
-                (1, hwo),
-                w,
-                (kk, 1),
-                T::zero(),
-                &mut col[i * kk * hwo..(i + 1) * kk * hwo],
-                (1, hwo),
-            );
+    let (chw, ohw) = (s.c_in * hw, s.c_out * hwo);
+    let rows = serial_rows(s.c_out, kk);
+    par_runs(dx, chw, |first, dxs| {
+        let mut col = vec![T::zero(); kk * hwo];
+        for (i, dxb) in dxs.chunks_mut(chw).enumerate() {
+            let dyb = &dy[(first + i) * ohw..(first + i + 1) * ohw];
+            // dcol^T[p, kk] = dy_b^T[p, c_out] w[c_out, kk], a block of pixels p at a time.
+            for p0 in (0..hwo).step_by(rows) {
+                gemm(
+                    (rows.min(hwo - p0), s.c_out, kk),
+                    &dyb[p0..],
+                    (1, hwo),
+                    w,
+                    (kk, 1),
+                    T::zero(),
+                    &mut col[p0..],
+                    (1, hwo),
+                );
+            }
+            if !acc {
+                dxb.fill(T::zero());
+            }
+            for (plane, c) in dxb.chunks_mut(hw).zip(col.chunks(9 * hwo)) {
+                col2im_plane(c, plane, s);
+            }
         }
-        let col = &col;
-        let dxs = &mut dx[start * s.c_in * hw..(start + nb) * s.c_in * hw];
-        par_chunks(dxs, hw, |u, plane| {
-            col2im_plane(&col[u * 9 * hwo..(u + 1) * 9 * hwo], plane, s)
-        });
-    }
+    });
 }
 
 /// `dst[cols][rows] = src[rows][cols]`, in 8 x 8 tiles so both sides stay within a few cache lines.
@@ -237,43 +233,60 @@ fn im2col_t<T: Scalar>(x: &[T], xt: &mut [T], colt: &mut [T], s: Conv2dShape) {
     }
 }
 
-/// `dw (+)= conv2d_w_grad`: per sample `dw += dy_b col_b` with the column matrix and dy_b both
-/// pixel-major, so both GEMM operands pack by contiguous copies (plane-major ones would leave
-/// matrixmultiply a serial element-by-element pack of each).
-pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, acc: bool) {
-    let (hw, hwo, kk) = (s.h * s.w, s.ho() * s.wo(), s.c_in * 9);
-    // dw with taps outer, channels inner: [c_out][9][c_in].
+/// The weight gradient of `samples`, taps outer and channels inner: `[c_out][9][c_in]`.
+fn dw_samples<T: Scalar>(
+    x: &[T],
+    dy: &[T],
+    s: Conv2dShape,
+    samples: std::ops::Range<usize>,
+) -> Vec<T> {
+    let (hwo, kk) = (s.ho() * s.wo(), s.c_in * 9);
+    let (chw, ohw) = (s.c_in * s.h * s.w, s.c_out * hwo);
+    // Cut along the pixel axis (the GEMM's k), the only long one.
+    let slice = ((SERIAL_GEMM - 1) / (s.c_out + kk)).max(1);
     let mut dwt = vec![T::zero(); s.c_out * kk];
-    let cb = chunk_samples(s);
-    // Per sample: colt[hwo][kk], then dy_b^T[hwo][c_out] (contiguous for the GEMM's packing too).
-    let per = hwo * (kk + s.c_out);
-    let mut cols = vec![T::zero(); cb * per];
-    let (chw, ohw) = (s.c_in * hw, s.c_out * hwo);
-    for start in (0..s.n).step_by(cb) {
-        let nb = cb.min(s.n - start);
-        par_chunks(&mut cols[..nb * per], per, |i, c| {
-            let (colt, dyt) = c.split_at_mut(hwo * kk);
-            let b = start + i;
-            let mut xt = vec![T::zero(); chw];
-            im2col_t(&x[b * chw..(b + 1) * chw], &mut xt, colt, s);
-            transpose(&dy[b * ohw..(b + 1) * ohw], s.c_out, hwo, dyt);
-        });
-        for i in 0..nb {
-            let beta = if start + i > 0 { T::one() } else { T::zero() };
-            let c = &cols[i * per..(i + 1) * per];
-            // dwt[c_out, kk] += dy_b[c_out, hwo] colt_i[hwo, kk]
+    let mut xt = vec![T::zero(); chw];
+    let mut colt = vec![T::zero(); hwo * kk];
+    let mut dyt = vec![T::zero(); hwo * s.c_out];
+    for b in samples {
+        im2col_t(&x[b * chw..(b + 1) * chw], &mut xt, &mut colt, s);
+        transpose(&dy[b * ohw..(b + 1) * ohw], s.c_out, hwo, &mut dyt);
+        for p0 in (0..hwo).step_by(slice) {
+            let k = slice.min(hwo - p0);
+            // dwt[c_out, kk] += dy_b[c_out, k] colt_b[k, kk], both operands pixel-major so they
+            // pack by contiguous copies.
             gemm(
-                (s.c_out, hwo, kk),
-                &c[hwo * kk..],
+                (s.c_out, k, kk),
+                &dyt[p0 * s.c_out..],
                 (1, s.c_out),
-                c,
+                &colt[p0 * kk..],
                 (kk, 1),
-                beta,
+                T::one(),
                 &mut dwt,
                 (kk, 1),
             );
         }
     }
+    dwt
+}
+
+/// `dw (+)= conv2d_w_grad`: one run of samples per core, the runs' gradients summed in run order
+/// (so the result does not depend on timing).
+pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, acc: bool) {
+    let kk = s.c_in * 9;
+    let nt = threads().clamp(1, s.n.max(1));
+    let per = s.n.div_ceil(nt);
+    let run = |t: usize| dw_samples(x, dy, s, (t * per).min(s.n)..((t + 1) * per).min(s.n));
+    let dwt = std::thread::scope(|sc| {
+        let rest: Vec<_> = (1..nt).map(|t| sc.spawn(move || run(t))).collect();
+        let mut total = run(0);
+        for h in rest {
+            for (a, b) in total.iter_mut().zip(h.join().unwrap()) {
+                *a = *a + b;
+            }
+        }
+        total
+    });
     for (out, src) in dw.chunks_mut(kk).zip(dwt.chunks(kk)) {
         for ci in 0..s.c_in {
             for tap in 0..9 {
