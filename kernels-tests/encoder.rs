@@ -29,7 +29,7 @@ fn layers(n: usize, size: usize) -> Vec<Conv2dShape> {
 
 /// Parameters as one flat vector with a table of ranges, as the networks keep them:
 /// conv w/b x 4, fc w/b, LayerNorm gain/bias.
-fn param_ranges(size: usize) -> (Vec<(usize, usize)>, usize) {
+pub(crate) fn param_ranges(size: usize) -> (Vec<(usize, usize)>, usize) {
     let ls = layers(1, size);
     let d = ls[3].ho();
     let mut lens = Vec::new();
@@ -50,7 +50,7 @@ fn param_ranges(size: usize) -> (Vec<(usize, usize)>, usize) {
     (r, off)
 }
 
-fn init_params(size: usize, seed: u64) -> Vec<f64> {
+pub(crate) fn init_params(size: usize, seed: u64) -> Vec<f64> {
     let (r, total) = param_ranges(size);
     let mut p = vec![0.0; total];
     let ls = layers(1, size);
@@ -272,7 +272,7 @@ fn encoder_backward_cpu_matches_finite_differences_on_84x84() {
 
 /// The encoder through the backend traits: forward and backward on one backend, parameters and
 /// gradients in flat buffers. Returns z, the parameter gradient and the input gradient.
-fn run_encoder<B: Backend + LinearOps + Conv2dOps + NnOps>(
+pub(crate) fn run_encoder<B: Backend + LinearOps + Conv2dOps + NnOps>(
     b: &mut B,
     x: &[f32],
     p: &[f32],

@@ -7,6 +7,7 @@ mod encoder;
 mod loss;
 mod matmul;
 mod nn;
+mod nn_layers;
 mod optim;
 mod reduce;
 mod rl;

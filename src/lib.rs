@@ -4,5 +4,6 @@ pub mod backend;
 pub mod bench;
 pub mod env;
 pub mod error;
+pub mod nn;
 
 pub use error::{Error, Result};

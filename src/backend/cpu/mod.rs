@@ -108,6 +108,11 @@ impl CpuBackend {
         Self::default()
     }
 
+    /// How many buffers have been allocated (tests check that layers allocate only at construction).
+    pub fn buffer_count(&self) -> usize {
+        self.bufs.len()
+    }
+
     /// An input view as a slice. Fails if the buffer is an output of the same op: inputs and outputs
     /// of one op never share a buffer (the GPU forbids it within a dispatch too).
     pub(crate) fn f(&self, v: View) -> Result<&[f32]> {

@@ -295,6 +295,12 @@ pub struct GpuBackend {
 }
 
 impl GpuBackend {
+    /// How many buffers have been allocated, the matmul scratch included (tests check that layers
+    /// allocate only at construction).
+    pub fn buffer_count(&self) -> usize {
+        self.bufs.len()
+    }
+
     /// Opens the preferred adapter (or `wanted`) and compiles every shader.
     pub fn new(wanted: Option<&str>) -> Result<Self> {
         let adapter = choose_adapter(wanted)?;

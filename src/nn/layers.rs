@@ -1,0 +1,645 @@
+//! Layers composed from the backend ops, written once against [`Ops`]. Each layer registers its
+//! tensors in a [`ParamSpec`] (`register`), is built from a [`ParamSet`] (`new`, which allocates its
+//! activation buffers for a maximum batch, once), and then runs `forward` and `backward` on any batch
+//! up to that maximum without allocating. `forward` saves what `backward` needs (its input view and
+//! its own outputs); `backward` writes the parameter gradients (`acc`: add instead of overwrite) and,
+//! when asked, the input gradient into a buffer the layer owns.
+use super::params::{Init, Kind, Param, ParamSet, ParamSpec};
+use crate::backend::{Conv2dShape, Ops, View};
+use crate::error::ensure;
+use crate::Result;
+
+/// The ReLU gain of the conv init.
+pub const RELU_GAIN: f32 = std::f32::consts::SQRT_2;
+
+fn alloc<B: Ops>(b: &mut B, len: usize) -> Result<View> {
+    Ok(b.alloc_f32(len)?.view())
+}
+
+fn check_batch(op: &'static str, n: usize, n_max: usize) -> Result<()> {
+    ensure(op, n > 0 && n <= n_max, || {
+        format!("batch {n}, the layer was built for 1..={n_max}")
+    })
+}
+
+fn saved(op: &'static str, v: Option<View>) -> Result<View> {
+    v.ok_or_else(|| crate::Error::Shape {
+        op,
+        msg: "backward before forward".into(),
+    })
+}
+
+/// `y[n, out] = x[n, inp] w[out, inp]^T + b`.
+pub struct Linear {
+    pub w: Param,
+    pub b: Param,
+    pub inp: usize,
+    pub out: usize,
+    n_max: usize,
+    y: View,
+    dx: Option<View>,
+    x: Option<View>,
+    n: usize,
+}
+
+impl Linear {
+    /// `name.w` (orthogonal, gain 1) and `name.b` (zero).
+    pub fn register(spec: &mut ParamSpec, name: &str, inp: usize, out: usize) -> Result<()> {
+        spec.add(
+            &format!("{name}.w"),
+            &[out, inp],
+            Kind::Weight,
+            Init::Orthogonal { gain: 1.0 },
+        )?;
+        spec.add(&format!("{name}.b"), &[out], Kind::Bias, Init::Const(0.0))
+    }
+
+    /// `need_dx`: allocate an input-gradient buffer (false for a network's first layer).
+    pub fn new<B: Ops>(
+        b: &mut B,
+        set: &ParamSet,
+        name: &str,
+        inp: usize,
+        out: usize,
+        n_max: usize,
+        need_dx: bool,
+    ) -> Result<Self> {
+        let w = set.get(&format!("{name}.w"), &[out, inp])?;
+        let bias = set.get(&format!("{name}.b"), &[out])?;
+        Ok(Self {
+            w,
+            b: bias,
+            inp,
+            out,
+            n_max,
+            y: alloc(b, n_max * out)?,
+            dx: if need_dx {
+                Some(alloc(b, n_max * inp)?)
+            } else {
+                None
+            },
+            x: None,
+            n: 0,
+        })
+    }
+
+    pub fn forward<B: Ops>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
+        check_batch("Linear::forward", n, self.n_max)?;
+        let y = self.y.slice(0, n * self.out);
+        b.linear_fwd(x, self.w.value, self.b.value, y, n, self.inp, self.out)?;
+        self.x = Some(x);
+        self.n = n;
+        Ok(y)
+    }
+
+    /// Parameter gradients (`acc` adds) and, if `want_dx` (and built with `need_dx`), the input
+    /// gradient, overwritten.
+    pub fn backward<B: Ops>(
+        &mut self,
+        b: &mut B,
+        dy: View,
+        acc: bool,
+        want_dx: bool,
+    ) -> Result<Option<View>> {
+        let x = saved("Linear::backward", self.x)?;
+        let n = self.n;
+        let dx = if want_dx {
+            let dx = self.dx.ok_or_else(|| crate::Error::Shape {
+                op: "Linear::backward",
+                msg: "input gradient asked of a layer built without one".into(),
+            })?;
+            let dx = dx.slice(0, n * self.inp);
+            b.matmul(
+                dy,
+                self.w.value,
+                None,
+                dx,
+                crate::backend::MatmulShape {
+                    m: n,
+                    n: self.inp,
+                    k: self.out,
+                    trans_a: false,
+                    trans_b: false,
+                },
+                false,
+            )?;
+            Some(dx)
+        } else {
+            None
+        };
+        b.linear_bwd(
+            x,
+            self.w.value,
+            dy,
+            None,
+            self.w.grad,
+            self.b.grad,
+            n,
+            self.inp,
+            self.out,
+            acc,
+        )?;
+        Ok(dx)
+    }
+}
+
+/// Linear - ReLU - ... - Linear, hidden sizes given; no activation after the last layer.
+pub struct Mlp {
+    pub layers: Vec<Linear>,
+    /// ReLU outputs after every layer but the last, and their gradient buffers.
+    acts: Vec<View>,
+    dacts: Vec<View>,
+    n: usize,
+}
+
+impl Mlp {
+    /// `name.0`, `name.1`, ... one Linear each.
+    pub fn register(
+        spec: &mut ParamSpec,
+        name: &str,
+        inp: usize,
+        hidden: &[usize],
+        out: usize,
+    ) -> Result<()> {
+        let dims = Self::dims(inp, hidden, out);
+        for (i, d) in dims.windows(2).enumerate() {
+            Linear::register(spec, &format!("{name}.{i}"), d[0], d[1])?;
+        }
+        Ok(())
+    }
+
+    fn dims(inp: usize, hidden: &[usize], out: usize) -> Vec<usize> {
+        let mut d = vec![inp];
+        d.extend_from_slice(hidden);
+        d.push(out);
+        d
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    pub fn new<B: Ops>(
+        b: &mut B,
+        set: &ParamSet,
+        name: &str,
+        inp: usize,
+        hidden: &[usize],
+        out: usize,
+        n_max: usize,
+        need_dx: bool,
+    ) -> Result<Self> {
+        let dims = Self::dims(inp, hidden, out);
+        let mut layers = Vec::new();
+        for (i, d) in dims.windows(2).enumerate() {
+            layers.push(Linear::new(
+                b,
+                set,
+                &format!("{name}.{i}"),
+                d[0],
+                d[1],
+                n_max,
+                i > 0 || need_dx,
+            )?);
+        }
+        let mut acts = Vec::new();
+        let mut dacts = Vec::new();
+        for &h in hidden {
+            acts.push(alloc(b, n_max * h)?);
+            dacts.push(alloc(b, n_max * h)?);
+        }
+        Ok(Self {
+            layers,
+            acts,
+            dacts,
+            n: 0,
+        })
+    }
+
+    pub fn forward<B: Ops>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
+        let mut h = x;
+        let last = self.layers.len() - 1;
+        for (i, l) in self.layers.iter_mut().enumerate() {
+            let y = l.forward(b, h, n)?;
+            if i < last {
+                let a = self.acts[i].slice(0, y.len);
+                b.relu_fwd(y, a)?;
+                h = a;
+            } else {
+                h = y;
+            }
+        }
+        self.n = n;
+        Ok(h)
+    }
+
+    pub fn backward<B: Ops>(
+        &mut self,
+        b: &mut B,
+        dy: View,
+        acc: bool,
+        want_dx: bool,
+    ) -> Result<Option<View>> {
+        let mut d = dy;
+        for i in (0..self.layers.len()).rev() {
+            let want = i > 0 || want_dx;
+            let dx = self.layers[i].backward(b, d, acc, want)?;
+            match dx {
+                Some(dx) if i > 0 => {
+                    let da = self.dacts[i - 1].slice(0, dx.len);
+                    b.relu_bwd(self.acts[i - 1].slice(0, dx.len), dx, da, false)?;
+                    d = da;
+                }
+                other => return Ok(other),
+            }
+        }
+        unreachable!("the first layer returns")
+    }
+}
+
+/// Per-row LayerNorm over `f` features, with gain and bias.
+pub struct LayerNorm {
+    pub gain: Param,
+    pub bias: Param,
+    pub f: usize,
+    n_max: usize,
+    y: View,
+    mean: View,
+    rstd: View,
+    dx: View,
+    x: Option<View>,
+    n: usize,
+}
+
+impl LayerNorm {
+    /// `name.gain` (one) and `name.bias` (zero).
+    pub fn register(spec: &mut ParamSpec, name: &str, f: usize) -> Result<()> {
+        spec.add(&format!("{name}.gain"), &[f], Kind::Gain, Init::Const(1.0))?;
+        spec.add(&format!("{name}.bias"), &[f], Kind::Bias, Init::Const(0.0))
+    }
+
+    pub fn new<B: Ops>(
+        b: &mut B,
+        set: &ParamSet,
+        name: &str,
+        f: usize,
+        n_max: usize,
+    ) -> Result<Self> {
+        Ok(Self {
+            gain: set.get(&format!("{name}.gain"), &[f])?,
+            bias: set.get(&format!("{name}.bias"), &[f])?,
+            f,
+            n_max,
+            y: alloc(b, n_max * f)?,
+            mean: alloc(b, n_max)?,
+            rstd: alloc(b, n_max)?,
+            dx: alloc(b, n_max * f)?,
+            x: None,
+            n: 0,
+        })
+    }
+
+    pub fn forward<B: Ops>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
+        check_batch("LayerNorm::forward", n, self.n_max)?;
+        let y = self.y.slice(0, n * self.f);
+        b.layernorm_fwd(
+            x,
+            self.gain.value,
+            self.bias.value,
+            y,
+            self.mean.slice(0, n),
+            self.rstd.slice(0, n),
+            n,
+            self.f,
+        )?;
+        self.x = Some(x);
+        self.n = n;
+        Ok(y)
+    }
+
+    /// Gain and bias gradients (`acc` adds) and the input gradient (overwritten).
+    pub fn backward<B: Ops>(&mut self, b: &mut B, dy: View, acc: bool) -> Result<View> {
+        let x = saved("LayerNorm::backward", self.x)?;
+        let n = self.n;
+        let dx = self.dx.slice(0, n * self.f);
+        if acc {
+            // The op's `acc` covers dx too; dx is the layer's own buffer, so start it at zero.
+            b.fill(dx, 0.0)?;
+        }
+        b.layernorm_bwd(
+            x,
+            self.gain.value,
+            self.mean.slice(0, n),
+            self.rstd.slice(0, n),
+            dy,
+            dx,
+            self.gain.grad,
+            self.bias.grad,
+            n,
+            self.f,
+            acc,
+        )?;
+        Ok(dx)
+    }
+}
+
+/// 3x3 convolution, no padding, stride 1 or 2 (no activation: the encoder adds its ReLU).
+pub struct Conv2d {
+    pub w: Param,
+    pub b: Param,
+    /// The shape at the maximum batch.
+    pub shape: Conv2dShape,
+    y: View,
+    dx: Option<View>,
+    x: Option<View>,
+    n: usize,
+}
+
+impl Conv2d {
+    /// `name.w` (delta-orthogonal, ReLU gain) and `name.b` (zero).
+    pub fn register(spec: &mut ParamSpec, name: &str, c_in: usize, c_out: usize) -> Result<()> {
+        spec.add(
+            &format!("{name}.w"),
+            &[c_out, c_in, 3, 3],
+            Kind::Weight,
+            Init::DeltaOrthogonal { gain: RELU_GAIN },
+        )?;
+        spec.add(&format!("{name}.b"), &[c_out], Kind::Bias, Init::Const(0.0))
+    }
+
+    /// `shape.n` is the maximum batch.
+    pub fn new<B: Ops>(
+        b: &mut B,
+        set: &ParamSet,
+        name: &str,
+        shape: Conv2dShape,
+        need_dx: bool,
+    ) -> Result<Self> {
+        let w = set.get(&format!("{name}.w"), &[shape.c_out, shape.c_in, 3, 3])?;
+        let bias = set.get(&format!("{name}.b"), &[shape.c_out])?;
+        Ok(Self {
+            w,
+            b: bias,
+            shape,
+            y: alloc(b, shape.y_len())?,
+            dx: if need_dx {
+                Some(alloc(b, shape.x_len())?)
+            } else {
+                None
+            },
+            x: None,
+            n: 0,
+        })
+    }
+
+    fn at(&self, n: usize) -> Conv2dShape {
+        Conv2dShape { n, ..self.shape }
+    }
+
+    pub fn forward<B: Ops>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
+        check_batch("Conv2d::forward", n, self.shape.n)?;
+        let s = self.at(n);
+        let y = self.y.slice(0, s.y_len());
+        b.conv2d_fwd(x, self.w.value, self.b.value, y, s)?;
+        self.x = Some(x);
+        self.n = n;
+        Ok(y)
+    }
+
+    pub fn backward<B: Ops>(
+        &mut self,
+        b: &mut B,
+        dy: View,
+        acc: bool,
+        want_dx: bool,
+    ) -> Result<Option<View>> {
+        let x = saved("Conv2d::backward", self.x)?;
+        let s = self.at(self.n);
+        let dx = if want_dx {
+            let dx = self.dx.ok_or_else(|| crate::Error::Shape {
+                op: "Conv2d::backward",
+                msg: "input gradient asked of a layer built without one".into(),
+            })?;
+            let dx = dx.slice(0, s.x_len());
+            if acc {
+                b.fill(dx, 0.0)?;
+            }
+            Some(dx)
+        } else {
+            None
+        };
+        b.conv2d_bwd(x, self.w.value, dy, dx, self.w.grad, self.b.grad, s, acc)?;
+        Ok(dx)
+    }
+}
+
+/// The pixel encoder's configuration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EncoderConfig {
+    /// Input channels (3 stacked RGB frames: 9).
+    pub c_in: usize,
+    /// Input height and width.
+    pub size: usize,
+    pub filters: usize,
+    pub feature_dim: usize,
+    /// tanh after the LayerNorm (off in RAD/CURL/PCR).
+    pub tanh: bool,
+}
+
+impl EncoderConfig {
+    pub const STRIDES: [usize; 4] = [2, 1, 1, 1];
+
+    pub fn conv_shapes(&self, n: usize) -> [Conv2dShape; 4] {
+        let (mut c_in, mut h) = (self.c_in, self.size);
+        Self::STRIDES.map(|stride| {
+            let s = Conv2dShape {
+                n,
+                c_in,
+                h,
+                w: h,
+                c_out: self.filters,
+                stride,
+            };
+            c_in = self.filters;
+            h = s.ho();
+            s
+        })
+    }
+
+    /// Features after flattening the last conv.
+    pub fn flat(&self) -> usize {
+        let s = self.conv_shapes(1)[3];
+        s.c_out * s.ho() * s.wo()
+    }
+}
+
+/// Convs (3x3, strides 2,1,1,1, ReLU), flatten, fc -> F, LayerNorm, optional tanh. Its tensors are
+/// `name.conv{0..4}.{w,b}`, `name.fc.{w,b}`, `name.ln.{gain,bias}`; the convs may come from another
+/// network's set (the actor's encoder uses the critic's convs).
+pub struct PixelEncoder {
+    pub cfg: EncoderConfig,
+    pub convs: Vec<Conv2d>,
+    pub fc: Linear,
+    pub ln: LayerNorm,
+    /// ReLU outputs of the convs and their gradient buffers (the latter only when `conv_grads`).
+    acts: Vec<View>,
+    dacts: Vec<View>,
+    tanh: Option<(View, View)>,
+    detached: bool,
+    n: usize,
+}
+
+impl PixelEncoder {
+    /// Registers the convs only (a network that owns them).
+    pub fn register_convs(spec: &mut ParamSpec, name: &str, cfg: &EncoderConfig) -> Result<()> {
+        for (i, s) in cfg.conv_shapes(1).iter().enumerate() {
+            Conv2d::register(spec, &format!("{name}.conv{i}"), s.c_in, s.c_out)?;
+        }
+        Ok(())
+    }
+
+    /// Registers the fc and LayerNorm only (the actor's head over tied convs).
+    pub fn register_head(spec: &mut ParamSpec, name: &str, cfg: &EncoderConfig) -> Result<()> {
+        Linear::register(spec, &format!("{name}.fc"), cfg.flat(), cfg.feature_dim)?;
+        LayerNorm::register(spec, &format!("{name}.ln"), cfg.feature_dim)
+    }
+
+    /// Registers the whole encoder.
+    pub fn register(spec: &mut ParamSpec, name: &str, cfg: &EncoderConfig) -> Result<()> {
+        Self::register_convs(spec, name, cfg)?;
+        Self::register_head(spec, name, cfg)
+    }
+
+    /// An encoder whose convs and head both live in `set`; `conv_grads`: whether backward can
+    /// reach the convs (false for a target encoder or an encoder only ever run detached).
+    pub fn new<B: Ops>(
+        b: &mut B,
+        set: &ParamSet,
+        name: &str,
+        cfg: EncoderConfig,
+        n_max: usize,
+        conv_grads: bool,
+    ) -> Result<Self> {
+        Self::with_convs_from(b, set, name, set, name, cfg, n_max, conv_grads)
+    }
+
+    /// An encoder whose convs are `conv_name`'s in `conv_set` (views into that set's buffers, not a
+    /// copy) and whose fc and LayerNorm are `head_name`'s in `head_set`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn with_convs_from<B: Ops>(
+        b: &mut B,
+        conv_set: &ParamSet,
+        conv_name: &str,
+        head_set: &ParamSet,
+        head_name: &str,
+        cfg: EncoderConfig,
+        n_max: usize,
+        conv_grads: bool,
+    ) -> Result<Self> {
+        let mut convs = Vec::new();
+        let mut acts = Vec::new();
+        let mut dacts = Vec::new();
+        for (i, s) in cfg.conv_shapes(n_max).into_iter().enumerate() {
+            // The first conv's input is the observation: no gradient.
+            convs.push(Conv2d::new(
+                b,
+                conv_set,
+                &format!("{conv_name}.conv{i}"),
+                s,
+                conv_grads && i > 0,
+            )?);
+            acts.push(alloc(b, s.y_len())?);
+            if conv_grads {
+                dacts.push(alloc(b, s.y_len())?);
+            }
+        }
+        let fc = Linear::new(
+            b,
+            head_set,
+            &format!("{head_name}.fc"),
+            cfg.flat(),
+            cfg.feature_dim,
+            n_max,
+            conv_grads,
+        )?;
+        let ln = LayerNorm::new(
+            b,
+            head_set,
+            &format!("{head_name}.ln"),
+            cfg.feature_dim,
+            n_max,
+        )?;
+        let tanh = if cfg.tanh {
+            Some((
+                alloc(b, n_max * cfg.feature_dim)?,
+                alloc(b, n_max * cfg.feature_dim)?,
+            ))
+        } else {
+            None
+        };
+        Ok(Self {
+            cfg,
+            convs,
+            fc,
+            ln,
+            acts,
+            dacts,
+            tanh,
+            detached: true,
+            n: 0,
+        })
+    }
+
+    /// `x[n, c_in, size, size]` -> `z[n, F]`. `detach`: the following backward stops at the fc's
+    /// input (the convs get no gradient), as the actor's and the critic target's paths need.
+    pub fn forward<B: Ops>(&mut self, b: &mut B, x: View, n: usize, detach: bool) -> Result<View> {
+        ensure(
+            "PixelEncoder::forward",
+            detach || !self.dacts.is_empty(),
+            || {
+                "a gradient through the convs asked of an encoder built without conv gradients"
+                    .into()
+            },
+        )?;
+        let mut h = x;
+        for (c, a) in self.convs.iter_mut().zip(&self.acts) {
+            let y = c.forward(b, h, n)?;
+            let a = a.slice(0, y.len);
+            b.relu_fwd(y, a)?;
+            h = a;
+        }
+        let f = self.fc.forward(b, h, n)?;
+        let mut z = self.ln.forward(b, f, n)?;
+        if let Some((t, _)) = self.tanh {
+            let t = t.slice(0, z.len);
+            b.tanh_fwd(z, t)?;
+            z = t;
+        }
+        self.detached = detach;
+        self.n = n;
+        Ok(z)
+    }
+
+    /// Gradients of the head (and, unless the forward was detached, the convs); `acc` adds to the
+    /// parameter gradients. The input is the observation and takes no gradient.
+    pub fn backward<B: Ops>(&mut self, b: &mut B, dz: View, acc: bool) -> Result<()> {
+        let mut d = dz;
+        if let Some((t, dt)) = self.tanh {
+            let dt = dt.slice(0, dz.len);
+            b.tanh_bwd(t.slice(0, dz.len), dz, dt, false)?;
+            d = dt;
+        }
+        let dfc = self.ln.backward(b, d, acc)?;
+        let through = !self.detached;
+        let dflat = self.fc.backward(b, dfc, acc, through)?;
+        let Some(mut dact) = dflat else {
+            return Ok(());
+        };
+        for i in (0..self.convs.len()).rev() {
+            let dy = self.dacts[i].slice(0, dact.len);
+            b.relu_bwd(self.acts[i].slice(0, dact.len), dact, dy, false)?;
+            match self.convs[i].backward(b, dy, acc, i > 0)? {
+                Some(dx) => dact = dx,
+                None => break,
+            }
+        }
+        Ok(())
+    }
+}
