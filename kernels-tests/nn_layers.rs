@@ -92,6 +92,13 @@ fn init_is_orthogonal_and_deterministic() {
     let q = spec.init_values(12);
     let w = spec.find("m.0.w").unwrap();
     assert_ne!(p[w.off..w.off + w.len], q[w.off..w.off + w.len]);
+    // One stream per tensor: registering another tensor first changes no other tensor's values.
+    let mut other = ParamSpec::new();
+    pcr_gpu::nn::Linear::register(&mut other, "extra", 7, 5).unwrap();
+    Mlp::register(&mut other, "m", 64, &[16, 16], 64).unwrap();
+    let o = other.init_values(11);
+    let wo = other.find("m.0.w").unwrap();
+    assert_eq!(o[wo.off..wo.off + wo.len], p[w.off..w.off + w.len]);
     // ParamSet writes exactly these values and zeroes the rest.
     let mut cpu = CpuBackend::new();
     let set = ParamSet::new(&mut cpu, spec.clone(), 11).unwrap();
@@ -99,6 +106,28 @@ fn init_is_orthogonal_and_deterministic() {
     for buf in [set.grads, set.adam_m, set.adam_v] {
         assert!(read(&mut cpu, buf).iter().all(|&x| x == 0.0));
     }
+}
+
+#[test]
+fn optimiser_ranges_by_prefix() {
+    let mut spec = ParamSpec::new();
+    let cfg = enc_cfg(84, false);
+    PixelEncoder::register(&mut spec, "enc", &cfg).unwrap();
+    Mlp::register(&mut spec, "q1", 51, &[8], 1).unwrap();
+    Mlp::register(&mut spec, "q2", 51, &[8], 1).unwrap();
+    let mut b = CpuBackend::new();
+    let set = ParamSet::new(&mut b, spec, 0).unwrap();
+    let enc = set.ranges("enc.", 0.05);
+    assert_eq!(enc.len(), 1, "consecutive tensors merge");
+    assert_eq!((enc[0].off, enc[0].value), (0, 0.05));
+    let ln = set.spec().find("enc.ln.bias").unwrap();
+    assert_eq!(enc[0].len, ln.off + ln.len);
+    let q = set.ranges("q", 0.01);
+    assert_eq!(q.len(), 1);
+    assert_eq!(q[0].off + q[0].len, set.spec().total());
+    assert!(set.ranges("actor", 1.0).is_empty());
+    assert!(set.get("enc.fc.w", &[50, 7]).is_err(), "shape checked");
+    assert!(set.get("nope", &[1]).is_err());
 }
 
 /// An Mlp forward and backward (batch 5 of a max 8), then a second backward with `acc`.
@@ -187,6 +216,7 @@ fn check_encoder_gpu_cpu(cfg: EncoderConfig, n: usize) {
     let c = run_encoder_nn(&mut CpuBackend::new(), cfg, n, None);
     let g = run_encoder_nn(&mut *gpu(), cfg, n, None);
     assert_close32("encoder z", &g.z, &c.z, GPU_TOL);
+
     assert_eq!(c.z, c.z_detached, "detach changes no value");
     assert_close32("encoder z detached", &g.z_detached, &c.z_detached, GPU_TOL);
     for e in c.spec.entries() {

@@ -86,11 +86,13 @@ impl ParamSpec {
         self.entries.iter().find(|e| e.name == name)
     }
 
-    /// The initial values of every tensor, in one flat vector; deterministic per seed.
+    /// The initial values of every tensor, in one flat vector; deterministic per seed. Each tensor
+    /// draws from its own stream, seeded by `seed` and its name, so registering another tensor
+    /// changes no other tensor's values.
     pub fn init_values(&self, seed: u64) -> Vec<f32> {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
         let mut out = vec![0.0f32; self.total];
         for e in &self.entries {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ fnv1a(&e.name));
             let dst = &mut out[e.off..e.off + e.len];
             match e.init {
                 Init::Const(c) => dst.fill(c),
@@ -158,6 +160,13 @@ pub fn orthogonal(rng: &mut impl rand::Rng, rows: usize, cols: usize) -> Vec<f64
         }
     }
     out
+}
+
+/// FNV-1a of a tensor name: a stable, platform-independent stream id.
+fn fnv1a(s: &str) -> u64 {
+    s.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
 }
 
 /// A standard normal draw (Box-Muller).
