@@ -2,7 +2,7 @@
 //! tensors in a [`ParamSpec`] (`register`), is built from a [`ParamSet`] (`new`, which allocates its
 //! activation buffers for a maximum batch, once), and then runs `forward` and `backward` on any batch
 //! up to that maximum without allocating. `forward` saves what `backward` needs (its input view and
-//! its own outputs); `backward` writes the parameter gradients (`acc`: add instead of overwrite) and,
+//! its own outputs: the input's contents must stay as they were until the backward); `backward` writes the parameter gradients (`acc`: add instead of overwrite) and,
 //! when asked, the input gradient into a buffer the layer owns.
 use super::params::{Init, Kind, Param, ParamSet, ParamSpec};
 use crate::backend::{Conv2dShape, Ops, View};
