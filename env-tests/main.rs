@@ -1,7 +1,7 @@
 //! Parity of the Rust DeepMind Control tasks with the real dm_control 1.0.50 on mujoco 3.17.0.
 //! The references come from env-tests/reference.py in the venv of scripts/dmc-venv, both run here
 //! on first use (cached under target/env-refs/<hash of reference.py>/).
-use pcr_gpu::env::{replay, Env, TASKS};
+use pcr_gpu::env::{replay, Env, PixelEnv, Renderer, TASKS};
 use serde_json::Value;
 use std::hash::{Hash, Hasher};
 use std::path::{Path, PathBuf};
@@ -40,36 +40,53 @@ fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// The reference folder, generated once per version of reference.py.
+/// The reference folder of `script`, generated once per version of it under `target/<parent>/`.
+fn cached(script: &str, parent: &str, gl: Option<&str>) -> PathBuf {
+    let script = root().join(script);
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    std::fs::read(&script).unwrap().hash(&mut h);
+    let dir = root()
+        .join("target")
+        .join(parent)
+        .join(format!("{:016x}", h.finish()));
+    if !dir.join(".complete").is_file() {
+        // References of older generator versions are ~80 MB each (the MJB models): drop them.
+        if let Ok(old) = std::fs::read_dir(dir.parent().unwrap()) {
+            for e in old.flatten() {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+        let ok = Command::new(root().join("scripts/dmc-venv"))
+            .status()
+            .unwrap();
+        assert!(ok.success(), "scripts/dmc-venv failed");
+        let mut cmd = Command::new(root().join(".venv/bin/python"));
+        cmd.arg(&script).arg(&dir);
+        match gl {
+            Some(v) => cmd.env("MUJOCO_GL", v),
+            None => cmd.env_remove("MUJOCO_GL"),
+        };
+        let ok = cmd.status().unwrap();
+        assert!(ok.success(), "{} failed", script.display());
+    }
+    dir
+}
+
+/// The physics references of env-tests/reference.py.
 fn refs() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| cached("env-tests/reference.py", "env-refs", None))
+}
+
+/// The pixel references of env-tests/pixels_reference.py, rendered by dm_control on EGL.
+fn pixel_refs() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let script = root().join("env-tests/reference.py");
-        let mut h = std::collections::hash_map::DefaultHasher::new();
-        std::fs::read(&script).unwrap().hash(&mut h);
-        let dir = root()
-            .join("target/env-refs")
-            .join(format!("{:016x}", h.finish()));
-        if !dir.join(".complete").is_file() {
-            // References of older generator versions are ~80 MB each (the MJB models): drop them.
-            if let Ok(old) = std::fs::read_dir(dir.parent().unwrap()) {
-                for e in old.flatten() {
-                    let _ = std::fs::remove_dir_all(e.path());
-                }
-            }
-            let ok = Command::new(root().join("scripts/dmc-venv"))
-                .status()
-                .unwrap();
-            assert!(ok.success(), "scripts/dmc-venv failed");
-            let ok = Command::new(root().join(".venv/bin/python"))
-                .arg(&script)
-                .arg(&dir)
-                .env_remove("MUJOCO_GL")
-                .status()
-                .unwrap();
-            assert!(ok.success(), "env-tests/reference.py failed");
-        }
-        dir
+        cached(
+            "env-tests/pixels_reference.py",
+            "env-refs-pixels",
+            Some("egl"),
+        )
     })
 }
 
@@ -521,6 +538,303 @@ fn an_env_can_move_to_another_thread() {
     .join()
     .unwrap();
     assert_eq!(obs.len(), 9);
+}
+
+// ---- pixels ----
+
+const PX: usize = pcr_gpu::env::pixels::IMAGE_SIZE;
+
+fn rgb(name: &str) -> Vec<u8> {
+    let b = std::fs::read(pixel_refs().join(name)).unwrap();
+    assert_eq!(b.len(), PX * PX * 3, "{name}");
+    b
+}
+
+fn load_px(name: &str) -> Value {
+    let p = pixel_refs().join(name);
+    serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap()
+}
+
+/// Peak signal-to-noise ratio in dB of two uint8 images (infinite when identical).
+fn psnr(a: &[u8], b: &[u8]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    let se: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(&x, &y)| (x as f64 - y as f64).powi(2))
+        .sum();
+    if se == 0.0 {
+        return f64::INFINITY;
+    }
+    10.0 * (255.0f64 * 255.0 / (se / a.len() as f64)).log10()
+}
+
+/// 3 x H x W to H x W x 3.
+fn hwc(chw: &[u8]) -> Vec<u8> {
+    let n = PX * PX;
+    (0..3 * n).map(|i| chw[(i % 3) * n + i / 3]).collect()
+}
+
+fn read_png(p: &Path) -> Vec<u8> {
+    use mujoco_rs::renderer::png;
+    let f = std::io::BufReader::new(std::fs::File::open(p).unwrap());
+    let mut r = png::Decoder::new(f).read_info().unwrap();
+    let mut buf = vec![0; r.output_buffer_size().unwrap()];
+    let info = r.next_frame(&mut buf).unwrap();
+    assert_eq!((info.width, info.height), (PX as u32, PX as u32));
+    assert_eq!(info.color_type, png::ColorType::Rgb);
+    buf.truncate(info.buffer_size());
+    buf
+}
+
+/// The frames of `<task>.pixels.episode.json` against dm_control's `physics.render(100, 100,
+/// camera_id=0)` on EGL: PSNR >= 45 dB, and the camera and geom poses equal at render time.
+fn check_frames(task: &str) {
+    let ep =
+        replay::read_episode(&pixel_refs().join(format!("{task}.pixels.episode.json"))).unwrap();
+    let kin = load_px(&format!("{task}.pixels.json"));
+    let mut env = Env::new(task, ep.seed).unwrap();
+    let mut r = Renderer::new(env.physics(), PX, PX).unwrap();
+    env.reset().unwrap();
+    let mut worst = f64::INFINITY;
+    for k in 0..=ep.actions.len() {
+        if k > 0 {
+            env.step(&ep.actions[k - 1]).unwrap();
+        }
+        if !ep.frames_at.contains(&(k as u64)) {
+            continue;
+        }
+        let want = &kin[k.to_string().as_str()];
+        let p = env.physics();
+        assert_eq!(
+            p.cam_xpos_all(),
+            nums(&want["cam_xpos"]),
+            "{task} {k} cam_xpos"
+        );
+        assert_eq!(
+            p.cam_xmat_all(),
+            nums(&want["cam_xmat"]),
+            "{task} {k} cam_xmat"
+        );
+        assert_eq!(
+            p.geom_xpos_all(),
+            nums(&want["geom_xpos"]),
+            "{task} {k} geom_xpos"
+        );
+        let got = r.render_hwc(env.physics_mut()).unwrap().to_vec();
+        let db = psnr(&got, &rgb(&format!("{task}.frame-{k}.rgb")));
+        assert!(db >= 45.0, "{task} after {k} actions: PSNR {db:.1} dB");
+        worst = worst.min(db);
+        if k == 60 {
+            // The comparison discriminates: the reset frame is not the frame after 60 actions.
+            let other = psnr(&got, &rgb(&format!("{task}.frame-0.rgb")));
+            assert!(
+                other < 45.0,
+                "{task}: frames 0 and 60 alike ({other:.1} dB)"
+            );
+        }
+    }
+    eprintln!(
+        "{task}: frames {:?}: worst PSNR {worst} dB against dm_control (EGL)",
+        ep.frames_at
+    );
+}
+
+/// [`PixelEnv`] against dmc2gym's step (convert, repeat, sum, render after the last repeat) and
+/// the agent's FrameStack(3).
+fn check_wrapper(task: &str) {
+    let w = load_px(&format!("{task}.wrapper.json"));
+    let repeat = w["repeat"].as_u64().unwrap() as usize;
+    let mut env = PixelEnv::new(task, w["seed"].as_u64().unwrap() as u32, repeat).unwrap();
+    let f = PixelEnv::FRAME_LEN;
+    let frame = |j: usize| rgb(&format!("{task}.wrapper-{j}.rgb"));
+    let obs = env.reset().unwrap().to_vec();
+    assert_eq!(obs.len(), 3 * f);
+    for s in 0..3 {
+        assert!(
+            psnr(&hwc(&obs[s * f..(s + 1) * f]), &frame(0)) >= 45.0,
+            "{task} reset slot {s}"
+        );
+    }
+    let mut worst = f64::INFINITY;
+    for (j, a) in w["actions"].as_array().unwrap().iter().enumerate() {
+        let a: Vec<f32> = nums(a).iter().map(|&x| x as f32).collect();
+        let ts = env.step(&a).unwrap();
+        let want = w["rewards"][j].as_f64().unwrap();
+        assert!(
+            (ts.reward - want).abs() <= 1e-9,
+            "{task} agent step {j}: {} vs {want}",
+            ts.reward
+        );
+        assert_eq!(ts.done, w["dones"][j].as_bool().unwrap());
+        let obs = env.observation();
+        for s in 0..3 {
+            let src = (j + 1 + s).saturating_sub(2);
+            let db = psnr(&hwc(&obs[s * f..(s + 1) * f]), &frame(src));
+            assert!(
+                db >= 45.0,
+                "{task} agent step {j} slot {s}: PSNR {db:.1} dB"
+            );
+            worst = worst.min(db);
+        }
+    }
+    eprintln!("{task}: repeat {repeat}, stacked frames worst PSNR {worst} dB");
+}
+
+macro_rules! pixel_parity {
+    ($($m:ident => $task:literal),* $(,)?) => {$(
+        mod $m {
+            #[test]
+            fn frames_and_kinematics_match_dm_control_on_egl() { super::check_frames($task) }
+            #[test]
+            fn pixel_wrapper_matches_dmc2gym() { super::check_wrapper($task) }
+        }
+    )*};
+}
+
+mod pixels {
+    use super::*;
+    pixel_parity! {
+        cartpole_swingup => "cartpole-swingup",
+        reacher_easy => "reacher-easy",
+        cheetah_run => "cheetah-run",
+        walker_walk => "walker-walk",
+        ball_in_cup_catch => "ball_in_cup-catch",
+        finger_spin => "finger-spin",
+    }
+}
+
+#[test]
+fn pixel_steps_do_not_allocate() {
+    for task in ["cheetah-run", "finger-spin"] {
+        let mut env = PixelEnv::new(task, 2, 2).unwrap();
+        env.reset().unwrap();
+        let mut a = vec![0.0f32; env.action_dim()];
+        env.step(&a).unwrap();
+        let before = allocs();
+        for k in 0..50 {
+            a.iter_mut()
+                .enumerate()
+                .for_each(|(i, x)| *x = ((k * 7 + i * 3) % 11) as f32 / 5.0 - 1.0);
+            env.step(&a).unwrap();
+        }
+        assert_eq!(
+            allocs(),
+            before,
+            "{task} allocated while stepping with pixels"
+        );
+    }
+}
+
+#[test]
+fn pixel_env_checks_actions_and_ends_episodes() {
+    let mut env = PixelEnv::new("cartpole-swingup", 0, 8).unwrap();
+    assert_eq!(env.max_episode_steps(), 125);
+    assert!(env
+        .step(&[0.0])
+        .unwrap_err()
+        .to_string()
+        .contains("before reset"));
+    env.reset().unwrap();
+    for bad in [1.5f32, -1.0001, f32::NAN, f32::INFINITY] {
+        let e = env.step(&[bad]).unwrap_err().to_string();
+        assert!(e.contains("outside the action space"), "{e}");
+        assert_eq!(e.lines().count(), 1);
+    }
+    assert!(env
+        .step(&[0.0, 0.0])
+        .unwrap_err()
+        .to_string()
+        .contains("expected 1"));
+    env.step(&[1.0]).unwrap();
+    env.step(&[-1.0]).unwrap();
+    for k in 3..=125 {
+        let ts = env.step(&[0.25]).unwrap();
+        assert_eq!(ts.done, k == 125, "agent step {k}");
+    }
+    assert!(
+        env.step(&[0.0]).is_err(),
+        "stepping past done must ask for a reset"
+    );
+    env.reset().unwrap();
+    assert!(!env.step(&[0.0]).unwrap().done);
+}
+
+#[test]
+fn env_replay_writes_the_frames_dm_control_renders() {
+    let task = "reacher-easy";
+    let ep = pixel_refs().join(format!("{task}.pixels.episode.json"));
+    let out = tmp("frames.result.json");
+    let dir = tmp("frames");
+    let (ok, err) = cli(&[
+        "env-replay".as_ref(),
+        ep.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+        "--frames-dir".as_ref(),
+        dir.as_os_str(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(out.is_file());
+    for k in [0, 1, 20, 60] {
+        let got = read_png(&dir.join(format!("frame-{k}.png")));
+        let db = psnr(&got, &rgb(&format!("{task}.frame-{k}.rgb")));
+        assert!(db >= 45.0, "frame-{k}.png: PSNR {db:.1} dB");
+    }
+    // A frame beyond the actions: one-line error, neither frames nor RESULT.json.
+    let bad = tmp("frames-bad.json");
+    std::fs::write(
+        &bad,
+        "{\"task\": \"reacher-easy\", \"seed\": 1, \"actions\": [[0,0]], \"frames_at\": [0, 2]}",
+    )
+    .unwrap();
+    let (out2, dir2) = (tmp("frames-bad.result.json"), tmp("frames-bad"));
+    let (ok, err) = cli(&[
+        "env-replay".as_ref(),
+        bad.as_os_str(),
+        "--out".as_ref(),
+        out2.as_os_str(),
+        "--frames-dir".as_ref(),
+        dir2.as_os_str(),
+    ]);
+    assert!(
+        !ok && err.contains("frames_at") && err.trim_end().lines().count() == 1,
+        "{err}"
+    );
+    assert!(!out2.exists() && !dir2.exists());
+}
+
+#[test]
+fn without_egl_rendering_is_a_one_line_error_naming_the_fix() {
+    let ep = tmp("noegl.json");
+    std::fs::write(
+        &ep,
+        "{\"task\": \"cheetah-run\", \"seed\": 1, \"actions\": [], \"frames_at\": [0]}",
+    )
+    .unwrap();
+    let out = tmp("noegl.result.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_pcr-gpu"))
+        .args([
+            "env-replay".as_ref(),
+            ep.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--frames-dir".as_ref(),
+            tmp("noegl").as_os_str(),
+        ])
+        // No EGL vendor library: glvnd finds no driver.
+        .env("__EGL_VENDOR_LIBRARY_FILENAMES", "/nonexistent.json")
+        .env("__EGL_VENDOR_LIBRARY_DIRS", "/nonexistent")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(
+        err.contains("scripts/setup") && err.contains("EGL"),
+        "{err}"
+    );
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(!out.exists());
 }
 
 /// Informal control-step rate (the real benchmark is issue 3's `bench env`):

@@ -25,6 +25,9 @@ pub enum Error {
     /// A bad task name, action, episode file or argument of the DeepMind Control environments.
     #[error("{0}")]
     Env(String),
+    /// Offscreen rendering failed (no EGL, no GL context).
+    #[error("{0} (offscreen rendering needs EGL: run scripts/setup, which installs Mesa EGL)")]
+    Render(String),
     /// MuJoCo raised a warning that dm_control treats as a physics error (e.g. bad qacc).
     #[error("physics error: {0}")]
     Physics(String),

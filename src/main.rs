@@ -38,6 +38,20 @@ enum Cmd {
         #[arg(long)]
         frames_dir: Option<std::path::PathBuf>,
     },
+    /// Render an episode of a DeepMind Control task under random actions as an animated GIF.
+    EnvRender {
+        /// The task, e.g. cheetah-run.
+        #[arg(long)]
+        task: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u32,
+        /// Control steps (at most one episode of 1000).
+        #[arg(long, default_value_t = 200)]
+        steps: usize,
+        /// FILE.gif, written atomically.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -173,12 +187,19 @@ fn env_replay(
     frames_dir: Option<&std::path::Path>,
 ) -> Result<()> {
     use pcr_gpu::env::replay;
-    if frames_dir.is_some() {
-        anyhow::bail!("--frames-dir: rendering is not implemented yet in this build");
-    }
     let ep = replay::read_episode(episode)?;
-    let outcome = replay::replay(&ep)?;
+    let (outcome, frames) = replay::replay_frames(&ep, frames_dir.is_some())?;
+    // Frames first: RESULT.json exists only when everything succeeded.
+    if let Some(dir) = frames_dir {
+        replay::write_frames(dir, &frames)?;
+    }
     replay::write_atomic(out, serde_json::to_string(&outcome)?.as_bytes())?;
+    Ok(())
+}
+
+fn env_render(task: &str, seed: u32, steps: usize, out: &std::path::Path) -> Result<()> {
+    let n = pcr_gpu::env::pixels::render_gif(task, seed, steps, out)?;
+    eprintln!("{}: {n} frames of {task} (seed {seed})", out.display());
     Ok(())
 }
 
@@ -191,6 +212,12 @@ fn main() {
             out,
             frames_dir,
         } => env_replay(episode, out, frames_dir.as_deref()),
+        Cmd::EnvRender {
+            task,
+            seed,
+            steps,
+            out,
+        } => env_render(task, *seed, *steps, out),
         Cmd::Bench { what } => match what {
             BenchCmd::Ops {
                 backend,

@@ -9,6 +9,7 @@ mod cartpole;
 mod cheetah;
 mod finger;
 pub mod physics;
+pub mod pixels;
 mod randomizers;
 mod reacher;
 pub mod replay;
@@ -17,6 +18,7 @@ pub mod rng;
 mod walker;
 
 pub use physics::Physics;
+pub use pixels::{PixelEnv, PixelStep, Renderer};
 pub use rng::RandomState;
 
 /// The tasks, named `domain-task`.

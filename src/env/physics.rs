@@ -105,6 +105,15 @@ impl Physics {
         unsafe { self.data.model_mut().ffi_mut() }
     }
 
+    pub(crate) fn data(&self) -> &MjData<Box<MjModel>> {
+        &self.data
+    }
+
+    /// The wrapped data, for mujoco-rs APIs that take it (the renderer's scene update).
+    pub(crate) fn data_mut(&mut self) -> &mut MjData<Box<MjModel>> {
+        &mut self.data
+    }
+
     pub(crate) fn d_mut(&mut self) -> &mut mjData {
         // SAFETY: mjData stays consistent with the unchanged model.
         unsafe { self.data.ffi_mut() }
@@ -173,6 +182,18 @@ impl Physics {
     pub fn geom_xpos(&self, geom: usize) -> [f64; 3] {
         let v = unsafe { view(self.d().geom_xpos, 3 * self.m().ngeom as usize) };
         [v[3 * geom], v[3 * geom + 1], v[3 * geom + 2]]
+    }
+    /// Every geom's world position, 3 per geom (what the renderer draws from).
+    pub fn geom_xpos_all(&self) -> &[f64] {
+        unsafe { view(self.d().geom_xpos, 3 * self.m().ngeom as usize) }
+    }
+    /// Every camera's world position, 3 per camera.
+    pub fn cam_xpos_all(&self) -> &[f64] {
+        unsafe { view(self.d().cam_xpos, 3 * self.m().ncam as usize) }
+    }
+    /// Every camera's world orientation, 9 per camera.
+    pub fn cam_xmat_all(&self) -> &[f64] {
+        unsafe { view(self.d().cam_xmat, 9 * self.m().ncam as usize) }
     }
     pub fn site_xpos(&self, site: usize) -> [f64; 3] {
         let v = unsafe { view(self.d().site_xpos, 3 * self.m().nsite as usize) };

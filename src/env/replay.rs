@@ -220,7 +220,38 @@ pub fn inject(env: &mut Env, init: &Init) -> Result<()> {
 
 /// Replays an episode: build with `seed`, reset once, optionally inject, apply the actions.
 pub fn replay(ep: &Episode) -> Result<Outcome> {
+    replay_frames(ep, false).map(|(o, _)| o)
+}
+
+/// The 100 x 100 camera-0 renders (height x width x 3 RGB) of the states after `k` actions, for
+/// each `k` of `frames_at`, in that order.
+pub type Frames = Vec<(u64, Vec<u8>)>;
+
+/// [`replay`], and with `render` the frames of `frames_at` (each must be at most the number of
+/// actions).
+pub fn replay_frames(ep: &Episode, render: bool) -> Result<(Outcome, Frames)> {
+    if let Some(&k) = ep.frames_at.iter().find(|&&k| k > ep.actions.len() as u64) {
+        return Err(Error::Env(format!(
+            "frames_at: {k} is beyond the {} actions",
+            ep.actions.len()
+        )));
+    }
     let mut env = Env::new(&ep.task, ep.seed)?;
+    let size = super::pixels::IMAGE_SIZE;
+    let mut renderer = if render && !ep.frames_at.is_empty() {
+        Some(super::Renderer::new(env.physics(), size, size)?)
+    } else {
+        None
+    };
+    let mut frames = Frames::new();
+    let mut grab = |env: &mut Env, k: u64, frames: &mut Frames| -> Result<()> {
+        if let Some(r) = renderer.as_mut() {
+            if ep.frames_at.contains(&k) {
+                frames.push((k, r.render_hwc(env.physics_mut())?.to_vec()));
+            }
+        }
+        Ok(())
+    };
     env.reset()?;
     if let Some(init) = &ep.init {
         inject(&mut env, init)?;
@@ -231,6 +262,7 @@ pub fn replay(ep: &Episode) -> Result<Outcome> {
         observations: Vec::with_capacity(ep.actions.len() + 1),
     };
     out.observations.push(env.observation().to_vec());
+    grab(&mut env, 0, &mut frames)?;
     for (k, a) in ep.actions.iter().enumerate() {
         let ts = env
             .step(a)
@@ -238,8 +270,19 @@ pub fn replay(ep: &Episode) -> Result<Outcome> {
         out.rewards.push(ts.reward);
         out.discounts.push(ts.discount);
         out.observations.push(env.observation().to_vec());
+        grab(&mut env, k as u64 + 1, &mut frames)?;
     }
-    Ok(out)
+    Ok((out, frames))
+}
+
+/// Writes each frame as `dir/frame-K.png` (each atomically; the folder is created if missing).
+pub fn write_frames(dir: &Path, frames: &Frames) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::Env(format!("{}: {e}", dir.display())))?;
+    let size = super::pixels::IMAGE_SIZE;
+    for (k, hwc) in frames {
+        super::pixels::write_png(&dir.join(format!("frame-{k}.png")), hwc, size, size)?;
+    }
+    Ok(())
 }
 
 /// Parses an episode file; the error is one line naming the file.

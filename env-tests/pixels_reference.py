@@ -1,0 +1,92 @@
+"""Reference pixels from the real dm_control 1.0.50 (mujoco 3.17.0) rendering on EGL, for the Rust
+pixel parity tests. Run with MUJOCO_GL=egl (env-tests/main.rs sets it).
+
+Usage: pixels_reference.py OUT_DIR. Writes, per task T (e.g. cheetah-run):
+  T.pixels.episode.json   an EPISODE.json (pcr-gpu env-replay format) with "frames_at"
+  T.frame-K.rgb           physics.render(100, 100, camera_id=0) after K actions: 100*100*3 bytes, HWC, row 0 on top
+  T.pixels.json           {"K": {"cam_xpos", "cam_xmat", "geom_xpos"}} at each render
+  T.wrapper.json          dmc2gym semantics (action repeat, summed rewards, done) for float32 actions in [-1, 1]
+  T.wrapper-J.rgb         the frame rendered after agent step J (J = 0: the reset)
+and OUT_DIR/.complete last.
+"""
+import json
+import os
+import sys
+
+import numpy as np
+from dm_control import suite
+
+TASKS = ["cartpole-swingup", "reacher-easy", "cheetah-run", "walker-walk", "ball_in_cup-catch", "finger-spin"]
+SEED, STEPS, FRAMES_AT = 3, 60, [0, 1, 20, 60]
+# RAD's action repeats for these tasks.
+REPEAT = {"cartpole-swingup": 8, "reacher-easy": 4, "cheetah-run": 4, "walker-walk": 2,
+          "ball_in_cup-catch": 4, "finger-spin": 2}
+WRAPPER_SEED, WRAPPER_STEPS = 4, 10
+SIZE = 100
+
+
+def load(task, seed):
+    domain, name = task.split("-")
+    return suite.load(domain, name, task_kwargs={"random": seed})
+
+
+def render(env):
+    return np.ascontiguousarray(env.physics.render(height=SIZE, width=SIZE, camera_id=0), dtype=np.uint8)
+
+
+def kinematics(env):
+    d = env.physics.data
+    return {"cam_xpos": d.cam_xpos.ravel().tolist(), "cam_xmat": d.cam_xmat.ravel().tolist(),
+            "geom_xpos": d.geom_xpos.ravel().tolist()}
+
+
+def main(out):
+    os.makedirs(out, exist_ok=True)
+    for task in TASKS:
+        env = load(task, SEED)
+        nu = env.action_spec().shape[0]
+        acts = np.random.RandomState(12).uniform(-1, 1, size=(STEPS, nu)).astype(np.float32).astype(np.float64)
+        env.reset()
+        kin = {}
+        for k in range(STEPS + 1):
+            if k > 0:
+                env.step(acts[k - 1])
+            if k in FRAMES_AT:
+                with open(os.path.join(out, f"{task}.frame-{k}.rgb"), "wb") as f:
+                    f.write(render(env).tobytes())
+                kin[str(k)] = kinematics(env)
+        with open(os.path.join(out, f"{task}.pixels.episode.json"), "w") as f:
+            json.dump({"task": task, "seed": SEED, "actions": acts.tolist(), "frames_at": FRAMES_AT}, f)
+        with open(os.path.join(out, f"{task}.pixels.json"), "w") as f:
+            json.dump(kin, f)
+
+        # dmc2gym's step: convert, repeat, sum, render once after the last repeat.
+        env = load(task, WRAPPER_SEED)
+        k = REPEAT[task]
+        agent = np.random.RandomState(13).uniform(-1, 1, size=(WRAPPER_STEPS, nu)).astype(np.float32)
+        env.reset()
+        frames = [render(env)]
+        rewards, dones = [], []
+        for a in agent:
+            a64 = a.astype(np.float64)
+            ctrl = (((a64 - (-1.0)) / 2.0) * 2.0 + (-1.0)).astype(np.float32)
+            reward = 0.0
+            for _ in range(k):
+                ts = env.step(ctrl)
+                reward += ts.reward or 0
+                if ts.last():
+                    break
+            rewards.append(reward)
+            dones.append(bool(ts.last()))
+            frames.append(render(env))
+        for j, fr in enumerate(frames):
+            with open(os.path.join(out, f"{task}.wrapper-{j}.rgb"), "wb") as f:
+                f.write(fr.tobytes())
+        with open(os.path.join(out, f"{task}.wrapper.json"), "w") as f:
+            json.dump({"task": task, "seed": WRAPPER_SEED, "repeat": k, "actions": agent.astype(np.float64).tolist(),
+                       "rewards": rewards, "dones": dones}, f)
+    open(os.path.join(out, ".complete"), "w").close()
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])

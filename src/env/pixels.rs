@@ -1,0 +1,372 @@
+//! Pixels as RAD/CURL see them (DMC_TASKS.md §5, §6): 100 x 100 RGB renders of fixed camera 0
+//! through MuJoCo's offscreen renderer on EGL, uint8, channels first; and [`PixelEnv`], dmc2gym's
+//! `from_pixels` wrapper with a frame stack of 3 (oldest first) and action repeat.
+use super::{Env, Physics};
+use crate::{Error, Result};
+use mujoco_rs::prelude::*;
+use mujoco_rs::renderer::MjRenderer;
+use std::path::Path;
+
+/// The image size of the paper (`pre_transform_image_size`).
+pub const IMAGE_SIZE: usize = 100;
+/// Frames per observation.
+pub const FRAME_STACK: usize = 3;
+
+fn render_error(what: &str, e: impl std::error::Error) -> Error {
+    let mut msg = format!("{what}: {e}");
+    let mut src = e.source();
+    while let Some(s) = src {
+        msg.push_str(&format!(": {s}"));
+        src = s.source();
+    }
+    Error::Render(msg.replace('\n', " "))
+}
+
+/// An offscreen renderer of one model's camera 0 at a fixed size. It owns a GL context current on
+/// the thread that renders; a render reads the current kinematics of the data (call it after a
+/// forward or a step, which end with `mj_step1`, as [`Env`] does).
+pub struct Renderer {
+    r: MjRenderer,
+    width: usize,
+    height: usize,
+}
+
+impl std::fmt::Debug for Renderer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Renderer({}x{})", self.width, self.height)
+    }
+}
+
+impl Renderer {
+    /// A `width` x `height` renderer of fixed camera 0 with MuJoCo's default visual options,
+    /// which draw what dm_control's `physics.render(h, w, camera_id=0)` draws.
+    pub fn new(p: &Physics, width: usize, height: usize) -> Result<Renderer> {
+        let g = &p.m().vis.global;
+        if width == 0 || height == 0 || width > g.offwidth as usize || height > g.offheight as usize
+        {
+            return Err(Error::Env(format!(
+                "render size {width}x{height} must be within the offscreen buffer {}x{}",
+                g.offwidth, g.offheight
+            )));
+        }
+        if p.m().ncam < 1 {
+            return Err(Error::Env("the model has no camera 0".into()));
+        }
+        let r = MjRenderer::builder()
+            .width(width as u32)
+            .height(height as u32)
+            .camera(MjvCamera::new_fixed(0))
+            .build(p.data().model())
+            .map_err(|e| render_error("could not create the offscreen EGL renderer", e))?;
+        Ok(Renderer { r, width, height })
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Renders the current state: height x width x 3 RGB, row 0 at the top (dm_control's layout).
+    pub fn render_hwc(&mut self, p: &mut Physics) -> Result<&[u8]> {
+        self.r
+            .sync_data(p.data_mut())
+            .map_err(|e| render_error("render", e))?;
+        self.r.render().map_err(|e| render_error("render", e))?;
+        self.r
+            .rgb_flat()
+            .ok_or_else(|| Error::Render("render: RGB output is disabled".into()))
+    }
+
+    /// Renders the current state into `out` as 3 x height x width (dmc2gym's channels first).
+    pub fn render_chw(&mut self, p: &mut Physics, out: &mut [u8]) -> Result<()> {
+        let n = self.width * self.height;
+        if out.len() != 3 * n {
+            return Err(Error::Env(format!(
+                "render: output has {} bytes, expected {}",
+                out.len(),
+                3 * n
+            )));
+        }
+        let hwc = self.render_hwc(p)?;
+        let (r, rest) = out.split_at_mut(n);
+        let (g, b) = rest.split_at_mut(n);
+        for (i, px) in hwc.chunks_exact(3).enumerate() {
+            r[i] = px[0];
+            g[i] = px[1];
+            b[i] = px[2];
+        }
+        Ok(())
+    }
+}
+
+/// Writes height x width x 3 RGB as a PNG, atomically (a temporary file renamed over `path`).
+pub fn write_png(path: &Path, hwc: &[u8], width: usize, height: usize) -> Result<()> {
+    use mujoco_rs::renderer::png;
+    let mut bytes = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut bytes, width as u32, height as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut w = enc
+            .write_header()
+            .map_err(|e| Error::Env(format!("{}: {e}", path.display())))?;
+        w.write_image_data(hwc)
+            .map_err(|e| Error::Env(format!("{}: {e}", path.display())))?;
+    }
+    super::replay::write_atomic(path, &bytes)
+}
+
+/// What one agent step of [`PixelEnv`] returned (dmc2gym's `reward, done, info['discount']`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PixelStep {
+    /// The plain f64 sum of the repeated steps' rewards, in step order.
+    pub reward: f64,
+    /// The dm_control episode ended (its 1000th control step).
+    pub done: bool,
+    pub discount: f64,
+}
+
+/// dmc2gym's pixel environment: camera 0 at [`IMAGE_SIZE`], channels first, `repeat` control
+/// steps per agent step, stacked [`FRAME_STACK`] frames (oldest first). Renders only at reset and
+/// after the last repeat of each agent step; allocates nothing per step.
+pub struct PixelEnv {
+    env: Env,
+    renderer: Renderer,
+    repeat: usize,
+    /// FRAME_STACK frames of 3 x H x W, oldest first.
+    stack: Vec<u8>,
+    /// The action as applied (f64 of the float32 conversion).
+    ctrl: Vec<f64>,
+    started: bool,
+}
+
+impl std::fmt::Debug for PixelEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PixelEnv")
+            .field("env", &self.env)
+            .field("repeat", &self.repeat)
+            .finish()
+    }
+}
+
+impl PixelEnv {
+    /// `dmc2gym.make(domain, task, seed, from_pixels=True, height=100, width=100,
+    /// frame_skip=repeat)` followed by the agent's FrameStack(3).
+    pub fn new(task: &str, seed: u32, repeat: usize) -> Result<PixelEnv> {
+        if repeat == 0 {
+            return Err(Error::Env("action repeat must be at least 1".into()));
+        }
+        let env = Env::new(task, seed)?;
+        let renderer = Renderer::new(env.physics(), IMAGE_SIZE, IMAGE_SIZE)?;
+        let ctrl = vec![0.0; env.action_dim()];
+        Ok(PixelEnv {
+            env,
+            renderer,
+            repeat,
+            stack: vec![0; FRAME_STACK * Self::FRAME_LEN],
+            ctrl,
+            started: false,
+        })
+    }
+
+    /// Bytes of one frame (3 x 100 x 100).
+    pub const FRAME_LEN: usize = 3 * IMAGE_SIZE * IMAGE_SIZE;
+
+    pub fn env(&self) -> &Env {
+        &self.env
+    }
+    pub fn action_dim(&self) -> usize {
+        self.env.action_dim()
+    }
+    pub fn repeat(&self) -> usize {
+        self.repeat
+    }
+    /// Agent steps per episode: (1000 + repeat - 1) / repeat.
+    pub fn max_episode_steps(&self) -> usize {
+        (self.env.step_limit() as usize).div_ceil(self.repeat)
+    }
+
+    /// The stacked observation: FRAME_STACK x 3 x 100 x 100, oldest frame first.
+    pub fn observation(&self) -> &[u8] {
+        &self.stack
+    }
+
+    /// Starts an episode; the first frame fills the whole stack.
+    pub fn reset(&mut self) -> Result<&[u8]> {
+        self.env.reset()?;
+        self.started = true;
+        let (first, rest) = self.stack.split_at_mut(Self::FRAME_LEN);
+        self.renderer.render_chw(self.env.physics_mut(), first)?;
+        for f in rest.chunks_exact_mut(Self::FRAME_LEN) {
+            f.copy_from_slice(first);
+        }
+        Ok(&self.stack)
+    }
+
+    /// One agent step: the action (each value in [-1, 1]) is converted as dmc2gym does and applied
+    /// for up to `repeat` control steps (fewer if the episode ends), rewards summed; then one render
+    /// pushed onto the stack. After `done`, call [`PixelEnv::reset`].
+    pub fn step(&mut self, action: &[f32]) -> Result<PixelStep> {
+        if !self.started {
+            return Err(Error::Env(format!(
+                "{}: step before reset (or after the episode ended)",
+                self.env.name()
+            )));
+        }
+        let nu = self.ctrl.len();
+        if action.len() != nu {
+            return Err(Error::Env(format!(
+                "{}: action has {} values, expected {nu}",
+                self.env.name(),
+                action.len()
+            )));
+        }
+        let (lo, hi) = self.env.action_bounds();
+        for (i, &a) in action.iter().enumerate() {
+            // gym's Box.contains on float32 (NaN fails it too).
+            if !(a >= lo as f32 && a <= hi as f32) {
+                return Err(Error::Env(format!(
+                    "{}: action[{i}] = {a} is outside the action space [{lo}, {hi}]",
+                    self.env.name()
+                )));
+            }
+            // dmc2gym's _convert_action: in f64, then cast to float32.
+            let (tl, th) = (lo as f32 as f64, hi as f32 as f64);
+            let v = ((a as f64 - lo) / (hi - lo)) * (th - tl) + tl;
+            self.ctrl[i] = v as f32 as f64;
+        }
+        let mut reward = 0.0;
+        let mut ts = None;
+        for _ in 0..self.repeat {
+            let t = self.env.step(&self.ctrl)?;
+            reward += t.reward.unwrap_or(0.0);
+            ts = Some(t);
+            if t.last {
+                break;
+            }
+        }
+        let ts = ts.expect("repeat >= 1");
+        self.stack.copy_within(Self::FRAME_LEN.., 0);
+        let last = (FRAME_STACK - 1) * Self::FRAME_LEN;
+        self.renderer
+            .render_chw(self.env.physics_mut(), &mut self.stack[last..])?;
+        if ts.last {
+            self.started = false;
+        }
+        Ok(PixelStep {
+            reward,
+            done: ts.last,
+            discount: ts.discount.unwrap_or(1.0),
+        })
+    }
+}
+
+/// An animated GIF of RGB frames, written by hand (GIF89a, one 3-3-2 palette of 256 colours,
+/// LZW with a clear code often enough that codes stay 9 bits wide: simple, lossless per palette).
+pub struct Gif {
+    bytes: Vec<u8>,
+    width: usize,
+    height: usize,
+    delay_cs: u16,
+}
+
+impl Gif {
+    /// Frames of `width` x `height`, each shown `delay_cs` hundredths of a second, looping.
+    pub fn new(width: usize, height: usize, delay_cs: u16) -> Gif {
+        let mut b = b"GIF89a".to_vec();
+        b.extend_from_slice(&(width as u16).to_le_bytes());
+        b.extend_from_slice(&(height as u16).to_le_bytes());
+        // Global colour table of 2^(7+1) entries, 8 bits per primary.
+        b.extend_from_slice(&[0xF7, 0, 0]);
+        for i in 0..256u32 {
+            let (r, g, bl) = (i >> 5, (i >> 2) & 7, i & 3);
+            b.extend_from_slice(&[
+                (r * 255 / 7) as u8,
+                (g * 255 / 7) as u8,
+                (bl * 255 / 3) as u8,
+            ]);
+        }
+        // NETSCAPE2.0: loop forever.
+        b.extend_from_slice(&[0x21, 0xFF, 0x0B]);
+        b.extend_from_slice(b"NETSCAPE2.0");
+        b.extend_from_slice(&[3, 1, 0, 0, 0]);
+        Gif {
+            bytes: b,
+            width,
+            height,
+            delay_cs,
+        }
+    }
+
+    /// Appends a height x width x 3 RGB frame.
+    pub fn push_hwc(&mut self, hwc: &[u8]) {
+        assert_eq!(hwc.len(), 3 * self.width * self.height, "GIF frame size");
+        let b = &mut self.bytes;
+        b.extend_from_slice(&[0x21, 0xF9, 4, 0x04]);
+        b.extend_from_slice(&self.delay_cs.to_le_bytes());
+        b.extend_from_slice(&[0, 0, 0x2C, 0, 0, 0, 0]);
+        b.extend_from_slice(&(self.width as u16).to_le_bytes());
+        b.extend_from_slice(&(self.height as u16).to_le_bytes());
+        b.extend_from_slice(&[0, 8]); // no local table; LZW minimum code size 8
+        const CLEAR: u32 = 256;
+        const END: u32 = 257;
+        let mut data = Vec::with_capacity(hwc.len() / 2);
+        let (mut acc, mut nbits) = (0u32, 0u32);
+        let mut emit = |code: u32, data: &mut Vec<u8>| {
+            acc |= code << nbits;
+            nbits += 9;
+            while nbits >= 8 {
+                data.push(acc as u8);
+                acc >>= 8;
+                nbits -= 8;
+            }
+        };
+        for (i, px) in hwc.chunks_exact(3).enumerate() {
+            if i % 250 == 0 {
+                emit(CLEAR, &mut data);
+            }
+            let idx = (px[0] as u32 >> 5) << 5 | (px[1] as u32 >> 5) << 2 | px[2] as u32 >> 6;
+            emit(idx, &mut data);
+        }
+        emit(END, &mut data);
+        if nbits > 0 {
+            data.push(acc as u8);
+        }
+        for block in data.chunks(255) {
+            b.push(block.len() as u8);
+            b.extend_from_slice(block);
+        }
+        b.push(0);
+    }
+
+    /// The finished file.
+    pub fn finish(mut self) -> Vec<u8> {
+        self.bytes.push(0x3B);
+        self.bytes
+    }
+}
+
+/// `pcr-gpu env-render`: an episode of `task` from `seed` under uniform random actions in
+/// [-1, 1] (numpy's MT19937 seeded with `seed`), `steps` control steps (at most one episode),
+/// camera 0 at 100 x 100, as an animated GIF written atomically to `out`. Returns the frame count.
+pub fn render_gif(task: &str, seed: u32, steps: usize, out: &Path) -> Result<usize> {
+    let mut env = Env::new(task, seed)?;
+    let mut r = Renderer::new(env.physics(), IMAGE_SIZE, IMAGE_SIZE)?;
+    let steps = steps.min(env.step_limit() as usize);
+    let dt = env.physics().m().opt.timestep * env.n_sub_steps() as f64;
+    let mut gif = Gif::new(IMAGE_SIZE, IMAGE_SIZE, ((dt * 100.0).round() as u16).max(2));
+    let mut rng = super::RandomState::new(seed);
+    let mut a = vec![0.0; env.action_dim()];
+    env.reset()?;
+    gif.push_hwc(r.render_hwc(env.physics_mut())?);
+    for _ in 0..steps {
+        a.iter_mut()
+            .for_each(|x| *x = rng.uniform(-1.0, 1.0) as f32 as f64);
+        env.step(&a)?;
+        gif.push_hwc(r.render_hwc(env.physics_mut())?);
+    }
+    super::replay::write_atomic(out, &gif.finish())?;
+    Ok(steps + 1)
+}
