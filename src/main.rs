@@ -85,6 +85,23 @@ enum BenchCmd {
         #[arg(long)]
         profile: bool,
     },
+    /// Control steps per second of each DeepMind Control task, physics only and with pixels: one
+    /// JSON line per task and mode (compare with benches/dmc_reference.py on the same machine).
+    Env {
+        /// Only this task (default: all six).
+        #[arg(long)]
+        task: Option<String>,
+        /// Control steps timed per task, physics only.
+        #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..))]
+        steps: u64,
+        /// Control steps timed per task with pixels (rendering dominates: about 20 to 70 per
+        /// second on Mesa llvmpipe).
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..))]
+        pixel_steps: u64,
+        /// Control steps per render in pixel mode (1: render after every control step).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
+        repeat: u64,
+    },
 }
 
 fn devices(json: bool, wanted: Option<&str>) -> Result<()> {
@@ -197,6 +214,23 @@ fn env_replay(
     Ok(())
 }
 
+fn bench_env(task: Option<&str>, steps: usize, pixel_steps: usize, repeat: usize) -> Result<()> {
+    use pcr_gpu::env::{bench, TASKS};
+    let tasks: Vec<&str> = match task {
+        Some(t) => vec![t],
+        None => TASKS.to_vec(),
+    };
+    for t in tasks {
+        for r in [
+            bench::state_rate(t, steps)?,
+            bench::pixel_rate(t, pixel_steps, repeat)?,
+        ] {
+            println!("{}", serde_json::to_string(&r)?);
+        }
+    }
+    Ok(())
+}
+
 fn env_render(task: &str, seed: u32, steps: usize, out: &std::path::Path) -> Result<()> {
     let n = pcr_gpu::env::pixels::render_gif(task, seed, steps, out)?;
     eprintln!("{}: {n} frames of {task} (seed {seed})", out.display());
@@ -232,6 +266,17 @@ fn main() {
                 filter.as_deref(),
                 *samples as usize,
                 *profile,
+            ),
+            BenchCmd::Env {
+                task,
+                steps,
+                pixel_steps,
+                repeat,
+            } => bench_env(
+                task.as_deref(),
+                *steps as usize,
+                *pixel_steps as usize,
+                *repeat as usize,
             ),
         },
     };

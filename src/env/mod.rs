@@ -5,6 +5,7 @@ use crate::{Error, Result};
 use std::path::PathBuf;
 
 mod ball_in_cup;
+pub mod bench;
 mod cartpole;
 mod cheetah;
 mod finger;

@@ -1,0 +1,51 @@
+"""dm_control's own control-step rates, measured like `pcr-gpu bench env`: per task, physics only
+(env.step under uniform random float32 actions, resets included) and with pixels
+(env.step then physics.render(100, 100, camera_id=0) after every control step, as dmc2gym with
+frame_skip=1). One JSON line per task and mode.
+
+Usage (in the venv of scripts/dmc-venv):
+  MUJOCO_GL=egl .venv/bin/python benches/dmc_reference.py [--steps 5000] [--pixel-steps 200] [--task T]
+"""
+import argparse
+import json
+import time
+
+import numpy as np
+from dm_control import suite
+
+TASKS = ["cartpole-swingup", "reacher-easy", "cheetah-run", "walker-walk", "ball_in_cup-catch", "finger-spin"]
+
+
+def rate(task, steps, pixels):
+    domain, name = task.split("-")
+    env = suite.load(domain, name, task_kwargs={"random": 0})
+    nu = env.action_spec().shape[0]
+    acts = np.random.RandomState(7).uniform(-1, 1, size=(1000, nu)).astype(np.float32)
+    env.reset()
+    if pixels:
+        env.physics.render(height=100, width=100, camera_id=0)  # the GL context, as at reset
+    t = time.perf_counter()
+    for k in range(steps):
+        ts = env.step(acts[k % 1000])
+        if pixels:
+            env.physics.render(height=100, width=100, camera_id=0)
+        if ts.last():
+            env.reset()
+    s = time.perf_counter() - t
+    return {"implementation": "dm_control", "task": task, "mode": "pixels" if pixels else "state", "repeat": 1,
+            "control_steps": steps, "seconds": s, "control_steps_per_s": steps / s}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=5000)
+    ap.add_argument("--pixel-steps", type=int, default=200)
+    ap.add_argument("--task", choices=TASKS)
+    a = ap.parse_args()
+    for task in [a.task] if a.task else TASKS:
+        print(json.dumps(rate(task, a.steps, False)), flush=True)
+        print(json.dumps(rate(task, a.pixel_steps, True)), flush=True)
+
+
+if __name__ == "__main__":
+    main()

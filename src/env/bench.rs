@@ -1,0 +1,81 @@
+//! `pcr-gpu bench env`: control steps per second of each task, physics only (state observations)
+//! and with pixels (a 100 x 100 camera-0 render after every `repeat` control steps, as
+//! [`PixelEnv`] does), under uniform random actions. benches/dmc_reference.py measures
+//! dm_control the same way.
+use super::{Env, PixelEnv, RandomState};
+use crate::Result;
+use serde::Serialize;
+use std::time::Instant;
+
+#[derive(Serialize, Debug, Clone)]
+pub struct EnvRate {
+    pub implementation: &'static str,
+    pub task: String,
+    /// "state" (physics, reward and observation only) or "pixels".
+    pub mode: &'static str,
+    /// Control steps per render in pixel mode (1: a render after every control step).
+    pub repeat: usize,
+    pub control_steps: usize,
+    pub seconds: f64,
+    pub control_steps_per_s: f64,
+}
+
+/// `n` actions of `nu` values, uniform in [-1, 1] as float32 (numpy MT19937, seed 7).
+fn actions(nu: usize, n: usize) -> Vec<f32> {
+    let mut rng = RandomState::new(7);
+    (0..n * nu).map(|_| rng.uniform(-1.0, 1.0) as f32).collect()
+}
+
+/// Times `steps` control steps of `task` (episodes reset as they end; resets are included).
+pub fn state_rate(task: &str, steps: usize) -> Result<EnvRate> {
+    let mut env = Env::new(task, 0)?;
+    let nu = env.action_dim();
+    let acts: Vec<f64> = actions(nu, 1000).iter().map(|&a| a as f64).collect();
+    env.reset()?;
+    let t = Instant::now();
+    for k in 0..steps {
+        let a = &acts[(k % 1000) * nu..(k % 1000 + 1) * nu];
+        if env.step(a)?.last {
+            env.reset()?;
+        }
+    }
+    Ok(rate("state", task, 1, steps, t.elapsed().as_secs_f64()))
+}
+
+/// Times `steps` control steps of `task` through [`PixelEnv`] with action repeat `repeat`.
+pub fn pixel_rate(task: &str, steps: usize, repeat: usize) -> Result<EnvRate> {
+    let mut env = PixelEnv::new(task, 0, repeat)?;
+    let nu = env.action_dim();
+    let acts = actions(nu, 1000);
+    env.reset()?;
+    let agent_steps = steps.div_ceil(repeat);
+    let t = Instant::now();
+    let mut control = 0;
+    for k in 0..agent_steps {
+        let a = &acts[(k % 1000) * nu..(k % 1000 + 1) * nu];
+        let ts = env.step(a)?;
+        control += repeat;
+        if ts.done {
+            env.reset()?;
+        }
+    }
+    Ok(rate(
+        "pixels",
+        task,
+        repeat,
+        control,
+        t.elapsed().as_secs_f64(),
+    ))
+}
+
+fn rate(mode: &'static str, task: &str, repeat: usize, steps: usize, s: f64) -> EnvRate {
+    EnvRate {
+        implementation: "pcr-gpu",
+        task: task.to_string(),
+        mode,
+        repeat,
+        control_steps: steps,
+        seconds: s,
+        control_steps_per_s: steps as f64 / s,
+    }
+}
