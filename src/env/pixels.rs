@@ -240,7 +240,14 @@ impl PixelEnv {
         let mut reward = 0.0;
         let mut ts = None;
         for _ in 0..self.repeat {
-            let t = self.env.step(&self.ctrl)?;
+            let t = match self.env.step(&self.ctrl) {
+                Ok(t) => t,
+                Err(e) => {
+                    // A physics error ends the episode: the next call must be a reset.
+                    self.started = false;
+                    return Err(e);
+                }
+            };
             reward += t.reward.unwrap_or(0.0);
             ts = Some(t);
             if t.last {
