@@ -587,15 +587,26 @@ fn read_png(p: &Path) -> Vec<u8> {
     buf
 }
 
-/// The frames of `<task>.pixels.episode.json` against dm_control's `physics.render(100, 100,
+/// The frames of `<task>.<kind>.episode.json` against dm_control's `physics.render(100, 100,
 /// camera_id=0)` on EGL: PSNR >= 45 dB, and the camera and geom poses equal at render time.
-fn check_frames(task: &str) {
+/// `kind` "pixels" starts from the seeded reset, "init" from an injected state.
+fn check_frames(task: &str, kind: &str) {
     let ep =
-        replay::read_episode(&pixel_refs().join(format!("{task}.pixels.episode.json"))).unwrap();
-    let kin = load_px(&format!("{task}.pixels.json"));
+        replay::read_episode(&pixel_refs().join(format!("{task}.{kind}.episode.json"))).unwrap();
+    let kin = match kind {
+        "pixels" => load_px(&format!("{task}.pixels.json")),
+        _ => load_px(&format!("{task}.{kind}.pixels.json")),
+    };
+    let frame = |k: usize| match kind {
+        "pixels" => rgb(&format!("{task}.frame-{k}.rgb")),
+        _ => rgb(&format!("{task}.{kind}-frame-{k}.rgb")),
+    };
     let mut env = Env::new(task, ep.seed).unwrap();
     let mut r = Renderer::new(env.physics(), PX, PX).unwrap();
     env.reset().unwrap();
+    if let Some(init) = &ep.init {
+        replay::inject(&mut env, init).unwrap();
+    }
     let mut worst = f64::INFINITY;
     for k in 0..=ep.actions.len() {
         if k > 0 {
@@ -609,25 +620,28 @@ fn check_frames(task: &str) {
         assert_eq!(
             p.cam_xpos_all(),
             nums(&want["cam_xpos"]),
-            "{task} {k} cam_xpos"
+            "{task} {kind} {k} cam_xpos"
         );
         assert_eq!(
             p.cam_xmat_all(),
             nums(&want["cam_xmat"]),
-            "{task} {k} cam_xmat"
+            "{task} {kind} {k} cam_xmat"
         );
         assert_eq!(
             p.geom_xpos_all(),
             nums(&want["geom_xpos"]),
-            "{task} {k} geom_xpos"
+            "{task} {kind} {k} geom_xpos"
         );
         let got = r.render_hwc(env.physics_mut()).unwrap().to_vec();
-        let db = psnr(&got, &rgb(&format!("{task}.frame-{k}.rgb")));
-        assert!(db >= 45.0, "{task} after {k} actions: PSNR {db:.1} dB");
+        let db = psnr(&got, &frame(k));
+        assert!(
+            db >= 45.0,
+            "{task} {kind} after {k} actions: PSNR {db:.1} dB"
+        );
         worst = worst.min(db);
         if k == 60 {
             // The comparison discriminates: the reset frame is not the frame after 60 actions.
-            let other = psnr(&got, &rgb(&format!("{task}.frame-0.rgb")));
+            let other = psnr(&got, &frame(0));
             assert!(
                 other < 45.0,
                 "{task}: frames 0 and 60 alike ({other:.1} dB)"
@@ -635,7 +649,7 @@ fn check_frames(task: &str) {
         }
     }
     eprintln!(
-        "{task}: frames {:?}: worst PSNR {worst} dB against dm_control (EGL)",
+        "{task} {kind}: frames {:?}: worst PSNR {worst} dB against dm_control (EGL)",
         ep.frames_at
     );
 }
@@ -685,7 +699,9 @@ macro_rules! pixel_parity {
     ($($m:ident => $task:literal),* $(,)?) => {$(
         mod $m {
             #[test]
-            fn frames_and_kinematics_match_dm_control_on_egl() { super::check_frames($task) }
+            fn frames_and_kinematics_match_dm_control_on_egl() { super::check_frames($task, "pixels") }
+            #[test]
+            fn frames_from_an_injected_state_match_dm_control() { super::check_frames($task, "init") }
             #[test]
             fn pixel_wrapper_matches_dmc2gym() { super::check_wrapper($task) }
         }
@@ -762,24 +778,32 @@ fn pixel_env_checks_actions_and_ends_episodes() {
 
 #[test]
 fn env_replay_writes_the_frames_dm_control_renders() {
-    let task = "reacher-easy";
-    let ep = pixel_refs().join(format!("{task}.pixels.episode.json"));
-    let out = tmp("frames.result.json");
-    let dir = tmp("frames");
-    let (ok, err) = cli(&[
-        "env-replay".as_ref(),
-        ep.as_os_str(),
-        "--out".as_ref(),
-        out.as_os_str(),
-        "--frames-dir".as_ref(),
-        dir.as_os_str(),
-    ]);
-    assert!(ok, "{err}");
-    assert!(out.is_file());
-    for k in [0, 1, 20, 60] {
-        let got = read_png(&dir.join(format!("frame-{k}.png")));
-        let db = psnr(&got, &rgb(&format!("{task}.frame-{k}.rgb")));
-        assert!(db >= 45.0, "frame-{k}.png: PSNR {db:.1} dB");
+    for (task, kind, at) in [
+        ("reacher-easy", "pixels", &[0, 1, 20, 60][..]),
+        ("finger-spin", "init", &[0, 10][..]),
+    ] {
+        let ep = pixel_refs().join(format!("{task}.{kind}.episode.json"));
+        let out = tmp(&format!("frames-{task}.result.json"));
+        let dir = tmp(&format!("frames-{task}"));
+        let (ok, err) = cli(&[
+            "env-replay".as_ref(),
+            ep.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--frames-dir".as_ref(),
+            dir.as_os_str(),
+        ]);
+        assert!(ok, "{err}");
+        assert!(out.is_file());
+        for &k in at {
+            let got = read_png(&dir.join(format!("frame-{k}.png")));
+            let want = match kind {
+                "pixels" => rgb(&format!("{task}.frame-{k}.rgb")),
+                _ => rgb(&format!("{task}.{kind}-frame-{k}.rgb")),
+            };
+            let db = psnr(&got, &want);
+            assert!(db >= 45.0, "{task} {kind} frame-{k}.png: PSNR {db:.1} dB");
+        }
     }
     // A frame beyond the actions: one-line error, neither frames nor RESULT.json.
     let bad = tmp("frames-bad.json");

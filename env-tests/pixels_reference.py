@@ -5,6 +5,9 @@ Usage: pixels_reference.py OUT_DIR. Writes, per task T (e.g. cheetah-run):
   T.pixels.episode.json   an EPISODE.json (pcr-gpu env-replay format) with "frames_at"
   T.frame-K.rgb           physics.render(100, 100, camera_id=0) after K actions: 100*100*3 bytes, HWC, row 0 on top
   T.pixels.json           {"K": {"cam_xpos", "cam_xmat", "geom_xpos"}} at each render
+  T.init.episode.json     an EPISODE.json with "init" (a state of another seed, edited model rows) and "frames_at"
+  T.init-frame-K.rgb      the frames after K actions from that injected state
+  T.init.pixels.json      the kinematics at those renders
   T.wrapper.json          dmc2gym semantics (action repeat, summed rewards, done) for float32 actions in [-1, 1]
   T.wrapper-J.rgb         the frame rendered after agent step J (J = 0: the reset)
 and OUT_DIR/.complete last.
@@ -23,6 +26,12 @@ REPEAT = {"cartpole-swingup": 8, "reacher-easy": 4, "cheetah-run": 4, "walker-wa
           "ball_in_cup-catch": 4, "finger-spin": 2}
 WRAPPER_SEED, WRAPPER_STEPS = 4, 10
 SIZE = 100
+INIT_SOURCE_SEED, INIT_AFTER, INIT_SEED, INIT_STEPS, INIT_FRAMES_AT = 5, 30, 6, 10, [0, 10]
+# Model rows each task edits at reset (as in reference.py); they travel with "init".
+EDITED = {
+    "reacher-easy": [("geom_pos", "target"), ("geom_size", "target")],
+    "finger-spin": [("dof_damping", "hinge"), ("site_rgba", "target"), ("site_rgba", "tip")],
+}
 
 
 def load(task, seed):
@@ -58,6 +67,44 @@ def main(out):
         with open(os.path.join(out, f"{task}.pixels.episode.json"), "w") as f:
             json.dump({"task": task, "seed": SEED, "actions": acts.tolist(), "frames_at": FRAMES_AT}, f)
         with open(os.path.join(out, f"{task}.pixels.json"), "w") as f:
+            json.dump(kin, f)
+
+        # A state of another seed injected after a reset (env-replay's "init"), then rendered.
+        src = load(task, INIT_SOURCE_SEED)
+        src.reset()
+        for a in np.random.RandomState(14).uniform(-1, 1, size=(INIT_AFTER, nu)).astype(np.float32):
+            src.step(a.astype(np.float64))
+        sd = src.physics.data
+        named = src.physics.named.model
+        init = {"qpos": sd.qpos.tolist(), "qvel": sd.qvel.tolist(), "act": sd.act.tolist(),
+                "qacc_warmstart": sd.qacc_warmstart.tolist(), "time": float(sd.time),
+                "model": {f"{f}:{n}": np.asarray(getattr(named, f)[n], dtype=np.float64).ravel().tolist()
+                          for f, n in EDITED.get(task, [])}}
+        env = load(task, INIT_SEED)
+        env.reset()
+        p = env.physics
+        p.data.qpos[:] = init["qpos"]
+        p.data.qvel[:] = init["qvel"]
+        p.data.act[:] = init["act"]
+        p.data.qacc_warmstart[:] = init["qacc_warmstart"]
+        p.data.time = init["time"]
+        for key, row in init["model"].items():
+            f, n = key.split(":")
+            getattr(p.named.model, f)[n] = row
+        p.after_reset()  # mj_forward with actuation disabled
+        acts = np.random.RandomState(15).uniform(-1, 1, size=(INIT_STEPS, nu)).astype(np.float32).astype(np.float64)
+        kin = {}
+        for k in range(INIT_STEPS + 1):
+            if k > 0:
+                env.step(acts[k - 1])
+            if k in INIT_FRAMES_AT:
+                with open(os.path.join(out, f"{task}.init-frame-{k}.rgb"), "wb") as f:
+                    f.write(render(env).tobytes())
+                kin[str(k)] = kinematics(env)
+        with open(os.path.join(out, f"{task}.init.episode.json"), "w") as f:
+            json.dump({"task": task, "seed": INIT_SEED, "init": init, "actions": acts.tolist(),
+                       "frames_at": INIT_FRAMES_AT}, f)
+        with open(os.path.join(out, f"{task}.init.pixels.json"), "w") as f:
             json.dump(kin, f)
 
         # dmc2gym's step: convert, repeat, sum, render once after the last repeat.
