@@ -22,8 +22,8 @@ fn render_error(what: &str, e: impl std::error::Error) -> Error {
     Error::Render(msg.replace('\n', " "))
 }
 
-/// An offscreen renderer of one model's camera 0 at a fixed size. It owns a GL context current on
-/// the thread that renders; a render reads the current kinematics of the data (call it after a
+/// An offscreen renderer of one model's camera 0 at a fixed size. It owns a GL context (so it is
+/// not `Send`: create it on the thread that renders); a render reads the current kinematics of the data (call it after a
 /// forward or a step, which end with `mj_step1`, as [`Env`] does).
 pub struct Renderer {
     r: MjRenderer,
@@ -131,6 +131,9 @@ pub struct PixelStep {
 /// dmc2gym's pixel environment: camera 0 at [`IMAGE_SIZE`], channels first, `repeat` control
 /// steps per agent step, stacked [`FRAME_STACK`] frames (oldest first). Renders only at reset and
 /// after the last repeat of each agent step; allocates nothing per step.
+///
+/// Not `Send`: it owns an EGL context (through mujoco-rs's renderer). To step it on a worker
+/// thread, create it on that thread ([`Env`] alone is `Send`).
 pub struct PixelEnv {
     env: Env,
     renderer: Renderer,
