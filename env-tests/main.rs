@@ -603,6 +603,7 @@ fn check_frames(task: &str, kind: &str) {
     };
     let mut env = Env::new(task, ep.seed).unwrap();
     let mut r = Renderer::new(env.physics(), PX, PX).unwrap();
+    let mut r84 = Renderer::new(env.physics(), 84, 84).unwrap();
     env.reset().unwrap();
     if let Some(init) = &ep.init {
         replay::inject(&mut env, init).unwrap();
@@ -639,6 +640,17 @@ fn check_frames(task: &str, kind: &str) {
             "{task} {kind} after {k} actions: PSNR {db:.1} dB"
         );
         worst = worst.min(db);
+        if kind == "pixels" {
+            // dm_control renders directly at the size asked for; so does the renderer.
+            let got = r84.render_hwc(env.physics_mut()).unwrap().to_vec();
+            let want = std::fs::read(pixel_refs().join(format!("{task}.frame84-{k}.rgb"))).unwrap();
+            let db = psnr(&got, &want);
+            assert!(
+                db >= 45.0,
+                "{task} 84x84 after {k} actions: PSNR {db:.1} dB"
+            );
+            worst = worst.min(db);
+        }
         if k == 60 {
             // The comparison discriminates: the reset frame is not the frame after 60 actions.
             let other = psnr(&got, &frame(0));

@@ -4,6 +4,7 @@ pixel parity tests. Run with MUJOCO_GL=egl (env-tests/main.rs sets it).
 Usage: pixels_reference.py OUT_DIR. Writes, per task T (e.g. cheetah-run):
   T.pixels.episode.json   an EPISODE.json (pcr-gpu env-replay format) with "frames_at"
   T.frame-K.rgb           physics.render(100, 100, camera_id=0) after K actions: 100*100*3 bytes, HWC, row 0 on top
+  T.frame84-K.rgb         physics.render(84, 84, camera_id=0) after K actions (K in FRAMES_AT)
   T.pixels.json           {"K": {"cam_xpos", "cam_xmat", "geom_xpos"}} at each render
   T.init.episode.json     an EPISODE.json with "init" (a state of another seed, edited model rows) and "frames_at"
   T.init-frame-K.rgb      the frames after K actions from that injected state
@@ -39,8 +40,8 @@ def load(task, seed):
     return suite.load(domain, name, task_kwargs={"random": seed})
 
 
-def render(env):
-    return np.ascontiguousarray(env.physics.render(height=SIZE, width=SIZE, camera_id=0), dtype=np.uint8)
+def render(env, size=SIZE):
+    return np.ascontiguousarray(env.physics.render(height=size, width=size, camera_id=0), dtype=np.uint8)
 
 
 def kinematics(env):
@@ -63,6 +64,8 @@ def main(out):
             if k in FRAMES_AT:
                 with open(os.path.join(out, f"{task}.frame-{k}.rgb"), "wb") as f:
                     f.write(render(env).tobytes())
+                with open(os.path.join(out, f"{task}.frame84-{k}.rgb"), "wb") as f:
+                    f.write(render(env, 84).tobytes())
                 kin[str(k)] = kinematics(env)
         with open(os.path.join(out, f"{task}.pixels.episode.json"), "w") as f:
             json.dump({"task": task, "seed": SEED, "actions": acts.tolist(), "frames_at": FRAMES_AT}, f)
