@@ -38,6 +38,20 @@ enum Cmd {
         #[arg(long)]
         frames_dir: Option<std::path::PathBuf>,
     },
+    /// Render an episode of a DeepMind Control task under random actions as an animated GIF.
+    EnvRender {
+        /// The task, e.g. cheetah-run.
+        #[arg(long)]
+        task: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u32,
+        /// Control steps (at most one episode of 1000).
+        #[arg(long, default_value_t = 200)]
+        steps: usize,
+        /// FILE.gif, written atomically.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -70,6 +84,23 @@ enum BenchCmd {
         /// (stderr, one JSON line each). Dispatches then run one per pass, so the op timings slow.
         #[arg(long)]
         profile: bool,
+    },
+    /// Control steps per second of each DeepMind Control task, physics only and with pixels: one
+    /// JSON line per task and mode (compare with benches/dmc_reference.py on the same machine).
+    Env {
+        /// Only this task (default: all six).
+        #[arg(long)]
+        task: Option<String>,
+        /// Control steps timed per task, physics only.
+        #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..))]
+        steps: u64,
+        /// Control steps timed per task with pixels (rendering dominates: about 20 to 70 per
+        /// second on Mesa llvmpipe).
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..))]
+        pixel_steps: u64,
+        /// Control steps per render in pixel mode (1: render after every control step).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
+        repeat: u64,
     },
 }
 
@@ -173,12 +204,36 @@ fn env_replay(
     frames_dir: Option<&std::path::Path>,
 ) -> Result<()> {
     use pcr_gpu::env::replay;
-    if frames_dir.is_some() {
-        anyhow::bail!("--frames-dir: rendering is not implemented yet in this build");
-    }
     let ep = replay::read_episode(episode)?;
-    let outcome = replay::replay(&ep)?;
+    let (outcome, frames) = replay::replay_frames(&ep, frames_dir.is_some())?;
+    // Frames first: RESULT.json exists only when everything succeeded.
+    if let Some(dir) = frames_dir {
+        replay::write_frames(dir, &frames)?;
+    }
     replay::write_atomic(out, serde_json::to_string(&outcome)?.as_bytes())?;
+    Ok(())
+}
+
+fn bench_env(task: Option<&str>, steps: usize, pixel_steps: usize, repeat: usize) -> Result<()> {
+    use pcr_gpu::env::{bench, TASKS};
+    let tasks: Vec<&str> = match task {
+        Some(t) => vec![t],
+        None => TASKS.to_vec(),
+    };
+    for t in tasks {
+        for r in [
+            bench::state_rate(t, steps)?,
+            bench::pixel_rate(t, pixel_steps, repeat)?,
+        ] {
+            println!("{}", serde_json::to_string(&r)?);
+        }
+    }
+    Ok(())
+}
+
+fn env_render(task: &str, seed: u32, steps: usize, out: &std::path::Path) -> Result<()> {
+    let n = pcr_gpu::env::pixels::render_gif(task, seed, steps, out)?;
+    eprintln!("{}: {n} frames of {task} (seed {seed})", out.display());
     Ok(())
 }
 
@@ -191,6 +246,12 @@ fn main() {
             out,
             frames_dir,
         } => env_replay(episode, out, frames_dir.as_deref()),
+        Cmd::EnvRender {
+            task,
+            seed,
+            steps,
+            out,
+        } => env_render(task, *seed, *steps, out),
         Cmd::Bench { what } => match what {
             BenchCmd::Ops {
                 backend,
@@ -205,6 +266,17 @@ fn main() {
                 filter.as_deref(),
                 *samples as usize,
                 *profile,
+            ),
+            BenchCmd::Env {
+                task,
+                steps,
+                pixel_steps,
+                repeat,
+            } => bench_env(
+                task.as_deref(),
+                *steps as usize,
+                *pixel_steps as usize,
+                *repeat as usize,
             ),
         },
     };

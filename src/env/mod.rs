@@ -5,10 +5,12 @@ use crate::{Error, Result};
 use std::path::PathBuf;
 
 mod ball_in_cup;
+pub mod bench;
 mod cartpole;
 mod cheetah;
 mod finger;
 pub mod physics;
+pub mod pixels;
 mod randomizers;
 mod reacher;
 pub mod replay;
@@ -17,6 +19,7 @@ pub mod rng;
 mod walker;
 
 pub use physics::Physics;
+pub use pixels::{PixelEnv, PixelStep, Renderer};
 pub use rng::RandomState;
 
 /// The tasks, named `domain-task`.
