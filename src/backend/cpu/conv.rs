@@ -233,61 +233,48 @@ fn im2col_t<T: Scalar>(x: &[T], xt: &mut [T], colt: &mut [T], s: Conv2dShape) {
     }
 }
 
-/// The weight gradient of `samples`, taps outer and channels inner: `[c_out][9][c_in]`.
-fn dw_samples<T: Scalar>(
-    x: &[T],
-    dy: &[T],
-    s: Conv2dShape,
-    samples: std::ops::Range<usize>,
-) -> Vec<T> {
+/// `dw (+)= conv2d_w_grad`: each sample's gradient (taps outer, channels inner) on the core that
+/// owns its run, then summed in sample order, so the result depends neither on timing nor on the
+/// number of cores.
+pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, acc: bool) {
     let (hwo, kk) = (s.ho() * s.wo(), s.c_in * 9);
-    let (chw, ohw) = (s.c_in * s.h * s.w, s.c_out * hwo);
+    let (chw, ohw, wl) = (s.c_in * s.h * s.w, s.c_out * hwo, s.c_out * kk);
     // Cut along the pixel axis (the GEMM's k), the only long one.
     let slice = ((SERIAL_GEMM - 1) / (s.c_out + kk)).max(1);
-    let mut dwt = vec![T::zero(); s.c_out * kk];
-    let mut xt = vec![T::zero(); chw];
-    let mut colt = vec![T::zero(); hwo * kk];
-    let mut dyt = vec![T::zero(); hwo * s.c_out];
-    for b in samples {
-        im2col_t(&x[b * chw..(b + 1) * chw], &mut xt, &mut colt, s);
-        transpose(&dy[b * ohw..(b + 1) * ohw], s.c_out, hwo, &mut dyt);
-        for p0 in (0..hwo).step_by(slice) {
-            let k = slice.min(hwo - p0);
-            // dwt[c_out, kk] += dy_b[c_out, k] colt_b[k, kk], both operands pixel-major so they
-            // pack by contiguous copies.
-            gemm(
-                (s.c_out, k, kk),
-                &dyt[p0 * s.c_out..],
-                (1, s.c_out),
-                &colt[p0 * kk..],
-                (kk, 1),
-                T::one(),
-                &mut dwt,
-                (kk, 1),
-            );
-        }
-    }
-    dwt
-}
-
-/// `dw (+)= conv2d_w_grad`: one run of samples per core, the runs' gradients summed in run order
-/// (so the result does not depend on timing).
-pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, acc: bool) {
-    let kk = s.c_in * 9;
-    let nt = threads().clamp(1, s.n.max(1));
-    let per = s.n.div_ceil(nt);
-    let run = |t: usize| dw_samples(x, dy, s, (t * per).min(s.n)..((t + 1) * per).min(s.n));
-    let dwt = std::thread::scope(|sc| {
-        let rest: Vec<_> = (1..nt).map(|t| sc.spawn(move || run(t))).collect();
-        let mut total = run(0);
-        for h in rest {
-            for (a, b) in total.iter_mut().zip(h.join().unwrap()) {
-                *a = *a + b;
+    let mut per_sample = vec![T::zero(); s.n * wl];
+    par_runs(&mut per_sample, wl, |first, run| {
+        let mut xt = vec![T::zero(); chw];
+        let mut colt = vec![T::zero(); hwo * kk];
+        let mut dyt = vec![T::zero(); hwo * s.c_out];
+        for (i, dwt) in run.chunks_mut(wl).enumerate() {
+            let b = first + i;
+            im2col_t(&x[b * chw..(b + 1) * chw], &mut xt, &mut colt, s);
+            transpose(&dy[b * ohw..(b + 1) * ohw], s.c_out, hwo, &mut dyt);
+            for p0 in (0..hwo).step_by(slice) {
+                let k = slice.min(hwo - p0);
+                let beta = if p0 == 0 { T::zero() } else { T::one() };
+                // dwt[c_out, kk] += dy_b[c_out, k] colt_b[k, kk], both operands pixel-major so
+                // they pack by contiguous copies.
+                gemm(
+                    (s.c_out, k, kk),
+                    &dyt[p0 * s.c_out..],
+                    (1, s.c_out),
+                    &colt[p0 * kk..],
+                    (kk, 1),
+                    beta,
+                    dwt,
+                    (kk, 1),
+                );
             }
         }
-        total
     });
-    for (out, src) in dw.chunks_mut(kk).zip(dwt.chunks(kk)) {
+    let mut total = vec![T::zero(); wl];
+    for g in per_sample.chunks(wl) {
+        for (t, &v) in total.iter_mut().zip(g) {
+            *t = *t + v;
+        }
+    }
+    for (out, src) in dw.chunks_mut(kk).zip(total.chunks(kk)) {
         for ci in 0..s.c_in {
             for tap in 0..9 {
                 super::store(&mut out[ci * 9 + tap], src[tap * s.c_in + ci], acc);
