@@ -3,7 +3,8 @@
 //
 // The kernels are register-tiled on row segments: an invocation owns SEG consecutive pixels of one
 // row, so each input row it touches is loaded once and reused by all 3 taps of every pixel (on
-// lavapipe a storage load inside a loop costs a per-lane loop, so loads per FMA set the speed).
+// lavapipe, Mesa 22.3 here, a storage load inside a loop becomes a per-lane scalar loop, so loads
+// per FMA set the speed).
 // Lanes differ by segment and share channels, so weight loads are uniform across a workgroup.
 // Accumulators are arrays indexed only by constants once the fixed-count loops unroll (stores go
 // through helpers called with constant indices for that reason); a dynamic index would demote
