@@ -873,98 +873,21 @@ fn without_egl_rendering_is_a_one_line_error_naming_the_fix() {
     assert!(!out.exists());
 }
 
-/// A GIF decoder for the tests: (width, height, per frame the palette indices), and the global
-/// palette.
+/// Decodes a GIF with the `gif` crate: (width, height, per frame the palette indices), and the
+/// global palette.
 fn decode_gif(b: &[u8]) -> (usize, usize, Vec<Vec<u8>>, Vec<u8>) {
-    assert_eq!(&b[..6], b"GIF89a");
-    let w = u16::from_le_bytes([b[6], b[7]]) as usize;
-    let h = u16::from_le_bytes([b[8], b[9]]) as usize;
-    assert_eq!(b[10] & 0x80, 0x80, "global colour table");
-    let ncol = 2usize << (b[10] & 7);
-    let palette = b[13..13 + 3 * ncol].to_vec();
-    let mut i = 13 + 3 * ncol;
-    let sub_blocks = |i: &mut usize| -> Vec<u8> {
-        let mut out = Vec::new();
-        loop {
-            let n = b[*i] as usize;
-            *i += 1;
-            if n == 0 {
-                return out;
-            }
-            out.extend_from_slice(&b[*i..*i + n]);
-            *i += n;
-        }
-    };
+    let mut opts = gif::DecodeOptions::new();
+    opts.set_color_output(gif::ColorOutput::Indexed);
+    let mut d = opts.read_info(b).expect("a GIF");
+    let (w, h) = (d.width() as usize, d.height() as usize);
+    let palette = d.global_palette().expect("a global palette").to_vec();
     let mut frames = Vec::new();
-    loop {
-        match b[i] {
-            0x21 => {
-                i += 2;
-                sub_blocks(&mut i);
-            }
-            0x2C => {
-                let fw = u16::from_le_bytes([b[i + 5], b[i + 6]]) as usize;
-                let fh = u16::from_le_bytes([b[i + 7], b[i + 8]]) as usize;
-                assert_eq!((fw, fh), (w, h));
-                assert_eq!(b[i + 9] & 0x80, 0, "no local colour table");
-                let min = b[i + 10] as u32;
-                i += 11;
-                let data = sub_blocks(&mut i);
-                frames.push(lzw_decode(&data, min, w * h));
-            }
-            0x3B => return (w, h, frames, palette),
-            x => panic!("unexpected GIF block {x:#x} at {i}"),
-        }
+    while let Some(f) = d.read_next_frame().expect("a frame") {
+        assert_eq!((f.width as usize, f.height as usize), (w, h));
+        assert!(f.palette.is_none(), "no local colour table");
+        frames.push(f.buffer.to_vec());
     }
-}
-
-fn lzw_decode(data: &[u8], min: u32, npix: usize) -> Vec<u8> {
-    let clear = 1usize << min;
-    let end = clear + 1;
-    let fresh = || -> Vec<Vec<u8>> {
-        let mut d: Vec<Vec<u8>> = (0..clear).map(|c| vec![c as u8]).collect();
-        d.push(Vec::new());
-        d.push(Vec::new());
-        d
-    };
-    let (mut dict, mut width) = (fresh(), min + 1);
-    let mut prev: Option<Vec<u8>> = None;
-    let (mut pos, mut out) = (0usize, Vec::with_capacity(npix));
-    loop {
-        let mut code = 0usize;
-        for k in 0..width as usize {
-            let bit = (data[(pos + k) / 8] >> ((pos + k) % 8)) & 1;
-            code |= (bit as usize) << k;
-        }
-        pos += width as usize;
-        if code == clear {
-            dict = fresh();
-            width = min + 1;
-            prev = None;
-            continue;
-        }
-        if code == end {
-            break;
-        }
-        let entry = if code < dict.len() {
-            dict[code].clone()
-        } else {
-            let mut e = prev.clone().expect("code before any literal");
-            e.push(e[0]);
-            e
-        };
-        out.extend_from_slice(&entry);
-        if let Some(mut p) = prev.take() {
-            p.push(entry[0]);
-            dict.push(p);
-            if dict.len() == 1 << width && width < 12 {
-                width += 1;
-            }
-        }
-        prev = Some(entry);
-    }
-    assert_eq!(out.len(), npix);
-    out
+    (w, h, frames, palette)
 }
 
 #[test]
@@ -978,9 +901,9 @@ fn gif_frames_decode_to_their_palette_colours() {
                 .collect()
         })
         .collect();
-    let mut g = Gif::new(w, h, 4);
-    frames.iter().for_each(|f| g.push_hwc(f));
-    let (dw, dh, got, pal) = decode_gif(&g.finish());
+    let mut g = Gif::new(w, h, 4).unwrap();
+    frames.iter().for_each(|f| g.push_hwc(f).unwrap());
+    let (dw, dh, got, pal) = decode_gif(&g.finish().unwrap());
     assert_eq!((dw, dh, got.len()), (w, h, 3));
     for (f, idx) in frames.iter().zip(&got) {
         for (px, &i) in f.chunks_exact(3).zip(idx) {

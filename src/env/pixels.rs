@@ -273,88 +273,69 @@ impl PixelEnv {
     }
 }
 
-/// An animated GIF of RGB frames, written by hand (GIF89a, one 3-3-2 palette of 256 colours,
-/// LZW with a clear code often enough that codes stay 9 bits wide: simple, lossless per palette).
+/// An animated GIF of RGB frames (the `gif` crate), looping, with one fixed 3-3-2 palette of 256
+/// colours so frames need no per-frame quantisation.
 pub struct Gif {
-    bytes: Vec<u8>,
+    enc: gif::Encoder<Vec<u8>>,
     width: usize,
     height: usize,
     delay_cs: u16,
+    idx: Vec<u8>,
+}
+
+/// The 3-3-2 palette: index `rrrgggbb`.
+fn palette_332() -> Vec<u8> {
+    (0..256u32)
+        .flat_map(|i| {
+            let (r, g, b) = (i >> 5, (i >> 2) & 7, i & 3);
+            [
+                (r * 255 / 7) as u8,
+                (g * 255 / 7) as u8,
+                (b * 255 / 3) as u8,
+            ]
+        })
+        .collect()
 }
 
 impl Gif {
     /// Frames of `width` x `height`, each shown `delay_cs` hundredths of a second, looping.
-    pub fn new(width: usize, height: usize, delay_cs: u16) -> Gif {
-        let mut b = b"GIF89a".to_vec();
-        b.extend_from_slice(&(width as u16).to_le_bytes());
-        b.extend_from_slice(&(height as u16).to_le_bytes());
-        // Global colour table of 2^(7+1) entries, 8 bits per primary.
-        b.extend_from_slice(&[0xF7, 0, 0]);
-        for i in 0..256u32 {
-            let (r, g, bl) = (i >> 5, (i >> 2) & 7, i & 3);
-            b.extend_from_slice(&[
-                (r * 255 / 7) as u8,
-                (g * 255 / 7) as u8,
-                (bl * 255 / 3) as u8,
-            ]);
-        }
-        // NETSCAPE2.0: loop forever.
-        b.extend_from_slice(&[0x21, 0xFF, 0x0B]);
-        b.extend_from_slice(b"NETSCAPE2.0");
-        b.extend_from_slice(&[3, 1, 0, 0, 0]);
-        Gif {
-            bytes: b,
+    pub fn new(width: usize, height: usize, delay_cs: u16) -> Result<Gif> {
+        let err = |e: gif::EncodingError| Error::Env(format!("GIF encoder: {e}"));
+        let mut enc = gif::Encoder::new(Vec::new(), width as u16, height as u16, &palette_332())
+            .map_err(err)?;
+        enc.set_repeat(gif::Repeat::Infinite).map_err(err)?;
+        Ok(Gif {
+            enc,
             width,
             height,
             delay_cs,
-        }
+            idx: vec![0; width * height],
+        })
     }
 
     /// Appends a height x width x 3 RGB frame.
-    pub fn push_hwc(&mut self, hwc: &[u8]) {
+    pub fn push_hwc(&mut self, hwc: &[u8]) -> Result<()> {
         assert_eq!(hwc.len(), 3 * self.width * self.height, "GIF frame size");
-        let b = &mut self.bytes;
-        b.extend_from_slice(&[0x21, 0xF9, 4, 0x04]);
-        b.extend_from_slice(&self.delay_cs.to_le_bytes());
-        b.extend_from_slice(&[0, 0, 0x2C, 0, 0, 0, 0]);
-        b.extend_from_slice(&(self.width as u16).to_le_bytes());
-        b.extend_from_slice(&(self.height as u16).to_le_bytes());
-        b.extend_from_slice(&[0, 8]); // no local table; LZW minimum code size 8
-        const CLEAR: u32 = 256;
-        const END: u32 = 257;
-        let mut data = Vec::with_capacity(hwc.len() / 2);
-        let (mut acc, mut nbits) = (0u32, 0u32);
-        let mut emit = |code: u32, data: &mut Vec<u8>| {
-            acc |= code << nbits;
-            nbits += 9;
-            while nbits >= 8 {
-                data.push(acc as u8);
-                acc >>= 8;
-                nbits -= 8;
-            }
+        for (i, px) in self.idx.iter_mut().zip(hwc.chunks_exact(3)) {
+            *i = (px[0] >> 5) << 5 | (px[1] >> 5) << 2 | px[2] >> 6;
+        }
+        let frame = gif::Frame {
+            width: self.width as u16,
+            height: self.height as u16,
+            delay: self.delay_cs,
+            buffer: std::borrow::Cow::Borrowed(&self.idx),
+            ..gif::Frame::default()
         };
-        for (i, px) in hwc.chunks_exact(3).enumerate() {
-            if i % 250 == 0 {
-                emit(CLEAR, &mut data);
-            }
-            let idx = (px[0] as u32 >> 5) << 5 | (px[1] as u32 >> 5) << 2 | px[2] as u32 >> 6;
-            emit(idx, &mut data);
-        }
-        emit(END, &mut data);
-        if nbits > 0 {
-            data.push(acc as u8);
-        }
-        for block in data.chunks(255) {
-            b.push(block.len() as u8);
-            b.extend_from_slice(block);
-        }
-        b.push(0);
+        self.enc
+            .write_frame(&frame)
+            .map_err(|e| Error::Env(format!("GIF encoder: {e}")))
     }
 
     /// The finished file.
-    pub fn finish(mut self) -> Vec<u8> {
-        self.bytes.push(0x3B);
-        self.bytes
+    pub fn finish(self) -> Result<Vec<u8>> {
+        self.enc
+            .into_inner()
+            .map_err(|e| Error::Env(format!("GIF encoder: {e}")))
     }
 }
 
@@ -366,17 +347,17 @@ pub fn render_gif(task: &str, seed: u32, steps: usize, out: &Path) -> Result<usi
     let mut r = Renderer::new(env.physics(), IMAGE_SIZE, IMAGE_SIZE)?;
     let steps = steps.min(env.step_limit() as usize);
     let dt = env.physics().m().opt.timestep * env.n_sub_steps() as f64;
-    let mut gif = Gif::new(IMAGE_SIZE, IMAGE_SIZE, ((dt * 100.0).round() as u16).max(2));
+    let mut gif = Gif::new(IMAGE_SIZE, IMAGE_SIZE, ((dt * 100.0).round() as u16).max(2))?;
     let mut rng = super::RandomState::new(seed);
     let mut a = vec![0.0; env.action_dim()];
     env.reset()?;
-    gif.push_hwc(r.render_hwc(env.physics_mut())?);
+    gif.push_hwc(r.render_hwc(env.physics_mut())?)?;
     for _ in 0..steps {
         a.iter_mut()
             .for_each(|x| *x = rng.uniform(-1.0, 1.0) as f32 as f64);
         env.step(&a)?;
-        gif.push_hwc(r.render_hwc(env.physics_mut())?);
+        gif.push_hwc(r.render_hwc(env.physics_mut())?)?;
     }
-    super::replay::write_atomic(out, &gif.finish())?;
+    super::replay::write_atomic(out, &gif.finish()?)?;
     Ok(steps + 1)
 }
