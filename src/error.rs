@@ -31,6 +31,15 @@ pub enum Error {
     /// MuJoCo raised a warning that dm_control treats as a physics error (e.g. bad qacc).
     #[error("physics error: {0}")]
     Physics(String),
+    /// A bad configuration key or value (TOML file, `--set`, preset): names the key.
+    #[error("{0}")]
+    Config(String),
+    /// A missing, corrupt or mismatched checkpoint or run directory.
+    #[error("{0}")]
+    Checkpoint(String),
+    /// Training stopped: a non-finite loss, an I/O failure in the run directory.
+    #[error("{0}")]
+    Train(String),
 }
 
 pub type Result<T> = std::result::Result<T, Error>;

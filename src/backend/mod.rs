@@ -120,6 +120,10 @@ pub trait Backend {
     fn fill(&mut self, dst: View, value: f32) -> Result<()>;
     /// Submits recorded work and waits for it (a no-op on the CPU).
     fn sync(&mut self) -> Result<()>;
+    /// Starts the work recorded so far without waiting for it (a no-op where ops run at once).
+    fn flush(&mut self) -> Result<()> {
+        Ok(())
+    }
 
     fn alloc_f32(&mut self, len: usize) -> Result<Buf> {
         self.alloc(len, DType::F32)

@@ -760,8 +760,12 @@ impl Backend for GpuBackend {
         self.dispatch("fill::fill", bytemuck::bytes_of(&p), &[dst.buf], g)
     }
 
+    fn flush(&mut self) -> Result<()> {
+        GpuBackend::flush(self)
+    }
+
     fn sync(&mut self) -> Result<()> {
-        self.flush()?;
+        GpuBackend::flush(self)?;
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| Error::Gpu(e.to_string()))?;
