@@ -477,3 +477,32 @@ fn nn_ops_reject_bad_shapes() {
     bad_shapes(&mut CpuBackend::new());
     bad_shapes(&mut *gpu());
 }
+
+#[test]
+fn gather_rows_gpu_cpu_exact() {
+    let mut g = gpu();
+    let mut c = CpuBackend::new();
+    let (rows, d) = (7, 5);
+    let src = to32(&randv(41, rows * d, 1.0));
+    let idx: Vec<u32> = vec![6, 0, 3, 3, 1];
+    let (sc, sg) = up2(&mut c, &mut g, &src);
+    let ic = c.upload_u32(&idx).unwrap();
+    let ig = g.upload_u32(&idx).unwrap();
+    let (oc, og) = out2(&mut c, &mut g, 1 + idx.len() * d);
+    let (oc, og) = (oc.slice(1, idx.len() * d), og.slice(1, idx.len() * d));
+    c.gather_rows(sc.view(), ic.view(), oc, d).unwrap();
+    g.gather_rows(sg.view(), ig.view(), og, d).unwrap();
+    let want: Vec<f32> = idx
+        .iter()
+        .flat_map(|&r| src[r as usize * d..][..d].to_vec())
+        .collect();
+    assert_eq!(read(&mut c, oc), want, "CPU gather_rows");
+    assert_eq!(read(&mut *g, og), want, "GPU gather_rows");
+    // An index past the rows is an error on the CPU; a length mismatch on both.
+    let bad = c.upload_u32(&[7]).unwrap();
+    let o1 = c.alloc_f32(d).unwrap();
+    assert!(c.gather_rows(sc.view(), bad.view(), o1.view(), d).is_err());
+    assert!(g
+        .gather_rows(sg.view(), ig.view(), og.slice(0, d), d)
+        .is_err());
+}

@@ -30,13 +30,7 @@ fn gram_err(m: &[f64], rows: usize, cols: usize, g: f64) -> f64 {
 }
 
 fn enc_cfg(size: usize, tanh: bool) -> EncoderConfig {
-    EncoderConfig {
-        c_in: 9,
-        size,
-        filters: 32,
-        feature_dim: 50,
-        tanh,
-    }
+    EncoderConfig::pixels(9, size, 32, 50, tanh)
 }
 
 #[test]

@@ -1,11 +1,14 @@
 //! Activations, LayerNorm, and feature concatenation.
-use super::{check_f32, check_io, check_len, View};
+use super::{check_dtype, check_f32, check_io, check_len, DType, View};
 use crate::Result;
 
 /// PyTorch's LayerNorm default.
 pub const LAYERNORM_EPS: f32 = 1e-5;
 
 pub trait NnOps {
+    /// `out[i, :] = src[idx[i], :]`, rows of `d` values; an index past `src` is an error.
+    fn gather_rows(&mut self, src: View, idx: View, out: View, d: usize) -> Result<()>;
+
     fn relu_fwd(&mut self, x: View, y: View) -> Result<()>;
     /// `dx (+)= dy * (y > 0)`, from the forward output `y`.
     fn relu_bwd(&mut self, y: View, dy: View, dx: View, acc: bool) -> Result<()>;
@@ -179,4 +182,15 @@ pub(crate) fn check_split(
         outs.push(("b", b));
     }
     check_f32_io(OP, &[("src", src)], &outs)
+}
+
+pub(crate) fn check_gather_rows(src: View, idx: View, out: View, d: usize) -> Result<usize> {
+    const OP: &str = "gather_rows";
+    check_dtype(OP, "idx", idx, DType::U32)?;
+    crate::error::ensure(OP, d > 0 && src.len % d == 0, || {
+        format!("src has {} values, not rows of {d}", src.len)
+    })?;
+    check_len(OP, "out", out, idx.len * d)?;
+    check_f32_io(OP, &[("src", src)], &[("out", out)])?;
+    Ok(src.len / d)
 }

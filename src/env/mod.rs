@@ -155,6 +155,15 @@ impl Env {
     pub fn physics_mut(&mut self) -> &mut Physics {
         &mut self.physics
     }
+    /// The task RNG (for checkpoints; only meaningful between episodes).
+    pub fn rng(&self) -> &RandomState {
+        &self.rng
+    }
+    /// Replaces the task RNG and ends the episode: the next step resets.
+    pub fn set_rng(&mut self, rng: RandomState) {
+        self.rng = rng;
+        self.reset_next = true;
+    }
     /// The observation of the current state (flat, dm_control's key order).
     pub fn observation(&self) -> &[f64] {
         &self.obs

@@ -180,6 +180,11 @@ impl PixelEnv {
     pub fn env(&self) -> &Env {
         &self.env
     }
+    /// For the task RNG (checkpoints, re-seeding the evaluation env); see [`Env::set_rng`].
+    pub fn env_mut(&mut self) -> &mut Env {
+        self.started = false;
+        &mut self.env
+    }
     pub fn action_dim(&self) -> usize {
         self.env.action_dim()
     }

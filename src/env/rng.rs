@@ -40,6 +40,34 @@ impl RandomState {
         }
     }
 
+    /// The whole state as words (for checkpoints): the 624 MT words, the position, and the kept
+    /// Gaussian (a flag and the f64's two halves).
+    pub fn to_words(&self) -> Vec<u32> {
+        let mut w = self.mt.to_vec();
+        w.push(self.pos as u32);
+        let g = self.gauss.map(f64::to_bits);
+        w.push(g.is_some() as u32);
+        let bits = g.unwrap_or(0);
+        w.push(bits as u32);
+        w.push((bits >> 32) as u32);
+        w
+    }
+
+    /// The inverse of [`RandomState::to_words`]; None if the words are not a state.
+    pub fn from_words(w: &[u32]) -> Option<Self> {
+        if w.len() != N + 4 || w[N] as usize > N || w[N + 1] > 1 {
+            return None;
+        }
+        let mut mt = [0u32; N];
+        mt.copy_from_slice(&w[..N]);
+        let bits = w[N + 2] as u64 | ((w[N + 3] as u64) << 32);
+        Some(RandomState {
+            mt,
+            pos: w[N] as usize,
+            gauss: (w[N + 1] == 1).then(|| f64::from_bits(bits)),
+        })
+    }
+
     fn regenerate(&mut self) {
         const UPPER: u32 = 0x8000_0000;
         const LOWER: u32 = 0x7fff_ffff;
@@ -161,5 +189,25 @@ mod tests {
         assert_eq!(r.uniform(-1.0, 1.0), -0.20646505153866013);
         assert_eq!(r.standard_normal(), -1.0729686221561705);
         assert_eq!(r.standard_normal(), -2.363468604780012);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::RandomState;
+
+    #[test]
+    fn state_words_roundtrip() {
+        let mut a = RandomState::new(7);
+        for _ in 0..700 {
+            a.next_u32();
+        }
+        a.standard_normal();
+        let mut b = RandomState::from_words(&a.to_words()).unwrap();
+        for _ in 0..1000 {
+            assert_eq!(a.next_u32(), b.next_u32());
+        }
+        assert_eq!(a.standard_normal(), b.standard_normal());
+        assert!(RandomState::from_words(&[1, 2, 3]).is_none());
     }
 }

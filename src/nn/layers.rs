@@ -101,6 +101,18 @@ impl Linear {
         acc: bool,
         want_dx: bool,
     ) -> Result<Option<View>> {
+        self.backward_with(b, dy, Some(acc), want_dx)
+    }
+
+    /// `grads`: None leaves the parameter gradients alone (a path that only carries the gradient
+    /// through the layer, such as the actor's through the critic's Q heads); Some(acc) as backward.
+    pub fn backward_with<B: Ops>(
+        &mut self,
+        b: &mut B,
+        dy: View,
+        grads: Option<bool>,
+        want_dx: bool,
+    ) -> Result<Option<View>> {
         let x = saved("Linear::backward", self.x)?;
         let n = self.n;
         let dx = if want_dx {
@@ -127,18 +139,20 @@ impl Linear {
         } else {
             None
         };
-        b.linear_bwd(
-            x,
-            self.w.value,
-            dy,
-            None,
-            self.w.grad,
-            self.b.grad,
-            n,
-            self.inp,
-            self.out,
-            acc,
-        )?;
+        if let Some(acc) = grads {
+            b.linear_bwd(
+                x,
+                self.w.value,
+                dy,
+                None,
+                self.w.grad,
+                self.b.grad,
+                n,
+                self.inp,
+                self.out,
+                acc,
+            )?;
+        }
         Ok(dx)
     }
 }
@@ -237,10 +251,29 @@ impl Mlp {
         acc: bool,
         want_dx: bool,
     ) -> Result<Option<View>> {
+        self.backward_with(b, dy, Some(acc), want_dx)
+    }
+
+    /// The input gradient alone, parameter gradients untouched (built with `need_dx`).
+    pub fn backward_input<B: Ops>(&mut self, b: &mut B, dy: View) -> Result<View> {
+        self.backward_with(b, dy, None, true)?
+            .ok_or_else(|| crate::Error::Shape {
+                op: "Mlp::backward_input",
+                msg: "input gradient asked of a network built without one".into(),
+            })
+    }
+
+    fn backward_with<B: Ops>(
+        &mut self,
+        b: &mut B,
+        dy: View,
+        grads: Option<bool>,
+        want_dx: bool,
+    ) -> Result<Option<View>> {
         let mut d = dy;
         for i in (0..self.layers.len()).rev() {
             let want = i > 0 || want_dx;
-            let dx = self.layers[i].backward(b, d, acc, want)?;
+            let dx = self.layers[i].backward_with(b, d, grads, want)?;
             match dx {
                 Some(dx) if i > 0 => {
                     let da = self.dacts[i - 1].slice(0, dx.len);
@@ -430,43 +463,87 @@ impl Conv2d {
     }
 }
 
-/// The pixel encoder's configuration.
+/// The encoder's configuration. Pixels: `convs = 4` over `c_in x size x size`. State vectors:
+/// `convs = 0`, `c_in` = the state size and `size = 1`, so the encoder is the fc + LayerNorm head
+/// alone (the same tensors, losses and tying rules as the pixel path, minus the convs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct EncoderConfig {
-    /// Input channels (3 stacked RGB frames: 9).
+    /// Input channels (3 stacked RGB frames: 9; or the state size).
     pub c_in: usize,
-    /// Input height and width.
+    /// Input height and width (1 for state vectors).
     pub size: usize,
     pub filters: usize,
     pub feature_dim: usize,
     /// tanh after the LayerNorm (off in RAD/CURL/PCR).
     pub tanh: bool,
+    /// Conv layers: 4 (pixels) or 0 (state).
+    pub convs: usize,
 }
 
 impl EncoderConfig {
     pub const STRIDES: [usize; 4] = [2, 1, 1, 1];
 
-    pub fn conv_shapes(&self, n: usize) -> [Conv2dShape; 4] {
-        let (mut c_in, mut h) = (self.c_in, self.size);
-        Self::STRIDES.map(|stride| {
-            let s = Conv2dShape {
-                n,
-                c_in,
-                h,
-                w: h,
-                c_out: self.filters,
-                stride,
-            };
-            c_in = self.filters;
-            h = s.ho();
-            s
-        })
+    /// The pixel encoder of RAD/PCR: 4 convs over `c_in x size x size`.
+    pub fn pixels(
+        c_in: usize,
+        size: usize,
+        filters: usize,
+        feature_dim: usize,
+        tanh: bool,
+    ) -> Self {
+        Self {
+            c_in,
+            size,
+            filters,
+            feature_dim,
+            tanh,
+            convs: 4,
+        }
     }
 
-    /// Features after flattening the last conv.
+    /// fc + LayerNorm over a state vector.
+    pub fn state(dim: usize, feature_dim: usize, tanh: bool) -> Self {
+        Self {
+            c_in: dim,
+            size: 1,
+            filters: 0,
+            feature_dim,
+            tanh,
+            convs: 0,
+        }
+    }
+
+    pub fn conv_shapes(&self, n: usize) -> Vec<Conv2dShape> {
+        let (mut c_in, mut h) = (self.c_in, self.size);
+        Self::STRIDES[..self.convs]
+            .iter()
+            .map(|&stride| {
+                let s = Conv2dShape {
+                    n,
+                    c_in,
+                    h,
+                    w: h,
+                    c_out: self.filters,
+                    stride,
+                };
+                c_in = self.filters;
+                h = s.ho();
+                s
+            })
+            .collect()
+    }
+
+    /// Input elements per sample.
+    pub fn input_len(&self) -> usize {
+        self.c_in * self.size * self.size
+    }
+
+    /// Features after flattening the last conv (the input itself when there are none).
     pub fn flat(&self) -> usize {
-        let s = self.conv_shapes(1)[3];
-        s.c_out * s.ho() * s.wo()
+        match self.conv_shapes(1).last() {
+            Some(s) => s.c_out * s.ho() * s.wo(),
+            None => self.input_len(),
+        }
     }
 }
 
@@ -557,7 +634,7 @@ impl PixelEncoder {
             cfg.flat(),
             cfg.feature_dim,
             n_max,
-            conv_grads,
+            conv_grads && cfg.convs > 0,
         )?;
         let ln = LayerNorm::new(
             b,
@@ -592,7 +669,7 @@ impl PixelEncoder {
     pub fn forward<B: Ops>(&mut self, b: &mut B, x: View, n: usize, detach: bool) -> Result<View> {
         ensure(
             "PixelEncoder::forward",
-            detach || !self.dacts.is_empty(),
+            detach || !self.dacts.is_empty() || self.convs.is_empty(),
             || {
                 "a gradient through the convs asked of an encoder built without conv gradients"
                     .into()
@@ -627,7 +704,7 @@ impl PixelEncoder {
             d = dt;
         }
         let dfc = self.ln.backward(b, d, acc)?;
-        let through = !self.detached;
+        let through = !self.detached && !self.convs.is_empty();
         let dflat = self.fc.backward(b, dfc, acc, through)?;
         let Some(mut dact) = dflat else {
             return Ok(());

@@ -1,10 +1,11 @@
 //! nn ops on the CPU.
 use super::{store, CpuBackend, Scalar};
 use crate::backend::nn::{
-    check_concat, check_eltwise, check_layernorm_bwd, check_layernorm_fwd, check_split,
+    check_concat, check_eltwise, check_gather_rows, check_layernorm_bwd, check_layernorm_fwd,
+    check_split,
 };
 use crate::backend::{NnOps, View, LAYERNORM_EPS};
-use crate::Result;
+use crate::{Error, Result};
 
 /// `y = max(x, 0)`, letting NaN through (like PyTorch) so a bad input stays visible.
 pub fn relu_fwd<T: Scalar>(x: &[T], y: &mut [T]) {
@@ -136,6 +137,23 @@ pub fn split<T: Scalar>(
 }
 
 impl NnOps for CpuBackend {
+    fn gather_rows(&mut self, src: View, idx: View, out: View, d: usize) -> Result<()> {
+        let rows = check_gather_rows(src, idx, out, d)?;
+        self.with_out(out, |me, o| {
+            let (s, ix) = (me.f(src)?, me.u(idx)?);
+            if let Some((k, &r)) = ix.iter().enumerate().find(|(_, &r)| r as usize >= rows) {
+                return Err(Error::Shape {
+                    op: "gather_rows",
+                    msg: format!("index {r} (idx[{k}]) is past the {rows} rows"),
+                });
+            }
+            for (dst, &r) in o.chunks_exact_mut(d).zip(ix) {
+                dst.copy_from_slice(&s[r as usize * d..][..d]);
+            }
+            Ok(())
+        })
+    }
+
     fn relu_fwd(&mut self, x: View, y: View) -> Result<()> {
         check_eltwise("relu_fwd", &[("x", x)], ("y", y))?;
         self.with_out(y, |me, o| {

@@ -1,7 +1,8 @@
 //! nn ops on the GPU (shaders/relu.wgsl, tanh.wgsl, layernorm.wgsl, concat.wgsl).
 use super::{outputs_by_buffer, GpuBackend};
 use crate::backend::nn::{
-    check_concat, check_eltwise, check_layernorm_bwd, check_layernorm_fwd, check_split,
+    check_concat, check_eltwise, check_gather_rows, check_layernorm_bwd, check_layernorm_fwd,
+    check_split,
 };
 use crate::backend::{Buf, NnOps, View, LAYERNORM_EPS};
 use crate::Result;
@@ -44,6 +45,18 @@ struct EwParams {
 }
 
 #[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct GatherParams {
+    n: u32,
+    d: u32,
+    rows: u32,
+    src_off: u32,
+    idx_off: u32,
+    out_off: u32,
+    _pad: [u32; 2],
+}
+
+#[repr(C)]
 #[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
 struct LnParams {
     n: u32,
@@ -80,6 +93,26 @@ struct CatParams {
 }
 
 impl NnOps for GpuBackend {
+    fn gather_rows(&mut self, src: View, idx: View, out: View, d: usize) -> Result<()> {
+        let rows = check_gather_rows(src, idx, out, d)?;
+        let p = GatherParams {
+            n: idx.len as u32,
+            d: d as u32,
+            rows: rows as u32,
+            src_off: src.off as u32,
+            idx_off: idx.off as u32,
+            out_off: out.off as u32,
+            _pad: [0; 2],
+        };
+        let g = self.groups_1d(out.len);
+        self.dispatch(
+            "gather::gather_rows",
+            bytes_of(&p),
+            &[src.buf, idx.buf, out.buf],
+            g,
+        )
+    }
+
     fn relu_fwd(&mut self, x: View, y: View) -> Result<()> {
         check_eltwise("relu_fwd", &[("x", x)], ("y", y))?;
         self.eltwise("relu::relu_fwd", x, None, y, false)

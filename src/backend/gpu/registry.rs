@@ -23,6 +23,7 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("adam", include_str!("../../../shaders/adam.wgsl")),
     ("ema", include_str!("../../../shaders/ema.wgsl")),
     ("augment", include_str!("../../../shaders/augment.wgsl")),
+    ("gather", include_str!("../../../shaders/gather.wgsl")),
 ];
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -1,0 +1,106 @@
+//! The agent: RAD-SAC (critic with two Q heads, actor with tied convs, temperature, critic
+//! target) and PCR's dynamics model and predictors, as one fixed sequence of backend ops per
+//! update (ALGORITHM.md "One update"). Written once against [`Ops`]: the same code runs on the GPU
+//! and on the CPU. Everything a batch needs is drawn on the device from (seed, update counter).
+pub mod replay;
+mod sac;
+
+pub use replay::{Frame, FrameKind, Replay};
+pub use sac::{Agent, Stats};
+
+use crate::backend::AugmentMode;
+
+/// The four variants of ALGORITHM.md.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AuxLoss {
+    /// `rad`: no auxiliary step.
+    None,
+    /// `pcr-no-cons`: L_pred only.
+    Pred,
+    /// `pcr`: L_pred + cosine L_cons.
+    PredCons,
+    /// `pcr-contrastive`: L_pred + InfoNCE against the consistency target.
+    PredContrastive,
+}
+
+/// What the agent sees.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ObsSpec {
+    /// `stack` RGB frames of `image x image`, augmented to the encoder's input.
+    Pixels {
+        stack: usize,
+        image: usize,
+        mode: AugmentMode,
+    },
+    /// A state vector of `dim` values (no stacking, no augmentation).
+    State { dim: usize },
+}
+
+impl ObsSpec {
+    /// The encoder's input side (crop: image - 16; translate: image + 8).
+    pub fn input_size(&self) -> usize {
+        match *self {
+            ObsSpec::Pixels { image, mode, .. } => match mode {
+                AugmentMode::Crop => image - 16,
+                AugmentMode::Translate => image + 8,
+            },
+            ObsSpec::State { .. } => 1,
+        }
+    }
+    pub fn stack(&self) -> usize {
+        match *self {
+            ObsSpec::Pixels { stack, .. } => stack,
+            ObsSpec::State { .. } => 1,
+        }
+    }
+    /// The centre offset of the augmentation (acting and evaluation view).
+    pub fn center_offset(&self) -> u32 {
+        match *self {
+            ObsSpec::Pixels { image, mode, .. } => match mode {
+                AugmentMode::Crop => 8.min(image as u32 / 2),
+                AugmentMode::Translate => 4,
+            },
+            ObsSpec::State { .. } => 0,
+        }
+    }
+    pub fn max_offset(&self) -> u32 {
+        2 * self.center_offset()
+    }
+}
+
+/// Everything the agent needs to know, resolved from the run's config.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AgentConfig {
+    pub obs: ObsSpec,
+    pub action_dim: usize,
+    pub batch: usize,
+    pub hidden: usize,
+    pub aux_hidden: usize,
+    pub feature_dim: usize,
+    pub filters: usize,
+    pub encoder_tanh: bool,
+    pub aux: AuxLoss,
+    /// Target encoder on the centre views (true) or on the augmented ones.
+    pub target_center: bool,
+    pub lr: f32,
+    pub encoder_lr: f32,
+    pub alpha_lr: f32,
+    pub beta1: f32,
+    pub alpha_beta1: f32,
+    pub adam_eps: f32,
+    pub init_temperature: f32,
+    pub discount: f32,
+    pub critic_tau: f32,
+    pub encoder_tau: f32,
+    pub actor_update_freq: u64,
+    pub target_update_freq: u64,
+    pub lambda_pred: f32,
+    pub lambda_cons: f32,
+    pub seed: u32,
+}
+
+impl AgentConfig {
+    pub fn target_entropy(&self) -> f32 {
+        -(self.action_dim as f32)
+    }
+}
