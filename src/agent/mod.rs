@@ -6,7 +6,7 @@ pub mod replay;
 mod sac;
 
 pub use replay::{Frame, FrameKind, Replay};
-pub use sac::{Agent, Stats};
+pub use sac::{Agent, Part, Stats};
 
 use crate::backend::AugmentMode;
 

@@ -23,6 +23,14 @@ const S_PRED: usize = 4;
 const S_CONS: usize = 5;
 const N_STATS: usize = 8;
 
+/// Which loss [`Agent::loss_grads`] differentiates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Part {
+    Critic,
+    Actor,
+    Aux,
+}
+
 /// What one update measured (read back on request).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Stats {
@@ -512,7 +520,8 @@ impl Agent {
         )
     }
 
-    fn critic_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
+    /// Critic loss gradients into the critic's grads (convs included).
+    fn critic_grads<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         let (n, a, f) = (self.cfg.batch, self.cfg.action_dim, self.cfg.feature_dim);
         let (obs, next) = (self.obs_view(), self.next_view());
         // Target: y = r + gamma (min Q'(s', a') - alpha log pi(a'|s')), a' ~ pi(s').
@@ -545,7 +554,11 @@ impl Agent {
         b.split(d1, Some(self.dz), None, n, f, a, false)?;
         let d2 = self.q2.backward(b, self.dq2, false, true)?.expect("dx");
         b.split(d2, Some(self.dz), None, n, f, a, true)?;
-        self.critic_enc.backward(b, self.dz, false)?;
+        self.critic_enc.backward(b, self.dz, false)
+    }
+
+    fn critic_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
+        self.critic_grads(b)?;
         self.steps[0] += 1;
         Self::adam(
             b,
@@ -557,7 +570,9 @@ impl Agent {
         )
     }
 
-    fn actor_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
+    /// Actor loss gradients into the actor's grads (fc, LayerNorm, trunk) and the temperature
+    /// loss gradient into log alpha's.
+    fn actor_grads<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         let (n, a, f) = (self.cfg.batch, self.cfg.action_dim, self.cfg.feature_dim);
         let obs = self.obs_view();
         self.policy(b, obs, STREAM_ACTOR)?;
@@ -605,7 +620,11 @@ impl Agent {
             false,
         )?;
         let dzx = self.trunk.backward(b, self.dpol, false, true)?.expect("dx");
-        self.actor_enc.backward(b, dzx, false)?;
+        self.actor_enc.backward(b, dzx, false)
+    }
+
+    fn actor_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
+        self.actor_grads(b)?;
         self.steps[1] += 1;
         Self::adam(
             b,
@@ -626,7 +645,8 @@ impl Agent {
         )
     }
 
-    fn aux_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
+    /// Aux loss gradients into the aux networks' grads and the critic encoder's.
+    fn aux_grads<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         let (n, a, f) = (self.cfg.batch, self.cfg.action_dim, self.cfg.feature_dim);
         let obs = self.obs_view();
         let both = match self.center_both {
@@ -685,7 +705,13 @@ impl Agent {
         let dcat = aux.dyn_on.backward(b, dho, false, true)?.expect("dx");
         b.split(dcat, Some(aux.dz), None, n, f, a, false)?;
         // dyn_tg and ln_tg ran without gradients: their tensors' gradients are dyn_on's alone.
-        self.critic_enc.backward(b, aux.dz, false)?;
+        self.critic_enc.backward(b, aux.dz, false)
+    }
+
+    fn aux_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
+        self.aux_grads(b)?;
+        let cfg = &self.cfg;
+        let aux = self.aux.as_ref().expect("aux step without aux networks");
         self.steps[3] += 1;
         let p = AdamParams {
             beta1: cfg.beta1,
@@ -714,6 +740,31 @@ impl Agent {
             }],
             p,
         )
+    }
+
+    /// Tests: draws the batch of update `self.updates` and writes one loss's gradients at the
+    /// current parameters without stepping any optimiser; returns that loss (read back).
+    pub fn loss_grads<B: Ops>(&mut self, b: &mut B, replay: &Replay, part: Part) -> Result<f32> {
+        self.draw_batch(b, replay)?;
+        match part {
+            Part::Critic => self.critic_grads(b)?,
+            Part::Actor => self.actor_grads(b)?,
+            Part::Aux => self.aux_grads(b)?,
+        }
+        let st = self.stats(b)?;
+        Ok(match part {
+            Part::Critic => st.critic_loss,
+            Part::Actor => st.actor_loss,
+            Part::Aux => {
+                self.cfg.lambda_pred * st.pred_loss.unwrap_or(0.0)
+                    + self.cfg.lambda_cons * st.cons_loss.unwrap_or(0.0)
+            }
+        })
+    }
+
+    /// The aux networks' parameter set, if the variant has one.
+    pub fn aux_set(&self) -> Option<&ParamSet> {
+        self.aux.as_ref().map(|a| &a.set)
     }
 
     fn target_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {

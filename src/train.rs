@@ -1,0 +1,649 @@
+//! The training loop: act, update, step, store, evaluate, log, checkpoint (ALGORITHM.md "Steps and
+//! evaluation"). Written against [`Ops`]: the same loop drives the GPU and the CPU backends.
+//!
+//! Per agent step: the action for the current observation (the one read the loop needs), then the
+//! update is recorded and submitted, then the environment steps and renders on the host while the
+//! device runs the update, then the transition is stored and the update's statistics are read.
+//!
+//! Every random draw but the environments' is counter-based (seed, counter, stream), so a
+//! checkpoint needs only counters, the parameters, the optimiser state, the replay and the two
+//! task RNGs. Checkpoints are written at episode ends (the environment then holds no state but
+//! its RNG), so a resumed run continues bit for bit on the CPU backend.
+use crate::agent::{Agent, AgentConfig, AuxLoss, Frame, FrameKind, ObsSpec, Replay, Stats};
+use crate::backend::{draw, AugmentMode, Ops};
+use crate::checkpoint::{self, Checkpoint, MetricsLog};
+use crate::config::{Augmentation, Config, ObsKind, TargetView, Variant};
+use crate::env::pixels::{PixelEnv, FRAME_STACK, IMAGE_SIZE};
+use crate::env::{Env, RandomState};
+use crate::error::Error;
+use crate::Result;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The random-action stream of the first `init_steps` agent steps.
+const STREAM_RANDOM_ACTION: u32 = 20;
+
+/// The agent's configuration for a run's config and action/state sizes.
+pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentConfig {
+    let obs = match cfg.obs {
+        ObsKind::Pixels => ObsSpec::Pixels {
+            stack: cfg.frame_stack,
+            image: cfg.image_size,
+            mode: match cfg.augmentation {
+                Augmentation::Crop => AugmentMode::Crop,
+                Augmentation::Translate => AugmentMode::Translate,
+            },
+        },
+        ObsKind::State => ObsSpec::State { dim: state_dim },
+    };
+    AgentConfig {
+        obs,
+        action_dim,
+        batch: cfg.batch_size,
+        hidden: cfg.hidden_dim,
+        aux_hidden: cfg.aux_hidden_dim,
+        feature_dim: cfg.feature_dim,
+        filters: cfg.num_filters,
+        encoder_tanh: cfg.encoder_tanh,
+        aux: match cfg.variant {
+            Variant::Rad => AuxLoss::None,
+            Variant::PcrNoCons => AuxLoss::Pred,
+            Variant::Pcr => AuxLoss::PredCons,
+            Variant::PcrContrastive => AuxLoss::PredContrastive,
+        },
+        target_center: cfg.target_view == TargetView::Center,
+        lr: cfg.lr,
+        encoder_lr: cfg.encoder_lr,
+        alpha_lr: cfg.alpha_lr,
+        beta1: cfg.beta1,
+        alpha_beta1: cfg.alpha_beta1,
+        adam_eps: cfg.adam_eps,
+        init_temperature: cfg.init_temperature,
+        discount: cfg.discount,
+        critic_tau: cfg.critic_tau,
+        encoder_tau: cfg.encoder_tau,
+        actor_update_freq: cfg.actor_update_freq,
+        target_update_freq: cfg.target_update_freq,
+        lambda_pred: cfg.lambda_pred,
+        lambda_cons: cfg.lambda_cons,
+        seed: cfg.seed,
+    }
+}
+
+/// A state-vector environment with dmc2gym's action repeat.
+pub struct StateEnv {
+    env: Env,
+    repeat: usize,
+    obs: Vec<f32>,
+    ctrl: Vec<f64>,
+}
+
+impl StateEnv {
+    pub fn new(task: &str, seed: u32, repeat: usize) -> Result<Self> {
+        let env = Env::new(task, seed)?;
+        let ctrl = vec![0.0; env.action_dim()];
+        let obs = vec![0.0; env.obs_dim()];
+        Ok(Self {
+            env,
+            repeat,
+            obs,
+            ctrl,
+        })
+    }
+    fn reset(&mut self) -> Result<()> {
+        self.env.reset()?;
+        self.copy_obs();
+        Ok(())
+    }
+    fn copy_obs(&mut self) {
+        for (o, &v) in self.obs.iter_mut().zip(self.env.observation()) {
+            *o = v as f32;
+        }
+    }
+    fn step(&mut self, action: &[f32]) -> Result<(f64, bool)> {
+        for (c, &a) in self.ctrl.iter_mut().zip(action) {
+            // dmc2gym maps [-1, 1] onto the spec's bounds (also [-1, 1]) in f64, then to f32.
+            *c = (((a as f64 + 1.0) / 2.0) * 2.0 - 1.0) as f32 as f64;
+        }
+        let mut reward = 0.0;
+        for _ in 0..self.repeat {
+            let t = self.env.step(&self.ctrl)?;
+            reward += t.reward.unwrap_or(0.0);
+            if t.last {
+                self.copy_obs();
+                return Ok((reward, true));
+            }
+        }
+        self.copy_obs();
+        Ok((reward, false))
+    }
+}
+
+/// The training or evaluation environment of a run.
+pub enum RunEnv {
+    Pixels(Box<PixelEnv>),
+    State(StateEnv),
+}
+
+impl RunEnv {
+    pub fn new(cfg: &Config, seed: u32) -> Result<Self> {
+        Ok(match cfg.obs {
+            ObsKind::Pixels => {
+                RunEnv::Pixels(Box::new(PixelEnv::new(&cfg.task, seed, cfg.action_repeat)?))
+            }
+            ObsKind::State => RunEnv::State(StateEnv::new(&cfg.task, seed, cfg.action_repeat)?),
+        })
+    }
+    fn inner(&self) -> &Env {
+        match self {
+            RunEnv::Pixels(p) => p.env(),
+            RunEnv::State(s) => &s.env,
+        }
+    }
+    pub fn action_dim(&self) -> usize {
+        self.inner().action_dim()
+    }
+    pub fn state_dim(&self) -> usize {
+        self.inner().obs_dim()
+    }
+    pub fn rng_words(&self) -> Vec<u32> {
+        self.inner().rng().to_words()
+    }
+    pub fn set_rng(&mut self, rng: RandomState) {
+        match self {
+            RunEnv::Pixels(p) => p.env_mut().set_rng(rng),
+            RunEnv::State(s) => s.env.set_rng(rng),
+        }
+    }
+    pub fn reset(&mut self) -> Result<()> {
+        match self {
+            RunEnv::Pixels(p) => p.reset().map(|_| ()),
+            RunEnv::State(s) => s.reset(),
+        }
+    }
+    /// The current observation: the stacked frames or the state.
+    pub fn obs(&self) -> Frame<'_> {
+        match self {
+            RunEnv::Pixels(p) => Frame::Pixels(p.observation()),
+            RunEnv::State(s) => Frame::State(&s.obs),
+        }
+    }
+    /// The newest frame alone (what the replay stores per step).
+    pub fn newest(&self) -> Frame<'_> {
+        match self {
+            RunEnv::Pixels(p) => {
+                let o = p.observation();
+                Frame::Pixels(&o[o.len() - PixelEnv::FRAME_LEN..])
+            }
+            RunEnv::State(s) => Frame::State(&s.obs),
+        }
+    }
+    /// (reward, done).
+    pub fn step(&mut self, action: &[f32]) -> Result<(f64, bool)> {
+        match self {
+            RunEnv::Pixels(p) => p.step(action).map(|s| (s.reward, s.done)),
+            RunEnv::State(s) => s.step(action),
+        }
+    }
+}
+
+/// How `train` runs.
+#[derive(Clone, Debug, Default)]
+pub struct TrainOptions {
+    /// Continue the run in `out` from its last checkpoint.
+    pub resume: bool,
+    /// Show a progress bar (or plain lines when stderr is not a terminal).
+    pub progress: bool,
+    /// Tests: stop as a crash would after this many env steps (no final evaluation or checkpoint).
+    pub interrupt_at: Option<u64>,
+}
+
+/// What a finished run reports.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Summary {
+    pub env_steps: u64,
+    pub last_eval: Option<f64>,
+    pub wall_s: f64,
+    pub checkpoint: Option<PathBuf>,
+}
+
+/// Loop counters, saved in checkpoints.
+#[derive(Clone, Debug, Default)]
+struct Counters {
+    agent_step: u64,
+    env_step: u64,
+    episodes: u64,
+    next_eval: u64,
+    next_ckpt: u64,
+    last_eval: Option<f64>,
+}
+
+/// A uniform action in [-1, 1) per dimension from (seed, agent step).
+fn random_action(seed: u32, step: u64, a: usize) -> Vec<f32> {
+    (0..a as u32)
+        .map(|j| {
+            let h = draw(seed, step as u32, STREAM_RANDOM_ACTION, j);
+            (h >> 8) as f32 * (2.0 / 16_777_216.0) - 1.0
+        })
+        .collect()
+}
+
+/// Deterministic episodes on `env`, re-seeded with `seed` (so each evaluation sees the same
+/// initial states).
+pub fn evaluate<B: Ops>(
+    b: &mut B,
+    agent: &mut Agent,
+    env: &mut RunEnv,
+    seed: u32,
+    episodes: usize,
+    mut on_frame: impl FnMut(&RunEnv) -> Result<()>,
+) -> Result<Vec<f64>> {
+    env.set_rng(RandomState::new(seed));
+    let mut out = Vec::with_capacity(episodes);
+    for _ in 0..episodes {
+        env.reset()?;
+        on_frame(env)?;
+        let mut ret = 0.0;
+        loop {
+            let a = agent.act(b, env.obs(), true, 0)?;
+            let (r, done) = env.step(&a)?;
+            on_frame(env)?;
+            ret += r;
+            if done {
+                break;
+            }
+        }
+        out.push(ret);
+    }
+    Ok(out)
+}
+
+fn check_finite(s: &Stats, update: u64, env_step: u64, ckpt: &Option<PathBuf>) -> Result<()> {
+    if let Some((name, v)) = s.non_finite() {
+        let keep = match ckpt {
+            Some(p) => format!("the last good checkpoint is {}", p.display()),
+            None => "no checkpoint was written yet".into(),
+        };
+        return Err(Error::Train(format!(
+            "{name} is {v} at update {update} (env step {env_step}); the run stopped and {keep}"
+        )));
+    }
+    Ok(())
+}
+
+fn frame_kind(cfg: &Config, state_dim: usize) -> FrameKind {
+    match cfg.obs {
+        ObsKind::Pixels => FrameKind::Pixels {
+            bytes: 3 * cfg.image_size * cfg.image_size,
+        },
+        ObsKind::State => FrameKind::State { dim: state_dim },
+    }
+}
+
+/// Episode length in agent steps.
+fn episode_len(cfg: &Config) -> usize {
+    1000usize.div_ceil(cfg.action_repeat)
+}
+
+/// Trains `cfg` into the run directory `out` (or continues it with `opts.resume`).
+pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -> Result<Summary> {
+    let t0 = Instant::now();
+    if cfg.obs == ObsKind::Pixels && (cfg.image_size != IMAGE_SIZE || cfg.frame_stack != FRAME_STACK)
+    {
+        return Err(Error::Config(format!(
+            "config keys image_size = {} and frame_stack = {}: the pixel environment renders {IMAGE_SIZE} x {IMAGE_SIZE} and stacks {FRAME_STACK}",
+            cfg.image_size, cfg.frame_stack
+        )));
+    }
+    let ck_in = if opts.resume {
+        let p = checkpoint::latest(out)?.ok_or_else(|| {
+            Error::Checkpoint(format!(
+                "{}: no checkpoint to resume from (checkpoints/ is empty or missing); start a new run without --resume",
+                out.display()
+            ))
+        })?;
+        Some((Checkpoint::load(&p)?, p))
+    } else {
+        if out.join("config.toml").exists() || checkpoint::latest(out)?.is_some() {
+            return Err(Error::Train(format!(
+                "{} already holds a run; pass --resume {} to continue it, or choose another --out",
+                out.display(),
+                out.display()
+            )));
+        }
+        None
+    };
+
+    let mut env = RunEnv::new(cfg, cfg.seed)?;
+    let mut eval_env = RunEnv::new(cfg, cfg.eval_seed)?;
+    let (a_dim, s_dim) = (env.action_dim(), env.state_dim());
+    let mut agent = Agent::new(b, agent_config(cfg, a_dim, s_dim))?;
+    let mut replay = Replay::new(
+        b,
+        frame_kind(cfg, s_dim),
+        cfg.replay_capacity,
+        agent.cfg.obs.stack(),
+        a_dim,
+        episode_len(cfg),
+    )?;
+    let mut c = Counters {
+        next_eval: cfg.eval_every,
+        next_ckpt: cfg.checkpoint_every,
+        ..Default::default()
+    };
+    let mut last_ckpt = None;
+    let mut metrics = match &ck_in {
+        Some((ck, p)) => {
+            agent.load(b, ck)?;
+            replay.load(b, ck)?;
+            let words = ck.u32("env.rng")?;
+            let rng = RandomState::from_words(words).ok_or_else(|| {
+                Error::Checkpoint(format!("{}: corrupt env.rng", p.display()))
+            })?;
+            env.set_rng(rng);
+            c.agent_step = ck.meta_parse("agent_step")?;
+            c.env_step = ck.meta_parse("env_step")?;
+            c.episodes = ck.meta_parse("episodes")?;
+            c.next_eval = ck.meta_parse("next_eval")?;
+            c.next_ckpt = ck.meta_parse("next_ckpt")?;
+            c.last_eval = ck.meta("last_eval").ok().and_then(|s| s.parse().ok());
+            last_ckpt = Some(p.clone());
+            MetricsLog::open_at(out, ck.meta_parse("metrics_len")?)?
+        }
+        None => {
+            std::fs::create_dir_all(out).map_err(|e| {
+                Error::Train(format!("{}: cannot create the run directory: {e}", out.display()))
+            })?;
+            cfg.save_run(out)?;
+            MetricsLog::open(out)?
+        }
+    };
+
+    let bar = Progress::new(opts.progress, cfg.env_steps, c.env_step);
+    let mut episode_return = 0.0;
+    let mut in_episode = false;
+    let mut interval = (Instant::now(), c.agent_step);
+    let mut ck_state = CkState::default();
+    while c.env_step < cfg.env_steps {
+        if let Some(stop) = opts.interrupt_at {
+            if c.env_step >= stop {
+                bar.finish();
+                return Ok(Summary {
+                    env_steps: c.env_step,
+                    last_eval: c.last_eval,
+                    wall_s: t0.elapsed().as_secs_f64(),
+                    checkpoint: last_ckpt,
+                });
+            }
+        }
+        if !in_episode {
+            env.reset()?;
+            replay.start_episode(b, env.obs())?;
+            episode_return = 0.0;
+            in_episode = true;
+        }
+        let action = if c.agent_step < cfg.init_steps {
+            random_action(cfg.seed, c.agent_step, a_dim)
+        } else {
+            agent.act(b, env.obs(), false, c.agent_step)?
+        };
+        let updating = c.agent_step >= cfg.init_steps && replay.size() > 0;
+        if updating {
+            agent.update(b, &replay, c.agent_step)?;
+            b.flush()?;
+        }
+        let (r, done) = env.step(&action)?;
+        episode_return += r;
+        replay.push(b, &action, r as f32, env.newest())?;
+        c.agent_step += 1;
+        c.env_step += cfg.action_repeat as u64;
+        if updating {
+            let s = agent.stats(b)?;
+            check_finite(&s, agent.updates, c.env_step, &last_ckpt)?;
+            if agent.updates % cfg.log_every == 0 {
+                let dt = interval.0.elapsed().as_secs_f64();
+                let sps = (c.agent_step - interval.1) as f64 / dt.max(1e-9);
+                interval = (Instant::now(), c.agent_step);
+                let mut m = json!({
+                    "kind": "update",
+                    "env_step": c.env_step,
+                    "critic_loss": s.critic_loss,
+                    "actor_loss": s.actor_loss,
+                    "alpha": s.alpha,
+                    "entropy": s.entropy,
+                });
+                if let Some(p) = s.pred_loss {
+                    m["pred_loss"] = json!(p);
+                }
+                if let Some(p) = s.cons_loss {
+                    m["cons_loss"] = json!(p);
+                }
+                m["steps_per_s"] = json!(sps);
+                metrics.write(&m)?;
+            }
+        }
+        bar.set(c.env_step, c.last_eval);
+        let last = c.env_step >= cfg.env_steps;
+        if done || last {
+            if done {
+                c.episodes += 1;
+                metrics.write(&json!({
+                    "kind": "train",
+                    "env_step": c.env_step,
+                    "episode_return": episode_return,
+                }))?;
+                in_episode = false;
+            }
+            if c.env_step >= c.next_eval || last {
+                let returns = evaluate(b, &mut agent, &mut eval_env, cfg.eval_seed, cfg.eval_episodes, |_| Ok(()))?;
+                let mean = returns.iter().sum::<f64>() / returns.len() as f64;
+                metrics.write(&json!({
+                    "kind": "eval",
+                    "env_step": c.env_step,
+                    "mean_return": mean,
+                    "returns": returns,
+                }))?;
+                c.last_eval = Some(mean);
+                bar.eval(c.env_step, mean);
+                while c.next_eval <= c.env_step {
+                    c.next_eval += cfg.eval_every;
+                }
+            }
+            if c.env_step >= c.next_ckpt || last {
+                while c.next_ckpt <= c.env_step {
+                    c.next_ckpt += cfg.checkpoint_every;
+                }
+                ck_state.open_episode = in_episode;
+                let p = save_checkpoint(b, cfg, out, &agent, &replay, &env, &c, &metrics, &ck_state)?;
+                last_ckpt = Some(p);
+            }
+        }
+    }
+    bar.finish();
+    Ok(Summary {
+        env_steps: c.env_step,
+        last_eval: c.last_eval,
+        wall_s: t0.elapsed().as_secs_f64(),
+        checkpoint: last_ckpt,
+    })
+}
+
+#[derive(Default)]
+struct CkState {
+    open_episode: bool,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn save_checkpoint<B: Ops>(
+    b: &mut B,
+    cfg: &Config,
+    out: &Path,
+    agent: &Agent,
+    replay: &Replay,
+    env: &RunEnv,
+    c: &Counters,
+    metrics: &MetricsLog,
+    st: &CkState,
+) -> Result<PathBuf> {
+    let mut ck = Checkpoint::new();
+    agent.save(b, &mut ck)?;
+    replay.save(b, &mut ck)?;
+    ck.put_u32("env.rng", env.rng_words());
+    ck.set_meta("task", &cfg.task);
+    ck.set_meta("variant", cfg.variant);
+    ck.set_meta("agent_step", c.agent_step);
+    ck.set_meta("env_step", c.env_step);
+    ck.set_meta("episodes", c.episodes);
+    ck.set_meta("next_eval", c.next_eval);
+    ck.set_meta("next_ckpt", c.next_ckpt);
+    if let Some(e) = c.last_eval {
+        ck.set_meta("last_eval", e);
+    }
+    // A run cut mid-episode (its last step) resumes with a fresh episode.
+    ck.set_meta("open_episode", st.open_episode);
+    ck.set_meta("metrics_len", metrics.len());
+    ck.save(out, c.env_step, cfg.checkpoint_keep)
+}
+
+/// Progress: an indicatif bar on a terminal, else a plain line at each evaluation and every 10%.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    plain: bool,
+    total: u64,
+    next_line: std::cell::Cell<u64>,
+    t0: Instant,
+    start: u64,
+}
+
+impl Progress {
+    fn new(on: bool, total: u64, at: u64) -> Self {
+        use std::io::IsTerminal;
+        let tty = std::io::stderr().is_terminal();
+        let bar = (on && tty).then(|| {
+            let b = indicatif::ProgressBar::new(total);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:30} {pos}/{len} env steps  {per_sec}  eta {eta}  {msg}",
+                )
+                .expect("template"),
+            );
+            b.set_position(at);
+            b
+        });
+        Self {
+            bar,
+            plain: on && !tty,
+            total,
+            next_line: std::cell::Cell::new(at + total / 10),
+            t0: Instant::now(),
+            start: at,
+        }
+    }
+    fn set(&self, at: u64, last_eval: Option<f64>) {
+        if let Some(b) = &self.bar {
+            b.set_position(at);
+            if let Some(e) = last_eval {
+                b.set_message(format!("last eval {e:.1}"));
+            }
+        } else if self.plain && at >= self.next_line.get() {
+            self.next_line.set(at + self.total / 10);
+            let rate = (at - self.start) as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
+            let eta = (self.total - at.min(self.total)) as f64 / rate.max(1e-9);
+            eprintln!(
+                "env step {at}/{}  {rate:.0} env steps/s  eta {eta:.0} s{}",
+                self.total,
+                last_eval.map_or(String::new(), |e| format!("  last eval {e:.1}"))
+            );
+        }
+    }
+    fn eval(&self, at: u64, mean: f64) {
+        if let Some(b) = &self.bar {
+            b.set_message(format!("last eval {mean:.1}"));
+        } else if self.plain {
+            eprintln!("env step {at}: evaluation mean return {mean:.1}");
+        }
+    }
+    fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish();
+        }
+    }
+}
+
+/// `pcr-gpu eval`: the last checkpoint of a run, `episodes` deterministic episodes on the
+/// evaluation seed, and optionally a GIF of the first (camera 0 frames).
+pub fn eval_run<B: Ops>(
+    b: &mut B,
+    run: &Path,
+    episodes: usize,
+    gif: Option<&Path>,
+) -> Result<Vec<f64>> {
+    let cfg = Config::load_run(run)?;
+    let p = checkpoint::latest(run)?.ok_or_else(|| {
+        Error::Checkpoint(format!(
+            "{}: no checkpoint (checkpoints/ is empty or missing); train first",
+            run.display()
+        ))
+    })?;
+    let ck = Checkpoint::load(&p)?;
+    let mut env = RunEnv::new(&cfg, cfg.eval_seed)?;
+    let mut agent = Agent::new(b, agent_config(&cfg, env.action_dim(), env.state_dim()))?;
+    agent.load(b, &ck)?;
+    let Some(gif_path) = gif else {
+        return evaluate(b, &mut agent, &mut env, cfg.eval_seed, episodes, |_| Ok(()));
+    };
+    let mut renderer = match &env {
+        RunEnv::State(s) => Some(crate::env::pixels::Renderer::new(
+            s.env.physics(),
+            IMAGE_SIZE,
+            IMAGE_SIZE,
+        )?),
+        RunEnv::Pixels(_) => None,
+    };
+    let dt = {
+        let e = env.inner();
+        e.physics().m().opt.timestep * e.n_sub_steps() as f64 * cfg.action_repeat as f64
+    };
+    let delay = ((dt * 100.0).round() as u16).max(2);
+    let mut g = crate::env::pixels::Gif::new(IMAGE_SIZE, IMAGE_SIZE, delay)?;
+    let mut frames = 0usize;
+    let max_frames = episode_len(&cfg) + 1;
+    let mut hwc = vec![0u8; 3 * IMAGE_SIZE * IMAGE_SIZE];
+    let returns = evaluate(b, &mut agent, &mut env, cfg.eval_seed, episodes, |e| {
+        if frames >= max_frames {
+            return Ok(());
+        }
+        frames += 1;
+        match e {
+            RunEnv::Pixels(p) => {
+                let o = p.observation();
+                let chw = &o[o.len() - PixelEnv::FRAME_LEN..];
+                let plane = IMAGE_SIZE * IMAGE_SIZE;
+                for (i, px) in hwc.chunks_exact_mut(3).enumerate() {
+                    for (c, v) in px.iter_mut().enumerate() {
+                        *v = chw[c * plane + i];
+                    }
+                }
+                g.push_hwc(&hwc)
+            }
+            RunEnv::State(_) => Ok(()),
+        }
+    })?;
+    if let Some(r) = renderer.as_mut() {
+        // State runs: replay the first episode's policy with a renderer on a fresh env.
+        let mut env2 = StateEnv::new(&cfg.task, cfg.eval_seed, cfg.action_repeat)?;
+        env2.reset()?;
+        g.push_hwc(r.render_hwc(env2.env.physics_mut())?)?;
+        loop {
+            let a = agent.act(b, Frame::State(&env2.obs), true, 0)?;
+            let (_, done) = env2.step(&a)?;
+            g.push_hwc(r.render_hwc(env2.env.physics_mut())?)?;
+            if done {
+                break;
+            }
+        }
+    }
+    crate::checkpoint::write_atomic(gif_path, &g.finish()?)?;
+    Ok(returns)
+}
