@@ -52,6 +52,51 @@ enum Cmd {
         #[arg(long)]
         out: std::path::PathBuf,
     },
+    /// Train an agent (PCR, its variants, or plain RAD) on a DeepMind Control task.
+    Train {
+        /// The task, e.g. cartpole-swingup (see ALGORITHM.md's presets).
+        #[arg(long, required_unless_present = "resume")]
+        task: Option<String>,
+        /// pcr | pcr-no-cons | pcr-contrastive | rad.
+        #[arg(long)]
+        variant: Option<String>,
+        #[arg(long)]
+        seed: Option<u32>,
+        /// Env steps (control steps: agent steps x action repeat).
+        #[arg(long)]
+        env_steps: Option<u64>,
+        /// The run directory (default runs/TASK-VARIANT-OBS-seedSEED); must not hold a run.
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        #[arg(long, value_enum)]
+        backend: Option<BackendKind>,
+        /// pixels | state.
+        #[arg(long)]
+        obs: Option<String>,
+        /// A TOML file of overrides (same keys as --set).
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
+        /// key=value overrides, applied after --config (e.g. --set batch_size=128).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Continue the run in DIR from its last checkpoint (its config.toml decides; only
+        /// --env-steps, --backend and --adapter may change).
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["task", "variant", "seed", "obs", "config", "sets", "out"])]
+        resume: Option<std::path::PathBuf>,
+    },
+    /// Evaluate the last checkpoint of a run (deterministic policy, the run's evaluation seed).
+    Eval {
+        #[arg(long)]
+        run: std::path::PathBuf,
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=10000))]
+        episodes: u64,
+        /// Also write the first episode as an animated GIF (camera 0).
+        #[arg(long)]
+        gif: Option<std::path::PathBuf>,
+        /// Default: the run's backend.
+        #[arg(long, value_enum)]
+        backend: Option<BackendKind>,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -237,6 +282,130 @@ fn env_render(task: &str, seed: u32, steps: usize, out: &std::path::Path) -> Res
     Ok(())
 }
 
+fn backend_kind(b: BackendKind) -> pcr_gpu::config::BackendKind {
+    match b {
+        BackendKind::Gpu => pcr_gpu::config::BackendKind::Gpu,
+        BackendKind::Cpu => pcr_gpu::config::BackendKind::Cpu,
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn train_cmd(
+    adapter: Option<&str>,
+    task: Option<&str>,
+    variant: Option<&str>,
+    seed: Option<u32>,
+    env_steps: Option<u64>,
+    out: Option<&std::path::Path>,
+    backend: Option<BackendKind>,
+    obs: Option<&str>,
+    config: Option<&std::path::Path>,
+    sets: &[String],
+    resume: Option<&std::path::Path>,
+) -> Result<()> {
+    use pcr_gpu::config::{Config, ObsKind, Variant};
+    let (mut cfg, dir) = match resume {
+        Some(dir) => (Config::load_run(dir)?, dir.to_path_buf()),
+        None => {
+            let task = task.expect("clap requires --task without --resume");
+            let variant: Variant = variant.unwrap_or("pcr").parse()?;
+            let obs_kind: ObsKind = obs.unwrap_or("pixels").parse()?;
+            let mut cfg = Config::preset(task, variant, obs_kind)?;
+            if let Some(path) = config {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading --config {}", path.display()))?;
+                cfg.apply_toml(&text, &path.display().to_string())?;
+            }
+            for kv in sets {
+                cfg.apply_set(kv)?;
+            }
+            if let Some(s) = seed {
+                cfg.seed = s;
+            }
+            let dir = out.map(|p| p.to_path_buf()).unwrap_or_else(|| {
+                std::path::PathBuf::from(format!(
+                    "runs/{}-{}-{}-seed{}",
+                    cfg.task, cfg.variant, cfg.obs, cfg.seed
+                ))
+            });
+            (cfg, dir)
+        }
+    };
+    if let Some(n) = env_steps {
+        cfg.env_steps = n;
+    }
+    if let Some(b) = backend {
+        cfg.backend = backend_kind(b);
+    }
+    if adapter.is_some() {
+        cfg.adapter = adapter.map(str::to_string);
+    }
+    cfg.validate()?;
+    let opts = pcr_gpu::train::TrainOptions {
+        resume: resume.is_some(),
+        progress: true,
+        interrupt_at: None,
+    };
+    eprintln!(
+        "{} {} ({} obs) seed {} for {} env steps on {} -> {}",
+        cfg.variant,
+        cfg.task,
+        cfg.obs,
+        cfg.seed,
+        cfg.env_steps,
+        cfg.backend,
+        dir.display()
+    );
+    let summary = match cfg.backend {
+        pcr_gpu::config::BackendKind::Gpu => {
+            let mut g = GpuBackend::new(cfg.adapter.as_deref()).context("opening the GPU")?;
+            eprintln!("adapter: {}", g.adapter_name());
+            pcr_gpu::train::train(&mut g, &cfg, &dir, &opts)?
+        }
+        pcr_gpu::config::BackendKind::Cpu => {
+            pcr_gpu::train::train(&mut CpuBackend::new(), &cfg, &dir, &opts)?
+        }
+    };
+    println!(
+        "{}",
+        serde_json::json!({
+            "run": dir.display().to_string(),
+            "env_steps": summary.env_steps,
+            "last_eval": summary.last_eval,
+            "wall_s": summary.wall_s,
+            "checkpoint": summary.checkpoint.map(|p| p.display().to_string()),
+        })
+    );
+    Ok(())
+}
+
+fn eval_cmd(
+    adapter: Option<&str>,
+    run: &std::path::Path,
+    episodes: usize,
+    gif: Option<&std::path::Path>,
+    backend: Option<BackendKind>,
+) -> Result<()> {
+    let cfg = pcr_gpu::config::Config::load_run(run)?;
+    let kind = backend.map(backend_kind).unwrap_or(cfg.backend);
+    let adapter = adapter.or(cfg.adapter.as_deref());
+    let returns = match kind {
+        pcr_gpu::config::BackendKind::Gpu => {
+            let mut g = GpuBackend::new(adapter).context("opening the GPU")?;
+            pcr_gpu::train::eval_run(&mut g, run, episodes, gif)?
+        }
+        pcr_gpu::config::BackendKind::Cpu => {
+            pcr_gpu::train::eval_run(&mut CpuBackend::new(), run, episodes, gif)?
+        }
+    };
+    let mean = returns.iter().sum::<f64>() / returns.len() as f64;
+    println!(
+        "{}",
+        serde_json::json!({"run": run.display().to_string(), "mean_return": mean, "returns": returns})
+    );
+    Ok(())
+}
+
 fn main() {
     let cli = Cli::parse();
     let r = match &cli.cmd {
@@ -252,6 +421,42 @@ fn main() {
             steps,
             out,
         } => env_render(task, *seed, *steps, out),
+        Cmd::Train {
+            task,
+            variant,
+            seed,
+            env_steps,
+            out,
+            backend,
+            obs,
+            config,
+            sets,
+            resume,
+        } => train_cmd(
+            cli.adapter.as_deref(),
+            task.as_deref(),
+            variant.as_deref(),
+            *seed,
+            *env_steps,
+            out.as_deref(),
+            *backend,
+            obs.as_deref(),
+            config.as_deref(),
+            sets,
+            resume.as_deref(),
+        ),
+        Cmd::Eval {
+            run,
+            episodes,
+            gif,
+            backend,
+        } => eval_cmd(
+            cli.adapter.as_deref(),
+            run,
+            *episodes as usize,
+            gif.as_deref(),
+            *backend,
+        ),
         Cmd::Bench { what } => match what {
             BenchCmd::Ops {
                 backend,

@@ -349,6 +349,8 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
             c.next_ckpt = ck.meta_parse("next_ckpt")?;
             c.last_eval = ck.meta("last_eval").ok().and_then(|s| s.parse().ok());
             last_ckpt = Some(p.clone());
+            // What a resume may change (env steps, backend, adapter) is recorded.
+            cfg.save_run(out)?;
             MetricsLog::open_at(out, ck.meta_parse("metrics_len")?)?
         }
         None => {

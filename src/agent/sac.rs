@@ -140,6 +140,9 @@ pub struct Agent {
     pub steps: [u32; 4],
     /// Updates done (the batch draw counter).
     pub updates: u64,
+    /// Tests: keep the no-gradient targets (y, zbar, zhat) of the previous call instead of
+    /// recomputing them, so finite differences see the loss the gradients are of.
+    pub freeze_targets: bool,
 }
 
 fn alloc<B: Ops>(b: &mut B, len: usize) -> Result<View> {
@@ -287,6 +290,7 @@ impl Agent {
             enc_range,
             steps: [0; 4],
             updates: 0,
+            freeze_targets: false,
             cfg,
         })
     }
@@ -525,21 +529,23 @@ impl Agent {
         let (n, a, f) = (self.cfg.batch, self.cfg.action_dim, self.cfg.feature_dim);
         let (obs, next) = (self.obs_view(), self.next_view());
         // Target: y = r + gamma (min Q'(s', a') - alpha log pi(a'|s')), a' ~ pi(s').
-        self.policy(b, next, STREAM_NEXT_POLICY)?;
-        let zt = self.target_enc.forward(b, next, n, true)?;
-        b.concat(zt, self.pol_a, self.tin, n, f, a)?;
-        let t1 = self.tq1.forward(b, self.tin, n)?;
-        let t2 = self.tq2.forward(b, self.tin, n)?;
-        b.td_target(
-            self.rew,
-            self.not_done,
-            t1,
-            t2,
-            self.pol_logp,
-            self.log_alpha.params.view(),
-            self.y,
-            self.cfg.discount,
-        )?;
+        if !self.freeze_targets {
+            self.policy(b, next, STREAM_NEXT_POLICY)?;
+            let zt = self.target_enc.forward(b, next, n, true)?;
+            b.concat(zt, self.pol_a, self.tin, n, f, a)?;
+            let t1 = self.tq1.forward(b, self.tin, n)?;
+            let t2 = self.tq2.forward(b, self.tin, n)?;
+            b.td_target(
+                self.rew,
+                self.not_done,
+                t1,
+                t2,
+                self.pol_logp,
+                self.log_alpha.params.view(),
+                self.y,
+                self.cfg.discount,
+            )?;
+        }
         // Q(s, a) with gradients into the whole critic, convs included.
         let z = self.critic_enc.forward(b, obs, n, false)?;
         b.concat(z, self.act, self.qin, n, f, a)?;
@@ -656,14 +662,22 @@ impl Agent {
         let cfg = self.cfg.clone();
         let st = self.stats;
         let aux = self.aux.as_mut().expect("aux step without aux networks");
-        // Targets: zbar_t, zbar_{t+1} from the target encoder, no gradient.
-        let zbar = self.target_enc.forward(b, both, 2 * n, true)?;
+        // Targets: zbar_t, zbar_{t+1} from the target encoder, no gradient; they stay in the
+        // target encoder's output until its next forward.
+        let zbar = if self.freeze_targets {
+            self.target_enc.output(2 * n)
+        } else {
+            self.target_enc.forward(b, both, 2 * n, true)?
+        };
         let (zbar_t, zbar_next) = (zbar.slice(0, n * f), zbar.slice(n * f, n * f));
-        // zhat_{t+1} = h(zbar_t, a_t) with the current h (copied out: the next target-encoder
-        // forward would overwrite zbar).
-        b.concat(zbar_t, self.act, aux.in_tg, n, f, a)?;
-        let ht = aux.dyn_tg.forward(b, aux.in_tg, n)?;
-        let zhat = aux.ln_tg.forward(b, ht, n)?;
+        // zhat_{t+1} = h(zbar_t, a_t) with the current h, no gradient.
+        let zhat = if self.freeze_targets {
+            aux.ln_tg.output(n)
+        } else {
+            b.concat(zbar_t, self.act, aux.in_tg, n, f, a)?;
+            let ht = aux.dyn_tg.forward(b, aux.in_tg, n)?;
+            aux.ln_tg.forward(b, ht, n)?
+        };
         // Online: z'_t with gradients into the convs.
         let z = self.critic_enc.forward(b, obs, n, false)?;
         b.concat(z, self.act, aux.in_on, n, f, a)?;

@@ -347,6 +347,11 @@ impl LayerNorm {
         Ok(y)
     }
 
+    /// The last forward's output buffer, first `n` rows.
+    pub fn output(&self, n: usize) -> View {
+        self.y.slice(0, n * self.f)
+    }
+
     /// Gain and bias gradients (`acc` adds) and the input gradient (overwritten).
     pub fn backward<B: Ops>(&mut self, b: &mut B, dy: View, acc: bool) -> Result<View> {
         let x = saved("LayerNorm::backward", self.x)?;
@@ -692,6 +697,14 @@ impl PixelEncoder {
         self.detached = detach;
         self.n = n;
         Ok(z)
+    }
+
+    /// The last forward's output buffer, first `n` rows.
+    pub fn output(&self, n: usize) -> View {
+        match self.tanh {
+            Some((t, _)) => t.slice(0, n * self.cfg.feature_dim),
+            None => self.ln.output(n),
+        }
     }
 
     /// Gradients of the head (and, unless the forward was detached, the convs); `acc` adds to the

@@ -1,0 +1,297 @@
+//! The agent's update: every variant learns a fixed batch, the GPU and CPU backends agree, and the
+//! gradients of each loss match finite differences.
+use pcr_gpu::agent::{Agent, AgentConfig, AuxLoss, Frame, FrameKind, ObsSpec, Part, Replay};
+use pcr_gpu::backend::cpu::CpuBackend;
+use pcr_gpu::backend::gpu::GpuBackend;
+use pcr_gpu::backend::{AugmentMode, Backend, Ops};
+use rand::{RngExt, SeedableRng};
+use std::sync::{Mutex, MutexGuard};
+
+static GPU: Mutex<Option<GpuBackend>> = Mutex::new(None);
+
+/// One lavapipe (or real) device shared by the tests of this binary.
+pub fn gpu() -> MutexGuard<'static, Option<GpuBackend>> {
+    let mut g = GPU.lock().unwrap_or_else(|e| e.into_inner());
+    if g.is_none() {
+        *g = Some(GpuBackend::new(None).expect("a GPU adapter (scripts/setup installs lavapipe)"));
+    }
+    g
+}
+
+pub const ALL: [AuxLoss; 4] = [
+    AuxLoss::None,
+    AuxLoss::Pred,
+    AuxLoss::PredCons,
+    AuxLoss::PredContrastive,
+];
+
+/// Tiny pixels: 3 frames of 3 x 9 x 9 translated into 17 x 17 (convs 17 -> 8 -> 6 -> 4 -> 2).
+pub fn tiny_pixels() -> ObsSpec {
+    ObsSpec::Pixels {
+        stack: 3,
+        image: 9,
+        mode: AugmentMode::Translate,
+    }
+}
+
+pub fn tiny(obs: ObsSpec, aux: AuxLoss, batch: usize) -> AgentConfig {
+    AgentConfig {
+        obs,
+        action_dim: 2,
+        batch,
+        hidden: 16,
+        aux_hidden: 12,
+        feature_dim: 6,
+        filters: 4,
+        encoder_tanh: false,
+        aux,
+        target_center: true,
+        lr: 1e-3,
+        encoder_lr: 1e-3,
+        alpha_lr: 1e-4,
+        beta1: 0.9,
+        alpha_beta1: 0.5,
+        adam_eps: 1e-8,
+        init_temperature: 0.1,
+        discount: 0.99,
+        critic_tau: 0.01,
+        encoder_tau: 0.05,
+        actor_update_freq: 1,
+        target_update_freq: 1,
+        lambda_pred: 1.0,
+        lambda_cons: 1.0,
+        seed: 3,
+    }
+}
+
+/// A replay of `len` transitions in episodes of 5 steps, random frames, actions and rewards.
+pub fn filled<B: Ops>(b: &mut B, cfg: &AgentConfig, len: usize, seed: u64) -> Replay {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let kind = match cfg.obs {
+        ObsSpec::Pixels { image, .. } => FrameKind::Pixels {
+            bytes: 3 * image * image,
+        },
+        ObsSpec::State { dim } => FrameKind::State { dim },
+    };
+    let mut r = Replay::new(b, kind, len, cfg.obs.stack(), cfg.action_dim, 5).unwrap();
+    let mut frame = |rng: &mut rand::rngs::StdRng| -> (Vec<u8>, Vec<f32>) {
+        match kind {
+            FrameKind::Pixels { bytes } => ((0..bytes).map(|_| rng.random::<u8>()).collect(), vec![]),
+            FrameKind::State { dim } => (vec![], (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect()),
+        }
+    };
+    let as_frame = |f: &(Vec<u8>, Vec<f32>)| -> Frame<'_> {
+        if f.1.is_empty() {
+            Frame::Pixels(&f.0)
+        } else {
+            Frame::State(&f.1)
+        }
+    };
+    for t in 0..len {
+        if t % 5 == 0 {
+            let f = frame(&mut rng);
+            r.start_episode(b, as_frame(&f)).unwrap();
+        }
+        let a: Vec<f32> = (0..cfg.action_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let f = frame(&mut rng);
+        r.push(b, &a, rng.random_range(0.0..1.0), as_frame(&f)).unwrap();
+    }
+    r
+}
+
+/// `updates` updates on the batch of counter 0 every time: the losses at the first and last.
+fn fixed_batch<B: Ops>(b: &mut B, cfg: AgentConfig, updates: usize) -> Vec<pcr_gpu::agent::Stats> {
+    let replay = filled(b, &cfg, 8, 11);
+    let mut agent = Agent::new(b, cfg).unwrap();
+    let mut out = Vec::new();
+    for _ in 0..updates {
+        agent.updates = 0;
+        agent.update(b, &replay, 0).unwrap();
+        let s = agent.stats(b).unwrap();
+        assert!(s.non_finite().is_none(), "{s:?}");
+        out.push(s);
+    }
+    out
+}
+
+fn check_falls(what: &str, st: &[pcr_gpu::agent::Stats], aux: AuxLoss) {
+    let (a, z) = (st[0], st[st.len() - 1]);
+    assert!(
+        z.critic_loss < 0.5 * a.critic_loss,
+        "{what}: critic loss {} -> {}",
+        a.critic_loss,
+        z.critic_loss
+    );
+    if aux != AuxLoss::None {
+        let (p0, p1) = (a.pred_loss.unwrap(), z.pred_loss.unwrap());
+        assert!(p1 < 0.8 * p0, "{what}: pred loss {p0} -> {p1}");
+    } else {
+        assert!(a.pred_loss.is_none() && a.cons_loss.is_none(), "{what}: rad has no aux loss");
+    }
+    if matches!(aux, AuxLoss::PredCons | AuxLoss::PredContrastive) {
+        let (c0, c1) = (a.cons_loss.unwrap(), z.cons_loss.unwrap());
+        assert!(c1 < 0.8 * c0, "{what}: cons loss {c0} -> {c1}");
+    }
+}
+
+#[test]
+fn every_variant_learns_a_fixed_batch_on_the_cpu() {
+    for aux in ALL {
+        for obs in [tiny_pixels(), ObsSpec::State { dim: 5 }] {
+            let st = fixed_batch(&mut CpuBackend::new(), tiny(obs, aux, 4), 40);
+            check_falls(&format!("{aux:?} {obs:?}"), &st, aux);
+        }
+    }
+}
+
+#[test]
+fn pcr_learns_a_fixed_batch_on_the_gpu() {
+    let mut g = gpu();
+    let g = g.as_mut().unwrap();
+    for aux in [AuxLoss::PredCons, AuxLoss::PredContrastive] {
+        let st = fixed_batch(g, tiny(tiny_pixels(), aux, 4), 40);
+        check_falls(&format!("gpu {aux:?}"), &st, aux);
+    }
+}
+
+fn max_abs(v: &[f32]) -> f32 {
+    v.iter().fold(0.0f32, |m, x| m.max(x.abs()))
+}
+
+fn assert_close(what: &str, got: &[f32], want: &[f32], tol: f32) {
+    assert_eq!(got.len(), want.len(), "{what}: lengths");
+    let scale = max_abs(want).max(1e-6);
+    for (i, (g, w)) in got.iter().zip(want).enumerate() {
+        assert!(
+            (g - w).abs() <= tol * scale,
+            "{what}[{i}]: gpu {g} cpu {w} (scale {scale})"
+        );
+    }
+}
+
+#[test]
+fn gpu_and_cpu_give_the_same_update() {
+    let mut g = gpu();
+    let g = g.as_mut().unwrap();
+    for aux in [AuxLoss::PredCons, AuxLoss::PredContrastive] {
+        let cfg = tiny(tiny_pixels(), aux, 4);
+        let mut c = CpuBackend::new();
+        let rc = filled(&mut c, &cfg, 8, 5);
+        let rg = filled(g, &cfg, 8, 5);
+        let mut ac = Agent::new(&mut c, cfg.clone()).unwrap();
+        let mut ag = Agent::new(g, cfg.clone()).unwrap();
+        for step in 0..2 {
+            ac.update(&mut c, &rc, step).unwrap();
+            ag.update(g, &rg, step).unwrap();
+        }
+        let (sc, sg) = (ac.stats(&mut c).unwrap(), ag.stats(g).unwrap());
+        let rel = |a: f32, b: f32| (a - b).abs() / b.abs().max(1e-3);
+        assert!(rel(sg.critic_loss, sc.critic_loss) < 1e-3, "{sg:?} vs {sc:?}");
+        assert!(rel(sg.actor_loss, sc.actor_loss) < 1e-3, "{sg:?} vs {sc:?}");
+        assert!(rel(sg.pred_loss.unwrap(), sc.pred_loss.unwrap()) < 1e-3, "{sg:?} vs {sc:?}");
+        assert!(rel(sg.cons_loss.unwrap(), sc.cons_loss.unwrap()) < 1e-3, "{sg:?} vs {sc:?}");
+        let mut pairs = vec![
+            ("critic", &ac.critic, &ag.critic),
+            ("actor", &ac.actor, &ag.actor),
+            ("critic_target", &ac.critic_target, &ag.critic_target),
+        ];
+        pairs.push(("aux", ac.aux_set().unwrap(), ag.aux_set().unwrap()));
+        for (name, pc, pg) in pairs {
+            let want = c.read(pc.grads.view()).unwrap();
+            let got = g.read(pg.grads.view()).unwrap();
+            assert_close(&format!("{aux:?} {name} grads"), &got, &want, 2e-3);
+            // Adam moves each parameter by about lr per step whatever the gradient's size, so
+            // parameters agree to a fraction of lr.
+            let want = c.read(pc.params.view()).unwrap();
+            let got = g.read(pg.params.view()).unwrap();
+            for (i, (x, y)) in got.iter().zip(&want).enumerate() {
+                assert!((x - y).abs() <= 0.5 * cfg.lr, "{aux:?} {name} params[{i}]: {x} vs {y}");
+            }
+        }
+    }
+}
+
+/// Central differences of `loss` over `k` coordinates of `buf` (the largest gradients and a few
+/// others), against the gradients `grad` the agent wrote.
+#[allow(clippy::too_many_arguments)]
+fn fd_check(
+    what: &str,
+    b: &mut CpuBackend,
+    agent: &mut Agent,
+    replay: &Replay,
+    part: Part,
+    params: pcr_gpu::backend::Buf,
+    grad: &[f32],
+    k: usize,
+) {
+    let base = b.read(params.view()).unwrap();
+    let mut order: Vec<usize> = (0..grad.len()).collect();
+    order.sort_by(|&i, &j| grad[j].abs().total_cmp(&grad[i].abs()));
+    let scale = grad[order[0]].abs();
+    assert!(scale > 0.0, "{what}: all gradients zero");
+    let picks: Vec<usize> = order.iter().copied().take(k).collect();
+    let h = 1e-2f32;
+    let mut worst = 0.0f32;
+    for &i in &picks {
+        let mut eval = |d: f32| {
+            let mut p = base.clone();
+            p[i] += d;
+            b.write(params.view(), &p).unwrap();
+            agent.loss_grads(b, replay, part).unwrap() as f64
+        };
+        let fd = ((eval(h) - eval(-h)) / (2.0 * h as f64)) as f32;
+        let err = (fd - grad[i]).abs() / scale;
+        worst = worst.max(err);
+        assert!(
+            err < 2e-2,
+            "{what}[{i}]: analytic {} finite difference {fd} (largest gradient {scale})",
+            grad[i]
+        );
+    }
+    b.write(params.view(), &base).unwrap();
+    eprintln!("{what}: worst error {worst:.2e} of the largest gradient over {k} coordinates");
+}
+
+#[test]
+fn agent_gradients_match_finite_differences() {
+    for aux in [AuxLoss::PredCons, AuxLoss::PredContrastive] {
+        let mut b = CpuBackend::new();
+        let mut cfg = tiny(tiny_pixels(), aux, 3);
+        cfg.lambda_cons = 0.7;
+        let replay = filled(&mut b, &cfg, 6, 9);
+        let mut agent = Agent::new(&mut b, cfg).unwrap();
+        // A step first, so the target differs from the critic and the moments are non-zero.
+        agent.update(&mut b, &replay, 0).unwrap();
+        for (part, name) in [(Part::Critic, "critic"), (Part::Actor, "actor"), (Part::Aux, "aux")] {
+            agent.freeze_targets = false;
+            agent.loss_grads(&mut b, &replay, part).unwrap();
+            agent.freeze_targets = true;
+            let sets: Vec<(&str, pcr_gpu::backend::Buf, pcr_gpu::backend::Buf)> = match part {
+                Part::Critic => vec![("critic", agent.critic.params, agent.critic.grads)],
+                Part::Actor => vec![("actor", agent.actor.params, agent.actor.grads)],
+                Part::Aux => vec![
+                    ("aux", agent.aux_set().unwrap().params, agent.aux_set().unwrap().grads),
+                    ("critic encoder", agent.critic.params, agent.critic.grads),
+                ],
+            };
+            for (set, params, grads) in sets {
+                let mut g = b.read(grads.view()).unwrap();
+                if set == "critic encoder" {
+                    // Only the encoder's range carries the aux gradient.
+                    let e = agent.critic.ranges("enc.", 0.0)[0];
+                    g[e.off + e.len..].iter_mut().for_each(|x| *x = 0.0);
+                }
+                fd_check(
+                    &format!("{aux:?} {name} loss, {set}"),
+                    &mut b,
+                    &mut agent,
+                    &replay,
+                    part,
+                    params,
+                    &g,
+                    10,
+                );
+            }
+        }
+    }
+}
