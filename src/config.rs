@@ -670,16 +670,19 @@ impl Config {
     }
 
     /// The shared path of both kinds of layer: unknown keys first, then each key in [`KEYS`] order.
+    /// A layer applies whole or not at all: on an error `self` is unchanged.
     fn apply_table(&mut self, table: &toml::Table, origin: &str) -> Result<()> {
         if let Some(k) = table.keys().find(|k| !KEYS.contains(&k.as_str())) {
             return Err(Error::Config(format!("{origin}: {}", unknown_key(k))));
         }
+        let mut next = self.clone();
         for key in KEYS {
             if let Some(v) = table.get(*key) {
-                self.set_key(key, v)
+                next.set_key(key, v)
                     .map_err(|e| Error::Config(format!("{origin}: {e}")))?;
             }
         }
+        *self = next;
         Ok(())
     }
 
@@ -845,7 +848,7 @@ impl Config {
     }
 
     /// SAC's target entropy, -|A|.
-    pub fn target_entropy(action_dim: usize) -> f32 {
+    pub fn target_entropy(&self, action_dim: usize) -> f32 {
         -(action_dim as f32)
     }
 
@@ -985,7 +988,7 @@ mod tests {
             assert_eq!(c.agent_steps(), 100_000u64.div_ceil(repeat as u64));
         }
         assert_eq!(pcr("cheetah-run").agent_steps(), 25_000);
-        assert_eq!(Config::target_entropy(6), -6.0);
+        assert_eq!(pcr("cheetah-run").target_entropy(6), -6.0);
     }
 
     #[test]
@@ -1190,6 +1193,11 @@ mod tests {
             m,
             "--set: config key augmentation = \"flip\" is not allowed: must be one of crop, translate"
         );
+        assert_eq!(d, c, "a failed layer leaves the config unchanged");
+        let mut e = c.clone();
+        let m = err(e.apply_toml("batch_size = 64\ndiscount = 2", "f.toml"));
+        assert!(m.contains("discount = 2"), "{m}");
+        assert_eq!(e, c, "a failed layer leaves the config unchanged");
         let m = err(d.clone().apply_set("critic_tau=0"));
         assert!(m.contains("critic_tau = 0") && m.contains("(0, 1]"), "{m}");
         let m = err(d.clone().apply_set("lr=nan"));
