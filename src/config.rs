@@ -570,7 +570,7 @@ impl Config {
         let t = task_preset(task)?;
         let (lambda_pred, lambda_cons) = variant.default_lambdas();
         let hidden_dim = 1024;
-        let seed = 0;
+        let seed = 1; // the issue's `--seed 1` default
         Ok(Config {
             task: task.to_owned(),
             variant,

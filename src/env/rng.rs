@@ -126,6 +126,20 @@ impl RandomState {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn state_words_roundtrip() {
+        let mut a = RandomState::new(7);
+        for _ in 0..700 {
+            a.next_u32();
+        }
+        a.standard_normal();
+        let mut b = RandomState::from_words(&a.to_words()).unwrap();
+        for _ in 0..1000 {
+            assert_eq!(a.next_u32(), b.next_u32());
+        }
+        assert_eq!(a.standard_normal(), b.standard_normal());
+        assert!(RandomState::from_words(&[1, 2, 3]).is_none());
+    }
     use super::*;
 
     #[test]
@@ -189,25 +203,5 @@ mod tests {
         assert_eq!(r.uniform(-1.0, 1.0), -0.20646505153866013);
         assert_eq!(r.standard_normal(), -1.0729686221561705);
         assert_eq!(r.standard_normal(), -2.363468604780012);
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::RandomState;
-
-    #[test]
-    fn state_words_roundtrip() {
-        let mut a = RandomState::new(7);
-        for _ in 0..700 {
-            a.next_u32();
-        }
-        a.standard_normal();
-        let mut b = RandomState::from_words(&a.to_words()).unwrap();
-        for _ in 0..1000 {
-            assert_eq!(a.next_u32(), b.next_u32());
-        }
-        assert_eq!(a.standard_normal(), b.standard_normal());
-        assert!(RandomState::from_words(&[1, 2, 3]).is_none());
     }
 }
