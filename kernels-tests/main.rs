@@ -12,3 +12,5 @@ mod optim;
 mod reduce;
 mod rl;
 mod runtime;
+mod sample;
+mod temperature;

@@ -22,7 +22,9 @@ pub use loss::{InfoNceScratch, LossOps};
 pub use nn::{NnOps, LAYERNORM_EPS};
 pub use optim::{AdamParams, OptimOps, Range, MAX_RANGES};
 pub use reduce::ReduceOps;
-pub use rl::{AugmentMode, AugmentShape, RlOps, LOG_STD_MAX, LOG_STD_MIN};
+pub use rl::{
+    draw, pcg, randn_value, AugmentMode, AugmentShape, RlOps, SampleShape, LOG_STD_MAX, LOG_STD_MIN,
+};
 
 use crate::Result;
 

@@ -1,4 +1,5 @@
-//! SAC's own ops: the squashed-Gaussian policy head, the clipped double-Q target, and augmentation.
+//! SAC's own ops: the squashed-Gaussian policy head, the clipped double-Q target, augmentation,
+//! replay sampling and noise from a counter-based RNG, and the temperature (alpha) gradients.
 use super::{check_dtype, check_f32, check_io, check_len, DType, View};
 use crate::Result;
 
@@ -99,6 +100,113 @@ pub trait RlOps {
         out: View,
         s: AugmentShape,
     ) -> Result<()>;
+
+    /// Draws a replay minibatch from `seed` and `counter` (see `SampleShape` and `draw`). Transition
+    /// `t` has frame ids `table[t (S + 1) ..][..S + 1]` (S = `stack`): its observation stacks the first
+    /// S, its next observation the last S. For sample `i`, `t = draw(seed, counter, 0, i) % size`;
+    /// `idx_obs[i S + j] = table[t (S + 1) + j]`, `idx_next[i S + j] = table[t (S + 1) + 1 + j]`,
+    /// `act_out[i, ..] = actions[t, ..]`, `rew_out[i] = rewards[t]`;
+    /// `offs_obs[2i + k] = draw(seed, counter, 1, 2i + k) % (max_off + 1)` (k = 0 row, 1 column), and
+    /// `offs_next` the same as `offs_obs` if `same_offsets`, else the same formula with stream 2.
+    /// The capacity is `rewards.len()`; `size` (the filled transitions) must be in `1..=capacity`.
+    /// `table`, the idx and the offset views are u32; `idx_*` and `offs_*` feed `augment` directly.
+    #[allow(clippy::too_many_arguments)]
+    fn sample_batch(
+        &mut self,
+        seed: u32,
+        counter: u32,
+        size: u32,
+        table: View,
+        actions: View,
+        rewards: View,
+        idx_obs: View,
+        idx_next: View,
+        offs_obs: View,
+        offs_next: View,
+        act_out: View,
+        rew_out: View,
+        s: SampleShape,
+    ) -> Result<()>;
+
+    /// Standard normal noise: `out[j] = randn_value(seed, counter, stream, j)` (Box-Muller of two
+    /// `draw`s; see `randn_value`). CPU and GPU agree to float rounding.
+    fn randn(&mut self, seed: u32, counter: u32, stream: u32, out: View) -> Result<()>;
+
+    /// SAC's temperature pieces from the policy's `logp[n]`, with `alpha = exp(log_alpha[0])`:
+    /// `dlogp[i] = alpha / n` (the gradient of the actor's `mean(alpha logp)`, alpha held fixed),
+    /// `entropy[0] = -mean(logp)`, and `dlog_alpha[0] = alpha (entropy - target_entropy)` (the
+    /// gradient of `mean(alpha (-logp - target_entropy))` with respect to `log_alpha`). The mean is
+    /// a fixed-order reduction (no atomics): the same bits every run. `n` must be at least 1.
+    fn temperature(
+        &mut self,
+        logp: View,
+        log_alpha: View,
+        target_entropy: f32,
+        dlogp: View,
+        dlog_alpha: View,
+        entropy: View,
+    ) -> Result<()>;
+}
+
+/// The shape of a `sample_batch`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SampleShape {
+    /// Batch size.
+    pub n: usize,
+    /// Frames per observation; table rows hold `stack + 1` frame ids.
+    pub stack: usize,
+    /// Action dimension.
+    pub a: usize,
+    /// Offsets are uniform in `0..=max_off` per axis (`AugmentShape::max_offset`); below `u32::MAX`.
+    pub max_off: u32,
+    /// true: the next observation takes the observation's offsets (translate); false: independent
+    /// draws (crop).
+    pub same_offsets: bool,
+}
+
+/// The PCG output hash (the RXS-M-XS permutation of one LCG step), wrapping u32 arithmetic:
+/// `s = x 747796405 + 2891336453; w = ((s >> ((s >> 28) + 4)) ^ s) 277803737; (w >> 22) ^ w`.
+pub fn pcg(x: u32) -> u32 {
+    let s = x.wrapping_mul(747796405).wrapping_add(2891336453);
+    let w = ((s >> ((s >> 28) + 4)) ^ s).wrapping_mul(277803737);
+    (w >> 22) ^ w
+}
+
+/// The counter-based RNG every device draw uses, the same function in the shaders (sample.wgsl):
+/// `pcg(pcg(pcg(pcg(j) ^ stream) ^ counter) ^ seed)`. `seed` names the run, `counter` the step,
+/// `stream` the purpose (0 transition, 1 and 2 augmentation offsets, others free for noise) and
+/// `j` the element.
+pub fn draw(seed: u32, counter: u32, stream: u32, j: u32) -> u32 {
+    pcg(pcg(pcg(pcg(j) ^ stream) ^ counter) ^ seed)
+}
+
+/// Element `j` of `randn(seed, counter, stream)`, in f32 exactly as the GPU computes it (up to the
+/// driver's log/cos rounding). With `h1 = draw(.., 2j)`, `h2 = draw(.., 2j + 1)`:
+/// `u1 = ((h1 >> 8) + 1) 2^-24` in (0, 1], `u2 = (h2 >> 8) 2^-24` in [0, 1),
+/// `z = sqrt(-2 ln u1) cos(2 pi u2)`. Evaluated as `ln u1 = -(m + m^2/2 + m^3/3 + m^4/4)` for
+/// `m = 1 - u1 < 2^-7` (exact m; a driver's log near 1 is only accurate absolutely, and the sqrt
+/// would magnify that) and `cos(2 pi u2) = -cos(2 pi (u2 - 1/2))` (argument in [-pi, pi), where
+/// drivers' cos is accurate).
+pub fn randn_value(seed: u32, counter: u32, stream: u32, j: u32) -> f32 {
+    let h1 = draw(seed, counter, stream, j.wrapping_mul(2));
+    let h2 = draw(seed, counter, stream, j.wrapping_mul(2).wrapping_add(1));
+    box_muller(h1, h2)
+}
+
+const INV_2_24: f32 = 1.0 / 16_777_216.0;
+
+fn box_muller(h1: u32, h2: u32) -> f32 {
+    let k1 = (h1 >> 8) + 1;
+    let u1 = k1 as f32 * INV_2_24;
+    let m = (16_777_216 - k1) as f32 * INV_2_24;
+    let ln_u1 = if m < 1.0 / 128.0 {
+        -(m + m * m * (0.5 + m * (1.0 / 3.0 + m * 0.25)))
+    } else {
+        u1.ln()
+    };
+    let u2 = (h2 >> 8) as f32 * INV_2_24;
+    let c = -(2.0 * std::f32::consts::PI * (u2 - 0.5)).cos();
+    (-2.0 * ln_u1).sqrt() * c
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -233,6 +341,97 @@ impl AugmentShape {
     pub fn out_len(&self) -> usize {
         self.n * self.stack * self.channels * self.out * self.out
     }
+}
+
+/// The lengths and dtypes of a sample_batch, and `size` in `1..=capacity` (`rewards.len()`).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn check_sample_batch(
+    size: u32,
+    table: View,
+    actions: View,
+    rewards: View,
+    idx_obs: View,
+    idx_next: View,
+    offs_obs: View,
+    offs_next: View,
+    act_out: View,
+    rew_out: View,
+    s: SampleShape,
+) -> Result<()> {
+    let op = "sample_batch";
+    let cap = rewards.len;
+    crate::error::ensure(op, size >= 1 && size as usize <= cap, || {
+        format!("size {size} is not in 1..={cap} (the capacity, rewards.len)")
+    })?;
+    crate::error::ensure(op, s.stack >= 1, || format!("stack 0 in {s:?}"))?;
+    crate::error::ensure(op, s.max_off < u32::MAX, || {
+        format!("max_off {} leaves no range", s.max_off)
+    })?;
+    check_len(op, "table", table, cap * (s.stack + 1))?;
+    check_len(op, "actions", actions, cap * s.a)?;
+    check_len(op, "idx_obs", idx_obs, s.n * s.stack)?;
+    check_len(op, "idx_next", idx_next, s.n * s.stack)?;
+    check_len(op, "offs_obs", offs_obs, 2 * s.n)?;
+    check_len(op, "offs_next", offs_next, 2 * s.n)?;
+    check_len(op, "act_out", act_out, s.n * s.a)?;
+    check_len(op, "rew_out", rew_out, s.n)?;
+    for (name, v) in [
+        ("table", table),
+        ("idx_obs", idx_obs),
+        ("idx_next", idx_next),
+        ("offs_obs", offs_obs),
+        ("offs_next", offs_next),
+    ] {
+        check_dtype(op, name, v, DType::U32)?;
+    }
+    let ins = [("table", table), ("actions", actions), ("rewards", rewards)];
+    let outs = [
+        ("idx_obs", idx_obs),
+        ("idx_next", idx_next),
+        ("offs_obs", offs_obs),
+        ("offs_next", offs_next),
+        ("act_out", act_out),
+        ("rew_out", rew_out),
+    ];
+    check_f32(
+        op,
+        &[
+            ("actions", actions),
+            ("rewards", rewards),
+            ("act_out", act_out),
+            ("rew_out", rew_out),
+        ],
+    )?;
+    check_io(op, &ins, &outs)
+}
+
+pub(crate) fn check_randn(out: View) -> Result<()> {
+    check_dtype("randn", "out", out, DType::F32)
+}
+
+pub(crate) fn check_temperature(
+    logp: View,
+    log_alpha: View,
+    dlogp: View,
+    dlog_alpha: View,
+    entropy: View,
+) -> Result<()> {
+    let op = "temperature";
+    let n = logp.len;
+    crate::error::ensure(op, n >= 1, || "logp is empty".into())?;
+    check_len(op, "log_alpha", log_alpha, 1)?;
+    check_len(op, "dlogp", dlogp, n)?;
+    check_len(op, "dlog_alpha", dlog_alpha, 1)?;
+    check_len(op, "entropy", entropy, 1)?;
+    let ins = [("logp", logp), ("log_alpha", log_alpha)];
+    let outs = [
+        ("dlogp", dlogp),
+        ("dlog_alpha", dlog_alpha),
+        ("entropy", entropy),
+    ];
+    check_f32(op, &ins)?;
+    check_f32(op, &outs)?;
+    check_io(op, &ins, &outs)
 }
 
 /// The lengths and dtypes of an augment; returns how many whole frames `frames` holds. It reads no

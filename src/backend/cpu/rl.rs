@@ -1,10 +1,14 @@
-//! SAC's ops on the CPU: the squashed-Gaussian policy head, min2 and the TD target, augmentation.
+//! SAC's ops on the CPU: the squashed-Gaussian policy head, min2 and the TD target, augmentation,
+//! replay sampling, noise and the temperature gradients.
 use super::{store, CpuBackend, Scalar};
 use crate::backend::rl::{
-    check_augment, check_min2_bwd, check_min2_fwd, check_policy_bwd, check_policy_fwd,
-    check_td_target,
+    check_augment, check_min2_bwd, check_min2_fwd, check_policy_bwd, check_policy_fwd, check_randn,
+    check_sample_batch, check_td_target, check_temperature,
 };
-use crate::backend::{AugmentMode, AugmentShape, RlOps, View, LOG_STD_MAX, LOG_STD_MIN};
+use crate::backend::{
+    draw, randn_value, AugmentMode, AugmentShape, Backend, RlOps, SampleShape, View, LOG_STD_MAX,
+    LOG_STD_MIN,
+};
 use crate::{Error, Result};
 
 fn squash_log_std<T: Scalar>(raw: T) -> (T, T) {
@@ -191,6 +195,75 @@ pub fn augment<T: Scalar>(
     Ok(())
 }
 
+/// The sampled batch's u32 outputs, written by `sample_batch`.
+pub struct SampledIndices<'a> {
+    pub idx_obs: &'a mut [u32],
+    pub idx_next: &'a mut [u32],
+    pub offs_obs: &'a mut [u32],
+    pub offs_next: &'a mut [u32],
+}
+
+/// A replay minibatch (see `RlOps::sample_batch`): transitions `draw(seed, counter, 0, i) % size`,
+/// their frame ids, actions and rewards gathered, and augmentation offsets drawn from streams 1 and 2.
+#[allow(clippy::too_many_arguments)]
+pub fn sample_batch<T: Scalar>(
+    seed: u32,
+    counter: u32,
+    size: u32,
+    table: &[u32],
+    actions: &[T],
+    rewards: &[T],
+    out: SampledIndices,
+    act_out: &mut [T],
+    rew_out: &mut [T],
+    s: SampleShape,
+) {
+    let (st, a) = (s.stack, s.a);
+    let range = s.max_off + 1;
+    for i in 0..s.n {
+        let t = (draw(seed, counter, 0, i as u32) % size) as usize;
+        let row = &table[t * (st + 1)..(t + 1) * (st + 1)];
+        out.idx_obs[i * st..(i + 1) * st].copy_from_slice(&row[..st]);
+        out.idx_next[i * st..(i + 1) * st].copy_from_slice(&row[1..]);
+        act_out[i * a..(i + 1) * a].copy_from_slice(&actions[t * a..(t + 1) * a]);
+        rew_out[i] = rewards[t];
+        for k in 2 * i..2 * i + 2 {
+            let o = draw(seed, counter, 1, k as u32) % range;
+            out.offs_obs[k] = o;
+            out.offs_next[k] = if s.same_offsets {
+                o
+            } else {
+                draw(seed, counter, 2, k as u32) % range
+            };
+        }
+    }
+}
+
+/// `out[j] = randn_value(seed, counter, stream, j)`.
+pub fn randn(seed: u32, counter: u32, stream: u32, out: &mut [f32]) {
+    for (j, o) in out.iter_mut().enumerate() {
+        *o = randn_value(seed, counter, stream, j as u32);
+    }
+}
+
+/// `dlogp[i] = alpha / n`, `entropy = -mean(logp)`, `dlog_alpha = alpha (entropy - target_entropy)`
+/// with `alpha = exp(log_alpha)`.
+pub fn temperature<T: Scalar>(
+    logp: &[T],
+    log_alpha: T,
+    target_entropy: T,
+    dlogp: &mut [T],
+    dlog_alpha: &mut T,
+    entropy: &mut T,
+) {
+    let n = T::lit(logp.len() as f64);
+    let alpha = log_alpha.exp();
+    let ent = -(logp.iter().copied().sum::<T>() / n);
+    dlogp.fill(alpha / n);
+    *entropy = ent;
+    *dlog_alpha = alpha * (ent - target_entropy);
+}
+
 impl RlOps for CpuBackend {
     fn policy_fwd(
         &mut self,
@@ -300,6 +373,89 @@ impl RlOps for CpuBackend {
         check_augment(frames, idx, offsets, out, s)?;
         self.with_out(out, |me, o| {
             augment(me.u(frames)?, me.u(idx)?, me.u(offsets)?, o, s)
+        })
+    }
+
+    fn sample_batch(
+        &mut self,
+        seed: u32,
+        counter: u32,
+        size: u32,
+        table: View,
+        actions: View,
+        rewards: View,
+        idx_obs: View,
+        idx_next: View,
+        offs_obs: View,
+        offs_next: View,
+        act_out: View,
+        rew_out: View,
+        s: SampleShape,
+    ) -> Result<()> {
+        check_sample_batch(
+            size, table, actions, rewards, idx_obs, idx_next, offs_obs, offs_next, act_out,
+            rew_out, s,
+        )?;
+        // The u32 outputs are built here and written after (outputs never share an input's buffer).
+        let mut io = vec![0; idx_obs.len];
+        let mut inx = vec![0; idx_next.len];
+        let mut oo = vec![0; offs_obs.len];
+        let mut on = vec![0; offs_next.len];
+        self.with_outs([act_out, rew_out], |me, [ao, ro]| {
+            let out = SampledIndices {
+                idx_obs: &mut io,
+                idx_next: &mut inx,
+                offs_obs: &mut oo,
+                offs_next: &mut on,
+            };
+            sample_batch(
+                seed,
+                counter,
+                size,
+                me.u(table)?,
+                me.f(actions)?,
+                me.f(rewards)?,
+                out,
+                ao,
+                ro,
+                s,
+            );
+            Ok(())
+        })?;
+        self.write_u32(idx_obs, &io)?;
+        self.write_u32(idx_next, &inx)?;
+        self.write_u32(offs_obs, &oo)?;
+        self.write_u32(offs_next, &on)
+    }
+
+    fn randn(&mut self, seed: u32, counter: u32, stream: u32, out: View) -> Result<()> {
+        check_randn(out)?;
+        self.with_out(out, |_, o| {
+            randn(seed, counter, stream, o);
+            Ok(())
+        })
+    }
+
+    fn temperature(
+        &mut self,
+        logp: View,
+        log_alpha: View,
+        target_entropy: f32,
+        dlogp: View,
+        dlog_alpha: View,
+        entropy: View,
+    ) -> Result<()> {
+        check_temperature(logp, log_alpha, dlogp, dlog_alpha, entropy)?;
+        self.with_outs([dlogp, dlog_alpha, entropy], |me, [dl, da, en]| {
+            temperature(
+                me.f(logp)?,
+                me.f(log_alpha)?[0],
+                target_entropy,
+                dl,
+                &mut da[0],
+                &mut en[0],
+            );
+            Ok(())
         })
     }
 }

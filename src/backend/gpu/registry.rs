@@ -23,6 +23,11 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("adam", include_str!("../../../shaders/adam.wgsl")),
     ("ema", include_str!("../../../shaders/ema.wgsl")),
     ("augment", include_str!("../../../shaders/augment.wgsl")),
+    ("sample", include_str!("../../../shaders/sample.wgsl")),
+    (
+        "temperature",
+        include_str!("../../../shaders/temperature.wgsl"),
+    ),
 ];
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

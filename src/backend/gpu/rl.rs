@@ -1,10 +1,11 @@
-//! SAC's ops on the GPU (shaders/policy.wgsl, shaders/qtarget.wgsl, shaders/augment.wgsl).
+//! SAC's ops on the GPU (shaders/policy.wgsl, shaders/qtarget.wgsl, shaders/augment.wgsl,
+//! shaders/sample.wgsl, shaders/temperature.wgsl).
 use super::{outputs_by_buffer, GpuBackend};
 use crate::backend::rl::{
-    check_augment, check_min2_bwd, check_min2_fwd, check_policy_bwd, check_policy_fwd,
-    check_td_target,
+    check_augment, check_min2_bwd, check_min2_fwd, check_policy_bwd, check_policy_fwd, check_randn,
+    check_sample_batch, check_td_target, check_temperature,
 };
-use crate::backend::{AugmentMode, AugmentShape, RlOps, View};
+use crate::backend::{AugmentMode, AugmentShape, RlOps, SampleShape, View};
 use crate::{Error, Result};
 
 #[repr(C)]
@@ -62,6 +63,47 @@ struct AugmentParams {
     out_off: u32,
     max_ofs: u32,
     _pad: [u32; 3],
+}
+
+/// sample.wgsl's uniform block (sample_batch and randn).
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct SampleParams {
+    seed: u32,
+    counter: u32,
+    size: u32,
+    n: u32,
+    stack: u32,
+    a: u32,
+    max_off: u32,
+    same: u32,
+    mask: u32,
+    table_off: u32,
+    act_off: u32,
+    rew_off: u32,
+    y_io: u32,
+    y_in: u32,
+    y_oo: u32,
+    y_on: u32,
+    y_act: u32,
+    y_rew: u32,
+    stream: u32,
+    len: u32,
+    y_out: u32,
+    _pad: [u32; 3],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct TemperatureParams {
+    n: u32,
+    mask: u32,
+    lp_off: u32,
+    la_off: u32,
+    y_dlogp: u32,
+    y_dla: u32,
+    y_ent: u32,
+    target_entropy: f32,
 }
 
 /// Element indices the kernels form in u32.
@@ -276,5 +318,130 @@ impl RlOps for GpuBackend {
             &[frames.buf, idx.buf, offsets.buf, out.buf],
             g,
         )
+    }
+
+    fn sample_batch(
+        &mut self,
+        seed: u32,
+        counter: u32,
+        size: u32,
+        table: View,
+        actions: View,
+        rewards: View,
+        idx_obs: View,
+        idx_next: View,
+        offs_obs: View,
+        offs_next: View,
+        act_out: View,
+        rew_out: View,
+        s: SampleShape,
+    ) -> Result<()> {
+        check_sample_batch(
+            size, table, actions, rewards, idx_obs, idx_next, offs_obs, offs_next, act_out,
+            rew_out, s,
+        )?;
+        // Table rows and gathered actions are indexed in u32 (view offset included).
+        fits_u32("sample_batch", "table elements", table.off + table.len)?;
+        fits_u32("sample_batch", "action elements", actions.off + actions.len)?;
+        fits_u32(
+            "sample_batch",
+            "output elements",
+            2 * s.n + s.n * (s.stack + s.a),
+        )?;
+        let base = SampleParams {
+            seed,
+            counter,
+            size,
+            n: s.n as u32,
+            stack: s.stack as u32,
+            a: s.a as u32,
+            max_off: s.max_off,
+            same: s.same_offsets as u32,
+            table_off: table.off as u32,
+            act_off: actions.off as u32,
+            rew_off: rewards.off as u32,
+            y_io: idx_obs.off as u32,
+            y_in: idx_next.off as u32,
+            y_oo: offs_obs.off as u32,
+            y_on: offs_next.off as u32,
+            y_act: act_out.off as u32,
+            y_rew: rew_out.off as u32,
+            ..Default::default()
+        };
+        let g = self.groups_1d(s.n);
+        let outs = [
+            (idx_obs, 1),
+            (idx_next, 2),
+            (offs_obs, 4),
+            (offs_next, 8),
+            (act_out, 16),
+            (rew_out, 32),
+        ];
+        for (buf, mask) in outputs_by_buffer(&outs) {
+            let p = SampleParams { mask, ..base };
+            self.dispatch(
+                "sample::sample_batch",
+                bytemuck::bytes_of(&p),
+                &[table.buf, actions.buf, rewards.buf, buf],
+                g,
+            )?;
+        }
+        Ok(())
+    }
+
+    fn randn(&mut self, seed: u32, counter: u32, stream: u32, out: View) -> Result<()> {
+        check_randn(out)?;
+        // Draws 2j and 2j + 1 are u32.
+        fits_u32("randn", "2 x elements", 2 * out.len)?;
+        let p = SampleParams {
+            seed,
+            counter,
+            stream,
+            len: out.len as u32,
+            y_out: out.off as u32,
+            ..Default::default()
+        };
+        // randn reads nothing; sample.wgsl's input slots take the backend's scratch buffer.
+        let dummy = self.scratch(1)?;
+        let g = self.groups_1d(out.len);
+        self.dispatch(
+            "sample::randn",
+            bytemuck::bytes_of(&p),
+            &[dummy, dummy, dummy, out.buf],
+            g,
+        )
+    }
+
+    fn temperature(
+        &mut self,
+        logp: View,
+        log_alpha: View,
+        target_entropy: f32,
+        dlogp: View,
+        dlog_alpha: View,
+        entropy: View,
+    ) -> Result<()> {
+        check_temperature(logp, log_alpha, dlogp, dlog_alpha, entropy)?;
+        fits_u32("temperature", "logp elements", logp.len)?;
+        let base = TemperatureParams {
+            n: logp.len as u32,
+            lp_off: logp.off as u32,
+            la_off: log_alpha.off as u32,
+            y_dlogp: dlogp.off as u32,
+            y_dla: dlog_alpha.off as u32,
+            y_ent: entropy.off as u32,
+            target_entropy,
+            ..Default::default()
+        };
+        for (buf, mask) in outputs_by_buffer(&[(dlogp, 1), (dlog_alpha, 2), (entropy, 4)]) {
+            let p = TemperatureParams { mask, ..base };
+            self.dispatch(
+                "temperature::temperature",
+                bytemuck::bytes_of(&p),
+                &[logp.buf, log_alpha.buf, buf],
+                [1, 1, 1],
+            )?;
+        }
+        Ok(())
     }
 }
