@@ -24,6 +24,11 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("ema", include_str!("../../../shaders/ema.wgsl")),
     ("augment", include_str!("../../../shaders/augment.wgsl")),
     ("gather", include_str!("../../../shaders/gather.wgsl")),
+    ("sample", include_str!("../../../shaders/sample.wgsl")),
+    (
+        "temperature",
+        include_str!("../../../shaders/temperature.wgsl"),
+    ),
 ];
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
