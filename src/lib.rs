@@ -2,6 +2,7 @@
 //! shader (backend::gpu) and a CPU twin (backend::cpu).
 pub mod backend;
 pub mod bench;
+pub mod checkpoint;
 pub mod env;
 pub mod error;
 pub mod nn;

@@ -293,21 +293,9 @@ pub fn read_episode(path: &Path) -> Result<Episode> {
         .map_err(|e| Error::Env(format!("{}: malformed episode: {e}", path.display())))
 }
 
-/// Writes `bytes` to a temporary file beside `path`, then renames it over `path`, so a failure
-/// never leaves a partial file.
+/// Writes `bytes` atomically (see [`crate::checkpoint::write_atomic_with`]: temp file beside
+/// `path`, fsync, rename), so a failure never leaves a partial file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path
-        .file_name()
-        .ok_or_else(|| Error::Env(format!("{}: not a file name", path.display())))?;
-    let tmp = path.with_file_name(format!(
-        ".{}.tmp-{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let r = std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path));
-    if let Err(e) = r {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(Error::Env(format!("{}: {e}", path.display())));
-    }
-    Ok(())
+    crate::checkpoint::write_atomic(path, bytes)
+        .map_err(|e| Error::Env(format!("{}: {e}", path.display())))
 }
