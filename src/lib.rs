@@ -1,10 +1,13 @@
 //! pcr-gpu: Predictive Consistent Representations on RAD-SAC, with every training op as a WGSL compute
 //! shader (backend::gpu) and a CPU twin (backend::cpu).
+pub mod agent;
 pub mod backend;
 pub mod bench;
+pub mod checkpoint;
 pub mod config;
 pub mod env;
 pub mod error;
 pub mod nn;
+pub mod train;
 
 pub use error::{Error, Result};

@@ -646,6 +646,7 @@ pub fn eval_run<B: Ops>(
             }
         }
     }
-    crate::checkpoint::write_atomic(gif_path, &g.finish()?)?;
+    crate::checkpoint::write_atomic(gif_path, &g.finish()?)
+        .map_err(|e| Error::Train(format!("{}: {e}", gif_path.display())))?;
     Ok(returns)
 }
