@@ -107,7 +107,7 @@ impl Tensor {
             bytes: usize,
         ) -> std::result::Result<Vec<T>, String> {
             let size = std::mem::size_of::<T>();
-            if bytes % size != 0 {
+            if !bytes.is_multiple_of(size) {
                 return Err(format!("{bytes} bytes is not a whole number of elements"));
             }
             let mut v = vec![T::default(); bytes / size];
