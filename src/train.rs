@@ -289,7 +289,8 @@ fn episode_len(cfg: &Config) -> usize {
 /// Trains `cfg` into the run directory `out` (or continues it with `opts.resume`).
 pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -> Result<Summary> {
     let t0 = Instant::now();
-    if cfg.obs == ObsKind::Pixels && (cfg.image_size != IMAGE_SIZE || cfg.frame_stack != FRAME_STACK)
+    if cfg.obs == ObsKind::Pixels
+        && (cfg.image_size != IMAGE_SIZE || cfg.frame_stack != FRAME_STACK)
     {
         return Err(Error::Config(format!(
             "config keys image_size = {} and frame_stack = {}: the pixel environment renders {IMAGE_SIZE} x {IMAGE_SIZE} and stacks {FRAME_STACK}",
@@ -338,9 +339,8 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
             agent.load(b, ck)?;
             replay.load(b, ck)?;
             let words = ck.u32("env.rng")?;
-            let rng = RandomState::from_words(words).ok_or_else(|| {
-                Error::Checkpoint(format!("{}: corrupt env.rng", p.display()))
-            })?;
+            let rng = RandomState::from_words(words)
+                .ok_or_else(|| Error::Checkpoint(format!("{}: corrupt env.rng", p.display())))?;
             env.set_rng(rng);
             c.agent_step = ck.meta_parse("agent_step")?;
             c.env_step = ck.meta_parse("env_step")?;
@@ -355,7 +355,10 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
         }
         None => {
             std::fs::create_dir_all(out).map_err(|e| {
-                Error::Train(format!("{}: cannot create the run directory: {e}", out.display()))
+                Error::Train(format!(
+                    "{}: cannot create the run directory: {e}",
+                    out.display()
+                ))
             })?;
             cfg.save_run(out)?;
             MetricsLog::open(out)?
@@ -438,7 +441,14 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
                 in_episode = false;
             }
             if c.env_step >= c.next_eval || last {
-                let returns = evaluate(b, &mut agent, &mut eval_env, cfg.eval_seed, cfg.eval_episodes, |_| Ok(()))?;
+                let returns = evaluate(
+                    b,
+                    &mut agent,
+                    &mut eval_env,
+                    cfg.eval_seed,
+                    cfg.eval_episodes,
+                    |_| Ok(()),
+                )?;
                 let mean = returns.iter().sum::<f64>() / returns.len() as f64;
                 metrics.write(&json!({
                     "kind": "eval",
@@ -457,7 +467,8 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
                     c.next_ckpt += cfg.checkpoint_every;
                 }
                 ck_state.open_episode = in_episode;
-                let p = save_checkpoint(b, cfg, out, &agent, &replay, &env, &c, &metrics, &ck_state)?;
+                let p =
+                    save_checkpoint(b, cfg, out, &agent, &replay, &env, &c, &metrics, &ck_state)?;
                 last_ckpt = Some(p);
             }
         }

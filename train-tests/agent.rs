@@ -74,27 +74,35 @@ pub fn filled<B: Ops>(b: &mut B, cfg: &AgentConfig, len: usize, seed: u64) -> Re
         ObsSpec::State { dim } => FrameKind::State { dim },
     };
     let mut r = Replay::new(b, kind, len, cfg.obs.stack(), cfg.action_dim, 5).unwrap();
-    let mut frame = |rng: &mut rand::rngs::StdRng| -> (Vec<u8>, Vec<f32>) {
+    let frame = |rng: &mut rand::rngs::StdRng| -> (Vec<u8>, Vec<f32>) {
         match kind {
-            FrameKind::Pixels { bytes } => ((0..bytes).map(|_| rng.random::<u8>()).collect(), vec![]),
-            FrameKind::State { dim } => (vec![], (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect()),
+            FrameKind::Pixels { bytes } => {
+                ((0..bytes).map(|_| rng.random::<u8>()).collect(), vec![])
+            }
+            FrameKind::State { dim } => (
+                vec![],
+                (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            ),
         }
     };
-    let as_frame = |f: &(Vec<u8>, Vec<f32>)| -> Frame<'_> {
+    fn as_frame(f: &(Vec<u8>, Vec<f32>)) -> Frame<'_> {
         if f.1.is_empty() {
             Frame::Pixels(&f.0)
         } else {
             Frame::State(&f.1)
         }
-    };
+    }
     for t in 0..len {
         if t % 5 == 0 {
             let f = frame(&mut rng);
             r.start_episode(b, as_frame(&f)).unwrap();
         }
-        let a: Vec<f32> = (0..cfg.action_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let a: Vec<f32> = (0..cfg.action_dim)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
         let f = frame(&mut rng);
-        r.push(b, &a, rng.random_range(0.0..1.0), as_frame(&f)).unwrap();
+        r.push(b, &a, rng.random_range(0.0..1.0), as_frame(&f))
+            .unwrap();
     }
     r
 }
@@ -126,7 +134,10 @@ fn check_falls(what: &str, st: &[pcr_gpu::agent::Stats], aux: AuxLoss) {
         let (p0, p1) = (a.pred_loss.unwrap(), z.pred_loss.unwrap());
         assert!(p1 < 0.8 * p0, "{what}: pred loss {p0} -> {p1}");
     } else {
-        assert!(a.pred_loss.is_none() && a.cons_loss.is_none(), "{what}: rad has no aux loss");
+        assert!(
+            a.pred_loss.is_none() && a.cons_loss.is_none(),
+            "{what}: rad has no aux loss"
+        );
     }
     if matches!(aux, AuxLoss::PredCons | AuxLoss::PredContrastive) {
         let (c0, c1) = (a.cons_loss.unwrap(), z.cons_loss.unwrap());
@@ -186,10 +197,19 @@ fn gpu_and_cpu_give_the_same_update() {
         }
         let (sc, sg) = (ac.stats(&mut c).unwrap(), ag.stats(g).unwrap());
         let rel = |a: f32, b: f32| (a - b).abs() / b.abs().max(1e-3);
-        assert!(rel(sg.critic_loss, sc.critic_loss) < 1e-3, "{sg:?} vs {sc:?}");
+        assert!(
+            rel(sg.critic_loss, sc.critic_loss) < 1e-3,
+            "{sg:?} vs {sc:?}"
+        );
         assert!(rel(sg.actor_loss, sc.actor_loss) < 1e-3, "{sg:?} vs {sc:?}");
-        assert!(rel(sg.pred_loss.unwrap(), sc.pred_loss.unwrap()) < 1e-3, "{sg:?} vs {sc:?}");
-        assert!(rel(sg.cons_loss.unwrap(), sc.cons_loss.unwrap()) < 1e-3, "{sg:?} vs {sc:?}");
+        assert!(
+            rel(sg.pred_loss.unwrap(), sc.pred_loss.unwrap()) < 1e-3,
+            "{sg:?} vs {sc:?}"
+        );
+        assert!(
+            rel(sg.cons_loss.unwrap(), sc.cons_loss.unwrap()) < 1e-3,
+            "{sg:?} vs {sc:?}"
+        );
         let mut pairs = vec![
             ("critic", &ac.critic, &ag.critic),
             ("actor", &ac.actor, &ag.actor),
@@ -205,14 +225,18 @@ fn gpu_and_cpu_give_the_same_update() {
             let want = c.read(pc.params.view()).unwrap();
             let got = g.read(pg.params.view()).unwrap();
             for (i, (x, y)) in got.iter().zip(&want).enumerate() {
-                assert!((x - y).abs() <= 0.5 * cfg.lr, "{aux:?} {name} params[{i}]: {x} vs {y}");
+                assert!(
+                    (x - y).abs() <= 0.5 * cfg.lr,
+                    "{aux:?} {name} params[{i}]: {x} vs {y}"
+                );
             }
         }
     }
 }
 
-/// Central differences of `loss` over `k` coordinates of `buf` (the largest gradients and a few
-/// others), against the gradients `grad` the agent wrote.
+/// Central differences of `loss` over the `k` largest-gradient coordinates of every tensor of
+/// `set` (so each conv, fc, LayerNorm and head is checked), against the gradients `grad` the agent
+/// wrote; errors are relative to the set's largest gradient.
 #[allow(clippy::too_many_arguments)]
 fn fd_check(
     what: &str,
@@ -221,16 +245,23 @@ fn fd_check(
     replay: &Replay,
     part: Part,
     params: pcr_gpu::backend::Buf,
+    entries: &[pcr_gpu::nn::Entry],
     grad: &[f32],
     k: usize,
 ) {
     let base = b.read(params.view()).unwrap();
-    let mut order: Vec<usize> = (0..grad.len()).collect();
-    order.sort_by(|&i, &j| grad[j].abs().total_cmp(&grad[i].abs()));
-    let scale = grad[order[0]].abs();
+    let scale = grad.iter().fold(0.0f32, |m, g| m.max(g.abs()));
     assert!(scale > 0.0, "{what}: all gradients zero");
-    let picks: Vec<usize> = order.iter().copied().take(k).collect();
-    let h = 1e-2f32;
+    let mut picks = Vec::new();
+    for e in entries {
+        let mut order: Vec<usize> = (e.off..e.off + e.len).collect();
+        order.sort_by(|&i, &j| grad[j].abs().total_cmp(&grad[i].abs()));
+        picks.extend(order.into_iter().take(k));
+    }
+    // f32 losses of a ReLU network: h trades roundoff (~1e-7 / h) against curvature and kinks
+    // (~h); at 3e-4 the worst error measured is ~5e-3 of the largest gradient, while a real bug
+    // (a lost factor, a wrong sign, a missing path) is of order 1.
+    let h = 3e-4f32;
     let mut worst = 0.0f32;
     for &i in &picks {
         let mut eval = |d: f32| {
@@ -243,44 +274,106 @@ fn fd_check(
         let err = (fd - grad[i]).abs() / scale;
         worst = worst.max(err);
         assert!(
-            err < 2e-2,
+            err < 1e-2,
             "{what}[{i}]: analytic {} finite difference {fd} (largest gradient {scale})",
             grad[i]
         );
     }
     b.write(params.view(), &base).unwrap();
-    eprintln!("{what}: worst error {worst:.2e} of the largest gradient over {k} coordinates");
+    eprintln!(
+        "{what}: worst error {worst:.2e} of the largest gradient over {} coordinates",
+        picks.len()
+    );
 }
 
 #[test]
 fn agent_gradients_match_finite_differences() {
     for aux in [AuxLoss::PredCons, AuxLoss::PredContrastive] {
         let mut b = CpuBackend::new();
-        let mut cfg = tiny(tiny_pixels(), aux, 3);
+        // Big enough that the LayerNorms see features with some spread (with 16 mostly-zero
+        // features a LayerNorm's 1/std is ~300 and central differences do not converge), and
+        // crop rather than translate: translate's zero border makes conv0's pre-activations equal
+        // its bias there, a ReLU kink at ~0 that central differences straddle.
+        let obs = ObsSpec::Pixels {
+            stack: 3,
+            image: 37,
+            mode: AugmentMode::Crop,
+        };
+        let mut cfg = tiny(obs, aux, 3);
+        cfg.filters = 8;
         cfg.lambda_cons = 0.7;
         let replay = filled(&mut b, &cfg, 6, 9);
         let mut agent = Agent::new(&mut b, cfg).unwrap();
-        // A step first, so the target differs from the critic and the moments are non-zero.
-        agent.update(&mut b, &replay, 0).unwrap();
-        for (part, name) in [(Part::Critic, "critic"), (Part::Actor, "actor"), (Part::Aux, "aux")] {
+        // A generic point: the init's zero biases sit on ReLU kinks wherever a patch is all
+        // zero (the pre-activation is then the bias itself), which central differences straddle.
+        let mut rng = rand::rngs::StdRng::seed_from_u64(17);
+        let mut sets = vec![
+            agent.critic.params,
+            agent.critic_target.params,
+            agent.actor.params,
+        ];
+        sets.push(agent.aux_set().unwrap().params);
+        for p in sets {
+            let v: Vec<f32> = b
+                .read(p.view())
+                .unwrap()
+                .iter()
+                .map(|x| x + rng.random_range(-0.05..0.05))
+                .collect();
+            b.write(p.view(), &v).unwrap();
+        }
+        for (part, name) in [
+            (Part::Critic, "critic"),
+            (Part::Actor, "actor"),
+            (Part::Aux, "aux"),
+        ] {
             agent.freeze_targets = false;
             agent.loss_grads(&mut b, &replay, part).unwrap();
             agent.freeze_targets = true;
-            let sets: Vec<(&str, pcr_gpu::backend::Buf, pcr_gpu::backend::Buf)> = match part {
-                Part::Critic => vec![("critic", agent.critic.params, agent.critic.grads)],
-                Part::Actor => vec![("actor", agent.actor.params, agent.actor.grads)],
-                Part::Aux => vec![
-                    ("aux", agent.aux_set().unwrap().params, agent.aux_set().unwrap().grads),
-                    ("critic encoder", agent.critic.params, agent.critic.grads),
-                ],
+            let enc_only = |s: &pcr_gpu::nn::ParamSet| -> Vec<pcr_gpu::nn::Entry> {
+                s.spec()
+                    .entries()
+                    .iter()
+                    .filter(|e| e.name.starts_with("enc."))
+                    .cloned()
+                    .collect()
             };
-            for (set, params, grads) in sets {
-                let mut g = b.read(grads.view()).unwrap();
-                if set == "critic encoder" {
-                    // Only the encoder's range carries the aux gradient.
-                    let e = agent.critic.ranges("enc.", 0.0)[0];
-                    g[e.off + e.len..].iter_mut().for_each(|x| *x = 0.0);
+            let all = |s: &pcr_gpu::nn::ParamSet| s.spec().entries().to_vec();
+            type SetRow = (
+                &'static str,
+                pcr_gpu::backend::Buf,
+                pcr_gpu::backend::Buf,
+                Vec<pcr_gpu::nn::Entry>,
+            );
+            let sets: Vec<SetRow> = match part {
+                Part::Critic => vec![(
+                    "critic",
+                    agent.critic.params,
+                    agent.critic.grads,
+                    all(&agent.critic),
+                )],
+                Part::Actor => vec![(
+                    "actor",
+                    agent.actor.params,
+                    agent.actor.grads,
+                    all(&agent.actor),
+                )],
+                Part::Aux => {
+                    let aux = agent.aux_set().unwrap();
+                    vec![
+                        ("aux", aux.params, aux.grads, all(aux)),
+                        // Only the encoder's range carries the aux gradient.
+                        (
+                            "critic encoder",
+                            agent.critic.params,
+                            agent.critic.grads,
+                            enc_only(&agent.critic),
+                        ),
+                    ]
                 }
+            };
+            for (set, params, grads, entries) in sets {
+                let g = b.read(grads.view()).unwrap();
                 fd_check(
                     &format!("{aux:?} {name} loss, {set}"),
                     &mut b,
@@ -288,8 +381,9 @@ fn agent_gradients_match_finite_differences() {
                     &replay,
                     part,
                     params,
+                    &entries,
                     &g,
-                    10,
+                    2,
                 );
             }
         }

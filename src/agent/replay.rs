@@ -169,7 +169,10 @@ impl Replay {
         row.push(id);
         let s1 = self.stack + 1;
         b.write_u32(self.table.slice(t * s1, s1), &row)?;
-        b.write(self.actions.slice(t * self.action_dim, self.action_dim), action)?;
+        b.write(
+            self.actions.slice(t * self.action_dim, self.action_dim),
+            action,
+        )?;
         b.write(self.rewards.slice(t, 1), &[reward])?;
         self.stack_ids.remove(0);
         self.stack_ids.push(id);
@@ -181,7 +184,9 @@ impl Replay {
     /// Everything, into `ck` under `replay.*` (the device buffers are read back).
     pub fn save<B: Backend>(&self, b: &mut B, ck: &mut Checkpoint) -> Result<()> {
         match self.kind {
-            FrameKind::Pixels { .. } => ck.put_u32("replay.frames", b.read_u32(self.frames.view())?),
+            FrameKind::Pixels { .. } => {
+                ck.put_u32("replay.frames", b.read_u32(self.frames.view())?)
+            }
             FrameKind::State { .. } => ck.put_f32("replay.frames", b.read(self.frames.view())?),
         }
         ck.put_u32("replay.table", b.read_u32(self.table.view())?);
@@ -197,7 +202,11 @@ impl Replay {
 
     /// The inverse of [`Replay::save`], into a replay built with the same shape.
     pub fn load<B: Backend>(&mut self, b: &mut B, ck: &Checkpoint) -> Result<()> {
-        let bad = |what: &str| Error::Checkpoint(format!("checkpoint: replay {what} does not match this run's shape"));
+        let bad = |what: &str| {
+            Error::Checkpoint(format!(
+                "checkpoint: replay {what} does not match this run's shape"
+            ))
+        };
         match self.kind {
             FrameKind::Pixels { .. } => {
                 let f = ck.u32("replay.frames")?;

@@ -460,7 +460,13 @@ impl Agent {
                 )?;
                 if let Some(c) = self.center_both {
                     let s2 = AugmentShape { n: 2 * n, ..s };
-                    b.augment(fr, self.idx_both.view(), self.offs_center.view(), c.view(), s2)?;
+                    b.augment(
+                        fr,
+                        self.idx_both.view(),
+                        self.offs_center.view(),
+                        c.view(),
+                        s2,
+                    )?;
                 }
             }
             ObsSpec::State { dim } => {
@@ -615,15 +621,7 @@ impl Agent {
         let d2 = self.q2.backward_input(b, self.dq2)?;
         b.split(d2, None, Some(self.da), n, f, a, true)?;
         b.policy_bwd(
-            self.pol_x,
-            self.eps,
-            self.pol_a,
-            self.da,
-            self.dlogp,
-            self.dpol,
-            n,
-            a,
-            false,
+            self.pol_x, self.eps, self.pol_a, self.da, self.dlogp, self.dpol, n, a, false,
         )?;
         let dzx = self.trunk.backward(b, self.dpol, false, true)?.expect("dx");
         self.actor_enc.backward(b, dzx, false)

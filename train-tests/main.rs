@@ -1,0 +1,2 @@
+//! The agent and the training loop: updates, backends, gradients, runs, resume, bad input.
+mod agent;
