@@ -384,7 +384,7 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
         }
         if !in_episode {
             env.reset()?;
-            replay.start_episode(b, env.obs())?;
+            replay.start_episode(b, env.newest())?;
             episode_return = 0.0;
             in_episode = true;
         }

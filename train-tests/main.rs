@@ -1,2 +1,3 @@
 //! The agent and the training loop: updates, backends, gradients, runs, resume, bad input.
 mod agent;
+mod run;

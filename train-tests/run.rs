@@ -1,0 +1,136 @@
+//! Whole runs on the CPU backend: an interrupted and resumed run writes the same metrics as an
+//! uninterrupted one (bit for bit), and a non-finite loss stops the run naming the loss.
+use pcr_gpu::backend::cpu::CpuBackend;
+use pcr_gpu::checkpoint;
+use pcr_gpu::config::{Config, ObsKind, Variant};
+use pcr_gpu::train::{train, TrainOptions};
+use std::path::{Path, PathBuf};
+
+pub fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pcr-train-tests-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// A small run: cartpole (8 agent steps per env step... 125 agent steps an episode).
+pub fn small(variant: Variant, obs: ObsKind, env_steps: u64) -> Config {
+    let mut c = Config::preset("cartpole-swingup", variant, obs).unwrap();
+    for kv in [
+        "backend=cpu",
+        "batch_size=8",
+        "hidden_dim=32",
+        "feature_dim=8",
+        "num_filters=4",
+        "init_steps=60",
+        "replay_capacity=1000",
+        "eval_every=1000",
+        "eval_episodes=1",
+        "checkpoint_every=1000",
+        "log_every=10",
+    ] {
+        c.apply_set(kv).unwrap();
+    }
+    c.env_steps = env_steps;
+    c.validate().unwrap();
+    c
+}
+
+/// The metrics lines without the wall-clock field.
+fn metrics(dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            if let Some(o) = v.as_object_mut() {
+                o.remove("steps_per_s");
+            }
+            v
+        })
+        .collect()
+}
+
+fn resume_case(variant: Variant, obs: ObsKind, total: u64, stop: u64) {
+    let cfg = small(variant, obs, total);
+    let whole = tmp(&format!("whole-{variant}-{obs}"));
+    let cut = tmp(&format!("cut-{variant}-{obs}"));
+    let opts = TrainOptions::default();
+    train(&mut CpuBackend::new(), &cfg, &whole, &opts).unwrap();
+    // A crash after `stop` env steps: metrics past the last checkpoint are on disk.
+    let crash = TrainOptions {
+        interrupt_at: Some(stop),
+        ..TrainOptions::default()
+    };
+    train(&mut CpuBackend::new(), &cfg, &cut, &crash).unwrap();
+    let before = metrics(&cut);
+    assert!(
+        before.len() < metrics(&whole).len(),
+        "the interrupted run stopped early"
+    );
+    let resume = TrainOptions {
+        resume: true,
+        ..TrainOptions::default()
+    };
+    train(&mut CpuBackend::new(), &cfg, &cut, &resume).unwrap();
+    let (a, b) = (metrics(&whole), metrics(&cut));
+    assert!(a.iter().any(|m| m["kind"] == "update"), "no updates logged");
+    assert!(
+        a.iter().any(|m| m["kind"] == "eval"),
+        "no evaluation logged"
+    );
+    assert_eq!(a.len(), b.len(), "{variant} {obs}: metrics line counts");
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_eq!(x, y, "{variant} {obs}: metrics line {i}");
+    }
+    // The final checkpoints hold the same parameters, bit for bit.
+    let ca = checkpoint::Checkpoint::load(&checkpoint::latest(&whole).unwrap().unwrap()).unwrap();
+    let cb = checkpoint::Checkpoint::load(&checkpoint::latest(&cut).unwrap().unwrap()).unwrap();
+    for name in [
+        "agent.critic.params",
+        "agent.actor.params",
+        "agent.critic_target.params",
+    ] {
+        assert_eq!(ca.f32(name).unwrap(), cb.f32(name).unwrap(), "{name}");
+    }
+    let _ = std::fs::remove_dir_all(&whole);
+    let _ = std::fs::remove_dir_all(&cut);
+}
+
+#[test]
+fn resumed_state_run_equals_uninterrupted() {
+    resume_case(Variant::Pcr, ObsKind::State, 3000, 2500);
+}
+
+#[test]
+fn resumed_pixel_run_equals_uninterrupted() {
+    resume_case(Variant::PcrContrastive, ObsKind::Pixels, 2000, 1500);
+}
+
+#[test]
+fn a_non_finite_loss_stops_the_run_and_keeps_the_checkpoint() {
+    let mut cfg = small(Variant::Rad, ObsKind::State, 6000);
+    // Updates start after the first episode (and its checkpoint); a huge step size then blows up.
+    cfg.apply_set("init_steps=130").unwrap();
+    cfg.apply_set("lr=1e30").unwrap();
+    cfg.validate().unwrap();
+    let dir = tmp("nan");
+    let err = train(&mut CpuBackend::new(), &cfg, &dir, &TrainOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains(" at update ")
+            && (err.contains("_loss is") || err.contains("alpha is") || err.contains("entropy is")),
+        "{err}"
+    );
+    let last = checkpoint::latest(&dir)
+        .unwrap()
+        .expect("a checkpoint before the failure");
+    assert!(err.contains(&last.display().to_string()), "{err}");
+    let ck = checkpoint::Checkpoint::load(&last).unwrap();
+    assert!(ck
+        .f32("agent.critic.params")
+        .unwrap()
+        .iter()
+        .all(|x| x.is_finite()));
+    let _ = std::fs::remove_dir_all(&dir);
+}
