@@ -1,3 +1,4 @@
 //! The agent and the training loop: updates, backends, gradients, runs, resume, bad input.
 mod agent;
+mod cli;
 mod run;

@@ -1,0 +1,199 @@
+//! `pcr-gpu train` and `pcr-gpu eval` on bad input: a one-line error naming the fix, a non-zero
+//! exit, and the run directory left as it was. And `eval` on a good run.
+use super::run::tmp;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_pcr-gpu"))
+}
+
+/// Every file under `dir` with its bytes.
+fn snapshot(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    if !dir.exists() {
+        return out;
+    }
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(p.display().to_string(), std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    out
+}
+
+/// Runs and expects failure with one error line containing every `needles`.
+fn fails(args: &[&str], needles: &[&str]) -> String {
+    let o = bin().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert!(!o.status.success(), "{args:?} succeeded:\n{err}");
+    let lines: Vec<&str> = err
+        .lines()
+        .filter(|l| !l.contains("XDG_RUNTIME_DIR"))
+        .collect();
+    let errors: Vec<&&str> = lines.iter().filter(|l| l.starts_with("error")).collect();
+    assert_eq!(errors.len(), 1, "{args:?}: stderr:\n{err}");
+    for n in needles {
+        assert!(
+            errors[0].contains(n),
+            "{args:?}: '{n}' not in: {}",
+            errors[0]
+        );
+    }
+    errors[0].to_string()
+}
+
+const SMALL: &[&str] = &[
+    "--backend",
+    "cpu",
+    "--obs",
+    "state",
+    "--set",
+    "batch_size=8",
+    "--set",
+    "hidden_dim=16",
+    "--set",
+    "init_steps=100",
+    "--set",
+    "eval_episodes=1",
+    "--set",
+    "eval_every=1000",
+    "--set",
+    "checkpoint_every=1000",
+];
+
+fn small_args<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec!["train", "--task", "cartpole-swingup", "--out", out];
+    v.extend_from_slice(SMALL);
+    v.extend_from_slice(extra);
+    v
+}
+
+#[test]
+fn bad_train_input_is_one_line_and_touches_nothing() {
+    let dir = tmp("cli-bad");
+    let out = dir.display().to_string();
+    let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
+        (
+            vec!["train", "--task", "hopper-hop", "--out", &out],
+            vec!["hopper-hop", "cartpole-swingup"],
+        ),
+        (
+            small_args(&out, &["--variant", "curl"]),
+            vec!["curl", "pcr-no-cons"],
+        ),
+        (
+            vec![
+                "train",
+                "--task",
+                "cartpole-swingup",
+                "--out",
+                &out,
+                "--obs",
+                "depth",
+            ],
+            vec!["depth", "pixels"],
+        ),
+        (
+            small_args(&out, &["--set", "batch_size=0"]),
+            vec!["batch_size"],
+        ),
+        (small_args(&out, &["--set", "lr=-1"]), vec!["lr"]),
+        (
+            small_args(&out, &["--set", "lamda_pred=1"]),
+            vec!["lamda_pred", "lambda_pred"],
+        ),
+        (small_args(&out, &["--set", "discount"]), vec!["discount"]),
+        (
+            small_args(&out, &["--variant", "rad", "--set", "lambda_pred=1"]),
+            vec!["lambda_pred", "rad"],
+        ),
+    ];
+    for (args, needles) in cases {
+        fails(&args, &needles);
+        assert!(!dir.exists(), "{args:?} created {out}");
+    }
+}
+
+#[test]
+fn resume_and_eval_refuse_missing_or_corrupt_checkpoints() {
+    let dir = tmp("cli-resume");
+    let out = dir.display().to_string();
+    // A finished run of 1000 env steps (8 agent steps an env... 125 per episode, one episode).
+    let ok = bin()
+        .args(small_args(&out, &["--env-steps", "1000"]))
+        .output()
+        .unwrap();
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    // The same directory again without --resume.
+    let snap = snapshot(&dir);
+    fails(
+        &small_args(&out, &["--env-steps", "1000"]),
+        &["--resume", &out],
+    );
+    assert_eq!(snapshot(&dir), snap, "a refused run changed the directory");
+
+    // eval on the good run: deterministic, a GIF.
+    let gif = dir.join("eval.gif");
+    let e = bin()
+        .args(["eval", "--run", &out, "--episodes", "1", "--gif"])
+        .arg(&gif)
+        .output()
+        .unwrap();
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
+    assert!(v["mean_return"].as_f64().unwrap().is_finite());
+    let bytes = std::fs::read(&gif).unwrap();
+    assert!(bytes.starts_with(b"GIF89a") && bytes.len() > 1000, "GIF");
+    std::fs::remove_file(&gif).unwrap();
+    let snap = snapshot(&dir);
+
+    // A corrupt checkpoint: one flipped byte near the end (in the data).
+    let ck = pcr_gpu::checkpoint::latest(&dir).unwrap().unwrap();
+    let mut bytes = std::fs::read(&ck).unwrap();
+    let k = bytes.len() - 10;
+    bytes[k] ^= 0x40;
+    std::fs::write(&ck, &bytes).unwrap();
+    let snap_bad = snapshot(&dir);
+    assert_ne!(snap, snap_bad);
+    fails(
+        &["train", "--resume", &out, "--env-steps", "2000"],
+        &["corrupt"],
+    );
+    assert_eq!(
+        snapshot(&dir),
+        snap_bad,
+        "a refused resume changed the directory"
+    );
+    fails(&["eval", "--run", &out], &["corrupt"]);
+
+    // No checkpoint at all.
+    std::fs::remove_file(&ck).unwrap();
+    let snap = snapshot(&dir);
+    fails(&["train", "--resume", &out], &["no checkpoint"]);
+    assert_eq!(
+        snapshot(&dir),
+        snap,
+        "a refused resume changed the directory"
+    );
+    // Not a run directory.
+    let empty = tmp("cli-empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    fails(
+        &["train", "--resume", &empty.display().to_string()],
+        &["config.toml"],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&empty);
+}
