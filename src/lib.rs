@@ -8,6 +8,7 @@ pub mod config;
 pub mod env;
 pub mod error;
 pub mod nn;
+pub mod optim;
 pub mod train;
 
 pub use error::{Error, Result};

@@ -123,7 +123,7 @@ impl StateEnv {
 /// The training or evaluation environment of a run.
 pub enum RunEnv {
     Pixels(Box<PixelEnv>),
-    State(StateEnv),
+    State(Box<StateEnv>),
 }
 
 impl RunEnv {
@@ -132,7 +132,9 @@ impl RunEnv {
             ObsKind::Pixels => {
                 RunEnv::Pixels(Box::new(PixelEnv::new(&cfg.task, seed, cfg.action_repeat)?))
             }
-            ObsKind::State => RunEnv::State(StateEnv::new(&cfg.task, seed, cfg.action_repeat)?),
+            ObsKind::State => {
+                RunEnv::State(Box::new(StateEnv::new(&cfg.task, seed, cfg.action_repeat)?))
+            }
         })
     }
     fn inner(&self) -> &Env {
@@ -365,7 +367,7 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
         }
     };
 
-    let bar = Progress::new(opts.progress, cfg.env_steps, c.env_step);
+    let bar = Progress::new(opts.progress, cfg.env_steps, c.env_step, cfg.action_repeat);
     let mut episode_return = 0.0;
     let mut in_episode = false;
     let mut interval = (Instant::now(), c.agent_step);
@@ -467,6 +469,8 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
                     c.next_ckpt += cfg.checkpoint_every;
                 }
                 ck_state.open_episode = in_episode;
+                // The log on disk must hold at least what the checkpoint says it does.
+                metrics.sync()?;
                 let p =
                     save_checkpoint(b, cfg, out, &agent, &replay, &env, &c, &metrics, &ck_state)?;
                 last_ckpt = Some(p);
@@ -519,7 +523,8 @@ fn save_checkpoint<B: Ops>(
     ck.save(out, c.env_step, cfg.checkpoint_keep)
 }
 
-/// Progress: an indicatif bar on a terminal, else a plain line at each evaluation and every 10%.
+/// Progress: an indicatif bar on a terminal (env steps, agent steps/s, last evaluation, ETA), else
+/// a plain line at each evaluation and every 10%.
 struct Progress {
     bar: Option<indicatif::ProgressBar>,
     plain: bool,
@@ -527,17 +532,19 @@ struct Progress {
     next_line: std::cell::Cell<u64>,
     t0: Instant,
     start: u64,
+    repeat: u64,
+    last_eval: std::cell::Cell<Option<f64>>,
 }
 
 impl Progress {
-    fn new(on: bool, total: u64, at: u64) -> Self {
+    fn new(on: bool, total: u64, at: u64, repeat: usize) -> Self {
         use std::io::IsTerminal;
         let tty = std::io::stderr().is_terminal();
         let bar = (on && tty).then(|| {
             let b = indicatif::ProgressBar::new(total);
             b.set_style(
                 indicatif::ProgressStyle::with_template(
-                    "{bar:30} {pos}/{len} env steps  {per_sec}  eta {eta}  {msg}",
+                    "{bar:30} {pos}/{len} env steps  {msg}  eta {eta}",
                 )
                 .expect("template"),
             );
@@ -551,28 +558,39 @@ impl Progress {
             next_line: std::cell::Cell::new(at + total / 10),
             t0: Instant::now(),
             start: at,
+            repeat: repeat as u64,
+            last_eval: std::cell::Cell::new(None),
+        }
+    }
+    /// Agent steps per second since the start (or the resume) and the last evaluation.
+    fn status(&self, at: u64) -> String {
+        let agent = (at - self.start.min(at)) / self.repeat;
+        let rate = agent as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
+        match self.last_eval.get() {
+            Some(e) => format!("{rate:.1} agent steps/s  last eval {e:.1}"),
+            None => format!("{rate:.1} agent steps/s"),
         }
     }
     fn set(&self, at: u64, last_eval: Option<f64>) {
+        self.last_eval.set(last_eval);
         if let Some(b) = &self.bar {
             b.set_position(at);
-            if let Some(e) = last_eval {
-                b.set_message(format!("last eval {e:.1}"));
-            }
+            b.set_message(self.status(at));
         } else if self.plain && at >= self.next_line.get() {
-            self.next_line.set(at + self.total / 10);
-            let rate = (at - self.start) as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
+            self.next_line.set(at + (self.total / 10).max(1));
+            let rate = (at - self.start.min(at)) as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
             let eta = (self.total - at.min(self.total)) as f64 / rate.max(1e-9);
             eprintln!(
-                "env step {at}/{}  {rate:.0} env steps/s  eta {eta:.0} s{}",
+                "env step {at}/{}  {}  eta {eta:.0} s",
                 self.total,
-                last_eval.map_or(String::new(), |e| format!("  last eval {e:.1}"))
+                self.status(at)
             );
         }
     }
     fn eval(&self, at: u64, mean: f64) {
+        self.last_eval.set(Some(mean));
         if let Some(b) = &self.bar {
-            b.set_message(format!("last eval {mean:.1}"));
+            b.set_message(self.status(at));
         } else if self.plain {
             eprintln!("env step {at}: evaluation mean return {mean:.1}");
         }

@@ -51,17 +51,29 @@ fn metrics(dir: &Path) -> Vec<serde_json::Value> {
 }
 
 fn resume_case(variant: Variant, obs: ObsKind, total: u64, stop: u64) {
+    resume_case_on(variant, obs, total, stop, &mut || CpuBackend::new());
+}
+
+/// The same on the GPU adapter: one device, so (reductions being trees, not atomics) also bit for
+/// bit, which is stricter than the float tolerance the GPU path promises.
+fn resume_case_on<B: pcr_gpu::backend::Ops>(
+    variant: Variant,
+    obs: ObsKind,
+    total: u64,
+    stop: u64,
+    make: &mut dyn FnMut() -> B,
+) {
     let cfg = small(variant, obs, total);
-    let whole = tmp(&format!("whole-{variant}-{obs}"));
-    let cut = tmp(&format!("cut-{variant}-{obs}"));
+    let whole = tmp(&format!("whole-{variant}-{obs}-{total}"));
+    let cut = tmp(&format!("cut-{variant}-{obs}-{total}"));
     let opts = TrainOptions::default();
-    train(&mut CpuBackend::new(), &cfg, &whole, &opts).unwrap();
+    train(&mut make(), &cfg, &whole, &opts).unwrap();
     // A crash after `stop` env steps: metrics past the last checkpoint are on disk.
     let crash = TrainOptions {
         interrupt_at: Some(stop),
         ..TrainOptions::default()
     };
-    train(&mut CpuBackend::new(), &cfg, &cut, &crash).unwrap();
+    train(&mut make(), &cfg, &cut, &crash).unwrap();
     let before = metrics(&cut);
     assert!(
         before.len() < metrics(&whole).len(),
@@ -71,7 +83,7 @@ fn resume_case(variant: Variant, obs: ObsKind, total: u64, stop: u64) {
         resume: true,
         ..TrainOptions::default()
     };
-    train(&mut CpuBackend::new(), &cfg, &cut, &resume).unwrap();
+    train(&mut make(), &cfg, &cut, &resume).unwrap();
     let (a, b) = (metrics(&whole), metrics(&cut));
     assert!(a.iter().any(|m| m["kind"] == "update"), "no updates logged");
     assert!(
@@ -99,6 +111,13 @@ fn resume_case(variant: Variant, obs: ObsKind, total: u64, stop: u64) {
 #[test]
 fn resumed_state_run_equals_uninterrupted() {
     resume_case(Variant::Pcr, ObsKind::State, 3000, 2500);
+}
+
+#[test]
+fn resumed_state_run_on_the_gpu_equals_uninterrupted() {
+    resume_case_on(Variant::Pcr, ObsKind::State, 2000, 1500, &mut || {
+        pcr_gpu::backend::gpu::GpuBackend::new(None).expect("a GPU adapter")
+    });
 }
 
 #[test]

@@ -1,12 +1,11 @@
 //! One agent: its networks (flat parameter sets), the layers over them, the buffers a batch needs,
 //! and the update of ALGORITHM.md in its order: critic, (actor, temperature), aux, (target EMA).
 use super::{AgentConfig, AuxLoss, ObsSpec, Replay};
-use crate::backend::{
-    AdamParams, AugmentShape, Buf, DType, InfoNceScratch, Ops, Range, SampleShape, View,
-};
+use crate::backend::{AugmentShape, Buf, DType, InfoNceScratch, Ops, Range, SampleShape, View};
 use crate::checkpoint::Checkpoint;
 use crate::error::Error;
 use crate::nn::{EncoderConfig, Init, Kind, LayerNorm, Mlp, ParamSet, ParamSpec, PixelEncoder};
+use crate::optim::Adam;
 use crate::Result;
 
 /// randn streams (the batch draws use 0..=2 inside `sample_batch`).
@@ -136,8 +135,8 @@ pub struct Agent {
     act_offs: Buf,
     act_obs: View,
     act_eps: View,
-    /// Optimiser steps taken: critic, actor, alpha, aux.
-    pub steps: [u32; 4],
+    /// The optimisers: critic, actor, log alpha, aux networks, aux over the critic encoder.
+    pub opt: [Adam; 5],
     /// Updates done (the batch draw counter).
     pub updates: u64,
     /// Tests: keep the no-gradient targets (y, zbar, zhat) of the previous call instead of
@@ -288,7 +287,13 @@ impl Agent {
             trunk,
             aux,
             enc_range,
-            steps: [0; 4],
+            opt: [
+                Adam::new(cfg.lr, cfg.beta1, cfg.adam_eps),
+                Adam::new(cfg.lr, cfg.beta1, cfg.adam_eps),
+                Adam::new(cfg.alpha_lr, cfg.alpha_beta1, cfg.adam_eps),
+                Adam::new(cfg.encoder_lr, cfg.beta1, cfg.adam_eps),
+                Adam::new(cfg.encoder_lr, cfg.beta1, cfg.adam_eps),
+            ],
             updates: 0,
             freeze_targets: false,
             cfg,
@@ -366,34 +371,6 @@ impl Agent {
 
     pub fn encoder_config(&self) -> &EncoderConfig {
         &self.enc_cfg
-    }
-
-    fn adam<B: Ops>(
-        b: &mut B,
-        set: &ParamSet,
-        lr: f32,
-        beta1: f32,
-        eps: f32,
-        step: u32,
-    ) -> Result<()> {
-        let ranges = [Range {
-            off: 0,
-            len: set.spec().total(),
-            value: lr,
-        }];
-        b.adam(
-            set.params.view(),
-            set.grads.view(),
-            set.adam_m.view(),
-            set.adam_v.view(),
-            &ranges,
-            AdamParams {
-                beta1,
-                beta2: 0.999,
-                eps,
-                step,
-            },
-        )
     }
 
     /// Draws the batch (indices, offsets, actions, rewards) and builds its observations:
@@ -489,13 +466,13 @@ impl Agent {
         }
         self.draw_batch(b, replay)?;
         self.critic_step(b)?;
-        if step % self.cfg.actor_update_freq == 0 {
+        if step.is_multiple_of(self.cfg.actor_update_freq) {
             self.actor_step(b)?;
         }
         if self.aux.is_some() {
             self.aux_step(b)?;
         }
-        if step % self.cfg.target_update_freq == 0 {
+        if step.is_multiple_of(self.cfg.target_update_freq) {
             self.target_step(b)?;
         }
         self.updates += 1;
@@ -571,15 +548,7 @@ impl Agent {
 
     fn critic_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         self.critic_grads(b)?;
-        self.steps[0] += 1;
-        Self::adam(
-            b,
-            &self.critic,
-            self.cfg.lr,
-            self.cfg.beta1,
-            self.cfg.adam_eps,
-            self.steps[0],
-        )
+        self.opt[0].step(b, &self.critic)
     }
 
     /// Actor loss gradients into the actor's grads (fc, LayerNorm, trunk) and the temperature
@@ -629,24 +598,8 @@ impl Agent {
 
     fn actor_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         self.actor_grads(b)?;
-        self.steps[1] += 1;
-        Self::adam(
-            b,
-            &self.actor,
-            self.cfg.lr,
-            self.cfg.beta1,
-            self.cfg.adam_eps,
-            self.steps[1],
-        )?;
-        self.steps[2] += 1;
-        Self::adam(
-            b,
-            &self.log_alpha,
-            self.cfg.alpha_lr,
-            self.cfg.alpha_beta1,
-            self.cfg.adam_eps,
-            self.steps[2],
-        )
+        self.opt[1].step(b, &self.actor)?;
+        self.opt[2].step(b, &self.log_alpha)
     }
 
     /// Aux loss gradients into the aux networks' grads and the critic encoder's.
@@ -722,36 +675,11 @@ impl Agent {
 
     fn aux_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         self.aux_grads(b)?;
-        let cfg = &self.cfg;
         let aux = self.aux.as_ref().expect("aux step without aux networks");
-        self.steps[3] += 1;
-        let p = AdamParams {
-            beta1: cfg.beta1,
-            beta2: 0.999,
-            eps: cfg.adam_eps,
-            step: self.steps[3],
-        };
-        Self::adam(
-            b,
-            &aux.set,
-            cfg.encoder_lr,
-            cfg.beta1,
-            cfg.adam_eps,
-            self.steps[3],
-        )?;
-        let r = self.enc_range;
-        b.adam(
-            self.critic.params.slice(r.off, r.len),
-            self.critic.grads.slice(r.off, r.len),
-            aux.enc_m.view(),
-            aux.enc_v.view(),
-            &[Range {
-                off: 0,
-                len: r.len,
-                value: cfg.encoder_lr,
-            }],
-            p,
-        )
+        self.opt[3].step(b, &aux.set)?;
+        // The aux optimiser also holds the critic encoder, with moments of its own (a second
+        // torch optimiser over the same tensors) and its own step count.
+        self.opt[4].step_range(b, &self.critic, self.enc_range, aux.enc_m, aux.enc_v)
     }
 
     /// Tests: draws the batch of update `self.updates` and writes one loss's gradients at the
@@ -794,11 +722,7 @@ impl Agent {
                 value: self.cfg.critic_tau,
             },
         ];
-        b.ema(
-            self.critic.params.view(),
-            self.critic_target.params.view(),
-            &ranges,
-        )
+        crate::optim::ema(b, &self.critic, &self.critic_target, &ranges)
     }
 
     /// The action for one observation: `deterministic` gives tanh(mu) (evaluation), else a draw
@@ -900,7 +824,7 @@ impl Agent {
             ck.put_f32("agent.aux.enc_m", b.read(aux.enc_m.view())?);
             ck.put_f32("agent.aux.enc_v", b.read(aux.enc_v.view())?);
         }
-        ck.put_u32("agent.steps", self.steps.to_vec());
+        ck.put_u32("agent.steps", self.opt.iter().map(|o| o.step).collect());
         ck.put_u64("agent.updates", vec![self.updates]);
         Ok(())
     }
@@ -937,10 +861,12 @@ impl Agent {
         }
         let steps = ck.u32("agent.steps")?;
         let updates = ck.u64("agent.updates")?;
-        if steps.len() != 4 || updates.len() != 1 {
+        if steps.len() != self.opt.len() || updates.len() != 1 {
             return Err(Error::Checkpoint("checkpoint: bad agent counters".into()));
         }
-        self.steps.copy_from_slice(steps);
+        for (o, &s) in self.opt.iter_mut().zip(steps) {
+            o.step = s;
+        }
         self.updates = updates[0];
         Ok(())
     }

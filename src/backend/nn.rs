@@ -187,7 +187,7 @@ pub(crate) fn check_split(
 pub(crate) fn check_gather_rows(src: View, idx: View, out: View, d: usize) -> Result<usize> {
     const OP: &str = "gather_rows";
     check_dtype(OP, "idx", idx, DType::U32)?;
-    crate::error::ensure(OP, d > 0 && src.len % d == 0, || {
+    crate::error::ensure(OP, d > 0 && src.len.is_multiple_of(d), || {
         format!("src has {} values, not rows of {d}", src.len)
     })?;
     check_len(OP, "out", out, idx.len * d)?;

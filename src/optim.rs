@@ -1,0 +1,94 @@
+//! Adam and EMA over flat parameter buffers (DESIGN.md principle 2): one `adam` dispatch per
+//! network (or per range of one), one `ema` dispatch per target network with a tau per range.
+use crate::backend::{AdamParams, Buf, Ops, Range, View};
+use crate::nn::ParamSet;
+use crate::Result;
+
+/// One torch-style Adam optimiser: its hyperparameters and its step count (bias correction).
+/// The moments live with the parameters ([`ParamSet`]'s `adam_m`/`adam_v`) or, for a second
+/// optimiser over tensors another one already steps, in buffers of its own.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Adam {
+    pub lr: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    /// Steps taken (the next step is `step + 1`).
+    pub step: u32,
+}
+
+impl Adam {
+    pub fn new(lr: f32, beta1: f32, eps: f32) -> Self {
+        Self {
+            lr,
+            beta1,
+            beta2: 0.999,
+            eps,
+            step: 0,
+        }
+    }
+
+    /// One step over `params[0..len]` with moments `m`, `v` (all of `params`' length).
+    pub fn step_views<B: Ops>(
+        &mut self,
+        b: &mut B,
+        params: View,
+        grads: View,
+        m: View,
+        v: View,
+    ) -> Result<()> {
+        self.step += 1;
+        b.adam(
+            params,
+            grads,
+            m,
+            v,
+            &[Range {
+                off: 0,
+                len: params.len,
+                value: self.lr,
+            }],
+            AdamParams {
+                beta1: self.beta1,
+                beta2: self.beta2,
+                eps: self.eps,
+                step: self.step,
+            },
+        )
+    }
+
+    /// One step over a whole parameter set, with the set's own moments.
+    pub fn step<B: Ops>(&mut self, b: &mut B, set: &ParamSet) -> Result<()> {
+        self.step_views(
+            b,
+            set.params.view(),
+            set.grads.view(),
+            set.adam_m.view(),
+            set.adam_v.view(),
+        )
+    }
+
+    /// One step over `range` of `set` with moments of its own (`m`, `v`: `range.len` each).
+    pub fn step_range<B: Ops>(
+        &mut self,
+        b: &mut B,
+        set: &ParamSet,
+        range: Range,
+        m: Buf,
+        v: Buf,
+    ) -> Result<()> {
+        self.step_views(
+            b,
+            set.params.slice(range.off, range.len),
+            set.grads.slice(range.off, range.len),
+            m.view(),
+            v.view(),
+        )
+    }
+}
+
+/// `target = (1 - tau) target + tau online` over each range (`Range::value` is its tau); the two
+/// sets share one table.
+pub fn ema<B: Ops>(b: &mut B, online: &ParamSet, target: &ParamSet, taus: &[Range]) -> Result<()> {
+    b.ema(online.params.view(), target.params.view(), taus)
+}
