@@ -321,7 +321,13 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
     let mut env = RunEnv::new(cfg, cfg.seed)?;
     let mut eval_env = RunEnv::new(cfg, cfg.eval_seed)?;
     let (a_dim, s_dim) = (env.action_dim(), env.state_dim());
-    let mut agent = Agent::new(b, agent_config(cfg, a_dim, s_dim))?;
+    let mut agent = Agent::new(b, agent_config(cfg, a_dim, s_dim)).map_err(|e| match e {
+        Error::Limit { .. } => Error::Train(format!(
+            "{e}: the agent's buffers at batch_size {} do not fit this adapter; lower batch_size, or use --backend cpu",
+            cfg.batch_size
+        )),
+        e => e,
+    })?;
     let mut replay = Replay::new(
         b,
         frame_kind(cfg, s_dim),
