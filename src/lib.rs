@@ -3,6 +3,7 @@
 pub mod agent;
 pub mod backend;
 pub mod bench;
+pub mod bench_update;
 pub mod checkpoint;
 pub mod config;
 pub mod env;

@@ -130,6 +130,26 @@ enum BenchCmd {
         #[arg(long)]
         profile: bool,
     },
+    /// The complete update (critic, actor, temperature, aux, EMA) at the paper's network sizes on
+    /// random data: per-update time after warm-up; one JSON line last.
+    Update {
+        #[arg(long, value_enum, default_value = "gpu")]
+        backend: BackendKind,
+        /// pcr | pcr-no-cons | pcr-contrastive | rad.
+        #[arg(long, default_value = "pcr")]
+        variant: String,
+        #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(1..=4096))]
+        batch: u32,
+        /// The encoder's input side: 84 (crop of 100) or 108 (translate of 100).
+        #[arg(long, default_value_t = 108, value_parser = clap::value_parser!(u32).range(15..=512))]
+        image_size: u32,
+        /// Timed updates (after 2 warm-up updates).
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=10000))]
+        iters: u32,
+        /// Action dimension (6: cheetah-run and walker-walk).
+        #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..=64))]
+        action_dim: u32,
+    },
     /// Control steps per second of each DeepMind Control task, physics only and with pixels: one
     /// JSON line per task and mode (compare with benches/dmc_reference.py on the same machine).
     Env {
@@ -256,6 +276,44 @@ fn env_replay(
         replay::write_frames(dir, &frames)?;
     }
     replay::write_atomic(out, serde_json::to_string(&outcome)?.as_bytes())?;
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn bench_update(
+    backend: BackendKind,
+    adapter: Option<&str>,
+    variant: &str,
+    batch: usize,
+    image_size: usize,
+    iters: usize,
+    action_dim: usize,
+) -> Result<()> {
+    use pcr_gpu::bench_update::{bench_config, time_updates, UpdateResult};
+    let v: pcr_gpu::config::Variant = variant.parse()?;
+    let cfg = bench_config(pcr_gpu::train::aux_loss(v), batch, image_size, action_dim);
+    let r = match backend {
+        BackendKind::Gpu => {
+            let mut g = GpuBackend::new(adapter).context("opening the GPU")?;
+            let peak = g.peak_gflops(5)?;
+            let name = g.adapter_name().to_string();
+            eprintln!("{name}: FMA peak probe {peak:.1} GFLOP/s");
+            let ms = time_updates(&mut g, cfg.clone(), iters, 2)?;
+            UpdateResult::new(variant, "gpu", &name, &cfg, image_size, ms, peak)
+        }
+        BackendKind::Cpu => {
+            let peak = bench::cpu_peak_gflops();
+            let name = format!(
+                "cpu ({} threads)",
+                std::thread::available_parallelism()?.get()
+            );
+            eprintln!("{name}: sgemm 1024^3 peak {peak:.1} GFLOP/s");
+            let mut c = CpuBackend::new();
+            let ms = time_updates(&mut c, cfg.clone(), iters, 2)?;
+            UpdateResult::new(variant, "cpu", &name, &cfg, image_size, ms, peak)
+        }
+    };
+    println!("{}", serde_json::to_string(&r)?);
     Ok(())
 }
 
@@ -471,6 +529,22 @@ fn main() {
                 filter.as_deref(),
                 *samples as usize,
                 *profile,
+            ),
+            BenchCmd::Update {
+                backend,
+                variant,
+                batch,
+                image_size,
+                iters,
+                action_dim,
+            } => bench_update(
+                *backend,
+                cli.adapter.as_deref(),
+                variant,
+                *batch as usize,
+                *image_size as usize,
+                *iters as usize,
+                *action_dim as usize,
             ),
             BenchCmd::Env {
                 task,

@@ -24,6 +24,16 @@ use std::time::Instant;
 /// The random-action stream of the first `init_steps` agent steps.
 const STREAM_RANDOM_ACTION: u32 = 20;
 
+/// The auxiliary loss of a variant.
+pub fn aux_loss(v: Variant) -> AuxLoss {
+    match v {
+        Variant::Rad => AuxLoss::None,
+        Variant::PcrNoCons => AuxLoss::Pred,
+        Variant::Pcr => AuxLoss::PredCons,
+        Variant::PcrContrastive => AuxLoss::PredContrastive,
+    }
+}
+
 /// The agent's configuration for a run's config and action/state sizes.
 pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentConfig {
     let obs = match cfg.obs {
@@ -46,12 +56,7 @@ pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentC
         feature_dim: cfg.feature_dim,
         filters: cfg.num_filters,
         encoder_tanh: cfg.encoder_tanh,
-        aux: match cfg.variant {
-            Variant::Rad => AuxLoss::None,
-            Variant::PcrNoCons => AuxLoss::Pred,
-            Variant::Pcr => AuxLoss::PredCons,
-            Variant::PcrContrastive => AuxLoss::PredContrastive,
-        },
+        aux: aux_loss(cfg.variant),
         target_center: cfg.target_view == TargetView::Center,
         lr: cfg.lr,
         encoder_lr: cfg.encoder_lr,

@@ -172,9 +172,8 @@ impl Agent {
         PixelEncoder::register(&mut cs, "enc", &enc_cfg)?;
         Mlp::register(&mut cs, "q1", f + a, &[h, h], 1)?;
         Mlp::register(&mut cs, "q2", f + a, &[h, h], 1)?;
-        let critic = ParamSet::new(b, cs.clone(), seed)?;
-        // Same table, same seed: the target starts as an exact copy.
-        let critic_target = ParamSet::new(b, cs, seed)?;
+        let critic = ParamSet::new(b, cs, seed)?;
+        let critic_target = ParamSet::copy_of(b, &critic)?;
 
         let mut acs = ParamSpec::new();
         PixelEncoder::register_head(&mut acs, "enc", &enc_cfg)?;

@@ -122,6 +122,8 @@ pub trait Backend {
     fn fill(&mut self, dst: View, value: f32) -> Result<()>;
     /// Submits recorded work and waits for it (a no-op on the CPU).
     fn sync(&mut self) -> Result<()>;
+    /// Bytes moved host to device (writes) and device to host (reads) so far.
+    fn traffic(&self) -> (u64, u64);
     /// Starts the work recorded so far without waiting for it (a no-op where ops run at once).
     fn flush(&mut self) -> Result<()> {
         Ok(())

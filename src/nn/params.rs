@@ -137,14 +137,14 @@ pub fn orthogonal(rng: &mut impl rand::Rng, rows: usize, cols: usize) -> Vec<f64
         let v = &mut rest[0];
         for _pass in 0..2 {
             for q in done.iter() {
-                let d: f64 = q.iter().zip(v.iter()).map(|(a, b)| a * b).sum();
+                let d = dot(q, v);
                 for (x, a) in v.iter_mut().zip(q) {
                     *x -= d * a;
                 }
             }
         }
         // Dividing by the (positive) norm makes R's diagonal positive: the sign fix is built in.
-        let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let norm = dot(v, v).sqrt();
         for x in v.iter_mut() {
             *x /= norm;
         }
@@ -160,6 +160,25 @@ pub fn orthogonal(rng: &mut impl rand::Rng, rows: usize, cols: usize) -> Vec<f64
         }
     }
     out
+}
+
+/// A dot product with 8 independent partial sums, so it vectorises (a plain fold is a serial
+/// chain of f64 adds); deterministic for a given length.
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    acc.iter().sum::<f64>() + tail
 }
 
 /// FNV-1a of a tensor name: a stable, platform-independent stream id.
@@ -208,6 +227,28 @@ impl ParamSet {
         let (grads, adam_m, adam_v) = (zeroed()?, zeroed()?, zeroed()?);
         Ok(Self {
             spec,
+            params,
+            grads,
+            adam_m,
+            adam_v,
+        })
+    }
+
+    /// A set with `other`'s table and current parameter values (a target network's start), zero
+    /// gradients and moments; copies instead of re-running the init.
+    pub fn copy_of<B: Backend>(b: &mut B, other: &ParamSet) -> Result<Self> {
+        let n = other.spec.total();
+        let values = b.read(other.params.view())?;
+        let params = b.alloc_f32(n)?;
+        b.write(params.view(), &values)?;
+        let mut zeroed = || -> Result<Buf> {
+            let x = b.alloc_f32(n)?;
+            b.fill(x.view(), 0.0)?;
+            Ok(x)
+        };
+        let (grads, adam_m, adam_v) = (zeroed()?, zeroed()?, zeroed()?);
+        Ok(Self {
+            spec: other.spec.clone(),
             params,
             grads,
             adam_m,

@@ -101,6 +101,9 @@ enum Storage {
 #[derive(Default)]
 pub struct CpuBackend {
     bufs: Vec<Storage>,
+    /// Bytes written and read through the Backend calls (as a device would move them).
+    up: u64,
+    down: u64,
 }
 
 impl CpuBackend {
@@ -245,6 +248,23 @@ pub fn store<T: Scalar>(dst: &mut T, v: T, acc: bool) {
     }
 }
 
+impl CpuBackend {
+    /// An op's own u32 output (no host traffic).
+    pub(crate) fn store_u32(&mut self, dst: View, data: &[u32]) -> Result<()> {
+        super::check_len("write_u32", "data", dst, data.len())?;
+        match &mut self.bufs[dst.buf.id as usize] {
+            Storage::U32(d) => {
+                d[dst.off..dst.off + dst.len].copy_from_slice(data);
+                Ok(())
+            }
+            _ => Err(Error::Shape {
+                op: "write_u32",
+                msg: "not a u32 buffer".into(),
+            }),
+        }
+    }
+}
+
 impl Backend for CpuBackend {
     fn describe(&self) -> String {
         "cpu".into()
@@ -259,8 +279,13 @@ impl Backend for CpuBackend {
         Ok(Buf { id, len, dtype })
     }
 
+    fn traffic(&self) -> (u64, u64) {
+        (self.up, self.down)
+    }
+
     fn write(&mut self, dst: View, data: &[f32]) -> Result<()> {
         super::check_len("write", "data", dst, data.len())?;
+        self.up += 4 * data.len() as u64;
         self.with_out(dst, |_, o| {
             o.copy_from_slice(data);
             Ok(())
@@ -268,24 +293,17 @@ impl Backend for CpuBackend {
     }
 
     fn write_u32(&mut self, dst: View, data: &[u32]) -> Result<()> {
-        super::check_len("write_u32", "data", dst, data.len())?;
-        match &mut self.bufs[dst.buf.id as usize] {
-            Storage::U32(d) => {
-                d[dst.off..dst.off + dst.len].copy_from_slice(data);
-                Ok(())
-            }
-            _ => Err(Error::Shape {
-                op: "write_u32",
-                msg: "not a u32 buffer".into(),
-            }),
-        }
+        self.up += 4 * data.len() as u64;
+        self.store_u32(dst, data)
     }
 
     fn read(&mut self, src: View) -> Result<Vec<f32>> {
+        self.down += 4 * src.len as u64;
         Ok(self.f(src)?.to_vec())
     }
 
     fn read_u32(&mut self, src: View) -> Result<Vec<u32>> {
+        self.down += 4 * src.len as u64;
         Ok(self.u(src)?.to_vec())
     }
 

@@ -6,7 +6,7 @@ use crate::backend::rl::{
     check_sample_batch, check_td_target, check_temperature,
 };
 use crate::backend::{
-    draw, randn_value, AugmentMode, AugmentShape, Backend, RlOps, SampleShape, View, LOG_STD_MAX,
+    draw, randn_value, AugmentMode, AugmentShape, RlOps, SampleShape, View, LOG_STD_MAX,
     LOG_STD_MIN,
 };
 use crate::{Error, Result};
@@ -422,10 +422,10 @@ impl RlOps for CpuBackend {
             );
             Ok(())
         })?;
-        self.write_u32(idx_obs, &io)?;
-        self.write_u32(idx_next, &inx)?;
-        self.write_u32(offs_obs, &oo)?;
-        self.write_u32(offs_next, &on)
+        self.store_u32(idx_obs, &io)?;
+        self.store_u32(idx_next, &inx)?;
+        self.store_u32(offs_obs, &oo)?;
+        self.store_u32(offs_next, &on)
     }
 
     fn randn(&mut self, seed: u32, counter: u32, stream: u32, out: View) -> Result<()> {

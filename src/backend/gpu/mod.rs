@@ -764,6 +764,10 @@ impl Backend for GpuBackend {
         GpuBackend::flush(self)
     }
 
+    fn traffic(&self) -> (u64, u64) {
+        (self.bytes_up, self.bytes_down)
+    }
+
     fn sync(&mut self) -> Result<()> {
         GpuBackend::flush(self)?;
         self.device

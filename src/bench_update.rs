@@ -1,0 +1,248 @@
+//! `pcr-gpu bench update`: the complete update (critic, actor, temperature, aux, EMA) timed after
+//! warm-up on random data of the real shapes, with an analytic count of its floating-point work.
+use crate::agent::{Agent, AgentConfig, AuxLoss, Frame, FrameKind, ObsSpec, Replay};
+use crate::backend::{AugmentMode, Ops};
+use crate::Result;
+use rand::{RngExt, SeedableRng};
+use std::time::Instant;
+
+/// The analytic FLOP count of one complete update (every part, as if the actor and target ran
+/// every update): 2 x the multiply-adds of the convolutions and matrix products; elementwise ops,
+/// LayerNorms, losses and Adam are not counted. Per-sample multiply-adds, with
+/// conv_i = Ho_i Wo_i C_out C_in,i 9 and flat the flattened conv output:
+///   enc_fwd = sum_i conv_i + flat F;   enc_bwd_full = 2 flat F + conv_0 + 2 (conv_1 + conv_2 + conv_3)
+///   (fc dw and dx, conv0 dw only, the others dw and dx);   enc_bwd_head = flat F (the detached actor head)
+///   q_fwd = (F+A) H + H H + H;  q_bwd = 2 q_fwd;  q_bwd_input = q_fwd
+///   t_fwd = F H + H H + 2 A H;  t_bwd = 2 t_fwd;  d_fwd = (F+A) G + G F;  d_bwd = 2 d_fwd;
+///   p_fwd = 2 F G;  p_bwd = 2 p_fwd
+/// critic = B (enc_fwd + t_fwd + enc_fwd + 2 q_fwd + enc_fwd + 2 q_fwd + 2 q_bwd + enc_bwd_full)
+/// actor = B (enc_fwd + t_fwd + enc_fwd + 2 q_fwd + 2 q_bwd_input + t_bwd + enc_bwd_head)
+/// aux = B (2 enc_fwd + d_fwd + enc_fwd + d_fwd + p_fwd + p_bwd + d_bwd + enc_bwd_full)
+///       + [cons head] B (p_fwd + p_bwd) + [InfoNCE] 3 (B F F + B B F)
+/// (benches/torch_reference.py counts the same way.)
+pub fn update_flops(cfg: &AgentConfig) -> f64 {
+    let (b, a, f, h, g) = (
+        cfg.batch as f64,
+        cfg.action_dim as f64,
+        cfg.feature_dim as f64,
+        cfg.hidden as f64,
+        cfg.aux_hidden as f64,
+    );
+    let enc = match cfg.obs {
+        ObsSpec::Pixels { stack, .. } => crate::nn::EncoderConfig::pixels(
+            3 * stack,
+            cfg.obs.input_size(),
+            cfg.filters,
+            cfg.feature_dim,
+            false,
+        ),
+        ObsSpec::State { dim } => crate::nn::EncoderConfig::state(dim, cfg.feature_dim, false),
+    };
+    let convs: Vec<f64> = enc
+        .conv_shapes(1)
+        .iter()
+        .map(|s| (s.ho() * s.wo() * s.c_out * s.c_in * 9) as f64)
+        .collect();
+    let flat = enc.flat() as f64;
+    let enc_fwd = convs.iter().sum::<f64>() + flat * f;
+    let enc_bwd_full = 2.0 * flat * f
+        + convs.first().copied().unwrap_or(0.0)
+        + 2.0 * convs.iter().skip(1).sum::<f64>();
+    let enc_bwd_head = flat * f;
+    let q_fwd = (f + a) * h + h * h + h;
+    let (q_bwd, q_bwd_input) = (2.0 * q_fwd, q_fwd);
+    let t_fwd = f * h + h * h + 2.0 * a * h;
+    let t_bwd = 2.0 * t_fwd;
+    let d_fwd = (f + a) * g + g * f;
+    let d_bwd = 2.0 * d_fwd;
+    let p_fwd = 2.0 * f * g;
+    let p_bwd = 2.0 * p_fwd;
+    let critic = b
+        * (enc_fwd
+            + t_fwd
+            + enc_fwd
+            + 2.0 * q_fwd
+            + enc_fwd
+            + 2.0 * q_fwd
+            + 2.0 * q_bwd
+            + enc_bwd_full);
+    let actor =
+        b * (enc_fwd + t_fwd + enc_fwd + 2.0 * q_fwd + 2.0 * q_bwd_input + t_bwd + enc_bwd_head);
+    let aux = match cfg.aux {
+        AuxLoss::None => 0.0,
+        kind => {
+            let mut x = b
+                * (2.0 * enc_fwd + d_fwd + enc_fwd + d_fwd + p_fwd + p_bwd + d_bwd + enc_bwd_full);
+            if kind != AuxLoss::Pred {
+                x += b * (p_fwd + p_bwd);
+            }
+            if kind == AuxLoss::PredContrastive {
+                x += 3.0 * (b * f * f + b * b * f);
+            }
+            x
+        }
+    };
+    2.0 * (critic + actor + aux)
+}
+
+/// The agent of ALGORITHM.md at `batch` and encoder input `image_size` (84: crop of 100; 108:
+/// translate of 100; other sizes crop or translate from image_size +- 16 / 8), action dim `a`.
+pub fn bench_config(aux: AuxLoss, batch: usize, image_size: usize, a: usize) -> AgentConfig {
+    let obs = if image_size <= 100 {
+        ObsSpec::Pixels {
+            stack: 3,
+            image: image_size + 16,
+            mode: AugmentMode::Crop,
+        }
+    } else {
+        ObsSpec::Pixels {
+            stack: 3,
+            image: image_size - 8,
+            mode: AugmentMode::Translate,
+        }
+    };
+    AgentConfig {
+        obs,
+        action_dim: a,
+        batch,
+        hidden: 1024,
+        aux_hidden: 1024,
+        feature_dim: 50,
+        filters: 32,
+        encoder_tanh: false,
+        aux,
+        target_center: true,
+        lr: 1e-3,
+        encoder_lr: 1e-3,
+        alpha_lr: 1e-4,
+        beta1: 0.9,
+        alpha_beta1: 0.5,
+        adam_eps: 1e-8,
+        init_temperature: 0.1,
+        discount: 0.99,
+        critic_tau: 0.01,
+        encoder_tau: 0.05,
+        actor_update_freq: 2,
+        target_update_freq: 2,
+        lambda_pred: 1.0,
+        lambda_cons: 1.0,
+        seed: 1,
+    }
+}
+
+/// What [`time_updates`] measured.
+pub struct Timing {
+    /// Milliseconds of each timed update (the update and a sync).
+    pub ms: Vec<f64>,
+    /// Bytes host to device and device to host per timed update.
+    pub up_per_update: f64,
+    pub down_per_update: f64,
+}
+
+/// `iters` complete updates after `warmup`, each followed by a sync, on a replay of `2 * batch`
+/// random transitions.
+pub fn time_updates<B: Ops>(
+    b: &mut B,
+    cfg: AgentConfig,
+    iters: usize,
+    warmup: usize,
+) -> Result<Timing> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let (image, stack) = match cfg.obs {
+        ObsSpec::Pixels { image, stack, .. } => (image, stack),
+        ObsSpec::State { .. } => unreachable!("pixel benchmark"),
+    };
+    let bytes = 3 * image * image;
+    let cap = 2 * cfg.batch;
+    let mut replay = Replay::new(
+        b,
+        FrameKind::Pixels { bytes },
+        cap,
+        stack,
+        cfg.action_dim,
+        125,
+    )?;
+    let mut frame = vec![0u8; bytes];
+    for t in 0..cap {
+        if t % 125 == 0 {
+            frame.iter_mut().for_each(|x| *x = rng.random());
+            replay.start_episode(b, Frame::Pixels(&frame))?;
+        }
+        frame.iter_mut().for_each(|x| *x = rng.random());
+        let act: Vec<f32> = (0..cfg.action_dim)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        replay.push(b, &act, rng.random_range(0.0..1.0), Frame::Pixels(&frame))?;
+    }
+    let mut agent = Agent::new(b, cfg)?;
+    b.sync()?;
+    let mut out = Vec::with_capacity(iters);
+    let mut traffic = b.traffic();
+    for i in 0..warmup + iters {
+        if i == warmup {
+            traffic = b.traffic();
+        }
+        let t = Instant::now();
+        // Step 0 every time: every part of the update runs (actor, temperature and EMA too).
+        agent.update(b, &replay, 0)?;
+        b.sync()?;
+        if i >= warmup {
+            out.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let (up, down) = b.traffic();
+    Ok(Timing {
+        ms: out,
+        up_per_update: (up - traffic.0) as f64 / iters as f64,
+        down_per_update: (down - traffic.1) as f64 / iters as f64,
+    })
+}
+
+/// One `bench update` result line.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct UpdateResult {
+    pub variant: String,
+    pub backend: String,
+    pub adapter: String,
+    pub batch: usize,
+    pub image_size: usize,
+    pub median_ms: f64,
+    pub min_ms: f64,
+    pub gflop: f64,
+    pub gflops: f64,
+    pub peak_fraction: f64,
+    pub bytes_up_per_update: f64,
+    pub bytes_down_per_update: f64,
+}
+
+impl UpdateResult {
+    pub fn new(
+        variant: &str,
+        backend: &str,
+        adapter: &str,
+        cfg: &AgentConfig,
+        image_size: usize,
+        t: Timing,
+        peak_gflops: f64,
+    ) -> Self {
+        let mut ms = t.ms;
+        ms.sort_by(f64::total_cmp);
+        let median = ms[ms.len() / 2];
+        let gflop = update_flops(cfg) / 1e9;
+        let gflops = gflop / (median / 1e3);
+        Self {
+            variant: variant.to_string(),
+            backend: backend.to_string(),
+            adapter: adapter.to_string(),
+            batch: cfg.batch,
+            image_size,
+            median_ms: median,
+            min_ms: ms[0],
+            gflop,
+            gflops,
+            peak_fraction: gflops / peak_gflops,
+            bytes_up_per_update: t.up_per_update,
+            bytes_down_per_update: t.down_per_update,
+        }
+    }
+}
