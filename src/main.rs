@@ -150,6 +150,24 @@ enum BenchCmd {
         #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..=64))]
         action_dim: u32,
     },
+    /// A short training run (into a temporary run directory, removed after) with its wall time
+    /// split into act, update, env step, render, store, wait, evaluation and checkpoint: one JSON
+    /// line, and a table on stderr.
+    Run {
+        #[arg(long, default_value = "cartpole-swingup")]
+        task: String,
+        #[arg(long, default_value = "pcr")]
+        variant: String,
+        #[arg(long, default_value = "pixels")]
+        obs: String,
+        #[arg(long, value_enum, default_value = "gpu")]
+        backend: BackendKind,
+        #[arg(long, default_value_t = 10000, value_parser = clap::value_parser!(u64).range(1..))]
+        env_steps: u64,
+        /// key=value overrides (as train's --set).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
     /// Control steps per second of each DeepMind Control task, physics only and with pixels: one
     /// JSON line per task and mode (compare with benches/dmc_reference.py on the same machine).
     Env {
@@ -317,6 +335,75 @@ fn bench_update(
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
+fn bench_run(
+    adapter: Option<&str>,
+    task: &str,
+    variant: &str,
+    obs: &str,
+    backend: BackendKind,
+    env_steps: u64,
+    sets: &[String],
+) -> Result<()> {
+    use pcr_gpu::config::Config;
+    let mut cfg = Config::preset(task, variant.parse()?, obs.parse()?)?;
+    for kv in sets {
+        cfg.apply_set(kv)?;
+    }
+    cfg.env_steps = env_steps;
+    cfg.backend = backend_kind(backend);
+    cfg.adapter = adapter.map(str::to_string);
+    cfg.validate()?;
+    let dir = std::env::temp_dir().join(format!("pcr-bench-run-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let opts = pcr_gpu::train::TrainOptions::default();
+    let (summary, name) = match backend {
+        BackendKind::Gpu => {
+            let mut g = GpuBackend::new(adapter).context("opening the GPU")?;
+            let name = g.adapter_name().to_string();
+            (pcr_gpu::train::train(&mut g, &cfg, &dir, &opts), name)
+        }
+        BackendKind::Cpu => (
+            pcr_gpu::train::train(&mut CpuBackend::new(), &cfg, &dir, &opts),
+            "cpu".to_string(),
+        ),
+    };
+    let _ = std::fs::remove_dir_all(&dir);
+    let s = summary?;
+    let t = &s.time;
+    let rows = [
+        ("act", t.act_s),
+        ("update", t.update_s),
+        ("env step", t.env_step_s),
+        ("render", t.render_s),
+        ("store", t.store_s),
+        ("wait (device)", t.wait_s),
+        ("evaluation", t.eval_s),
+        ("checkpoint", t.checkpoint_s),
+        ("other", t.other_s),
+    ];
+    eprintln!(
+        "{task} {variant} ({obs}) on {name}: {env_steps} env steps, {} updates, {:.1} s",
+        t.updates, s.wall_s
+    );
+    for (k, v) in rows {
+        eprintln!(
+            "  {k:<14} {v:>9.2} s  {:>5.1}%",
+            100.0 * v / s.wall_s.max(1e-9)
+        );
+    }
+    eprintln!(
+        "  per update: {:.0} bytes host to device, {:.0} back (the action and statistics reads are outside the update)",
+        t.bytes_up_per_update, t.bytes_down_per_update
+    );
+    println!(
+        "{}",
+        serde_json::json!({"task": task, "variant": variant, "obs": obs, "backend": format!("{}", cfg.backend),
+            "adapter": name, "env_steps": env_steps, "wall_s": s.wall_s, "last_eval": s.last_eval, "time": t})
+    );
+    Ok(())
+}
+
 fn bench_env(task: Option<&str>, steps: usize, pixel_steps: usize, repeat: usize) -> Result<()> {
     use pcr_gpu::env::{bench, TASKS};
     let tasks: Vec<&str> = match task {
@@ -432,6 +519,7 @@ fn train_cmd(
             "last_eval": summary.last_eval,
             "wall_s": summary.wall_s,
             "checkpoint": summary.checkpoint.map(|p| p.display().to_string()),
+            "time": summary.time,
         })
     );
     Ok(())
@@ -545,6 +633,22 @@ fn main() {
                 *image_size as usize,
                 *iters as usize,
                 *action_dim as usize,
+            ),
+            BenchCmd::Run {
+                task,
+                variant,
+                obs,
+                backend,
+                env_steps,
+                sets,
+            } => bench_run(
+                cli.adapter.as_deref(),
+                task,
+                variant,
+                obs,
+                *backend,
+                *env_steps,
+                sets,
             ),
             BenchCmd::Env {
                 task,

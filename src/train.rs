@@ -193,6 +193,13 @@ impl RunEnv {
             RunEnv::State(s) => s.step(action),
         }
     }
+    /// Seconds spent rendering so far.
+    pub fn render_s(&self) -> f64 {
+        match self {
+            RunEnv::Pixels(p) => p.render_s,
+            RunEnv::State(_) => 0.0,
+        }
+    }
 }
 
 /// How `train` runs.
@@ -213,6 +220,33 @@ pub struct Summary {
     pub last_eval: Option<f64>,
     pub wall_s: f64,
     pub checkpoint: Option<PathBuf>,
+    /// Where this session's wall time went.
+    pub time: TimeSplit,
+}
+
+/// A run's wall time by phase (seconds), and the host-device traffic per update: what
+/// `pcr-gpu bench run` prints.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct TimeSplit {
+    /// Computing the action (upload, actor forward, the read that waits for it).
+    pub act_s: f64,
+    /// Recording and submitting the update (GPU) or running it (CPU).
+    pub update_s: f64,
+    /// Physics steps of the training env.
+    pub env_step_s: f64,
+    /// Rendering of the training env.
+    pub render_s: f64,
+    /// Storing the transition in the replay.
+    pub store_s: f64,
+    /// Waiting for the update's statistics (the device still busy after the host's work).
+    pub wait_s: f64,
+    pub eval_s: f64,
+    pub checkpoint_s: f64,
+    /// The rest: logging, set-up, the progress bar.
+    pub other_s: f64,
+    pub updates: u64,
+    pub bytes_up_per_update: f64,
+    pub bytes_down_per_update: f64,
 }
 
 /// Loop counters, saved in checkpoints.
@@ -383,6 +417,14 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
     let mut in_episode = false;
     let mut interval = (Instant::now(), c.agent_step);
     let mut ck_state = CkState::default();
+    let mut ts = TimeSplit::default();
+    let mut update_traffic = (0u64, 0u64);
+    let mut clock = Instant::now();
+    // Seconds since the last lap, added to one phase.
+    let mut lap = |slot: &mut f64| {
+        *slot += clock.elapsed().as_secs_f64();
+        clock = Instant::now();
+    };
     while c.env_step < cfg.env_steps {
         if let Some(stop) = opts.interrupt_at {
             if c.env_step >= stop {
@@ -392,6 +434,7 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
                     last_eval: c.last_eval,
                     wall_s: t0.elapsed().as_secs_f64(),
                     checkpoint: last_ckpt,
+                    time: ts,
                 });
             }
         }
@@ -401,23 +444,38 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
             episode_return = 0.0;
             in_episode = true;
         }
+        lap(&mut ts.other_s);
         let action = if c.agent_step < cfg.init_steps {
             random_action(cfg.seed, c.agent_step, a_dim)
         } else {
             agent.act(b, env.obs(), false, c.agent_step)?
         };
+        lap(&mut ts.act_s);
         let updating = c.agent_step >= cfg.init_steps && replay.size() > 0;
+        let traffic0 = b.traffic();
         if updating {
             agent.update(b, &replay, c.agent_step)?;
             b.flush()?;
+            ts.updates += 1;
         }
+        let traffic1 = b.traffic();
+        update_traffic.0 += traffic1.0 - traffic0.0;
+        update_traffic.1 += traffic1.1 - traffic0.1;
+        lap(&mut ts.update_s);
+        let render0 = env.render_s();
         let (r, done) = env.step(&action)?;
+        let render = env.render_s() - render0;
+        ts.render_s += render;
+        ts.env_step_s -= render;
+        lap(&mut ts.env_step_s);
         episode_return += r;
         replay.push(b, &action, r as f32, env.newest())?;
+        lap(&mut ts.store_s);
         c.agent_step += 1;
         c.env_step += cfg.action_repeat as u64;
         if updating {
             let s = agent.stats(b)?;
+            lap(&mut ts.wait_s);
             check_finite(&s, agent.updates, c.env_step, &last_ckpt)?;
             if agent.updates % cfg.log_every == 0 {
                 let dt = interval.0.elapsed().as_secs_f64();
@@ -453,6 +511,7 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
                 }))?;
                 in_episode = false;
             }
+            lap(&mut ts.other_s);
             if c.env_step >= c.next_eval || last {
                 let returns = evaluate(
                     b,
@@ -475,6 +534,7 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
                     c.next_eval += cfg.eval_every;
                 }
             }
+            lap(&mut ts.eval_s);
             if c.env_step >= c.next_ckpt || last {
                 while c.next_ckpt <= c.env_step {
                     c.next_ckpt += cfg.checkpoint_every;
@@ -489,11 +549,28 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
         }
     }
     bar.finish();
+    lap(&mut ts.other_s);
+    let wall_s = t0.elapsed().as_secs_f64();
+    // Set-up (before the loop) counts as other.
+    let phases = ts.act_s
+        + ts.update_s
+        + ts.env_step_s
+        + ts.render_s
+        + ts.store_s
+        + ts.wait_s
+        + ts.eval_s
+        + ts.checkpoint_s
+        + ts.other_s;
+    ts.other_s += (wall_s - phases).max(0.0);
+    let per = ts.updates.max(1) as f64;
+    ts.bytes_up_per_update = update_traffic.0 as f64 / per;
+    ts.bytes_down_per_update = update_traffic.1 as f64 / per;
     Ok(Summary {
         env_steps: c.env_step,
         last_eval: c.last_eval,
-        wall_s: t0.elapsed().as_secs_f64(),
+        wall_s,
         checkpoint: last_ckpt,
+        time: ts,
     })
 }
 

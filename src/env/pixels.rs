@@ -143,6 +143,8 @@ pub struct PixelEnv {
     /// The action as applied (f64 of the float32 conversion).
     ctrl: Vec<f64>,
     started: bool,
+    /// Seconds spent rendering so far (for `bench run`'s breakdown).
+    pub render_s: f64,
 }
 
 impl std::fmt::Debug for PixelEnv {
@@ -171,6 +173,7 @@ impl PixelEnv {
             stack: vec![0; FRAME_STACK * Self::FRAME_LEN],
             ctrl,
             started: false,
+            render_s: 0.0,
         })
     }
 
@@ -206,7 +209,9 @@ impl PixelEnv {
         self.env.reset()?;
         self.started = true;
         let (first, rest) = self.stack.split_at_mut(Self::FRAME_LEN);
+        let t = std::time::Instant::now();
         self.renderer.render_chw(self.env.physics_mut(), first)?;
+        self.render_s += t.elapsed().as_secs_f64();
         for f in rest.chunks_exact_mut(Self::FRAME_LEN) {
             f.copy_from_slice(first);
         }
@@ -265,8 +270,10 @@ impl PixelEnv {
         let ts = ts.expect("repeat >= 1");
         self.stack.copy_within(Self::FRAME_LEN.., 0);
         let last = (FRAME_STACK - 1) * Self::FRAME_LEN;
+        let t = std::time::Instant::now();
         self.renderer
             .render_chw(self.env.physics_mut(), &mut self.stack[last..])?;
+        self.render_s += t.elapsed().as_secs_f64();
         if ts.last {
             self.started = false;
         }

@@ -508,6 +508,8 @@ impl GpuBackend {
         }
         self.queue
             .write_buffer(&self.uniform, 0, &self.uniform_bytes);
+        // The dispatches' parameters are host-to-device traffic too.
+        self.bytes_up += self.uniform_bytes.len() as u64;
         let pending = std::mem::take(&mut self.pending);
         let groups: Vec<wgpu::BindGroup> = pending
             .iter()
