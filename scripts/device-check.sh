@@ -1,0 +1,80 @@
+#!/usr/bin/env bash
+# One command for a machine with a real GPU, no Rust toolchain and no network, within 9 minutes:
+# adapters, the kernel tests on the GPU, `bench update` for pcr and rad at batch 512 / 108 and
+# 128 / 84 beside benches/torch_reference.py on CUDA, then cartpole-swingup from pixels with the
+# paper's settings for the time that is left (100k env steps if it can). Every figure goes as JSON
+# into OUT; a short table goes to stdout.
+#   scripts/device-check.sh PACK OUT     (PACK from scripts/device-pack.sh)
+set -uo pipefail
+pack="$(cd "${1:?usage: device-check.sh PACK OUT}" && pwd)"
+out="${2:?usage: device-check.sh PACK OUT}"
+mkdir -p "$out"
+start=$(date +%s)
+budget=${DEVICE_CHECK_SECONDS:-540}
+left() { echo $((budget - ($(date +%s) - start))); }
+log() { echo "[$(($(date +%s) - start)) s] $*" | tee -a "$out/log.txt"; }
+
+if [ -d "$pack/debs" ] && ls "$pack"/debs/*.deb >/dev/null 2>&1 && ! ldconfig -p | grep -q libvulkan.so.1; then
+    for f in "$pack"/debs/*.deb; do dpkg -x "$f" /; done
+    ldconfig
+fi
+if [ -f /usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json ] && [ -z "${VK_DRIVER_FILES:-}" ]; then
+    export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
+    export __EGL_VENDOR_LIBRARY_FILENAMES=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
+fi
+export PCR_ASSETS_DIR="$pack/assets" MUJOCO_GL=egl
+bin="$pack/bin/pcr-gpu"
+py=${PYTHON:-python3}
+
+log "adapters"
+"$bin" devices --json >"$out/devices.json" 2>>"$out/log.txt"
+"$bin" devices 2>/dev/null | head -3
+
+log "kernel tests on the GPU adapter"
+timeout 150 "$pack/bin/kernels-tests" --test-threads 4 >"$out/kernels-tests.txt" 2>&1
+echo "kernels-tests exit $?: $(grep -E '^test result' "$out/kernels-tests.txt" | tail -1)" | tee -a "$out/log.txt"
+
+: >"$out/bench-update.jsonl"
+for case in "pcr 512 108" "rad 512 108" "pcr 128 84" "rad 128 84"; do
+    set -- $case
+    [ "$(left)" -gt 300 ] || break
+    log "bench update $1 batch $2 image $3"
+    timeout 90 "$bin" bench update --backend gpu --variant "$1" --batch "$2" --image-size "$3" --iters 20 2>>"$out/log.txt" | tail -1 >>"$out/bench-update.jsonl"
+    if [ -f "$pack/benches/torch_reference.py" ] && $py -c 'import torch, sys; sys.exit(0 if torch.cuda.is_available() else 1)' 2>/dev/null; then
+        for prec in default strict; do
+            timeout 90 $py "$pack/benches/torch_reference.py" --device cuda --precision "$prec" --variant "$1" --batch "$2" --image-size "$3" --iters 20 2>>"$out/log.txt" | tail -1 >>"$out/bench-update.jsonl"
+        done
+    fi
+done
+
+t=$(($(left) - 20))
+if [ "$t" -gt 60 ]; then
+    log "train cartpole-swingup pcr pixels, paper settings, for at most $t s"
+    rm -rf "$out/run"
+    timeout "$t" "$bin" train --task cartpole-swingup --variant pcr --backend gpu --env-steps 100000 \
+        --set checkpoint_every=1000000 --out "$out/run" >"$out/train-summary.json" 2>"$out/train-stderr.txt"
+    echo "train exit $?" | tee -a "$out/log.txt"
+    cp "$out/run/metrics.jsonl" "$out/metrics.jsonl" 2>/dev/null
+    rm -rf "$out/run"
+fi
+
+$py - "$out" <<'PY' || true
+import json, sys, os
+out = sys.argv[1]
+print(f"{'case':<22}{'backend':<14}{'ms/update':>10}{'GFLOP/s':>10}{'of peak':>9}")
+for l in open(os.path.join(out, "bench-update.jsonl")):
+    try:
+        r = json.loads(l)
+    except ValueError:
+        continue
+    case = f"{r['variant']} {r['batch']}/{r['image_size']}"
+    b = r["backend"] + ("-" + r["precision"] if "precision" in r else "")
+    pf = r.get("peak_fraction")
+    print(f"{case:<22}{b:<14}{r['median_ms']:>10.1f}{r['gflops']:>10.0f}{(pf or float('nan')):>9.2f}")
+m = os.path.join(out, "metrics.jsonl")
+if os.path.exists(m):
+    ev = [json.loads(l) for l in open(m) if '"eval"' in l]
+    for e in ev:
+        print(f"eval at {e['env_step']} env steps: {e['mean_return']:.1f}")
+PY
+log "done"
