@@ -451,6 +451,10 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
             agent.act(b, env.obs(), false, c.agent_step)?
         };
         lap(&mut ts.act_s);
+        // The previous update's statistics came back with this action.
+        if let Some((u, s)) = agent.take_stats() {
+            log_update(&mut metrics, &s, u, &c, &mut interval, cfg, &last_ckpt)?;
+        }
         let updating = c.agent_step >= cfg.init_steps && replay.size() > 0;
         let traffic0 = b.traffic();
         if updating {
@@ -473,35 +477,14 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
         lap(&mut ts.store_s);
         c.agent_step += 1;
         c.env_step += cfg.action_repeat as u64;
-        if updating {
-            let s = agent.stats(b)?;
-            lap(&mut ts.wait_s);
-            check_finite(&s, agent.updates, c.env_step, &last_ckpt)?;
-            if agent.updates % cfg.log_every == 0 {
-                let dt = interval.0.elapsed().as_secs_f64();
-                let sps = (c.agent_step - interval.1) as f64 / dt.max(1e-9);
-                interval = (Instant::now(), c.agent_step);
-                let mut m = json!({
-                    "kind": "update",
-                    "env_step": c.env_step,
-                    "critic_loss": s.critic_loss,
-                    "actor_loss": s.actor_loss,
-                    "alpha": s.alpha,
-                    "entropy": s.entropy,
-                });
-                if let Some(p) = s.pred_loss {
-                    m["pred_loss"] = json!(p);
-                }
-                if let Some(p) = s.cons_loss {
-                    m["cons_loss"] = json!(p);
-                }
-                m["steps_per_s"] = json!(sps);
-                metrics.write(&m)?;
-            }
-        }
         bar.set(c.env_step, c.last_eval);
         let last = c.env_step >= cfg.env_steps;
         if done || last {
+            // Nothing unread before an evaluation or a checkpoint (a sync of its own).
+            if let Some((u, s)) = agent.drain_stats(b)? {
+                lap(&mut ts.wait_s);
+                log_update(&mut metrics, &s, u, &c, &mut interval, cfg, &last_ckpt)?;
+            }
             if done {
                 c.episodes += 1;
                 metrics.write(&json!({
@@ -572,6 +555,41 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
         checkpoint: last_ckpt,
         time: ts,
     })
+}
+
+/// Checks one update's statistics and writes its `update` line every `log_every` updates.
+fn log_update(
+    metrics: &mut MetricsLog,
+    s: &Stats,
+    update: u64,
+    c: &Counters,
+    interval: &mut (Instant, u64),
+    cfg: &Config,
+    last_ckpt: &Option<PathBuf>,
+) -> Result<()> {
+    check_finite(s, update + 1, c.env_step, last_ckpt)?;
+    if (update + 1) % cfg.log_every != 0 {
+        return Ok(());
+    }
+    let dt = interval.0.elapsed().as_secs_f64();
+    let sps = (c.agent_step - interval.1) as f64 / dt.max(1e-9);
+    *interval = (Instant::now(), c.agent_step);
+    let mut m = json!({
+        "kind": "update",
+        "env_step": c.env_step,
+        "critic_loss": s.critic_loss,
+        "actor_loss": s.actor_loss,
+        "alpha": s.alpha,
+        "entropy": s.entropy,
+    });
+    if let Some(p) = s.pred_loss {
+        m["pred_loss"] = json!(p);
+    }
+    if let Some(p) = s.cons_loss {
+        m["cons_loss"] = json!(p);
+    }
+    m["steps_per_s"] = json!(sps);
+    metrics.write(&m)
 }
 
 #[derive(Default)]

@@ -20,6 +20,8 @@ const S_QMIN: usize = 2;
 const S_ENTROPY: usize = 3;
 const S_PRED: usize = 4;
 const S_CONS: usize = 5;
+/// log alpha as the actor step used it (before the temperature step).
+const S_LOG_ALPHA: usize = 6;
 const N_STATS: usize = 8;
 
 /// Which loss [`Agent::loss_grads`] differentiates.
@@ -139,6 +141,11 @@ pub struct Agent {
     pub opt: [Adam; 5],
     /// Updates done (the batch draw counter).
     pub updates: u64,
+    /// `[action | statistics]`: what one read per agent step brings back.
+    out: Buf,
+    /// The update whose statistics sit in `out` but have not been read; what `act` read.
+    pending: Option<u64>,
+    fetched: Option<(u64, Stats)>,
     /// Tests: keep the no-gradient targets (y, zbar, zhat) of the previous call instead of
     /// recomputing them, so finite differences see the loss the gradients are of.
     pub freeze_targets: bool,
@@ -295,6 +302,9 @@ impl Agent {
             ],
             updates: 0,
             freeze_targets: false,
+            out: b.alloc_f32(a + N_STATS)?,
+            pending: None,
+            fetched: None,
             cfg,
         })
     }
@@ -475,7 +485,47 @@ impl Agent {
             self.target_step(b)?;
         }
         self.updates += 1;
+        // The statistics ride back with the next action read (see `act`).
+        let a = self.cfg.action_dim;
+        b.split(
+            self.stats.view(),
+            Some(self.out.slice(a, N_STATS)),
+            None,
+            1,
+            N_STATS,
+            0,
+            false,
+        )?;
+        self.pending = Some(self.updates - 1);
         Ok(())
+    }
+
+    /// The statistics of the last update, if an `act` read them back since (and nobody took
+    /// them yet): (update index, stats).
+    pub fn take_stats(&mut self) -> Option<(u64, Stats)> {
+        self.fetched.take()
+    }
+
+    /// Whether the last update's statistics are still on the device only.
+    pub fn stats_pending(&self) -> bool {
+        self.pending.is_some()
+    }
+
+    fn parse_stats(&self, s: &[f32]) -> Stats {
+        let alpha = s[S_LOG_ALPHA].exp();
+        let (pred, cons) = match self.cfg.aux {
+            AuxLoss::None => (None, None),
+            AuxLoss::Pred => (Some(s[S_PRED]), None),
+            _ => (Some(s[S_PRED]), Some(s[S_CONS])),
+        };
+        Stats {
+            critic_loss: s[S_Q1] + s[S_Q2],
+            actor_loss: -alpha * s[S_ENTROPY] - s[S_QMIN],
+            alpha,
+            entropy: s[S_ENTROPY],
+            pred_loss: pred,
+            cons_loss: cons,
+        }
     }
 
     fn obs_view(&self) -> View {
@@ -581,6 +631,15 @@ impl Agent {
             self.dlogp,
             la.grad,
             st.slice(S_ENTROPY, 1),
+        )?;
+        b.split(
+            la.value,
+            Some(st.slice(S_LOG_ALPHA, 1)),
+            None,
+            1,
+            1,
+            0,
+            false,
         )?;
         b.fill(self.dqmin, -1.0 / n as f32)?;
         b.min2_bwd(q1, q2, self.dqmin, self.dq1, self.dq2, false)?;
@@ -784,30 +843,44 @@ impl Agent {
         } else {
             b.randn(self.cfg.seed, counter as u32, STREAM_ACT, self.act_eps)?;
         }
-        let out = self.pol_a.slice(0, a);
-        let mean = self.pol_mean.slice(0, a);
-        b.policy_fwd(px, self.act_eps, out, self.pol_logp.slice(0, 1), mean, 1, a)?;
-        b.read(if deterministic { mean } else { out })
+        // The action goes into `out` beside the last update's statistics: one read for both.
+        let (sampled, mean) = (self.pol_a.slice(0, a), self.pol_mean.slice(0, a));
+        let (sampled, mean) = if deterministic {
+            (sampled, self.out.slice(0, a))
+        } else {
+            (self.out.slice(0, a), mean)
+        };
+        b.policy_fwd(
+            px,
+            self.act_eps,
+            sampled,
+            self.pol_logp.slice(0, 1),
+            mean,
+            1,
+            a,
+        )?;
+        let v = b.read(self.out.view())?;
+        if let Some(u) = self.pending.take() {
+            self.fetched = Some((u, self.parse_stats(&v[a..])));
+        }
+        Ok(v[..a].to_vec())
     }
 
-    /// Reads the last update's statistics back (a sync).
+    /// Reads the last update's statistics back (a sync of its own; `act` brings them along).
     pub fn stats<B: Ops>(&mut self, b: &mut B) -> Result<Stats> {
         let s = b.read(self.stats.view())?;
-        let la = b.read(self.log_alpha.params.view())?[0];
-        let alpha = la.exp();
-        let (pred, cons) = match self.cfg.aux {
-            AuxLoss::None => (None, None),
-            AuxLoss::Pred => (Some(s[S_PRED]), None),
-            _ => (Some(s[S_PRED]), Some(s[S_CONS])),
-        };
-        Ok(Stats {
-            critic_loss: s[S_Q1] + s[S_Q2],
-            actor_loss: -alpha * s[S_ENTROPY] - s[S_QMIN],
-            alpha,
-            entropy: s[S_ENTROPY],
-            pred_loss: pred,
-            cons_loss: cons,
-        })
+        self.pending = None;
+        Ok(self.parse_stats(&s))
+    }
+
+    /// The last update's statistics if they have not been read yet: from the device when still
+    /// pending, else what `act` fetched.
+    pub fn drain_stats<B: Ops>(&mut self, b: &mut B) -> Result<Option<(u64, Stats)>> {
+        if let Some(u) = self.pending {
+            let s = self.stats(b)?;
+            return Ok(Some((u, s)));
+        }
+        Ok(self.fetched.take())
     }
 
     /// Every parameter set with its optimiser state, and the counters, into `ck` under `agent.*`.
