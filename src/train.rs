@@ -228,7 +228,9 @@ pub struct Summary {
 /// `pcr-gpu bench run` prints.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct TimeSplit {
-    /// Computing the action (upload, actor forward, the read that waits for it).
+    /// Computing the action: upload, actor forward and the one read per step, which waits for the
+    /// update still running on the device (so on the GPU this holds the device time the host's
+    /// work did not cover).
     pub act_s: f64,
     /// Recording and submitting the update (GPU) or running it (CPU).
     pub update_s: f64,
@@ -238,7 +240,7 @@ pub struct TimeSplit {
     pub render_s: f64,
     /// Storing the transition in the replay.
     pub store_s: f64,
-    /// Waiting for the update's statistics (the device still busy after the host's work).
+    /// Reading the last update's statistics at an episode end (before evaluating or checkpointing).
     pub wait_s: f64,
     pub eval_s: f64,
     pub checkpoint_s: f64,
