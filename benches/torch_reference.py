@@ -292,7 +292,7 @@ class Agent:
         alpha_loss.backward()
         self.alpha_opt.step()
         losses["actor"] = actor_loss
-        losses["alpha"] = alpha_loss
+        losses["temperature"] = alpha_loss
         # 3. aux
         if self.aux is not None:
             aux = self.aux
@@ -322,7 +322,7 @@ class Agent:
         with torch.no_grad():
             torch._foreach_lerp_(self.enc_pairs[0], self.enc_pairs[1], TAU_ENC)
             torch._foreach_lerp_(self.q_pairs[0], self.q_pairs[1], TAU_Q)
-        return losses
+        return {n: v.detach() for n, v in losses.items()}
 
 
 # ---------------------------------------------------------------- timing
