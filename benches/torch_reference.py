@@ -421,12 +421,17 @@ def main():
     for _ in range(args.warmup):
         agent.update(batch)
     sync(device)
-    times = []
+    times, cpu_times = [], []
     for _ in range(args.iters):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         agent.update(batch)
         sync(device)
         times.append(time.perf_counter() - t)
+        cpu_times.append(time.process_time() - c)
+    # CPU seconds this process used per update (all threads): on a busy machine, wall time well above
+    # cpu_s / threads says the cores were shared with other work.
+    print(f"per update: wall {[round(x, 3) for x in times]} s, process CPU {[round(x, 3) for x in cpu_times]} s "
+          f"(threads {torch.get_num_threads()}; load average {os.getloadavg()[0]:.2f})", file=sys.stderr)
     median_ms = statistics.median(times) * 1e3
     min_ms = min(times) * 1e3
     gflop = update_gflop(args.variant, args.batch, args.image_size, args.action_dim)
