@@ -246,3 +246,27 @@ impl UpdateResult {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The same count as benches/torch_reference.py's `update_gflop` (its values for A = 6).
+    #[test]
+    fn flop_count_matches_the_torch_reference() {
+        for (aux, batch, size, want) in [
+            (AuxLoss::PredCons, 64, 108, 119.682),
+            (AuxLoss::None, 64, 108, 71.0257),
+            (AuxLoss::PredCons, 512, 108, 957.4559),
+            (AuxLoss::PredCons, 128, 84, 138.9869),
+            (AuxLoss::None, 512, 108, 568.2057),
+            (AuxLoss::None, 128, 84, 83.2055),
+        ] {
+            let got = update_flops(&bench_config(aux, batch, size, 6)) / 1e9;
+            assert!(
+                (got - want).abs() < 1e-3,
+                "{aux:?} {batch}/{size}: {got} GFLOP, the torch reference counts {want}"
+            );
+        }
+    }
+}
