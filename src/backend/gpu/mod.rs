@@ -19,12 +19,15 @@ pub use linear::{vec_nn_ok, MatmulKernel};
 use super::{Backend, Buf, DType, View};
 use crate::{Error, Result};
 use registry::{Reflected, Registry};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::sync::{Arc, Mutex};
 
 /// Workgroup size of the 1-D elementwise kernels (`@workgroup_size(256)` in the shaders).
 pub const WG: u32 = 256;
 const UNIFORM_SLOT: usize = 256;
+/// Slots in the uniform arena (4 MiB); when a flush would overflow it, the table starts over
+/// (safe: queue writes land after every earlier submission and before the next).
+const UNIFORM_SLOTS: u32 = 16384;
 
 /// One adapter as `pcr-gpu devices` shows it.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -260,7 +263,6 @@ pub fn required_limits(adapter: &wgpu::Adapter, shaders: &[Reflected]) -> Result
 struct Recorded {
     pipeline: usize,
     uniform_off: usize,
-    uniform_len: usize,
     bufs: Vec<u32>,
     groups: [u32; 3],
 }
@@ -281,7 +283,14 @@ pub struct GpuBackend {
     bufs: Vec<(wgpu::Buffer, DType)>,
     pending: Vec<Recorded>,
     uniform_bytes: Vec<u8>,
+    /// Uniform slots (256 bytes each), content-addressed: a dispatch whose parameters are already
+    /// in a slot reuses it, so a training update, the same fixed sequence of dispatches each time,
+    /// uploads only the few blocks that change (counters, Adam's step).
     uniform: wgpu::Buffer,
+    slot_of: HashMap<Vec<u8>, u32>,
+    slots_used: u32,
+    /// Bind groups by (shader file, storage buffers), the uniform at a dynamic offset.
+    bind_groups: HashMap<(usize, Vec<u32>), wgpu::BindGroup>,
     errors: Arc<Mutex<Vec<String>>>,
     timestamps: bool,
     profiling: bool,
@@ -337,7 +346,7 @@ impl GpuBackend {
         let checked =
             cfg!(debug_assertions) || std::env::var("PCR_SHADER_CHECKS").is_ok_and(|v| v == "1");
         let registry = Registry::build(&device, &shaders, checked);
-        let uniform = Self::make_uniform(&device, 64 * UNIFORM_SLOT);
+        let uniform = Self::make_uniform(&device, UNIFORM_SLOTS as usize * UNIFORM_SLOT);
         let profiling = timestamps && std::env::var("PCR_PROFILE").is_ok_and(|v| v == "1");
         let gpu = GpuBackend {
             device,
@@ -349,6 +358,9 @@ impl GpuBackend {
             pending: Vec::new(),
             uniform_bytes: Vec::new(),
             uniform,
+            slot_of: HashMap::new(),
+            slots_used: 0,
+            bind_groups: HashMap::new(),
             errors,
             timestamps,
             profiling,
@@ -463,13 +475,11 @@ impl GpuBackend {
         }
         let uniform_off = self.uniform_bytes.len();
         self.uniform_bytes.extend_from_slice(params);
-        // Uniform bindings must be 16-byte sized and 256-byte aligned.
-        let uniform_len = params.len().div_ceil(16) * 16;
+        // Each block takes a whole 256-byte slot (the dynamic-offset alignment), zero-padded.
         self.uniform_bytes.resize(uniform_off + UNIFORM_SLOT, 0);
         self.pending.push(Recorded {
             pipeline,
             uniform_off,
-            uniform_len: uniform_len.max(16),
             bufs: bufs.iter().map(|b| b.id).collect(),
             groups,
         });
@@ -502,26 +512,38 @@ impl GpuBackend {
         if self.pending.is_empty() {
             return Ok(());
         }
-        if self.uniform.size() < self.uniform_bytes.len() as u64 {
-            let size = self.uniform_bytes.len().next_power_of_two();
-            self.uniform = Self::make_uniform(&self.device, size);
+        if self.slots_used as usize + self.pending.len() > UNIFORM_SLOTS as usize {
+            self.slot_of.clear();
+            self.slots_used = 0;
         }
-        self.queue
-            .write_buffer(&self.uniform, 0, &self.uniform_bytes);
-        // The dispatches' parameters are host-to-device traffic too.
-        self.bytes_up += self.uniform_bytes.len() as u64;
         let pending = std::mem::take(&mut self.pending);
-        let groups: Vec<wgpu::BindGroup> = pending
-            .iter()
-            .map(|r| {
-                let p = &self.registry.pipelines[r.pipeline];
-                let layout = &self.registry.files[p.file].layout;
+        let mut offsets = Vec::with_capacity(pending.len());
+        for r in &pending {
+            let block = &self.uniform_bytes[r.uniform_off..r.uniform_off + UNIFORM_SLOT];
+            let slot = match self.slot_of.get(block) {
+                Some(&s) => s,
+                None => {
+                    let s = self.slots_used;
+                    self.slots_used += 1;
+                    self.queue
+                        .write_buffer(&self.uniform, s as u64 * UNIFORM_SLOT as u64, block);
+                    // The dispatches' parameters are host-to-device traffic too.
+                    self.bytes_up += UNIFORM_SLOT as u64;
+                    self.slot_of.insert(block.to_vec(), s);
+                    s
+                }
+            };
+            offsets.push(slot * UNIFORM_SLOT as u32);
+            let file = self.registry.pipelines[r.pipeline].file;
+            let key = (file, r.bufs.clone());
+            if !self.bind_groups.contains_key(&key) {
+                let layout = &self.registry.files[file].layout;
                 let mut entries = vec![wgpu::BindGroupEntry {
                     binding: 0,
                     resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                         buffer: &self.uniform,
-                        offset: r.uniform_off as u64,
-                        size: std::num::NonZeroU64::new(r.uniform_len as u64),
+                        offset: 0,
+                        size: std::num::NonZeroU64::new(UNIFORM_SLOT as u64),
                     }),
                 }];
                 for (i, &id) in r.bufs.iter().enumerate() {
@@ -530,11 +552,19 @@ impl GpuBackend {
                         resource: self.bufs[id as usize].0.as_entire_binding(),
                     });
                 }
-                self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
                     label: None,
                     layout,
                     entries: &entries,
-                })
+                });
+                self.bind_groups.insert(key.clone(), bg);
+            }
+        }
+        let groups: Vec<&wgpu::BindGroup> = pending
+            .iter()
+            .map(|r| {
+                let file = self.registry.pipelines[r.pipeline].file;
+                &self.bind_groups[&(file, r.bufs.clone())]
             })
             .collect();
         let mut enc = self
@@ -562,7 +592,7 @@ impl GpuBackend {
                     }),
                 });
                 pass.set_pipeline(&self.registry.pipelines[r.pipeline].pipeline);
-                pass.set_bind_group(0, bg, &[]);
+                pass.set_bind_group(0, *bg, &[offsets[i]]);
                 pass.dispatch_workgroups(r.groups[0], r.groups[1], r.groups[2]);
             }
         } else {
@@ -570,9 +600,9 @@ impl GpuBackend {
                 label: None,
                 timestamp_writes: None,
             });
-            for (r, bg) in pending.iter().zip(&groups) {
+            for ((r, bg), off) in pending.iter().zip(&groups).zip(&offsets) {
                 pass.set_pipeline(&self.registry.pipelines[r.pipeline].pipeline);
-                pass.set_bind_group(0, bg, &[]);
+                pass.set_bind_group(0, *bg, &[*off]);
                 pass.dispatch_workgroups(r.groups[0], r.groups[1], r.groups[2]);
             }
         }

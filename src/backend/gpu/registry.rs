@@ -181,7 +181,10 @@ impl Registry {
                                 wgpu::BufferBindingType::Storage { read_only: false }
                             }
                         },
-                        has_dynamic_offset: false,
+                        // The uniform block is bound at a dynamic offset into the
+                        // backend's slot arena, so a bind group serves every dispatch of a
+                        // pipeline over the same buffers.
+                        has_dynamic_offset: *s == Slot::Uniform,
                         min_binding_size: None,
                     },
                     count: None,
