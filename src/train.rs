@@ -570,7 +570,7 @@ fn log_update(
     last_ckpt: &Option<PathBuf>,
 ) -> Result<()> {
     check_finite(s, update + 1, c.env_step, last_ckpt)?;
-    if (update + 1) % cfg.log_every != 0 {
+    if !(update + 1).is_multiple_of(cfg.log_every) {
         return Ok(());
     }
     let dt = interval.0.elapsed().as_secs_f64();
