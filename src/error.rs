@@ -40,6 +40,9 @@ pub enum Error {
     /// Training stopped: a non-finite loss, an I/O failure in the run directory.
     #[error("{0}")]
     Train(String),
+    /// `pcr-gpu report` / `pcr-gpu sweep`: no runs found, a bad grid, an unwritable output.
+    #[error("{0}")]
+    Report(String),
 }
 
 pub type Result<T> = std::result::Result<T, Error>;

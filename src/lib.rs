@@ -9,6 +9,8 @@ pub mod env;
 pub mod error;
 pub mod nn;
 pub mod optim;
+pub mod report;
+pub mod sweep;
 pub mod train;
 
 pub use error::{Error, Result};

@@ -102,6 +102,56 @@ enum Cmd {
         #[command(subcommand)]
         what: BenchCmd,
     },
+    /// Paper-style tables, learning curves and loss plots (PNG) of run directories: DIR/index.md.
+    Report {
+        /// Run directories, or folders searched recursively for them (a folder with config.toml).
+        #[arg(required = true)]
+        runs: Vec<std::path::PathBuf>,
+        /// Output folder (index.md, PNGs, GIFs).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Also write a GIF of the best seed of each task and variant (CPU backend, one episode).
+        #[arg(long)]
+        gifs: bool,
+    },
+    /// A grid of runs: ROOT/<task>/<variant>-<obs>/seed<S>, run here or as a Slurm job array.
+    Sweep {
+        /// Comma-separated tasks, e.g. cheetah-run,walker-walk.
+        #[arg(long)]
+        tasks: String,
+        /// Comma-separated variants: pcr, pcr-no-cons, pcr-contrastive, rad.
+        #[arg(long)]
+        variants: String,
+        /// 1-5 or 1,3,7.
+        #[arg(long)]
+        seeds: String,
+        /// Env steps per run (default: the preset's).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        env_steps: Option<u64>,
+        /// The sweep root (default runs/sweep).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        /// pixels | state.
+        #[arg(long, default_value = "pixels")]
+        obs: String,
+        /// key=value overrides for every new run (see `train --set`).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        #[arg(long, value_enum)]
+        backend: Option<BackendKind>,
+        /// local: run the grid here; slurm: write ROOT/sweep.sbatch (a job array).
+        #[arg(long, value_enum)]
+        emit: SweepEmit,
+        /// local: runs at once.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=256))]
+        jobs: u64,
+    },
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum SweepEmit {
+    Local,
+    Slurm,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -484,9 +534,92 @@ fn main() {
                 *repeat as usize,
             ),
         },
+        Cmd::Report { runs, out, gifs } => report_cmd(runs, out, *gifs),
+        Cmd::Sweep {
+            tasks,
+            variants,
+            seeds,
+            env_steps,
+            out,
+            obs,
+            sets,
+            backend,
+            emit,
+            jobs,
+        } => sweep_cmd(
+            tasks,
+            variants,
+            seeds,
+            *env_steps,
+            out.as_deref(),
+            obs,
+            sets,
+            *backend,
+            *emit,
+            *jobs as usize,
+        ),
     };
     if let Err(e) = r {
         eprintln!("error: {e:#}");
         std::process::exit(1);
+    }
+}
+
+fn report_cmd(runs: &[std::path::PathBuf], out: &std::path::Path, gifs: bool) -> Result<()> {
+    let opts = pcr_gpu::report::ReportOptions { gifs };
+    let s = pcr_gpu::report::report(runs, out, &opts)?;
+    eprintln!(
+        "{}: {} run(s) in {} group(s), {} skipped; {} PNG(s), {} GIF(s)",
+        s.index.display(),
+        s.runs,
+        s.groups,
+        s.skipped,
+        s.pngs.len(),
+        s.gifs.len()
+    );
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn sweep_cmd(
+    tasks: &str,
+    variants: &str,
+    seeds: &str,
+    env_steps: Option<u64>,
+    out: Option<&std::path::Path>,
+    obs: &str,
+    sets: &[String],
+    backend: Option<BackendKind>,
+    emit: SweepEmit,
+    jobs: usize,
+) -> Result<()> {
+    use pcr_gpu::sweep;
+    let spec = sweep::Spec::parse(
+        tasks,
+        variants,
+        seeds,
+        obs,
+        env_steps,
+        out,
+        sets,
+        backend.map(backend_kind),
+    )?;
+    let exe = std::env::current_exe().context("locating the pcr-gpu executable")?;
+    match emit {
+        SweepEmit::Slurm => {
+            let cwd = std::env::current_dir().context("reading the current directory")?;
+            let path = sweep::write_slurm(&spec, &exe, &cwd)?;
+            eprintln!("{} runs -> {}", spec.grid().len(), path.display());
+            println!("sbatch {}", path.display());
+            Ok(())
+        }
+        SweepEmit::Local => {
+            let results = sweep::run_local(&spec, &exe, jobs)?;
+            let failed = results.iter().filter(|(_, o)| !o.ok()).count();
+            if failed > 0 {
+                anyhow::bail!("{failed} of {} runs failed", results.len());
+            }
+            Ok(())
+        }
     }
 }

@@ -1,0 +1,492 @@
+//! `pcr-gpu sweep`: a grid of (task, variant, seed) runs under one root, either run on this
+//! machine with a bounded number of concurrent `pcr-gpu train` processes (`local`) or written as a
+//! Slurm job-array script (`slurm`). Both skip what is finished and resume what has a checkpoint.
+//!
+//! Run directories: `ROOT/<task>/<variant>-<obs>/seed<S>`.
+use crate::checkpoint;
+use crate::config::{BackendKind, Config, ObsKind, Variant, RUN_CONFIG_FILE};
+use crate::error::Error;
+use crate::Result;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// The default sweep root.
+pub const DEFAULT_ROOT: &str = "runs/sweep";
+
+/// Parses `--seeds`: `1-5` (inclusive), `1,3,7`, or a mix (`1-3,7`); no duplicates.
+pub fn parse_seeds(s: &str) -> Result<Vec<u32>> {
+    let bad = |why: &str| Error::Config(format!("--seeds {s}: {why} (expected e.g. 1-5 or 1,3,7)"));
+    let mut out = Vec::new();
+    for part in s.split(',').map(str::trim) {
+        if part.is_empty() {
+            return Err(bad("an empty item"));
+        }
+        let num = |t: &str| {
+            t.trim()
+                .parse::<u32>()
+                .map_err(|_| bad(&format!("'{t}' is not a non-negative integer")))
+        };
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b) = (num(a)?, num(b)?);
+                if a > b {
+                    return Err(bad(&format!("the range {a}-{b} is empty")));
+                }
+                if b - a >= 10_000 {
+                    return Err(bad("a range of more than 10000 seeds"));
+                }
+                out.extend(a..=b);
+            }
+            None => out.push(num(part)?),
+        }
+    }
+    let mut sorted = out.clone();
+    sorted.sort_unstable();
+    if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+        return Err(bad(&format!("seed {} appears twice", w[0])));
+    }
+    Ok(out)
+}
+
+/// Splits a comma-separated list, dropping empty items and duplicates (order kept).
+pub fn parse_list(s: &str) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for t in s.split(',').map(str::trim).filter(|t| !t.is_empty()) {
+        if !out.iter().any(|o| o == t) {
+            out.push(t.to_string());
+        }
+    }
+    out
+}
+
+/// What to sweep.
+#[derive(Clone, Debug)]
+pub struct Spec {
+    pub tasks: Vec<String>,
+    pub variants: Vec<Variant>,
+    pub seeds: Vec<u32>,
+    pub obs: ObsKind,
+    /// None: the preset's (or a `--set env_steps=`).
+    pub env_steps: Option<u64>,
+    pub root: PathBuf,
+    /// `--set key=value`, passed to every new run.
+    pub sets: Vec<String>,
+    /// None: the preset's.
+    pub backend: Option<BackendKind>,
+}
+
+impl Spec {
+    /// Parses and validates the CLI's strings: unknown tasks, variants, seeds or `--set` keys
+    /// fail here, before anything runs.
+    #[allow(clippy::too_many_arguments)]
+    pub fn parse(
+        tasks: &str,
+        variants: &str,
+        seeds: &str,
+        obs: &str,
+        env_steps: Option<u64>,
+        root: Option<&Path>,
+        sets: &[String],
+        backend: Option<BackendKind>,
+    ) -> Result<Spec> {
+        let tasks = parse_list(tasks);
+        if tasks.is_empty() {
+            return Err(Error::Config("--tasks: no task given".into()));
+        }
+        for t in &tasks {
+            if !crate::env::TASKS.contains(&t.as_str()) {
+                return Err(Error::Config(format!(
+                    "--tasks: unknown task '{t}': must be one of {}",
+                    crate::env::TASKS.join(", ")
+                )));
+            }
+        }
+        let variants = parse_list(variants)
+            .iter()
+            .map(|v| {
+                v.parse::<Variant>()
+                    .map_err(|e| Error::Config(format!("--variants: {e}")))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        if variants.is_empty() {
+            return Err(Error::Config("--variants: no variant given".into()));
+        }
+        let obs: ObsKind = obs
+            .parse()
+            .map_err(|e| Error::Config(format!("--obs: {e}")))?;
+        if env_steps == Some(0) {
+            return Err(Error::Config("--env-steps must be positive".into()));
+        }
+        let spec = Spec {
+            tasks,
+            variants,
+            seeds: parse_seeds(seeds)?,
+            obs,
+            env_steps,
+            root: root.map_or_else(|| PathBuf::from(DEFAULT_ROOT), Path::to_path_buf),
+            sets: sets.to_vec(),
+            backend,
+        };
+        for job in spec.grid() {
+            spec.config(&job)?;
+        }
+        Ok(spec)
+    }
+
+    /// Every (task, variant, seed), tasks outermost, seeds innermost.
+    pub fn grid(&self) -> Vec<Job> {
+        let mut out = Vec::new();
+        for t in &self.tasks {
+            for &v in &self.variants {
+                for &s in &self.seeds {
+                    out.push(Job {
+                        dir: self
+                            .root
+                            .join(t)
+                            .join(format!("{v}-{}", self.obs))
+                            .join(format!("seed{s}")),
+                        task: t.clone(),
+                        variant: v,
+                        seed: s,
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    /// The configuration `pcr-gpu train` will build for a new run of `job` (validated).
+    pub fn config(&self, job: &Job) -> Result<Config> {
+        let mut cfg = Config::preset(&job.task, job.variant, self.obs)?;
+        for kv in &self.sets {
+            cfg.apply_set(kv)?;
+        }
+        cfg.seed = job.seed;
+        if let Some(n) = self.env_steps {
+            cfg.env_steps = n;
+        }
+        if let Some(b) = self.backend {
+            cfg.backend = b;
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The options passed both to new runs and to resumed ones.
+    fn common_args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        if let Some(n) = self.env_steps {
+            a.extend(["--env-steps".to_string(), n.to_string()]);
+        }
+        if let Some(b) = self.backend {
+            a.extend(["--backend".to_string(), b.to_string()]);
+        }
+        a
+    }
+
+    /// `train` arguments for a new run of `job`.
+    pub fn new_args(&self, job: &Job) -> Vec<String> {
+        let mut a: Vec<String> = [
+            "train",
+            "--task",
+            &job.task,
+            "--variant",
+            job.variant.name(),
+            "--seed",
+            &job.seed.to_string(),
+            "--obs",
+            self.obs.name(),
+            "--out",
+            &job.dir.display().to_string(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        for kv in &self.sets {
+            a.extend(["--set".to_string(), kv.clone()]);
+        }
+        a.extend(self.common_args());
+        a
+    }
+
+    /// `train` arguments to continue `job`'s run from its last checkpoint.
+    pub fn resume_args(&self, job: &Job) -> Vec<String> {
+        let mut a = vec![
+            "train".to_string(),
+            "--resume".to_string(),
+            job.dir.display().to_string(),
+        ];
+        a.extend(self.common_args());
+        a
+    }
+}
+
+/// One run of the grid.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Job {
+    pub task: String,
+    pub variant: Variant,
+    pub seed: u32,
+    pub dir: PathBuf,
+}
+
+impl Job {
+    pub fn name(&self) -> String {
+        format!("{} {} seed {}", self.task, self.variant, self.seed)
+    }
+}
+
+/// Where a run directory stands.
+#[derive(Clone, Debug, PartialEq)]
+pub enum State {
+    /// Nothing there yet.
+    New,
+    /// A checkpoint at this env step, short of the target.
+    Partial(u64),
+    /// A checkpoint at or past the target env step.
+    Finished(u64),
+    /// A config.toml but no checkpoint (the run died before its first checkpoint).
+    Stale,
+}
+
+/// The state of `dir` for a target of `env_steps`, from the newest checkpoint's file name.
+pub fn state(dir: &Path, env_steps: u64) -> Result<State> {
+    match checkpoint::latest(dir)? {
+        Some(p) => {
+            let step = p
+                .file_name()
+                .and_then(|n| n.to_str())
+                .and_then(|n| n.strip_prefix("step-"))
+                .and_then(|n| n.strip_suffix(".safetensors"))
+                .and_then(|n| n.parse::<u64>().ok())
+                .unwrap_or(0);
+            Ok(if step >= env_steps {
+                State::Finished(step)
+            } else {
+                State::Partial(step)
+            })
+        }
+        None if dir.join(RUN_CONFIG_FILE).exists() => Ok(State::Stale),
+        None => Ok(State::New),
+    }
+}
+
+/// How one run of a local sweep ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Outcome {
+    Skipped(u64),
+    Ran {
+        resumed: bool,
+        code: Option<i32>,
+    },
+    /// Not started: the reason.
+    Refused(String),
+}
+
+impl Outcome {
+    pub fn ok(&self) -> bool {
+        matches!(
+            self,
+            Outcome::Skipped(_) | Outcome::Ran { code: Some(0), .. }
+        )
+    }
+}
+
+/// Runs the grid with `exe` (the `pcr-gpu` binary), at most `jobs` at once. Prints one line per
+/// run as it ends; returns each job's outcome in grid order. With `jobs > 1` each run's output
+/// goes to `DIR/train.log` (appended); with one, to this process's terminal.
+pub fn run_local(spec: &Spec, exe: &Path, jobs: usize) -> Result<Vec<(Job, Outcome)>> {
+    let grid = spec.grid();
+    let total = grid.len();
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Outcome>>> = Mutex::new(vec![None; total]);
+    let jobs = jobs.clamp(1, total.max(1));
+    let work = || loop {
+        let i = next.fetch_add(1, Ordering::SeqCst);
+        let Some(job) = grid.get(i) else { break };
+        let outcome = run_one(spec, job, exe, jobs > 1);
+        let line = match &outcome {
+            Outcome::Skipped(s) => format!("skipped: finished (checkpoint at env step {s})"),
+            Outcome::Ran { resumed, code } => format!(
+                "{}exit {}",
+                if *resumed { "resumed, " } else { "" },
+                code.map_or("by signal".to_string(), |c| c.to_string())
+            ),
+            Outcome::Refused(why) => format!("not run: {why}"),
+        };
+        println!(
+            "[{}/{total}] {}: {line} ({})",
+            i + 1,
+            job.name(),
+            job.dir.display()
+        );
+        results.lock().expect("results lock")[i] = Some(outcome);
+    };
+    std::thread::scope(|s| {
+        for _ in 0..jobs {
+            s.spawn(work);
+        }
+    });
+    let results = results.into_inner().expect("results lock");
+    Ok(grid
+        .into_iter()
+        .zip(results)
+        .map(|(j, o)| {
+            let o = o.unwrap_or_else(|| Outcome::Refused("no worker ran it".into()));
+            (j, o)
+        })
+        .collect())
+}
+
+fn run_one(spec: &Spec, job: &Job, exe: &Path, log: bool) -> Outcome {
+    let target = match spec.config(job) {
+        Ok(c) => c.env_steps,
+        Err(e) => return Outcome::Refused(e.to_string()),
+    };
+    let (args, resumed) = match state(&job.dir, target) {
+        Err(e) => return Outcome::Refused(e.to_string()),
+        Ok(State::Finished(s)) => return Outcome::Skipped(s),
+        Ok(State::Stale) => {
+            return Outcome::Refused(format!(
+                "{} holds a {RUN_CONFIG_FILE} but no checkpoint (the run died before its first); remove the folder to start it again",
+                job.dir.display()
+            ))
+        }
+        Ok(State::Partial(_)) => (spec.resume_args(job), true),
+        Ok(State::New) => (spec.new_args(job), false),
+    };
+    let mut cmd = Command::new(exe);
+    cmd.args(&args).stdin(Stdio::null());
+    if log {
+        let path = job.dir.join("train.log");
+        let file = std::fs::create_dir_all(&job.dir).and_then(|()| {
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&path)
+        });
+        let file = match file {
+            Ok(f) => f,
+            Err(e) => return Outcome::Refused(format!("{}: {e}", path.display())),
+        };
+        let err = match file.try_clone() {
+            Ok(f) => f,
+            Err(e) => return Outcome::Refused(format!("{}: {e}", path.display())),
+        };
+        cmd.stdout(file).stderr(err);
+    }
+    match cmd.status() {
+        Ok(st) => Outcome::Ran {
+            resumed,
+            code: st.code(),
+        },
+        Err(e) => Outcome::Refused(format!("cannot start {}: {e}", exe.display())),
+    }
+}
+
+/// Single-quotes `s` for bash.
+pub fn shell_quote(s: &str) -> String {
+    if !s.is_empty()
+        && s.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"-_./=:,+@".contains(&b))
+    {
+        return s.to_string();
+    }
+    format!("'{}'", s.replace('\'', "'\\''"))
+}
+
+fn bash_array(name: &str, items: impl Iterator<Item = String>) -> String {
+    let items: Vec<String> = items.map(|s| shell_quote(&s)).collect();
+    format!("{name}=({})\n", items.join(" "))
+}
+
+/// The Slurm job-array script: array task i runs `grid()[i]`, resuming it when its folder has a
+/// checkpoint. `exe` is the `pcr-gpu` binary, `workdir` the folder relative paths start from.
+pub fn slurm_script(spec: &Spec, exe: &Path, workdir: &Path) -> String {
+    let grid = spec.grid();
+    let n = grid.len();
+    let gpu = spec.backend != Some(BackendKind::Cpu);
+    let mut s = String::new();
+    s.push_str("#!/bin/bash\n");
+    s.push_str(
+        "# Written by `pcr-gpu sweep --emit slurm`: one array task per (task, variant, seed).\n",
+    );
+    s.push_str(
+        "# Submit with: sbatch <this file>. Add your cluster's --partition/--account below.\n",
+    );
+    s.push_str("#SBATCH --job-name=pcr-sweep\n");
+    s.push_str(&format!("#SBATCH --array=0-{}\n", n.saturating_sub(1)));
+    s.push_str(&format!("#SBATCH --chdir={}\n", workdir.display()));
+    s.push_str(&format!(
+        "#SBATCH --output={}/slurm-%A_%a.out\n",
+        spec.root.display()
+    ));
+    s.push_str("#SBATCH --ntasks=1\n#SBATCH --cpus-per-task=8\n#SBATCH --time=48:00:00\n");
+    if gpu {
+        s.push_str("#SBATCH --gres=gpu:1\n");
+    }
+    s.push_str("set -euo pipefail\n\n");
+    s.push_str(&format!(
+        "PCR_GPU=${{PCR_GPU:-{}}}\n",
+        shell_quote(&exe.display().to_string())
+    ));
+    s.push_str(&format!("N={n}\n"));
+    s.push_str(&bash_array("TASKS", grid.iter().map(|j| j.task.clone())));
+    s.push_str(&bash_array(
+        "VARIANTS",
+        grid.iter().map(|j| j.variant.name().to_string()),
+    ));
+    s.push_str(&bash_array(
+        "SEEDS",
+        grid.iter().map(|j| j.seed.to_string()),
+    ));
+    s.push_str(&bash_array(
+        "DIRS",
+        grid.iter().map(|j| j.dir.display().to_string()),
+    ));
+    s.push_str(&bash_array("COMMON", spec.common_args().into_iter()));
+    let mut sets = Vec::new();
+    for kv in &spec.sets {
+        sets.extend(["--set".to_string(), kv.clone()]);
+    }
+    s.push_str(&bash_array("SETS", sets.into_iter()));
+    s.push_str(&format!("OBS={}\n\n", spec.obs));
+    s.push_str(
+        r#"i=${SLURM_ARRAY_TASK_ID:?run this script with sbatch (it reads SLURM_ARRAY_TASK_ID)}
+if (( i < 0 || i >= N )); then
+  echo "array task $i is outside 0..$((N - 1))" >&2
+  exit 2
+fi
+TASK=${TASKS[$i]}
+VARIANT=${VARIANTS[$i]}
+SEED=${SEEDS[$i]}
+DIR=${DIRS[$i]}
+echo "array task $i: $TASK $VARIANT seed $SEED -> $DIR"
+if compgen -G "$DIR/checkpoints/step-*.safetensors" > /dev/null; then
+  exec "$PCR_GPU" train --resume "$DIR" "${COMMON[@]}"
+elif [[ -e "$DIR/config.toml" ]]; then
+  echo "$DIR holds a config.toml but no checkpoint (the run died before its first); remove it to start again" >&2
+  exit 1
+else
+  exec "$PCR_GPU" train --task "$TASK" --variant "$VARIANT" --seed "$SEED" --obs "$OBS" --out "$DIR" "${SETS[@]}" "${COMMON[@]}"
+fi
+"#,
+    );
+    s
+}
+
+/// Writes `ROOT/sweep.sbatch`; returns its path.
+pub fn write_slurm(spec: &Spec, exe: &Path, workdir: &Path) -> Result<PathBuf> {
+    let path = spec.root.join("sweep.sbatch");
+    let io = |e: std::io::Error| Error::Report(format!("{}: {e}", path.display()));
+    std::fs::create_dir_all(&spec.root).map_err(io)?;
+    checkpoint::write_atomic(&path, slurm_script(spec, exe, workdir).as_bytes()).map_err(io)?;
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755)).map_err(io)?;
+    }
+    Ok(path)
+}
