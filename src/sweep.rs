@@ -490,3 +490,225 @@ pub fn write_slurm(spec: &Spec, exe: &Path, workdir: &Path) -> Result<PathBuf> {
     }
     Ok(path)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("pcr-sweep-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn spec(root: &Path, seeds: &str, env_steps: Option<u64>) -> Spec {
+        Spec::parse(
+            "cheetah-run,walker-walk",
+            "pcr,rad",
+            seeds,
+            "pixels",
+            env_steps,
+            Some(root),
+            &["batch_size=128".to_string()],
+            None,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn seeds_parse_as_ranges_and_lists() {
+        assert_eq!(parse_seeds("1-5").unwrap(), vec![1, 2, 3, 4, 5]);
+        assert_eq!(parse_seeds("1,3,7").unwrap(), vec![1, 3, 7]);
+        assert_eq!(parse_seeds("1-3, 7").unwrap(), vec![1, 2, 3, 7]);
+        assert_eq!(parse_seeds("4").unwrap(), vec![4]);
+        for bad in ["", "5-1", "a", "1,,2", "1,1", "1-3,2", "-1", "1-"] {
+            let e = parse_seeds(bad).unwrap_err().to_string();
+            assert!(e.contains("--seeds"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_grid_and_up_front_validation() {
+        let root = PathBuf::from("runs/t");
+        let s = spec(&root, "1-2", Some(20_000));
+        let g = s.grid();
+        assert_eq!(g.len(), 8);
+        assert_eq!(
+            g[0],
+            Job {
+                task: "cheetah-run".into(),
+                variant: Variant::Pcr,
+                seed: 1,
+                dir: root.join("cheetah-run/pcr-pixels/seed1"),
+            }
+        );
+        assert_eq!(g[3].dir, root.join("cheetah-run/rad-pixels/seed2"));
+        assert_eq!(g[7].dir, root.join("walker-walk/rad-pixels/seed2"));
+        assert_eq!(s.config(&g[5]).unwrap().batch_size, 128);
+        assert_eq!(s.config(&g[5]).unwrap().env_steps, 20_000);
+        let args = s.new_args(&g[1]).join(" ");
+        assert_eq!(
+            args,
+            "train --task cheetah-run --variant pcr --seed 2 --obs pixels --out runs/t/cheetah-run/pcr-pixels/seed2 --set batch_size=128 --env-steps 20000"
+        );
+        assert_eq!(
+            s.resume_args(&g[1]).join(" "),
+            "train --resume runs/t/cheetah-run/pcr-pixels/seed2 --env-steps 20000"
+        );
+        let p = |t: &str, v: &str, sets: &[&str]| {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            Spec::parse(t, v, "1", "pixels", None, None, &sets, None)
+                .unwrap_err()
+                .to_string()
+        };
+        assert!(p("cheetah-rn", "pcr", &[]).contains("unknown task 'cheetah-rn'"));
+        assert!(p("cheetah-run", "pcrr", &[]).contains("unknown variant 'pcrr'"));
+        assert!(p("cheetah-run", "pcr", &["bach_size=1"]).contains("bach_size"));
+        assert!(p("", "pcr", &[]).contains("no task"));
+        let default =
+            Spec::parse("cheetah-run", "pcr", "1", "state", None, None, &[], None).unwrap();
+        assert_eq!(
+            default.grid()[0].dir,
+            Path::new("runs/sweep/cheetah-run/pcr-state/seed1")
+        );
+    }
+
+    #[test]
+    fn the_slurm_script_maps_array_ids_to_runs() {
+        let root = tmp("slurm");
+        let s = spec(&root, "1,3", None);
+        let path = write_slurm(&s, Path::new("/opt/pcr gpu/pcr-gpu"), &root).unwrap();
+        assert_eq!(path, root.join("sweep.sbatch"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("#SBATCH --array=0-7\n"), "{text}");
+        assert!(text.contains("#SBATCH --gres=gpu:1\n"));
+        assert!(text.contains("PCR_GPU=${PCR_GPU:-'/opt/pcr gpu/pcr-gpu'}"));
+        let array = |name: &str| -> Vec<String> {
+            let line = text
+                .lines()
+                .find(|l| l.starts_with(&format!("{name}=(")))
+                .unwrap();
+            line[name.len() + 2..line.len() - 1]
+                .split_whitespace()
+                .map(str::to_string)
+                .collect()
+        };
+        let grid = s.grid();
+        let (tasks, variants, seeds, dirs) = (
+            array("TASKS"),
+            array("VARIANTS"),
+            array("SEEDS"),
+            array("DIRS"),
+        );
+        assert_eq!(tasks.len(), 8);
+        for (i, j) in grid.iter().enumerate() {
+            assert_eq!(tasks[i], j.task);
+            assert_eq!(variants[i], j.variant.name());
+            assert_eq!(seeds[i], j.seed.to_string());
+            assert_eq!(dirs[i], j.dir.display().to_string());
+        }
+        assert_eq!(array("SETS"), vec!["--set", "batch_size=128"]);
+
+        // Run array task 5 with `echo` for pcr-gpu: a new run, then a resume once it has a checkpoint.
+        let run = |id: &str| {
+            let o = Command::new("bash")
+                .arg(&path)
+                .env("SLURM_ARRAY_TASK_ID", id)
+                .env("PCR_GPU", "echo")
+                .output()
+                .unwrap();
+            (
+                o.status.code(),
+                String::from_utf8_lossy(&o.stdout).to_string(),
+            )
+        };
+        let (code, out) = run("5");
+        assert_eq!(code, Some(0), "{out}");
+        let d5 = grid[5].dir.display().to_string();
+        assert!(
+            out.contains(&format!(
+                "train --task walker-walk --variant pcr --seed 3 --obs pixels --out {d5} --set batch_size=128\n"
+            )),
+            "{out}"
+        );
+        std::fs::create_dir_all(grid[5].dir.join("checkpoints")).unwrap();
+        std::fs::write(
+            grid[5].dir.join("checkpoints/step-0000050000.safetensors"),
+            b"",
+        )
+        .unwrap();
+        let (_, out) = run("5");
+        assert!(out.contains(&format!("train --resume {d5}\n")), "{out}");
+        assert_eq!(run("8").0, Some(2));
+    }
+
+    #[test]
+    fn local_mode_skips_finished_runs_and_resumes_partial_ones() {
+        let root = tmp("local");
+        let s = Spec::parse(
+            "cheetah-run",
+            "pcr",
+            "1-4",
+            "pixels",
+            Some(100_000),
+            Some(&root),
+            &[],
+            Some(BackendKind::Cpu),
+        )
+        .unwrap();
+        let g = s.grid();
+        let ck = |j: &Job, step: u64| {
+            let d = j.dir.join("checkpoints");
+            std::fs::create_dir_all(&d).unwrap();
+            std::fs::write(d.join(checkpoint::file_name(step)), b"").unwrap();
+        };
+        ck(&g[0], 100_000); // finished
+        ck(&g[1], 50_000); // partial
+        std::fs::create_dir_all(&g[3].dir).unwrap();
+        std::fs::write(g[3].dir.join("config.toml"), "task = \"cheetah-run\"\n").unwrap(); // stale
+        assert_eq!(state(&g[0].dir, 100_000).unwrap(), State::Finished(100_000));
+        assert_eq!(state(&g[1].dir, 100_000).unwrap(), State::Partial(50_000));
+        assert_eq!(state(&g[2].dir, 100_000).unwrap(), State::New);
+        assert_eq!(state(&g[3].dir, 100_000).unwrap(), State::Stale);
+        // `echo` stands in for pcr-gpu; with 2 jobs each run's output goes to DIR/train.log.
+        let r = run_local(&s, Path::new("echo"), 2).unwrap();
+        let outcomes: Vec<&Outcome> = r.iter().map(|x| &x.1).collect();
+        assert_eq!(outcomes[0], &Outcome::Skipped(100_000));
+        assert_eq!(
+            outcomes[1],
+            &Outcome::Ran {
+                resumed: true,
+                code: Some(0)
+            }
+        );
+        assert_eq!(
+            outcomes[2],
+            &Outcome::Ran {
+                resumed: false,
+                code: Some(0)
+            }
+        );
+        assert!(matches!(outcomes[3], Outcome::Refused(w) if w.contains("no checkpoint")));
+        assert!(!outcomes[3].ok() && outcomes[0].ok());
+        assert!(!g[0].dir.join("train.log").exists());
+        let log = |j: &Job| std::fs::read_to_string(j.dir.join("train.log")).unwrap();
+        assert_eq!(
+            log(&g[1]),
+            format!(
+                "train --resume {} --env-steps 100000 --backend cpu\n",
+                g[1].dir.display()
+            )
+        );
+        assert!(log(&g[2]).starts_with("train --task cheetah-run --variant pcr --seed 3"));
+        // A failing command is reported as such.
+        let r = run_local(&s, Path::new("false"), 1).unwrap();
+        assert_eq!(
+            r[1].1,
+            Outcome::Ran {
+                resumed: true,
+                code: Some(1)
+            }
+        );
+    }
+}
