@@ -452,6 +452,11 @@ pub fn slurm_script(spec: &Spec, exe: &Path, workdir: &Path) -> String {
         sets.extend(["--set".to_string(), kv.clone()]);
     }
     s.push_str(&bash_array("SETS", sets.into_iter()));
+    let targets = grid.iter().map(|j| {
+        spec.config(j)
+            .map_or_else(|_| "0".to_string(), |c| c.env_steps.to_string())
+    });
+    s.push_str(&bash_array("TARGET_STEPS", targets));
     s.push_str(&format!("OBS={}\n\n", spec.obs));
     s.push_str(
         r#"i=${SLURM_ARRAY_TASK_ID:?run this script with sbatch (it reads SLURM_ARRAY_TASK_ID)}
@@ -464,6 +469,11 @@ VARIANT=${VARIANTS[$i]}
 SEED=${SEEDS[$i]}
 DIR=${DIRS[$i]}
 echo "array task $i: $TASK $VARIANT seed $SEED -> $DIR"
+LAST=$(ls "$DIR/checkpoints" 2>/dev/null | sed -n 's/^step-\([0-9]*\)\.safetensors$/\1/p' | sort | tail -n 1 || true)
+if [[ -n "$LAST" ]] && (( 10#$LAST >= ${TARGET_STEPS[$i]} )); then
+  echo "$DIR: finished (checkpoint at env step $((10#$LAST))): nothing to do"
+  exit 0
+fi
 if compgen -G "$DIR/checkpoints/step-*.safetensors" > /dev/null; then
   exec "$PCR_GPU" train --resume "$DIR" "${COMMON[@]}"
 elif [[ -e "$DIR/config.toml" ]]; then
@@ -640,6 +650,20 @@ mod tests {
         .unwrap();
         let (_, out) = run("5");
         assert!(out.contains(&format!("train --resume {d5}\n")), "{out}");
+        // Finished (the preset's 100k env steps): nothing runs.
+        std::fs::write(
+            grid[5].dir.join("checkpoints/step-0000100000.safetensors"),
+            b"",
+        )
+        .unwrap();
+        let (code, out) = run("5");
+        assert_eq!(code, Some(0));
+        assert!(
+            out.contains("finished (checkpoint at env step 100000)"),
+            "{out}"
+        );
+        assert!(!out.contains("train"), "{out}");
+        assert_eq!(array("TARGET_STEPS")[5], "100000");
         assert_eq!(run("8").0, Some(2));
     }
 
