@@ -116,6 +116,21 @@ impl Spec {
         let obs: ObsKind = obs
             .parse()
             .map_err(|e| Error::Config(format!("--obs: {e}")))?;
+        for kv in sets {
+            let key = kv.split_once('=').map_or(kv.as_str(), |(k, _)| k).trim();
+            if ["task", "variant", "seed", "obs", "env_steps", "backend"].contains(&key) {
+                return Err(Error::Config(format!(
+                    "--set {kv}: the sweep sets {key} itself; use --{} instead",
+                    match key {
+                        "task" => "tasks",
+                        "variant" => "variants",
+                        "seed" => "seeds",
+                        "env_steps" => "env-steps",
+                        k => k,
+                    }
+                )));
+            }
+        }
         if env_steps == Some(0) {
             return Err(Error::Config("--env-steps must be positive".into()));
         }
@@ -576,6 +591,8 @@ mod tests {
         assert!(p("cheetah-run", "pcrr", &[]).contains("unknown variant 'pcrr'"));
         assert!(p("cheetah-run", "pcr", &["bach_size=1"]).contains("bach_size"));
         assert!(p("", "pcr", &[]).contains("no task"));
+        assert!(p("cheetah-run", "pcr", &["seed=3"]).contains("use --seeds instead"));
+        assert!(p("cheetah-run", "pcr", &["env_steps=3"]).contains("use --env-steps instead"));
         let default =
             Spec::parse("cheetah-run", "pcr", "1", "state", None, None, &[], None).unwrap();
         assert_eq!(
