@@ -1,4 +1,5 @@
 //! The agent and the training loop: updates, backends, gradients, runs, resume, bad input.
 mod agent;
 mod cli;
+mod replay;
 mod run;
