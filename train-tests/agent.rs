@@ -389,3 +389,26 @@ fn agent_gradients_match_finite_differences() {
         }
     }
 }
+
+/// The aux step reuses the actor step's critic-encoder activations; the result is the same, bit
+/// for bit, as recomputing them.
+#[test]
+fn reusing_the_actor_steps_features_changes_nothing() {
+    for aux in [AuxLoss::PredCons, AuxLoss::PredContrastive] {
+        let cfg = tiny(tiny_pixels(), aux, 4);
+        let mut out = Vec::new();
+        for no_reuse in [false, true] {
+            let mut b = CpuBackend::new();
+            let replay = filled(&mut b, &cfg, 8, 21);
+            let mut agent = Agent::new(&mut b, cfg.clone()).unwrap();
+            agent.no_reuse = no_reuse;
+            for step in 0..4 {
+                agent.update(&mut b, &replay, step).unwrap();
+            }
+            let mut v = b.read(agent.critic.params.view()).unwrap();
+            v.extend(b.read(agent.aux_set().unwrap().params.view()).unwrap());
+            out.push(v);
+        }
+        assert!(out[0] == out[1], "{aux:?}: reuse changed the update");
+    }
+}

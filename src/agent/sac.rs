@@ -146,6 +146,10 @@ pub struct Agent {
     /// The update whose statistics sit in `out` but have not been read; what `act` read.
     pending: Option<u64>,
     fetched: Option<(u64, Stats)>,
+    /// Set by `update` for its aux step (see there).
+    reuse_critic_features: bool,
+    /// Tests: recompute the critic encoder in the aux step even where the actor step's would do.
+    pub no_reuse: bool,
     /// Tests: keep the no-gradient targets (y, zbar, zhat) of the previous call instead of
     /// recomputing them, so finite differences see the loss the gradients are of.
     pub freeze_targets: bool,
@@ -302,6 +306,8 @@ impl Agent {
             ],
             updates: 0,
             freeze_targets: false,
+            reuse_critic_features: false,
+            no_reuse: false,
             out: b.alloc_f32(a + N_STATS)?,
             pending: None,
             fetched: None,
@@ -475,11 +481,16 @@ impl Agent {
         }
         self.draw_batch(b, replay)?;
         self.critic_step(b)?;
-        if step.is_multiple_of(self.cfg.actor_update_freq) {
+        let actor = step.is_multiple_of(self.cfg.actor_update_freq);
+        if actor {
             self.actor_step(b)?;
         }
         if self.aux.is_some() {
+            // The actor step ran the critic encoder on this batch's obs with the weights the aux
+            // step sees (it changes no critic tensor): its activations serve the aux step too.
+            self.reuse_critic_features = actor && !self.no_reuse;
             self.aux_step(b)?;
+            self.reuse_critic_features = false;
         }
         if step.is_multiple_of(self.cfg.target_update_freq) {
             self.target_step(b)?;
@@ -539,9 +550,20 @@ impl Agent {
     }
 
     /// `a ~ pi(. | obs)` into pol_a / pol_logp (pol_x, eps saved for the backward).
-    fn policy<B: Ops>(&mut self, b: &mut B, obs: View, stream: u32) -> Result<()> {
+    /// `a ~ pi(. | obs)`; `conv_features`: the critic encoder's conv output on `obs` with the
+    /// current (tied) conv weights, if it has just been computed (the actor then runs its head only).
+    fn policy<B: Ops>(
+        &mut self,
+        b: &mut B,
+        obs: View,
+        stream: u32,
+        conv_features: Option<View>,
+    ) -> Result<()> {
         let (n, a) = (self.cfg.batch, self.cfg.action_dim);
-        let z = self.actor_enc.forward(b, obs, n, true)?;
+        let z = match conv_features {
+            Some(flat) => self.actor_enc.forward_head(b, flat, n)?,
+            None => self.actor_enc.forward(b, obs, n, true)?,
+        };
         // The trunk's output stays in its buffer until the next trunk forward: the backward's x.
         self.pol_x = self.trunk.forward(b, z, n)?;
         b.randn(self.cfg.seed, self.updates as u32, stream, self.eps)?;
@@ -562,7 +584,7 @@ impl Agent {
         let (obs, next) = (self.obs_view(), self.next_view());
         // Target: y = r + gamma (min Q'(s', a') - alpha log pi(a'|s')), a' ~ pi(s').
         if !self.freeze_targets {
-            self.policy(b, next, STREAM_NEXT_POLICY)?;
+            self.policy(b, next, STREAM_NEXT_POLICY, None)?;
             let zt = self.target_enc.forward(b, next, n, true)?;
             b.concat(zt, self.pol_a, self.tin, n, f, a)?;
             let t1 = self.tq1.forward(b, self.tin, n)?;
@@ -605,9 +627,14 @@ impl Agent {
     fn actor_grads<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         let (n, a, f) = (self.cfg.batch, self.cfg.action_dim, self.cfg.feature_dim);
         let obs = self.obs_view();
-        self.policy(b, obs, STREAM_ACTOR)?;
-        // Q(s, pi(s)) through the updated critic, encoder detached.
+        // Q(s, pi(s)) through the updated critic, encoder detached; the actor's encoder shares
+        // its convs (tied, just updated by the critic step), so it runs its head on the same
+        // conv features.
         let z = self.critic_enc.forward(b, obs, n, true)?;
+        let flat = (!self.no_reuse)
+            .then(|| self.critic_enc.features())
+            .transpose()?;
+        self.policy(b, obs, STREAM_ACTOR, flat)?;
         b.concat(z, self.pol_a, self.qin, n, f, a)?;
         let q1 = self.q1.forward(b, self.qin, n)?;
         let q2 = self.q2.forward(b, self.qin, n)?;
@@ -688,7 +715,11 @@ impl Agent {
             aux.ln_tg.forward(b, ht, n)?
         };
         // Online: z'_t with gradients into the convs.
-        let z = self.critic_enc.forward(b, obs, n, false)?;
+        let z = if self.reuse_critic_features {
+            self.critic_enc.reattach()?
+        } else {
+            self.critic_enc.forward(b, obs, n, false)?
+        };
         b.concat(z, self.act, aux.in_on, n, f, a)?;
         let ho = aux.dyn_on.forward(b, aux.in_on, n)?;
         let hz = aux.ln_on.forward(b, ho, n)?;

@@ -38,7 +38,7 @@ pub struct Linear {
     n_max: usize,
     y: View,
     dx: Option<View>,
-    x: Option<View>,
+    pub(crate) x: Option<View>,
     n: usize,
 }
 
@@ -687,6 +687,26 @@ impl PixelEncoder {
             b.relu_fwd(y, a)?;
             h = a;
         }
+        self.head(b, h, n, detach)
+    }
+
+    /// The flattened conv features of the last forward (the input itself without convs).
+    pub fn features(&self) -> Result<View> {
+        let x = self.fc.x.ok_or_else(|| crate::Error::Shape {
+            op: "PixelEncoder::features",
+            msg: "features before forward".into(),
+        })?;
+        Ok(x)
+    }
+
+    /// fc, LayerNorm (and tanh) over conv features computed elsewhere: an encoder whose convs are
+    /// tied to another's runs only its head when that other has just run the convs on the same
+    /// input ([`PixelEncoder::features`]). Detached: the backward stops at the fc's input.
+    pub fn forward_head<B: Ops>(&mut self, b: &mut B, flat: View, n: usize) -> Result<View> {
+        self.head(b, flat, n, true)
+    }
+
+    fn head<B: Ops>(&mut self, b: &mut B, h: View, n: usize, detach: bool) -> Result<View> {
         let f = self.fc.forward(b, h, n)?;
         let mut z = self.ln.forward(b, f, n)?;
         if let Some((t, _)) = self.tanh {
@@ -697,6 +717,22 @@ impl PixelEncoder {
         self.detached = detach;
         self.n = n;
         Ok(z)
+    }
+
+    /// Lets the next backward reach the convs after a detached forward: for a caller that knows
+    /// this encoder's saved activations are still those of its current weights and input, so
+    /// the same forward need not run again. Returns the output of that forward.
+    pub fn reattach(&mut self) -> Result<View> {
+        ensure(
+            "PixelEncoder::reattach",
+            !self.dacts.is_empty() || self.convs.is_empty(),
+            || "an encoder built without conv gradients".into(),
+        )?;
+        ensure("PixelEncoder::reattach", self.n > 0, || {
+            "reattach before forward".into()
+        })?;
+        self.detached = false;
+        Ok(self.output(self.n))
     }
 
     /// The last forward's output buffer, first `n` rows.
