@@ -19,7 +19,9 @@ use std::time::Instant;
 /// actor = B (enc_fwd + t_fwd + enc_fwd + 2 q_fwd + 2 q_bwd_input + t_bwd + enc_bwd_head)
 /// aux = B (2 enc_fwd + d_fwd + enc_fwd + d_fwd + p_fwd + p_bwd + d_bwd + enc_bwd_full)
 ///       + [cons head] B (p_fwd + p_bwd) + [InfoNCE] 3 (B F F + B B F)
-/// (benches/torch_reference.py counts the same way.)
+/// (benches/torch_reference.py counts the same way.) The count is of the update as specified;
+/// pcr-gpu runs less than that (the actor's head and the aux step reuse the critic encoder's
+/// activations of the same obs and weights), so its GFLOP/s is an effective rate.
 pub fn update_flops(cfg: &AgentConfig) -> f64 {
     let (b, a, f, h, g) = (
         cfg.batch as f64,
