@@ -427,7 +427,7 @@ fn bench_run(
         ("env step", t.env_step_s),
         ("render", t.render_s),
         ("store", t.store_s),
-        ("wait (device)", t.wait_s),
+        ("stats read", t.wait_s),
         ("evaluation", t.eval_s),
         ("checkpoint", t.checkpoint_s),
         ("other", t.other_s),
