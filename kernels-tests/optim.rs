@@ -3,19 +3,29 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::{optim as cpu_optim, CpuBackend};
 use pcr_gpu::backend::gpu::GpuBackend;
-use pcr_gpu::backend::{AdamParams, Backend, OptimOps, Range, MAX_RANGES};
+use pcr_gpu::backend::{AdamParams, Backend, OptimOps, Range, View, MAX_RANGES};
 
 const B1: f32 = 0.9;
 const B2: f32 = 0.999;
 const EPS: f32 = 1e-8;
 
-fn adam_params(step: u32) -> AdamParams {
+fn adam_params() -> AdamParams {
     AdamParams {
         beta1: B1,
         beta2: B2,
         eps: EPS,
-        step,
     }
+}
+
+/// Step `t`'s bias corrections in device memory.
+fn bias<B: Backend>(b: &mut B, t: u32) -> View {
+    b.upload(&adam_params().bias(t)).unwrap().view()
+}
+
+/// The same in f64, for the CPU kernel's f64 instance.
+fn bias64(t: i32) -> [f64; 2] {
+    let (b1, b2) = (B1 as f64, B2 as f64);
+    [1.0 / (1.0 - b1.powi(t)), (1.0 - b2.powi(t)).sqrt()]
 }
 
 /// PyTorch's Adam written out for one element, in f64 (betas as the f32 the backends get).
@@ -91,8 +101,26 @@ fn adam_formula_matches_known_numbers() {
 fn adam_cpu_f64_matches_hand_computed_steps() {
     let mut p: Vec<f64> = to64(&P0);
     let (mut m, mut v) = (vec![0.0; 6], vec![0.0; 6]);
-    cpu_optim::adam(&mut p, &to64(&G1), &mut m, &mut v, &RANGES, adam_params(1));
-    cpu_optim::adam(&mut p, &to64(&G2), &mut m, &mut v, &RANGES, adam_params(2));
+    let g1 = to64(&G1);
+    cpu_optim::adam(
+        &mut p,
+        &g1,
+        &mut m,
+        &mut v,
+        &RANGES,
+        adam_params(),
+        bias64(1),
+    );
+    let g2 = to64(&G2);
+    cpu_optim::adam(
+        &mut p,
+        &g2,
+        &mut m,
+        &mut v,
+        &RANGES,
+        adam_params(),
+        bias64(2),
+    );
     let [wp, wm, wv] = expected_two_steps();
     for e in 0..6 {
         assert!(
@@ -114,24 +142,12 @@ fn adam_hand_on<B: Backend + OptimOps>(b: &mut B, name: &str) {
     let v = b.upload(&[0.0; 6]).unwrap();
     let g1 = b.upload(&G1).unwrap();
     let g2 = b.upload(&G2).unwrap();
-    b.adam(
-        p.view(),
-        g1.view(),
-        m.view(),
-        v.view(),
-        &RANGES,
-        adam_params(1),
-    )
-    .unwrap();
-    b.adam(
-        p.view(),
-        g2.view(),
-        m.view(),
-        v.view(),
-        &RANGES,
-        adam_params(2),
-    )
-    .unwrap();
+    let (bias1, bias2) = (bias(b, 1), bias(b, 2));
+    let (pv, mv, vv) = (p.view(), m.view(), v.view());
+    b.adam(pv, g1.view(), mv, vv, &RANGES, adam_params(), bias1)
+        .unwrap();
+    b.adam(pv, g2.view(), mv, vv, &RANGES, adam_params(), bias2)
+        .unwrap();
     let (gp, gm, gv) = (read(b, p), read(b, m), read(b, v));
     let [wp, wm, wv] = expected_two_steps();
     for e in 0..6 {
@@ -244,21 +260,22 @@ fn adam_large(len: usize, ranges: &[Range], seed: u64) {
     for step in 1..=2 {
         let gr = padded(randv(seed + 10 + step as u64, len, 1.0));
         let (gc, gg) = up2(&mut c, &mut g, &gr);
-        let p = adam_params(step);
+        let p = adam_params();
+        let (bc, bg) = (bias(&mut c, step), bias(&mut *g, step));
         let (sp, sm, sv, sg) = (
             pc.slice(pad, len),
             mc.slice(pad, len),
             vc.slice(pad, len),
             gc.slice(pad, len),
         );
-        c.adam(sp, sg, sm, sv, ranges, p).unwrap();
+        c.adam(sp, sg, sm, sv, ranges, p, bc).unwrap();
         let (sp, sm, sv, sg) = (
             pg.slice(pad, len),
             mg.slice(pad, len),
             vg.slice(pad, len),
             gg.slice(pad, len),
         );
-        g.adam(sp, sg, sm, sv, ranges, p).unwrap();
+        g.adam(sp, sg, sm, sv, ranges, p, bg).unwrap();
     }
     for (name, cb, gb, start) in [
         ("params", pc, pg, &p0),
@@ -345,28 +362,33 @@ fn bad_ranges<B: Backend + OptimOps>(b: &mut B) {
         len,
         value: 0.1,
     };
-    let mut adam = |ranges: &[Range], step: u32| {
+    let bias3 = b.alloc_f32(3).unwrap();
+    let adam = |b: &mut B, ranges: &[Range], bias: View| {
         b.adam(
             p.view(),
             g.view(),
             m.view(),
             v.slice(0, 90),
             ranges,
-            adam_params(step),
+            adam_params(),
+            bias,
         )
         .map_err(|e| e.to_string())
     };
-    assert!(adam(&[r(0, 10), r(50, 40)], 1).is_ok());
+    let bias1 = bias3.slice(0, 2);
+    assert!(adam(b, &[r(0, 10), r(50, 40)], bias1).is_ok());
     let too_many: Vec<Range> = (0..MAX_RANGES + 1).map(|k| r(5 * k, 2)).collect();
-    let e = adam(&too_many, 1).unwrap_err();
+    let e = adam(b, &too_many, bias1).unwrap_err();
     assert!(e.contains("adam") && e.contains("ranges"), "{e}");
     // Inside params (100) but past the end of the shorter v view (90).
-    let e = adam(&[r(80, 15)], 1).unwrap_err();
+    let e = adam(b, &[r(80, 15)], bias1).unwrap_err();
     assert!(e.contains("passes the end of v"), "{e}");
-    let e = adam(&[r(0, 10), r(9, 5)], 1).unwrap_err();
+    let e = adam(b, &[r(0, 10), r(9, 5)], bias1).unwrap_err();
     assert!(e.contains("overlap"), "{e}");
-    let e = adam(&[r(0, 10)], 0).unwrap_err();
-    assert!(e.contains("step"), "{e}");
+    let e = adam(b, &[r(0, 10)], bias3.view()).unwrap_err();
+    assert!(e.contains("bias"), "{e}");
+    let e = adam(b, &[r(0, 10)], p.slice(0, 2)).unwrap_err();
+    assert!(e.contains("share a buffer"), "{e}");
     let e = b
         .adam(
             p.view(),
@@ -374,7 +396,8 @@ fn bad_ranges<B: Backend + OptimOps>(b: &mut B) {
             m.view(),
             m.view(),
             &[r(0, 1)],
-            adam_params(1),
+            adam_params(),
+            bias1,
         )
         .unwrap_err()
         .to_string();

@@ -103,10 +103,9 @@ fn run_sample<B: Backend + RlOps>(
         }
     };
     let [io, inx, oo, on, ao, ro] = views;
-    b.sample_batch(
-        seed, counter, size, table, actions, rewards, io, inx, oo, on, ao, ro, s,
-    )
-    .unwrap();
+    let key = pad_u(b, &[seed, counter, size], 2);
+    b.sample_batch(key, table, actions, rewards, io, inx, oo, on, ao, ro, s)
+        .unwrap();
     if let Layout::Shared = layout {
         let all = b.read_u32(io.buf().view()).unwrap();
         for k in [0, 1 + n2 + ns, 2 + 2 * ns + 2 * n2] {
@@ -298,20 +297,26 @@ fn sample_batch_offset_modes() {
     }
 }
 
-fn bad_sample<B: Backend + RlOps>(b: &mut B) {
+/// `checks_size`: the CPU rejects a size outside 1..=capacity; the GPU (which cannot see it without
+/// a read-back) clamps it into that range.
+fn bad_sample<B: Backend + RlOps>(b: &mut B, checks_size: bool) {
     let (cap, s) = (6usize, sshape(4, 2, 3, false));
-    let table = b.alloc(cap * 4, DType::U32).unwrap();
+    let table = b
+        .upload_u32(&(0..cap as u32 * 4).collect::<Vec<_>>())
+        .unwrap();
     let actions = b.alloc_f32(cap * 2).unwrap();
-    let rewards = b.alloc_f32(cap).unwrap();
+    let rewards = b
+        .upload(&(0..cap).map(|t| t as f32).collect::<Vec<_>>())
+        .unwrap();
     let u = |b: &mut B, len| b.alloc(len, DType::U32).unwrap().view();
     let (io, inx, oo, on) = (u(b, 12), u(b, 12), u(b, 8), u(b, 8));
     let ao = b.alloc_f32(8).unwrap().view();
     let ro = b.alloc_f32(4).unwrap().view();
-    let run = |b: &mut B, size: u32, table: View, io: View, ro: View, s: SampleShape| {
+    let key = u(b, 3);
+    let run_key = |b: &mut B, key: View, size, table, io, ro, s| {
+        b.write_u32(key, &[1, 2, size][..key.len]).unwrap();
         b.sample_batch(
-            1,
-            2,
-            size,
+            key,
             table,
             actions.view(),
             rewards.view(),
@@ -325,12 +330,30 @@ fn bad_sample<B: Backend + RlOps>(b: &mut B) {
         )
         .map_err(|e| e.to_string())
     };
+    let run = |b: &mut B, size, table, io, ro, s| run_key(b, key, size, table, io, ro, s);
     let t = table.view();
     assert!(run(b, cap as u32, t, io, ro, s).is_ok());
+    let full = (b.read_u32(io).unwrap(), b.read(ro).unwrap());
     assert!(run(b, 1, t, io, ro, s).is_ok());
+    assert_eq!(
+        b.read(ro).unwrap(),
+        vec![0.0; 4],
+        "size 1 draws transition 0"
+    );
     for size in [0, cap as u32 + 1, u32::MAX] {
-        let e = run(b, size, t, io, ro, s).unwrap_err();
-        assert!(e.contains("sample_batch") && e.contains("size"), "{e}");
+        let r = run(b, size, t, io, ro, s);
+        if checks_size {
+            let e = r.unwrap_err();
+            assert!(e.contains("sample_batch") && e.contains("size"), "{e}");
+        } else {
+            r.unwrap();
+            let got = (b.read_u32(io).unwrap(), b.read(ro).unwrap());
+            if size == 0 {
+                assert_eq!(got.1, vec![0.0; 4], "size 0 not clamped to 1");
+            } else {
+                assert_eq!(got, full, "size {size} not clamped to the capacity");
+            }
+        }
     }
     let e = run(b, 3, table.slice(0, 20), io, ro, s).unwrap_err();
     assert!(e.contains("table"), "{e}");
@@ -356,23 +379,32 @@ fn bad_sample<B: Backend + RlOps>(b: &mut B) {
     )
     .unwrap_err();
     assert!(e.contains("max_off"), "{e}");
-    let e = b.randn(0, 0, 0, io).unwrap_err().to_string();
+    let e = run_key(b, key.slice(0, 2), 3, t, io, ro, s).unwrap_err();
+    assert!(e.contains("key"), "{e}");
+    let e = b.randn(key.slice(0, 2), 0, io).unwrap_err().to_string();
     assert!(e.contains("randn") && e.contains("F32"), "{e}");
+    let e = b.randn(key, 0, ro).unwrap_err().to_string();
+    assert!(e.contains("randn") && e.contains("key"), "{e}");
+    let e = b.randn(ro.slice(0, 2), 0, ro).unwrap_err().to_string();
+    assert!(e.contains("randn") && e.contains("key"), "{e}");
 }
 
 #[test]
 fn sample_batch_rejects_bad_sizes_and_shapes() {
-    bad_sample(&mut CpuBackend::new());
+    bad_sample(&mut CpuBackend::new(), true);
     let mut g = gpu();
-    bad_sample::<GpuBackend>(&mut *g);
+    bad_sample::<GpuBackend>(&mut *g, false);
 }
 
 fn randn_both(seed: u32, counter: u32, stream: u32, n: usize) -> (Vec<f32>, Vec<f32>) {
     let mut g = gpu();
     let mut c = CpuBackend::new();
     let (oc, og) = out2(&mut c, &mut g, n + 3);
-    c.randn(seed, counter, stream, oc.slice(2, n)).unwrap();
-    g.randn(seed, counter, stream, og.slice(2, n)).unwrap();
+    // The key at an offset inside its buffer.
+    let kc = c.upload_u32(&[9, seed, counter]).unwrap().slice(1, 2);
+    let kg = g.upload_u32(&[9, seed, counter]).unwrap().slice(1, 2);
+    c.randn(kc, stream, oc.slice(2, n)).unwrap();
+    g.randn(kg, stream, og.slice(2, n)).unwrap();
     let gap = read(&mut *g, og);
     assert!(gap[..2].iter().chain(&gap[n + 2..]).all(|v| v.is_nan()));
     (read(&mut c, oc.slice(2, n)), read(&mut *g, og.slice(2, n)))
@@ -427,8 +459,10 @@ fn randn_differs_across_counters_streams_seeds() {
     let mut c = CpuBackend::new();
     let n = 1000;
     let o = c.alloc_f32(n).unwrap();
+    let key = c.alloc(2, DType::U32).unwrap().view();
     let mut get = |seed, counter, stream| {
-        c.randn(seed, counter, stream, o.view()).unwrap();
+        c.write_u32(key, &[seed, counter]).unwrap();
+        c.randn(key, stream, o.view()).unwrap();
         read(&mut c, o)
     };
     let base = get(5, 10, 1);
@@ -441,4 +475,28 @@ fn randn_differs_across_counters_streams_seeds() {
     let mut r = rng(1);
     let i: usize = r.random_range(0..n / 2);
     assert_ne!(base[i], base[i + n / 2]);
+}
+
+/// A key rewritten between two recorded draws (nothing read in between): each draw sees the key
+/// written before it, as the agent's per-update clock relies on.
+#[test]
+fn randn_sees_the_key_written_before_it() {
+    let mut g = gpu();
+    let n = 64;
+    let key = g.alloc(2, DType::U32).unwrap().view();
+    let (a, b) = (g.alloc_f32(n).unwrap(), g.alloc_f32(n).unwrap());
+    g.write_u32(key, &[3, 5]).unwrap();
+    g.randn(key, 16, a.view()).unwrap();
+    g.write_u32(key, &[3, 6]).unwrap();
+    g.randn(key, 16, b.view()).unwrap();
+    for (out, counter) in [(a, 5), (b, 6)] {
+        let got = read(&mut *g, out);
+        for (j, v) in got.iter().enumerate() {
+            let want = randn_value(3, counter, 16, j as u32);
+            assert!(
+                (v - want).abs() <= 1e-4,
+                "counter {counter} [{j}]: {v} vs {want}"
+            );
+        }
+    }
 }

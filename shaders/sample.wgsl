@@ -1,13 +1,14 @@
 // sample: the counter-based RNG (the same function as backend::rl::draw on the host) and the ops
 // built on it. sample_batch draws a replay minibatch, one invocation per sample: transition
-// t = draw(seed, counter, 0, i) % size, its frame ids (obs: table row [0, S), next obs: [1, S]), its
+// t = draw(seed, counter, 0, i) % size (seed, counter and size read from `key`, so the uniform block
+// stays the same from one update to the next; size clamped into 1..=cap), its frame ids (obs: table row [0, S), next obs: [1, S]), its
 // action and reward, and augmentation offsets draw(.., 1, 2i + k) % (max_off + 1) (next obs: the same
 // ones if `same`, else stream 2). randn writes Box-Muller normals, one invocation per element.
 // Every output, u32 or f32, goes through the one read_write binding `y` (f32 as bitcast bits, so the
 // gather is exact) at its own offset; outputs in different buffers take one dispatch each, `mask`
-// saying which this one writes. Four storage bindings in all.
+// saying which this one writes. Five storage bindings in all.
 struct Params {
-    seed: u32, counter: u32, size: u32, n: u32,
+    key_off: u32, cap: u32, _p3: u32, n: u32,
     stack: u32, a: u32, max_off: u32, same: u32,
     mask: u32, table_off: u32, act_off: u32, rew_off: u32,   // mask: 1 idx_obs, 2 idx_next,
     y_io: u32, y_in: u32, y_oo: u32, y_on: u32,              // 4 offs_obs, 8 offs_next, 16 act, 32 rew
@@ -15,10 +16,11 @@ struct Params {
     y_out: u32, _p0: u32, _p1: u32, _p2: u32,
 }
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> table: array<u32>;
-@group(0) @binding(2) var<storage, read> actions: array<f32>;
-@group(0) @binding(3) var<storage, read> rewards: array<f32>;
-@group(0) @binding(4) var<storage, read_write> y: array<u32>;
+@group(0) @binding(1) var<storage, read> key: array<u32>;
+@group(0) @binding(2) var<storage, read> table: array<u32>;
+@group(0) @binding(3) var<storage, read> actions: array<f32>;
+@group(0) @binding(4) var<storage, read> rewards: array<f32>;
+@group(0) @binding(5) var<storage, read_write> y: array<u32>;
 
 // PCG's RXS-M-XS output permutation of one LCG step; u32 arithmetic wraps in WGSL.
 fn pcg(x: u32) -> u32 {
@@ -27,8 +29,8 @@ fn pcg(x: u32) -> u32 {
     return (w >> 22u) ^ w;
 }
 
-fn draw(stream: u32, j: u32) -> u32 {
-    return pcg(pcg(pcg(pcg(j) ^ stream) ^ p.counter) ^ p.seed);
+fn draw(seed: u32, counter: u32, stream: u32, j: u32) -> u32 {
+    return pcg(pcg(pcg(pcg(j) ^ stream) ^ counter) ^ seed);
 }
 
 fn elem(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
@@ -39,8 +41,11 @@ fn elem(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
 fn sample_batch(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = elem(gid, nwg);
     if (i >= p.n) { return; }
+    let seed = key[p.key_off];
+    let counter = key[p.key_off + 1u];
+    let size = clamp(key[p.key_off + 2u], 1u, p.cap);
     let st = p.stack;
-    let t = draw(0u, i) % p.size;
+    let t = draw(seed, counter, 0u, i) % size;
     let row = p.table_off + t * (st + 1u);
     for (var j = 0u; j < st; j++) {
         if ((p.mask & 1u) != 0u) { y[p.y_io + i * st + j] = table[row + j]; }
@@ -48,11 +53,11 @@ fn sample_batch(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     }
     let range = p.max_off + 1u;
     for (var k = 2u * i; k < 2u * i + 2u; k++) {
-        let o = draw(1u, k) % range;
+        let o = draw(seed, counter, 1u, k) % range;
         if ((p.mask & 4u) != 0u) { y[p.y_oo + k] = o; }
         if ((p.mask & 8u) != 0u) {
             var o2 = o;
-            if (p.same == 0u) { o2 = draw(2u, k) % range; }
+            if (p.same == 0u) { o2 = draw(seed, counter, 2u, k) % range; }
             y[p.y_on + k] = o2;
         }
     }
@@ -74,8 +79,10 @@ const TWO_PI: f32 = 6.283185307179586;
 fn randn(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let j = elem(gid, nwg);
     if (j >= p.len) { return; }
-    let h1 = draw(p.stream, 2u * j);
-    let h2 = draw(p.stream, 2u * j + 1u);
+    let seed = key[p.key_off];
+    let counter = key[p.key_off + 1u];
+    let h1 = draw(seed, counter, p.stream, 2u * j);
+    let h2 = draw(seed, counter, p.stream, 2u * j + 1u);
     let k1 = (h1 >> 8u) + 1u;
     let u1 = f32(k1) * INV_2_24;
     let m = f32(16777216u - k1) * INV_2_24;

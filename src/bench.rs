@@ -427,28 +427,18 @@ pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>>
             len,
             value: 1e-3,
         }];
-        let mut step = 0u32;
+        let adam = AdamParams {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        };
+        let bias = b.upload(&adam.bias(10))?.view();
         cases.push(mem_case(
             "adam",
             format!("{len} params"),
             (12 * len) as f64,
             28.0 * len as f64,
-            move |b: &mut B| {
-                step += 1;
-                b.adam(
-                    p,
-                    g,
-                    m,
-                    v,
-                    &ranges,
-                    AdamParams {
-                        beta1: 0.9,
-                        beta2: 0.999,
-                        eps: 1e-8,
-                        step,
-                    },
-                )
-            },
+            move |b: &mut B| b.adam(p, g, m, v, &ranges, adam, bias),
         ));
         let tau = [Range {
             off: 0,

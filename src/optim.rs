@@ -6,7 +6,9 @@ use crate::Result;
 
 /// One torch-style Adam optimiser: its hyperparameters and its step count (bias correction).
 /// The moments live with the parameters ([`ParamSet`]'s `adam_m`/`adam_v`) or, for a second
-/// optimiser over tensors another one already steps, in buffers of its own.
+/// optimiser over tensors another one already steps, in buffers of its own. The next step's bias
+/// corrections sit in `bias` (2 f32s of device memory): [`Adam::stage`] gives them to the caller,
+/// who writes them there (one write for all of an agent's optimisers) before the step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Adam {
     pub lr: f32,
@@ -15,17 +17,41 @@ pub struct Adam {
     pub eps: f32,
     /// Steps taken (the next step is `step + 1`).
     pub step: u32,
+    bias: View,
+    /// The step whose bias corrections were last staged (0: none).
+    staged: u32,
 }
 
 impl Adam {
-    pub fn new(lr: f32, beta1: f32, eps: f32) -> Self {
+    pub fn new(lr: f32, beta1: f32, eps: f32, bias: View) -> Self {
         Self {
             lr,
             beta1,
             beta2: 0.999,
             eps,
             step: 0,
+            bias,
+            staged: 0,
         }
+    }
+
+    fn params(&self) -> AdamParams {
+        AdamParams {
+            beta1: self.beta1,
+            beta2: self.beta2,
+            eps: self.eps,
+        }
+    }
+
+    /// The next step's `bias` values, to be written into `bias` before it runs.
+    pub fn stage(&mut self) -> [f32; 2] {
+        self.staged = self.step + 1;
+        self.params().bias(self.staged)
+    }
+
+    /// Where the bias corrections go.
+    pub fn bias_view(&self) -> View {
+        self.bias
     }
 
     /// One step over `params[0..len]` with moments `m`, `v` (all of `params`' length).
@@ -37,6 +63,12 @@ impl Adam {
         m: View,
         v: View,
     ) -> Result<()> {
+        if self.staged != self.step + 1 {
+            return Err(crate::Error::Train(format!(
+                "Adam step {}: its bias corrections were not staged",
+                self.step + 1
+            )));
+        }
         self.step += 1;
         b.adam(
             params,
@@ -48,12 +80,8 @@ impl Adam {
                 len: params.len,
                 value: self.lr,
             }],
-            AdamParams {
-                beta1: self.beta1,
-                beta2: self.beta2,
-                eps: self.eps,
-                step: self.step,
-            },
+            self.params(),
+            self.bias,
         )
     }
 

@@ -104,10 +104,9 @@ fn a_drawn_batch_is_the_stacks_of_the_drawn_transitions() {
         max_off: 0,
         same_offsets: true,
     };
+    let key = b.upload_u32(&[5, 3, r.size() as u32]).unwrap();
     b.sample_batch(
-        5,
-        3,
-        r.size() as u32,
+        key.view(),
         r.table.view(),
         r.actions.view(),
         r.rewards.view(),

@@ -139,6 +139,12 @@ pub struct Agent {
     act_eps: View,
     /// The optimisers: critic, actor, log alpha, aux networks, aux over the critic encoder.
     pub opt: [Adam; 5],
+    /// The per-update scalars, in device memory so that every dispatch's parameters stay the same
+    /// from update to update: u32 `[seed, updates, replay size | seed, act counter]` (the batch
+    /// draw's key, whose first two words are the update's randn key | act's randn key) and f32
+    /// `[bias corrections of opt[k]: 2k, 2k + 1]`. Written once per update (52 bytes).
+    clock: Buf,
+    clock_f32: Buf,
     /// Updates done (the batch draw counter).
     pub updates: u64,
     /// `[action | statistics]`: what one read per agent step brings back.
@@ -230,6 +236,8 @@ impl Agent {
         let offs_next = alloc_u32(b, 2 * n)?;
         let c = cfg.obs.center_offset();
         let offs_center = b.upload_u32(&vec![c; 4 * n])?;
+        let clock = b.upload_u32(&[cfg.seed, 0, 0, cfg.seed, 0])?;
+        let clock_f32 = b.alloc_f32(10)?;
         let not_done = alloc(b, n)?;
         b.fill(not_done, 1.0)?;
         let needs_center = cfg.aux != AuxLoss::None
@@ -298,12 +306,29 @@ impl Agent {
             aux,
             enc_range,
             opt: [
-                Adam::new(cfg.lr, cfg.beta1, cfg.adam_eps),
-                Adam::new(cfg.lr, cfg.beta1, cfg.adam_eps),
-                Adam::new(cfg.alpha_lr, cfg.alpha_beta1, cfg.adam_eps),
-                Adam::new(cfg.encoder_lr, cfg.beta1, cfg.adam_eps),
-                Adam::new(cfg.encoder_lr, cfg.beta1, cfg.adam_eps),
+                Adam::new(cfg.lr, cfg.beta1, cfg.adam_eps, clock_f32.slice(0, 2)),
+                Adam::new(cfg.lr, cfg.beta1, cfg.adam_eps, clock_f32.slice(2, 2)),
+                Adam::new(
+                    cfg.alpha_lr,
+                    cfg.alpha_beta1,
+                    cfg.adam_eps,
+                    clock_f32.slice(4, 2),
+                ),
+                Adam::new(
+                    cfg.encoder_lr,
+                    cfg.beta1,
+                    cfg.adam_eps,
+                    clock_f32.slice(6, 2),
+                ),
+                Adam::new(
+                    cfg.encoder_lr,
+                    cfg.beta1,
+                    cfg.adam_eps,
+                    clock_f32.slice(8, 2),
+                ),
             ],
+            clock,
+            clock_f32,
             updates: 0,
             freeze_targets: false,
             reuse_critic_features: false,
@@ -388,6 +413,16 @@ impl Agent {
         &self.enc_cfg
     }
 
+    /// The update's scalars into `clock` and `clock_f32` (see there).
+    fn write_clock<B: Ops>(&mut self, b: &mut B, replay: &Replay) -> Result<()> {
+        b.write_u32(
+            self.clock.slice(0, 3),
+            &[self.cfg.seed, self.updates as u32, replay.size() as u32],
+        )?;
+        let bias: Vec<f32> = self.opt.iter_mut().flat_map(|o| o.stage()).collect();
+        b.write(self.clock_f32.view(), &bias)
+    }
+
     /// Draws the batch (indices, offsets, actions, rewards) and builds its observations:
     /// `aug_both` = [augmented obs; augmented next obs], and the centre views when needed.
     fn draw_batch<B: Ops>(&mut self, b: &mut B, replay: &Replay) -> Result<()> {
@@ -409,10 +444,9 @@ impl Agent {
         };
         let idx_obs = self.idx_both.slice(0, n * stack);
         let idx_next = self.idx_both.slice(n * stack, n * stack);
+        self.write_clock(b, replay)?;
         b.sample_batch(
-            self.cfg.seed,
-            self.updates as u32,
-            replay.size() as u32,
+            self.clock.slice(0, 3),
             replay.table.view(),
             replay.actions.view(),
             replay.rewards.view(),
@@ -566,7 +600,7 @@ impl Agent {
         };
         // The trunk's output stays in its buffer until the next trunk forward: the backward's x.
         self.pol_x = self.trunk.forward(b, z, n)?;
-        b.randn(self.cfg.seed, self.updates as u32, stream, self.eps)?;
+        b.randn(self.clock.slice(0, 2), stream, self.eps)?;
         b.policy_fwd(
             self.pol_x,
             self.eps,
@@ -872,7 +906,8 @@ impl Agent {
         if deterministic {
             b.fill(self.act_eps, 0.0)?;
         } else {
-            b.randn(self.cfg.seed, counter as u32, STREAM_ACT, self.act_eps)?;
+            b.write_u32(self.clock.slice(4, 1), &[counter as u32])?;
+            b.randn(self.clock.slice(3, 2), STREAM_ACT, self.act_eps)?;
         }
         // The action goes into `out` beside the last update's statistics: one read for both.
         let (sampled, mean) = (self.pol_a.slice(0, a), self.pol_mean.slice(0, a));

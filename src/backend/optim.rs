@@ -19,8 +19,6 @@ pub struct AdamParams {
     pub beta1: f32,
     pub beta2: f32,
     pub eps: f32,
-    /// 1-based step count, for the bias correction.
-    pub step: u32,
 }
 
 /// Both ops take at most `MAX_RANGES` ranges, each inside every view and none overlapping another
@@ -28,7 +26,10 @@ pub struct AdamParams {
 pub trait OptimOps {
     /// PyTorch's Adam (no weight decay) on the given ranges of `params`:
     /// `m = b1 m + (1 - b1) g`, `v = b2 v + (1 - b2) g^2`,
-    /// `p -= lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)`.
+    /// `p -= (lr bias[0]) * m / (sqrt(v) / bias[1] + eps)`, where `bias` is f32
+    /// `[1 / (1 - b1^t), sqrt(1 - b2^t)]` for step `t` (`AdamParams::bias`) in device memory, so
+    /// the dispatch's parameters stay the same from step to step and only those 8 bytes go up.
+    #[allow(clippy::too_many_arguments)]
     fn adam(
         &mut self,
         params: View,
@@ -37,6 +38,7 @@ pub trait OptimOps {
         v: View,
         ranges: &[Range],
         p: AdamParams,
+        bias: View,
     ) -> Result<()>;
     /// `target = tau * online + (1 - tau) * target` on each range (offsets into both views).
     fn ema(&mut self, online: View, target: View, ranges: &[Range]) -> Result<()>;
@@ -94,12 +96,21 @@ pub(crate) fn check_adam(
     m: View,
     v: View,
     ranges: &[Range],
-    p: AdamParams,
+    bias: View,
 ) -> Result<usize> {
     let op = "adam";
     let views = [("params", params), ("grads", grads), ("m", m), ("v", v)];
-    check_distinct(op, &views)?;
-    ensure(op, p.step >= 1, || "step is 1-based, got 0".into())?;
+    check_distinct(
+        op,
+        &[
+            ("params", params),
+            ("grads", grads),
+            ("m", m),
+            ("v", v),
+            ("bias", bias),
+        ],
+    )?;
+    super::check_len(op, "bias", bias, 2)?;
     check_ranges(op, ranges, &views)
 }
 
@@ -111,12 +122,14 @@ pub(crate) fn check_ema(online: View, target: View, ranges: &[Range]) -> Result<
 }
 
 impl AdamParams {
-    /// PyTorch's scalars for step `t`, in f64 as Python computes them: `lr / (1 - b1^t)` for each
-    /// range's learning rate goes through `step_size`, and `sqrt(1 - b2^t)`.
-    pub fn step_size(&self, lr: f32) -> f64 {
-        lr as f64 / (1.0 - (self.beta1 as f64).powf(self.step as f64))
-    }
-    pub fn bc2_sqrt(&self) -> f64 {
-        (1.0 - (self.beta2 as f64).powf(self.step as f64)).sqrt()
+    /// `adam`'s `bias` for 1-based step `t`: `[1 / (1 - b1^t), sqrt(1 - b2^t)]`, in f64 as Python
+    /// computes PyTorch's scalars, then rounded.
+    pub fn bias(&self, t: u32) -> [f32; 2] {
+        assert!(t >= 1, "Adam steps are 1-based");
+        let t = t as f64;
+        [
+            (1.0 / (1.0 - (self.beta1 as f64).powf(t))) as f32,
+            (1.0 - (self.beta2 as f64).powf(t)).sqrt() as f32,
+        ]
     }
 }

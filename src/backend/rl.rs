@@ -101,21 +101,23 @@ pub trait RlOps {
         s: AugmentShape,
     ) -> Result<()>;
 
-    /// Draws a replay minibatch from `seed` and `counter` (see `SampleShape` and `draw`). Transition
+    /// Draws a replay minibatch (see `SampleShape` and `draw`). `key` is u32 `[seed, counter, size]`
+    /// in device memory, so the dispatch's parameters stay the same from one update to the next and
+    /// nothing but those 12 bytes goes up per draw. Transition
     /// `t` has frame ids `table[t (S + 1) ..][..S + 1]` (S = `stack`): its observation stacks the first
     /// S, its next observation the last S. For sample `i`, `t = draw(seed, counter, 0, i) % size`;
     /// `idx_obs[i S + j] = table[t (S + 1) + j]`, `idx_next[i S + j] = table[t (S + 1) + 1 + j]`,
     /// `act_out[i, ..] = actions[t, ..]`, `rew_out[i] = rewards[t]`;
     /// `offs_obs[2i + k] = draw(seed, counter, 1, 2i + k) % (max_off + 1)` (k = 0 row, 1 column), and
     /// `offs_next` the same as `offs_obs` if `same_offsets`, else the same formula with stream 2.
-    /// The capacity is `rewards.len()`; `size` (the filled transitions) must be in `1..=capacity`.
-    /// `table`, the idx and the offset views are u32; `idx_*` and `offs_*` feed `augment` directly.
+    /// The capacity is `rewards.len()`; `size` (the filled transitions) must be in `1..=capacity`:
+    /// the CPU returns an error otherwise, the GPU (which cannot see it without a read-back) clamps
+    /// it into that range. `table`, the idx and the offset views are u32; `idx_*` and `offs_*` feed
+    /// `augment` directly.
     #[allow(clippy::too_many_arguments)]
     fn sample_batch(
         &mut self,
-        seed: u32,
-        counter: u32,
-        size: u32,
+        key: View,
         table: View,
         actions: View,
         rewards: View,
@@ -129,8 +131,9 @@ pub trait RlOps {
     ) -> Result<()>;
 
     /// Standard normal noise: `out[j] = randn_value(seed, counter, stream, j)` (Box-Muller of two
-    /// `draw`s; see `randn_value`). CPU and GPU agree to float rounding.
-    fn randn(&mut self, seed: u32, counter: u32, stream: u32, out: View) -> Result<()>;
+    /// `draw`s; see `randn_value`), `key` being u32 `[seed, counter]` in device memory (as for
+    /// `sample_batch`). CPU and GPU agree to float rounding.
+    fn randn(&mut self, key: View, stream: u32, out: View) -> Result<()>;
 
     /// SAC's temperature pieces from the policy's `logp[n]`, with `alpha = exp(log_alpha[0])`:
     /// `dlogp[i] = alpha / n` (the gradient of the actor's `mean(alpha logp)`, alpha held fixed),
@@ -343,10 +346,24 @@ impl AugmentShape {
     }
 }
 
-/// The lengths and dtypes of a sample_batch, and `size` in `1..=capacity` (`rewards.len()`).
+/// A draw's key: `len` u32 words.
+pub(crate) fn check_key(op: &'static str, key: View, len: usize) -> Result<()> {
+    check_dtype(op, "key", key, DType::U32)?;
+    check_len(op, "key", key, len)
+}
+
+/// `size` (read from the key on the CPU) in `1..=capacity` (`rewards.len()`).
+pub(crate) fn check_sample_size(size: u32, rewards: View) -> Result<()> {
+    let cap = rewards.len;
+    crate::error::ensure("sample_batch", size >= 1 && size as usize <= cap, || {
+        format!("size {size} is not in 1..={cap} (the capacity, rewards.len)")
+    })
+}
+
+/// The lengths and dtypes of a sample_batch.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn check_sample_batch(
-    size: u32,
+    key: View,
     table: View,
     actions: View,
     rewards: View,
@@ -360,9 +377,7 @@ pub(crate) fn check_sample_batch(
 ) -> Result<()> {
     let op = "sample_batch";
     let cap = rewards.len;
-    crate::error::ensure(op, size >= 1 && size as usize <= cap, || {
-        format!("size {size} is not in 1..={cap} (the capacity, rewards.len)")
-    })?;
+    check_key(op, key, 3)?;
     crate::error::ensure(op, s.stack >= 1, || format!("stack 0 in {s:?}"))?;
     crate::error::ensure(op, s.max_off < u32::MAX, || {
         format!("max_off {} leaves no range", s.max_off)
@@ -384,7 +399,12 @@ pub(crate) fn check_sample_batch(
     ] {
         check_dtype(op, name, v, DType::U32)?;
     }
-    let ins = [("table", table), ("actions", actions), ("rewards", rewards)];
+    let ins = [
+        ("key", key),
+        ("table", table),
+        ("actions", actions),
+        ("rewards", rewards),
+    ];
     let outs = [
         ("idx_obs", idx_obs),
         ("idx_next", idx_next),
@@ -405,8 +425,10 @@ pub(crate) fn check_sample_batch(
     check_io(op, &ins, &outs)
 }
 
-pub(crate) fn check_randn(out: View) -> Result<()> {
-    check_dtype("randn", "out", out, DType::F32)
+pub(crate) fn check_randn(key: View, out: View) -> Result<()> {
+    check_key("randn", key, 2)?;
+    check_dtype("randn", "out", out, DType::F32)?;
+    check_io("randn", &[("key", key)], &[("out", out)])
 }
 
 pub(crate) fn check_temperature(

@@ -13,15 +13,16 @@ pub fn adam<T: Scalar>(
     v: &mut [T],
     ranges: &[Range],
     p: AdamParams,
+    bias: [T; 2],
 ) {
     let (b1, b2, eps) = (
         T::lit(p.beta1 as f64),
         T::lit(p.beta2 as f64),
         T::lit(p.eps as f64),
     );
-    let bc2_sqrt = T::lit(p.bc2_sqrt());
+    let [bc1_inv, bc2_sqrt] = bias;
     for r in ranges {
-        let step_size = T::lit(p.step_size(r.value));
+        let step_size = T::lit(r.value as f64) * bc1_inv;
         for e in r.off..r.off + r.len {
             let g = grads[e];
             let mi = b1 * m[e] + (T::one() - b1) * g;
@@ -52,10 +53,12 @@ impl OptimOps for CpuBackend {
         v: View,
         ranges: &[Range],
         p: AdamParams,
+        bias: View,
     ) -> Result<()> {
-        check_adam(params, grads, m, v, ranges, p)?;
+        check_adam(params, grads, m, v, ranges, bias)?;
+        let bias = [self.f(bias)?[0], self.f(bias)?[1]];
         self.with_outs([params, m, v], |me, [pd, md, vd]| {
-            adam(pd, me.f(grads)?, md, vd, ranges, p);
+            adam(pd, me.f(grads)?, md, vd, ranges, p, bias);
             Ok(())
         })
     }

@@ -3,7 +3,7 @@
 use super::{store, CpuBackend, Scalar};
 use crate::backend::rl::{
     check_augment, check_min2_bwd, check_min2_fwd, check_policy_bwd, check_policy_fwd, check_randn,
-    check_sample_batch, check_td_target, check_temperature,
+    check_sample_batch, check_sample_size, check_td_target, check_temperature,
 };
 use crate::backend::{
     draw, randn_value, AugmentMode, AugmentShape, RlOps, SampleShape, View, LOG_STD_MAX,
@@ -378,9 +378,7 @@ impl RlOps for CpuBackend {
 
     fn sample_batch(
         &mut self,
-        seed: u32,
-        counter: u32,
-        size: u32,
+        key: View,
         table: View,
         actions: View,
         rewards: View,
@@ -393,9 +391,14 @@ impl RlOps for CpuBackend {
         s: SampleShape,
     ) -> Result<()> {
         check_sample_batch(
-            size, table, actions, rewards, idx_obs, idx_next, offs_obs, offs_next, act_out,
-            rew_out, s,
+            key, table, actions, rewards, idx_obs, idx_next, offs_obs, offs_next, act_out, rew_out,
+            s,
         )?;
+        let (seed, counter, size) = match *self.u(key)? {
+            [seed, counter, size] => (seed, counter, size),
+            _ => unreachable!("check_key: 3 words"),
+        };
+        check_sample_size(size, rewards)?;
         // The u32 outputs are built here and written after (outputs never share an input's buffer).
         let mut io = vec![0; idx_obs.len];
         let mut inx = vec![0; idx_next.len];
@@ -428,8 +431,12 @@ impl RlOps for CpuBackend {
         self.store_u32(offs_next, &on)
     }
 
-    fn randn(&mut self, seed: u32, counter: u32, stream: u32, out: View) -> Result<()> {
-        check_randn(out)?;
+    fn randn(&mut self, key: View, stream: u32, out: View) -> Result<()> {
+        check_randn(key, out)?;
+        let (seed, counter) = match *self.u(key)? {
+            [seed, counter] => (seed, counter),
+            _ => unreachable!("check_key: 2 words"),
+        };
         self.with_out(out, |_, o| {
             randn(seed, counter, stream, o);
             Ok(())

@@ -40,7 +40,7 @@ struct AdamUniform {
     b1: f32,
     b2: f32,
     eps: f32,
-    bc2_sqrt: f32,
+    bias_off: u32,
     _pad: [u32; 2],
     table: RangeTable,
 }
@@ -64,8 +64,9 @@ impl OptimOps for GpuBackend {
         v: View,
         ranges: &[Range],
         p: AdamParams,
+        bias: View,
     ) -> Result<()> {
-        let total = check_adam(params, grads, m, v, ranges, p)?;
+        let total = check_adam(params, grads, m, v, ranges, bias)?;
         let u = AdamUniform {
             n_ranges: ranges.len() as u32,
             total: total as u32,
@@ -76,15 +77,15 @@ impl OptimOps for GpuBackend {
             b1: p.beta1,
             b2: p.beta2,
             eps: p.eps,
-            bc2_sqrt: p.bc2_sqrt() as f32,
+            bias_off: bias.off as u32,
             _pad: [0; 2],
-            table: RangeTable::new(ranges, |r| p.step_size(r.value) as f32),
+            table: RangeTable::new(ranges, |r| r.value),
         };
         let g = self.groups_1d(total);
         self.dispatch(
             "adam::adam",
             bytemuck::bytes_of(&u),
-            &[grads.buf, params.buf, m.buf, v.buf],
+            &[grads.buf, bias.buf, params.buf, m.buf, v.buf],
             g,
         )
     }

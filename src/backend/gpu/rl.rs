@@ -69,9 +69,9 @@ struct AugmentParams {
 #[repr(C)]
 #[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
 struct SampleParams {
-    seed: u32,
-    counter: u32,
-    size: u32,
+    key_off: u32,
+    cap: u32,
+    _p0: u32,
     n: u32,
     stack: u32,
     a: u32,
@@ -322,9 +322,7 @@ impl RlOps for GpuBackend {
 
     fn sample_batch(
         &mut self,
-        seed: u32,
-        counter: u32,
-        size: u32,
+        key: View,
         table: View,
         actions: View,
         rewards: View,
@@ -337,8 +335,8 @@ impl RlOps for GpuBackend {
         s: SampleShape,
     ) -> Result<()> {
         check_sample_batch(
-            size, table, actions, rewards, idx_obs, idx_next, offs_obs, offs_next, act_out,
-            rew_out, s,
+            key, table, actions, rewards, idx_obs, idx_next, offs_obs, offs_next, act_out, rew_out,
+            s,
         )?;
         // Table rows and gathered actions are indexed in u32 (view offset included).
         fits_u32("sample_batch", "table elements", table.off + table.len)?;
@@ -349,9 +347,8 @@ impl RlOps for GpuBackend {
             2 * s.n + s.n * (s.stack + s.a),
         )?;
         let base = SampleParams {
-            seed,
-            counter,
-            size,
+            key_off: key.off as u32,
+            cap: rewards.len as u32,
             n: s.n as u32,
             stack: s.stack as u32,
             a: s.a as u32,
@@ -382,20 +379,19 @@ impl RlOps for GpuBackend {
             self.dispatch(
                 "sample::sample_batch",
                 bytemuck::bytes_of(&p),
-                &[table.buf, actions.buf, rewards.buf, buf],
+                &[key.buf, table.buf, actions.buf, rewards.buf, buf],
                 g,
             )?;
         }
         Ok(())
     }
 
-    fn randn(&mut self, seed: u32, counter: u32, stream: u32, out: View) -> Result<()> {
-        check_randn(out)?;
+    fn randn(&mut self, key: View, stream: u32, out: View) -> Result<()> {
+        check_randn(key, out)?;
         // Draws 2j and 2j + 1 are u32.
         fits_u32("randn", "2 x elements", 2 * out.len)?;
         let p = SampleParams {
-            seed,
-            counter,
+            key_off: key.off as u32,
             stream,
             len: out.len as u32,
             y_out: out.off as u32,
@@ -407,7 +403,7 @@ impl RlOps for GpuBackend {
         self.dispatch(
             "sample::randn",
             bytemuck::bytes_of(&p),
-            &[dummy, dummy, dummy, out.buf],
+            &[key.buf, dummy, dummy, dummy, out.buf],
             g,
         )
     }
