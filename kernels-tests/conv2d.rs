@@ -20,9 +20,15 @@ fn shape(n: usize, c_in: usize, c_out: usize, h: usize, w: usize, stride: usize)
 /// one flat buffer `[dx | dw | db]` (as a network's gradient buffer holds them), NaN-poisoned, or
 /// holding random start values when `acc`.
 fn gpu_vs_cpu(seed: u64, s: Conv2dShape, acc: bool, with_dx: bool) {
+    gpu_vs_cpu_split(seed, s, acc, with_dx, None)
+}
+
+/// As `gpu_vs_cpu`, with conv2d_dw's batch cut into `splits` slabs.
+fn gpu_vs_cpu_split(seed: u64, s: Conv2dShape, acc: bool, with_dx: bool, splits: Option<usize>) {
     let mut g = gpu();
+    g.set_dw_splits(splits);
     let mut c = CpuBackend::new();
-    let what = format!("{s:?} acc={acc} dx={with_dx}");
+    let what = format!("{s:?} acc={acc} dx={with_dx} dw splits {splits:?}");
     let x = to32(&randv(seed, s.x_len(), 1.0));
     let w = to32(&randv(seed + 1, s.w_len(), 0.5));
     let b = to32(&randv(seed + 2, s.c_out, 0.5));
@@ -74,6 +80,7 @@ fn gpu_vs_cpu(seed: u64, s: Conv2dShape, acc: bool, with_dx: bool) {
     )
     .unwrap();
     let got = read(&mut *g, gg);
+    g.set_dw_splits(None);
     let want = read(&mut c, gc);
     let parts = [
         ("dx", 0, xl),
@@ -109,6 +116,21 @@ fn conv2d_odd_shapes_gpu_matches_cpu() {
         gpu_vs_cpu(seed, s, false, true);
         gpu_vs_cpu(seed + 5, s, true, true);
         gpu_vs_cpu(seed + 7, s, i % 2 == 0, false);
+    }
+}
+
+/// conv2d_dw with its batch cut into slabs (as on a GPU at large batch): even and uneven splits,
+/// one sample per split, and the accumulate path.
+#[test]
+fn conv2d_dw_batch_splits_gpu_matches_cpu() {
+    let cases = [
+        (shape(6, 5, 7, 13, 13, 1), 3, false),
+        (shape(7, 3, 9, 10, 15, 2), 3, true),
+        (shape(3, 10, 13, 17, 12, 1), 3, true),
+        (shape(5, 9, 32, 21, 21, 2), 2, false),
+    ];
+    for (i, &(s, splits, acc)) in cases.iter().enumerate() {
+        gpu_vs_cpu_split(300 + i as u64, s, acc, false, Some(splits));
     }
 }
 

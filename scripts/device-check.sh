@@ -47,6 +47,19 @@ for case in "pcr 512 108" "rad 512 108" "pcr 128 84" "rad 128 84"; do
     fi
 done
 
+# Where the time goes at the paper's size (per-pipeline GPU time), and conv2d_dw without its batch
+# splits, for the next round of kernel work.
+if [ "$(left)" -gt 330 ]; then
+    log "profile pcr 512/108; conv2d_dw unsplit"
+    timeout 60 "$bin" bench update --backend gpu --variant pcr --batch 512 --image-size 108 --iters 3 --profile \
+        2>"$out/profile-pcr-512.txt" | tail -1 | sed 's/^{/{"dw_splits":"auto",/' >"$out/bench-update-variants.jsonl"
+    grep '^{"pipeline"' "$out/profile-pcr-512.txt" >"$out/profile-pcr-512.jsonl"
+    head -8 "$out/profile-pcr-512.jsonl"
+    PCR_CONV_DW_SPLITS=1 timeout 60 "$bin" bench update --backend gpu --variant pcr --batch 512 --image-size 108 --iters 10 \
+        2>>"$out/log.txt" | tail -1 | sed 's/^{/{"dw_splits":1,/' >>"$out/bench-update-variants.jsonl"
+    tail -1 "$out/bench-update-variants.jsonl"
+fi
+
 t=$(($(left) - 20))
 if [ "$t" -gt 60 ]; then
     log "train cartpole-swingup pcr pixels, paper settings, for at most $t s"

@@ -19,8 +19,9 @@
 //                       it there): 2 pixels x 8 channels per invocation, each tap tested against the
 //                       stride grid.
 //   conv2d_dw_s1/_s2  — dw as an implicit GEMM reduced over batch x output pixels: a workgroup owns
-//                       one input channel's 9 taps x 4 output channels; its 64 invocations stride
-//                       over the segments, then 9 of them sum the 64 partials in a fixed order.
+//                       one input channel's 9 taps x 4 output channels (of one batch split); its
+//                       64 invocations stride over the segments, then 9 of them sum the 64
+//                       partials in a fixed order.
 // Bindings: fwd (x, w, b, y), dx (dy, w, -, dx), dw (x, -, dy, dw); unused slots repeat an input.
 struct Params {
     n: u32, c_in: u32, h: u32, w: u32,
@@ -29,6 +30,9 @@ struct Params {
     acc: u32,
     // conv2d_dw: 64 work items as (samples, rows, segments), for stepping without divisions.
     step_b: u32, step_y: u32, step_x: u32,
+    // conv2d_dw: samples per batch split; split z (workgroup z) sums samples [z nb, (z + 1) nb)
+    // into the z-th dw slab at dst_off (the host adds the slabs; one split writes dw itself).
+    nb: u32, _p0: u32, _p1: u32, _p2: u32,
 }
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
@@ -314,16 +318,19 @@ fn dw_seg(wg: vec3<u32>, li: u32, s: u32) {
     let cp = vec4<u32>(min(co, last), min(co + 1u, last), min(co + 2u, last), min(co + 3u, last))
         * hwo;
     let rs = p.ho * nseg;
+    let first = wg.z * p.nb;
+    let end = min(p.n, first + p.nb);
     var b = li / rs;
     let r = li - b * rs;
+    b += first;
     var oy = r / nseg;
     var sx = r - oy * nseg;
     let wol = p.wo - 1u;
     var t: array<vec4<f32>, 9>;
     // A uniform trip count, so the barrier below is in uniform control flow.
-    let iters = (p.n * rs + 63u) / 64u;
+    let iters = ((end - first) * rs + 63u) / 64u;
     for (var it = 0u; it < iters; it++) {
-        if (b < p.n) {
+        if (b < end) {
             let ox0 = sx * SEG;
             // dy of the 4 channels at the segment's pixels; pixels past the row are zero.
             var g: array<vec4<f32>, 8>;
@@ -363,7 +370,7 @@ fn dw_seg(wg: vec3<u32>, li: u32, s: u32) {
         }
         for (var c = 0u; c < 4u; c++) {
             if (co + c < p.c_out) {
-                let idx = p.dst_off + ((co + c) * p.c_in + ci) * 9u + li;
+                let idx = p.dst_off + (wg.z * p.c_out + co + c) * p.c_in * 9u + ci * 9u + li;
                 var v = sum[c];
                 if (p.acc != 0u) { v += dst[idx]; }
                 dst[idx] = v;

@@ -199,6 +199,10 @@ enum BenchCmd {
         /// Action dimension (6: cheetah-run and walker-walk).
         #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..=64))]
         action_dim: u32,
+        /// GPU: after the timing, two more updates with a timestamp per dispatch; one JSON line
+        /// per pipeline (its share of the update) on stderr, largest first.
+        #[arg(long)]
+        profile: bool,
     },
     /// A short training run (into a temporary run directory, removed after) with its wall time
     /// split into act, update, env step, render, store, wait, evaluation and checkpoint: one JSON
@@ -302,12 +306,7 @@ fn bench_ops(
                 anyhow::bail!("{name} has no timestamp queries: run without --profile");
             }
             let r = bench::run_cases(&mut g, cases, filter, samples, &name, peak)?;
-            for (pipeline, t) in g.take_profile() {
-                let mean_ms = t.total_ms / t.calls as f64;
-                let line = serde_json::json!({"pipeline": pipeline, "calls": t.calls,
-                    "total_ms": t.total_ms, "mean_ms": mean_ms});
-                eprintln!("{line}");
-            }
+            print_profile(g.take_profile());
             r
         }
         BackendKind::Cpu => {
@@ -348,6 +347,20 @@ fn env_replay(
 }
 
 #[allow(clippy::too_many_arguments)]
+/// Per-pipeline GPU time, one JSON line each on stderr, largest total first.
+fn print_profile(p: std::collections::BTreeMap<String, pcr_gpu::backend::gpu::OpTime>) {
+    let all: f64 = p.values().map(|t| t.total_ms).sum();
+    let mut rows: Vec<_> = p.into_iter().collect();
+    rows.sort_by(|a, b| b.1.total_ms.total_cmp(&a.1.total_ms));
+    for (pipeline, t) in rows {
+        let line = serde_json::json!({"pipeline": pipeline, "calls": t.calls,
+            "total_ms": t.total_ms, "mean_ms": t.total_ms / t.calls as f64,
+            "share": t.total_ms / all.max(1e-12)});
+        eprintln!("{line}");
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
 fn bench_update(
     backend: BackendKind,
     adapter: Option<&str>,
@@ -356,6 +369,7 @@ fn bench_update(
     image_size: usize,
     iters: usize,
     action_dim: usize,
+    profile: bool,
 ) -> Result<()> {
     use pcr_gpu::bench_update::{bench_config, time_updates, UpdateResult};
     let v: pcr_gpu::config::Variant = variant.parse()?;
@@ -367,9 +381,20 @@ fn bench_update(
             let name = g.adapter_name().to_string();
             eprintln!("{name}: FMA peak probe {peak:.1} GFLOP/s");
             let ms = time_updates(&mut g, cfg.clone(), iters, 2)?;
+            if profile {
+                if !g.set_profiling(true) {
+                    anyhow::bail!("{name} has no timestamp queries: run without --profile");
+                }
+                time_updates(&mut g, cfg.clone(), 2, 1)?;
+                g.set_profiling(false);
+                print_profile(g.take_profile());
+            }
             UpdateResult::new(variant, "gpu", &name, &cfg, image_size, ms, peak)
         }
         BackendKind::Cpu => {
+            if profile {
+                anyhow::bail!("--profile times GPU dispatches: use it with --backend gpu");
+            }
             let peak = bench::cpu_peak_gflops();
             let name = format!(
                 "cpu ({} threads)",
@@ -675,6 +700,7 @@ fn main() {
                 image_size,
                 iters,
                 action_dim,
+                profile,
             } => bench_update(
                 *backend,
                 cli.adapter.as_deref(),
@@ -683,6 +709,7 @@ fn main() {
                 *image_size as usize,
                 *iters as usize,
                 *action_dim as usize,
+                *profile,
             ),
             BenchCmd::Run {
                 task,

@@ -23,6 +23,8 @@ struct Params {
     step_b: u32,
     step_y: u32,
     step_x: u32,
+    nb: u32,
+    _pad: [u32; 3],
 }
 
 /// Pixels per row segment (`SEG` in the shader), invocations per workgroup, channels per
@@ -50,6 +52,8 @@ fn params(s: Conv2dShape, src: View, wts: View, aux: View, dst: View, acc: bool)
         step_b: 0,
         step_y: 0,
         step_x: 0,
+        nb: s.n as u32,
+        _pad: [0; 3],
     }
 }
 
@@ -105,7 +109,17 @@ impl Conv2dOps for GpuBackend {
                 groups,
             )?;
         }
-        let mut p = params(s, x, x, dy, dw, acc);
+        let splits = self.dw_splits(s);
+        let nb = s.n.div_ceil(splits);
+        let splits = s.n.div_ceil(nb);
+        // Split partials go to scratch slabs, added into dw by a tree reduction afterwards.
+        let (out, p_acc) = if splits > 1 {
+            (self.scratch(splits * s.w_len())?.view(), false)
+        } else {
+            (dw, acc)
+        };
+        let mut p = params(s, x, x, dy, out, p_acc);
+        p.nb = nb as u32;
         // The stride of 64 work items in (sample, row, segment) digits.
         let nseg = s.wo().div_ceil(SEG);
         let per_sample = s.ho() * nseg;
@@ -121,9 +135,35 @@ impl Conv2dOps for GpuBackend {
         self.dispatch(
             key,
             bytemuck::bytes_of(&p),
-            &[x.buf, x.buf, dy.buf, dw.buf],
-            [s.c_in as u32, s.c_out.div_ceil(DW_CH) as u32, 1],
+            &[x.buf, x.buf, dy.buf, out.buf],
+            [s.c_in as u32, s.c_out.div_ceil(DW_CH) as u32, splits as u32],
         )?;
+        if splits > 1 {
+            let parts = out.slice(0, splits * s.w_len());
+            self.sum_axes(parts, dw, splits, s.w_len(), 1, 1.0, acc)?;
+        }
         self.sum_axes(dy, db, s.n, s.c_out, s.ho() * s.wo(), 1.0, acc)
+    }
+}
+
+impl GpuBackend {
+    /// Batch splits of a conv2d_dw: one workgroup per (input channel, 4 output channels) is a
+    /// few hundred for the encoder, too few to fill a GPU at batch 512, so the batch is cut
+    /// into slabs until there are about 2048 workgroups (at least 4 samples each). On lavapipe,
+    /// one split (two cores are full already). `PCR_CONV_DW_SPLITS=N` or `set_dw_splits` overrides.
+    fn dw_splits(&self, s: Conv2dShape) -> usize {
+        let forced = self.dw_splits.or_else(|| {
+            std::env::var("PCR_CONV_DW_SPLITS")
+                .ok()
+                .and_then(|v| v.parse().ok())
+        });
+        if let Some(n) = forced {
+            return n.clamp(1, s.n.max(1));
+        }
+        if self.is_cpu_adapter() {
+            return 1;
+        }
+        let groups = s.c_in * s.c_out.div_ceil(DW_CH);
+        2048usize.div_ceil(groups.max(1)).min(s.n / 4).clamp(1, 64)
     }
 }

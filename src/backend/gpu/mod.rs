@@ -295,8 +295,10 @@ pub struct GpuBackend {
     timestamps: bool,
     profiling: bool,
     profile: BTreeMap<String, OpTime>,
-    /// Split-K partial sums of matmul, grown on first need and then reused.
+    /// Split-K partial sums of matmul and conv2d_dw, grown on first need and then reused.
     scratch: Option<Buf>,
+    /// Tests and benches: a fixed number of conv2d_dw batch splits.
+    dw_splits: Option<usize>,
     /// Bytes sent host to device by `write`, for the per-update transfer counter.
     pub bytes_up: u64,
     /// Bytes read back by `read`.
@@ -308,6 +310,11 @@ impl GpuBackend {
     /// allocate only at construction).
     pub fn buffer_count(&self) -> usize {
         self.bufs.len()
+    }
+
+    /// Fixes conv2d_dw's batch splits (None: chosen per adapter and shape).
+    pub fn set_dw_splits(&mut self, splits: Option<usize>) {
+        self.dw_splits = splits;
     }
 
     /// Opens the preferred adapter (or `wanted`) and compiles every shader.
@@ -366,6 +373,7 @@ impl GpuBackend {
             profiling,
             profile: BTreeMap::new(),
             scratch: None,
+            dw_splits: None,
             bytes_up: 0,
             bytes_down: 0,
         };
