@@ -6,18 +6,32 @@ use pcr_gpu::backend::{Backend, ReduceOps};
 #[test]
 fn sum_axes_gpu_matches_cpu() {
     // (outer, mid, inner): column sums, a total, conv-bias style, and a long total.
-    for (i, &(o, m, inn)) in [
-        (7, 13, 1),
-        (1, 1, 1000),
-        (3, 5, 37),
-        (1, 1, 300_001),
-        (513, 1024, 1),
-    ]
-    .iter()
-    .enumerate()
-    {
+    sum_axes_cases(
+        &[
+            (7, 13, 1),
+            (1, 1, 1000),
+            (3, 5, 37),
+            (1, 1, 300_001),
+            (513, 1024, 1),
+        ],
+        None,
+    );
+}
+
+/// The outer axis cut into slabs (as a GPU does for few outputs over long sums): even and uneven
+/// splits, more splits than fit, both layouts.
+#[test]
+fn sum_axes_with_outer_splits_gpu_matches_cpu() {
+    sum_axes_cases(&[(7, 13, 1), (9, 5, 37), (64, 32, 121)], Some(4));
+    sum_axes_cases(&[(3, 5, 37), (10, 3, 1)], Some(3));
+    sum_axes_cases(&[(2, 6, 50)], Some(7));
+}
+
+fn sum_axes_cases(cases: &[(usize, usize, usize)], splits: Option<usize>) {
+    for (i, &(o, m, inn)) in cases.iter().enumerate() {
         for acc in [false, true] {
             let mut g = gpu();
+            g.set_reduce_splits(splits);
             let mut c = CpuBackend::new();
             let x = to32(&randv(i as u64, o * m * inn, 1.0));
             let (xc, xg) = up2(&mut c, &mut g, &x);
@@ -31,9 +45,11 @@ fn sum_axes_gpu_matches_cpu() {
             g.sum_axes(xg.view(), yg.view(), o, m, inn, 0.5, acc)
                 .unwrap();
             let want = read(&mut c, yc);
+            let got = read(&mut *g, yg);
+            g.set_reduce_splits(None);
             assert_close32(
-                &format!("sum_axes {o}x{m}x{inn} acc={acc}"),
-                &read(&mut *g, yg),
+                &format!("sum_axes {o}x{m}x{inn} acc={acc} splits {splits:?}"),
+                &got,
                 &want,
                 GPU_TOL,
             );

@@ -1,11 +1,12 @@
 // reduce: out[b] (+)= scale * sum_{i, j} x[i, b, j] over x viewed as [outer, mid, inner].
-// sum_axes: one workgroup per output element; each invocation sums a strided share, then a tree in
-// workgroup memory. sum_axes_serial: one invocation per output summing in order, for short sums
+// sum_axes: one workgroup per output element and split of `outer` (workgroup z sums i in
+// [z os, (z + 1) os) into out[z mid + b]; the host adds the splits' slabs); each invocation sums a
+// strided share, then a tree in workgroup memory. sum_axes_serial: one invocation per output summing in order, for short sums
 // (bias gradients over a batch), where a workgroup and its barriers per output cost more than the
 // work. No atomics in either, so the result is the same bits every run.
 struct Params {
     outer: u32, mid: u32, inner: u32, acc: u32,
-    x_off: u32, out_off: u32, scale: f32, _pad: u32,
+    x_off: u32, out_off: u32, scale: f32, os: u32,   // os: outer per split (sum_axes)
 }
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
@@ -17,18 +18,19 @@ var<workgroup> part: array<f32, 256>;
 fn sum_axes(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
             @builtin(local_invocation_index) li: u32) {
     let b = wg.x + wg.y * nwg.x;
-    let total = p.outer * p.inner;
+    let i0 = wg.z * p.os;
+    let total = (min(p.outer, i0 + p.os) - i0) * p.inner;
     var s = 0.0;
     if (b < p.mid) {
         if (p.inner == 1u) {
             for (var i = li; i < total; i += 256u) {
-                s += x[p.x_off + i * p.mid + b];
+                s += x[p.x_off + (i0 + i) * p.mid + b];
             }
         } else {
             for (var e = li; e < total; e += 256u) {
                 let i = e / p.inner;
                 let j = e - i * p.inner;
-                s += x[p.x_off + (i * p.mid + b) * p.inner + j];
+                s += x[p.x_off + ((i0 + i) * p.mid + b) * p.inner + j];
             }
         }
     }
@@ -39,9 +41,10 @@ fn sum_axes(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: 
         workgroupBarrier();
     }
     if (li == 0u && b < p.mid) {
+        let o = p.out_off + wg.z * p.mid + b;
         var v = p.scale * part[0];
-        if (p.acc != 0u) { v += out[p.out_off + b]; }
-        out[p.out_off + b] = v;
+        if (p.acc != 0u) { v += out[o]; }
+        out[o] = v;
     }
 }
 

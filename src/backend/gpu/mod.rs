@@ -299,6 +299,10 @@ pub struct GpuBackend {
     scratch: Option<Buf>,
     /// Tests and benches: a fixed number of conv2d_dw batch splits.
     dw_splits: Option<usize>,
+    /// sum_axes's split partials (apart from `scratch`, whose slabs sum_axes reduces).
+    reduce_scratch: Option<Buf>,
+    /// Tests: a fixed number of sum_axes splits.
+    reduce_splits: Option<usize>,
     /// Bytes sent host to device by `write`, for the per-update transfer counter.
     pub bytes_up: u64,
     /// Bytes read back by `read`.
@@ -315,6 +319,11 @@ impl GpuBackend {
     /// Fixes conv2d_dw's batch splits (None: chosen per adapter and shape).
     pub fn set_dw_splits(&mut self, splits: Option<usize>) {
         self.dw_splits = splits;
+    }
+
+    /// Fixes sum_axes's splits of its outer axis (None: chosen per adapter and shape).
+    pub fn set_reduce_splits(&mut self, splits: Option<usize>) {
+        self.reduce_splits = splits;
     }
 
     /// Opens the preferred adapter (or `wanted`) and compiles every shader.
@@ -374,6 +383,8 @@ impl GpuBackend {
             profile: BTreeMap::new(),
             scratch: None,
             dw_splits: None,
+            reduce_scratch: None,
+            reduce_splits: None,
             bytes_up: 0,
             bytes_down: 0,
         };
@@ -428,13 +439,22 @@ impl GpuBackend {
     /// A scratch buffer of at least `len` elements. Work already recorded keeps the old buffer
     /// alive, so growing it never disturbs a pending dispatch.
     pub(crate) fn scratch(&mut self, len: usize) -> Result<Buf> {
-        match self.scratch {
+        let b = self.at_least(self.scratch, len)?;
+        self.scratch = Some(b);
+        Ok(b)
+    }
+
+    pub(crate) fn reduce_scratch(&mut self, len: usize) -> Result<Buf> {
+        let b = self.at_least(self.reduce_scratch, len)?;
+        self.reduce_scratch = Some(b);
+        Ok(b)
+    }
+
+    /// `cur` if it holds `len` floats, else a new buffer that does.
+    fn at_least(&mut self, cur: Option<Buf>, len: usize) -> Result<Buf> {
+        match cur {
             Some(b) if b.len >= len => Ok(b),
-            _ => {
-                let b = self.alloc(len, DType::F32)?;
-                self.scratch = Some(b);
-                Ok(b)
-            }
+            _ => self.alloc(len, DType::F32),
         }
     }
 

@@ -13,7 +13,7 @@ struct Params {
     x_off: u32,
     out_off: u32,
     scale: f32,
-    _pad: u32,
+    os: u32,
 }
 
 /// Longest sum given to one invocation (a batch of 4096 rows).
@@ -43,7 +43,7 @@ impl ReduceOps for GpuBackend {
             x_off: x.off as u32,
             out_off: out.off as u32,
             scale,
-            _pad: 0,
+            os: outer as u32,
         };
         // Short sums with many outputs: one invocation each. Otherwise one workgroup per output,
         // spread over x and y past the per-dimension limit.
@@ -52,12 +52,64 @@ impl ReduceOps for GpuBackend {
             let bufs = [x.buf, out.buf];
             return self.dispatch("reduce::sum_axes_serial", bytemuck::bytes_of(&p), &bufs, g);
         }
-        let groups = self.groups_rows(mid);
+        let splits = self.reduce_splits(outer, mid, inner);
+        self.sum_split(x, out, p, splits)
+    }
+}
+
+impl GpuBackend {
+    /// The workgroup-per-output sum with `outer` cut into `splits`.
+    fn sum_split(&mut self, x: View, out: View, p: Params, splits: usize) -> Result<()> {
+        let (outer, mid) = (p.outer as usize, p.mid as usize);
+        let [gx, gy, _] = self.groups_rows(mid);
+        let os = outer.div_ceil(splits);
+        let splits = outer.div_ceil(os).max(1);
+        if splits == 1 {
+            return self.dispatch(
+                "reduce::sum_axes",
+                bytemuck::bytes_of(&p),
+                &[x.buf, out.buf],
+                [gx, gy, 1],
+            );
+        }
+        // Each split's sums into its slab of the reduction scratch, then the slabs into out.
+        let slabs = self.reduce_scratch(splits * mid)?.slice(0, splits * mid);
+        let p1 = Params {
+            acc: 0,
+            out_off: 0,
+            scale: 1.0,
+            os: os as u32,
+            ..p
+        };
         self.dispatch(
             "reduce::sum_axes",
-            bytemuck::bytes_of(&p),
-            &[x.buf, out.buf],
-            groups,
-        )
+            bytemuck::bytes_of(&p1),
+            &[x.buf, slabs.buf],
+            [gx, gy, splits as u32],
+        )?;
+        // The slabs are few: one unsplit pass (never into the scratch it reads).
+        let p2 = Params {
+            outer: splits as u32,
+            inner: 1,
+            x_off: 0,
+            os: splits as u32,
+            ..p
+        };
+        self.sum_split(slabs, out, p2, 1)
+    }
+
+    /// Splits of `outer` for a workgroup-per-output sum: few outputs over long sums (conv bias
+    /// gradients: 32 outputs of 512 x 2601 at batch 512) would leave most of a GPU idle, so they
+    /// take about 512 workgroups, each summing at least 16k elements. One on lavapipe, whose two
+    /// cores are busy either way. `set_reduce_splits` overrides.
+    fn reduce_splits(&self, outer: usize, mid: usize, inner: usize) -> usize {
+        if let Some(n) = self.reduce_splits {
+            return n.clamp(1, outer.max(1));
+        }
+        if self.is_cpu_adapter() {
+            return 1;
+        }
+        let by_work = (outer * inner / (16 << 10)).max(1);
+        512usize.div_ceil(mid.max(1)).min(by_work).min(outer).max(1)
     }
 }
