@@ -1,47 +1,13 @@
-//! conv2d on the CPU: im2col + matrixmultiply's GEMM. The batch is split into one contiguous run
-//! of samples per core, and each core runs its GEMMs itself: every call is cut small enough
-//! (`k * (m + n) < 2^15`) that matrixmultiply 0.3 keeps it on the calling thread. Its own threading
-//! would fork and join per 256-deep block of these skinny products (32 output channels), pack one
-//! operand serially, and stall whenever the other core is busy. Operand layouts are chosen so that
-//! matrixmultiply packs by contiguous copies (its general-stride pack goes element by element).
+//! conv2d on the CPU: im2col + GEMM. The batch is split into one contiguous run of samples per
+//! core, and each core runs one serial GEMM per sample: the products are skinny (32 output
+//! channels), so threading inside one would fork and join per block for little work. Operand
+//! layouts are chosen so the GEMM's left operand (after it makes its output column-major) is
+//! column-major, which it packs by contiguous copies.
 use super::reduce::sum_axes;
-use super::{CpuBackend, Scalar};
+use super::{par_runs, CpuBackend, Scalar};
 use crate::backend::conv::{check_conv2d_bwd, check_conv2d_fwd};
 use crate::backend::{Conv2dOps, Conv2dShape, View};
 use crate::Result;
-use std::sync::OnceLock;
-
-/// matrixmultiply threads a call once `k * (m + n)` reaches this.
-const SERIAL_GEMM: usize = 1 << 15;
-
-fn threads() -> usize {
-    static N: OnceLock<usize> = OnceLock::new();
-    *N.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-}
-
-/// `f(first, run)` on one contiguous run of `len`-element units of `data` per core (`first` is the
-/// index of the run's first unit); the results in run order.
-fn par_runs<T: Send, R: Send>(
-    data: &mut [T],
-    len: usize,
-    f: impl Fn(usize, &mut [T]) -> R + Sync,
-) -> Vec<R> {
-    let count = data.len() / len.max(1);
-    let nt = threads().clamp(1, count.max(1));
-    let per = count.div_ceil(nt).max(1);
-    let f = &f;
-    std::thread::scope(|sc| {
-        let mut runs = data.chunks_mut(per * len.max(1));
-        let mine = runs.next().unwrap_or_default();
-        let rest: Vec<_> = runs
-            .enumerate()
-            .map(|(r, run)| sc.spawn(move || f((r + 1) * per, run)))
-            .collect();
-        let mut out = vec![f(0, mine)];
-        out.extend(rest.into_iter().map(|h| h.join().unwrap()));
-        out
-    })
-}
 
 /// One input plane `[h, w]` to its 9 rows of the column matrix, `col[tap][ho * wo]`.
 fn im2col_plane<T: Scalar>(x: &[T], col: &mut [T], s: Conv2dShape) {
@@ -126,19 +92,10 @@ fn gemm<T: Scalar>(
     }
 }
 
-/// Rows `m` of a GEMM with `k` deep and `n` wide that keep a call on the calling thread.
-fn serial_rows(k: usize, n: usize) -> usize {
-    ((SERIAL_GEMM - 1) / k).saturating_sub(n).max(1)
-}
-
 /// `y[n, c_out, ho, wo] = conv(x, w) + b`.
 pub fn conv2d_fwd<T: Scalar>(x: &[T], w: &[T], b: &[T], y: &mut [T], s: Conv2dShape) {
     let (hw, hwo, kk) = (s.h * s.w, s.ho() * s.wo(), s.c_in * 9);
     let (chw, ohw) = (s.c_in * hw, s.c_out * hwo);
-    // w^T[kk, c_out], so each GEMM packs it by contiguous copies.
-    let mut wt = vec![T::zero(); kk * s.c_out];
-    transpose(w, s.c_out, kk, &mut wt);
-    let rows = serial_rows(kk, s.c_out);
     par_runs(y, ohw, |first, ys| {
         let mut col = vec![T::zero(); kk * hwo];
         for (i, yb) in ys.chunks_mut(ohw).enumerate() {
@@ -149,19 +106,17 @@ pub fn conv2d_fwd<T: Scalar>(x: &[T], w: &[T], b: &[T], y: &mut [T], s: Conv2dSh
             for (plane, &bias) in yb.chunks_mut(hwo).zip(b) {
                 plane.fill(bias);
             }
-            // y_b^T[p, c_out] += col^T[p, kk] w^T[kk, c_out], a block of pixels p at a time.
-            for p0 in (0..hwo).step_by(rows) {
-                gemm(
-                    (rows.min(hwo - p0), kk, s.c_out),
-                    &col[p0..],
-                    (1, hwo),
-                    &wt,
-                    (s.c_out, 1),
-                    T::one(),
-                    &mut yb[p0..],
-                    (1, hwo),
-                );
-            }
+            // y_b[c_out, p] += w[c_out, kk] col[kk, p]
+            gemm(
+                (s.c_out, kk, hwo),
+                w,
+                (kk, 1),
+                &col,
+                (hwo, 1),
+                T::one(),
+                yb,
+                (hwo, 1),
+            );
         }
     });
 }
@@ -170,24 +125,21 @@ pub fn conv2d_fwd<T: Scalar>(x: &[T], w: &[T], b: &[T], y: &mut [T], s: Conv2dSh
 pub fn conv2d_bwd_x<T: Scalar>(w: &[T], dy: &[T], dx: &mut [T], s: Conv2dShape, acc: bool) {
     let (hw, hwo, kk) = (s.h * s.w, s.ho() * s.wo(), s.c_in * 9);
     let (chw, ohw) = (s.c_in * hw, s.c_out * hwo);
-    let rows = serial_rows(s.c_out, kk);
     par_runs(dx, chw, |first, dxs| {
         let mut col = vec![T::zero(); kk * hwo];
         for (i, dxb) in dxs.chunks_mut(chw).enumerate() {
             let dyb = &dy[(first + i) * ohw..(first + i + 1) * ohw];
-            // dcol^T[p, kk] = dy_b^T[p, c_out] w[c_out, kk], a block of pixels p at a time.
-            for p0 in (0..hwo).step_by(rows) {
-                gemm(
-                    (rows.min(hwo - p0), s.c_out, kk),
-                    &dyb[p0..],
-                    (1, hwo),
-                    w,
-                    (kk, 1),
-                    T::zero(),
-                    &mut col[p0..],
-                    (1, hwo),
-                );
-            }
+            // dcol[kk, p] = w^T[kk, c_out] dy_b[c_out, p]
+            gemm(
+                (kk, s.c_out, hwo),
+                w,
+                (1, kk),
+                dyb,
+                (hwo, 1),
+                T::zero(),
+                &mut col,
+                (hwo, 1),
+            );
             if !acc {
                 dxb.fill(T::zero());
             }
@@ -239,8 +191,6 @@ fn im2col_t<T: Scalar>(x: &[T], xt: &mut [T], colt: &mut [T], s: Conv2dShape) {
 pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, acc: bool) {
     let (hwo, kk) = (s.ho() * s.wo(), s.c_in * 9);
     let (chw, ohw, wl) = (s.c_in * s.h * s.w, s.c_out * hwo, s.c_out * kk);
-    // Cut along the pixel axis (the GEMM's k), the only long one.
-    let slice = ((SERIAL_GEMM - 1) / (s.c_out + kk)).max(1);
     let mut per_sample = vec![T::zero(); s.n * wl];
     par_runs(&mut per_sample, wl, |first, run| {
         let mut xt = vec![T::zero(); chw];
@@ -250,22 +200,17 @@ pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, 
             let b = first + i;
             im2col_t(&x[b * chw..(b + 1) * chw], &mut xt, &mut colt, s);
             transpose(&dy[b * ohw..(b + 1) * ohw], s.c_out, hwo, &mut dyt);
-            for p0 in (0..hwo).step_by(slice) {
-                let k = slice.min(hwo - p0);
-                let beta = if p0 == 0 { T::zero() } else { T::one() };
-                // dwt[c_out, kk] += dy_b[c_out, k] colt_b[k, kk], both operands pixel-major so
-                // they pack by contiguous copies.
-                gemm(
-                    (s.c_out, k, kk),
-                    &dyt[p0 * s.c_out..],
-                    (1, s.c_out),
-                    &colt[p0 * kk..],
-                    (kk, 1),
-                    beta,
-                    dwt,
-                    (kk, 1),
-                );
-            }
+            // dwt[c_out, kk] = dy_b[c_out, p] colt_b[p, kk]
+            gemm(
+                (s.c_out, hwo, kk),
+                &dyt,
+                (1, s.c_out),
+                &colt,
+                (kk, 1),
+                T::zero(),
+                dwt,
+                (kk, 1),
+            );
         }
     });
     let mut total = vec![T::zero(); wl];

@@ -22,7 +22,9 @@ pub trait Scalar:
     + std::fmt::Debug
     + 'static
 {
-    /// `c = alpha * a b + beta * c` on strided matrices (matrixmultiply's sgemm/dgemm).
+    /// `c = alpha * a b + beta * c` on strided matrices, on the calling thread (the `gemm` crate,
+    /// AVX-512 where the CPU has it). Callers split work across cores themselves: they know the
+    /// shapes, and a fixed split keeps results independent of timing. `beta == 0` ignores `c`.
     /// # Safety
     /// The pointers and strides must describe valid `m x k`, `k x n` and `m x n` matrices, `c` not
     /// overlapping `a` or `b`.
@@ -42,52 +44,54 @@ pub trait Scalar:
         c: *mut Self,
         rsc: isize,
         csc: isize,
-    );
+    ) {
+        // The crate's convention is `dst = alpha dst + beta lhs rhs`, hence the swap.
+        gemm::gemm(
+            m,
+            n,
+            k,
+            c,
+            csc,
+            rsc,
+            beta != Self::zero(),
+            a,
+            csa,
+            rsa,
+            b,
+            csb,
+            rsb,
+            beta,
+            alpha,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        )
+    }
     fn lit(x: f64) -> Self {
         Self::from_f64(x).unwrap()
     }
 }
 
-impl Scalar for f32 {
-    unsafe fn gemm(
-        m: usize,
-        k: usize,
-        n: usize,
-        alpha: f32,
-        a: *const f32,
-        rsa: isize,
-        csa: isize,
-        b: *const f32,
-        rsb: isize,
-        csb: isize,
-        beta: f32,
-        c: *mut f32,
-        rsc: isize,
-        csc: isize,
-    ) {
-        matrixmultiply::sgemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc)
-    }
+// The `gemm` crate takes exactly these two (it panics on other types).
+impl Scalar for f32 {}
+impl Scalar for f64 {}
+
+/// The cores the kernels split their work over (rayon's pool, whose threads persist, so the GEMM's
+/// thread-local packing buffers stay warm across calls).
+pub(crate) fn threads() -> usize {
+    rayon::current_num_threads()
 }
 
-impl Scalar for f64 {
-    unsafe fn gemm(
-        m: usize,
-        k: usize,
-        n: usize,
-        alpha: f64,
-        a: *const f64,
-        rsa: isize,
-        csa: isize,
-        b: *const f64,
-        rsb: isize,
-        csb: isize,
-        beta: f64,
-        c: *mut f64,
-        rsc: isize,
-        csc: isize,
-    ) {
-        matrixmultiply::dgemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc)
-    }
+/// `f(first, run)` on one contiguous run of `len`-element units of `data` per core (`first` is the
+/// index of the run's first unit).
+pub(crate) fn par_runs<T: Send>(data: &mut [T], len: usize, f: impl Fn(usize, &mut [T]) + Sync) {
+    use rayon::prelude::*;
+    let count = data.len() / len.max(1);
+    let per = count.div_ceil(threads().clamp(1, count.max(1))).max(1);
+    data.par_chunks_mut(per * len.max(1))
+        .enumerate()
+        .for_each(|(r, run)| f(r * per, run));
 }
 
 enum Storage {
