@@ -1,8 +1,36 @@
-//! matmul on the CPU: matrixmultiply's threaded GEMM with strides for the transposes.
-use super::{CpuBackend, Scalar};
+//! matmul on the CPU: serial GEMMs (strides for the transposes), one block per core.
+use super::{threads, CpuBackend, Scalar};
 use crate::backend::linear::check_matmul;
 use crate::backend::{LinearOps, MatmulShape, View};
 use crate::Result;
+use rayon::prelude::*;
+
+/// Below this many flops a product stays on one core: a thread costs tens of microseconds.
+const PAR_FLOPS: f64 = 4e6;
+
+/// `c`'s base pointer, shared with the pool's threads that each write a disjoint block of it.
+#[derive(Clone, Copy)]
+struct Out<T>(*mut T);
+// SAFETY: only ever used for disjoint blocks while the owning `&mut` is borrowed.
+unsafe impl<T> Send for Out<T> {}
+unsafe impl<T> Sync for Out<T> {}
+
+impl<T> Out<T> {
+    /// # Safety
+    /// `off` must lie inside the buffer.
+    unsafe fn at(self, off: usize) -> Self {
+        Out(self.0.add(off))
+    }
+}
+
+/// `[0, len)` cut into `parts` ranges, multiples of 16 long (the kernels' tile) but the last.
+fn cuts(len: usize, parts: usize) -> Vec<(usize, usize)> {
+    let per = len.div_ceil(parts).next_multiple_of(16);
+    (0..len)
+        .step_by(per)
+        .map(|s| (s, (s + per).min(len)))
+        .collect()
+}
 
 /// `c[m, n] (+)= op(a) op(b) + bias`; see `MatmulShape`.
 pub fn matmul<T: Scalar>(
@@ -17,30 +45,76 @@ pub fn matmul<T: Scalar>(
     let (rsa, csa) = if s.trans_a { (1, m) } else { (k, 1) };
     let (rsb, csb) = if s.trans_b { (1, k) } else { (n, 1) };
     let beta = if acc { T::one() } else { T::zero() };
+    // c's block rows i, columns j, from the products over depth range kr, with row stride rsc.
+    let block =
+        |(i0, i1): (usize, usize), (j0, j1): (usize, usize), (k0, k1), c: Out<T>, rsc, beta| {
+            // SAFETY: the lengths were checked against the shape, the ranges lie inside it, and
+            // every caller gives each block its own part of c (or a buffer of its own).
+            unsafe {
+                T::gemm(
+                    i1 - i0,
+                    k1 - k0,
+                    j1 - j0,
+                    T::one(),
+                    a.as_ptr().add(i0 * rsa + k0 * csa),
+                    rsa as isize,
+                    csa as isize,
+                    b.as_ptr().add(k0 * rsb + j0 * csb),
+                    rsb as isize,
+                    csb as isize,
+                    beta,
+                    c.0,
+                    rsc as isize,
+                    1,
+                )
+            }
+        };
+    let nt = if s.flops() < PAR_FLOPS { 1 } else { threads() };
     if k == 0 {
         if !acc {
             c.fill(T::zero());
         }
-    } else {
-        // SAFETY: the lengths were checked against the shape; c is a separate slice.
-        unsafe {
-            T::gemm(
-                m,
-                k,
-                n,
-                T::one(),
-                a.as_ptr(),
-                rsa as isize,
-                csa as isize,
-                b.as_ptr(),
-                rsb as isize,
-                csb as isize,
-                beta,
-                c.as_mut_ptr(),
-                n as isize,
-                1,
-            )
+    } else if nt == 1 {
+        block((0, m), (0, n), (0, k), Out(c.as_mut_ptr()), n, beta);
+    } else if k >= 4 * m.max(n) {
+        // Deep and small (the encoder's fc): each core takes a range of depth into a buffer of its
+        // own, summed into c in range order.
+        let ks = cuts(k, nt);
+        let mut parts = vec![T::zero(); (ks.len() - 1) * m * n];
+        let outs: Vec<_> = std::iter::once(Out(c.as_mut_ptr()))
+            .chain(parts.chunks_mut(m * n).map(|p| Out(p.as_mut_ptr())))
+            .collect();
+        ks.par_iter()
+            .zip(&outs)
+            .enumerate()
+            .for_each(|(i, (&kr, &o))| {
+                block(
+                    (0, m),
+                    (0, n),
+                    kr,
+                    o,
+                    n,
+                    if i == 0 { beta } else { T::zero() },
+                )
+            });
+        for p in parts.chunks(m * n) {
+            for (y, &v) in c.iter_mut().zip(p) {
+                *y = *y + v;
+            }
         }
+    } else {
+        // Each core takes a range of c's longer side, so the other operand is read only once.
+        let out = Out(c.as_mut_ptr());
+        let blocks: Vec<_> = if m >= n {
+            cuts(m, nt).into_iter().map(|r| (r, (0, n))).collect()
+        } else {
+            cuts(n, nt).into_iter().map(|r| ((0, m), r)).collect()
+        };
+        blocks.par_iter().for_each(|&(ir, jr)| {
+            // SAFETY: the block's corner lies inside c.
+            let c = unsafe { out.at(ir.0 * n + jr.0) };
+            block(ir, jr, (0, k), c, n, beta)
+        });
     }
     if let Some(bias) = bias {
         for row in c.chunks_mut(n) {
