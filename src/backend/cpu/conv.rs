@@ -3,7 +3,6 @@
 //! channels), so threading inside one would fork and join per block for little work. Operand
 //! layouts are chosen so the GEMM's left operand (after it makes its output column-major) is
 //! column-major, which it packs by contiguous copies.
-use super::reduce::sum_axes;
 use super::{par_runs, CpuBackend, Scalar};
 use crate::backend::conv::{check_conv2d_bwd, check_conv2d_fwd};
 use crate::backend::{Conv2dOps, Conv2dShape, View};
@@ -150,66 +149,33 @@ pub fn conv2d_bwd_x<T: Scalar>(w: &[T], dy: &[T], dx: &mut [T], s: Conv2dShape, 
     });
 }
 
-/// `dst[cols][rows] = src[rows][cols]`, in 8 x 8 tiles so both sides stay within a few cache lines.
-fn transpose<T: Scalar>(src: &[T], rows: usize, cols: usize, dst: &mut [T]) {
-    const B: usize = 8;
-    for r0 in (0..rows).step_by(B) {
-        let r1 = (r0 + B).min(rows);
-        for c0 in (0..cols).step_by(B) {
-            let c1 = (c0 + B).min(cols);
-            for r in r0..r1 {
-                let row = &src[r * cols..(r + 1) * cols];
-                for c in c0..c1 {
-                    dst[c * rows + r] = row[c];
-                }
-            }
-        }
-    }
-}
-
-/// One sample `[c_in, h, w]` to the pixel-major column matrix `colt[ho * wo][9 * c_in]`, taps
-/// outer and channels inner, via the transposed sample `xt[h * w][c_in]`: each (pixel, tap) is then
-/// one contiguous copy of `c_in` values.
-fn im2col_t<T: Scalar>(x: &[T], xt: &mut [T], colt: &mut [T], s: Conv2dShape) {
-    let (c, hw, wo, st) = (s.c_in, s.h * s.w, s.wo(), s.stride);
-    transpose(x, c, hw, xt);
-    for (q, row) in colt.chunks_mut(9 * c).enumerate() {
-        let (oy, ox) = (q / wo, q % wo);
-        for (tap, dst) in row.chunks_mut(c).enumerate() {
-            let t = (oy * st + tap / 3) * s.w + ox * st + tap % 3;
-            // An inline loop: a memcpy call per 32 values costs more than the copy.
-            for (d, &v) in dst.iter_mut().zip(&xt[t * c..(t + 1) * c]) {
-                *d = v;
-            }
-        }
-    }
-}
-
-/// `dw (+)= conv2d_w_grad`: each sample's gradient (taps outer, channels inner) on the core that
-/// owns its run, then summed in sample order, so the result depends neither on timing nor on the
-/// number of cores.
+/// `dw (+)= conv2d_w_grad`: each sample's gradient on the core that owns its run, then summed in
+/// sample order, so the result depends neither on timing nor on the number of cores.
 pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, acc: bool) {
-    let (hwo, kk) = (s.ho() * s.wo(), s.c_in * 9);
-    let (chw, ohw, wl) = (s.c_in * s.h * s.w, s.c_out * hwo, s.c_out * kk);
+    let (hw, hwo, kk) = (s.h * s.w, s.ho() * s.wo(), s.c_in * 9);
+    let (chw, ohw, wl) = (s.c_in * hw, s.c_out * hwo, s.c_out * kk);
     let mut per_sample = vec![T::zero(); s.n * wl];
     par_runs(&mut per_sample, wl, |first, run| {
-        let mut xt = vec![T::zero(); chw];
-        let mut colt = vec![T::zero(); hwo * kk];
-        let mut dyt = vec![T::zero(); hwo * s.c_out];
-        for (i, dwt) in run.chunks_mut(wl).enumerate() {
+        let mut col = vec![T::zero(); kk * hwo];
+        for (i, g) in run.chunks_mut(wl).enumerate() {
             let b = first + i;
-            im2col_t(&x[b * chw..(b + 1) * chw], &mut xt, &mut colt, s);
-            transpose(&dy[b * ohw..(b + 1) * ohw], s.c_out, hwo, &mut dyt);
-            // dwt[c_out, kk] = dy_b[c_out, p] colt_b[p, kk]
+            for (plane, c) in x[b * chw..(b + 1) * chw]
+                .chunks(hw)
+                .zip(col.chunks_mut(9 * hwo))
+            {
+                im2col_plane(plane, c, s);
+            }
+            // g[c_out, kk] = dy_b[c_out, p] col[kk, p]^T, stored column-major (as [kk][c_out]): the
+            // GEMM then reads col^T by contiguous columns (a row-major g runs at half the rate).
             gemm(
                 (s.c_out, hwo, kk),
-                &dyt,
-                (1, s.c_out),
-                &colt,
-                (kk, 1),
+                &dy[b * ohw..(b + 1) * ohw],
+                (hwo, 1),
+                &col,
+                (1, hwo),
                 T::zero(),
-                dwt,
-                (kk, 1),
+                g,
+                (1, s.c_out),
             );
         }
     });
@@ -219,18 +185,32 @@ pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, 
             *t = *t + v;
         }
     }
-    for (out, src) in dw.chunks_mut(kk).zip(total.chunks(kk)) {
-        for ci in 0..s.c_in {
-            for tap in 0..9 {
-                super::store(&mut out[ci * 9 + tap], src[tap * s.c_in + ci], acc);
-            }
+    for (co, out) in dw.chunks_mut(kk).enumerate() {
+        for (j, o) in out.iter_mut().enumerate() {
+            super::store(o, total[j * s.c_out + co], acc);
         }
     }
 }
 
-/// `db (+)= sum over n, ho, wo of dy`.
+/// `db (+)= sum over n, ho, wo of dy`, 16 running sums a plane (a single one is bound by the add's
+/// latency).
 pub fn conv2d_bwd_b<T: Scalar>(dy: &[T], db: &mut [T], s: Conv2dShape, acc: bool) {
-    sum_axes(dy, db, s.n, s.c_out, s.ho() * s.wo(), T::one(), acc);
+    let hwo = s.ho() * s.wo();
+    for (co, o) in db.iter_mut().enumerate().take(s.c_out) {
+        let mut lanes = [T::zero(); 16];
+        let mut tail = T::zero();
+        for b in 0..s.n {
+            let plane = &dy[(b * s.c_out + co) * hwo..(b * s.c_out + co + 1) * hwo];
+            let mut chunks = plane.chunks_exact(16);
+            for ch in &mut chunks {
+                for (l, &v) in lanes.iter_mut().zip(ch) {
+                    *l = *l + v;
+                }
+            }
+            tail = tail + chunks.remainder().iter().copied().sum::<T>();
+        }
+        super::store(o, lanes.iter().copied().sum::<T>() + tail, acc);
+    }
 }
 
 impl Conv2dOps for CpuBackend {
