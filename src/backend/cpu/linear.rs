@@ -42,6 +42,9 @@ pub fn matmul<T: Scalar>(
     acc: bool,
 ) {
     let MatmulShape { m, n, k, .. } = s;
+    if s.trans_b && !s.trans_a && k >= 256 && 4 * m <= n {
+        return matmul_nt_small_a(a, b, bias, c, s, acc);
+    }
     let (rsa, csa) = if s.trans_a { (1, m) } else { (k, 1) };
     let (rsb, csb) = if s.trans_b { (1, k) } else { (n, 1) };
     let beta = if acc { T::one() } else { T::zero() };
@@ -121,6 +124,41 @@ pub fn matmul<T: Scalar>(
             for (y, &b) in row.iter_mut().zip(bias) {
                 *y = *y + b;
             }
+        }
+    }
+}
+
+/// `c = a b^T` with `a` much smaller than `b` and deep (a hidden layer's forward). The GEMM packs a
+/// row-major left operand several times slower than a column-major one, and both a and b are
+/// row-major here; so a is transposed (cheap) and `c^T = b at` computed into a scratch.
+fn matmul_nt_small_a<T: Scalar>(
+    a: &[T],
+    b: &[T],
+    bias: Option<&[T]>,
+    c: &mut [T],
+    s: MatmulShape,
+    acc: bool,
+) {
+    let MatmulShape { m, n, k, .. } = s;
+    let mut at = vec![T::zero(); k * m];
+    for (i, row) in a.chunks(k).enumerate() {
+        for (j, &v) in row.iter().enumerate() {
+            at[j * m + i] = v;
+        }
+    }
+    let mut ct = vec![T::zero(); n * m];
+    let st = MatmulShape {
+        m: n,
+        n: m,
+        k,
+        trans_a: false,
+        trans_b: false,
+    };
+    matmul(b, &at, None, &mut ct, st, false);
+    for (i, row) in c.chunks_mut(n).enumerate() {
+        for (j, y) in row.iter_mut().enumerate() {
+            let v = ct[j * m + i] + bias.map_or(T::zero(), |b| b[j]);
+            super::store(y, v, acc);
         }
     }
 }
