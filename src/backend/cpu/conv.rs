@@ -11,6 +11,9 @@ use crate::Result;
 /// One input plane `[h, w]` to its 9 rows of the column matrix, `col[tap][ho * wo]`.
 fn im2col_plane<T: Scalar>(x: &[T], col: &mut [T], s: Conv2dShape) {
     let (ho, wo, w, st) = (s.ho(), s.wo(), s.w, s.stride);
+    if st == 2 {
+        return im2col_plane_s2(x, col, s);
+    }
     for (t, row) in col.chunks_mut(ho * wo).enumerate() {
         let (ky, kx) = (t / 3, t % 3);
         for (oy, out) in row.chunks_mut(wo).enumerate() {
@@ -24,6 +27,32 @@ fn im2col_plane<T: Scalar>(x: &[T], col: &mut [T], s: Conv2dShape) {
                     *v = src[2 * o];
                 }
             }
+        }
+    }
+}
+
+/// `im2col_plane` at stride 2 (the first conv), where a gather of every other value would not
+/// vectorize: the taps kx = 0 and 1 of a row are read as one interleaved pair, and kx = 2 is kx = 0
+/// one column on.
+fn im2col_plane_s2<T: Scalar>(x: &[T], col: &mut [T], s: Conv2dShape) {
+    let (ho, wo, w) = (s.ho(), s.wo(), s.w);
+    let hwo = ho * wo;
+    for (ky, taps) in col.chunks_mut(3 * hwo).enumerate() {
+        let (c0, rest) = taps.split_at_mut(hwo);
+        let (c1, c2) = rest.split_at_mut(hwo);
+        for (oy, ((r0, r1), r2)) in c0
+            .chunks_mut(wo)
+            .zip(c1.chunks_mut(wo))
+            .zip(c2.chunks_mut(wo))
+            .enumerate()
+        {
+            let src = &x[(2 * oy + ky) * w..][..2 * wo + 1];
+            for ((a, b), p) in r0.iter_mut().zip(r1.iter_mut()).zip(src.chunks_exact(2)) {
+                *a = p[0];
+                *b = p[1];
+            }
+            r2[..wo - 1].copy_from_slice(&r0[1..]);
+            r2[wo - 1] = src[2 * wo];
         }
     }
 }
