@@ -1,51 +1,19 @@
-//! conv2d on the CPU: im2col + matrixmultiply's GEMM. The batch is split into one contiguous run
-//! of samples per core, and each core runs its GEMMs itself: every call is cut small enough
-//! (`k * (m + n) < 2^15`) that matrixmultiply 0.3 keeps it on the calling thread. Its own threading
-//! would fork and join per 256-deep block of these skinny products (32 output channels), pack one
-//! operand serially, and stall whenever the other core is busy. Operand layouts are chosen so that
-//! matrixmultiply packs by contiguous copies (its general-stride pack goes element by element).
-use super::reduce::sum_axes;
-use super::{CpuBackend, Scalar};
+//! conv2d on the CPU: im2col + GEMM. The batch is split into one contiguous run of samples per
+//! core, and each core runs one serial GEMM per sample: the products are skinny (32 output
+//! channels), so threading inside one would fork and join per block for little work. Operand
+//! layouts are chosen so the GEMM's left operand (after it makes its output column-major) is
+//! column-major, which it packs by contiguous copies.
+use super::{par_runs, CpuBackend, Scalar};
 use crate::backend::conv::{check_conv2d_bwd, check_conv2d_fwd};
 use crate::backend::{Conv2dOps, Conv2dShape, View};
 use crate::Result;
-use std::sync::OnceLock;
-
-/// matrixmultiply threads a call once `k * (m + n)` reaches this.
-const SERIAL_GEMM: usize = 1 << 15;
-
-fn threads() -> usize {
-    static N: OnceLock<usize> = OnceLock::new();
-    *N.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-}
-
-/// `f(first, run)` on one contiguous run of `len`-element units of `data` per core (`first` is the
-/// index of the run's first unit); the results in run order.
-fn par_runs<T: Send, R: Send>(
-    data: &mut [T],
-    len: usize,
-    f: impl Fn(usize, &mut [T]) -> R + Sync,
-) -> Vec<R> {
-    let count = data.len() / len.max(1);
-    let nt = threads().clamp(1, count.max(1));
-    let per = count.div_ceil(nt).max(1);
-    let f = &f;
-    std::thread::scope(|sc| {
-        let mut runs = data.chunks_mut(per * len.max(1));
-        let mine = runs.next().unwrap_or_default();
-        let rest: Vec<_> = runs
-            .enumerate()
-            .map(|(r, run)| sc.spawn(move || f((r + 1) * per, run)))
-            .collect();
-        let mut out = vec![f(0, mine)];
-        out.extend(rest.into_iter().map(|h| h.join().unwrap()));
-        out
-    })
-}
 
 /// One input plane `[h, w]` to its 9 rows of the column matrix, `col[tap][ho * wo]`.
 fn im2col_plane<T: Scalar>(x: &[T], col: &mut [T], s: Conv2dShape) {
     let (ho, wo, w, st) = (s.ho(), s.wo(), s.w, s.stride);
+    if st == 2 {
+        return im2col_plane_s2(x, col, s);
+    }
     for (t, row) in col.chunks_mut(ho * wo).enumerate() {
         let (ky, kx) = (t / 3, t % 3);
         for (oy, out) in row.chunks_mut(wo).enumerate() {
@@ -59,6 +27,32 @@ fn im2col_plane<T: Scalar>(x: &[T], col: &mut [T], s: Conv2dShape) {
                     *v = src[2 * o];
                 }
             }
+        }
+    }
+}
+
+/// `im2col_plane` at stride 2 (the first conv), where a gather of every other value would not
+/// vectorize: the taps kx = 0 and 1 of a row are read as one interleaved pair, and kx = 2 is kx = 0
+/// one column on.
+fn im2col_plane_s2<T: Scalar>(x: &[T], col: &mut [T], s: Conv2dShape) {
+    let (ho, wo, w) = (s.ho(), s.wo(), s.w);
+    let hwo = ho * wo;
+    for (ky, taps) in col.chunks_mut(3 * hwo).enumerate() {
+        let (c0, rest) = taps.split_at_mut(hwo);
+        let (c1, c2) = rest.split_at_mut(hwo);
+        for (oy, ((r0, r1), r2)) in c0
+            .chunks_mut(wo)
+            .zip(c1.chunks_mut(wo))
+            .zip(c2.chunks_mut(wo))
+            .enumerate()
+        {
+            let src = &x[(2 * oy + ky) * w..][..2 * wo + 1];
+            for ((a, b), p) in r0.iter_mut().zip(r1.iter_mut()).zip(src.chunks_exact(2)) {
+                *a = p[0];
+                *b = p[1];
+            }
+            r2[..wo - 1].copy_from_slice(&r0[1..]);
+            r2[wo - 1] = src[2 * wo];
         }
     }
 }
@@ -126,19 +120,10 @@ fn gemm<T: Scalar>(
     }
 }
 
-/// Rows `m` of a GEMM with `k` deep and `n` wide that keep a call on the calling thread.
-fn serial_rows(k: usize, n: usize) -> usize {
-    ((SERIAL_GEMM - 1) / k).saturating_sub(n).max(1)
-}
-
 /// `y[n, c_out, ho, wo] = conv(x, w) + b`.
 pub fn conv2d_fwd<T: Scalar>(x: &[T], w: &[T], b: &[T], y: &mut [T], s: Conv2dShape) {
     let (hw, hwo, kk) = (s.h * s.w, s.ho() * s.wo(), s.c_in * 9);
     let (chw, ohw) = (s.c_in * hw, s.c_out * hwo);
-    // w^T[kk, c_out], so each GEMM packs it by contiguous copies.
-    let mut wt = vec![T::zero(); kk * s.c_out];
-    transpose(w, s.c_out, kk, &mut wt);
-    let rows = serial_rows(kk, s.c_out);
     par_runs(y, ohw, |first, ys| {
         let mut col = vec![T::zero(); kk * hwo];
         for (i, yb) in ys.chunks_mut(ohw).enumerate() {
@@ -149,19 +134,17 @@ pub fn conv2d_fwd<T: Scalar>(x: &[T], w: &[T], b: &[T], y: &mut [T], s: Conv2dSh
             for (plane, &bias) in yb.chunks_mut(hwo).zip(b) {
                 plane.fill(bias);
             }
-            // y_b^T[p, c_out] += col^T[p, kk] w^T[kk, c_out], a block of pixels p at a time.
-            for p0 in (0..hwo).step_by(rows) {
-                gemm(
-                    (rows.min(hwo - p0), kk, s.c_out),
-                    &col[p0..],
-                    (1, hwo),
-                    &wt,
-                    (s.c_out, 1),
-                    T::one(),
-                    &mut yb[p0..],
-                    (1, hwo),
-                );
-            }
+            // y_b[c_out, p] += w[c_out, kk] col[kk, p]
+            gemm(
+                (s.c_out, kk, hwo),
+                w,
+                (kk, 1),
+                &col,
+                (hwo, 1),
+                T::one(),
+                yb,
+                (hwo, 1),
+            );
         }
     });
 }
@@ -170,24 +153,21 @@ pub fn conv2d_fwd<T: Scalar>(x: &[T], w: &[T], b: &[T], y: &mut [T], s: Conv2dSh
 pub fn conv2d_bwd_x<T: Scalar>(w: &[T], dy: &[T], dx: &mut [T], s: Conv2dShape, acc: bool) {
     let (hw, hwo, kk) = (s.h * s.w, s.ho() * s.wo(), s.c_in * 9);
     let (chw, ohw) = (s.c_in * hw, s.c_out * hwo);
-    let rows = serial_rows(s.c_out, kk);
     par_runs(dx, chw, |first, dxs| {
         let mut col = vec![T::zero(); kk * hwo];
         for (i, dxb) in dxs.chunks_mut(chw).enumerate() {
             let dyb = &dy[(first + i) * ohw..(first + i + 1) * ohw];
-            // dcol^T[p, kk] = dy_b^T[p, c_out] w[c_out, kk], a block of pixels p at a time.
-            for p0 in (0..hwo).step_by(rows) {
-                gemm(
-                    (rows.min(hwo - p0), s.c_out, kk),
-                    &dyb[p0..],
-                    (1, hwo),
-                    w,
-                    (kk, 1),
-                    T::zero(),
-                    &mut col[p0..],
-                    (1, hwo),
-                );
-            }
+            // dcol[kk, p] = w^T[kk, c_out] dy_b[c_out, p]
+            gemm(
+                (kk, s.c_out, hwo),
+                w,
+                (1, kk),
+                dyb,
+                (hwo, 1),
+                T::zero(),
+                &mut col,
+                (hwo, 1),
+            );
             if !acc {
                 dxb.fill(T::zero());
             }
@@ -198,74 +178,34 @@ pub fn conv2d_bwd_x<T: Scalar>(w: &[T], dy: &[T], dx: &mut [T], s: Conv2dShape, 
     });
 }
 
-/// `dst[cols][rows] = src[rows][cols]`, in 8 x 8 tiles so both sides stay within a few cache lines.
-fn transpose<T: Scalar>(src: &[T], rows: usize, cols: usize, dst: &mut [T]) {
-    const B: usize = 8;
-    for r0 in (0..rows).step_by(B) {
-        let r1 = (r0 + B).min(rows);
-        for c0 in (0..cols).step_by(B) {
-            let c1 = (c0 + B).min(cols);
-            for r in r0..r1 {
-                let row = &src[r * cols..(r + 1) * cols];
-                for c in c0..c1 {
-                    dst[c * rows + r] = row[c];
-                }
-            }
-        }
-    }
-}
-
-/// One sample `[c_in, h, w]` to the pixel-major column matrix `colt[ho * wo][9 * c_in]`, taps
-/// outer and channels inner, via the transposed sample `xt[h * w][c_in]`: each (pixel, tap) is then
-/// one contiguous copy of `c_in` values.
-fn im2col_t<T: Scalar>(x: &[T], xt: &mut [T], colt: &mut [T], s: Conv2dShape) {
-    let (c, hw, wo, st) = (s.c_in, s.h * s.w, s.wo(), s.stride);
-    transpose(x, c, hw, xt);
-    for (q, row) in colt.chunks_mut(9 * c).enumerate() {
-        let (oy, ox) = (q / wo, q % wo);
-        for (tap, dst) in row.chunks_mut(c).enumerate() {
-            let t = (oy * st + tap / 3) * s.w + ox * st + tap % 3;
-            // An inline loop: a memcpy call per 32 values costs more than the copy.
-            for (d, &v) in dst.iter_mut().zip(&xt[t * c..(t + 1) * c]) {
-                *d = v;
-            }
-        }
-    }
-}
-
-/// `dw (+)= conv2d_w_grad`: each sample's gradient (taps outer, channels inner) on the core that
-/// owns its run, then summed in sample order, so the result depends neither on timing nor on the
-/// number of cores.
+/// `dw (+)= conv2d_w_grad`: each sample's gradient on the core that owns its run, then summed in
+/// sample order, so the result depends neither on timing nor on the number of cores.
 pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, acc: bool) {
-    let (hwo, kk) = (s.ho() * s.wo(), s.c_in * 9);
-    let (chw, ohw, wl) = (s.c_in * s.h * s.w, s.c_out * hwo, s.c_out * kk);
-    // Cut along the pixel axis (the GEMM's k), the only long one.
-    let slice = ((SERIAL_GEMM - 1) / (s.c_out + kk)).max(1);
+    let (hw, hwo, kk) = (s.h * s.w, s.ho() * s.wo(), s.c_in * 9);
+    let (chw, ohw, wl) = (s.c_in * hw, s.c_out * hwo, s.c_out * kk);
     let mut per_sample = vec![T::zero(); s.n * wl];
     par_runs(&mut per_sample, wl, |first, run| {
-        let mut xt = vec![T::zero(); chw];
-        let mut colt = vec![T::zero(); hwo * kk];
-        let mut dyt = vec![T::zero(); hwo * s.c_out];
-        for (i, dwt) in run.chunks_mut(wl).enumerate() {
+        let mut col = vec![T::zero(); kk * hwo];
+        for (i, g) in run.chunks_mut(wl).enumerate() {
             let b = first + i;
-            im2col_t(&x[b * chw..(b + 1) * chw], &mut xt, &mut colt, s);
-            transpose(&dy[b * ohw..(b + 1) * ohw], s.c_out, hwo, &mut dyt);
-            for p0 in (0..hwo).step_by(slice) {
-                let k = slice.min(hwo - p0);
-                let beta = if p0 == 0 { T::zero() } else { T::one() };
-                // dwt[c_out, kk] += dy_b[c_out, k] colt_b[k, kk], both operands pixel-major so
-                // they pack by contiguous copies.
-                gemm(
-                    (s.c_out, k, kk),
-                    &dyt[p0 * s.c_out..],
-                    (1, s.c_out),
-                    &colt[p0 * kk..],
-                    (kk, 1),
-                    beta,
-                    dwt,
-                    (kk, 1),
-                );
+            for (plane, c) in x[b * chw..(b + 1) * chw]
+                .chunks(hw)
+                .zip(col.chunks_mut(9 * hwo))
+            {
+                im2col_plane(plane, c, s);
             }
+            // g[c_out, kk] = dy_b[c_out, p] col[kk, p]^T, stored column-major (as [kk][c_out]): the
+            // GEMM then reads col^T by contiguous columns (a row-major g runs at half the rate).
+            gemm(
+                (s.c_out, hwo, kk),
+                &dy[b * ohw..(b + 1) * ohw],
+                (hwo, 1),
+                &col,
+                (1, hwo),
+                T::zero(),
+                g,
+                (1, s.c_out),
+            );
         }
     });
     let mut total = vec![T::zero(); wl];
@@ -274,18 +214,32 @@ pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, 
             *t = *t + v;
         }
     }
-    for (out, src) in dw.chunks_mut(kk).zip(total.chunks(kk)) {
-        for ci in 0..s.c_in {
-            for tap in 0..9 {
-                super::store(&mut out[ci * 9 + tap], src[tap * s.c_in + ci], acc);
-            }
+    for (co, out) in dw.chunks_mut(kk).enumerate() {
+        for (j, o) in out.iter_mut().enumerate() {
+            super::store(o, total[j * s.c_out + co], acc);
         }
     }
 }
 
-/// `db (+)= sum over n, ho, wo of dy`.
+/// `db (+)= sum over n, ho, wo of dy`, 16 running sums a plane (a single one is bound by the add's
+/// latency).
 pub fn conv2d_bwd_b<T: Scalar>(dy: &[T], db: &mut [T], s: Conv2dShape, acc: bool) {
-    sum_axes(dy, db, s.n, s.c_out, s.ho() * s.wo(), T::one(), acc);
+    let hwo = s.ho() * s.wo();
+    for (co, o) in db.iter_mut().enumerate().take(s.c_out) {
+        let mut lanes = [T::zero(); 16];
+        let mut tail = T::zero();
+        for b in 0..s.n {
+            let plane = &dy[(b * s.c_out + co) * hwo..(b * s.c_out + co + 1) * hwo];
+            let mut chunks = plane.chunks_exact(16);
+            for ch in &mut chunks {
+                for (l, &v) in lanes.iter_mut().zip(ch) {
+                    *l = *l + v;
+                }
+            }
+            tail = tail + chunks.remainder().iter().copied().sum::<T>();
+        }
+        super::store(o, lanes.iter().copied().sum::<T>() + tail, acc);
+    }
 }
 
 impl Conv2dOps for CpuBackend {
