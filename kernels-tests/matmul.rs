@@ -357,3 +357,65 @@ fn matmul_rejects_bad_shapes() {
         .matmul(a.slice(0, 6), a.slice(0, 3), None, a.slice(0, 2), s2, false)
         .is_err());
 }
+
+/// The CPU matmul (and conv, which runs per-sample GEMMs) gives the same bits on 1 and on 3 threads:
+/// blocks are cut by shape, never by core count, so a resumed run matches on any machine size.
+#[test]
+fn cpu_results_do_not_depend_on_the_thread_count() {
+    use pcr_gpu::backend::cpu::conv::{conv2d_bwd_w, conv2d_bwd_x, conv2d_fwd};
+    use pcr_gpu::backend::Conv2dShape;
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut outs = Vec::new();
+            // Deep and small (split over depth), wide (split over columns), tall (over rows).
+            for (m, n, k, ta, tb) in [
+                (8, 50, 8192, false, true),
+                (64, 1024, 64, false, false),
+                (1024, 64, 96, true, false),
+                (16, 512, 300, false, true),
+            ] {
+                let s = MatmulShape {
+                    m,
+                    n,
+                    k,
+                    trans_a: ta,
+                    trans_b: tb,
+                };
+                let a = to32(&randv(1, m * k, 1.0));
+                let b = to32(&randv(2, k * n, 1.0));
+                let mut c = vec![0.0f32; m * n];
+                matmul(&a, &b, None, &mut c, s, false);
+                outs.push(c);
+            }
+            let s = Conv2dShape {
+                n: 5,
+                c_in: 8,
+                h: 21,
+                w: 21,
+                c_out: 16,
+                stride: 1,
+            };
+            let x = to32(&randv(3, s.x_len(), 1.0));
+            let w = to32(&randv(4, s.w_len(), 0.5));
+            let bias = vec![0.1f32; s.c_out];
+            let dy = to32(&randv(5, s.y_len(), 1.0));
+            let mut y = vec![0.0f32; s.y_len()];
+            conv2d_fwd(&x, &w, &bias, &mut y, s);
+            let mut dw = vec![0.0f32; s.w_len()];
+            conv2d_bwd_w(&x, &dy, &mut dw, s, false);
+            let mut dx = vec![0.0f32; s.x_len()];
+            conv2d_bwd_x(&w, &dy, &mut dx, s, false);
+            outs.extend([y, dw, dx]);
+            outs
+        })
+    };
+    let (one, three) = (run(1), run(3));
+    for (i, (a, b)) in one.iter().zip(&three).enumerate() {
+        let same = a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+        assert!(same, "case {i}: 1 and 3 threads differ");
+    }
+}

@@ -532,7 +532,8 @@ pub fn run_cases<B: Backend>(
     Ok(out)
 }
 
-/// The CPU's attainable fp32 rate: a 1024^3 sgemm on all threads (matrixmultiply), the best of 3.
+/// The CPU's attainable fp32 rate: a 1024^3 sgemm on all threads (the gemm crate, as the CPU
+/// backend runs it), the best of 3.
 pub fn cpu_peak_gflops() -> f64 {
     let n = 1024;
     let a = vec![0.5f32; n * n];

@@ -1,5 +1,5 @@
-//! matmul on the CPU: serial GEMMs (strides for the transposes), one block per core.
-use super::{threads, CpuBackend, Scalar};
+//! matmul on the CPU: serial GEMMs (strides for the transposes) on a fixed number of blocks.
+use super::{CpuBackend, Scalar};
 use crate::backend::linear::check_matmul;
 use crate::backend::{LinearOps, MatmulShape, View};
 use crate::Result;
@@ -7,6 +7,9 @@ use rayon::prelude::*;
 
 /// Below this many flops a product stays on one core: a thread costs tens of microseconds.
 const PAR_FLOPS: f64 = 4e6;
+/// Larger products are cut into this many blocks (the pool's threads take them as they come): a
+/// fixed number, not the core count, so a result has the same bits on any number of cores.
+const PARTS: usize = 8;
 
 /// `c`'s base pointer, shared with the pool's threads that each write a disjoint block of it.
 #[derive(Clone, Copy)]
@@ -72,17 +75,16 @@ pub fn matmul<T: Scalar>(
                 )
             }
         };
-    let nt = if s.flops() < PAR_FLOPS { 1 } else { threads() };
     if k == 0 {
         if !acc {
             c.fill(T::zero());
         }
-    } else if nt == 1 {
+    } else if s.flops() < PAR_FLOPS {
         block((0, m), (0, n), (0, k), Out(c.as_mut_ptr()), n, beta);
     } else if k >= 4 * m.max(n) {
-        // Deep and small (the encoder's fc): each core takes a range of depth into a buffer of its
+        // Deep and small (the encoder's fc): each block is a range of depth into a buffer of its
         // own, summed into c in range order.
-        let ks = cuts(k, nt);
+        let ks = cuts(k, PARTS);
         let mut parts = vec![T::zero(); (ks.len() - 1) * m * n];
         let outs: Vec<_> = std::iter::once(Out(c.as_mut_ptr()))
             .chain(parts.chunks_mut(m * n).map(|p| Out(p.as_mut_ptr())))
@@ -106,12 +108,12 @@ pub fn matmul<T: Scalar>(
             }
         }
     } else {
-        // Each core takes a range of c's longer side, so the other operand is read only once.
+        // Each block is a range of c's longer side, so the other operand is read only once.
         let out = Out(c.as_mut_ptr());
         let blocks: Vec<_> = if m >= n {
-            cuts(m, nt).into_iter().map(|r| (r, (0, n))).collect()
+            cuts(m, PARTS).into_iter().map(|r| (r, (0, n))).collect()
         } else {
-            cuts(n, nt).into_iter().map(|r| ((0, m), r)).collect()
+            cuts(n, PARTS).into_iter().map(|r| ((0, m), r)).collect()
         };
         blocks.par_iter().for_each(|&(ir, jr)| {
             // SAFETY: the block's corner lies inside c.
