@@ -7,9 +7,12 @@ use rayon::prelude::*;
 
 /// Below this many flops a product stays on one core: a thread costs tens of microseconds.
 const PAR_FLOPS: f64 = 4e6;
-/// Larger products are cut into this many blocks (the pool's threads take them as they come): a
-/// fixed number, not the core count, so a result has the same bits on any number of cores.
+/// Larger products are cut into at most this many blocks (the pool's threads take them as they
+/// come), by shape and never by core count, so a result has the same bits on any number of cores.
 const PARTS: usize = 8;
+/// Each block along c's longer side packs the whole other operand again: blocks keep at least
+/// this many rows (or columns) so that the packing stays small beside the block's products.
+const MIN_SIDE: usize = 64;
 
 /// `c`'s base pointer, shared with the pool's threads that each write a disjoint block of it.
 #[derive(Clone, Copy)]
@@ -110,10 +113,11 @@ pub fn matmul<T: Scalar>(
     } else {
         // Each block is a range of c's longer side, so the other operand is read only once.
         let out = Out(c.as_mut_ptr());
+        let parts = (m.max(n) / MIN_SIDE).clamp(1, PARTS);
         let blocks: Vec<_> = if m >= n {
-            cuts(m, PARTS).into_iter().map(|r| (r, (0, n))).collect()
+            cuts(m, parts).into_iter().map(|r| (r, (0, n))).collect()
         } else {
-            cuts(n, PARTS).into_iter().map(|r| ((0, m), r)).collect()
+            cuts(n, parts).into_iter().map(|r| ((0, m), r)).collect()
         };
         blocks.par_iter().for_each(|&(ir, jr)| {
             // SAFETY: the block's corner lies inside c.
