@@ -371,12 +371,13 @@ fn cpu_results_do_not_depend_on_the_thread_count() {
             .unwrap();
         pool.install(|| {
             let mut outs = Vec::new();
-            // Deep and small (split over depth), wide (split over columns), tall (over rows).
+            // Deep and small (split over depth), wide (split over columns), tall (over rows), and
+            // a b^T with a small a (transposed first); each above the serial threshold.
             for (m, n, k, ta, tb) in [
-                (8, 50, 8192, false, true),
-                (64, 1024, 64, false, false),
-                (1024, 64, 96, true, false),
-                (16, 512, 300, false, true),
+                (16, 64, 32768, false, true),
+                (64, 1024, 512, false, false),
+                (1024, 64, 512, true, false),
+                (32, 2048, 512, false, true),
             ] {
                 let s = MatmulShape {
                     m,

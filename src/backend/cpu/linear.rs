@@ -5,8 +5,9 @@ use crate::backend::{LinearOps, MatmulShape, View};
 use crate::Result;
 use rayon::prelude::*;
 
-/// Below this many flops a product stays on one core: a thread costs tens of microseconds.
-const PAR_FLOPS: f64 = 4e6;
+/// Below this many flops a product stays on one core: a thread costs tens of microseconds and each
+/// block repacks an operand (state SAC's 256^3 products ran 20% faster unsplit on one core).
+const PAR_FLOPS: f64 = 4e7;
 /// Larger products are cut into at most this many blocks (the pool's threads take them as they
 /// come), by shape and never by core count, so a result has the same bits on any number of cores.
 const PARTS: usize = 8;
