@@ -1,7 +1,7 @@
 //! Every op at the agent's shapes, GPU against CPU, with GFLOP/s (criterion's throughput, in
 //! elements = flops) and each kernel's fraction of its adapter's attainable peak (the FMA probe on
-//! the GPU, a 1024^3 sgemm on the CPU). `PCR_BENCH_BATCH` sets the batch (default 128; the paper
-//! trains at 512), `PCR_BENCH_FILTER` keeps the ops whose name contains it.
+//! the GPU, the best sgemm of a few shapes on the CPU). `PCR_BENCH_BATCH` sets the batch (default
+//! 128; the paper trains at 512), `PCR_BENCH_FILTER` keeps the ops whose name contains it.
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use pcr_gpu::backend::cpu::CpuBackend;
 use pcr_gpu::backend::gpu::GpuBackend;
@@ -71,7 +71,7 @@ fn ops(c: &mut Criterion) {
     }
     let mut cpu = CpuBackend::new();
     let peak = cpu_peak_gflops();
-    println!("cpu: sgemm 1024^3 peak {peak:.1} GFLOP/s, batch {batch}");
+    println!("cpu: sgemm peak probe {peak:.1} GFLOP/s, batch {batch}");
     let all = cases(&mut cpu, batch).unwrap();
     run_backend(c, &mut cpu, "cpu", peak, all, filter.as_deref());
 }

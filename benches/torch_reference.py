@@ -345,26 +345,32 @@ def sync(device):
 
 
 def matmul_peak_gflops(device):
-    """fp32 matmul rate: 1024^3 on CPU (like the Rust sgemm probe), 8192^3 on CUDA with TF32 off."""
-    n = 1024 if device.type == "cpu" else 8192
-    reps = 5 if device.type == "cpu" else 10
+    """fp32 matmul rate, the best over shapes (m, n, k): on CPU the Rust probe's (1024^3,
+    128 x 1024 x 1024, 512 x 512 x 2048), on CUDA 8192^3; TF32 off."""
+    if device.type == "cpu":
+        shapes, reps = [(1024, 1024, 1024), (128, 1024, 1024), (512, 512, 2048)], 5
+    else:
+        shapes, reps = [(8192, 8192, 8192)], 10
     saved = (torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32,
              torch.get_float32_matmul_precision())
     torch.backends.cuda.matmul.allow_tf32 = False
     torch.set_float32_matmul_precision("highest")
     try:
-        a = torch.randn(n, n, device=device)
-        b = torch.randn(n, n, device=device)
-        c = a @ b
-        sync(device)
-        best = float("inf")
-        for _ in range(reps):
-            t = time.perf_counter()
+        rate = 0.0
+        for m, n, k in shapes:
+            a = torch.randn(m, k, device=device)
+            b = torch.randn(k, n, device=device)
             c = a @ b
             sync(device)
-            best = min(best, time.perf_counter() - t)
-        del c
-        return 2 * n ** 3 / best / 1e9
+            best = float("inf")
+            for _ in range(reps):
+                t = time.perf_counter()
+                c = a @ b
+                sync(device)
+                best = min(best, time.perf_counter() - t)
+            del c
+            rate = max(rate, 2 * m * n * k / best / 1e9)
+        return rate
     finally:
         torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = saved[0], saved[1]
         torch.set_float32_matmul_precision(saved[2])

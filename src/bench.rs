@@ -532,25 +532,29 @@ pub fn run_cases<B: Backend>(
     Ok(out)
 }
 
-/// The CPU's attainable fp32 rate: a 1024^3 sgemm on all threads (the gemm crate, as the CPU
-/// backend runs it), the best of 3.
+/// The CPU's attainable fp32 rate: the best of 3 runs each of a few GEMM shapes (1024^3, and the
+/// wide and deep kinds the networks have) on all threads, as the CPU backend runs them.
 pub fn cpu_peak_gflops() -> f64 {
-    let n = 1024;
-    let a = vec![0.5f32; n * n];
-    let bm = vec![0.25f32; n * n];
-    let mut c = vec![0.0f32; n * n];
-    let s = MatmulShape {
-        m: n,
-        n,
-        k: n,
-        trans_a: false,
-        trans_b: false,
-    };
-    (0..3)
-        .map(|_| {
-            let t = Instant::now();
-            crate::backend::cpu::linear::matmul(&a, &bm, None, &mut c, s, false);
-            s.flops() / t.elapsed().as_secs_f64() / 1e9
+    [(1024, 1024, 1024), (128, 1024, 1024), (512, 512, 2048)]
+        .into_iter()
+        .map(|(m, n, k)| {
+            let a = vec![0.5f32; m * k];
+            let bm = vec![0.25f32; k * n];
+            let mut c = vec![0.0f32; m * n];
+            let s = MatmulShape {
+                m,
+                n,
+                k,
+                trans_a: false,
+                trans_b: false,
+            };
+            (0..3)
+                .map(|_| {
+                    let t = Instant::now();
+                    crate::backend::cpu::linear::matmul(&a, &bm, None, &mut c, s, false);
+                    s.flops() / t.elapsed().as_secs_f64() / 1e9
+                })
+                .fold(0.0, f64::max)
         })
         .fold(0.0, f64::max)
 }

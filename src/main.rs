@@ -319,7 +319,7 @@ fn bench_ops(
                 "cpu ({} threads)",
                 std::thread::available_parallelism()?.get()
             );
-            eprintln!("{name}: sgemm 1024^3 peak {peak:.1} GFLOP/s");
+            eprintln!("{name}: sgemm peak probe {peak:.1} GFLOP/s");
             let cases = bench::cases(&mut c, batch)?;
             bench::run_cases(&mut c, cases, filter, samples, &name, peak)?
         }
@@ -400,7 +400,7 @@ fn bench_update(
                 "cpu ({} threads)",
                 std::thread::available_parallelism()?.get()
             );
-            eprintln!("{name}: sgemm 1024^3 peak {peak:.1} GFLOP/s");
+            eprintln!("{name}: sgemm peak probe {peak:.1} GFLOP/s");
             let mut c = CpuBackend::new();
             let ms = time_updates(&mut c, cfg.clone(), iters, 2)?;
             UpdateResult::new(variant, "cpu", &name, &cfg, image_size, ms, peak)
