@@ -13,6 +13,20 @@ pub fn sum_axes<T: Scalar>(
     scale: T,
     acc: bool,
 ) {
+    if inner == 1 {
+        // Column sums (bias gradients over a batch): row by row so the adds vectorize; each column
+        // is still summed in row order from zero, as below.
+        let mut s = vec![T::zero(); mid];
+        for row in x.chunks(mid.max(1)).take(outer) {
+            for (a, &v) in s.iter_mut().zip(row) {
+                *a = *a + v;
+            }
+        }
+        for (o, a) in out.iter_mut().zip(s) {
+            store(o, scale * a, acc);
+        }
+        return;
+    }
     for (b, o) in out.iter_mut().enumerate().take(mid) {
         let mut s = T::zero();
         for i in 0..outer {
