@@ -34,6 +34,11 @@ log "kernel tests on the GPU adapter"
 timeout 150 "$pack/bin/kernels-tests" --test-threads 4 >"$out/kernels-tests.txt" 2>&1
 echo "kernels-tests exit $?: $(grep -E '^test result' "$out/kernels-tests.txt" | tail -1)" | tee -a "$out/log.txt"
 
+# The whole update on the GPU against the CPU (the tuned path a GPU takes, and the tiny nets).
+log "agent tests on the GPU adapter"
+timeout 60 "$pack/bin/train-tests" gpu --test-threads 2 >"$out/train-tests-gpu.txt" 2>&1
+echo "train-tests (gpu) exit $?: $(grep -E '^test result' "$out/train-tests-gpu.txt" | tail -1)" | tee -a "$out/log.txt"
+
 : >"$out/bench-update.jsonl"
 for case in "pcr 512 108" "rad 512 108" "pcr 128 84" "rad 128 84"; do
     set -- $case
@@ -74,7 +79,7 @@ fi
 $py - "$out" <<'PY' || true
 import json, sys, os
 out = sys.argv[1]
-print(f"{'case':<22}{'backend':<14}{'ms/update':>10}{'GFLOP/s':>10}{'of peak':>9}")
+print(f"{'case':<22}{'backend':<14}{'ms/update':>10}{'host ms':>9}{'GFLOP/s':>10}{'of peak':>9}")
 for l in open(os.path.join(out, "bench-update.jsonl")):
     try:
         r = json.loads(l)
@@ -83,7 +88,8 @@ for l in open(os.path.join(out, "bench-update.jsonl")):
     case = f"{r['variant']} {r['batch']}/{r['image_size']}"
     b = r["backend"] + ("-" + r["precision"] if "precision" in r else "")
     pf = r.get("peak_fraction")
-    print(f"{case:<22}{b:<14}{r['median_ms']:>10.1f}{r['gflops']:>10.0f}{(pf or float('nan')):>9.2f}")
+    host = r.get("host_ms", float("nan"))
+    print(f"{case:<22}{b:<14}{r['median_ms']:>10.1f}{host:>9.1f}{r['gflops']:>10.0f}{(pf or float('nan')):>9.2f}")
 m = os.path.join(out, "metrics.jsonl")
 if os.path.exists(m):
     ev = [json.loads(l) for l in open(m) if '"eval"' in l]

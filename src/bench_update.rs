@@ -2,6 +2,7 @@
 //! warm-up on random data of the real shapes, with an analytic count of its floating-point work.
 use crate::agent::{Agent, AgentConfig, AuxLoss, Frame, FrameKind, ObsSpec, Replay};
 use crate::backend::{AugmentMode, Ops};
+use crate::error::Error;
 use crate::Result;
 use rand::{RngExt, SeedableRng};
 use std::time::Instant;
@@ -136,6 +137,8 @@ pub fn bench_config(aux: AuxLoss, batch: usize, image_size: usize, a: usize) -> 
 pub struct Timing {
     /// Milliseconds of each timed update (the update and a sync).
     pub ms: Vec<f64>,
+    /// Milliseconds of each timed update's recording and submission (before the sync).
+    pub host_ms: Vec<f64>,
     /// Bytes host to device and device to host per timed update.
     pub up_per_update: f64,
     pub down_per_update: f64,
@@ -176,9 +179,16 @@ pub fn time_updates<B: Ops>(
             .collect();
         replay.push(b, &act, rng.random_range(0.0..1.0), Frame::Pixels(&frame))?;
     }
-    let mut agent = Agent::new(b, cfg)?;
+    let batch = cfg.batch;
+    let mut agent = Agent::new(b, cfg).map_err(|e| match e {
+        Error::Limit { .. } => Error::Config(format!(
+            "{e}: the update's buffers at batch {batch} do not fit this adapter; lower --batch, or use --backend cpu"
+        )),
+        e => e,
+    })?;
     b.sync()?;
     let mut out = Vec::with_capacity(iters);
+    let mut host = Vec::with_capacity(iters);
     let mut traffic = b.traffic();
     for i in 0..warmup + iters {
         if i == warmup {
@@ -187,14 +197,18 @@ pub fn time_updates<B: Ops>(
         let t = Instant::now();
         // Step 0 every time: every part of the update runs (actor, temperature and EMA too).
         agent.update(b, &replay, 0)?;
+        b.flush()?;
+        let recorded = t.elapsed().as_secs_f64() * 1e3;
         b.sync()?;
         if i >= warmup {
             out.push(t.elapsed().as_secs_f64() * 1e3);
+            host.push(recorded);
         }
     }
     let (up, down) = b.traffic();
     Ok(Timing {
         ms: out,
+        host_ms: host,
         up_per_update: (up - traffic.0) as f64 / iters as f64,
         down_per_update: (down - traffic.1) as f64 / iters as f64,
     })
@@ -215,6 +229,9 @@ pub struct UpdateResult {
     pub peak_fraction: f64,
     pub bytes_up_per_update: f64,
     pub bytes_down_per_update: f64,
+    /// Median host time to record and submit one update (GPU: the part the device waits on before
+    /// it can start; CPU: the whole update).
+    pub host_ms: f64,
 }
 
 impl UpdateResult {
@@ -230,6 +247,8 @@ impl UpdateResult {
         let mut ms = t.ms;
         ms.sort_by(f64::total_cmp);
         let median = ms[ms.len() / 2];
+        let mut host = t.host_ms;
+        host.sort_by(f64::total_cmp);
         let gflop = update_flops(cfg) / 1e9;
         let gflops = gflop / (median / 1e3);
         Self {
@@ -245,6 +264,7 @@ impl UpdateResult {
             peak_fraction: gflops / peak_gflops,
             bytes_up_per_update: t.up_per_update,
             bytes_down_per_update: t.down_per_update,
+            host_ms: host[host.len() / 2],
         }
     }
 }

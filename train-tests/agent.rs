@@ -2,8 +2,8 @@
 //! gradients of each loss match finite differences.
 use pcr_gpu::agent::{Agent, AgentConfig, AuxLoss, Frame, FrameKind, ObsSpec, Part, Replay};
 use pcr_gpu::backend::cpu::CpuBackend;
-use pcr_gpu::backend::gpu::GpuBackend;
-use pcr_gpu::backend::{AugmentMode, Backend, Ops};
+use pcr_gpu::backend::gpu::{GpuBackend, Tuning};
+use pcr_gpu::backend::{AugmentMode, Backend, Conv2dShape, Ops};
 use rand::{RngExt, SeedableRng};
 use std::sync::{Mutex, MutexGuard};
 
@@ -180,57 +180,112 @@ fn assert_close(what: &str, got: &[f32], want: &[f32], tol: f32) {
     }
 }
 
+/// `updates` updates from the same start on both backends: losses, gradients and parameters agree.
+fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, what: &str) {
+    let aux = cfg.aux;
+    let len = cfg.batch.max(8);
+    let mut c = CpuBackend::new();
+    let rc = filled(&mut c, cfg, len, 5);
+    let rg = filled(g, cfg, len, 5);
+    let mut ac = Agent::new(&mut c, cfg.clone()).unwrap();
+    let mut ag = Agent::new(g, cfg.clone()).unwrap();
+    for step in 0..updates {
+        ac.update(&mut c, &rc, step).unwrap();
+        ag.update(g, &rg, step).unwrap();
+    }
+    let (sc, sg) = (ac.stats(&mut c).unwrap(), ag.stats(g).unwrap());
+    let rel = |a: f32, b: f32| (a - b).abs() / b.abs().max(1e-3);
+    assert!(
+        rel(sg.critic_loss, sc.critic_loss) < 1e-3,
+        "{what}: {sg:?} vs {sc:?}"
+    );
+    assert!(
+        rel(sg.actor_loss, sc.actor_loss) < 1e-3,
+        "{what}: {sg:?} vs {sc:?}"
+    );
+    if aux != AuxLoss::None {
+        assert!(
+            rel(sg.pred_loss.unwrap(), sc.pred_loss.unwrap()) < 1e-3,
+            "{what}: {sg:?} vs {sc:?}"
+        );
+        assert!(
+            rel(sg.cons_loss.unwrap(), sc.cons_loss.unwrap()) < 1e-3,
+            "{what}: {sg:?} vs {sc:?}"
+        );
+    }
+    let mut pairs = vec![
+        ("critic", &ac.critic, &ag.critic),
+        ("actor", &ac.actor, &ag.actor),
+        ("critic_target", &ac.critic_target, &ag.critic_target),
+    ];
+    if let (Some(x), Some(y)) = (ac.aux_set(), ag.aux_set()) {
+        pairs.push(("aux", x, y));
+    }
+    for (name, pc, pg) in pairs {
+        let want = c.read(pc.grads.view()).unwrap();
+        let got = g.read(pg.grads.view()).unwrap();
+        assert_close(&format!("{what} {aux:?} {name} grads"), &got, &want, 2e-3);
+        // Adam moves each parameter by about lr per step whatever the gradient's size, so
+        // parameters agree to a fraction of lr.
+        let want = c.read(pc.params.view()).unwrap();
+        let got = g.read(pg.params.view()).unwrap();
+        for (i, (x, y)) in got.iter().zip(&want).enumerate() {
+            assert!(
+                (x - y).abs() <= 0.5 * cfg.lr,
+                "{what} {aux:?} {name} params[{i}]: {x} vs {y}"
+            );
+        }
+    }
+}
+
 #[test]
 fn gpu_and_cpu_give_the_same_update() {
     let mut g = gpu();
     let g = g.as_mut().unwrap();
     for aux in [AuxLoss::PredCons, AuxLoss::PredContrastive] {
-        let cfg = tiny(tiny_pixels(), aux, 4);
-        let mut c = CpuBackend::new();
-        let rc = filled(&mut c, &cfg, 8, 5);
-        let rg = filled(g, &cfg, 8, 5);
-        let mut ac = Agent::new(&mut c, cfg.clone()).unwrap();
-        let mut ag = Agent::new(g, cfg.clone()).unwrap();
-        for step in 0..2 {
-            ac.update(&mut c, &rc, step).unwrap();
-            ag.update(g, &rg, step).unwrap();
-        }
-        let (sc, sg) = (ac.stats(&mut c).unwrap(), ag.stats(g).unwrap());
-        let rel = |a: f32, b: f32| (a - b).abs() / b.abs().max(1e-3);
-        assert!(
-            rel(sg.critic_loss, sc.critic_loss) < 1e-3,
-            "{sg:?} vs {sc:?}"
-        );
-        assert!(rel(sg.actor_loss, sc.actor_loss) < 1e-3, "{sg:?} vs {sc:?}");
-        assert!(
-            rel(sg.pred_loss.unwrap(), sc.pred_loss.unwrap()) < 1e-3,
-            "{sg:?} vs {sc:?}"
-        );
-        assert!(
-            rel(sg.cons_loss.unwrap(), sc.cons_loss.unwrap()) < 1e-3,
-            "{sg:?} vs {sc:?}"
-        );
-        let mut pairs = vec![
-            ("critic", &ac.critic, &ag.critic),
-            ("actor", &ac.actor, &ag.actor),
-            ("critic_target", &ac.critic_target, &ag.critic_target),
-        ];
-        pairs.push(("aux", ac.aux_set().unwrap(), ag.aux_set().unwrap()));
-        for (name, pc, pg) in pairs {
-            let want = c.read(pc.grads.view()).unwrap();
-            let got = g.read(pg.grads.view()).unwrap();
-            assert_close(&format!("{aux:?} {name} grads"), &got, &want, 2e-3);
-            // Adam moves each parameter by about lr per step whatever the gradient's size, so
-            // parameters agree to a fraction of lr.
-            let want = c.read(pc.params.view()).unwrap();
-            let got = g.read(pg.params.view()).unwrap();
-            for (i, (x, y)) in got.iter().zip(&want).enumerate() {
-                assert!(
-                    (x - y).abs() <= 0.5 * cfg.lr,
-                    "{aux:?} {name} params[{i}]: {x} vs {y}"
-                );
-            }
-        }
+        check_same_update(g, &tiny(tiny_pixels(), aux, 4), 2, "tiny");
+    }
+}
+
+/// The path a real GPU takes (tiled matmuls, split-K encoder fc, batch-split conv weight gradients,
+/// split bias sums), forced on whatever adapter runs the tests, against the CPU: one whole update.
+/// Not two: with the delta-orthogonal init some channels get an exactly-zero gradient, Adam turns
+/// its rounding noise into a step of ±1e-10 or 0 depending on the backend, and in the next update
+/// relu of a bias at 1e-10 against 0 flips whole masks (seen here at update 2, a 5% gradient
+/// difference in one layer with parameters equal to 1e-9).
+#[test]
+fn gpu_tuned_path_gives_the_cpu_update() {
+    let mut guard = gpu();
+    let g = guard.as_mut().unwrap();
+    g.set_tuning(Some(Tuning::Gpu));
+    // Frames of 60 translated into 68: convs 68 -> 33 -> 31 -> 29 -> 27, fc from 4 x 27 x 27.
+    let obs = ObsSpec::Pixels {
+        stack: 3,
+        image: 60,
+        mode: AugmentMode::Translate,
+    };
+    let cfg = tiny(obs, AuxLoss::PredCons, 32);
+    let conv1 = Conv2dShape {
+        n: 32,
+        c_in: 9,
+        h: 68,
+        w: 68,
+        c_out: 4,
+        stride: 2,
+    };
+    // The shapes do reach every split (one 64 x 64 output tile for the fc at batch 32).
+    assert!(g.dw_splits(conv1) > 1, "conv1 dw unsplit");
+    assert!(
+        g.reduce_splits(32, 4, 33 * 33) > 1,
+        "conv1 bias sum unsplit"
+    );
+    assert!(g.k_splits(1, 4 * 27 * 27) > 1, "encoder fc unsplit");
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        check_same_update(g, &cfg, 1, "gpu-tuned")
+    }));
+    g.set_tuning(None);
+    if let Err(e) = r {
+        std::panic::resume_unwind(e);
     }
 }
 

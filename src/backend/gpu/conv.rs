@@ -1,5 +1,5 @@
 //! conv2d on the GPU (shaders/conv2d.wgsl); the bias gradient is `sum_axes`.
-use super::GpuBackend;
+use super::{GpuBackend, Tuning};
 use crate::backend::conv::{check_conv2d_bwd, check_conv2d_fwd};
 use crate::backend::{Conv2dOps, Conv2dShape, ReduceOps, View};
 use crate::Result;
@@ -151,7 +151,7 @@ impl GpuBackend {
     /// few hundred for the encoder, too few to fill a GPU at batch 512, so the batch is cut
     /// into slabs until there are about 2048 workgroups (at least 4 samples each). On lavapipe,
     /// one split (two cores are full already). `PCR_CONV_DW_SPLITS=N` or `set_dw_splits` overrides.
-    fn dw_splits(&self, s: Conv2dShape) -> usize {
+    pub fn dw_splits(&self, s: Conv2dShape) -> usize {
         let forced = self.dw_splits.or_else(|| {
             std::env::var("PCR_CONV_DW_SPLITS")
                 .ok()
@@ -160,7 +160,7 @@ impl GpuBackend {
         if let Some(n) = forced {
             return n.clamp(1, s.n.max(1));
         }
-        if self.is_cpu_adapter() {
+        if self.tuning() == Tuning::Software {
             return 1;
         }
         let groups = s.c_in * s.c_out.div_ceil(DW_CH);

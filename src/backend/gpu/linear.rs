@@ -1,5 +1,5 @@
 //! matmul on the GPU (shaders/matmul.wgsl).
-use super::GpuBackend;
+use super::{GpuBackend, Tuning};
 use crate::backend::linear::check_matmul;
 use crate::backend::{LinearOps, MatmulShape, ReduceOps, View};
 use crate::Result;
@@ -64,7 +64,7 @@ impl GpuBackend {
             Ok("tiled") => return MatmulKernel::Tiled,
             _ => {}
         }
-        if !self.is_cpu_adapter() {
+        if self.tuning() == Tuning::Gpu {
             MatmulKernel::Tiled
         } else if vec_nn_ok(a, b, s) {
             MatmulKernel::VecNN
@@ -142,8 +142,11 @@ impl GpuBackend {
 
     /// How many K-slices to cut a matmul into so that `tiles` output tiles still fill the device:
     /// a few workgroups per thread on lavapipe, a few hundred on a GPU. Long K only.
-    fn k_splits(&self, tiles: usize, k: usize) -> usize {
-        let want = if self.is_cpu_adapter() { 8 } else { 512 };
+    pub fn k_splits(&self, tiles: usize, k: usize) -> usize {
+        let want = match self.tuning() {
+            Tuning::Software => 8,
+            Tuning::Gpu => 512,
+        };
         if tiles >= want || k < 2048 {
             1
         } else {

@@ -29,6 +29,28 @@ const UNIFORM_SLOT: usize = 256;
 /// (safe: queue writes land after every earlier submission and before the next).
 const UNIFORM_SLOTS: u32 = 16384;
 
+/// What the kernel choices and work splits are tuned for: a software adapter's few cores
+/// (lavapipe), or a GPU's thousands of lanes. Chosen from the adapter; `PCR_TUNING=gpu|software`
+/// or [`GpuBackend::set_tuning`] overrides, so lavapipe can run the exact path a GPU takes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tuning {
+    Software,
+    Gpu,
+}
+
+impl std::str::FromStr for Tuning {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "gpu" => Ok(Tuning::Gpu),
+            "software" => Ok(Tuning::Software),
+            _ => Err(Error::Config(format!(
+                "PCR_TUNING={s}: expected gpu or software (or unset it)"
+            ))),
+        }
+    }
+}
+
 /// One adapter as `pcr-gpu devices` shows it.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct AdapterSummary {
@@ -303,6 +325,8 @@ pub struct GpuBackend {
     reduce_scratch: Option<Buf>,
     /// Tests: a fixed number of sum_axes splits.
     reduce_splits: Option<usize>,
+    /// What kernel choices and splits are tuned for (from the adapter unless overridden).
+    tuning: Tuning,
     /// Bytes sent host to device by `write`, for the per-update transfer counter.
     pub bytes_up: u64,
     /// Bytes read back by `read`.
@@ -334,6 +358,10 @@ impl GpuBackend {
 
     pub fn from_adapter(adapter: wgpu::Adapter) -> Result<Self> {
         let info = adapter.get_info();
+        let tuning = match std::env::var("PCR_TUNING") {
+            Ok(v) => v.parse()?,
+            Err(_) => Self::adapter_tuning(&info),
+        };
         let shaders = registry::reflect_all()?;
         let limits = required_limits(&adapter, &shaders)?;
         let timestamps = adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
@@ -385,6 +413,7 @@ impl GpuBackend {
             dw_splits: None,
             reduce_scratch: None,
             reduce_splits: None,
+            tuning,
             bytes_up: 0,
             bytes_down: 0,
         };
@@ -407,6 +436,23 @@ impl GpuBackend {
 
     pub fn is_cpu_adapter(&self) -> bool {
         self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
+    fn adapter_tuning(info: &wgpu::AdapterInfo) -> Tuning {
+        if info.device_type == wgpu::DeviceType::Cpu {
+            Tuning::Software
+        } else {
+            Tuning::Gpu
+        }
+    }
+
+    pub fn tuning(&self) -> Tuning {
+        self.tuning
+    }
+
+    /// Tunes kernel choices and splits for `t` (None: for this adapter).
+    pub fn set_tuning(&mut self, t: Option<Tuning>) {
+        self.tuning = t.unwrap_or_else(|| Self::adapter_tuning(&self.info));
     }
 
     pub fn has_timestamps(&self) -> bool {

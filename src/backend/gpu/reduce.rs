@@ -1,5 +1,5 @@
 //! Tree reductions on the GPU (shaders/reduce.wgsl).
-use super::GpuBackend;
+use super::{GpuBackend, Tuning};
 use crate::backend::{check_len, ReduceOps, View};
 use crate::Result;
 
@@ -102,11 +102,11 @@ impl GpuBackend {
     /// gradients: 32 outputs of 512 x 2601 at batch 512) would leave most of a GPU idle, so they
     /// take about 512 workgroups, each summing at least 16k elements. One on lavapipe, whose two
     /// cores are busy either way. `set_reduce_splits` overrides.
-    fn reduce_splits(&self, outer: usize, mid: usize, inner: usize) -> usize {
+    pub fn reduce_splits(&self, outer: usize, mid: usize, inner: usize) -> usize {
         if let Some(n) = self.reduce_splits {
             return n.clamp(1, outer.max(1));
         }
-        if self.is_cpu_adapter() {
+        if self.tuning() == Tuning::Software {
             return 1;
         }
         let by_work = (outer * inner / (16 << 10)).max(1);
