@@ -139,6 +139,9 @@ pub struct Timing {
     pub ms: Vec<f64>,
     /// Milliseconds of each timed update's recording and submission (before the sync).
     pub host_ms: Vec<f64>,
+    /// Device memory of the agent (networks, optimiser moments, activations, scratch), the
+    /// benchmark's small replay not included.
+    pub agent_bytes: u64,
     /// Bytes host to device and device to host per timed update.
     pub up_per_update: f64,
     pub down_per_update: f64,
@@ -180,6 +183,7 @@ pub fn time_updates<B: Ops>(
         replay.push(b, &act, rng.random_range(0.0..1.0), Frame::Pixels(&frame))?;
     }
     let batch = cfg.batch;
+    let before_agent = b.allocated_bytes();
     let mut agent = Agent::new(b, cfg).map_err(|e| match e {
         Error::Limit { .. } => Error::Config(format!(
             "{e}: the update's buffers at batch {batch} do not fit this adapter; lower --batch, or use --backend cpu"
@@ -209,6 +213,7 @@ pub fn time_updates<B: Ops>(
     Ok(Timing {
         ms: out,
         host_ms: host,
+        agent_bytes: b.allocated_bytes() - before_agent,
         up_per_update: (up - traffic.0) as f64 / iters as f64,
         down_per_update: (down - traffic.1) as f64 / iters as f64,
     })
@@ -232,6 +237,8 @@ pub struct UpdateResult {
     /// Median host time to record and submit one update (GPU: the part the device waits on before
     /// it can start; CPU: the whole update).
     pub host_ms: f64,
+    /// The agent's device memory in MiB (see [`Timing::agent_bytes`]); a training run adds the replay.
+    pub agent_mib: f64,
 }
 
 impl UpdateResult {
@@ -265,6 +272,7 @@ impl UpdateResult {
             bytes_up_per_update: t.up_per_update,
             bytes_down_per_update: t.down_per_update,
             host_ms: host[host.len() / 2],
+            agent_mib: t.agent_bytes as f64 / (1u64 << 20) as f64,
         }
     }
 }

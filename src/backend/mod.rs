@@ -124,6 +124,8 @@ pub trait Backend {
     fn sync(&mut self) -> Result<()>;
     /// Bytes moved host to device (writes) and device to host (reads) so far.
     fn traffic(&self) -> (u64, u64);
+    /// Bytes of every buffer allocated so far (none is freed before the backend is dropped).
+    fn allocated_bytes(&self) -> u64;
     /// Starts the work recorded so far without waiting for it (a no-op where ops run at once).
     fn flush(&mut self) -> Result<()> {
         Ok(())

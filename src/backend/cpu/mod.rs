@@ -108,6 +108,8 @@ pub struct CpuBackend {
     /// Bytes written and read through the Backend calls (as a device would move them).
     up: u64,
     down: u64,
+    /// Bytes of all buffers allocated (`allocated_bytes`).
+    allocated: u64,
 }
 
 impl CpuBackend {
@@ -276,6 +278,7 @@ impl Backend for CpuBackend {
 
     fn alloc(&mut self, len: usize, dtype: DType) -> Result<Buf> {
         let id = self.bufs.len() as u32;
+        self.allocated += 4 * len as u64;
         self.bufs.push(match dtype {
             DType::F32 => Storage::F32(vec![0.0; len]),
             DType::U32 => Storage::U32(vec![0; len]),
@@ -285,6 +288,10 @@ impl Backend for CpuBackend {
 
     fn traffic(&self) -> (u64, u64) {
         (self.up, self.down)
+    }
+
+    fn allocated_bytes(&self) -> u64 {
+        self.allocated
     }
 
     fn write(&mut self, dst: View, data: &[f32]) -> Result<()> {

@@ -874,6 +874,10 @@ impl Backend for GpuBackend {
         (self.bytes_up, self.bytes_down)
     }
 
+    fn allocated_bytes(&self) -> u64 {
+        self.bufs.iter().map(|(b, _)| b.size()).sum()
+    }
+
     fn sync(&mut self) -> Result<()> {
         GpuBackend::flush(self)?;
         self.device
