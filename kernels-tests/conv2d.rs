@@ -38,15 +38,32 @@ fn gpu_vs_cpu_split(seed: u64, s: Conv2dShape, acc: bool, with_dx: bool, splits:
     let (bc, bg) = up2(&mut c, &mut g, &b);
     let (dyc, dyg) = up2(&mut c, &mut g, &dy);
     let (yc, yg) = out2(&mut c, &mut g, s.y_len());
-    c.conv2d_fwd(xc.view(), wc.view(), bc.view(), yc.view(), s)
-        .unwrap();
-    g.conv2d_fwd(xg.view(), wg.view(), bg.view(), yg.view(), s)
-        .unwrap();
-    assert_close32(
-        &format!("conv2d y {what}"),
-        &read(&mut *g, yg),
-        &read(&mut c, yc),
-        GPU_TOL,
+    // Plain, then with the fused ReLU: GPU against CPU each time.
+    let mut outs = Vec::new();
+    for relu in [false, true] {
+        c.conv2d_fwd(xc.view(), wc.view(), bc.view(), yc.view(), s, relu)
+            .unwrap();
+        g.conv2d_fwd(xg.view(), wg.view(), bg.view(), yg.view(), s, relu)
+            .unwrap();
+        let want = read(&mut c, yc);
+        let name = format!("conv2d y relu={relu} {what}");
+        assert_close32(&name, &read(&mut *g, yg), &want, GPU_TOL);
+        outs.push(want);
+    }
+    let (plain, fused) = (&outs[0], &outs[1]);
+    // On the CPU the fused ReLU is exactly relu_fwd of the plain output.
+    let mut want = vec![0.0f32; plain.len()];
+    pcr_gpu::backend::cpu::nn::relu_fwd(plain, &mut want);
+    assert!(
+        fused
+            .iter()
+            .zip(&want)
+            .all(|(a, b)| a.to_bits() == b.to_bits()),
+        "conv2d relu(y) {what}: the fused ReLU differs from relu_fwd"
+    );
+    assert!(
+        fused.len() < 16 || (fused.contains(&0.0) && fused.iter().any(|v| *v > 0.0)),
+        "{what}: the ReLU should clip some outputs and keep others"
     );
 
     let xl = if with_dx { s.x_len() } else { 0 };
@@ -164,7 +181,7 @@ fn conv2d_bwd_cpu_matches_finite_differences() {
         let dy = randv(seed + 3, s.y_len(), 1.0);
         let loss = |x: &[f64], w: &[f64], b: &[f64]| {
             let mut y = vec![0.0; s.y_len()];
-            conv2d_fwd(x, w, b, &mut y, s);
+            conv2d_fwd(x, w, b, &mut y, s, false);
             dot(&y, &dy)
         };
         let mut dx = vec![0.0; s.x_len()];
@@ -204,7 +221,7 @@ fn conv2d_fwd_cpu_matches_direct_loop() {
         let w = randv(2, s.w_len(), 1.0);
         let b = randv(3, s.c_out, 1.0);
         let mut y = vec![0.0; s.y_len()];
-        conv2d_fwd(&x, &w, &b, &mut y, s);
+        conv2d_fwd(&x, &w, &b, &mut y, s, false);
         let (ho, wo) = (s.ho(), s.wo());
         let mut want = vec![0.0; s.y_len()];
         for n in 0..s.n {
@@ -242,14 +259,14 @@ fn conv2d_rejects_bad_shapes() {
         let g = be.alloc_f32(s.x_len() + s.w_len() + s.c_out).unwrap();
         let (xv, wv, bv, yv) = (x.view(), w.view(), b.view(), y.view());
         // Sanity: the right shapes pass.
-        be.conv2d_fwd(xv, wv, bv, yv, s).unwrap();
+        be.conv2d_fwd(xv, wv, bv, yv, s, true).unwrap();
         let e = be
-            .conv2d_fwd(x.slice(0, s.x_len() - 1), wv, bv, yv, s)
+            .conv2d_fwd(x.slice(0, s.x_len() - 1), wv, bv, yv, s, false)
             .unwrap_err()
             .to_string();
         assert!(e.contains("conv2d_fwd") && e.contains("x has"), "{e}");
         let e = be
-            .conv2d_fwd(xv, wv, bv, y.slice(0, 5), s)
+            .conv2d_fwd(xv, wv, bv, y.slice(0, 5), s, true)
             .unwrap_err()
             .to_string();
         assert!(e.contains("y has"), "{e}");
@@ -258,10 +275,15 @@ fn conv2d_rejects_bad_shapes() {
             Conv2dShape { h: 2, ..s },
             Conv2dShape { c_in: 0, ..s },
         ] {
-            assert!(be.conv2d_fwd(xv, wv, bv, yv, bad).is_err(), "{bad:?}");
+            assert!(
+                be.conv2d_fwd(xv, wv, bv, yv, bad, false).is_err(),
+                "{bad:?}"
+            );
         }
         // Output aliasing an input.
-        assert!(be.conv2d_fwd(xv, wv, bv, x.slice(0, s.y_len()), s).is_err());
+        assert!(be
+            .conv2d_fwd(xv, wv, bv, x.slice(0, s.y_len()), s, true)
+            .is_err());
         let (wl, xl) = (s.w_len(), s.x_len());
         let dw = g.slice(xl, wl);
         let db = g.slice(xl + wl, s.c_out);

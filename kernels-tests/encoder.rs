@@ -89,7 +89,14 @@ fn forward(x: &[f64], p: &[f64], n: usize, size: usize) -> Saved {
     let mut acts = vec![x.to_vec()];
     for (l, s) in layers(n, size).into_iter().enumerate() {
         let mut y = vec![0.0; s.y_len()];
-        conv::conv2d_fwd(acts.last().unwrap(), g(2 * l), g(2 * l + 1), &mut y, s);
+        conv::conv2d_fwd(
+            acts.last().unwrap(),
+            g(2 * l),
+            g(2 * l + 1),
+            &mut y,
+            s,
+            false,
+        );
         let mut a = vec![0.0; y.len()];
         nn::relu_fwd(&y, &mut a);
         acts.push(a);
@@ -291,8 +298,15 @@ pub(crate) fn run_encoder<B: Backend + LinearOps + Conv2dOps + NnOps>(
     let mut pre = Vec::new();
     for (l, s) in ls.iter().enumerate() {
         let y = b.alloc_f32(s.y_len()).unwrap().view();
-        b.conv2d_fwd(*acts.last().unwrap(), pv(2 * l), pv(2 * l + 1), y, *s)
-            .unwrap();
+        b.conv2d_fwd(
+            *acts.last().unwrap(),
+            pv(2 * l),
+            pv(2 * l + 1),
+            y,
+            *s,
+            false,
+        )
+        .unwrap();
         let a = b.alloc_f32(s.y_len()).unwrap().view();
         b.relu_fwd(y, a).unwrap();
         pre.push(y);

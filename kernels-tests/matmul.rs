@@ -405,7 +405,7 @@ fn cpu_results_do_not_depend_on_the_thread_count() {
             let bias = vec![0.1f32; s.c_out];
             let dy = to32(&randv(5, s.y_len(), 1.0));
             let mut y = vec![0.0f32; s.y_len()];
-            conv2d_fwd(&x, &w, &bias, &mut y, s);
+            conv2d_fwd(&x, &w, &bias, &mut y, s, false);
             let mut dw = vec![0.0f32; s.w_len()];
             conv2d_bwd_w(&x, &dy, &mut dw, s, false);
             let mut dx = vec![0.0f32; s.x_len()];

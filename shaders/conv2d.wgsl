@@ -9,9 +9,9 @@
 // Accumulators are arrays indexed only by constants once the fixed-count loops unroll (stores go
 // through helpers called with constant indices for that reason); a dynamic index would demote
 // them to memory.
-//   conv2d_fwd_s1/_s2 — y = conv(x, w) + b as an implicit GEMM (the im2col index is stepped through
-//                       the window, never stored): a workgroup owns 64 segments x 8 output
-//                       channels, an invocation SEG pixels x 8 channels.
+//   conv2d_fwd_s1/_s2 — y = conv(x, w) + b, ReLU'd when p.relu, as an implicit GEMM (the im2col
+//                       index is stepped through the window, never stored): a workgroup owns 64
+//                       segments x 8 output channels, an invocation SEG pixels x 8 channels.
 //   conv2d_dx_s1      — dx as a direct gather over dy: an invocation owns SEG dx pixels x 8 input
 //                       channels; per (output channel, ky) it loads the SEG + 2 dy values its taps
 //                       reach, zero outside dy.
@@ -32,7 +32,9 @@ struct Params {
     step_b: u32, step_y: u32, step_x: u32,
     // conv2d_dw: samples per batch split; split z (workgroup z) sums samples [z nb, (z + 1) nb)
     // into the z-th dw slab at dst_off (the host adds the slabs; one split writes dw itself).
-    nb: u32, _p0: u32, _p1: u32, _p2: u32,
+    nb: u32,
+    // conv2d_fwd: ReLU the output (y = max(conv + b, 0)).
+    relu: u32, _p1: u32, _p2: u32,
 }
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
@@ -69,14 +71,18 @@ fn wload(r: vec4<u32>, k: u32) -> vec4<f32> {
     return vec4<f32>(wts[r.x + k], wts[r.y + k], wts[r.z + k], wts[r.w + k]);
 }
 
-// y (or dx) at `base + c * plane` for the 4 channels ch..ch+3 that exist; `bias` from aux, or `acc`
-// adds to what is there.
+// y (or dx) at `base + c * plane` for the 4 channels ch..ch+3 that exist; `bias` from aux (and the
+// ReLU if asked), or `acc` adds to what is there.
 fn store4(base: u32, plane: u32, ch: u32, count: u32, v: vec4<f32>, bias: bool) {
     for (var c = 0u; c < 4u; c++) {
         if (ch + c < count) {
             let i = base + c * plane;
             var x = v[c];
-            if (bias) { x += aux[p.aux_off + ch + c]; }
+            if (bias) {
+                x += aux[p.aux_off + ch + c];
+                // The same select as relu.wgsl, so fused and separate ReLU agree bit for bit.
+                if (p.relu != 0u) { x = select(x, 0.0, x < 0.0); }
+            }
             if (p.acc != 0u) { x += dst[i]; }
             dst[i] = x;
         }

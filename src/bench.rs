@@ -191,7 +191,7 @@ pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>>
             shape: shape.clone(),
             flops: s.flops(),
             bytes: None,
-            run: Box::new(move |b: &mut B| b.conv2d_fwd(x, w, bias, y, s)),
+            run: Box::new(move |b: &mut B| b.conv2d_fwd(x, w, bias, y, s, true)),
         });
         // The first conv takes pixels, so the agent never asks for its input gradient.
         let dxo = (l > 0).then_some(dx);

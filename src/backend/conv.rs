@@ -37,7 +37,17 @@ impl Conv2dShape {
 }
 
 pub trait Conv2dOps {
-    fn conv2d_fwd(&mut self, x: View, w: View, b: View, y: View, s: Conv2dShape) -> Result<()>;
+    /// `y = conv(x, w) + b`, then `y = max(y, 0)` when `relu` (the encoder's conv and ReLU in one
+    /// pass, so the pre-activation is never stored).
+    fn conv2d_fwd(
+        &mut self,
+        x: View,
+        w: View,
+        b: View,
+        y: View,
+        s: Conv2dShape,
+        relu: bool,
+    ) -> Result<()>;
     /// `dx (+)= conv2d_x_grad`, `dw (+)= conv2d_w_grad`, `db (+)= sum over n, h, w of dy`.
     #[allow(clippy::too_many_arguments)]
     fn conv2d_bwd(

@@ -378,13 +378,17 @@ impl LayerNorm {
     }
 }
 
-/// 3x3 convolution, no padding, stride 1 or 2 (no activation: the encoder adds its ReLU).
+/// 3x3 convolution, no padding, stride 1 or 2, then ReLU: the encoder's layer. The ReLU runs inside
+/// the conv's forward, so `y` is the activation and the pre-activation is never stored; the
+/// backward takes the activation's gradient.
 pub struct Conv2d {
     pub w: Param,
     pub b: Param,
     /// The shape at the maximum batch.
     pub shape: Conv2dShape,
     y: View,
+    /// The pre-activation's gradient (layers that take gradients).
+    dy: Option<View>,
     dx: Option<View>,
     x: Option<View>,
     n: usize,
@@ -402,26 +406,36 @@ impl Conv2d {
         spec.add(&format!("{name}.b"), &[c_out], Kind::Bias, Init::Const(0.0))
     }
 
-    /// `shape.n` is the maximum batch.
+    /// `shape.n` is the maximum batch; `grads`: whether backward may run, `need_dx`: whether it
+    /// may be asked for the input's gradient.
     pub fn new<B: Ops>(
         b: &mut B,
         set: &ParamSet,
         name: &str,
         shape: Conv2dShape,
+        grads: bool,
         need_dx: bool,
     ) -> Result<Self> {
         let w = set.get(&format!("{name}.w"), &[shape.c_out, shape.c_in, 3, 3])?;
         let bias = set.get(&format!("{name}.b"), &[shape.c_out])?;
+        let y = alloc(b, shape.y_len())?;
+        let dy = if grads {
+            Some(alloc(b, shape.y_len())?)
+        } else {
+            None
+        };
+        let dx = if grads && need_dx {
+            Some(alloc(b, shape.x_len())?)
+        } else {
+            None
+        };
         Ok(Self {
             w,
             b: bias,
             shape,
-            y: alloc(b, shape.y_len())?,
-            dx: if need_dx {
-                Some(alloc(b, shape.x_len())?)
-            } else {
-                None
-            },
+            y,
+            dy,
+            dx,
             x: None,
             n: 0,
         })
@@ -431,25 +445,34 @@ impl Conv2d {
         Conv2dShape { n, ..self.shape }
     }
 
+    /// `relu(conv(x) + b)`.
     pub fn forward<B: Ops>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
         check_batch("Conv2d::forward", n, self.shape.n)?;
         let s = self.at(n);
         let y = self.y.slice(0, s.y_len());
-        b.conv2d_fwd(x, self.w.value, self.b.value, y, s)?;
+        b.conv2d_fwd(x, self.w.value, self.b.value, y, s, true)?;
         self.x = Some(x);
         self.n = n;
         Ok(y)
     }
 
+    /// From `dact`, the gradient of the last forward's output: the ReLU's mask (from that output),
+    /// then the conv's gradients; `acc` adds to the parameter gradients (and dx).
     pub fn backward<B: Ops>(
         &mut self,
         b: &mut B,
-        dy: View,
+        dact: View,
         acc: bool,
         want_dx: bool,
     ) -> Result<Option<View>> {
         let x = saved("Conv2d::backward", self.x)?;
         let s = self.at(self.n);
+        let no_grads = || crate::Error::Shape {
+            op: "Conv2d::backward",
+            msg: "a gradient asked of a layer built without gradients".into(),
+        };
+        let dy = self.dy.ok_or_else(no_grads)?.slice(0, s.y_len());
+        b.relu_bwd(self.y.slice(0, s.y_len()), dact, dy, false)?;
         let dx = if want_dx {
             let dx = self.dx.ok_or_else(|| crate::Error::Shape {
                 op: "Conv2d::backward",
@@ -560,9 +583,8 @@ pub struct PixelEncoder {
     pub convs: Vec<Conv2d>,
     pub fc: Linear,
     pub ln: LayerNorm,
-    /// ReLU outputs of the convs and their gradient buffers (the latter only when `conv_grads`).
-    acts: Vec<View>,
-    dacts: Vec<View>,
+    /// Whether backward can reach the convs.
+    conv_grads: bool,
     tanh: Option<(View, View)>,
     detached: bool,
     n: usize,
@@ -616,8 +638,6 @@ impl PixelEncoder {
         conv_grads: bool,
     ) -> Result<Self> {
         let mut convs = Vec::new();
-        let mut acts = Vec::new();
-        let mut dacts = Vec::new();
         for (i, s) in cfg.conv_shapes(n_max).into_iter().enumerate() {
             // The first conv's input is the observation: no gradient.
             convs.push(Conv2d::new(
@@ -625,12 +645,9 @@ impl PixelEncoder {
                 conv_set,
                 &format!("{conv_name}.conv{i}"),
                 s,
-                conv_grads && i > 0,
+                conv_grads,
+                i > 0,
             )?);
-            acts.push(alloc(b, s.y_len())?);
-            if conv_grads {
-                dacts.push(alloc(b, s.y_len())?);
-            }
         }
         let fc = Linear::new(
             b,
@@ -661,8 +678,7 @@ impl PixelEncoder {
             convs,
             fc,
             ln,
-            acts,
-            dacts,
+            conv_grads,
             tanh,
             detached: true,
             n: 0,
@@ -674,18 +690,15 @@ impl PixelEncoder {
     pub fn forward<B: Ops>(&mut self, b: &mut B, x: View, n: usize, detach: bool) -> Result<View> {
         ensure(
             "PixelEncoder::forward",
-            detach || !self.dacts.is_empty() || self.convs.is_empty(),
+            detach || self.conv_grads || self.convs.is_empty(),
             || {
                 "a gradient through the convs asked of an encoder built without conv gradients"
                     .into()
             },
         )?;
         let mut h = x;
-        for (c, a) in self.convs.iter_mut().zip(&self.acts) {
-            let y = c.forward(b, h, n)?;
-            let a = a.slice(0, y.len);
-            b.relu_fwd(y, a)?;
-            h = a;
+        for c in self.convs.iter_mut() {
+            h = c.forward(b, h, n)?;
         }
         self.head(b, h, n, detach)
     }
@@ -725,7 +738,7 @@ impl PixelEncoder {
     pub fn reattach(&mut self) -> Result<View> {
         ensure(
             "PixelEncoder::reattach",
-            !self.dacts.is_empty() || self.convs.is_empty(),
+            self.conv_grads || self.convs.is_empty(),
             || "an encoder built without conv gradients".into(),
         )?;
         ensure("PixelEncoder::reattach", self.n > 0, || {
@@ -759,9 +772,7 @@ impl PixelEncoder {
             return Ok(());
         };
         for i in (0..self.convs.len()).rev() {
-            let dy = self.dacts[i].slice(0, dact.len);
-            b.relu_bwd(self.acts[i].slice(0, dact.len), dact, dy, false)?;
-            match self.convs[i].backward(b, dy, acc, i > 0)? {
+            match self.convs[i].backward(b, dact, acc, i > 0)? {
                 Some(dx) => dact = dx,
                 None => break,
             }

@@ -120,8 +120,9 @@ fn gemm<T: Scalar>(
     }
 }
 
-/// `y[n, c_out, ho, wo] = conv(x, w) + b`.
-pub fn conv2d_fwd<T: Scalar>(x: &[T], w: &[T], b: &[T], y: &mut [T], s: Conv2dShape) {
+/// `y[n, c_out, ho, wo] = conv(x, w) + b`, then ReLU'd in place per sample when `relu` (while
+/// the sample is in cache; the same `x < 0 -> 0` as `relu_fwd`).
+pub fn conv2d_fwd<T: Scalar>(x: &[T], w: &[T], b: &[T], y: &mut [T], s: Conv2dShape, relu: bool) {
     let (hw, hwo, kk) = (s.h * s.w, s.ho() * s.wo(), s.c_in * 9);
     let (chw, ohw) = (s.c_in * hw, s.c_out * hwo);
     par_runs(y, ohw, |first, ys| {
@@ -145,6 +146,13 @@ pub fn conv2d_fwd<T: Scalar>(x: &[T], w: &[T], b: &[T], y: &mut [T], s: Conv2dSh
                 yb,
                 (hwo, 1),
             );
+            if relu {
+                // A select and a store for every element (a store only where negative would
+                // not vectorize).
+                for v in yb.iter_mut() {
+                    *v = if *v < T::zero() { T::zero() } else { *v };
+                }
+            }
         }
     });
 }
@@ -243,10 +251,18 @@ pub fn conv2d_bwd_b<T: Scalar>(dy: &[T], db: &mut [T], s: Conv2dShape, acc: bool
 }
 
 impl Conv2dOps for CpuBackend {
-    fn conv2d_fwd(&mut self, x: View, w: View, b: View, y: View, s: Conv2dShape) -> Result<()> {
+    fn conv2d_fwd(
+        &mut self,
+        x: View,
+        w: View,
+        b: View,
+        y: View,
+        s: Conv2dShape,
+        relu: bool,
+    ) -> Result<()> {
         check_conv2d_fwd(x, w, b, y, s)?;
         self.with_out(y, |me, out| {
-            conv2d_fwd(me.f(x)?, me.f(w)?, me.f(b)?, out, s);
+            conv2d_fwd(me.f(x)?, me.f(w)?, me.f(b)?, out, s, relu);
             Ok(())
         })
     }

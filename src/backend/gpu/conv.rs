@@ -24,7 +24,8 @@ struct Params {
     step_y: u32,
     step_x: u32,
     nb: u32,
-    _pad: [u32; 3],
+    relu: u32,
+    _pad: [u32; 2],
 }
 
 /// Pixels per row segment (`SEG` in the shader), invocations per workgroup, channels per
@@ -53,7 +54,8 @@ fn params(s: Conv2dShape, src: View, wts: View, aux: View, dst: View, acc: bool)
         step_y: 0,
         step_x: 0,
         nb: s.n as u32,
-        _pad: [0; 3],
+        relu: 0,
+        _pad: [0; 2],
     }
 }
 
@@ -63,9 +65,18 @@ fn seg_groups(segs: usize, channels: usize) -> [u32; 3] {
 }
 
 impl Conv2dOps for GpuBackend {
-    fn conv2d_fwd(&mut self, x: View, w: View, b: View, y: View, s: Conv2dShape) -> Result<()> {
+    fn conv2d_fwd(
+        &mut self,
+        x: View,
+        w: View,
+        b: View,
+        y: View,
+        s: Conv2dShape,
+        relu: bool,
+    ) -> Result<()> {
         check_conv2d_fwd(x, w, b, y, s)?;
-        let p = params(s, x, w, b, y, false);
+        let mut p = params(s, x, w, b, y, false);
+        p.relu = relu as u32;
         let key = if s.stride == 1 {
             "conv2d::conv2d_fwd_s1"
         } else {
