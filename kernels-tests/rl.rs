@@ -3,7 +3,7 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::{rl as cpu_rl, CpuBackend};
 use pcr_gpu::backend::gpu::GpuBackend;
-use pcr_gpu::backend::{AugmentMode, AugmentShape, Backend, Buf, DType, RlOps, View};
+use pcr_gpu::backend::{AugmentMode, AugmentShape, Backend, Buf, DType, FrameChunks, RlOps, View};
 use rand::RngExt;
 
 /// Policy inputs: mu and raw log-std in [-scale, scale], eps in [-1.5, 1.5].
@@ -452,17 +452,25 @@ fn td_target_gpu_matches_cpu_and_formula() {
     }
 }
 
-/// Random bytes for `nframes` frames, packed little-endian into words (the last one partly used).
+/// Random bytes for `nframes` frames, and those frames packed little-endian into words, each frame
+/// from a whole word on (its last word partly used).
 fn frame_bytes(seed: u64, s: AugmentShape, nframes: usize) -> (Vec<u8>, Vec<u32>) {
     let mut r = rng(seed);
     let bytes: Vec<u8> = (0..nframes * s.frame_bytes())
         .map(|_| r.random_range(0..=255u32) as u8)
         .collect();
-    let words = bytes
-        .chunks(4)
-        .map(|c| c.iter().rev().fold(0u32, |w, &b| (w << 8) | b as u32))
-        .collect();
+    let words = pack_frames(&bytes, s.frame_bytes());
     (bytes, words)
+}
+
+fn pack_frames(bytes: &[u8], frame_bytes: usize) -> Vec<u32> {
+    bytes
+        .chunks(frame_bytes)
+        .flat_map(|f| {
+            f.chunks(4)
+                .map(|c| c.iter().rev().fold(0u32, |w, &b| (w << 8) | b as u32))
+        })
+        .collect()
 }
 
 /// The augmented batch by direct indexing into the byte array.
@@ -546,8 +554,10 @@ fn augment_case(seed: u64, s: AugmentShape, nframes: usize) {
         upload_u32_at(&mut *g, &offsets, 2),
     );
     let (yc, yg) = out2(&mut c, &mut g, s.out_len() + 5);
-    c.augment(fc, ic, oc, yc.slice(5, s.out_len()), s).unwrap();
-    g.augment(fg, ig, og, yg.slice(5, s.out_len()), s).unwrap();
+    c.augment(FrameChunks::one(&fc), ic, oc, yc.slice(5, s.out_len()), s)
+        .unwrap();
+    g.augment(FrameChunks::one(&fg), ig, og, yg.slice(5, s.out_len()), s)
+        .unwrap();
     let got_c = read(&mut c, yc.slice(5, s.out_len()));
     assert!(
         got_c == want,
@@ -583,7 +593,7 @@ fn augment_real_shapes_gpu_and_cpu_match_direct_indexing() {
     augment_case(91, shape(4, 3, 3, 100, 108), 7);
 }
 
-/// 3 x 13 x 13 = 507-byte frames, 5 of them: neither a frame nor the whole is a multiple of 4.
+/// 3 x 13 x 13 = 507-byte frames, 5 of them: each frame's last word is partly used.
 #[test]
 fn augment_odd_shapes_gpu_and_cpu_match_direct_indexing() {
     augment_case(92, shape(3, 3, 3, 13, 10), 5);
@@ -592,8 +602,96 @@ fn augment_odd_shapes_gpu_and_cpu_match_direct_indexing() {
     augment_case(95, shape(1, 1, 3, 5, 5), 1);
 }
 
-/// Out-of-range frame indices and offsets: errors on the CPU; on the GPU the kernel clamps them
-/// (same result as the CPU on clamped input), never reading out of bounds.
+/// A store in chunks of `sizes[c]` frames, chunk `c` holding ids `c * per_chunk ..` (each at a
+/// word offset inside a larger buffer); `idx` draws ids from every chunk, first and last frames
+/// included. GPU and CPU equal direct indexing into the frames, bit for bit on the CPU.
+fn augment_chunked_case(seed: u64, s: AugmentShape, per_chunk: usize, sizes: &[usize]) {
+    let total: usize = sizes.iter().sum();
+    let (bytes, _) = frame_bytes(seed, s, total);
+    let fb = s.frame_bytes();
+    // Global ids of the dense frames, in order.
+    let ids: Vec<u32> = sizes
+        .iter()
+        .enumerate()
+        .flat_map(|(c, &n)| (0..n).map(move |k| (c * per_chunk + k) as u32))
+        .collect();
+    let mut r = rng(seed + 1);
+    let dense: Vec<usize> = (0..s.n * s.stack)
+        .map(|k| match k {
+            0 => 0,
+            1 => total - 1,
+            _ => r.random_range(0..total),
+        })
+        .collect();
+    let idx: Vec<u32> = dense.iter().map(|&d| ids[d]).collect();
+    let offsets = offsets_for(seed + 2, s);
+    let want = augment_reference(
+        &bytes,
+        &dense.iter().map(|&d| d as u32).collect::<Vec<_>>(),
+        &offsets,
+        s,
+    );
+    let mut g = gpu();
+    let mut c = CpuBackend::new();
+    let (mut cc, mut cg) = (Vec::new(), Vec::new());
+    let mut at = 0;
+    for &n in sizes {
+        // Each chunk packs its own frames from byte 0.
+        let words = pack_frames(&bytes[at * fb..(at + n) * fb], fb);
+        cc.push(upload_u32_at(&mut c, &words, 1 + at % 3));
+        cg.push(upload_u32_at(&mut *g, &words, 1 + at % 3));
+        at += n;
+    }
+    let (ic, ig) = (c.upload_u32(&idx).unwrap(), g.upload_u32(&idx).unwrap());
+    let (oc, og) = (
+        c.upload_u32(&offsets).unwrap(),
+        g.upload_u32(&offsets).unwrap(),
+    );
+    let (yc, yg) = out2(&mut c, &mut g, s.out_len());
+    let fc = FrameChunks {
+        chunks: &cc,
+        per_chunk,
+    };
+    let fg = FrameChunks {
+        chunks: &cg,
+        per_chunk,
+    };
+    c.augment(fc, ic.view(), oc.view(), yc.view(), s).unwrap();
+    g.augment(fg, ig.view(), og.view(), yg.view(), s).unwrap();
+    assert!(
+        read(&mut c, yc.view()) == want,
+        "cpu augment over chunks {sizes:?} of {per_chunk} differs from direct indexing"
+    );
+    assert_close32(
+        &format!("augment over chunks {sizes:?} of {per_chunk}"),
+        &read(&mut *g, yg.view()),
+        &want,
+        GPU_TOL,
+    );
+}
+
+#[test]
+fn augment_reads_stacks_whose_frames_lie_in_different_chunks() {
+    // Full chunks and a partial last one; odd frame sizes (507 bytes); crop and translate.
+    augment_chunked_case(100, shape(6, 3, 3, 13, 10), 2, &[2, 2, 2, 1]);
+    augment_chunked_case(101, shape(6, 3, 3, 13, 17), 3, &[3, 3, 2]);
+    augment_chunked_case(102, shape(5, 3, 3, 100, 84), 4, &[4, 4, 3]);
+    // One frame a chunk: every stack straddles chunks.
+    augment_chunked_case(103, shape(4, 3, 3, 100, 108), 1, &[1; 5]);
+}
+
+/// Frame ids whose byte address (id x 30000) is past 2^32: a store of 150,000 frames a chunk whose
+/// second chunk holds ids 150000.. (the old single-buffer kernel's u32 byte index wrapped there).
+#[test]
+fn augment_frame_ids_past_four_gib_of_frames() {
+    let per_chunk = 150_000;
+    assert!(per_chunk as u64 * 30_000 > 1 << 32);
+    augment_chunked_case(104, shape(4, 3, 3, 100, 84), per_chunk, &[2, 3]);
+    augment_chunked_case(105, shape(4, 3, 3, 100, 108), per_chunk, &[2, 3]);
+}
+
+/// Out-of-range frame indices and offsets: errors on the CPU; on the GPU the kernel clamps
+/// offsets and reads a frame that no chunk holds as zeros, never reading out of bounds.
 #[test]
 fn augment_out_of_range_values() {
     for s in [shape(2, 3, 3, 13, 10), shape(2, 3, 3, 13, 17)] {
@@ -608,7 +706,7 @@ fn augment_out_of_range_values() {
         let run = |c: &mut CpuBackend, idx: &[u32], ofs: &[u32]| {
             let i = c.upload_u32(idx).unwrap();
             let o = c.upload_u32(ofs).unwrap();
-            c.augment(f.view(), i.view(), o.view(), y.view(), s)
+            c.augment(FrameChunks::one(&f.view()), i.view(), o.view(), y.view(), s)
         };
         assert!(run(&mut c, &good_idx, &good_ofs).is_ok());
         let mut bad_idx = good_idx.clone();
@@ -625,13 +723,25 @@ fn augment_out_of_range_values() {
         let ig = g.upload_u32(&[0, 1, 99, 3, 2, u32::MAX]).unwrap();
         let og = g.upload_u32(&[1, 1000, maxo, u32::MAX]).unwrap();
         let (_, yg) = out2(&mut c, &mut g, s.out_len());
-        g.augment(fg.view(), ig.view(), og.view(), yg.view(), s)
-            .unwrap();
+        g.augment(
+            FrameChunks::one(&fg.view()),
+            ig.view(),
+            og.view(),
+            yg.view(),
+            s,
+        )
+        .unwrap();
         let got = read(&mut *g, yg);
-        let clamped_idx = [0, 1, 3, 3, 2, 3];
+        // Frames 99 and u32::MAX (planes 2 and 5) read as zeros; the offsets clamp.
+        let clamped_idx = [0, 1, 0, 3, 2, 0];
         let clamped_ofs = [1, maxo, maxo, maxo];
         run(&mut c, &clamped_idx, &clamped_ofs).unwrap();
-        assert_close32("gpu clamps", &got, &read(&mut c, y), GPU_TOL);
+        let mut want = read(&mut c, y);
+        let plane = s.channels * s.out * s.out;
+        for p in [2, 5] {
+            want[p * plane..(p + 1) * plane].fill(0.0);
+        }
+        assert_close32("gpu clamps", &got, &want, GPU_TOL);
     }
 }
 
@@ -744,7 +854,7 @@ fn bad_shapes<B: Backend + RlOps>(b: &mut B) {
     let out = b.alloc_f32(s.out_len()).unwrap();
     let tiny = b.alloc(10, DType::U32).unwrap();
     let mut aug = |f: Buf, i: Buf, o: Buf, y: View, s: AugmentShape| {
-        b.augment(f.view(), i.view(), o.view(), y, s)
+        b.augment(FrameChunks::one(&f.view()), i.view(), o.view(), y, s)
             .map_err(|e| e.to_string())
     };
     let e = aug(frames, idx, ofs, out.slice(0, 10), s).unwrap_err();

@@ -4,8 +4,8 @@
 //! back (then one sync) to last at least ~10 ms, so submit overhead is amortised the way a training
 //! update amortises it.
 use crate::backend::{
-    AdamParams, AugmentMode, AugmentShape, Backend, Conv2dShape, DType, InfoNceScratch, LinearOps,
-    MatmulShape, Range, View,
+    AdamParams, AugmentMode, AugmentShape, Backend, Conv2dShape, DType, FrameChunks,
+    InfoNceScratch, LinearOps, MatmulShape, Range, View,
 };
 use crate::Result;
 use std::time::Instant;
@@ -491,7 +491,7 @@ pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>>
             format!("[{n},9,{out},{out}] {label}"),
             len,
             5.0 * len,
-            move |b: &mut B| b.augment(fr, idx, offs, o, s),
+            move |b: &mut B| b.augment(FrameChunks::one(&fr), idx, offs, o, s),
         ));
     }
     Ok(cases)

@@ -277,6 +277,14 @@ fn devices(json: bool, wanted: Option<&str>) -> Result<()> {
         for (f, has) in &r.features {
             println!("      feature {f:<32} {}", if *has { "yes" } else { "no" });
         }
+        println!(
+            "      limits in force: {}",
+            match r.limits_mode {
+                gpu::LimitsMode::Adapter =>
+                    "the adapter's (PCR_LIMITS=webgpu requests WebGPU's defaults)",
+                gpu::LimitsMode::WebGpu => "WebGPU's defaults (PCR_LIMITS=webgpu)",
+            }
+        );
         if let Some(u) = &r.unusable {
             println!("      unusable: {u}");
         }
@@ -565,6 +573,7 @@ fn train_cmd(
         resume: resume.is_some(),
         progress: true,
         interrupt_at: None,
+        replay_chunk_bytes: None,
     };
     eprintln!(
         "{} {} ({} obs) seed {} for {} env steps on {} -> {}",
@@ -579,7 +588,14 @@ fn train_cmd(
     let summary = match cfg.backend {
         pcr_gpu::config::BackendKind::Gpu => {
             let mut g = GpuBackend::new(cfg.adapter.as_deref()).context("opening the GPU")?;
-            eprintln!("adapter: {}", g.adapter_name());
+            eprintln!(
+                "adapter: {}{}",
+                g.adapter_name(),
+                match g.limits_mode {
+                    gpu::LimitsMode::WebGpu => " (WebGPU's default limits)",
+                    gpu::LimitsMode::Adapter => "",
+                }
+            );
             pcr_gpu::train::train(&mut g, &cfg, &dir, &opts)?
         }
         pcr_gpu::config::BackendKind::Cpu => {

@@ -211,6 +211,9 @@ pub struct TrainOptions {
     pub progress: bool,
     /// Tests: stop as a crash would after this many env steps (no final evaluation or checkpoint).
     pub interrupt_at: Option<u64>,
+    /// Tests: the replay's frame chunks in bytes (else `PCR_REPLAY_CHUNK_MIB`, else the device's
+    /// largest binding).
+    pub replay_chunk_bytes: Option<u64>,
 }
 
 /// What a finished run reports.
@@ -369,13 +372,24 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
         )),
         e => e,
     })?;
-    let mut replay = Replay::new(
+    // Device memory for the frames this run will write (all of them by --env-steps), and at
+    // least what a checkpoint holds: a resume to more env steps allocates the rest here, at start.
+    let kind = frame_kind(cfg, s_dim);
+    let stack = agent.cfg.obs.stack();
+    let transitions = cfg.env_steps.div_ceil(cfg.action_repeat as u64) as usize;
+    let mut frames = Replay::frames_for(cfg.replay_capacity, stack, episode_len(cfg), transitions);
+    if let Some((ck, _)) = &ck_in {
+        frames = frames.max(Replay::checkpoint_frames(ck, kind)?);
+    }
+    let mut replay = Replay::with_frames(
         b,
-        frame_kind(cfg, s_dim),
+        kind,
         cfg.replay_capacity,
-        agent.cfg.obs.stack(),
+        stack,
         a_dim,
         episode_len(cfg),
+        frames,
+        opts.replay_chunk_bytes,
     )?;
     let mut c = Counters {
         next_eval: cfg.eval_every,

@@ -145,11 +145,14 @@ fn check_falls(what: &str, st: &[pcr_gpu::agent::Stats], aux: AuxLoss) {
     }
 }
 
+/// Updates on the fixed batch: at 40, whether the losses fell far enough depended on the replay's
+/// random frames (2 of 5 seeds passed); at 100 all five do.
+const NUP: usize = 100;
 #[test]
 fn every_variant_learns_a_fixed_batch_on_the_cpu() {
     for aux in ALL {
         for obs in [tiny_pixels(), ObsSpec::State { dim: 5 }] {
-            let st = fixed_batch(&mut CpuBackend::new(), tiny(obs, aux, 4), 40);
+            let st = fixed_batch(&mut CpuBackend::new(), tiny(obs, aux, 4), NUP);
             check_falls(&format!("{aux:?} {obs:?}"), &st, aux);
         }
     }
@@ -160,7 +163,7 @@ fn pcr_learns_a_fixed_batch_on_the_gpu() {
     let mut g = gpu();
     let g = g.as_mut().unwrap();
     for aux in [AuxLoss::PredCons, AuxLoss::PredContrastive] {
-        let st = fixed_batch(g, tiny(tiny_pixels(), aux, 4), 40);
+        let st = fixed_batch(g, tiny(tiny_pixels(), aux, 4), NUP);
         check_falls(&format!("gpu {aux:?}"), &st, aux);
     }
 }
@@ -314,9 +317,10 @@ fn fd_check(
         picks.extend(order.into_iter().take(k));
     }
     // f32 losses of a ReLU network: h trades roundoff (~1e-7 / h) against curvature and kinks
-    // (~h); at 3e-4 the worst error measured is ~5e-3 of the largest gradient, while a real bug
+    // (~h); at 1e-4 the worst error measured over five replay seeds is ~5e-3 of the largest
+    // gradient (at 3e-4 one coordinate of seed 9 straddles a ReLU kink: 1.5e-2), while a real bug
     // (a lost factor, a wrong sign, a missing path) is of order 1.
-    let h = 3e-4f32;
+    let h = 1e-4f32;
     let mut worst = 0.0f32;
     for &i in &picks {
         let mut eval = |d: f32| {

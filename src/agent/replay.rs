@@ -4,7 +4,7 @@
 //! three stacks is stored once. State observations are stored the same way as f32 rows with a
 //! stack of 1. The host keeps only the ring positions; batches are drawn on the device
 //! (`sample_batch`).
-use crate::backend::{Backend, Buf, DType};
+use crate::backend::{Backend, Buf, DType, FrameChunks, View};
 use crate::checkpoint::Checkpoint;
 use crate::error::Error;
 use crate::Result;
@@ -40,8 +40,13 @@ pub struct Replay {
     pub capacity: usize,
     pub stack: usize,
     pub action_dim: usize,
-    /// Frame ring: `frame_cap` frames of `kind.words()` words.
-    pub frames: Buf,
+    /// The frame ring in chunks, each its own buffer (see `FrameChunks`): chunk `c` holds frames
+    /// `c * per_chunk ..`, every chunk full but the last. State rows are one chunk.
+    pub chunks: Vec<View>,
+    pub per_chunk: usize,
+    /// Frames the chunks hold: what this run will write, at most `frame_cap`.
+    pub allocated_frames: usize,
+    /// The ring's length in frames (from the capacity; the ids wrap at it).
     pub frame_cap: usize,
     /// `capacity x (stack + 1)` frame ids.
     pub table: Buf,
@@ -50,14 +55,57 @@ pub struct Replay {
     next_frame: usize,
     next_t: usize,
     size: usize,
+    /// Frames written at least once (ids `0..filled`): what a checkpoint holds.
+    filled: usize,
     /// Frame ids of the current observation's stack, oldest first.
     stack_ids: Vec<u32>,
     words: Vec<u32>,
 }
 
+/// `PCR_REPLAY_CHUNK_MIB`: a chunk size below the device's limits (tests force small chunks).
+fn chunk_mib_override() -> Result<Option<u64>> {
+    match std::env::var("PCR_REPLAY_CHUNK_MIB") {
+        Err(_) => Ok(None),
+        Ok(v) => match v.parse::<u64>() {
+            Ok(m) if m >= 1 => Ok(Some(m)),
+            _ => Err(Error::Config(format!(
+                "PCR_REPLAY_CHUNK_MIB={v}: expected a whole number of MiB, at least 1 (or unset it)"
+            ))),
+        },
+    }
+}
+
 impl Replay {
-    /// `episode_len`: agent steps per episode, which bounds how many extra frames the resets
-    /// take (one per episode) and so the frame ring's size.
+    /// The ring's length in frames for `capacity` transitions: the live transitions span at most
+    /// capacity + (episodes they cover) frames, plus the older frames the oldest one's stack
+    /// reaches back to. `episode_len`: agent steps per episode (one extra frame per reset).
+    pub fn ring_frames(capacity: usize, stack: usize, episode_len: usize) -> usize {
+        capacity + capacity.div_ceil(episode_len.max(1)) + stack + 2
+    }
+
+    /// The frames a run that stores `transitions` transitions from its start writes: one per
+    /// transition and one per episode start, at most the ring.
+    pub fn frames_for(
+        capacity: usize,
+        stack: usize,
+        episode_len: usize,
+        transitions: usize,
+    ) -> usize {
+        let ring = Self::ring_frames(capacity, stack, episode_len);
+        let t = transitions.min(capacity);
+        (t + t.div_ceil(episode_len.max(1)) + stack + 2).min(ring)
+    }
+
+    /// The frames a checkpoint's replay holds (what `load` needs allocated).
+    pub fn checkpoint_frames(ck: &Checkpoint, kind: FrameKind) -> Result<usize> {
+        let len = match kind {
+            FrameKind::Pixels { .. } => ck.u32("replay.frames")?.len(),
+            FrameKind::State { .. } => ck.f32("replay.frames")?.len(),
+        };
+        Ok(len / kind.words())
+    }
+
+    /// A replay whose frame ring is allocated whole (tests and benches).
     pub fn new<B: Backend>(
         b: &mut B,
         kind: FrameKind,
@@ -66,19 +114,69 @@ impl Replay {
         action_dim: usize,
         episode_len: usize,
     ) -> Result<Self> {
-        // The live transitions span at most capacity + (episodes they cover) frames, plus the
-        // older frames the oldest one's stack reaches back to.
-        let frame_cap = capacity + capacity.div_ceil(episode_len.max(1)) + stack + 2;
-        let dtype = match kind {
-            FrameKind::Pixels { .. } => DType::U32,
-            FrameKind::State { .. } => DType::F32,
+        let ring = Self::ring_frames(capacity, stack, episode_len);
+        Self::with_frames(
+            b,
+            kind,
+            capacity,
+            stack,
+            action_dim,
+            episode_len,
+            ring,
+            None,
+        )
+    }
+
+    /// A replay whose ring (and so capacity semantics and frame ids) is that of `capacity`, with
+    /// device memory for its first `frames` frames only (at least one): a run allocates what it
+    /// will write ([`Replay::frames_for`]), so a short run of a large capacity takes little.
+    /// Pixel chunks are as large as the device binds, or `chunk_bytes` (else
+    /// `PCR_REPLAY_CHUNK_MIB`) where that is smaller.
+    #[allow(clippy::too_many_arguments)]
+    pub fn with_frames<B: Backend>(
+        b: &mut B,
+        kind: FrameKind,
+        capacity: usize,
+        stack: usize,
+        action_dim: usize,
+        episode_len: usize,
+        frames: usize,
+        chunk_bytes: Option<u64>,
+    ) -> Result<Self> {
+        let frame_cap = Self::ring_frames(capacity, stack, episode_len);
+        let allocated = frames.clamp(1, frame_cap);
+        let frame_bytes = 4 * kind.words() as u64;
+        let (dtype, per_chunk) = match kind {
+            FrameKind::Pixels { .. } => {
+                let limit = b.max_binding_bytes();
+                let asked = match chunk_bytes {
+                    Some(c) => Some(c),
+                    None => chunk_mib_override()?.map(|m| m << 20),
+                };
+                let want = asked.map_or(limit, |c| c.min(limit));
+                // Buffers are rounded up to 16 bytes; keep that inside the limit.
+                let per_chunk = (want.saturating_sub(15) / frame_bytes) as usize;
+                if per_chunk == 0 {
+                    return Err(Error::Train(format!(
+                        "a {frame_bytes}-byte frame does not fit in a chunk of {want} bytes (the device's largest binding, or PCR_REPLAY_CHUNK_MIB); raise PCR_REPLAY_CHUNK_MIB or use another adapter"
+                    )));
+                }
+                (DType::U32, per_chunk.min(u32::MAX as usize))
+            }
+            FrameKind::State { .. } => (DType::F32, allocated),
         };
-        let frames = b.alloc(frame_cap * kind.words(), dtype).map_err(|e| {
-            Error::Train(format!(
-                "the replay's {} frames do not fit in one device buffer ({e}); lower replay_capacity",
-                frame_cap
-            ))
-        })?;
+        let n_chunks = allocated.div_ceil(per_chunk);
+        let mut chunks = Vec::with_capacity(n_chunks);
+        for c in 0..n_chunks {
+            let n = per_chunk.min(allocated - c * per_chunk);
+            let buf = b.alloc(n * kind.words(), dtype).map_err(|e| {
+                Error::Train(format!(
+                    "the replay's {allocated} frames ({} MiB in {n_chunks} chunks of at most {per_chunk} frames) do not fit ({e}); lower replay_capacity or env_steps",
+                    (allocated as u64 * frame_bytes) >> 20
+                ))
+            })?;
+            chunks.push(buf.view());
+        }
         let table = b.alloc(capacity * (stack + 1), DType::U32)?;
         b.write_u32(table.view(), &vec![0; capacity * (stack + 1)])?;
         let actions = b.alloc_f32(capacity * action_dim)?;
@@ -90,7 +188,9 @@ impl Replay {
             capacity,
             stack,
             action_dim,
-            frames,
+            chunks,
+            per_chunk,
+            allocated_frames: allocated,
             frame_cap,
             table,
             actions,
@@ -98,9 +198,24 @@ impl Replay {
             next_frame: 0,
             next_t: 0,
             size: 0,
+            filled: 0,
             stack_ids: Vec::new(),
             words: Vec::new(),
         })
+    }
+
+    /// The frame store, as `augment` reads it.
+    pub fn frames(&self) -> FrameChunks<'_> {
+        FrameChunks {
+            chunks: &self.chunks,
+            per_chunk: self.per_chunk,
+        }
+    }
+
+    /// Where frame `id` lives: its chunk's view of it.
+    fn frame_view(&self, id: usize) -> View {
+        let w = self.kind.words();
+        self.chunks[id / self.per_chunk].slice((id % self.per_chunk) * w, w)
     }
 
     /// Transitions stored (at most `capacity`).
@@ -109,9 +224,14 @@ impl Replay {
     }
 
     fn put_frame<B: Backend>(&mut self, b: &mut B, f: Frame) -> Result<u32> {
-        let w = self.kind.words();
         let id = self.next_frame;
-        let dst = self.frames.slice(id * w, w);
+        if id >= self.allocated_frames {
+            return Err(Error::Train(format!(
+                "replay: frame {id} is past the {} frames allocated for this run (sized at start from env_steps); this is a bug, please report it",
+                self.allocated_frames
+            )));
+        }
+        let dst = self.frame_view(id);
         match (f, self.kind) {
             (Frame::Pixels(px), FrameKind::Pixels { bytes }) if px.len() == bytes => {
                 self.words.clear();
@@ -134,6 +254,7 @@ impl Replay {
             }
         }
         self.next_frame = (self.next_frame + 1) % self.frame_cap;
+        self.filled = self.filled.max(id + 1);
         Ok(id as u32)
     }
 
@@ -181,13 +302,44 @@ impl Replay {
         Ok(())
     }
 
-    /// Everything, into `ck` under `replay.*` (the device buffers are read back).
-    pub fn save<B: Backend>(&self, b: &mut B, ck: &mut Checkpoint) -> Result<()> {
-        match self.kind {
-            FrameKind::Pixels { .. } => {
-                ck.put_u32("replay.frames", b.read_u32(self.frames.view())?)
+    /// The frames written so far (ids `0..filled`), across chunks, as one run of words.
+    fn read_frames<B: Backend>(&self, b: &mut B) -> Result<FrameWords> {
+        let w = self.kind.words();
+        let mut left = self.filled * w;
+        let mut parts = Vec::new();
+        for v in &self.chunks {
+            if left == 0 {
+                break;
             }
-            FrameKind::State { .. } => ck.put_f32("replay.frames", b.read(self.frames.view())?),
+            let v = v.slice(0, left.min(v.len));
+            left -= v.len;
+            parts.push(v);
+        }
+        Ok(match self.kind {
+            FrameKind::Pixels { .. } => {
+                let mut all = Vec::with_capacity(self.filled * w);
+                for v in parts {
+                    all.extend(b.read_u32(v)?);
+                }
+                FrameWords::U32(all)
+            }
+            FrameKind::State { .. } => {
+                let mut all = Vec::with_capacity(self.filled * w);
+                for v in parts {
+                    all.extend(b.read(v)?);
+                }
+                FrameWords::F32(all)
+            }
+        })
+    }
+
+    /// Everything, into `ck` under `replay.*` (the device buffers are read back). Only the frames
+    /// written so far are saved, as one tensor whatever the chunking, so a checkpoint loads under
+    /// another chunk size.
+    pub fn save<B: Backend>(&self, b: &mut B, ck: &mut Checkpoint) -> Result<()> {
+        match self.read_frames(b)? {
+            FrameWords::U32(f) => ck.put_u32("replay.frames", f),
+            FrameWords::F32(f) => ck.put_f32("replay.frames", f),
         }
         ck.put_u32("replay.table", b.read_u32(self.table.view())?);
         ck.put_f32("replay.actions", b.read(self.actions.view())?);
@@ -200,28 +352,28 @@ impl Replay {
         Ok(())
     }
 
-    /// The inverse of [`Replay::save`], into a replay built with the same shape.
+    /// The inverse of [`Replay::save`], into a replay built with the same shape whose chunks hold
+    /// at least the checkpoint's frames ([`Replay::checkpoint_frames`]).
     pub fn load<B: Backend>(&mut self, b: &mut B, ck: &Checkpoint) -> Result<()> {
         let bad = |what: &str| {
             Error::Checkpoint(format!(
                 "checkpoint: replay {what} does not match this run's shape"
             ))
         };
-        match self.kind {
-            FrameKind::Pixels { .. } => {
-                let f = ck.u32("replay.frames")?;
-                if f.len() != self.frames.len() {
-                    return Err(bad("frames"));
-                }
-                b.write_u32(self.frames.view(), f)?;
-            }
-            FrameKind::State { .. } => {
-                let f = ck.f32("replay.frames")?;
-                if f.len() != self.frames.len() {
-                    return Err(bad("frames"));
-                }
-                b.write(self.frames.view(), f)?;
-            }
+        let w = self.kind.words();
+        let len = match self.kind {
+            FrameKind::Pixels { .. } => ck.u32("replay.frames")?.len(),
+            FrameKind::State { .. } => ck.f32("replay.frames")?.len(),
+        };
+        if len % w != 0 || len / w > self.frame_cap {
+            return Err(bad("frames"));
+        }
+        let filled = len / w;
+        if filled > self.allocated_frames {
+            return Err(Error::Checkpoint(format!(
+                "checkpoint: the replay holds {filled} frames, more than the {} allocated (size the replay with Replay::checkpoint_frames)",
+                self.allocated_frames
+            )));
         }
         let t = ck.u32("replay.table")?;
         let a = ck.f32("replay.actions")?;
@@ -233,8 +385,23 @@ impl Replay {
             || r.len() != self.rewards.len()
             || pos.len() != 3
             || !(ids.is_empty() || ids.len() == self.stack)
+            || ids.iter().any(|&i| i as usize >= filled)
         {
             return Err(bad("table"));
+        }
+        let mut at = 0;
+        for &v in &self.chunks {
+            if at == len {
+                break;
+            }
+            let v = v.slice(0, (len - at).min(v.len));
+            match self.kind {
+                FrameKind::Pixels { .. } => {
+                    b.write_u32(v, &ck.u32("replay.frames")?[at..at + v.len])?
+                }
+                FrameKind::State { .. } => b.write(v, &ck.f32("replay.frames")?[at..at + v.len])?,
+            }
+            at += v.len;
         }
         b.write_u32(self.table.view(), t)?;
         b.write(self.actions.view(), a)?;
@@ -243,6 +410,13 @@ impl Replay {
         self.next_frame = pos[0] as usize % self.frame_cap;
         self.next_t = pos[1] as usize % self.capacity;
         self.size = (pos[2] as usize).min(self.capacity);
+        self.filled = filled;
         Ok(())
     }
+}
+
+/// Frames read back, in their stored type.
+enum FrameWords {
+    U32(Vec<u32>),
+    F32(Vec<f32>),
 }

@@ -1,7 +1,9 @@
 //! One agent: its networks (flat parameter sets), the layers over them, the buffers a batch needs,
 //! and the update of ALGORITHM.md in its order: critic, (actor, temperature), aux, (target EMA).
 use super::{AgentConfig, AuxLoss, ObsSpec, Replay};
-use crate::backend::{AugmentShape, Buf, DType, InfoNceScratch, Ops, Range, SampleShape, View};
+use crate::backend::{
+    AugmentShape, Buf, DType, FrameChunks, InfoNceScratch, Ops, Range, SampleShape, View,
+};
 use crate::checkpoint::Checkpoint;
 use crate::error::Error;
 use crate::nn::{EncoderConfig, Init, Kind, LayerNorm, Mlp, ParamSet, ParamSpec, PixelEncoder};
@@ -249,7 +251,7 @@ impl Agent {
             None
         };
         let act_frames = match cfg.obs {
-            ObsSpec::Pixels { image, .. } => alloc_u32(b, (stack * 3 * image * image).div_ceil(4))?,
+            ObsSpec::Pixels { image, .. } => alloc_u32(b, stack * (3 * image * image).div_ceil(4))?,
             ObsSpec::State { dim } => b.alloc_f32(dim)?,
         };
         let act_idx = b.upload_u32(&(0..stack as u32).collect::<Vec<_>>())?;
@@ -469,7 +471,7 @@ impl Agent {
                     out: self.enc_cfg.size,
                     mode,
                 };
-                let fr = replay.frames.view();
+                let fr = replay.frames();
                 b.augment(
                     fr,
                     idx_obs,
@@ -497,7 +499,7 @@ impl Agent {
             }
             ObsSpec::State { dim } => {
                 b.gather_rows(
-                    replay.frames.view(),
+                    replay.chunks[0],
                     self.idx_both.view(),
                     self.aug_both.view(),
                     dim,
@@ -867,12 +869,15 @@ impl Agent {
                         stack * 3 * image * image
                     )));
                 }
+                // Each frame from a whole word on, as augment reads them.
                 let words: Vec<u32> = px
-                    .chunks(4)
-                    .map(|c| {
-                        let mut q = [0u8; 4];
-                        q[..c.len()].copy_from_slice(c);
-                        u32::from_le_bytes(q)
+                    .chunks(3 * image * image)
+                    .flat_map(|f| {
+                        f.chunks(4).map(|c| {
+                            let mut q = [0u8; 4];
+                            q[..c.len()].copy_from_slice(c);
+                            u32::from_le_bytes(q)
+                        })
                     })
                     .collect();
                 b.write_u32(self.act_frames.view(), &words)?;
@@ -885,7 +890,7 @@ impl Agent {
                     mode,
                 };
                 b.augment(
-                    self.act_frames.view(),
+                    FrameChunks::one(&self.act_frames.view()),
                     self.act_idx.view(),
                     self.act_offs.view(),
                     self.act_obs,

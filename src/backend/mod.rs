@@ -23,7 +23,8 @@ pub use nn::{NnOps, LAYERNORM_EPS};
 pub use optim::{AdamParams, OptimOps, Range, MAX_RANGES};
 pub use reduce::ReduceOps;
 pub use rl::{
-    draw, pcg, randn_value, AugmentMode, AugmentShape, RlOps, SampleShape, LOG_STD_MAX, LOG_STD_MIN,
+    draw, pcg, randn_value, AugmentMode, AugmentShape, FrameChunks, RlOps, SampleShape,
+    LOG_STD_MAX, LOG_STD_MIN,
 };
 
 use crate::Result;
@@ -126,6 +127,11 @@ pub trait Backend {
     fn traffic(&self) -> (u64, u64);
     /// Bytes of every buffer allocated so far (none is freed before the backend is dropped).
     fn allocated_bytes(&self) -> u64;
+    /// The most bytes one buffer may hold and be bound whole (the GPU's buffer and storage-binding
+    /// limits; no limit on the CPU).
+    fn max_binding_bytes(&self) -> u64 {
+        u64::MAX
+    }
     /// Starts the work recorded so far without waiting for it (a no-op where ops run at once).
     fn flush(&mut self) -> Result<()> {
         Ok(())

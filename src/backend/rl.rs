@@ -15,10 +15,35 @@ pub enum AugmentMode {
     Translate,
 }
 
-/// Frames are `[channels, src, src]` uint8, packed four to a u32, stored one after another; sample `i`
+/// A frame store in chunks, each its own buffer (no device binds more than 2 GiB, WebGPU's
+/// defaults 128 MiB): chunk `c` holds frame ids `c * per_chunk ..`, as many frames as its view
+/// holds (at most `per_chunk`), no frame straddling two chunks. Every view is u32; frame ids are u32.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameChunks<'a> {
+    pub chunks: &'a [View],
+    pub per_chunk: usize,
+}
+
+impl<'a> FrameChunks<'a> {
+    /// A store of one buffer: frame `f` at byte `f * frame_bytes` of `v`.
+    pub fn one(v: &'a View) -> Self {
+        Self {
+            chunks: std::slice::from_ref(v),
+            per_chunk: usize::MAX,
+        }
+    }
+
+    /// Chunk `c`'s first frame id.
+    pub fn first(&self, c: usize) -> usize {
+        c.saturating_mul(self.per_chunk)
+    }
+}
+
+/// Frames are `[channels, src, src]` uint8, packed four to a u32, each starting on a whole word
+/// (`frame_words` apart); sample `i`
 /// stacks frames `idx[i * stack ..][..stack]` (oldest first) into `out[i, stack * channels, out, out]`,
 /// offset `(offsets[2i], offsets[2i + 1])` = (row, column). `frames`, `idx` and `offsets` are u32
-/// buffers; frame `f` starts at byte `f * channels * src * src` of the `frames` view, byte `b` being
+/// buffers; frame `f` starts at byte `4 f ceil(channels src src / 4)` of its chunk, byte `b` being
 /// `(frames[b / 4] >> 8 (b % 4)) & 255`. Offsets run `0..=src - out` (crop) or `0..=out - src`
 /// (translate).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -88,13 +113,14 @@ pub trait RlOps {
         discount: f32,
     ) -> Result<()>;
 
-    /// uint8 frames to f32 / 255 with per-sample crop or translate offsets (see `AugmentShape`).
-    /// The CPU returns an error for a frame index or offset out of range; the GPU cannot see them
-    /// without a read-back, so there the caller keeps them in range (the kernel clamps them, so bad
-    /// ones give wrong values, never out-of-bounds reads).
+    /// uint8 frames to f32 / 255 with per-sample crop or translate offsets (see `AugmentShape`),
+    /// from a store in chunks (see `FrameChunks`). The CPU returns an error for a frame index or
+    /// offset out of range; the GPU cannot see them without a read-back, so there the caller keeps
+    /// them in range (the kernel clamps offsets and reads a frame that no chunk holds as zeros, so
+    /// bad ones give wrong values, never out-of-bounds reads).
     fn augment(
         &mut self,
-        frames: View,
+        frames: FrameChunks,
         idx: View,
         offsets: View,
         out: View,
@@ -333,6 +359,10 @@ impl AugmentShape {
     pub fn frame_bytes(&self) -> usize {
         self.channels * self.src * self.src
     }
+    /// Words from one frame's start to the next's (frames start on whole words).
+    pub fn frame_words(&self) -> usize {
+        self.frame_bytes().div_ceil(4)
+    }
     /// The largest valid row or column offset.
     pub fn max_offset(&self) -> usize {
         match self.mode {
@@ -456,18 +486,17 @@ pub(crate) fn check_temperature(
     check_io(op, &ins, &outs)
 }
 
-/// The lengths and dtypes of an augment; returns how many whole frames `frames` holds. It reads no
+/// The lengths and dtypes of an augment; returns how many whole frames each chunk holds. It reads no
 /// data, so the frame indices and offsets themselves are the caller's to keep in range (the CPU
 /// checks them, the GPU kernel clamps them).
 pub(crate) fn check_augment(
-    frames: View,
+    frames: FrameChunks,
     idx: View,
     offsets: View,
     out: View,
     s: AugmentShape,
-) -> Result<usize> {
+) -> Result<Vec<usize>> {
     let op = "augment";
-    check_dtype(op, "frames", frames, DType::U32)?;
     check_dtype(op, "idx", idx, DType::U32)?;
     check_dtype(op, "offsets", offsets, DType::U32)?;
     check_dtype(op, "out", out, DType::F32)?;
@@ -485,13 +514,37 @@ pub(crate) fn check_augment(
     check_len(op, "idx", idx, s.n * s.stack)?;
     check_len(op, "offsets", offsets, 2 * s.n)?;
     check_len(op, "out", out, s.out_len())?;
-    let nframes = 4 * frames.len / s.frame_bytes();
-    crate::error::ensure(op, nframes > 0 || s.n * s.stack == 0, || {
-        format!(
-            "frames holds {} bytes, less than one frame of {}",
-            4 * frames.len,
-            s.frame_bytes()
-        )
-    })?;
-    Ok(nframes)
+    crate::error::ensure(
+        op,
+        !frames.chunks.is_empty() && frames.per_chunk > 0,
+        || "a frame store of no chunks".into(),
+    )?;
+    let mut counts = Vec::with_capacity(frames.chunks.len());
+    for (c, v) in frames.chunks.iter().enumerate() {
+        check_dtype(op, "frames", *v, DType::U32)?;
+        let nframes = v.len / s.frame_words();
+        crate::error::ensure(op, nframes > 0 || s.n * s.stack == 0, || {
+            format!(
+                "frames chunk {c} holds {} bytes, less than one frame of {}",
+                4 * v.len,
+                s.frame_bytes()
+            )
+        })?;
+        crate::error::ensure(op, nframes <= frames.per_chunk, || {
+            format!(
+                "frames chunk {c} holds {nframes} frames, more than per_chunk {}",
+                frames.per_chunk
+            )
+        })?;
+        counts.push(nframes);
+    }
+    for (name, v) in [("idx", idx), ("offsets", offsets)] {
+        check_io(op, &[(name, v)], &[("out", out)])?;
+    }
+    for (c, v) in frames.chunks.iter().enumerate() {
+        crate::error::ensure(op, v.buf != out.buf, || {
+            format!("output out shares a buffer with frames chunk {c}")
+        })?;
+    }
+    Ok(counts)
 }

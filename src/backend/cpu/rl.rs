@@ -6,8 +6,8 @@ use crate::backend::rl::{
     check_sample_batch, check_sample_size, check_td_target, check_temperature,
 };
 use crate::backend::{
-    draw, randn_value, AugmentMode, AugmentShape, RlOps, SampleShape, View, LOG_STD_MAX,
-    LOG_STD_MIN,
+    draw, randn_value, AugmentMode, AugmentShape, FrameChunks, RlOps, SampleShape, View,
+    LOG_STD_MAX, LOG_STD_MIN,
 };
 use crate::{Error, Result};
 
@@ -141,20 +141,27 @@ pub fn byte_at(words: &[u32], b: usize) -> u8 {
 }
 
 /// Gathers frames `idx` (stacked per sample) into `out` as f32 / 255, cropped or translated by
-/// `offsets`; an index or offset out of range is an error and leaves `out` unwritten.
+/// `offsets`; frame `f` is in `chunks[f / per_chunk]` at frame `f % per_chunk` (see
+/// `FrameChunks`). An index or offset out of range is an error and leaves `out` unwritten.
 pub fn augment<T: Scalar>(
-    frames: &[u32],
+    chunks: &[&[u32]],
+    per_chunk: usize,
     idx: &[u32],
     offsets: &[u32],
     out: &mut [T],
     s: AugmentShape,
 ) -> Result<()> {
-    let fb = s.frame_bytes();
-    let nframes = 4 * frames.len() / fb.max(1);
+    let fw = s.frame_words().max(1);
     let bad = |msg: String| Error::Shape { op: "augment", msg };
-    if let Some((k, &f)) = idx.iter().enumerate().find(|(_, &f)| f as usize >= nframes) {
+    let locate = |f: u32| -> Option<(&[u32], usize)> {
+        let (c, local) = (f as usize / per_chunk, f as usize % per_chunk);
+        let chunk = chunks.get(c)?;
+        (local < chunk.len() / fw).then_some((*chunk, 4 * local * fw))
+    };
+    if let Some((k, &f)) = idx.iter().enumerate().find(|(_, &f)| locate(f).is_none()) {
+        let total: usize = chunks.iter().map(|c| c.len() / fw).sum();
         return Err(bad(format!(
-            "frame index {f} (idx[{k}]) is past the {nframes} frames"
+            "frame index {f} (idx[{k}]) is in no chunk of the {total} frames"
         )));
     }
     let maxo = s.max_offset();
@@ -170,7 +177,7 @@ pub fn augment<T: Scalar>(
     for i in 0..s.n {
         let (row, col) = (offsets[2 * i] as usize, offsets[2 * i + 1] as usize);
         for k in 0..s.stack {
-            let base = idx[i * s.stack + k] as usize * fb;
+            let (frames, base) = locate(idx[i * s.stack + k]).expect("checked above");
             for c in 0..s.channels {
                 let dst = &mut out[((i * s.stack + k) * s.channels + c) * plane..][..plane];
                 let chan = base + c * src * src;
@@ -364,7 +371,7 @@ impl RlOps for CpuBackend {
 
     fn augment(
         &mut self,
-        frames: View,
+        frames: FrameChunks,
         idx: View,
         offsets: View,
         out: View,
@@ -372,7 +379,12 @@ impl RlOps for CpuBackend {
     ) -> Result<()> {
         check_augment(frames, idx, offsets, out, s)?;
         self.with_out(out, |me, o| {
-            augment(me.u(frames)?, me.u(idx)?, me.u(offsets)?, o, s)
+            let chunks = frames
+                .chunks
+                .iter()
+                .map(|&v| me.u(v))
+                .collect::<Result<Vec<_>>>()?;
+            augment(&chunks, frames.per_chunk, me.u(idx)?, me.u(offsets)?, o, s)
         })
     }
 

@@ -51,6 +51,32 @@ impl std::str::FromStr for Tuning {
     }
 }
 
+/// Which limits the device is requested with: the adapter's own (buffer sizes as large as it
+/// allows), or exactly WebGPU's defaults (`wgpu::Limits::default()`: 128 MiB bindings, 256 MiB
+/// buffers), which any WebGPU implementation (Metal, DX12, Vulkan, browsers) offers.
+/// `PCR_LIMITS=adapter|webgpu` chooses; adapter by default.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LimitsMode {
+    Adapter,
+    WebGpu,
+}
+
+impl LimitsMode {
+    pub fn from_env() -> Result<Self> {
+        match std::env::var("PCR_LIMITS") {
+            Err(_) => Ok(LimitsMode::Adapter),
+            Ok(v) => match v.as_str() {
+                "adapter" => Ok(LimitsMode::Adapter),
+                "webgpu" => Ok(LimitsMode::WebGpu),
+                _ => Err(Error::Config(format!(
+                    "PCR_LIMITS={v}: expected adapter or webgpu (or unset it)"
+                ))),
+            },
+        }
+    }
+}
+
 /// One adapter as `pcr-gpu devices` shows it.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct AdapterSummary {
@@ -82,6 +108,8 @@ pub struct AdapterReport {
     #[serde(flatten)]
     pub summary: AdapterSummary,
     pub limits: Vec<LimitUse>,
+    /// Whose limits are requested (`PCR_LIMITS`).
+    pub limits_mode: LimitsMode,
     /// Features pcr-gpu uses when present, and whether this adapter has them.
     pub features: Vec<(&'static str, bool)>,
     /// Why the kernels cannot run here, if they cannot.
@@ -103,7 +131,8 @@ pub fn summary(a: &wgpu::Adapter) -> AdapterSummary {
 pub fn report(a: &wgpu::Adapter) -> Result<AdapterReport> {
     let shaders = registry::reflect_all()?;
     let have = a.limits();
-    let (need, unusable) = match required_limits(a, &shaders) {
+    let mode = LimitsMode::from_env()?;
+    let (need, unusable) = match required_limits(a, &shaders, mode) {
         Ok(l) => (l, None),
         Err(e) => (wgpu::Limits::default(), Some(e.to_string())),
     };
@@ -148,6 +177,7 @@ pub fn report(a: &wgpu::Adapter) -> Result<AdapterReport> {
     Ok(AdapterReport {
         summary: summary(a),
         limits,
+        limits_mode: mode,
         features: vec![(
             "TIMESTAMP_QUERY",
             f.contains(wgpu::Features::TIMESTAMP_QUERY),
@@ -208,9 +238,17 @@ pub fn choose_adapter(wanted: Option<&str>) -> Result<wgpu::Adapter> {
 }
 
 /// The limits the kernels need: the defaults raised to what the shaders declare, and buffer sizes as
-/// large as the adapter allows (the replay buffer is the one big allocation).
-pub fn required_limits(adapter: &wgpu::Adapter, shaders: &[Reflected]) -> Result<wgpu::Limits> {
-    let have = adapter.limits();
+/// large as the adapter allows (the replay's frame chunks are the big allocations). Under
+/// `LimitsMode::WebGpu`, exactly the defaults, which the shaders must then fit.
+pub fn required_limits(
+    adapter: &wgpu::Adapter,
+    shaders: &[Reflected],
+    mode: LimitsMode,
+) -> Result<wgpu::Limits> {
+    let have = match mode {
+        LimitsMode::Adapter => adapter.limits(),
+        LimitsMode::WebGpu => wgpu::Limits::default(),
+    };
     let mut need = wgpu::Limits::default();
     let storage = shaders
         .iter()
@@ -277,6 +315,9 @@ pub fn required_limits(adapter: &wgpu::Adapter, shaders: &[Reflected]) -> Result
     need.max_compute_workgroup_size_x = need.max_compute_workgroup_size_x.max(dims[0]);
     need.max_compute_workgroup_size_y = need.max_compute_workgroup_size_y.max(dims[1]);
     need.max_compute_workgroup_size_z = need.max_compute_workgroup_size_z.max(dims[2]);
+    if mode == LimitsMode::WebGpu {
+        return Ok(have);
+    }
     need.max_storage_buffer_binding_size = have.max_storage_buffer_binding_size;
     need.max_buffer_size = have.max_buffer_size;
     Ok(need)
@@ -301,6 +342,8 @@ pub struct GpuBackend {
     pub queue: wgpu::Queue,
     pub info: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
+    /// Whose limits `limits` are (`PCR_LIMITS`).
+    pub limits_mode: LimitsMode,
     registry: Registry,
     bufs: Vec<(wgpu::Buffer, DType)>,
     pending: Vec<Recorded>,
@@ -363,7 +406,8 @@ impl GpuBackend {
             Err(_) => Self::adapter_tuning(&info),
         };
         let shaders = registry::reflect_all()?;
-        let limits = required_limits(&adapter, &shaders)?;
+        let limits_mode = LimitsMode::from_env()?;
+        let limits = required_limits(&adapter, &shaders, limits_mode)?;
         let timestamps = adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
         let features = if timestamps {
             wgpu::Features::TIMESTAMP_QUERY
@@ -397,6 +441,7 @@ impl GpuBackend {
             queue,
             info,
             limits,
+            limits_mode,
             registry,
             bufs: Vec::new(),
             pending: Vec::new(),
@@ -833,6 +878,12 @@ impl Backend for GpuBackend {
         let id = self.bufs.len() as u32;
         self.bufs.push((buffer, dtype));
         Ok(Buf { id, len, dtype })
+    }
+
+    fn max_binding_bytes(&self) -> u64 {
+        self.limits
+            .max_buffer_size
+            .min(self.limits.max_storage_buffer_binding_size)
     }
 
     fn write(&mut self, dst: View, data: &[f32]) -> Result<()> {

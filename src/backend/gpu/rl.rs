@@ -1,11 +1,11 @@
 //! SAC's ops on the GPU (shaders/policy.wgsl, shaders/qtarget.wgsl, shaders/augment.wgsl,
 //! shaders/sample.wgsl, shaders/temperature.wgsl).
-use super::{outputs_by_buffer, GpuBackend};
+use super::{outputs_by_buffer, GpuBackend, WG};
 use crate::backend::rl::{
     check_augment, check_min2_bwd, check_min2_fwd, check_policy_bwd, check_policy_fwd, check_randn,
     check_sample_batch, check_td_target, check_temperature,
 };
-use crate::backend::{AugmentMode, AugmentShape, RlOps, SampleShape, View};
+use crate::backend::{AugmentMode, AugmentShape, FrameChunks, RlOps, SampleShape, View};
 use crate::{Error, Result};
 
 #[repr(C)]
@@ -55,14 +55,16 @@ struct AugmentParams {
     src: u32,
     out: u32,
     mode: u32,
+    first: u32,
+    span: u32,
     nframes: u32,
-    total: u32,
+    plane: u32,
     fr_off: u32,
     idx_off: u32,
     ofs_off: u32,
     out_off: u32,
     max_ofs: u32,
-    _pad: [u32; 3],
+    stride: u32,
 }
 
 /// sample.wgsl's uniform block (sample_batch and randn).
@@ -282,42 +284,67 @@ impl RlOps for GpuBackend {
 
     fn augment(
         &mut self,
-        frames: View,
+        frames: FrameChunks,
         idx: View,
         offsets: View,
         out: View,
         s: AugmentShape,
     ) -> Result<()> {
-        let nframes = check_augment(frames, idx, offsets, out, s)?;
-        // Byte addresses within the frames view and output indices are u32 in the kernel.
-        fits_u32("augment", "frames bytes", 4 * frames.len)?;
-        fits_u32("augment", "output elements", s.out_len())?;
-        let p = AugmentParams {
-            n: s.n as u32,
-            stack: s.stack as u32,
-            channels: s.channels as u32,
-            src: s.src as u32,
-            out: s.out as u32,
-            mode: match s.mode {
-                AugmentMode::Crop => 0,
-                AugmentMode::Translate => 1,
-            },
-            nframes: nframes.min(u32::MAX as usize) as u32,
-            total: s.out_len() as u32,
-            fr_off: frames.off as u32,
-            idx_off: idx.off as u32,
-            ofs_off: offsets.off as u32,
-            out_off: out.off as u32,
-            max_ofs: s.max_offset() as u32,
-            _pad: [0; 3],
-        };
-        let g = self.groups_1d(s.out_len());
-        self.dispatch(
-            "augment::augment",
-            bytemuck::bytes_of(&p),
-            &[frames.buf, idx.buf, offsets.buf, out.buf],
-            g,
-        )
+        let counts = check_augment(frames, idx, offsets, out, s)?;
+        // Output indices are u32 in the kernel, as are byte addresses within a chunk.
+        fits_u32("augment", "output elements", out.off + s.out_len())?;
+        let plane = s.channels * s.out * s.out;
+        let rows = s.n * s.stack;
+        let maxg = self.limits.max_compute_workgroups_per_dimension as usize;
+        let gy = rows.clamp(1, maxg);
+        let groups = [
+            plane.div_ceil(WG as usize) as u32,
+            gy as u32,
+            rows.div_ceil(gy) as u32,
+        ];
+        let last = frames.chunks.len() - 1;
+        for (c, (v, &nframes)) in frames.chunks.iter().zip(&counts).enumerate() {
+            fits_u32("augment", "frames chunk bytes", 4 * v.len)?;
+            fits_u32("augment", "frames chunk elements", v.off + v.len)?;
+            let first = frames.first(c);
+            fits_u32("augment", "first frame id of a chunk", first)?;
+            // The last chunk takes every id from its first on, so that an id past the store
+            // reads as zeros rather than leaving its plane unwritten.
+            // span: the chunk's ids after its first (its frames - 1, or all ids for the last).
+            let span = if c == last {
+                u32::MAX - first as u32
+            } else {
+                (frames.per_chunk - 1).min(u32::MAX as usize) as u32
+            };
+            let p = AugmentParams {
+                n: s.n as u32,
+                stack: s.stack as u32,
+                channels: s.channels as u32,
+                src: s.src as u32,
+                out: s.out as u32,
+                mode: match s.mode {
+                    AugmentMode::Crop => 0,
+                    AugmentMode::Translate => 1,
+                },
+                first: first as u32,
+                span,
+                nframes: nframes as u32,
+                plane: plane as u32,
+                fr_off: v.off as u32,
+                idx_off: idx.off as u32,
+                ofs_off: offsets.off as u32,
+                out_off: out.off as u32,
+                max_ofs: s.max_offset() as u32,
+                stride: 4 * s.frame_words() as u32,
+            };
+            self.dispatch(
+                "augment::augment",
+                bytemuck::bytes_of(&p),
+                &[v.buf, idx.buf, offsets.buf, out.buf],
+                groups,
+            )?;
+        }
+        Ok(())
     }
 
     fn sample_batch(
