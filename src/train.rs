@@ -343,14 +343,26 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
             cfg.image_size, cfg.frame_stack
         )));
     }
+    // A run stopped before its first checkpoint has nothing to lose: resuming it starts it afresh.
+    let mut afresh = false;
     let ck_in = if opts.resume {
-        let p = checkpoint::latest(out)?.ok_or_else(|| {
-            Error::Checkpoint(format!(
-                "{}: no checkpoint to resume from (checkpoints/ is empty or missing); start a new run without --resume",
-                out.display()
-            ))
-        })?;
-        Some((Checkpoint::load(&p)?, p))
+        match checkpoint::latest(out)? {
+            Some(p) => Some((Checkpoint::load(&p)?, p)),
+            None if out.join(crate::config::RUN_CONFIG_FILE).exists() => {
+                eprintln!(
+                    "{}: no checkpoint yet (the run stopped before its first): starting it afresh",
+                    out.display()
+                );
+                afresh = true;
+                None
+            }
+            None => {
+                return Err(Error::Checkpoint(format!(
+                    "{}: no run to resume (no config.toml, no checkpoint); start a new run without --resume",
+                    out.display()
+                )))
+            }
+        }
     } else {
         if out.join("config.toml").exists() || checkpoint::latest(out)?.is_some() {
             return Err(Error::Train(format!(
@@ -424,7 +436,12 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
                 ))
             })?;
             cfg.save_run(out)?;
-            MetricsLog::open(out)?
+            if afresh {
+                // The lines of the lost attempt go.
+                MetricsLog::open_at(out, 0)?
+            } else {
+                MetricsLog::open(out)?
+            }
         }
     };
 

@@ -178,15 +178,29 @@ fn resume_and_eval_refuse_missing_or_corrupt_checkpoints() {
     );
     fails(&["eval", "--run", &out], &["corrupt"]);
 
-    // No checkpoint at all.
+    // No checkpoint at all (a run stopped before its first): resuming starts it afresh, and it
+    // ends with the metrics of the first attempt (the wall-clock field aside).
+    let lines = |d: &Path| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(d.join("metrics.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+                v.as_object_mut().unwrap().remove("steps_per_s");
+                v
+            })
+            .collect()
+    };
+    let first = lines(&dir);
     std::fs::remove_file(&ck).unwrap();
-    let snap = snapshot(&dir);
-    fails(&["train", "--resume", &out], &["no checkpoint"]);
-    assert_eq!(
-        snapshot(&dir),
-        snap,
-        "a refused resume changed the directory"
+    let again = bin().args(["train", "--resume", &out]).output().unwrap();
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(again.status.success(), "{err}");
+    assert!(
+        err.contains("no checkpoint yet") && err.contains("afresh"),
+        "{err}"
     );
+    assert_eq!(lines(&dir), first, "the run started afresh");
     // Not a run directory.
     let empty = tmp("cli-empty");
     std::fs::create_dir_all(&empty).unwrap();

@@ -1,5 +1,6 @@
 //! The agent and the training loop: updates, backends, gradients, runs, resume, bad input.
 mod agent;
 mod cli;
+mod kill;
 mod replay;
 mod run;

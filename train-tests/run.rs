@@ -1,6 +1,7 @@
 //! Whole runs on the CPU backend: an interrupted and resumed run writes the same metrics as an
 //! uninterrupted one (bit for bit), and a non-finite loss stops the run naming the loss.
 use pcr_gpu::backend::cpu::CpuBackend;
+use pcr_gpu::backend::Backend;
 use pcr_gpu::checkpoint;
 use pcr_gpu::config::{Config, ObsKind, Variant};
 use pcr_gpu::train::{train, TrainOptions};
@@ -152,4 +153,102 @@ fn a_non_finite_loss_stops_the_run_and_keeps_the_checkpoint() {
         .iter()
         .all(|x| x.is_finite()));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Pixels on the GPU adapter (lavapipe in CI) with the default replay_capacity (100,000): the
+/// frame store is sized to the run (a few MiB, not 3 GB), and the run trains and evaluates.
+#[test]
+fn pixel_run_on_the_gpu_with_the_default_capacity() {
+    let mut cfg = small(Variant::Pcr, ObsKind::Pixels, 1000);
+    cfg.apply_set("replay_capacity=100000").unwrap();
+    cfg.validate().unwrap();
+    let dir = tmp("gpu-pixels-default-capacity");
+    let mut g = pcr_gpu::backend::gpu::GpuBackend::new(None).expect("a GPU adapter");
+    let s = train(&mut g, &cfg, &dir, &TrainOptions::default()).unwrap();
+    assert_eq!(s.env_steps, 1000);
+    assert!(s.last_eval.unwrap().is_finite());
+    assert!(s.time.updates > 0);
+    // 125 transitions and 2 resets of 30,000-byte frames, and the transition table of 100,000.
+    let mib = g.allocated_bytes() as f64 / (1 << 20) as f64;
+    assert!(mib < 64.0, "{mib:.1} MiB allocated");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The same under WebGPU's default limits (128 MiB bindings, 256 MiB buffers), with the frame
+/// store forced into 1 MiB chunks so that batches read across chunks.
+#[test]
+fn pixel_run_under_webgpu_default_limits() {
+    use pcr_gpu::backend::gpu::{GpuBackend, LimitsMode};
+    let mut cfg = small(Variant::Pcr, ObsKind::Pixels, 1000);
+    cfg.apply_set("replay_capacity=100000").unwrap();
+    cfg.validate().unwrap();
+    let dir = tmp("gpu-pixels-webgpu");
+    let mut g = GpuBackend::with_limits(None, LimitsMode::WebGpu).expect("a GPU adapter");
+    assert_eq!(g.limits.max_storage_buffer_binding_size, 128 << 20);
+    assert_eq!(g.limits.max_buffer_size, 256 << 20);
+    let opts = TrainOptions {
+        replay_chunk_bytes: Some(1 << 20),
+        ..TrainOptions::default()
+    };
+    let s = train(&mut g, &cfg, &dir, &opts).unwrap();
+    assert!(s.last_eval.unwrap().is_finite() && s.time.updates > 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A run to 1000 env steps, resumed to 2000 (the replay allocates the rest at the resume, in
+/// chunks of another size), ends as a run to 2000 from the start: the same metrics, bit for bit.
+#[test]
+fn resume_across_a_chunk_allocation_and_a_chunk_size_change() {
+    let cfg = small(Variant::Pcr, ObsKind::Pixels, 2000);
+    let whole = tmp("chunks-whole");
+    let cut = tmp("chunks-cut");
+    let with = |c: u64| TrainOptions {
+        replay_chunk_bytes: Some(c << 20),
+        ..TrainOptions::default()
+    };
+    train(&mut CpuBackend::new(), &cfg, &whole, &with(1)).unwrap();
+    let short = Config {
+        env_steps: 1000,
+        ..cfg.clone()
+    };
+    train(&mut CpuBackend::new(), &short, &cut, &with(1)).unwrap();
+    let resume = TrainOptions {
+        resume: true,
+        ..with(2)
+    };
+    train(&mut CpuBackend::new(), &cfg, &cut, &resume).unwrap();
+    let (a, b) = (metrics(&whole), metrics(&cut));
+    assert!(a.iter().filter(|m| m["kind"] == "eval").count() >= 2);
+    assert_eq!(a, b, "metrics of the resumed run");
+    let ca = checkpoint::Checkpoint::load(&checkpoint::latest(&whole).unwrap().unwrap()).unwrap();
+    let cb = checkpoint::Checkpoint::load(&checkpoint::latest(&cut).unwrap().unwrap()).unwrap();
+    for name in ["agent.critic.params", "replay.frames", "replay.table"] {
+        if name == "replay.frames" || name == "replay.table" {
+            assert_eq!(ca.u32(name).unwrap(), cb.u32(name).unwrap(), "{name}");
+        } else {
+            assert_eq!(ca.f32(name).unwrap(), cb.f32(name).unwrap(), "{name}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&whole);
+    let _ = std::fs::remove_dir_all(&cut);
+}
+
+/// Under WebGPU's default limits a batch whose activations pass a 128 MiB binding fails at start,
+/// naming batch_size and the limit, and writes nothing.
+#[test]
+fn a_batch_too_large_for_webgpu_limits_fails_at_start() {
+    use pcr_gpu::backend::gpu::{GpuBackend, LimitsMode};
+    let mut cfg = Config::preset("cartpole-swingup", Variant::Pcr, ObsKind::Pixels).unwrap();
+    cfg.apply_set("batch_size=256").unwrap();
+    cfg.validate().unwrap();
+    let dir = tmp("webgpu-too-large");
+    let mut g = GpuBackend::with_limits(None, LimitsMode::WebGpu).expect("a GPU adapter");
+    let e = train(&mut g, &cfg, &dir, &TrainOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("batch_size 256") && e.contains("134217728"),
+        "{e}"
+    );
+    assert!(!dir.exists(), "a refused run created {}", dir.display());
 }

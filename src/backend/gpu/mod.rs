@@ -399,14 +399,22 @@ impl GpuBackend {
         Self::from_adapter(adapter)
     }
 
+    /// As [`GpuBackend::new`], with the limits `mode` instead of `PCR_LIMITS`'s.
+    pub fn with_limits(wanted: Option<&str>, mode: LimitsMode) -> Result<Self> {
+        Self::open(choose_adapter(wanted)?, mode)
+    }
+
     pub fn from_adapter(adapter: wgpu::Adapter) -> Result<Self> {
+        Self::open(adapter, LimitsMode::from_env()?)
+    }
+
+    fn open(adapter: wgpu::Adapter, limits_mode: LimitsMode) -> Result<Self> {
         let info = adapter.get_info();
         let tuning = match std::env::var("PCR_TUNING") {
             Ok(v) => v.parse()?,
             Err(_) => Self::adapter_tuning(&info),
         };
         let shaders = registry::reflect_all()?;
-        let limits_mode = LimitsMode::from_env()?;
         let limits = required_limits(&adapter, &shaders, limits_mode)?;
         let timestamps = adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
         let features = if timestamps {

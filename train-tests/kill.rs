@@ -1,0 +1,128 @@
+//! A pixel run killed with SIGKILL at moments spread over its whole life (start-up, updates,
+//! renders, evaluations, checkpoint writes), resumed after each kill, ends with the metrics of an
+//! uninterrupted run; a kill mid checkpoint leaves only a temp file, never a checkpoint that loads
+//! half-written.
+use super::run::tmp;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const ARGS: &[&str] = &[
+    "--task",
+    "cartpole-swingup",
+    "--variant",
+    "pcr",
+    "--backend",
+    "cpu",
+    "--env-steps",
+    "3000",
+    "--set",
+    "batch_size=8",
+    "--set",
+    "hidden_dim=32",
+    "--set",
+    "aux_hidden_dim=32",
+    "--set",
+    "feature_dim=8",
+    "--set",
+    "num_filters=4",
+    "--set",
+    "init_steps=60",
+    "--set",
+    "eval_every=1000",
+    "--set",
+    "eval_episodes=1",
+    "--set",
+    "checkpoint_every=1000",
+    "--set",
+    "log_every=10",
+];
+
+fn train(dir: &Path, resume: bool) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_pcr-gpu"));
+    c.arg("train");
+    if resume {
+        c.args(["--resume", &dir.display().to_string()]);
+    } else {
+        c.args(ARGS).args(["--out", &dir.display().to_string()]);
+    }
+    c.stdout(Stdio::null()).stderr(Stdio::piped());
+    c
+}
+
+fn metrics(dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v.as_object_mut().unwrap().remove("steps_per_s");
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn a_run_killed_at_random_moments_and_resumed_ends_as_an_uninterrupted_one() {
+    let whole = tmp("kill-whole");
+    let t0 = Instant::now();
+    let o = train(&whole, false).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let span = t0.elapsed();
+    let want = metrics(&whole);
+
+    // Kill times: one in start-up, then fractions of the whole run's wall time from a fixed
+    // sequence, each into a fresh attempt that resumes where the last checkpoint left off (a
+    // checkpoint falls every third of the run, so an attempt killed before 0.35 of it may or may
+    // not have written one: both cases come up).
+    let cut = tmp("kill-cut");
+    let mut fracs = vec![0.01];
+    let mut x = 0.37f64;
+    for _ in 0..9 {
+        x = (x * 7.31 + 0.113).fract();
+        fracs.push(0.02 + 0.33 * x);
+    }
+    let mut kills = 0;
+    for (k, f) in fracs.iter().enumerate() {
+        // Resume once a run directory exists (config.toml is written atomically at start).
+        let resume = cut.join("config.toml").exists();
+        let mut child = train(&cut, resume).spawn().unwrap();
+        let at = span.mul_f64(*f);
+        let t = Instant::now();
+        let mut done = false;
+        while t.elapsed() < at {
+            if child.try_wait().unwrap().is_some() {
+                done = true;
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if done {
+            let o = child.wait_with_output().unwrap();
+            assert!(
+                o.status.success(),
+                "attempt {k}: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+            break;
+        }
+        child.kill().unwrap(); // SIGKILL
+        let o = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !err.contains("corrupt"),
+            "attempt {k} loaded a bad checkpoint: {err}"
+        );
+        kills += 1;
+    }
+    assert!(kills >= 4, "only {kills} attempts were killed");
+    // The last attempt, left to finish.
+    let resume = cut.join("config.toml").exists();
+    let o = train(&cut, resume).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "the final attempt: {err}");
+    assert!(!err.contains("corrupt"), "{err}");
+    assert_eq!(metrics(&cut), want, "metrics after {kills} kills");
+    let _ = std::fs::remove_dir_all(&whole);
+    let _ = std::fs::remove_dir_all(&cut);
+}
