@@ -1,10 +1,11 @@
-// augment: uint8 frames (4 per u32, little-endian, each starting on a whole word) gathered per sample into out[n, stack * channels,
-// out, out] as f32 / 255, cropped (an out x out window at the offset) or translated (the frame pasted
+// augment: uint8 frames (4 per u32, little-endian, each from a whole word on) gathered per sample
+// into out[n, stack * channels, out, out] as f32 / 255, cropped (an out x out window at the offset) or translated (the frame pasted
 // into a zero out x out canvas at the offset). The frames come in chunks (buffers of their own, as no
 // device binds the whole store): one dispatch per chunk, which writes the planes whose frame id lies
 // in [first, first + span] and leaves the others to the other chunks' dispatches. A workgroup row is
 // one (sample, stack slot), so that test is uniform across the workgroup and a plane of another
-// chunk costs one index read. x: elements of the plane (channels x out x out).
+// chunk costs one index read. x: a few workgroups per row, striding over the plane's elements
+// (channels x out x out); few, as each chunk's dispatch launches every row's workgroups.
 // The host checks lengths only: offsets are clamped here and a frame id past the chunk's frames
 // reads as zeros, so that bad ones give wrong values, never out-of-bounds reads. Byte addresses are
 // relative to the chunk, so no frame id overflows them.
@@ -21,35 +22,37 @@ struct Params {
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 
 @compute @workgroup_size(256)
-fn augment(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>,
+fn augment(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>,
            @builtin(num_workgroups) nwg: vec3<u32>) {
     let row = wg.y + wg.z * nwg.y;               // sample * stack + stack slot
-    let e = gid.x;
-    if (row >= p.n * p.stack || e >= p.plane) { return; }
+    if (row >= p.n * p.stack) { return; }
     let f = idx[p.idx_off + row];
     if (f < p.first || f - p.first > p.span) { return; }
     let lf = f - p.first;
-    let o = p.out;
-    let xx = e % o;
-    let r1 = e / o;
-    let yy = r1 % o;
-    let c = r1 / o;
     let s = row / p.stack;
     let r = min(offsets[p.ofs_off + 2u * s], p.max_ofs);
     let col = min(offsets[p.ofs_off + 2u * s + 1u], p.max_ofs);
-    var sy = yy + r;
-    var sx = xx + col;
-    var inside = lf < p.nframes;
-    if (p.mode == 1u) {
-        inside = inside && yy >= r && xx >= col && yy - r < p.src && xx - col < p.src;
-        sy = yy - r;
-        sx = xx - col;
+    let o = p.out;
+    // The plane's elements, strided over the row's nwg.x workgroups.
+    for (var e = wg.x * 256u + lid.x; e < p.plane; e += nwg.x * 256u) {
+        let xx = e % o;
+        let r1 = e / o;
+        let yy = r1 % o;
+        let c = r1 / o;
+        var sy = yy + r;
+        var sx = xx + col;
+        var inside = lf < p.nframes;
+        if (p.mode == 1u) {
+            inside = inside && yy >= r && xx >= col && yy - r < p.src && xx - col < p.src;
+            sy = yy - r;
+            sx = xx - col;
+        }
+        var v = 0.0;
+        if (inside) {
+            let b = lf * p.stride + (c * p.src + sy) * p.src + sx;
+            let w = frames[p.fr_off + (b >> 2u)];
+            v = f32((w >> (8u * (b & 3u))) & 255u) / 255.0;
+        }
+        y[p.out_off + row * p.plane + e] = v;
     }
-    var v = 0.0;
-    if (inside) {
-        let b = lf * p.stride + (c * p.src + sy) * p.src + sx;
-        let w = frames[p.fr_off + (b >> 2u)];
-        v = f32((w >> (8u * (b & 3u))) & 255u) / 255.0;
-    }
-    y[p.out_off + row * p.plane + e] = v;
 }

@@ -1,6 +1,6 @@
 //! SAC's ops on the GPU (shaders/policy.wgsl, shaders/qtarget.wgsl, shaders/augment.wgsl,
 //! shaders/sample.wgsl, shaders/temperature.wgsl).
-use super::{outputs_by_buffer, GpuBackend, WG};
+use super::{outputs_by_buffer, GpuBackend, Tuning, WG};
 use crate::backend::rl::{
     check_augment, check_min2_bwd, check_min2_fwd, check_policy_bwd, check_policy_fwd, check_randn,
     check_sample_batch, check_td_target, check_temperature,
@@ -297,11 +297,13 @@ impl RlOps for GpuBackend {
         let rows = s.n * s.stack;
         let maxg = self.limits.max_compute_workgroups_per_dimension as usize;
         let gy = rows.clamp(1, maxg);
-        let groups = [
-            plane.div_ceil(WG as usize) as u32,
-            gy as u32,
-            rows.div_ceil(gy) as u32,
-        ];
+        // Workgroups per row: on a software adapter each costs ~1 us to launch even when its row
+        // belongs to another chunk, so one, looping; on a GPU enough for ~8 elements a lane.
+        let per_row = match self.tuning() {
+            Tuning::Software => 1,
+            Tuning::Gpu => plane.div_ceil(8 * WG as usize),
+        };
+        let groups = [per_row as u32, gy as u32, rows.div_ceil(gy) as u32];
         let last = frames.chunks.len() - 1;
         for (c, (v, &nframes)) in frames.chunks.iter().zip(&counts).enumerate() {
             fits_u32("augment", "frames chunk bytes", 4 * v.len)?;
