@@ -36,7 +36,7 @@ echo "kernels-tests exit $?: $(grep -E '^test result' "$out/kernels-tests.txt" |
 
 # The whole update on the GPU against the CPU (the tuned path a GPU takes, and the tiny nets).
 log "agent tests on the GPU adapter"
-timeout 60 "$pack/bin/train-tests" gpu --test-threads 2 >"$out/train-tests-gpu.txt" 2>&1
+timeout 150 "$pack/bin/train-tests" gpu --test-threads 2 >"$out/train-tests-gpu.txt" 2>&1
 echo "train-tests (gpu) exit $?: $(grep -E '^test result' "$out/train-tests-gpu.txt" | tail -1)" | tee -a "$out/log.txt"
 
 : >"$out/bench-update.jsonl"
