@@ -264,7 +264,24 @@ class Agent:
         self.enc_pairs = (self.critic_target.encoder_params(), self.critic.encoder_params())
         self.q_pairs = (self.critic_target.q_params(), self.critic.q_params())
 
-    def update(self, batch):
+    def _actor_step(self, obs, losses):
+        a, logp = self.actor(obs)
+        q1a, q2a = self.critic.qs(self.critic.encode(obs, detach_convs=True), a)
+        alpha = self.log_alpha.exp().detach()
+        actor_loss = (alpha * logp - torch.min(q1a, q2a)).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward(inputs=self.actor_params)
+        self.actor_opt.step()
+        alpha_loss = (self.log_alpha.exp() * (-logp.detach() - self.target_entropy)).mean()
+        self.alpha_opt.zero_grad(set_to_none=True)
+        alpha_loss.backward()
+        self.alpha_opt.step()
+        losses["actor"] = actor_loss
+        losses["temperature"] = alpha_loss
+
+    def update(self, batch, actor=True, target=True):
+        """One update; actor=False skips the actor and temperature steps, target=False the EMA
+        (RAD's actor_update_freq and critic_target_update_freq; the timed bench does both)."""
         obs, act, rew, next_obs, obs_c, next_obs_c = batch
         losses = {}
         # 1. critic
@@ -280,19 +297,8 @@ class Agent:
         self.critic_opt.step()
         losses["critic"] = critic_loss
         # 2. actor, then temperature
-        a, logp = self.actor(obs)
-        q1a, q2a = self.critic.qs(self.critic.encode(obs, detach_convs=True), a)
-        alpha = self.log_alpha.exp().detach()
-        actor_loss = (alpha * logp - torch.min(q1a, q2a)).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward(inputs=self.actor_params)
-        self.actor_opt.step()
-        alpha_loss = (self.log_alpha.exp() * (-logp.detach() - self.target_entropy)).mean()
-        self.alpha_opt.zero_grad(set_to_none=True)
-        alpha_loss.backward()
-        self.alpha_opt.step()
-        losses["actor"] = actor_loss
-        losses["temperature"] = alpha_loss
+        if actor:
+            self._actor_step(obs, losses)
         # 3. aux
         if self.aux is not None:
             aux = self.aux
@@ -319,6 +325,8 @@ class Agent:
             loss.backward()
             self.aux_opt.step()
         # 4. EMA of the critic target
+        if not target:
+            return {n: v.detach() for n, v in losses.items()}
         with torch.no_grad():
             torch._foreach_lerp_(self.enc_pairs[0], self.enc_pairs[1], TAU_ENC)
             torch._foreach_lerp_(self.q_pairs[0], self.q_pairs[1], TAU_Q)

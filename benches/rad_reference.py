@@ -1,0 +1,234 @@
+"""An independent RAD-SAC (or PCR) training run from pixels in PyTorch, on dm_control itself, to compare
+learning curves with `pcr-gpu train` at the same settings.
+
+The environment is wrapped as dmc2gym does for RAD/CURL: camera 0 rendered at 100 x 100 (uint8, channels
+first) after the last repeat of each action, `--action-repeat` physics-control steps per agent step with
+rewards summed, 3 frames stacked (the first frame repeated at reset), an episode of 1000 control steps.
+The agent is benches/torch_reference.py's (the networks and the update of RAD: random crop 100 -> 84
+drawn independently for obs and next obs, centre crop when acting; actor and target updates every 2nd
+agent step; 1000 random warm-up agent steps; one update per agent step after them). The replay keeps
+obs and next obs as uint8 arrays sized to the run.
+
+Writes OUT/metrics.jsonl with the same lines as pcr-gpu (`{"kind":"train","env_step","episode_return"}`,
+`{"kind":"eval","env_step","mean_return","returns"}`, `{"kind":"update",...}`), and each evaluation
+line also carries `q_start` (min(Q1, Q2) of the first state and deterministic action, per episode) and
+`disc_return` (the discounted return that episode obtained, discount 0.99 per agent step), so critics
+can be compared with what they predict. `--save-views N` writes N augmented observations of the first
+update as .npy (uint8, 9 x 84 x 84) to look at.
+
+Usage (venv: scripts/torch-venv, then .venv-torch/bin/pip install dm_control==1.0.50 mujoco==3.17.0):
+  MUJOCO_GL=egl .venv-torch/bin/python benches/rad_reference.py --task cartpole-swingup --batch 32 \
+      --env-steps 100000 --out /tmp/ref-rad-b32 [--variant rad|pcr] [--seed 1] [--threads 2]
+"""
+import argparse
+import collections
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+# Loaded before MuJoCo's EGL context exists: triton (pulled in lazily by the first optimiser step)
+# segfaults on import once Mesa's EGL has loaded its own LLVM.
+import torch._dynamo  # noqa: F401, E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import torch_reference as ref  # noqa: E402
+
+TASKS = {
+    "cartpole-swingup": ("cartpole", "swingup", 8),
+    "reacher-easy": ("reacher", "easy", 4),
+    "cheetah-run": ("cheetah", "run", 4),
+    "walker-walk": ("walker", "walk", 2),
+    "ball_in_cup-catch": ("ball_in_cup", "catch", 4),
+    "finger-spin": ("finger", "spin", 2),
+}
+SIDE, CROP, STACK = 100, 84, 3
+
+
+class PixelEnv:
+    def __init__(self, task, seed, action_repeat):
+        from dm_control import suite
+        domain, name, _ = TASKS[task]
+        self.env = suite.load(domain, name, task_kwargs={"random": seed})
+        self.repeat = action_repeat
+        self.frames = collections.deque(maxlen=STACK)
+        spec = self.env.action_spec()
+        self.action_dim = spec.shape[0]
+
+    def render(self):
+        return self.env.physics.render(SIDE, SIDE, camera_id=0).transpose(2, 0, 1).copy()
+
+    def obs(self):
+        return np.concatenate(list(self.frames), axis=0)
+
+    def reset(self):
+        self.env.reset()
+        f = self.render()
+        for _ in range(STACK):
+            self.frames.append(f)
+        return self.obs()
+
+    def step(self, action):
+        reward, done = 0.0, False
+        for _ in range(self.repeat):
+            ts = self.env.step(action)
+            reward += ts.reward or 0.0
+            if ts.last():
+                done = True
+                break
+        self.frames.append(self.render())
+        return self.obs(), reward, done
+
+
+class Replay:
+    def __init__(self, capacity, action_dim):
+        self.obs = np.empty((capacity, 3 * STACK, SIDE, SIDE), np.uint8)
+        self.next = np.empty_like(self.obs)
+        self.act = np.empty((capacity, action_dim), np.float32)
+        self.rew = np.empty((capacity, 1), np.float32)
+        self.cap, self.n, self.i = capacity, 0, 0
+
+    def add(self, o, a, r, o2):
+        self.obs[self.i], self.act[self.i], self.rew[self.i], self.next[self.i] = o, a, r, o2
+        self.i = (self.i + 1) % self.cap
+        self.n = min(self.n + 1, self.cap)
+
+    def sample(self, batch, rng):
+        k = rng.integers(0, self.n, size=batch)
+        return self.obs[k], self.act[k], self.rew[k], self.next[k]
+
+
+def random_crop(x, rng):
+    """Each sample its own CROP x CROP window, offsets uniform in 0..SIDE - CROP (RAD's random_crop)."""
+    n = x.shape[0]
+    r = rng.integers(0, SIDE - CROP + 1, size=n)
+    c = rng.integers(0, SIDE - CROP + 1, size=n)
+    return np.stack([x[i, :, r[i]:r[i] + CROP, c[i]:c[i] + CROP] for i in range(n)])
+
+
+def center(x):
+    o = (SIDE - CROP) // 2
+    return x[..., o:o + CROP, o:o + CROP]
+
+
+def mean_action(agent, obs_u8):
+    """tanh(mu): the deterministic action, and min(Q1, Q2) of it."""
+    actor = agent.actor
+    with torch.no_grad():
+        mu, _ = actor.trunk(actor.head(actor._convs[0](obs_u8))).chunk(2, dim=-1)
+        a = torch.tanh(mu)
+        q1, q2 = agent.critic.qs(agent.critic.encode(obs_u8), a)
+    return a, torch.min(q1, q2)
+
+
+def evaluate(agent, env, episodes, device, discount):
+    returns, qs, disc = [], [], []
+    for _ in range(episodes):
+        o, done, total, g, t = env.reset(), False, 0.0, 0.0, 0
+        first = True
+        while not done:
+            x = torch.from_numpy(center(o)[None].copy()).to(device)
+            a, q = mean_action(agent, x)
+            if first:
+                qs.append(float(q))
+                first = False
+            o, r, done = env.step(a[0].cpu().numpy())
+            total += r
+            g += discount ** t * r
+            t += 1
+        returns.append(total)
+        disc.append(g)
+    return returns, qs, disc
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--task", default="cartpole-swingup", choices=sorted(TASKS))
+    ap.add_argument("--variant", default="rad", choices=("rad", "pcr"))
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--env-steps", type=int, default=100_000)
+    ap.add_argument("--init-steps", type=int, default=1000, help="random warm-up, agent steps")
+    ap.add_argument("--eval-every", type=int, default=10_000, help="env steps")
+    ap.add_argument("--eval-episodes", type=int, default=5)
+    ap.add_argument("--log-every", type=int, default=100, help="updates")
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--save-views", type=int, default=0)
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args()
+    if os.path.exists(os.path.join(args.out, "metrics.jsonl")):
+        ap.error(f"{args.out} already holds a run; choose another --out")
+    os.makedirs(args.out, exist_ok=True)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    device = torch.device("cpu")
+    repeat = TASKS[args.task][2]
+    env = PixelEnv(args.task, args.seed, repeat)
+    eval_env = PixelEnv(args.task, args.seed + 10_000, repeat)
+    agent = ref.Agent(args.variant, CROP, env.action_dim, device)
+    agent_steps = -(-args.env_steps // repeat)
+    replay = Replay(agent_steps, env.action_dim)
+    log = open(os.path.join(args.out, "metrics.jsonl"), "a")
+
+    def write(d):
+        log.write(json.dumps(d) + "\n")
+        log.flush()
+
+    json.dump(vars(args) | {"action_repeat": repeat, "torch": torch.__version__},
+              open(os.path.join(args.out, "reference-config.json"), "w"), indent=1)
+    t0, step, env_step, updates, next_eval = time.time(), 0, 0, 0, args.eval_every
+    o, ep_ret, interval = env.reset(), 0.0, (time.time(), 0)
+    while env_step < args.env_steps:
+        if step < args.init_steps:
+            a = rng.uniform(-1, 1, env.action_dim).astype(np.float32)
+        else:
+            with torch.no_grad():
+                a, _ = agent.actor(torch.from_numpy(center(o)[None].copy()).to(device))
+            a = a[0].cpu().numpy()
+            obs, act, rew, nxt = replay.sample(args.batch, rng)
+            obs_a, nxt_a = random_crop(obs, rng), random_crop(nxt, rng)
+            if updates == 0 and args.save_views:
+                for i in range(min(args.save_views, args.batch)):
+                    np.save(os.path.join(args.out, f"view-{i}.npy"), obs_a[i])
+            t = lambda x: torch.from_numpy(x).to(device)  # noqa: E731
+            batch = (t(obs_a), t(act), t(rew), t(nxt_a), t(center(obs).copy()), t(center(nxt).copy()))
+            losses = agent.update(batch, actor=step % 2 == 0, target=step % 2 == 0)
+            updates += 1
+            if updates % args.log_every == 0:
+                now = time.time()
+                line = {"kind": "update", "env_step": env_step + repeat,
+                        "critic_loss": float(losses["critic"]),
+                        "steps_per_s": (step - interval[1]) / max(now - interval[0], 1e-9)}
+                if "actor" in losses:
+                    line["actor_loss"] = float(losses["actor"])
+                line["alpha"] = float(agent.log_alpha.exp())
+                for k in ("pred", "cons"):
+                    if k in losses:
+                        line[f"{k}_loss"] = float(losses[k])
+                write(line)
+                interval = (now, step)
+        o2, r, done = env.step(a)
+        replay.add(o, a, r, o2)
+        ep_ret += r
+        o = o2
+        step += 1
+        env_step += repeat
+        if done:
+            write({"kind": "train", "env_step": env_step, "episode_return": ep_ret})
+            print(f"env step {env_step}: episode return {ep_ret:.1f} ({time.time() - t0:.0f} s)", file=sys.stderr)
+            o, ep_ret = env.reset(), 0.0
+        if env_step >= next_eval or env_step >= args.env_steps:
+            rets, qs, disc = evaluate(agent, eval_env, args.eval_episodes, device, ref.GAMMA)
+            write({"kind": "eval", "env_step": env_step, "mean_return": float(np.mean(rets)), "returns": rets,
+                   "q_start": qs, "disc_return": disc})
+            print(f"env step {env_step}: evaluation {np.mean(rets):.1f}", file=sys.stderr)
+            next_eval += args.eval_every
+    print(json.dumps({"run": args.out, "env_steps": env_step, "wall_s": time.time() - t0}))
+
+
+if __name__ == "__main__":
+    main()
