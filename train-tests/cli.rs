@@ -1,6 +1,6 @@
 //! `pcr-gpu train` and `pcr-gpu eval` on bad input: a one-line error naming the fix, a non-zero
 //! exit, and the run directory left as it was. And `eval` on a good run.
-use super::run::tmp;
+use super::run::{metrics, tmp};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;
@@ -180,18 +180,7 @@ fn resume_and_eval_refuse_missing_or_corrupt_checkpoints() {
 
     // No checkpoint at all (a run stopped before its first): resuming starts it afresh, and it
     // ends with the metrics of the first attempt (the wall-clock field aside).
-    let lines = |d: &Path| -> Vec<serde_json::Value> {
-        std::fs::read_to_string(d.join("metrics.jsonl"))
-            .unwrap()
-            .lines()
-            .map(|l| {
-                let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-                v.as_object_mut().unwrap().remove("steps_per_s");
-                v
-            })
-            .collect()
-    };
-    let first = lines(&dir);
+    let first = metrics(&dir);
     std::fs::remove_file(&ck).unwrap();
     let again = bin().args(["train", "--resume", &out]).output().unwrap();
     let err = String::from_utf8_lossy(&again.stderr);
@@ -200,7 +189,7 @@ fn resume_and_eval_refuse_missing_or_corrupt_checkpoints() {
         err.contains("no checkpoint yet") && err.contains("afresh"),
         "{err}"
     );
-    assert_eq!(lines(&dir), first, "the run started afresh");
+    assert_eq!(metrics(&dir), first, "the run started afresh");
     // Not a run directory.
     let empty = tmp("cli-empty");
     std::fs::create_dir_all(&empty).unwrap();

@@ -2,7 +2,7 @@
 //! renders, evaluations, checkpoint writes), resumed after each kill, ends with the metrics of an
 //! uninterrupted run; a kill mid checkpoint leaves only a temp file, never a checkpoint that loads
 //! half-written.
-use super::run::tmp;
+use super::run::{metrics, tmp};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -48,18 +48,6 @@ fn train(dir: &Path, resume: bool) -> Command {
     }
     c.stdout(Stdio::null()).stderr(Stdio::piped());
     c
-}
-
-fn metrics(dir: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(dir.join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-            v.as_object_mut().unwrap().remove("steps_per_s");
-            v
-        })
-        .collect()
 }
 
 #[test]

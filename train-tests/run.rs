@@ -37,7 +37,7 @@ pub fn small(variant: Variant, obs: ObsKind, env_steps: u64) -> Config {
 }
 
 /// The metrics lines without the wall-clock field.
-fn metrics(dir: &Path) -> Vec<serde_json::Value> {
+pub fn metrics(dir: &Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(dir.join("metrics.jsonl"))
         .unwrap()
         .lines()
