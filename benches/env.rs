@@ -2,6 +2,7 @@
 //! camera-0 render after every control step (criterion's throughput in elements = control steps).
 //! benches/dmc_reference.py measures dm_control's own rates on the same machine.
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use pcr_gpu::env::pixels::IMAGE_SIZE;
 use pcr_gpu::env::{Env, PixelEnv, TASKS};
 use std::time::Duration;
 
@@ -29,7 +30,7 @@ fn env(c: &mut Criterion) {
                 }
             })
         });
-        let mut p = PixelEnv::new(task, 0, 1).unwrap();
+        let mut p = PixelEnv::new(task, 0, 1, IMAGE_SIZE).unwrap();
         p.reset().unwrap();
         let a32: Vec<f32> = a.iter().map(|&x| x as f32).collect();
         group.throughput(Throughput::Elements(PIXEL_STEPS as u64));

@@ -18,7 +18,7 @@ update as .npy (uint8, 9 x 84 x 84) to look at.
 
 Usage (venv: scripts/torch-venv, then .venv-torch/bin/pip install dm_control==1.0.50 mujoco==3.17.0):
   MUJOCO_GL=egl .venv-torch/bin/python benches/rad_reference.py --task cartpole-swingup --batch 32 \
-      --env-steps 100000 --out /tmp/ref-rad-b32 [--variant rad|pcr] [--seed 1] [--threads 2]
+      --env-steps 100000 --out /tmp/ref-rad-b32 [--variant rad|pcr] [--seed 1] [--threads 2] [--image-size 100]
 """
 import argparse
 import collections
@@ -44,6 +44,7 @@ TASKS = {
     "ball_in_cup-catch": ("ball_in_cup", "catch", 4),
     "finger-spin": ("finger", "spin", 2),
 }
+# The rendered side and the crop the encoder sees (RAD: 100 -> 84); --image-size sets SIDE, CROP = SIDE - 16.
 SIDE, CROP, STACK = 100, 84, 3
 
 
@@ -156,8 +157,12 @@ def main():
     ap.add_argument("--log-every", type=int, default=100, help="updates")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--save-views", type=int, default=0)
+    ap.add_argument("--image-size", type=int, default=100,
+                    help="rendered side (pcr-gpu's image_size); the crop the encoder sees is 16 smaller")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
+    global SIDE, CROP
+    SIDE, CROP = args.image_size, args.image_size - 16
     if os.path.exists(os.path.join(args.out, "metrics.jsonl")):
         ap.error(f"{args.out} already holds a run; choose another --out")
     os.makedirs(args.out, exist_ok=True)

@@ -671,8 +671,8 @@ fn check_frames(task: &str, kind: &str) {
 fn check_wrapper(task: &str) {
     let w = load_px(&format!("{task}.wrapper.json"));
     let repeat = w["repeat"].as_u64().unwrap() as usize;
-    let mut env = PixelEnv::new(task, w["seed"].as_u64().unwrap() as u32, repeat).unwrap();
-    let f = PixelEnv::FRAME_LEN;
+    let mut env = PixelEnv::new(task, w["seed"].as_u64().unwrap() as u32, repeat, PX).unwrap();
+    let f = env.frame_len();
     let frame = |j: usize| rgb(&format!("{task}.wrapper-{j}.rgb"));
     let obs = env.reset().unwrap().to_vec();
     assert_eq!(obs.len(), 3 * f);
@@ -735,7 +735,7 @@ mod pixels {
 #[test]
 fn pixel_steps_do_not_allocate() {
     for task in ["cheetah-run", "finger-spin"] {
-        let mut env = PixelEnv::new(task, 2, 2).unwrap();
+        let mut env = PixelEnv::new(task, 2, 2, PX).unwrap();
         env.reset().unwrap();
         let mut a = vec![0.0f32; env.action_dim()];
         env.step(&a).unwrap();
@@ -756,7 +756,7 @@ fn pixel_steps_do_not_allocate() {
 
 #[test]
 fn pixel_env_checks_actions_and_ends_episodes() {
-    let mut env = PixelEnv::new("cartpole-swingup", 0, 8).unwrap();
+    let mut env = PixelEnv::new("cartpole-swingup", 0, 8, PX).unwrap();
     assert_eq!(env.max_episode_steps(), 125);
     assert!(env
         .step(&[0.0])

@@ -323,10 +323,8 @@ fn bench_ops(
             }
             let mut c = CpuBackend::new();
             let peak = bench::cpu_peak_gflops();
-            let name = format!(
-                "cpu ({} threads)",
-                std::thread::available_parallelism()?.get()
-            );
+            // The pool the kernels run on (RAYON_NUM_THREADS may shrink it).
+            let name = format!("cpu ({} threads)", rayon::current_num_threads());
             eprintln!("{name}: sgemm peak probe {peak:.1} GFLOP/s");
             let cases = bench::cases(&mut c, batch)?;
             bench::run_cases(&mut c, cases, filter, samples, &name, peak)?
@@ -404,10 +402,8 @@ fn bench_update(
                 anyhow::bail!("--profile times GPU dispatches: use it with --backend gpu");
             }
             let peak = bench::cpu_peak_gflops();
-            let name = format!(
-                "cpu ({} threads)",
-                std::thread::available_parallelism()?.get()
-            );
+            // The pool the kernels run on (RAYON_NUM_THREADS may shrink it).
+            let name = format!("cpu ({} threads)", rayon::current_num_threads());
             eprintln!("{name}: sgemm peak probe {peak:.1} GFLOP/s");
             let mut c = CpuBackend::new();
             let ms = time_updates(&mut c, cfg.clone(), iters, 2)?;
@@ -635,10 +631,17 @@ fn eval_cmd(
             pcr_gpu::train::eval_run(&mut CpuBackend::new(), run, episodes, gif)?
         }
     };
-    let mean = returns.iter().sum::<f64>() / returns.len() as f64;
+    let mean = returns.iter().map(|e| e.ret).sum::<f64>() / returns.len() as f64;
+    let field = |f: fn(&pcr_gpu::train::Episode) -> f64| returns.iter().map(f).collect::<Vec<_>>();
     println!(
         "{}",
-        serde_json::json!({"run": run.display().to_string(), "mean_return": mean, "returns": returns})
+        serde_json::json!({
+            "run": run.display().to_string(),
+            "mean_return": mean,
+            "returns": field(|e| e.ret),
+            "q_start": field(|e| e.q_start),
+            "disc_return": field(|e| e.disc_return),
+        })
     );
     Ok(())
 }

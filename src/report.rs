@@ -909,7 +909,7 @@ pub fn report(roots: &[PathBuf], out: &Path, opts: &ReportOptions) -> Result<Rep
                     let _ = writeln!(
                         md,
                         "- {what}: [{name}]({name}) (this episode's return {:.1})",
-                        r.first().copied().unwrap_or(f64::NAN)
+                        r.first().map_or(f64::NAN, |e| e.ret)
                     );
                     summary.gifs.push(path);
                 }

@@ -134,9 +134,12 @@ pub enum RunEnv {
 impl RunEnv {
     pub fn new(cfg: &Config, seed: u32) -> Result<Self> {
         Ok(match cfg.obs {
-            ObsKind::Pixels => {
-                RunEnv::Pixels(Box::new(PixelEnv::new(&cfg.task, seed, cfg.action_repeat)?))
-            }
+            ObsKind::Pixels => RunEnv::Pixels(Box::new(PixelEnv::new(
+                &cfg.task,
+                seed,
+                cfg.action_repeat,
+                cfg.image_size,
+            )?)),
             ObsKind::State => {
                 RunEnv::State(Box::new(StateEnv::new(&cfg.task, seed, cfg.action_repeat)?))
             }
@@ -181,7 +184,7 @@ impl RunEnv {
         match self {
             RunEnv::Pixels(p) => {
                 let o = p.observation();
-                Frame::Pixels(&o[o.len() - PixelEnv::FRAME_LEN..])
+                Frame::Pixels(&o[o.len() - p.frame_len()..])
             }
             RunEnv::State(s) => Frame::State(&s.obs),
         }
@@ -275,6 +278,15 @@ fn random_action(seed: u32, step: u64, a: usize) -> Vec<f32> {
         .collect()
 }
 
+/// One evaluation episode: its return, the critic's min(Q1, Q2) at the first state and action,
+/// and the discounted return obtained from there (discount per agent step), to compare the two.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Episode {
+    pub ret: f64,
+    pub q_start: f64,
+    pub disc_return: f64,
+}
+
 /// Deterministic episodes on `env`, re-seeded with `seed` (so each evaluation sees the same
 /// initial states).
 pub fn evaluate<B: Ops>(
@@ -284,23 +296,34 @@ pub fn evaluate<B: Ops>(
     seed: u32,
     episodes: usize,
     mut on_frame: impl FnMut(&RunEnv) -> Result<()>,
-) -> Result<Vec<f64>> {
+) -> Result<Vec<Episode>> {
     env.set_rng(RandomState::new(seed));
+    let discount = agent.cfg.discount as f64;
     let mut out = Vec::with_capacity(episodes);
     for _ in 0..episodes {
         env.reset()?;
         on_frame(env)?;
-        let mut ret = 0.0;
+        let (mut ret, mut disc_return, mut weight) = (0.0, 0.0, 1.0);
+        let mut q_start = None;
         loop {
             let a = agent.act(b, env.obs(), true, 0)?;
+            if q_start.is_none() {
+                q_start = Some(agent.q_value(b, &a)? as f64);
+            }
             let (r, done) = env.step(&a)?;
             on_frame(env)?;
             ret += r;
+            disc_return += weight * r;
+            weight *= discount;
             if done {
                 break;
             }
         }
-        out.push(ret);
+        out.push(Episode {
+            ret,
+            q_start: q_start.unwrap_or(f64::NAN),
+            disc_return,
+        });
     }
     Ok(out)
 }
@@ -335,12 +358,10 @@ fn episode_len(cfg: &Config) -> usize {
 /// Trains `cfg` into the run directory `out` (or continues it with `opts.resume`).
 pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -> Result<Summary> {
     let t0 = Instant::now();
-    if cfg.obs == ObsKind::Pixels
-        && (cfg.image_size != IMAGE_SIZE || cfg.frame_stack != FRAME_STACK)
-    {
+    if cfg.obs == ObsKind::Pixels && cfg.frame_stack != FRAME_STACK {
         return Err(Error::Config(format!(
-            "config keys image_size = {} and frame_stack = {}: the pixel environment renders {IMAGE_SIZE} x {IMAGE_SIZE} and stacks {FRAME_STACK}",
-            cfg.image_size, cfg.frame_stack
+            "config key frame_stack = {}: the pixel environment stacks {FRAME_STACK}",
+            cfg.frame_stack
         )));
     }
     // A run stopped before its first checkpoint has nothing to lose: resuming it starts it afresh.
@@ -537,12 +558,14 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
                     cfg.eval_episodes,
                     |_| Ok(()),
                 )?;
-                let mean = returns.iter().sum::<f64>() / returns.len() as f64;
+                let mean = returns.iter().map(|e| e.ret).sum::<f64>() / returns.len() as f64;
                 metrics.write(&json!({
                     "kind": "eval",
                     "env_step": c.env_step,
                     "mean_return": mean,
-                    "returns": returns,
+                    "returns": returns.iter().map(|e| e.ret).collect::<Vec<_>>(),
+                    "q_start": returns.iter().map(|e| e.q_start).collect::<Vec<_>>(),
+                    "disc_return": returns.iter().map(|e| e.disc_return).collect::<Vec<_>>(),
                 }))?;
                 c.last_eval = Some(mean);
                 bar.eval(c.env_step, mean);
@@ -748,7 +771,7 @@ pub fn eval_run<B: Ops>(
     run: &Path,
     episodes: usize,
     gif: Option<&Path>,
-) -> Result<Vec<f64>> {
+) -> Result<Vec<Episode>> {
     let cfg = Config::load_run(run)?;
     let p = checkpoint::latest(run)?.ok_or_else(|| {
         Error::Checkpoint(format!(
@@ -776,10 +799,15 @@ pub fn eval_run<B: Ops>(
         e.physics().m().opt.timestep * e.n_sub_steps() as f64 * cfg.action_repeat as f64
     };
     let delay = ((dt * 100.0).round() as u16).max(2);
-    let mut g = crate::env::pixels::Gif::new(IMAGE_SIZE, IMAGE_SIZE, delay)?;
+    // Pixel runs: the frames the agent saw, at the run's side; state runs render at the paper's.
+    let side = match &env {
+        RunEnv::Pixels(p) => p.size(),
+        RunEnv::State(_) => IMAGE_SIZE,
+    };
+    let mut g = crate::env::pixels::Gif::new(side, side, delay)?;
     let mut frames = 0usize;
     let max_frames = episode_len(&cfg) + 1;
-    let mut hwc = vec![0u8; 3 * IMAGE_SIZE * IMAGE_SIZE];
+    let mut hwc = vec![0u8; 3 * side * side];
     let returns = evaluate(b, &mut agent, &mut env, cfg.eval_seed, episodes, |e| {
         if frames >= max_frames {
             return Ok(());
@@ -788,8 +816,8 @@ pub fn eval_run<B: Ops>(
         match e {
             RunEnv::Pixels(p) => {
                 let o = p.observation();
-                let chw = &o[o.len() - PixelEnv::FRAME_LEN..];
-                let plane = IMAGE_SIZE * IMAGE_SIZE;
+                let chw = &o[o.len() - p.frame_len()..];
+                let plane = side * side;
                 for (i, px) in hwc.chunks_exact_mut(3).enumerate() {
                     for (c, v) in px.iter_mut().enumerate() {
                         *v = chw[c * plane + i];

@@ -471,3 +471,47 @@ fn reusing_the_actor_steps_features_changes_nothing() {
         assert!(out[0] == out[1], "{aux:?}: reuse changed the update");
     }
 }
+
+/// The observation `act` last packed and a fixed action: `q_value` on this backend.
+fn q_after_updates<B: Ops>(b: &mut B, cfg: &AgentConfig, updates: u64) -> (Vec<f32>, Vec<f32>) {
+    let replay = filled(b, cfg, 8, 31);
+    let mut agent = Agent::new(b, cfg.clone()).unwrap();
+    let obs: Vec<u8> = (0..3 * 3 * 9 * 9).map(|i| (i * 37 % 251) as u8).collect();
+    let mut qs = Vec::new();
+    for step in 0..updates {
+        agent.update(b, &replay, step).unwrap();
+        let a = agent.act(b, Frame::Pixels(&obs), true, 0).unwrap();
+        qs.push(agent.q_value(b, &a).unwrap());
+    }
+    let mut v = b.read(agent.critic.params.view()).unwrap();
+    v.extend(b.read(agent.actor.params.view()).unwrap());
+    (qs, v)
+}
+
+/// Evaluation's Q at the start state reads the critic between updates through the first rows of
+/// the batch buffers: the updates after it are bit for bit those of a run without it, and the GPU
+/// gives the CPU's Q.
+#[test]
+fn q_value_leaves_training_unchanged_and_gpu_equals_cpu() {
+    let cfg = tiny(tiny_pixels(), AuxLoss::PredCons, 4);
+    let mut b = CpuBackend::new();
+    let (qs, with_q) = q_after_updates(&mut b, &cfg, 4);
+    let replay = filled(&mut b, &cfg, 8, 31);
+    let mut agent = Agent::new(&mut b, cfg.clone()).unwrap();
+    let obs: Vec<u8> = (0..3 * 3 * 9 * 9).map(|i| (i * 37 % 251) as u8).collect();
+    for step in 0..4 {
+        agent.update(&mut b, &replay, step).unwrap();
+        agent.act(&mut b, Frame::Pixels(&obs), true, 0).unwrap();
+    }
+    let mut without = b.read(agent.critic.params.view()).unwrap();
+    without.extend(b.read(agent.actor.params.view()).unwrap());
+    assert!(with_q == without, "q_value changed the updates after it");
+    assert!(qs.iter().all(|q| q.is_finite()), "{qs:?}");
+    assert!(qs.windows(2).any(|w| w[0] != w[1]), "Q never moved: {qs:?}");
+    let err = agent.q_value(&mut b, &[0.0; 3]).unwrap_err().to_string();
+    assert!(err.contains("expected 2"), "{err}");
+
+    let mut g = gpu();
+    let (gq, _) = q_after_updates(g.as_mut().unwrap(), &cfg, 4);
+    assert_close("q_value", &gq, &qs, 1e-4);
+}

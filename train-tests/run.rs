@@ -252,3 +252,72 @@ fn a_batch_too_large_for_webgpu_limits_fails_at_start() {
     );
     assert!(!dir.exists(), "a refused run created {}", dir.display());
 }
+
+/// An evaluation episode's discounted return is sum_t discount^t r_t of the rewards obtained,
+/// recomputed here by replaying the same deterministic episode step by step.
+#[test]
+fn evaluation_reports_the_discounted_return_obtained() {
+    use pcr_gpu::agent::Agent;
+    use pcr_gpu::env::RandomState;
+    use pcr_gpu::train::{agent_config, evaluate, RunEnv};
+    let cfg = small(Variant::Rad, ObsKind::State, 1000);
+    let mut b = CpuBackend::new();
+    let mut env = RunEnv::new(&cfg, cfg.eval_seed).unwrap();
+    let mut agent = Agent::new(
+        &mut b,
+        agent_config(&cfg, env.action_dim(), env.state_dim()),
+    )
+    .unwrap();
+    let eps = evaluate(&mut b, &mut agent, &mut env, cfg.eval_seed, 1, |_| Ok(())).unwrap();
+    let mut env = RunEnv::new(&cfg, cfg.eval_seed).unwrap();
+    env.set_rng(RandomState::new(cfg.eval_seed));
+    env.reset().unwrap();
+    let (mut rewards, mut q0) = (Vec::new(), None);
+    loop {
+        let a = agent.act(&mut b, env.obs(), true, 0).unwrap();
+        q0.get_or_insert(agent.q_value(&mut b, &a).unwrap() as f64);
+        let (r, done) = env.step(&a).unwrap();
+        rewards.push(r);
+        if done {
+            break;
+        }
+    }
+    assert_eq!(rewards.len(), 125);
+    let ret: f64 = rewards.iter().sum();
+    let disc: f64 = rewards
+        .iter()
+        .enumerate()
+        .map(|(t, r)| (cfg.discount as f64).powi(t as i32) * r)
+        .sum();
+    let e = eps[0];
+    assert_eq!(e.ret, ret);
+    assert!(
+        (e.disc_return - disc).abs() <= 1e-9 * disc.abs().max(1.0),
+        "{e:?} vs {disc}"
+    );
+    assert!(e.disc_return < e.ret && e.disc_return > 0.0, "{e:?}");
+    assert_eq!(Some(e.q_start), q0);
+}
+
+/// `image_size` sets the render side: a pixel run at 52 x 52 (crop to 36) stores 52 x 52 frames.
+#[test]
+fn a_pixel_run_renders_at_the_configured_image_size() {
+    let dir = tmp("image-size");
+    let mut cfg = small(Variant::Pcr, ObsKind::Pixels, 600);
+    cfg.apply_set("image_size=52").unwrap();
+    cfg.apply_set("augmentation=crop").unwrap();
+    cfg.validate().unwrap();
+    let mut b = CpuBackend::new();
+    let s = train(&mut b, &cfg, &dir, &TrainOptions::default()).unwrap();
+    assert_eq!(s.env_steps, 600);
+    assert!(s.last_eval.is_some_and(f64::is_finite), "{s:?}");
+    let ck = checkpoint::Checkpoint::load(&s.checkpoint.unwrap()).unwrap();
+    let frames = pcr_gpu::agent::Replay::checkpoint_frames(
+        &ck,
+        pcr_gpu::agent::FrameKind::Pixels { bytes: 3 * 52 * 52 },
+    )
+    .unwrap();
+    // 75 transitions, one episode begun: 76 frames of 3 x 52 x 52.
+    assert_eq!(frames, 76);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -937,6 +937,30 @@ impl Agent {
         Ok(v[..a].to_vec())
     }
 
+    /// min(Q1, Q2) of the observation `act` was last given and `action`, from the critic (not its
+    /// target): what it predicts of the discounted return from there, to set beside the return
+    /// obtained. Reads back. Uses the first row of the batch buffers, which the next update
+    /// overwrites before it reads them, so training is unchanged.
+    pub fn q_value<B: Ops>(&mut self, b: &mut B, action: &[f32]) -> Result<f32> {
+        let (a, f) = (self.cfg.action_dim, self.cfg.feature_dim);
+        if action.len() != a {
+            return Err(Error::Train(format!(
+                "q_value: action of {} values, expected {a}",
+                action.len()
+            )));
+        }
+        let act = self.act.slice(0, a);
+        b.write(act, action)?;
+        let z = self.critic_enc.forward(b, self.act_obs, 1, true)?;
+        let qin = self.qin.slice(0, f + a);
+        b.concat(z, act, qin, 1, f, a)?;
+        let q1 = self.q1.forward(b, qin, 1)?;
+        let q1 = b.read(q1)?[0];
+        let q2 = self.q2.forward(b, qin, 1)?;
+        let q2 = b.read(q2)?[0];
+        Ok(q1.min(q2))
+    }
+
     /// Reads the last update's statistics back (a sync of its own; `act` brings them along).
     pub fn stats<B: Ops>(&mut self, b: &mut B) -> Result<Stats> {
         let s = b.read(self.stats.view())?;

@@ -44,7 +44,7 @@ pub fn state_rate(task: &str, steps: usize) -> Result<EnvRate> {
 
 /// Times `steps` control steps of `task` through [`PixelEnv`] with action repeat `repeat`.
 pub fn pixel_rate(task: &str, steps: usize, repeat: usize) -> Result<EnvRate> {
-    let mut env = PixelEnv::new(task, 0, repeat)?;
+    let mut env = PixelEnv::new(task, 0, repeat, super::pixels::IMAGE_SIZE)?;
     let nu = env.action_dim();
     let acts = actions(nu, 1000);
     env.reset()?;

@@ -7,7 +7,7 @@ use mujoco_rs::prelude::*;
 use mujoco_rs::renderer::MjRenderer;
 use std::path::Path;
 
-/// The image size of the paper (`pre_transform_image_size`).
+/// The image size of the paper (`pre_transform_image_size`), the default render side.
 pub const IMAGE_SIZE: usize = 100;
 /// Frames per observation.
 pub const FRAME_STACK: usize = 3;
@@ -128,7 +128,7 @@ pub struct PixelStep {
     pub discount: f64,
 }
 
-/// dmc2gym's pixel environment: camera 0 at [`IMAGE_SIZE`], channels first, `repeat` control
+/// dmc2gym's pixel environment: camera 0 at a square side (the paper's [`IMAGE_SIZE`]), channels first, `repeat` control
 /// steps per agent step, stacked [`FRAME_STACK`] frames (oldest first). Renders only at reset and
 /// after the last repeat of each agent step; allocates nothing per step.
 ///
@@ -138,6 +138,8 @@ pub struct PixelEnv {
     env: Env,
     renderer: Renderer,
     repeat: usize,
+    /// The render side.
+    size: usize,
     /// FRAME_STACK frames of 3 x H x W, oldest first.
     stack: Vec<u8>,
     /// The action as applied (f64 of the float32 conversion).
@@ -157,28 +159,40 @@ impl std::fmt::Debug for PixelEnv {
 }
 
 impl PixelEnv {
-    /// `dmc2gym.make(domain, task, seed, from_pixels=True, height=100, width=100,
+    /// `dmc2gym.make(domain, task, seed, from_pixels=True, height=size, width=size,
     /// frame_skip=repeat)` followed by the agent's FrameStack(3).
-    pub fn new(task: &str, seed: u32, repeat: usize) -> Result<PixelEnv> {
+    pub fn new(task: &str, seed: u32, repeat: usize, size: usize) -> Result<PixelEnv> {
         if repeat == 0 {
             return Err(Error::Env("action repeat must be at least 1".into()));
         }
+        if size == 0 {
+            return Err(Error::Env(
+                "the render side must be at least 1 pixel".into(),
+            ));
+        }
         let env = Env::new(task, seed)?;
-        let renderer = Renderer::new(env.physics(), IMAGE_SIZE, IMAGE_SIZE)?;
+        let renderer = Renderer::new(env.physics(), size, size)?;
         let ctrl = vec![0.0; env.action_dim()];
         Ok(PixelEnv {
             env,
             renderer,
             repeat,
-            stack: vec![0; FRAME_STACK * Self::FRAME_LEN],
+            size,
+            stack: vec![0; FRAME_STACK * 3 * size * size],
             ctrl,
             started: false,
             render_s: 0.0,
         })
     }
 
-    /// Bytes of one frame (3 x 100 x 100).
-    pub const FRAME_LEN: usize = 3 * IMAGE_SIZE * IMAGE_SIZE;
+    /// Bytes of one frame (3 x size x size).
+    pub fn frame_len(&self) -> usize {
+        3 * self.size * self.size
+    }
+    /// The render side.
+    pub fn size(&self) -> usize {
+        self.size
+    }
 
     pub fn env(&self) -> &Env {
         &self.env
@@ -199,7 +213,7 @@ impl PixelEnv {
         (self.env.step_limit() as usize).div_ceil(self.repeat)
     }
 
-    /// The stacked observation: FRAME_STACK x 3 x 100 x 100, oldest frame first.
+    /// The stacked observation: FRAME_STACK x 3 x size x size, oldest frame first.
     pub fn observation(&self) -> &[u8] {
         &self.stack
     }
@@ -208,11 +222,12 @@ impl PixelEnv {
     pub fn reset(&mut self) -> Result<&[u8]> {
         self.env.reset()?;
         self.started = true;
-        let (first, rest) = self.stack.split_at_mut(Self::FRAME_LEN);
+        let len = self.frame_len();
+        let (first, rest) = self.stack.split_at_mut(len);
         let t = std::time::Instant::now();
         self.renderer.render_chw(self.env.physics_mut(), first)?;
         self.render_s += t.elapsed().as_secs_f64();
-        for f in rest.chunks_exact_mut(Self::FRAME_LEN) {
+        for f in rest.chunks_exact_mut(len) {
             f.copy_from_slice(first);
         }
         Ok(&self.stack)
@@ -268,8 +283,9 @@ impl PixelEnv {
             }
         }
         let ts = ts.expect("repeat >= 1");
-        self.stack.copy_within(Self::FRAME_LEN.., 0);
-        let last = (FRAME_STACK - 1) * Self::FRAME_LEN;
+        let len = self.frame_len();
+        self.stack.copy_within(len.., 0);
+        let last = (FRAME_STACK - 1) * len;
         let t = std::time::Instant::now();
         self.renderer
             .render_chw(self.env.physics_mut(), &mut self.stack[last..])?;
