@@ -9,7 +9,8 @@ drawn independently for obs and next obs, centre crop when acting; actor and tar
 agent step; 1000 random warm-up agent steps; one update per agent step after them). The replay keeps
 obs and next obs as uint8 arrays sized to the run.
 
-Writes OUT/metrics.jsonl with the same lines as pcr-gpu (`{"kind":"train","env_step","episode_return"}`,
+Writes OUT/config.toml (variant `torch-rad` or `torch-pcr`, so `pcr-gpu report` draws it beside
+pcr-gpu's runs) and OUT/metrics.jsonl with the same lines as pcr-gpu (`{"kind":"train","env_step","episode_return"}`,
 `{"kind":"eval","env_step","mean_return","returns"}`, `{"kind":"update",...}`), and each evaluation
 line also carries `q_start` (min(Q1, Q2) of the first state and deterministic action, per episode) and
 `disc_return` (the discounted return that episode obtained, discount 0.99 per agent step), so critics
@@ -144,6 +145,18 @@ def evaluate(agent, env, episodes, device, discount):
     return returns, qs, disc
 
 
+def write_run_config(args, repeat):
+    keys = {"task": args.task, "variant": f"torch-{args.variant}", "seed": args.seed, "obs": "pixels",
+            "backend": "torch-cpu", "env_steps": args.env_steps, "batch_size": args.batch,
+            "image_size": args.image_size, "augmentation": "crop", "action_repeat": repeat,
+            "init_steps": args.init_steps, "eval_every": args.eval_every,
+            "eval_episodes": args.eval_episodes}
+    with open(os.path.join(args.out, "config.toml"), "w") as f:
+        f.write("# benches/rad_reference.py run (read by pcr-gpu report)\n")
+        for k, v in keys.items():
+            f.write(f"{k} = {json.dumps(v)}\n")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--task", default="cartpole-swingup", choices=sorted(TASKS))
@@ -185,6 +198,8 @@ def main():
 
     json.dump(vars(args) | {"action_repeat": repeat, "torch": torch.__version__},
               open(os.path.join(args.out, "reference-config.json"), "w"), indent=1)
+    # A config.toml as `pcr-gpu report` reads one, so the reference draws as its own variant.
+    write_run_config(args, repeat)
     t0, step, env_step, updates, next_eval = time.time(), 0, 0, 0, args.eval_every
     o, ep_ret, interval = env.reset(), 0.0, (time.time(), 0)
     while env_step < args.env_steps:

@@ -1,4 +1,4 @@
-"""The complete PCR / RAD-SAC update of /work/shared/ALGORITHM.md in eager PyTorch, timed.
+"""The complete PCR / RAD-SAC update of docs/algorithm.md in eager PyTorch, timed.
 
 What one timed update is (every iteration, as if actor_update_freq = critic_target_update_freq = 1):
   1. critic step  (critic convs, fc, LayerNorm, both Q heads; Adam 0.9/0.999, lr 1e-3)

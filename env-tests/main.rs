@@ -235,7 +235,8 @@ fn stepping_does_not_allocate() {
     }
 }
 
-/// DMC_TASKS.md §3's regression vectors (seed 0, zero actions): needs no Python.
+/// The regression vectors of docs/environments.md#regression-vectors (seed 0, zero actions): needs
+/// no Python.
 #[test]
 fn spec_regression_vectors() {
     let run = |task: &str| {

@@ -88,8 +88,9 @@ pub fn update_flops(cfg: &AgentConfig) -> f64 {
     2.0 * (critic + actor + aux)
 }
 
-/// The agent of ALGORITHM.md at `batch` and encoder input `image_size` (84: crop of 100; 108:
-/// translate of 100; other sizes crop or translate from image_size +- 16 / 8), action dim `a`.
+/// The agent of docs/algorithm.md#networks at `batch` and encoder input `image_size` (84: crop
+/// of 100; 108: translate of 100; other sizes crop or translate from image_size +- 16 / 8),
+/// action dim `a`.
 pub fn bench_config(aux: AuxLoss, batch: usize, image_size: usize, a: usize) -> AgentConfig {
     let obs = if image_size <= 100 {
         ObsSpec::Pixels {

@@ -1,5 +1,5 @@
-//! Hyperparameters and per-task presets (../shared/ALGORITHM.md, Table B.1), TOML overrides, `--set`,
-//! validation and the resolved `config.toml` of a run directory.
+//! Hyperparameters and per-task presets (docs/algorithm.md#presets: the paper's Table B.1), TOML
+//! overrides, `--set`, validation and the resolved `config.toml` of a run directory.
 //!
 //! How a configuration is built: [`Config::preset`] (task, variant, observation kind), then any
 //! number of override layers ([`Config::apply_toml`] for a file, [`Config::apply_set`] for one
@@ -121,7 +121,7 @@ macro_rules! named_enum {
 }
 
 named_enum!(
-    /// The algorithm (ALGORITHM.md, Variants).
+    /// The algorithm (docs/algorithm.md#variants).
     Variant, "variant",
     /// PCR: L_pred and the cosine consistency term L_cons.
     Pcr = "pcr",
@@ -150,7 +150,7 @@ named_enum!(
 );
 
 named_enum!(
-    /// The image augmentation (ALGORITHM.md, Data).
+    /// The image augmentation (docs/algorithm.md#augmentation).
     Augmentation, "augmentation",
     /// A random (image_size - 16)-square window of the rendered frame.
     Crop = "crop",
@@ -284,7 +284,7 @@ pub struct Config {
     /// Environment steps between checkpoints (and one at the end).
     pub checkpoint_every: u64,
 
-    // --- options (ALGORITHM.md) ---
+    // --- options (docs/algorithm.md#open-choices) ---
     /// Side of the rendered square frame.
     pub image_size: usize,
     /// tanh after the encoder's LayerNorm.
@@ -565,7 +565,8 @@ fn in_range(
 }
 
 impl Config {
-    /// Table B.1 for `task`, the shared values of ALGORITHM.md and the variant's lambdas.
+    /// Table B.1 for `task`, the shared values of docs/algorithm.md#presets and the variant's
+    /// lambdas.
     pub fn preset(task: &str, variant: Variant, obs: ObsKind) -> Result<Config> {
         let t = task_preset(task)?;
         let (lambda_pred, lambda_cons) = variant.default_lambdas();
@@ -1235,7 +1236,7 @@ mod tests {
         assert!(err(d.validate()).contains(">= 7"));
     }
 
-    /// The conv stack's output side for an input side, as ALGORITHM.md states it.
+    /// The conv stack's output side for an input side, as docs/algorithm.md#encoder states it.
     #[test]
     fn min_encoder_input_is_the_smallest_that_fits() {
         let out = |s: usize| {

@@ -54,7 +54,7 @@ enum Cmd {
     },
     /// Train an agent (PCR, its variants, or plain RAD) on a DeepMind Control task.
     Train {
-        /// The task, e.g. cartpole-swingup (see ALGORITHM.md's presets).
+        /// The task, e.g. cartpole-swingup (see docs/algorithm.md#presets).
         #[arg(long, required_unless_present = "resume")]
         task: Option<String>,
         /// pcr | pcr-no-cons | pcr-contrastive | rad.

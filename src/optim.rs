@@ -1,5 +1,5 @@
-//! Adam and EMA over flat parameter buffers (DESIGN.md principle 2): one `adam` dispatch per
-//! network (or per range of one), one `ema` dispatch per target network with a tau per range.
+//! Adam and EMA over flat parameter buffers (docs/design.md#flat-parameters): one `adam` dispatch
+//! per network (or per range of one), one `ema` dispatch per target network with a tau per range.
 use crate::backend::{AdamParams, Buf, Ops, Range, View};
 use crate::nn::ParamSet;
 use crate::Result;

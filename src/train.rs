@@ -1,5 +1,6 @@
-//! The training loop: act, update, step, store, evaluate, log, checkpoint (ALGORITHM.md "Steps and
-//! evaluation"). Written against [`Ops`]: the same loop drives the GPU and the CPU backends.
+//! The training loop: act, update, step, store, evaluate, log, checkpoint
+//! (docs/algorithm.md#steps-and-evaluation). Written against [`Ops`]: the same loop drives the GPU
+//! and the CPU backends.
 //!
 //! Per agent step: the action for the current observation (the one read the loop needs), then the
 //! update is recorded and submitted, then the environment steps and renders on the host while the

@@ -1,7 +1,8 @@
 //! The agent: RAD-SAC (critic with two Q heads, actor with tied convs, temperature, critic
 //! target) and PCR's dynamics model and predictors, as one fixed sequence of backend ops per
-//! update (ALGORITHM.md "One update"). Written once against [`Ops`]: the same code runs on the GPU
-//! and on the CPU. Everything a batch needs is drawn on the device from (seed, update counter).
+//! update (docs/algorithm.md#update-order). Written once against [`Ops`]: the same code runs on
+//! the GPU and on the CPU. Everything a batch needs is drawn on the device from (seed, update
+//! counter).
 pub mod replay;
 mod sac;
 
@@ -10,7 +11,7 @@ pub use sac::{Agent, Part, Stats};
 
 use crate::backend::AugmentMode;
 
-/// The four variants of ALGORITHM.md.
+/// The four variants (docs/algorithm.md#variants).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AuxLoss {
     /// `rad`: no auxiliary step.

@@ -302,44 +302,42 @@ impl Replay {
         Ok(())
     }
 
-    /// The frames written so far (ids `0..filled`), across chunks, as one run of words.
-    fn read_frames<B: Backend>(&self, b: &mut B) -> Result<FrameWords> {
-        let w = self.kind.words();
-        let mut left = self.filled * w;
-        let mut parts = Vec::new();
+    /// The first `words` words of the frame store, chunk by chunk: (the chunk's view of them,
+    /// their offset in the store's run of words).
+    fn spans(&self, words: usize) -> Vec<(View, usize)> {
+        let mut at = 0;
+        let mut out = Vec::new();
         for v in &self.chunks {
-            if left == 0 {
+            if at == words {
                 break;
             }
-            let v = v.slice(0, left.min(v.len));
-            left -= v.len;
-            parts.push(v);
+            let v = v.slice(0, (words - at).min(v.len));
+            out.push((v, at));
+            at += v.len;
         }
-        Ok(match self.kind {
-            FrameKind::Pixels { .. } => {
-                let mut all = Vec::with_capacity(self.filled * w);
-                for v in parts {
-                    all.extend(b.read_u32(v)?);
-                }
-                FrameWords::U32(all)
-            }
-            FrameKind::State { .. } => {
-                let mut all = Vec::with_capacity(self.filled * w);
-                for v in parts {
-                    all.extend(b.read(v)?);
-                }
-                FrameWords::F32(all)
-            }
-        })
+        out
+    }
+
+    /// The frames written so far (ids `0..filled`), across chunks, as one run of words.
+    fn read_frames<T>(&self, mut read: impl FnMut(View) -> Result<Vec<T>>) -> Result<Vec<T>> {
+        let mut all = Vec::new();
+        for (v, _) in self.spans(self.filled * self.kind.words()) {
+            all.extend(read(v)?);
+        }
+        Ok(all)
     }
 
     /// Everything, into `ck` under `replay.*` (the device buffers are read back). Only the frames
     /// written so far are saved, as one tensor whatever the chunking, so a checkpoint loads under
     /// another chunk size.
     pub fn save<B: Backend>(&self, b: &mut B, ck: &mut Checkpoint) -> Result<()> {
-        match self.read_frames(b)? {
-            FrameWords::U32(f) => ck.put_u32("replay.frames", f),
-            FrameWords::F32(f) => ck.put_f32("replay.frames", f),
+        match self.kind {
+            FrameKind::Pixels { .. } => {
+                ck.put_u32("replay.frames", self.read_frames(|v| b.read_u32(v))?)
+            }
+            FrameKind::State { .. } => {
+                ck.put_f32("replay.frames", self.read_frames(|v| b.read(v))?)
+            }
         }
         ck.put_u32("replay.table", b.read_u32(self.table.view())?);
         ck.put_f32("replay.actions", b.read(self.actions.view())?);
@@ -361,9 +359,13 @@ impl Replay {
             ))
         };
         let w = self.kind.words();
-        let len = match self.kind {
-            FrameKind::Pixels { .. } => ck.u32("replay.frames")?.len(),
-            FrameKind::State { .. } => ck.f32("replay.frames")?.len(),
+        let frames = match self.kind {
+            FrameKind::Pixels { .. } => FrameWords::U32(ck.u32("replay.frames")?),
+            FrameKind::State { .. } => FrameWords::F32(ck.f32("replay.frames")?),
+        };
+        let len = match frames {
+            FrameWords::U32(f) => f.len(),
+            FrameWords::F32(f) => f.len(),
         };
         if len % w != 0 || len / w > self.frame_cap {
             return Err(bad("frames"));
@@ -389,19 +391,11 @@ impl Replay {
         {
             return Err(bad("table"));
         }
-        let mut at = 0;
-        for &v in &self.chunks {
-            if at == len {
-                break;
+        for (v, at) in self.spans(len) {
+            match frames {
+                FrameWords::U32(f) => b.write_u32(v, &f[at..at + v.len])?,
+                FrameWords::F32(f) => b.write(v, &f[at..at + v.len])?,
             }
-            let v = v.slice(0, (len - at).min(v.len));
-            match self.kind {
-                FrameKind::Pixels { .. } => {
-                    b.write_u32(v, &ck.u32("replay.frames")?[at..at + v.len])?
-                }
-                FrameKind::State { .. } => b.write(v, &ck.f32("replay.frames")?[at..at + v.len])?,
-            }
-            at += v.len;
         }
         b.write_u32(self.table.view(), t)?;
         b.write(self.actions.view(), a)?;
@@ -415,8 +409,9 @@ impl Replay {
     }
 }
 
-/// Frames read back, in their stored type.
-enum FrameWords {
-    U32(Vec<u32>),
-    F32(Vec<f32>),
+/// A checkpoint's frames in their stored type.
+#[derive(Clone, Copy)]
+enum FrameWords<'a> {
+    U32(&'a [u32]),
+    F32(&'a [f32]),
 }

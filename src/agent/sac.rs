@@ -1,5 +1,6 @@
 //! One agent: its networks (flat parameter sets), the layers over them, the buffers a batch needs,
-//! and the update of ALGORITHM.md in its order: critic, (actor, temperature), aux, (target EMA).
+//! and the update of docs/algorithm.md#update-order in its order: critic, (actor, temperature),
+//! aux, (target EMA).
 use super::{AgentConfig, AuxLoss, ObsSpec, Replay};
 use crate::backend::{
     AugmentShape, Buf, DType, FrameChunks, InfoNceScratch, Ops, Range, SampleShape, View,

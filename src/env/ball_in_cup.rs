@@ -1,4 +1,4 @@
-//! ball_in_cup-catch (DMC_TASKS.md §3.5).
+//! ball_in_cup-catch (docs/environments.md#ball_in_cup-catch).
 use super::physics::Physics;
 use super::rng::RandomState;
 use super::Task;

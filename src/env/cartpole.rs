@@ -1,4 +1,4 @@
-//! cartpole-swingup (DMC_TASKS.md §3.1).
+//! cartpole-swingup (docs/environments.md#cartpole-swingup).
 use super::physics::Physics;
 use super::rewards::{tol, Sigmoid};
 use super::rng::RandomState;

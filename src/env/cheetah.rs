@@ -1,4 +1,4 @@
-//! cheetah-run (DMC_TASKS.md §3.3).
+//! cheetah-run (docs/environments.md#cheetah-run).
 use super::physics::Physics;
 use super::rewards::{tol, Sigmoid};
 use super::rng::RandomState;

@@ -1,4 +1,4 @@
-//! finger-spin (DMC_TASKS.md §3.6).
+//! finger-spin (docs/environments.md#finger-spin).
 use super::physics::Physics;
 use super::randomizers::randomize_limited_and_rotational_joints;
 use super::rng::RandomState;

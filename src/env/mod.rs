@@ -1,5 +1,5 @@
 //! DeepMind Control tasks on MuJoCo, seed for seed identical to dm_control 1.0.50 (the
-//! specification is ../shared/DMC_TASKS.md): the task RNG, `tolerance`, the physics wrapper, one
+//! specification is docs/environments.md): the task RNG, `tolerance`, the physics wrapper, one
 //! file per domain, and the control loop ([`Env`]). Also locates what `scripts/setup` installed.
 use crate::{Error, Result};
 use std::path::PathBuf;
@@ -52,8 +52,8 @@ pub struct TimeStep {
     pub last: bool,
 }
 
-/// One task with dm_control's `control.Environment` loop (§1.3): the RNG is seeded once and every
-/// reset draws from it in sequence; episodes last 1000 control steps.
+/// One task with dm_control's `control.Environment` loop (docs/environments.md#control-loop): the
+/// RNG is seeded once and every reset draws from it in sequence; episodes last 1000 control steps.
 pub struct Env {
     name: &'static str,
     physics: Physics,

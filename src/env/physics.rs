@@ -1,6 +1,6 @@
 //! A thin owner of one MuJoCo model and data with dm_control's `Physics` semantics
-//! (DMC_TASKS.md §1.2): forward with actuation disabled, the legacy step sequence, and
-//! MuJoCo warnings turned into errors.
+//! (docs/environments.md#physics-wrapper): forward with actuation disabled, the legacy step
+//! sequence, and MuJoCo warnings turned into errors.
 use crate::{Error, Result};
 use mujoco_rs::mujoco_c::{self as c, mjData, mjModel, mjtObj};
 use mujoco_rs::prelude::*;
@@ -71,7 +71,8 @@ unsafe fn view_mut<'a, T>(p: *mut T, n: usize) -> &'a mut [T] {
 
 impl Physics {
     /// Loads `suite/<domain>.xml` by path, which compiles byte-identically to dm_control's
-    /// string-plus-assets load (§1.1), then runs the construction-time forward.
+    /// string-plus-assets load (docs/environments.md#model-loading), then runs the
+    /// construction-time forward.
     pub fn load(domain: &str) -> Result<Physics> {
         quiet_warnings();
         let path = super::domain_xml(domain)?;

@@ -1,6 +1,7 @@
-//! Pixels as RAD/CURL see them (DMC_TASKS.md §5, §6): 100 x 100 RGB renders of fixed camera 0
-//! through MuJoCo's offscreen renderer on EGL, uint8, channels first; and [`PixelEnv`], dmc2gym's
-//! `from_pixels` wrapper with a frame stack of 3 (oldest first) and action repeat.
+//! Pixels as RAD/CURL see them (docs/environments.md#pixel-wrapper and #rendering): 100 x 100
+//! RGB renders of fixed camera 0 through MuJoCo's offscreen renderer on EGL, uint8, channels
+//! first; and [`PixelEnv`], dmc2gym's `from_pixels` wrapper with a frame stack of 3 (oldest
+//! first) and action repeat.
 use super::{Env, Physics};
 use crate::{Error, Result};
 use mujoco_rs::prelude::*;

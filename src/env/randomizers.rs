@@ -1,4 +1,4 @@
-//! dm_control's `randomize_limited_and_rotational_joints` (DMC_TASKS.md §1.5).
+//! dm_control's `randomize_limited_and_rotational_joints` (docs/environments.md#joint-randomizer).
 use super::physics::Physics;
 use super::rng::RandomState;
 use crate::{Error, Result};

@@ -1,4 +1,4 @@
-//! reacher-easy (DMC_TASKS.md §3.2).
+//! reacher-easy (docs/environments.md#reacher-easy).
 use super::physics::Physics;
 use super::randomizers::randomize_limited_and_rotational_joints;
 use super::rng::RandomState;

@@ -1,5 +1,5 @@
-//! dm_control's `rewards.tolerance` (DMC_TASKS.md §2): 1 inside `bounds`, a sigmoid of the distance
-//! outside, scaled so that the value is `value_at_margin` at one `margin` away.
+//! dm_control's `rewards.tolerance` (docs/environments.md#tolerance): 1 inside `bounds`, a sigmoid
+//! of the distance outside, scaled so that the value is `value_at_margin` at one `margin` away.
 use crate::{Error, Result};
 
 /// The eight sigmoids of `rewards.tolerance`.

@@ -1,5 +1,5 @@
 //! numpy's legacy `RandomState` (MT19937), bit for bit: each dm_control task owns one, seeded once with
-//! an integer, and every reset draws from it in sequence (DMC_TASKS.md §1.4).
+//! an integer, and every reset draws from it in sequence (docs/environments.md#task-rng).
 
 const N: usize = 624;
 const M: usize = 397;
@@ -144,7 +144,8 @@ mod tests {
 
     #[test]
     fn u32_and_doubles_match_numpy() {
-        // DMC_TASKS.md §1.4 test vectors (numpy: RandomState(0).randint / random_sample).
+        // docs/environments.md#task-rng test vectors (numpy: RandomState(0).randint /
+        // random_sample).
         let mut r = RandomState::new(0);
         assert_eq!(
             [r.next_u32(), r.next_u32(), r.next_u32()],

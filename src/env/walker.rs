@@ -1,4 +1,4 @@
-//! walker-walk (DMC_TASKS.md §3.4).
+//! walker-walk (docs/environments.md#walker-walk).
 use super::physics::Physics;
 use super::randomizers::randomize_limited_and_rotational_joints;
 use super::rewards::{tol, Sigmoid};
