@@ -14,8 +14,8 @@ pcr-gpu's runs) and OUT/metrics.jsonl with the same lines as pcr-gpu (`{"kind":"
 `{"kind":"eval","env_step","mean_return","returns"}`, `{"kind":"update",...}`), and each evaluation
 line also carries `q_start` (min(Q1, Q2) of the first state and deterministic action, per episode) and
 `disc_return` (the discounted return that episode obtained, discount 0.99 per agent step), so critics
-can be compared with what they predict. `--save-views N` writes N augmented observations of the first
-update as .npy (uint8, 9 x 84 x 84) to look at.
+can be compared with what they predict. `--save-views N` writes OUT/views.png: N augmented observations and
+next observations of the first update, laid out as `pcr-gpu eval --views` lays out its own.
 
 Usage (venv: scripts/torch-venv, then .venv-torch/bin/pip install dm_control==1.0.50 mujoco==3.17.0):
   MUJOCO_GL=egl .venv-torch/bin/python benches/rad_reference.py --task cartpole-swingup --batch 32 \
@@ -108,6 +108,24 @@ def random_crop(x, rng):
     r = rng.integers(0, SIDE - CROP + 1, size=n)
     c = rng.integers(0, SIDE - CROP + 1, size=n)
     return np.stack([x[i, :, r[i]:r[i] + CROP, c[i]:c[i] + CROP] for i in range(n)])
+
+
+def write_views_png(path, obs, nxt):
+    """One PNG as `pcr-gpu eval --views` writes it: a row per sample, the stacked frames of the
+    augmented observation and then of the next observation (uint8, n x 9 x H x W each)."""
+    import struct
+    import zlib
+    n, c, h, w = obs.shape
+    tiles = np.concatenate([x[:, 3 * f:3 * f + 3] for x in (obs, nxt) for f in range(c // 3)], axis=3)
+    img = tiles.transpose(0, 2, 3, 1).reshape(n * h, tiles.shape[3], 3)
+    raw = b"".join(b"\0" + row.tobytes() for row in img)
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+    png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", img.shape[1], img.shape[0], 8, 2, 0, 0, 0))
+    png += chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b"")
+    with open(path, "wb") as f:
+        f.write(png)
 
 
 def center(x):
@@ -212,8 +230,8 @@ def main():
             obs, act, rew, nxt = replay.sample(args.batch, rng)
             obs_a, nxt_a = random_crop(obs, rng), random_crop(nxt, rng)
             if updates == 0 and args.save_views:
-                for i in range(min(args.save_views, args.batch)):
-                    np.save(os.path.join(args.out, f"view-{i}.npy"), obs_a[i])
+                n = min(args.save_views, args.batch)
+                write_views_png(os.path.join(args.out, "views.png"), obs_a[:n], nxt_a[:n])
             t = lambda x: torch.from_numpy(x).to(device)  # noqa: E731
             batch = (t(obs_a), t(act), t(rew), t(nxt_a), t(center(obs).copy()), t(center(nxt).copy()))
             losses = agent.update(batch, actor=step % 2 == 0, target=step % 2 == 0)

@@ -19,6 +19,28 @@ struct Cli {
     cmd: Cmd,
 }
 
+#[derive(clap::Args)]
+struct EvalArgs {
+    #[arg(long)]
+    run: std::path::PathBuf,
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=10000))]
+    episodes: u64,
+    /// Also write the first episode as an animated GIF (camera 0).
+    #[arg(long)]
+    gif: Option<std::path::PathBuf>,
+    /// Also write FILE.png: the augmented views (observation, then next observation, each frame
+    /// of the stack) of the first samples of the batch the next update would draw from the
+    /// checkpoint's replay (pixel runs).
+    #[arg(long)]
+    views: Option<std::path::PathBuf>,
+    /// Samples (rows) in the --views image (at most batch_size).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(1..=512))]
+    view_samples: u64,
+    /// Default: the run's backend.
+    #[arg(long, value_enum)]
+    backend: Option<BackendKind>,
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// List every GPU adapter: backend, type, driver, the limits pcr-gpu requests, features used.
@@ -85,18 +107,7 @@ enum Cmd {
         resume: Option<std::path::PathBuf>,
     },
     /// Evaluate the last checkpoint of a run (deterministic policy, the run's evaluation seed).
-    Eval {
-        #[arg(long)]
-        run: std::path::PathBuf,
-        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=10000))]
-        episodes: u64,
-        /// Also write the first episode as an animated GIF (camera 0).
-        #[arg(long)]
-        gif: Option<std::path::PathBuf>,
-        /// Default: the run's backend.
-        #[arg(long, value_enum)]
-        backend: Option<BackendKind>,
-    },
+    Eval(EvalArgs),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -612,23 +623,28 @@ fn train_cmd(
     Ok(())
 }
 
-fn eval_cmd(
-    adapter: Option<&str>,
-    run: &std::path::Path,
-    episodes: usize,
-    gif: Option<&std::path::Path>,
-    backend: Option<BackendKind>,
-) -> Result<()> {
+fn eval_cmd(adapter: Option<&str>, a: &EvalArgs) -> Result<()> {
+    use pcr_gpu::train::{eval_run, write_views};
+    let run = a.run.as_path();
     let cfg = pcr_gpu::config::Config::load_run(run)?;
-    let kind = backend.map(backend_kind).unwrap_or(cfg.backend);
+    let kind = a.backend.map(backend_kind).unwrap_or(cfg.backend);
     let adapter = adapter.or(cfg.adapter.as_deref());
+    let (episodes, gif, views) = (a.episodes as usize, a.gif.as_deref(), a.views.as_deref());
+    let n = a.view_samples as usize;
     let returns = match kind {
         pcr_gpu::config::BackendKind::Gpu => {
             let mut g = GpuBackend::new(adapter).context("opening the GPU")?;
-            pcr_gpu::train::eval_run(&mut g, run, episodes, gif)?
+            if let Some(png) = views {
+                write_views(&mut g, run, n, png)?;
+            }
+            eval_run(&mut g, run, episodes, gif)?
         }
         pcr_gpu::config::BackendKind::Cpu => {
-            pcr_gpu::train::eval_run(&mut CpuBackend::new(), run, episodes, gif)?
+            let mut c = CpuBackend::new();
+            if let Some(png) = views {
+                write_views(&mut c, run, n, png)?;
+            }
+            eval_run(&mut c, run, episodes, gif)?
         }
     };
     let mean = returns.iter().map(|e| e.ret).sum::<f64>() / returns.len() as f64;
@@ -685,18 +701,7 @@ fn main() {
             sets,
             resume.as_deref(),
         ),
-        Cmd::Eval {
-            run,
-            episodes,
-            gif,
-            backend,
-        } => eval_cmd(
-            cli.adapter.as_deref(),
-            run,
-            *episodes as usize,
-            gif.as_deref(),
-            *backend,
-        ),
+        Cmd::Eval(a) => eval_cmd(cli.adapter.as_deref(), a),
         Cmd::Bench { what } => match what {
             BenchCmd::Ops {
                 backend,

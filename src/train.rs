@@ -765,6 +765,72 @@ impl Progress {
     }
 }
 
+/// A run's configuration and its last checkpoint.
+fn last_checkpoint(run: &Path) -> Result<(Config, Checkpoint)> {
+    let cfg = Config::load_run(run)?;
+    let p = checkpoint::latest(run)?.ok_or_else(|| {
+        Error::Checkpoint(format!(
+            "{}: no checkpoint (checkpoints/ is empty or missing); train first",
+            run.display()
+        ))
+    })?;
+    Ok((cfg, Checkpoint::load(&p)?))
+}
+
+/// `pcr-gpu eval --views`: the first `n` samples of the batch the next update of a pixel run's
+/// last checkpoint would draw from its replay, written as one PNG: a row per sample, the stacked
+/// frames of the augmented observation and then of the next observation, oldest first.
+pub fn write_views<B: Ops>(b: &mut B, run: &Path, n: usize, png: &Path) -> Result<()> {
+    let (cfg, ck) = last_checkpoint(run)?;
+    if cfg.obs != ObsKind::Pixels {
+        return Err(Error::Train(format!(
+            "{}: --views needs a pixel run (this one learns from {} observations)",
+            run.display(),
+            cfg.obs
+        )));
+    }
+    let env = RunEnv::new(&cfg, cfg.eval_seed)?;
+    let mut agent = Agent::new(b, agent_config(&cfg, env.action_dim(), env.state_dim()))?;
+    agent.load(b, &ck)?;
+    let kind = frame_kind(&cfg, env.state_dim());
+    let stack = agent.cfg.obs.stack();
+    let frames = Replay::checkpoint_frames(&ck, kind)?;
+    let mut replay = Replay::with_frames(
+        b,
+        kind,
+        cfg.replay_capacity,
+        stack,
+        env.action_dim(),
+        episode_len(&cfg),
+        frames,
+        None,
+    )?;
+    replay.load(b, &ck)?;
+    let (obs, next) = agent.draw_views(b, &replay)?;
+    let n = n.clamp(1, cfg.batch_size);
+    let side = agent.encoder_config().size;
+    let tiles = 2 * stack;
+    let (w, h) = (tiles * side, n * side);
+    let mut hwc = vec![0u8; 3 * w * h];
+    let per_sample = 3 * stack * side * side;
+    for i in 0..n {
+        for (half, src) in [&obs, &next].into_iter().enumerate() {
+            let sample = &src[i * per_sample..(i + 1) * per_sample];
+            for f in 0..stack {
+                let tile = half * stack + f;
+                for c in 0..3 {
+                    let plane = &sample[(3 * f + c) * side * side..][..side * side];
+                    for (k, &v) in plane.iter().enumerate() {
+                        let (y, x) = (i * side + k / side, tile * side + k % side);
+                        hwc[3 * (y * w + x) + c] = (v * 255.0).round().clamp(0.0, 255.0) as u8;
+                    }
+                }
+            }
+        }
+    }
+    crate::env::pixels::write_png(png, &hwc, w, h)
+}
+
 /// `pcr-gpu eval`: the last checkpoint of a run, `episodes` deterministic episodes on the
 /// evaluation seed, and optionally a GIF of the first (camera 0 frames).
 pub fn eval_run<B: Ops>(
@@ -773,14 +839,7 @@ pub fn eval_run<B: Ops>(
     episodes: usize,
     gif: Option<&Path>,
 ) -> Result<Vec<Episode>> {
-    let cfg = Config::load_run(run)?;
-    let p = checkpoint::latest(run)?.ok_or_else(|| {
-        Error::Checkpoint(format!(
-            "{}: no checkpoint (checkpoints/ is empty or missing); train first",
-            run.display()
-        ))
-    })?;
-    let ck = Checkpoint::load(&p)?;
+    let (cfg, ck) = last_checkpoint(run)?;
     let mut env = RunEnv::new(&cfg, cfg.eval_seed)?;
     let mut agent = Agent::new(b, agent_config(&cfg, env.action_dim(), env.state_dim()))?;
     agent.load(b, &ck)?;

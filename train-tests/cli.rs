@@ -157,6 +157,12 @@ fn resume_and_eval_refuse_missing_or_corrupt_checkpoints() {
     let bytes = std::fs::read(&gif).unwrap();
     assert!(bytes.starts_with(b"GIF89a") && bytes.len() > 1000, "GIF");
     std::fs::remove_file(&gif).unwrap();
+    // --views needs a pixel run.
+    fails(
+        &["eval", "--run", &out, "--views", "/tmp/never.png"],
+        &["--views needs a pixel run"],
+    );
+    assert!(!Path::new("/tmp/never.png").exists());
     let snap = snapshot(&dir);
 
     // A corrupt checkpoint: one flipped byte near the end (in the data).
@@ -199,4 +205,53 @@ fn resume_and_eval_refuse_missing_or_corrupt_checkpoints() {
     );
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&empty);
+}
+
+/// `eval --views` on a pixel run: a PNG of the batch the next update would draw, a row per sample
+/// and a tile per stacked frame of the observation and of the next observation.
+#[test]
+fn eval_views_writes_the_augmented_batch_as_a_png() {
+    let dir = tmp("cli-views");
+    let out = dir.display().to_string();
+    let mut args = vec!["train", "--task", "cartpole-swingup", "--out", &out];
+    args.extend_from_slice(&SMALL[..2]);
+    args.extend_from_slice(&SMALL[4..]);
+    args.extend_from_slice(&[
+        "--env-steps",
+        "1000",
+        "--set",
+        "num_filters=4",
+        "--set",
+        "image_size=40",
+        "--set",
+        "augmentation=crop",
+    ]);
+    let ok = bin().args(&args).output().unwrap();
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let png = dir.join("views.png");
+    let e = bin()
+        .args([
+            "eval",
+            "--run",
+            &out,
+            "--episodes",
+            "1",
+            "--view-samples",
+            "3",
+            "--views",
+        ])
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    let bytes = std::fs::read(&png).unwrap();
+    assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n"), "not a PNG");
+    let dim = |k: usize| u32::from_be_bytes(bytes[k..k + 4].try_into().unwrap());
+    // Crop 40 -> 24: 6 tiles of 24 across, 3 samples down.
+    assert_eq!((dim(16), dim(20)), (6 * 24, 3 * 24));
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -510,6 +510,20 @@ impl Agent {
         Ok(())
     }
 
+    /// The augmented observations and next observations of the batch the next update would draw
+    /// (the same draw: counter-based on the update count), f32 in [0, 1], for looking at them.
+    pub fn draw_views<B: Ops>(
+        &mut self,
+        b: &mut B,
+        replay: &Replay,
+    ) -> Result<(Vec<f32>, Vec<f32>)> {
+        if replay.size() == 0 {
+            return Err(Error::Train("views of an empty replay".into()));
+        }
+        self.draw_batch(b, replay)?;
+        Ok((b.read(self.obs_view())?, b.read(self.next_view())?))
+    }
+
     /// One update on a batch drawn from `replay` at agent step `step` (which decides the actor
     /// and target frequencies, as RAD's `step % freq`).
     pub fn update<B: Ops>(&mut self, b: &mut B, replay: &Replay, step: u64) -> Result<()> {
