@@ -17,7 +17,7 @@ impl Catch {
     pub fn new(p: &Physics) -> Result<Self> {
         let q = |n| -> Result<usize> {
             let j = p.id(mjtObj::mjOBJ_JOINT, n)?;
-            Ok(unsafe { *p.m().jnt_qposadr.add(j) } as usize)
+            Ok(p.jnt_qposadr(j))
         };
         Ok(Catch {
             ball_x: q("ball_x")?,
@@ -49,14 +49,8 @@ impl Task for Catch {
     fn reward(&self, p: &Physics) -> f64 {
         let t = p.site_xpos(self.target);
         let b = p.xpos(self.ball_body);
-        let (sx, sz, r) = unsafe {
-            let m = p.m();
-            (
-                *m.site_size.add(3 * self.target),
-                *m.site_size.add(3 * self.target + 2),
-                *m.geom_size.add(3 * self.ball_geom),
-            )
-        };
+        let (site, ball) = (p.site_size(self.target), p.geom_size(self.ball_geom));
+        let (sx, sz, r) = (site[0], site[2], ball[0]);
         let inside = (t[0] - b[0]).abs() < sx - r && (t[2] - b[2]).abs() < sz - r;
         if inside {
             1.0

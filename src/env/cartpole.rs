@@ -16,7 +16,7 @@ impl Swingup {
     pub fn new(p: &Physics) -> Result<Self> {
         let q = |n| -> Result<usize> {
             let j = p.id(mjtObj::mjOBJ_JOINT, n)?;
-            Ok(unsafe { *p.m().jnt_qposadr.add(j) } as usize)
+            Ok(p.jnt_qposadr(j))
         };
         Ok(Swingup {
             slider: q("slider")?,

@@ -26,15 +26,8 @@ impl Task for Run {
         // nq == njnt here, so joint j is qpos[j]; limited joints drawn in id order.
         let njnt = p.m().njnt as usize;
         for j in 0..njnt {
-            let (limited, lo, hi) = unsafe {
-                let m = p.m();
-                (
-                    *m.jnt_limited.add(j),
-                    *m.jnt_range.add(2 * j),
-                    *m.jnt_range.add(2 * j + 1),
-                )
-            };
-            if limited {
+            if p.jnt_limited(j) {
+                let (lo, hi) = p.jnt_range(j);
                 p.qpos_mut()[j] = rng.uniform(lo, hi);
             }
         }

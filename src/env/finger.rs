@@ -40,7 +40,7 @@ impl Spin {
         Ok(Spin {
             target_site: p.id(mjtObj::mjOBJ_SITE, "target")?,
             tip_site: p.id(mjtObj::mjOBJ_SITE, "tip")?,
-            hinge_dof: unsafe { *p.m().jnt_dofadr.add(hinge) } as usize,
+            hinge_dof: p.jnt_dofadr(hinge),
             s,
         })
     }
@@ -52,12 +52,9 @@ impl Task for Spin {
     }
 
     fn initialize_episode(&mut self, p: &mut Physics, rng: &mut RandomState) -> Result<()> {
-        unsafe {
-            let m = p.m_mut();
-            *m.site_rgba.add(4 * self.target_site + 3) = 0.0;
-            *m.site_rgba.add(4 * self.tip_site + 3) = 0.0;
-            *m.dof_damping.add(self.hinge_dof) = 0.03;
-        }
+        p.site_rgba_mut(self.target_site)[3] = 0.0;
+        p.site_rgba_mut(self.tip_site)[3] = 0.0;
+        *p.dof_damping_mut(self.hinge_dof) = 0.03;
         for _ in 0..MAX_ATTEMPTS {
             randomize_limited_and_rotational_joints(p, rng)?;
             p.forward()?;

@@ -21,6 +21,8 @@ const WARN_NAMES: [&str; NWARN] = [
 /// are kept (not printed) so a CLI error stays one line, and quoted in physics errors.
 static LAST_WARNING: std::sync::Mutex<String> = std::sync::Mutex::new(String::new());
 
+/// # Safety
+/// MuJoCo calls it with a NUL-terminated message (or null).
 unsafe extern "C" fn keep_warning(msg: *const std::os::raw::c_char) {
     if !msg.is_null() {
         let text = std::ffi::CStr::from_ptr(msg).to_string_lossy();
@@ -133,71 +135,77 @@ impl Physics {
         self.m().na as usize
     }
 
+    /// `n` values of an mjData array (`n` being the count the model gives that array).
+    fn data_array<T>(&self, at: impl FnOnce(&mjData) -> *mut T, n: usize) -> &[T] {
+        // SAFETY: mjData's arrays hold their model-given counts for the data's lifetime.
+        unsafe { view(at(self.d()), n) }
+    }
+    /// As [`Physics::data_array`], writable.
+    fn data_array_mut<T>(&mut self, at: impl FnOnce(&mjData) -> *mut T, n: usize) -> &mut [T] {
+        let p = at(self.d_mut());
+        // SAFETY: as data_array; `&mut self` keeps every other view of the data away meanwhile.
+        unsafe { view_mut(p, n) }
+    }
+
     pub fn qpos(&self) -> &[f64] {
-        // SAFETY: mjData.qpos holds nq values for the model's lifetime.
-        unsafe { view(self.d().qpos, self.nq()) }
+        self.data_array(|d| d.qpos, self.nq())
     }
     pub fn qpos_mut(&mut self) -> &mut [f64] {
-        let n = self.nq();
-        unsafe { view_mut(self.d_mut().qpos, n) }
+        self.data_array_mut(|d| d.qpos, self.nq())
     }
     pub fn qvel(&self) -> &[f64] {
-        unsafe { view(self.d().qvel, self.nv()) }
+        self.data_array(|d| d.qvel, self.nv())
     }
     pub fn qvel_mut(&mut self) -> &mut [f64] {
-        let n = self.nv();
-        unsafe { view_mut(self.d_mut().qvel, n) }
+        self.data_array_mut(|d| d.qvel, self.nv())
     }
     pub fn act(&self) -> &[f64] {
-        unsafe { view(self.d().act, self.na()) }
+        self.data_array(|d| d.act, self.na())
     }
     pub fn act_mut(&mut self) -> &mut [f64] {
-        let n = self.na();
-        unsafe { view_mut(self.d_mut().act, n) }
+        self.data_array_mut(|d| d.act, self.na())
     }
     pub fn ctrl(&self) -> &[f64] {
-        unsafe { view(self.d().ctrl, self.nu()) }
+        self.data_array(|d| d.ctrl, self.nu())
     }
     pub fn ctrl_mut(&mut self) -> &mut [f64] {
-        let n = self.nu();
-        unsafe { view_mut(self.d_mut().ctrl, n) }
+        self.data_array_mut(|d| d.ctrl, self.nu())
     }
     pub fn qacc_warmstart_mut(&mut self) -> &mut [f64] {
-        let n = self.nv();
-        unsafe { view_mut(self.d_mut().qacc_warmstart, n) }
+        self.data_array_mut(|d| d.qacc_warmstart, self.nv())
     }
     pub fn qacc_warmstart(&self) -> &[f64] {
-        unsafe { view(self.d().qacc_warmstart, self.nv()) }
+        self.data_array(|d| d.qacc_warmstart, self.nv())
     }
     pub fn sensordata(&self) -> &[f64] {
-        unsafe { view(self.d().sensordata, self.m().nsensordata as usize) }
+        self.data_array(|d| d.sensordata, self.m().nsensordata as usize)
     }
     pub fn xpos(&self, body: usize) -> [f64; 3] {
-        let v = unsafe { view(self.d().xpos, 3 * self.m().nbody as usize) };
+        let v = self.data_array(|d| d.xpos, 3 * self.m().nbody as usize);
         [v[3 * body], v[3 * body + 1], v[3 * body + 2]]
     }
     pub fn xmat(&self, body: usize) -> &[f64] {
-        let v = unsafe { view(self.d().xmat, 9 * self.m().nbody as usize) };
+        let v = self.data_array(|d| d.xmat, 9 * self.m().nbody as usize);
         &v[9 * body..9 * body + 9]
     }
     pub fn geom_xpos(&self, geom: usize) -> [f64; 3] {
-        let v = unsafe { view(self.d().geom_xpos, 3 * self.m().ngeom as usize) };
+        let v = self.geom_xpos_all();
         [v[3 * geom], v[3 * geom + 1], v[3 * geom + 2]]
     }
     /// Every geom's world position, 3 per geom (what the renderer draws from).
     pub fn geom_xpos_all(&self) -> &[f64] {
-        unsafe { view(self.d().geom_xpos, 3 * self.m().ngeom as usize) }
+        self.data_array(|d| d.geom_xpos, 3 * self.m().ngeom as usize)
     }
     /// Every camera's world position, 3 per camera.
     pub fn cam_xpos_all(&self) -> &[f64] {
-        unsafe { view(self.d().cam_xpos, 3 * self.m().ncam as usize) }
+        self.data_array(|d| d.cam_xpos, 3 * self.m().ncam as usize)
     }
     /// Every camera's world orientation, 9 per camera.
     pub fn cam_xmat_all(&self) -> &[f64] {
-        unsafe { view(self.d().cam_xmat, 9 * self.m().ncam as usize) }
+        self.data_array(|d| d.cam_xmat, 9 * self.m().ncam as usize)
     }
     pub fn site_xpos(&self, site: usize) -> [f64; 3] {
-        let v = unsafe { view(self.d().site_xpos, 3 * self.m().nsite as usize) };
+        let v = self.data_array(|d| d.site_xpos, 3 * self.m().nsite as usize);
         [v[3 * site], v[3 * site + 1], v[3 * site + 2]]
     }
     pub fn ncon(&self) -> usize {
@@ -227,7 +235,87 @@ impl Physics {
     /// Address of a named sensor's first value in `sensordata`.
     pub fn sensor_adr(&self, name: &str) -> Result<usize> {
         let id = self.id(mjtObj::mjOBJ_SENSOR, name)?;
-        Ok(unsafe { *self.m().sensor_adr.add(id) } as usize)
+        let m = self.m();
+        Ok(self.model_row(m.sensor_adr, m.nsensor, 1, id)[0] as usize)
+    }
+
+    /// Row `id` (`width` values) of a model array of `rows` rows; panics past the last row.
+    fn model_row<T>(&self, p: *const T, rows: i64, width: usize, id: usize) -> &[T] {
+        assert!(id < rows as usize, "model row {id} of {rows}");
+        // SAFETY: a compiled model's per-object arrays hold rows x width values for its lifetime.
+        let all = unsafe { view(p, rows as usize * width) };
+        &all[id * width..(id + 1) * width]
+    }
+
+    /// As [`Physics::model_row`], writable (array contents only; sizes never change).
+    fn model_row_mut<T>(
+        &mut self,
+        at: impl FnOnce(&mut mjModel) -> (*mut T, i64),
+        width: usize,
+        id: usize,
+    ) -> &mut [T] {
+        let (p, rows) = at(self.m_mut());
+        assert!(id < rows as usize, "model row {id} of {rows}");
+        // SAFETY: as model_row; `&mut self` keeps every other view of the model away meanwhile.
+        let all = unsafe { view_mut(p, rows as usize * width) };
+        &mut all[id * width..(id + 1) * width]
+    }
+
+    /// `jnt_qposadr[j]`: where joint `j`'s coordinates start in qpos.
+    pub fn jnt_qposadr(&self, j: usize) -> usize {
+        let m = self.m();
+        self.model_row(m.jnt_qposadr, m.njnt, 1, j)[0] as usize
+    }
+    /// `jnt_dofadr[j]`: where joint `j`'s degrees of freedom start in qvel.
+    pub fn jnt_dofadr(&self, j: usize) -> usize {
+        let m = self.m();
+        self.model_row(m.jnt_dofadr, m.njnt, 1, j)[0] as usize
+    }
+    /// `jnt_type[j]` (an `mjtJoint` value).
+    pub fn jnt_type(&self, j: usize) -> i32 {
+        let m = self.m();
+        self.model_row(m.jnt_type, m.njnt, 1, j)[0]
+    }
+    /// `jnt_limited[j]`.
+    pub fn jnt_limited(&self, j: usize) -> bool {
+        let m = self.m();
+        self.model_row(m.jnt_limited, m.njnt, 1, j)[0]
+    }
+    /// `jnt_range[j]`: (low, high).
+    pub fn jnt_range(&self, j: usize) -> (f64, f64) {
+        let m = self.m();
+        let r = self.model_row(m.jnt_range, m.njnt, 2, j);
+        (r[0], r[1])
+    }
+    /// `site_size[s]`.
+    pub fn site_size(&self, s: usize) -> [f64; 3] {
+        let m = self.m();
+        self.model_row(m.site_size, m.nsite, 3, s)
+            .try_into()
+            .unwrap()
+    }
+    /// `geom_size[g]`.
+    pub fn geom_size(&self, g: usize) -> [f64; 3] {
+        let m = self.m();
+        self.model_row(m.geom_size, m.ngeom, 3, g)
+            .try_into()
+            .unwrap()
+    }
+    /// `geom_size[g]`, writable (the edit persists in the model, as dm_control's does).
+    pub fn geom_size_mut(&mut self, g: usize) -> &mut [f64] {
+        self.model_row_mut(|m| (m.geom_size, m.ngeom), 3, g)
+    }
+    /// `geom_pos[g]`, writable.
+    pub fn geom_pos_mut(&mut self, g: usize) -> &mut [f64] {
+        self.model_row_mut(|m| (m.geom_pos, m.ngeom), 3, g)
+    }
+    /// `site_rgba[s]`, writable.
+    pub fn site_rgba_mut(&mut self, s: usize) -> &mut [f32] {
+        self.model_row_mut(|m| (m.site_rgba, m.nsite), 4, s)
+    }
+    /// `dof_damping[d]`, writable.
+    pub fn dof_damping_mut(&mut self, d: usize) -> &mut f64 {
+        &mut self.model_row_mut(|m| (m.dof_damping, m.nv), 1, d)[0]
     }
 
     fn warnings(&self) -> [i32; NWARN] {
@@ -267,6 +355,7 @@ impl Physics {
     /// `mj_resetData` then the actuation-free forward.
     pub fn reset(&mut self) -> Result<()> {
         let (m, d) = self.ptrs();
+        // SAFETY: valid model and data of that model.
         unsafe { c::mj_resetData(m, d) };
         self.forward()
     }

@@ -21,16 +21,8 @@ pub fn randomize_limited_and_rotational_joints(
 ) -> Result<()> {
     let njnt = p.m().njnt as usize;
     for j in 0..njnt {
-        let (ty, limited, lo, hi, adr) = unsafe {
-            let m = p.m();
-            (
-                *m.jnt_type.add(j),
-                *m.jnt_limited.add(j),
-                *m.jnt_range.add(2 * j),
-                *m.jnt_range.add(2 * j + 1),
-                *m.jnt_qposadr.add(j) as usize,
-            )
-        };
+        let (ty, limited, adr) = (p.jnt_type(j), p.jnt_limited(j), p.jnt_qposadr(j));
+        let (lo, hi) = p.jnt_range(j);
         let hinge = ty == mjtJoint::mjJNT_HINGE as i32;
         let slide = ty == mjtJoint::mjJNT_SLIDE as i32;
         let ball = ty == mjtJoint::mjJNT_BALL as i32;

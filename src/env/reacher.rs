@@ -33,23 +33,19 @@ impl Task for Easy {
 
     fn initialize_episode(&mut self, p: &mut Physics, rng: &mut RandomState) -> Result<()> {
         let t = self.target;
-        unsafe { *p.m_mut().geom_size.add(3 * t) = 0.05 };
+        p.geom_size_mut(t)[0] = 0.05;
         randomize_limited_and_rotational_joints(p, rng)?;
         let angle = rng.uniform(0.0, 2.0 * std::f64::consts::PI);
         let radius = rng.uniform(0.05, 0.20);
         // sin to x, cos to y, as dm_control writes it; the edit persists in the model.
-        unsafe {
-            let pos = p.m_mut().geom_pos;
-            *pos.add(3 * t) = radius * angle.sin();
-            *pos.add(3 * t + 1) = radius * angle.cos();
-        }
+        let pos = p.geom_pos_mut(t);
+        pos[0] = radius * angle.sin();
+        pos[1] = radius * angle.cos();
         Ok(())
     }
 
     fn reward(&self, p: &Physics) -> f64 {
-        let radii = unsafe {
-            *p.m().geom_size.add(3 * self.target) + *p.m().geom_size.add(3 * self.finger)
-        };
+        let radii = p.geom_size(self.target)[0] + p.geom_size(self.finger)[0];
         let [dx, dy] = self.to_target(p);
         let dist = (dx * dx + dy * dy).sqrt();
         if (0.0..=radii).contains(&dist) {

@@ -95,8 +95,7 @@ fn model_row(p: &mut Physics, key: &str) -> Result<(Row, usize)> {
         .map_err(|_| Error::Env(format!("init.model: '{key}': no {kind:?} named '{name}'")))?;
     let row = if field.starts_with("dof_") {
         use mujoco_rs::mujoco_c::mjtJoint;
-        let m = p.m();
-        let (dof, ty) = unsafe { (*m.jnt_dofadr.add(id) as usize, *m.jnt_type.add(id)) };
+        let (dof, ty) = (p.jnt_dofadr(id), p.jnt_type(id));
         if ty != mjtJoint::mjJNT_HINGE as i32 && ty != mjtJoint::mjJNT_SLIDE as i32 {
             return Err(Error::Env(format!(
                 "init.model: '{key}': joint has several dofs"
