@@ -4,28 +4,28 @@ use crate::backend::conv::{check_conv2d_bwd, check_conv2d_fwd};
 use crate::backend::{Conv2dOps, Conv2dShape, ReduceOps, View};
 use crate::Result;
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    n: u32,
-    c_in: u32,
-    h: u32,
-    w: u32,
-    c_out: u32,
-    ho: u32,
-    wo: u32,
-    stride: u32,
-    src_off: u32,
-    wts_off: u32,
-    aux_off: u32,
-    dst_off: u32,
-    acc: u32,
-    step_b: u32,
-    step_y: u32,
-    step_x: u32,
-    nb: u32,
-    relu: u32,
-    _pad: [u32; 2],
+uniform! {
+    struct Params for "conv2d" {
+        n: u32,
+        c_in: u32,
+        h: u32,
+        w: u32,
+        c_out: u32,
+        ho: u32,
+        wo: u32,
+        stride: u32,
+        src_off: u32,
+        wts_off: u32,
+        aux_off: u32,
+        dst_off: u32,
+        acc: u32,
+        step_b: u32,
+        step_y: u32,
+        step_x: u32,
+        nb: u32,
+        relu: u32,
+        _pad: [u32; 2],
+    }
 }
 
 /// Pixels per row segment (`SEG` in the shader), invocations per workgroup, channels per

@@ -4,23 +4,23 @@ use crate::backend::linear::check_matmul;
 use crate::backend::{LinearOps, MatmulShape, ReduceOps, View};
 use crate::Result;
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    m: u32,
-    n: u32,
-    k: u32,
-    flags: u32,
-    a_off: u32,
-    b_off: u32,
-    c_off: u32,
-    bias_off: u32,
-    rsa: u32,
-    csa: u32,
-    rsb: u32,
-    csb: u32,
-    kc: u32,
-    _pad: [u32; 3],
+uniform! {
+    struct Params for "matmul" {
+        m: u32,
+        n: u32,
+        k: u32,
+        flags: u32,
+        a_off: u32,
+        b_off: u32,
+        c_off: u32,
+        bias_off: u32,
+        rsa: u32,
+        csa: u32,
+        rsb: u32,
+        csb: u32,
+        kc: u32,
+        _pad: [u32; 3],
+    }
 }
 
 /// Which matmul kernel an adapter runs; see shaders/matmul.wgsl.

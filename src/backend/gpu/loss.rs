@@ -9,42 +9,42 @@ use crate::backend::{InfoNceScratch, LinearOps, LossOps, MatmulShape, View};
 use crate::Result;
 use bytemuck::bytes_of;
 
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct MseParams {
-    len: u32,
-    p_off: u32,
-    t_off: u32,
-    out_off: u32,
-    acc: u32,
-    scale: f32,
-    _pad: [u32; 2],
+uniform! {
+    struct MseParams for "mse" {
+        len: u32,
+        p_off: u32,
+        t_off: u32,
+        out_off: u32,
+        acc: u32,
+        scale: f32,
+        _pad: [u32; 2],
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct CosParams {
-    n: u32,
-    f: u32,
-    p_off: u32,
-    t_off: u32,
-    out_off: u32,
-    acc: u32,
-    scale: f32,
-    _pad: u32,
+uniform! {
+    struct CosParams for "cosine" {
+        n: u32,
+        f: u32,
+        p_off: u32,
+        t_off: u32,
+        out_off: u32,
+        acc: u32,
+        scale: f32,
+        _pad: u32,
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct NceParams {
-    n: u32,
-    src_off: u32,
-    prob_off: u32,
-    loss_off: u32,
-    dl_off: u32,
-    mask: u32,
-    scale: f32,
-    _pad: u32,
+uniform! {
+    struct NceParams for "infonce" {
+        n: u32,
+        src_off: u32,
+        prob_off: u32,
+        loss_off: u32,
+        dl_off: u32,
+        mask: u32,
+        scale: f32,
+        _pad: u32,
+    }
 }
 
 /// `c[m, n] = a[m, k] b[...]`, `b` stored `[n, k]` when `trans_b`, `a` stored `[k, m]` when `trans_a`.

@@ -3,6 +3,35 @@
 //! Ops record dispatches; `sync`, `read` and `write` submit them. Each dispatch gets a 256-byte slot
 //! of one uniform arena for its parameters (shapes, element offsets of its views), so views into flat
 //! buffers need no aligned binding offsets.
+
+/// A uniform block shared with WGSL: `#[repr(C)]`, `Pod`, and the member offsets that
+/// `uniform_layouts_match_the_shaders` compares with naga's layout of each shader's `Params`.
+macro_rules! uniform {
+    ($(#[$m:meta])* struct $name:ident for $($shader:literal),+ { $($f:ident : $t:ty),* $(,)? }) => {
+        $(#[$m])*
+        #[repr(C)]
+        #[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+        pub(super) struct $name {
+            $($f: $t),*
+        }
+        impl $crate::backend::gpu::Uniform for $name {
+            const SHADERS: &'static [&'static str] = &[$($shader),+];
+            fn members() -> Vec<(&'static str, usize, &'static str)> {
+                vec![$((stringify!($f), std::mem::offset_of!($name, $f), stringify!($t))),*]
+            }
+        }
+    };
+}
+
+/// What the layout test knows of a [`uniform!`] block.
+#[cfg_attr(not(test), allow(dead_code))]
+pub(crate) trait Uniform: bytemuck::Pod {
+    /// The files of `registry::SHADERS` whose `Params` this block is.
+    const SHADERS: &'static [&'static str];
+    /// (name, byte offset, Rust type) of each member.
+    fn members() -> Vec<(&'static str, usize, &'static str)>;
+}
+
 mod conv;
 
 mod linear;
@@ -841,13 +870,13 @@ pub(crate) fn outputs_by_buffer(outs: &[(View, u32)]) -> Vec<(Buf, u32)> {
     v
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct FillParams {
-    off: u32,
-    len: u32,
-    value: f32,
-    _pad: u32,
+uniform! {
+    struct FillParams for "fill" {
+        off: u32,
+        len: u32,
+        value: f32,
+        _pad: u32,
+    }
 }
 
 impl Backend for GpuBackend {
@@ -943,5 +972,108 @@ impl Backend for GpuBackend {
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| Error::Gpu(e.to_string()))?;
         self.check_errors()
+    }
+}
+
+#[cfg(test)]
+mod uniform_tests {
+    use super::{conv, linear, loss, nn, optim, peak, reduce, registry, rl, FillParams, Uniform};
+    use std::collections::BTreeSet;
+
+    type Layout = (
+        &'static [&'static str],
+        usize,
+        Vec<(&'static str, usize, &'static str)>,
+    );
+
+    fn layout<U: Uniform>() -> Layout {
+        (U::SHADERS, std::mem::size_of::<U>(), U::members())
+    }
+
+    /// Every `uniform!` block against naga's layout of the `Params` struct of each shader it
+    /// names: the same size, every named (non-`_`) member at the same offset with the same scalar
+    /// type, and no shader left without a block.
+    #[test]
+    fn uniform_layouts_match_the_shaders() {
+        let all = [
+            layout::<conv::Params>(),
+            layout::<linear::Params>(),
+            layout::<loss::MseParams>(),
+            layout::<loss::CosParams>(),
+            layout::<loss::NceParams>(),
+            layout::<FillParams>(),
+            layout::<nn::EwParams>(),
+            layout::<nn::GatherParams>(),
+            layout::<nn::LnParams>(),
+            layout::<nn::CatParams>(),
+            layout::<optim::AdamUniform>(),
+            layout::<optim::EmaUniform>(),
+            layout::<peak::Params>(),
+            layout::<reduce::Params>(),
+            layout::<rl::PolicyParams>(),
+            layout::<rl::QParams>(),
+            layout::<rl::AugmentParams>(),
+            layout::<rl::SampleParams>(),
+            layout::<rl::TemperatureParams>(),
+        ];
+        let mut covered = BTreeSet::new();
+        for (shaders, size, rust) in all {
+            for &sh in shaders {
+                covered.insert(sh);
+                let src = registry::SHADERS
+                    .iter()
+                    .find(|(n, _)| *n == sh)
+                    .unwrap_or_else(|| panic!("{sh}: not in registry::SHADERS"))
+                    .1;
+                let module = naga::front::wgsl::parse_str(src).unwrap();
+                let g = module
+                    .global_variables
+                    .iter()
+                    .find(|(_, g)| g.space == naga::AddressSpace::Uniform)
+                    .unwrap_or_else(|| panic!("{sh}: no uniform"))
+                    .1;
+                let naga::TypeInner::Struct { members, span } = &module.types[g.ty].inner else {
+                    panic!("{sh}: the uniform is not a struct");
+                };
+                assert_eq!(
+                    *span as usize, size,
+                    "{sh}: Params is {span} bytes, Rust {size}"
+                );
+                for m in members {
+                    let name = m.name.as_deref().unwrap_or("");
+                    if name.starts_with('_') {
+                        continue;
+                    }
+                    let Some(&(_, off, ty)) = rust.iter().find(|r| r.0 == name) else {
+                        panic!("{sh}: Params.{name} has no Rust member");
+                    };
+                    assert_eq!(m.offset as usize, off, "{sh}: Params.{name} offset");
+                    if let naga::TypeInner::Scalar(s) = module.types[m.ty].inner {
+                        let want = match s.kind {
+                            naga::ScalarKind::Uint => "u32",
+                            naga::ScalarKind::Sint => "i32",
+                            naga::ScalarKind::Float => "f32",
+                            _ => "?",
+                        };
+                        assert_eq!(ty, want, "{sh}: Params.{name} type");
+                    }
+                }
+                for (name, _, _) in &rust {
+                    assert!(
+                        name.starts_with('_')
+                            || members.iter().any(|m| m.name.as_deref() == Some(name)),
+                        "{sh}: Rust member {name} is not in the shader's Params"
+                    );
+                }
+            }
+        }
+        for (n, src) in registry::SHADERS {
+            if src.contains("var<uniform>") {
+                assert!(
+                    covered.contains(n),
+                    "{n}: no uniform! block names this shader"
+                );
+            }
+        }
     }
 }

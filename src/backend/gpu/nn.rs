@@ -32,64 +32,64 @@ impl GpuBackend {
     }
 }
 
-/// relu.wgsl and tanh.wgsl share this layout.
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct EwParams {
-    len: u32,
-    x_off: u32,
-    dy_off: u32,
-    out_off: u32,
-    acc: u32,
-    _pad: [u32; 3],
+uniform! {
+    /// relu.wgsl and tanh.wgsl share this layout.
+    struct EwParams for "relu", "tanh" {
+        len: u32,
+        x_off: u32,
+        dy_off: u32,
+        out_off: u32,
+        acc: u32,
+        _pad: [u32; 3],
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct GatherParams {
-    n: u32,
-    d: u32,
-    rows: u32,
-    src_off: u32,
-    idx_off: u32,
-    out_off: u32,
-    _pad: [u32; 2],
+uniform! {
+    struct GatherParams for "gather" {
+        n: u32,
+        d: u32,
+        rows: u32,
+        src_off: u32,
+        idx_off: u32,
+        out_off: u32,
+        _pad: [u32; 2],
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct LnParams {
-    n: u32,
-    f: u32,
-    x_off: u32,
-    gain_off: u32,
-    bias_off: u32,
-    mean_off: u32,
-    rstd_off: u32,
-    dy_off: u32,
-    y_off: u32,
-    dx_off: u32,
-    dg_off: u32,
-    db_off: u32,
-    mask: u32,
-    acc: u32,
-    eps: f32,
-    _pad: u32,
+uniform! {
+    struct LnParams for "layernorm" {
+        n: u32,
+        f: u32,
+        x_off: u32,
+        gain_off: u32,
+        bias_off: u32,
+        mean_off: u32,
+        rstd_off: u32,
+        dy_off: u32,
+        y_off: u32,
+        dx_off: u32,
+        dg_off: u32,
+        db_off: u32,
+        mask: u32,
+        acc: u32,
+        eps: f32,
+        _pad: u32,
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct CatParams {
-    n: u32,
-    fa: u32,
-    fb: u32,
-    a_off: u32,
-    b_off: u32,
-    out_off: u32,
-    acc: u32,
-    col0: u32,
-    width: u32,
-    _pad: [u32; 3],
+uniform! {
+    struct CatParams for "concat" {
+        n: u32,
+        fa: u32,
+        fb: u32,
+        a_off: u32,
+        b_off: u32,
+        out_off: u32,
+        acc: u32,
+        col0: u32,
+        width: u32,
+        _pad: [u32; 3],
+    }
 }
 
 impl NnOps for GpuBackend {

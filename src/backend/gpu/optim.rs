@@ -5,54 +5,51 @@ use crate::backend::optim::{check_adam, check_ema};
 use crate::backend::{AdamParams, OptimOps, Range, View, MAX_RANGES};
 use crate::Result;
 
-/// Ranges as the shaders read them: `[r / 4][r % 4]`.
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct RangeTable {
-    offs: [[u32; 4]; 4],
-    lens: [[u32; 4]; 4],
-    vals: [[f32; 4]; 4],
+/// 16 values as the shaders read them: `[r / 4][r % 4]` (an array of 4 vec4s).
+type Table<T> = [[T; 4]; 4];
+
+const _: () = assert!(MAX_RANGES == 16, "the tables hold 16 ranges");
+
+/// The ranges' offsets, lengths and values as tables.
+fn range_tables(ranges: &[Range]) -> (Table<u32>, Table<u32>, Table<f32>) {
+    let (mut offs, mut lens, mut vals) = <(Table<u32>, Table<u32>, Table<f32>)>::default();
+    for (r, range) in ranges.iter().enumerate() {
+        offs[r / 4][r % 4] = range.off as u32;
+        lens[r / 4][r % 4] = range.len as u32;
+        vals[r / 4][r % 4] = range.value;
+    }
+    (offs, lens, vals)
 }
 
-const _: () = assert!(MAX_RANGES == 16, "RangeTable holds 16 ranges");
-
-impl RangeTable {
-    fn new(ranges: &[Range], value: impl Fn(&Range) -> f32) -> Self {
-        let mut t = RangeTable::default();
-        for (r, range) in ranges.iter().enumerate() {
-            t.offs[r / 4][r % 4] = range.off as u32;
-            t.lens[r / 4][r % 4] = range.len as u32;
-            t.vals[r / 4][r % 4] = value(range);
-        }
-        t
+uniform! {
+    struct AdamUniform for "adam" {
+        n_ranges: u32,
+        total: u32,
+        p_off: u32,
+        g_off: u32,
+        m_off: u32,
+        v_off: u32,
+        b1: f32,
+        b2: f32,
+        eps: f32,
+        bias_off: u32,
+        _pad: [u32; 2],
+        offs: Table<u32>,
+        lens: Table<u32>,
+        lr: Table<f32>,
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct AdamUniform {
-    n_ranges: u32,
-    total: u32,
-    p_off: u32,
-    g_off: u32,
-    m_off: u32,
-    v_off: u32,
-    b1: f32,
-    b2: f32,
-    eps: f32,
-    bias_off: u32,
-    _pad: [u32; 2],
-    table: RangeTable,
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct EmaUniform {
-    n_ranges: u32,
-    total: u32,
-    on_off: u32,
-    tg_off: u32,
-    table: RangeTable,
+uniform! {
+    struct EmaUniform for "ema" {
+        n_ranges: u32,
+        total: u32,
+        on_off: u32,
+        tg_off: u32,
+        offs: Table<u32>,
+        lens: Table<u32>,
+        tau: Table<f32>,
+    }
 }
 
 impl OptimOps for GpuBackend {
@@ -67,6 +64,7 @@ impl OptimOps for GpuBackend {
         bias: View,
     ) -> Result<()> {
         let total = check_adam(params, grads, m, v, ranges, bias)?;
+        let (offs, lens, lr) = range_tables(ranges);
         let u = AdamUniform {
             n_ranges: ranges.len() as u32,
             total: total as u32,
@@ -79,7 +77,9 @@ impl OptimOps for GpuBackend {
             eps: p.eps,
             bias_off: bias.off as u32,
             _pad: [0; 2],
-            table: RangeTable::new(ranges, |r| r.value),
+            offs,
+            lens,
+            lr,
         };
         let g = self.groups_1d(total);
         self.dispatch(
@@ -92,12 +92,15 @@ impl OptimOps for GpuBackend {
 
     fn ema(&mut self, online: View, target: View, ranges: &[Range]) -> Result<()> {
         let total = check_ema(online, target, ranges)?;
+        let (offs, lens, tau) = range_tables(ranges);
         let u = EmaUniform {
             n_ranges: ranges.len() as u32,
             total: total as u32,
             on_off: online.off as u32,
             tg_off: target.off as u32,
-            table: RangeTable::new(ranges, |r| r.value),
+            offs,
+            lens,
+            tau,
         };
         let g = self.groups_1d(total);
         self.dispatch(

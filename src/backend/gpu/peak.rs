@@ -4,11 +4,11 @@ use crate::backend::Backend;
 use crate::Result;
 use std::time::Instant;
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    iters: u32,
-    _pad: [u32; 3],
+uniform! {
+    struct Params for "peak" {
+        iters: u32,
+        _pad: [u32; 3],
+    }
 }
 
 /// Flops one invocation spends per loop iteration: 8 vec4 FMAs.

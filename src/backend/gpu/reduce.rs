@@ -3,17 +3,17 @@ use super::{GpuBackend, Tuning};
 use crate::backend::{check_len, ReduceOps, View};
 use crate::Result;
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    outer: u32,
-    mid: u32,
-    inner: u32,
-    acc: u32,
-    x_off: u32,
-    out_off: u32,
-    scale: f32,
-    os: u32,
+uniform! {
+    struct Params for "reduce" {
+        outer: u32,
+        mid: u32,
+        inner: u32,
+        acc: u32,
+        x_off: u32,
+        out_off: u32,
+        scale: f32,
+        os: u32,
+    }
 }
 
 /// Longest sum given to one invocation (a batch of 4096 rows).

@@ -8,104 +8,104 @@ use crate::backend::rl::{
 use crate::backend::{AugmentMode, AugmentShape, FrameChunks, RlOps, SampleShape, View};
 use crate::{Error, Result};
 
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct PolicyParams {
-    n: u32,
-    a: u32,
-    mask: u32,
-    acc: u32,
-    x_off: u32,
-    eps_off: u32,
-    act_off: u32,
-    dact_off: u32,
-    dlogp_off: u32,
-    y_act: u32,
-    y_logp: u32,
-    y_mean: u32,
-    y_dx: u32,
-    _pad: [u32; 3],
+uniform! {
+    struct PolicyParams for "policy" {
+        n: u32,
+        a: u32,
+        mask: u32,
+        acc: u32,
+        x_off: u32,
+        eps_off: u32,
+        act_off: u32,
+        dact_off: u32,
+        dlogp_off: u32,
+        y_act: u32,
+        y_logp: u32,
+        y_mean: u32,
+        y_dx: u32,
+        _pad: [u32; 3],
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct QParams {
-    n: u32,
-    mask: u32,
-    acc: u32,
-    _p0: u32,
-    q1_off: u32,
-    q2_off: u32,
-    c_off: u32,
-    nd_off: u32,
-    logp_off: u32,
-    la_off: u32,
-    y_off: u32,
-    y2_off: u32,
-    discount: f32,
-    _pad: [u32; 3],
+uniform! {
+    struct QParams for "qtarget" {
+        n: u32,
+        mask: u32,
+        acc: u32,
+        _p0: u32,
+        q1_off: u32,
+        q2_off: u32,
+        c_off: u32,
+        nd_off: u32,
+        logp_off: u32,
+        la_off: u32,
+        y_off: u32,
+        y2_off: u32,
+        discount: f32,
+        _pad: [u32; 3],
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct AugmentParams {
-    n: u32,
-    stack: u32,
-    channels: u32,
-    src: u32,
-    out: u32,
-    mode: u32,
-    first: u32,
-    span: u32,
-    nframes: u32,
-    plane: u32,
-    fr_off: u32,
-    idx_off: u32,
-    ofs_off: u32,
-    out_off: u32,
-    max_ofs: u32,
-    stride: u32,
+uniform! {
+    struct AugmentParams for "augment" {
+        n: u32,
+        stack: u32,
+        channels: u32,
+        src: u32,
+        out: u32,
+        mode: u32,
+        first: u32,
+        span: u32,
+        nframes: u32,
+        plane: u32,
+        fr_off: u32,
+        idx_off: u32,
+        ofs_off: u32,
+        out_off: u32,
+        max_ofs: u32,
+        stride: u32,
+    }
 }
 
-/// sample.wgsl's uniform block (sample_batch and randn).
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct SampleParams {
-    key_off: u32,
-    cap: u32,
-    _p0: u32,
-    n: u32,
-    stack: u32,
-    a: u32,
-    max_off: u32,
-    same: u32,
-    mask: u32,
-    table_off: u32,
-    act_off: u32,
-    rew_off: u32,
-    y_io: u32,
-    y_in: u32,
-    y_oo: u32,
-    y_on: u32,
-    y_act: u32,
-    y_rew: u32,
-    stream: u32,
-    len: u32,
-    y_out: u32,
-    _pad: [u32; 3],
+uniform! {
+    /// sample.wgsl's uniform block (sample_batch and randn).
+    struct SampleParams for "sample" {
+        key_off: u32,
+        cap: u32,
+        _p0: u32,
+        n: u32,
+        stack: u32,
+        a: u32,
+        max_off: u32,
+        same: u32,
+        mask: u32,
+        table_off: u32,
+        act_off: u32,
+        rew_off: u32,
+        y_io: u32,
+        y_in: u32,
+        y_oo: u32,
+        y_on: u32,
+        y_act: u32,
+        y_rew: u32,
+        stream: u32,
+        len: u32,
+        y_out: u32,
+        _pad: [u32; 3],
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct TemperatureParams {
-    n: u32,
-    mask: u32,
-    lp_off: u32,
-    la_off: u32,
-    y_dlogp: u32,
-    y_dla: u32,
-    y_ent: u32,
-    target_entropy: f32,
+uniform! {
+    struct TemperatureParams for "temperature" {
+        n: u32,
+        mask: u32,
+        lp_off: u32,
+        la_off: u32,
+        y_dlogp: u32,
+        y_dla: u32,
+        y_ent: u32,
+        target_entropy: f32,
+    }
 }
 
 /// Element indices the kernels form in u32.
