@@ -42,8 +42,9 @@ struct Params {
 @group(0) @binding(3) var<storage, read> aux: array<f32>;
 @group(0) @binding(4) var<storage, read_write> dst: array<f32>;
 
-// Pixels per row segment. Host code (gpu/conv.rs) tiles with the same number.
-const SEG: u32 = 8u;
+// SEG (pixels per row segment), WG (invocations per workgroup), CH (channels per invocation of fwd
+// and dx) and DW_CH (output channels per dw workgroup) are constants the host (gpu/conv.rs) puts
+// before this source when it builds the pipelines.
 
 // Row segment g (flat over samples, rows, segments of a `rows` x `cols` grid), clamped to the last
 // one: (sample, row, first column).
@@ -92,22 +93,22 @@ fn store4(base: u32, plane: u32, ch: u32, count: u32, v: vec4<f32>, bias: bool) 
 fn fwd_seg(wg: vec3<u32>, li: u32, s: u32) {
     let nseg = (p.wo + SEG - 1u) / SEG;
     let total = p.n * p.ho * nseg;
-    let g = wg.x * 64u + li;
+    let g = wg.x * WG + li;
     let e = segment(g, total, p.ho, p.wo);
     let hw = p.h * p.w;
     let kk = p.c_in * 9u;
     var xr = p.src_off + e.x * p.c_in * hw + e.y * s * p.w;
     let c0 = e.z * s;
     let wl = p.w - 1u;
-    let co = wg.y * 8u;
+    let co = wg.y * CH;
     let wr = weight_rows(co, p.c_out, kk);
-    var acc: array<vec4<f32>, 16>;   // [pixel][channels 0-3, 4-7]
+    var acc: array<vec4<f32>, 2u * SEG>;   // [pixel][channels 0-3, 4-7]
     let nx = (SEG - 1u) * s + 3u;
     var k = 0u;
     for (var ci = 0u; ci < p.c_in; ci++) {
         for (var ky = 0u; ky < 3u; ky++) {
             // Columns past the row's end are clamped: they only feed pixels that are not stored.
-            var xv: array<f32, 17>;
+            var xv: array<f32, 2u * SEG + 1u>;
             for (var j = 0u; j < nx; j++) {
                 xv[j] = src[xr + min(c0 + j, wl)];
             }
@@ -145,29 +146,29 @@ fn fwd_store(base: u32, hwo: u32, ox0: u32, co: u32, lo: vec4<f32>, hi: vec4<f32
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn conv2d_fwd_s1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     fwd_seg(wg, li, 1u);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn conv2d_fwd_s2(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     fwd_seg(wg, li, 2u);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn conv2d_dx_s1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     let nseg = (p.w + SEG - 1u) / SEG;
     let total = p.n * p.h * nseg;
-    let g = wg.x * 64u + li;
+    let g = wg.x * WG + li;
     let e = segment(g, total, p.h, p.w);
     let hwo = p.ho * p.wo;
-    let ci = wg.y * 8u;
+    let ci = wg.y * CH;
     let wr = weight_rows(ci, p.c_in, 9u);
     let wstep = p.c_in * 9u;
     let wol = i32(p.wo) - 1;
     let hol = i32(p.ho) - 1;
-    var acc: array<vec4<f32>, 16>;
+    var acc: array<vec4<f32>, 2u * SEG>;
     var dr = p.src_off + e.x * p.c_out * hwo;
     var k = 0u;
     for (var co = 0u; co < p.c_out; co++) {
@@ -176,7 +177,7 @@ fn conv2d_dx_s1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
             let row_ok = (oy >= 0) & (oy <= hol);
             let ro = dr + u32(clamp(oy, 0, hol)) * p.wo;
             // dv[j] is dy at column ix0 - 2 + j; outside dy it reads a valid address and is zeroed.
-            var dv: array<f32, 10>;
+            var dv: array<f32, SEG + 2u>;
             for (var j = 0u; j < SEG + 2u; j++) {
                 let ox = i32(e.z + j) - 2;
                 let ok = row_ok & (ox >= 0) & (ox <= wol);
@@ -246,18 +247,18 @@ fn dx_store_px(q: u32, ci: u32, v: vec4<f32>) {
     store4(p.dst_off + (b * p.c_in + ci) * hw + (q - b * hw), hw, ci, p.c_in, v, false);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn conv2d_dx_s2(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     let hw = p.h * p.w;
     let hwo = p.ho * p.wo;
     let npx = p.n * hw;
-    let q0 = wg.x * 128u + li;
-    let q1 = q0 + 64u;
+    let q0 = wg.x * 2u * WG + li;
+    let q1 = q0 + WG;
     let e0 = dx_pixel(min(q0, npx - 1u));
     let e1 = dx_pixel(min(q1, npx - 1u));
     let d0 = p.src_off + e0.x * p.c_out * hwo;
     let d1 = p.src_off + e1.x * p.c_out * hwo;
-    let ci = wg.y * 8u;
+    let ci = wg.y * CH;
     let wr = weight_rows(ci, p.c_in, 9u);
     let wstep = p.c_in * 9u;
     var a0 = vec4<f32>(0.0);
@@ -294,14 +295,14 @@ fn conv2d_dx_s2(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
     dx_store_px(q1, ci + 4u, b1);
 }
 
-var<workgroup> red: array<vec4<f32>, 576>;   // [64 invocations][9 taps], 4 output channels each
+var<workgroup> red: array<vec4<f32>, WG * 9u>;   // [invocation][9 taps], DW_CH output channels each
 
 // Kernel row ky of one dw work item: the input row `xr`, `g` the segment's dy for 4 channels.
-fn dw_row(t: ptr<function, array<vec4<f32>, 9>>, g: ptr<function, array<vec4<f32>, 8>>, s: u32,
+fn dw_row(t: ptr<function, array<vec4<f32>, 9>>, g: ptr<function, array<vec4<f32>, SEG>>, s: u32,
           ky: u32, xr: u32, xc: u32) {
     let nx = (SEG - 1u) * s + 3u;
     let wl = p.w - 1u;
-    var xv: array<f32, 17>;
+    var xv: array<f32, 2u * SEG + 1u>;
     for (var j = 0u; j < nx; j++) {
         xv[j] = src[xr + min(xc + j, wl)];
     }
@@ -319,7 +320,7 @@ fn dw_seg(wg: vec3<u32>, li: u32, s: u32) {
     let hwo = p.ho * p.wo;
     let nseg = (p.wo + SEG - 1u) / SEG;
     let ci = wg.x;
-    let co = wg.y * 4u;
+    let co = wg.y * DW_CH;
     let last = p.c_out - 1u;
     let cp = vec4<u32>(min(co, last), min(co + 1u, last), min(co + 2u, last), min(co + 3u, last))
         * hwo;
@@ -334,12 +335,12 @@ fn dw_seg(wg: vec3<u32>, li: u32, s: u32) {
     let wol = p.wo - 1u;
     var t: array<vec4<f32>, 9>;
     // A uniform trip count, so the barrier below is in uniform control flow.
-    let iters = ((end - first) * rs + 63u) / 64u;
+    let iters = ((end - first) * rs + WG - 1u) / WG;
     for (var it = 0u; it < iters; it++) {
         if (b < end) {
             let ox0 = sx * SEG;
             // dy of the 4 channels at the segment's pixels; pixels past the row are zero.
-            var g: array<vec4<f32>, 8>;
+            var g: array<vec4<f32>, SEG>;
             let gb = p.aux_off + b * p.c_out * hwo + oy * p.wo;
             for (var i = 0u; i < SEG; i++) {
                 let o = gb + min(ox0 + i, wol);
@@ -351,7 +352,7 @@ fn dw_seg(wg: vec3<u32>, li: u32, s: u32) {
             dw_row(&t, &g, s, 1u, xr + p.w, ox0 * s);
             dw_row(&t, &g, s, 2u, xr + 2u * p.w, ox0 * s);
         }
-        // Next item 64 on, in (sample, row, segment) digits; each stays below twice its base.
+        // Next item WG on, in (sample, row, segment) digits; each stays below twice its base.
         sx += p.step_x;
         if (sx >= nseg) { sx -= nseg; oy += 1u; }
         oy += p.step_y;
@@ -371,7 +372,7 @@ fn dw_seg(wg: vec3<u32>, li: u32, s: u32) {
     workgroupBarrier();
     if (li < 9u) {
         var sum = vec4<f32>(0.0);
-        for (var i = 0u; i < 64u; i++) {
+        for (var i = 0u; i < WG; i++) {
             sum += red[i * 9u + li];
         }
         for (var c = 0u; c < 4u; c++) {
@@ -385,12 +386,12 @@ fn dw_seg(wg: vec3<u32>, li: u32, s: u32) {
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn conv2d_dw_s1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     dw_seg(wg, li, 1u);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn conv2d_dw_s2(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     dw_seg(wg, li, 2u);
 }

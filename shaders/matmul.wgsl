@@ -29,8 +29,8 @@ struct Params {
 @group(0) @binding(5) var<storage, read> a4: array<vec4<f32>>;
 @group(0) @binding(6) var<storage, read> b4: array<vec4<f32>>;
 
-const TILE: u32 = 64u;
-const BK: u32 = 16u;
+// TILE (the output tile side of matmul_reg and matmul_tiled) and BK (the k step matmul_tiled
+// stages) are constants the host (gpu/linear.rs) puts before this source.
 
 // Stores 4 columns col0 + step*j of one row of slab z.
 fn store4(z: u32, row: u32, col0: u32, step: u32, v: vec4<f32>) {
@@ -123,8 +123,8 @@ fn matmul_rows(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
     }
 }
 
-var<workgroup> sa: array<f32, 1024>;   // [BK][TILE], k-major
-var<workgroup> sb: array<f32, 1024>;   // [BK][TILE]
+var<workgroup> sa: array<f32, BK * TILE>;   // [BK][TILE], k-major
+var<workgroup> sb: array<f32, BK * TILE>;   // [BK][TILE]
 
 @compute @workgroup_size(16, 16)
 fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>,

@@ -28,12 +28,22 @@ uniform! {
     }
 }
 
-/// Pixels per row segment (`SEG` in the shader), invocations per workgroup, channels per
-/// invocation of the forward and dx kernels, output channels per dw workgroup.
+/// Pixels per row segment, invocations per workgroup, channels per invocation of the forward and
+/// dx kernels, output channels per dw workgroup: given to conv2d.wgsl as constants of these names.
 const SEG: usize = 8;
 const WG: usize = 64;
 const CH: usize = 8;
 const DW_CH: usize = 4;
+// The kernels unroll over these: 8 pixels as two vec4 of channels, 4 dw channels as one vec4.
+const _: () = assert!(SEG == 8 && CH == 8 && DW_CH == 4);
+
+/// The constants conv2d.wgsl is built with.
+pub(super) const SHADER_CONSTS: &[(&str, u32)] = &[
+    ("SEG", SEG as u32),
+    ("WG", WG as u32),
+    ("CH", CH as u32),
+    ("DW_CH", DW_CH as u32),
+];
 
 fn params(s: Conv2dShape, src: View, wts: View, aux: View, dst: View, acc: bool) -> Params {
     Params {
@@ -59,7 +69,7 @@ fn params(s: Conv2dShape, src: View, wts: View, aux: View, dst: View, acc: bool)
     }
 }
 
-/// Workgroups for `segs` row segments (64 per workgroup) by `channels` in tiles of `CH`.
+/// Workgroups for `segs` row segments (`WG` per workgroup) by `channels` in tiles of `CH`.
 fn seg_groups(segs: usize, channels: usize) -> [u32; 3] {
     [segs.div_ceil(WG) as u32, channels.div_ceil(CH) as u32, 1]
 }

@@ -46,10 +46,20 @@ impl MatmulKernel {
     fn grid(self, s: MatmulShape) -> (usize, usize) {
         match self {
             MatmulKernel::Rows | MatmulKernel::VecNN => (s.n.div_ceil(256), s.m.div_ceil(8)),
-            MatmulKernel::Reg | MatmulKernel::Tiled => (s.n.div_ceil(64), s.m.div_ceil(64)),
+            MatmulKernel::Reg | MatmulKernel::Tiled => (s.n.div_ceil(TILE), s.m.div_ceil(TILE)),
         }
     }
 }
+
+/// Output tile side of the reg and tiled kernels, and the k step the tiled kernel stages per
+/// round: given to matmul.wgsl as the constants TILE and BK.
+const TILE: usize = 64;
+const BK: usize = 16;
+// The kernels unroll over these: a 16 x 16 workgroup of 4 x 4 register tiles, 4 loads apiece.
+const _: () = assert!(TILE == 64 && BK == 16);
+
+/// The constants matmul.wgsl is built with.
+pub(super) const SHADER_CONSTS: &[(&str, u32)] = &[("TILE", TILE as u32), ("BK", BK as u32)];
 
 impl GpuBackend {
     /// Workgroup memory pays on real GPUs and costs on lavapipe. There, the weight gradient

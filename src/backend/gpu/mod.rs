@@ -1020,12 +1020,12 @@ mod uniform_tests {
         for (shaders, size, rust) in all {
             for &sh in shaders {
                 covered.insert(sh);
-                let src = registry::SHADERS
+                let file = registry::SHADERS
                     .iter()
                     .find(|(n, _)| *n == sh)
                     .unwrap_or_else(|| panic!("{sh}: not in registry::SHADERS"))
                     .1;
-                let module = naga::front::wgsl::parse_str(src).unwrap();
+                let module = naga::front::wgsl::parse_str(&registry::source(sh, file)).unwrap();
                 let g = module
                     .global_variables
                     .iter()

@@ -4,7 +4,8 @@ use crate::{Error, Result};
 use std::collections::HashMap;
 
 /// The shader files, by op name. Binding 0 of each is its uniform block; bindings 1.. are storage
-/// buffers, passed to `GpuBackend::dispatch` in binding order.
+/// buffers, passed to `GpuBackend::dispatch` in binding order. A file may use constants that the
+/// Rust side of its op defines ([`constants`]); they are put before its source.
 pub const SHADERS: &[(&str, &str)] = &[
     ("fill", include_str!("../../../shaders/fill.wgsl")),
     ("peak", include_str!("../../../shaders/peak.wgsl")),
@@ -31,6 +32,26 @@ pub const SHADERS: &[(&str, &str)] = &[
     ),
 ];
 
+/// The constants (name, value) shader `name` is built with: the op's own numbers, so a tile size is
+/// written once, in Rust, and the shader's array sizes are expressions of it.
+pub fn constants(name: &str) -> &'static [(&'static str, u32)] {
+    match name {
+        "conv2d" => super::conv::SHADER_CONSTS,
+        "matmul" => super::linear::SHADER_CONSTS,
+        _ => &[],
+    }
+}
+
+/// Shader `name`'s source as compiled: its [`constants`], then the file.
+pub fn source(name: &str, file: &str) -> String {
+    let mut s = String::new();
+    for (k, v) in constants(name) {
+        s.push_str(&format!("const {k}: u32 = {v}u;\n"));
+    }
+    s.push_str(file);
+    s
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Slot {
     Uniform,
@@ -41,7 +62,8 @@ pub enum Slot {
 /// What a parsed shader file declares and needs.
 pub struct Reflected {
     pub name: &'static str,
-    pub source: &'static str,
+    /// As compiled ([`source`]).
+    pub source: String,
     /// By binding number, from 0, with no gaps.
     pub slots: Vec<Slot>,
     pub entries: Vec<String>,
@@ -56,18 +78,20 @@ pub fn reflect_all() -> Result<Vec<Reflected>> {
     SHADERS.iter().map(|&(n, s)| reflect(n, s)).collect()
 }
 
-pub fn reflect(name: &'static str, source: &'static str) -> Result<Reflected> {
+pub fn reflect(name: &'static str, file: &'static str) -> Result<Reflected> {
+    let source = self::source(name, file);
     let err = |msg: String| Error::Shader {
         name: name.to_string(),
         msg,
     };
-    let module = naga::front::wgsl::parse_str(source).map_err(|e| err(e.emit_to_string(source)))?;
+    let module =
+        naga::front::wgsl::parse_str(&source).map_err(|e| err(e.emit_to_string(&source)))?;
     naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
         naga::valid::Capabilities::all(),
     )
     .validate(&module)
-    .map_err(|e| err(e.emit_to_string(source)))?;
+    .map_err(|e| err(e.emit_to_string(&source)))?;
     let mut layouter = naga::proc::Layouter::default();
     layouter
         .update(module.to_ctx())
@@ -201,7 +225,7 @@ impl Registry {
             });
             let desc = wgpu::ShaderModuleDescriptor {
                 label: Some(r.name),
-                source: wgpu::ShaderSource::Wgsl(r.source.into()),
+                source: wgpu::ShaderSource::Wgsl(r.source.as_str().into()),
             };
             // Kernels guard their own indices; the runtime checks wgpu adds cost up to a third of a
             // matmul's speed. Debug builds (and PCR_SHADER_CHECKS=1) keep them to catch indexing bugs.
