@@ -1,4 +1,5 @@
 //! conv2d on the GPU (shaders/conv2d.wgsl); the bias gradient is `sum_axes`.
+use super::registry::Kernel;
 use super::{GpuBackend, Tuning};
 use crate::backend::conv::{check_conv2d_bwd, check_conv2d_fwd};
 use crate::backend::{Conv2dOps, Conv2dShape, ReduceOps, View};
@@ -88,9 +89,9 @@ impl Conv2dOps for GpuBackend {
         let mut p = params(s, x, w, b, y, false);
         p.relu = relu as u32;
         let key = if s.stride == 1 {
-            "conv2d::conv2d_fwd_s1"
+            Kernel::Conv2dFwdS1
         } else {
-            "conv2d::conv2d_fwd_s2"
+            Kernel::Conv2dFwdS2
         };
         let segs = s.n * s.ho() * s.wo().div_ceil(SEG);
         self.dispatch(
@@ -117,11 +118,11 @@ impl Conv2dOps for GpuBackend {
             let p = params(s, dy, w, dy, dx, acc);
             let (key, groups) = if s.stride == 1 {
                 let segs = s.n * s.h * s.w.div_ceil(SEG);
-                ("conv2d::conv2d_dx_s1", seg_groups(segs, s.c_in))
+                (Kernel::Conv2dDxS1, seg_groups(segs, s.c_in))
             } else {
                 // Two pixels per invocation.
                 let px = s.n * s.h * s.w;
-                ("conv2d::conv2d_dx_s2", seg_groups(px.div_ceil(2), s.c_in))
+                (Kernel::Conv2dDxS2, seg_groups(px.div_ceil(2), s.c_in))
             };
             self.dispatch(
                 key,
@@ -149,9 +150,9 @@ impl Conv2dOps for GpuBackend {
         p.step_y = (rem / nseg) as u32;
         p.step_x = (rem % nseg) as u32;
         let key = if s.stride == 1 {
-            "conv2d::conv2d_dw_s1"
+            Kernel::Conv2dDwS1
         } else {
-            "conv2d::conv2d_dw_s2"
+            Kernel::Conv2dDwS2
         };
         self.dispatch(
             key,
@@ -171,14 +172,10 @@ impl GpuBackend {
     /// Batch splits of a conv2d_dw: one workgroup per (input channel, 4 output channels) is a
     /// few hundred for the encoder, too few to fill a GPU at batch 512, so the batch is cut
     /// into slabs until there are about 2048 workgroups (at least 4 samples each). On lavapipe,
-    /// one split (two cores are full already). `PCR_CONV_DW_SPLITS=N` or `set_dw_splits` overrides.
+    /// one split (two cores are full already). `PCR_CONV_DW_SPLITS=N` (read when the backend
+    /// opens) or `set_dw_splits` overrides.
     pub fn dw_splits(&self, s: Conv2dShape) -> usize {
-        let forced = self.dw_splits.or_else(|| {
-            std::env::var("PCR_CONV_DW_SPLITS")
-                .ok()
-                .and_then(|v| v.parse().ok())
-        });
-        if let Some(n) = forced {
+        if let Some(n) = self.dw_splits {
             return n.clamp(1, s.n.max(1));
         }
         if self.tuning() == Tuning::Software {

@@ -1,4 +1,5 @@
 //! matmul on the GPU (shaders/matmul.wgsl).
+use super::registry::Kernel;
 use super::{GpuBackend, Tuning};
 use crate::backend::linear::check_matmul;
 use crate::backend::{LinearOps, MatmulShape, ReduceOps, View};
@@ -32,13 +33,29 @@ pub enum MatmulKernel {
     Tiled,
 }
 
+impl std::str::FromStr for MatmulKernel {
+    type Err = crate::Error;
+    /// `PCR_MATMUL`'s names.
+    fn from_str(s: &str) -> crate::Result<Self> {
+        match s {
+            "reg" => Ok(MatmulKernel::Reg),
+            "rows" => Ok(MatmulKernel::Rows),
+            "vec" => Ok(MatmulKernel::VecNN),
+            "tiled" => Ok(MatmulKernel::Tiled),
+            _ => Err(crate::Error::Config(format!(
+                "PCR_MATMUL={s}: expected reg, rows, vec or tiled (or unset it)"
+            ))),
+        }
+    }
+}
+
 impl MatmulKernel {
-    pub fn entry(self) -> &'static str {
+    pub fn entry(self) -> Kernel {
         match self {
-            MatmulKernel::Reg => "matmul::matmul_reg",
-            MatmulKernel::Rows => "matmul::matmul_rows",
-            MatmulKernel::VecNN => "matmul::matmul_vec_nn",
-            MatmulKernel::Tiled => "matmul::matmul_tiled",
+            MatmulKernel::Reg => Kernel::MatmulReg,
+            MatmulKernel::Rows => Kernel::MatmulRows,
+            MatmulKernel::VecNN => Kernel::MatmulVecNn,
+            MatmulKernel::Tiled => Kernel::MatmulTiled,
         }
     }
 
@@ -64,15 +81,13 @@ pub(super) const SHADER_CONSTS: &[(&str, u32)] = &[("TILE", TILE as u32), ("BK",
 impl GpuBackend {
     /// Workgroup memory pays on real GPUs and costs on lavapipe. There, the weight gradient
     /// (a transposed) takes the vec4 kernel where aligned, and wide outputs the row kernel (measured
-    /// at batch 128 in the foundation issue's note). `PCR_MATMUL=reg|rows|vec|tiled` overrides where
-    /// the kernel applies.
+    /// at batch 128 in the foundation issue's note). `PCR_MATMUL=reg|rows|vec|tiled` (read when
+    /// the backend opens) overrides where the kernel applies.
     pub fn matmul_kernel(&self, a: View, b: View, s: MatmulShape) -> MatmulKernel {
-        match std::env::var("PCR_MATMUL").as_deref() {
-            Ok("reg") => return MatmulKernel::Reg,
-            Ok("rows") => return MatmulKernel::Rows,
-            Ok("vec") if vec_nn_ok(a, b, s) => return MatmulKernel::VecNN,
-            Ok("tiled") => return MatmulKernel::Tiled,
-            _ => {}
+        match self.matmul_forced {
+            Some(MatmulKernel::VecNN) if !vec_nn_ok(a, b, s) => {}
+            Some(k) => return k,
+            None => {}
         }
         if self.tuning() == Tuning::Gpu {
             MatmulKernel::Tiled

@@ -1,6 +1,7 @@
 //! loss ops on the GPU (shaders/mse.wgsl, cosine.wgsl, infonce.wgsl; InfoNCE's products go through
 //! the matmul op).
 use super::outputs_by_buffer;
+use super::registry::Kernel;
 use super::GpuBackend;
 use crate::backend::loss::{
     check_cosine, check_infonce_bwd, check_infonce_fwd, check_mse_bwd, check_mse_fwd,
@@ -69,7 +70,7 @@ impl LossOps for GpuBackend {
             ..Default::default()
         };
         self.dispatch(
-            "mse::mse_fwd",
+            Kernel::MseFwd,
             bytes_of(&pr),
             &[p.buf, t.buf, loss.buf],
             [1, 1, 1],
@@ -88,7 +89,7 @@ impl LossOps for GpuBackend {
             _pad: [0; 2],
         };
         let g = self.groups_1d(p.len);
-        self.dispatch("mse::mse_bwd", bytes_of(&pr), &[p.buf, t.buf, dp.buf], g)
+        self.dispatch(Kernel::MseBwd, bytes_of(&pr), &[p.buf, t.buf, dp.buf], g)
     }
 
     fn cosine_fwd(&mut self, p: View, t: View, loss: View, n: usize, f: usize) -> Result<()> {
@@ -102,7 +103,7 @@ impl LossOps for GpuBackend {
             ..Default::default()
         };
         self.dispatch(
-            "cosine::cosine_fwd",
+            Kernel::CosineFwd,
             bytes_of(&pr),
             &[p.buf, t.buf, loss.buf],
             [1, 1, 1],
@@ -131,12 +132,7 @@ impl LossOps for GpuBackend {
             _pad: 0,
         };
         let g = self.groups_rows(n);
-        self.dispatch(
-            "cosine::cosine_bwd",
-            bytes_of(&pr),
-            &[p.buf, t.buf, dp.buf],
-            g,
-        )
+        self.dispatch(Kernel::CosineBwd, bytes_of(&pr), &[p.buf, t.buf, dp.buf], g)
     }
 
     fn infonce_fwd(
@@ -163,7 +159,7 @@ impl LossOps for GpuBackend {
                 ..Default::default()
             };
             self.dispatch(
-                "infonce::softmax_xent",
+                Kernel::SoftmaxXent,
                 bytes_of(&pr),
                 &[s.dlogits.buf, out],
                 [1, 1, 1],
@@ -195,7 +191,7 @@ impl LossOps for GpuBackend {
         };
         let g = self.groups_1d(n * n);
         self.dispatch(
-            "infonce::dlogits",
+            Kernel::Dlogits,
             bytes_of(&pr),
             &[s.prob.buf, s.dlogits.buf],
             g,

@@ -47,7 +47,7 @@ pub use linear::{vec_nn_ok, MatmulKernel};
 
 use super::{Backend, Buf, DType, View};
 use crate::{Error, Result};
-use registry::{Reflected, Registry};
+use registry::{Kernel, Reflected, Registry};
 use std::collections::{BTreeMap, HashMap};
 use std::sync::{Arc, Mutex};
 
@@ -391,8 +391,10 @@ pub struct GpuBackend {
     profile: BTreeMap<String, OpTime>,
     /// Split-K partial sums of matmul and conv2d_dw, grown on first need and then reused.
     scratch: Option<Buf>,
-    /// Tests and benches: a fixed number of conv2d_dw batch splits.
+    /// A fixed number of conv2d_dw batch splits (`PCR_CONV_DW_SPLITS`, tests, benches).
     dw_splits: Option<usize>,
+    /// `PCR_MATMUL`'s kernel, where it applies.
+    matmul_forced: Option<linear::MatmulKernel>,
     /// sum_axes's split partials (apart from `scratch`, whose slabs sum_axes reduces).
     reduce_scratch: Option<Buf>,
     /// Tests: a fixed number of sum_axes splits.
@@ -439,9 +441,22 @@ impl GpuBackend {
 
     fn open(adapter: wgpu::Adapter, limits_mode: LimitsMode) -> Result<Self> {
         let info = adapter.get_info();
+        // The environment's switches, read once here (a bad value stops the start, naming it).
         let tuning = match std::env::var("PCR_TUNING") {
             Ok(v) => v.parse()?,
             Err(_) => Self::adapter_tuning(&info),
+        };
+        let matmul_forced = match std::env::var("PCR_MATMUL") {
+            Ok(v) if !v.is_empty() => Some(v.parse()?),
+            _ => None,
+        };
+        let dw_splits = match std::env::var("PCR_CONV_DW_SPLITS") {
+            Ok(v) if !v.is_empty() => Some(v.parse::<usize>().map_err(|_| {
+                Error::Config(format!(
+                    "PCR_CONV_DW_SPLITS={v}: expected a whole number of splits (or unset it)"
+                ))
+            })?),
+            _ => None,
         };
         let shaders = registry::reflect_all()?;
         let limits = required_limits(&adapter, &shaders, limits_mode)?;
@@ -470,7 +485,7 @@ impl GpuBackend {
         }));
         let checked =
             cfg!(debug_assertions) || std::env::var("PCR_SHADER_CHECKS").is_ok_and(|v| v == "1");
-        let registry = Registry::build(&device, &shaders, checked);
+        let registry = Registry::build(&device, &shaders, checked)?;
         let uniform = Self::make_uniform(&device, UNIFORM_SLOTS as usize * UNIFORM_SLOT);
         let profiling = timestamps && std::env::var("PCR_PROFILE").is_ok_and(|v| v == "1");
         let gpu = GpuBackend {
@@ -492,7 +507,8 @@ impl GpuBackend {
             profiling,
             profile: BTreeMap::new(),
             scratch: None,
-            dw_splits: None,
+            dw_splits,
+            matmul_forced,
             reduce_scratch: None,
             reduce_splits: None,
             tuning,
@@ -594,16 +610,14 @@ impl GpuBackend {
     /// bindings 1.. in order.
     pub(crate) fn dispatch(
         &mut self,
-        key: &str,
+        kernel: Kernel,
         params: &[u8],
         bufs: &[Buf],
         groups: [u32; 3],
     ) -> Result<()> {
         let op: &'static str = "dispatch";
-        let pipeline = self.registry.get(key).ok_or_else(|| Error::Shader {
-            name: key.to_string(),
-            msg: "no such entry point in the registry".into(),
-        })?;
+        let key = kernel.key();
+        let pipeline = self.registry.pipeline(kernel);
         let file = &self.registry.files[self.registry.pipelines[pipeline].file];
         crate::error::ensure(op, file.slots.len() == bufs.len() + 1, || {
             format!(
@@ -951,7 +965,7 @@ impl Backend for GpuBackend {
             _pad: 0,
         };
         let g = self.groups_1d(dst.len);
-        self.dispatch("fill::fill", bytemuck::bytes_of(&p), &[dst.buf], g)
+        self.dispatch(Kernel::Fill, bytemuck::bytes_of(&p), &[dst.buf], g)
     }
 
     fn flush(&mut self) -> Result<()> {

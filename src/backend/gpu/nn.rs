@@ -1,4 +1,5 @@
 //! nn ops on the GPU (shaders/relu.wgsl, tanh.wgsl, layernorm.wgsl, concat.wgsl).
+use super::registry::Kernel;
 use super::{outputs_by_buffer, GpuBackend};
 use crate::backend::nn::{
     check_concat, check_eltwise, check_gather_rows, check_layernorm_bwd, check_layernorm_fwd,
@@ -12,7 +13,7 @@ impl GpuBackend {
     /// relu/tanh: `out = f(x)` or `out (+)= g(x, dy)`.
     fn eltwise(
         &mut self,
-        key: &str,
+        key: Kernel,
         x: View,
         dy: Option<View>,
         out: View,
@@ -106,7 +107,7 @@ impl NnOps for GpuBackend {
         };
         let g = self.groups_1d(out.len);
         self.dispatch(
-            "gather::gather_rows",
+            Kernel::GatherRows,
             bytes_of(&p),
             &[src.buf, idx.buf, out.buf],
             g,
@@ -115,22 +116,22 @@ impl NnOps for GpuBackend {
 
     fn relu_fwd(&mut self, x: View, y: View) -> Result<()> {
         check_eltwise("relu_fwd", &[("x", x)], ("y", y))?;
-        self.eltwise("relu::relu_fwd", x, None, y, false)
+        self.eltwise(Kernel::ReluFwd, x, None, y, false)
     }
 
     fn relu_bwd(&mut self, y: View, dy: View, dx: View, acc: bool) -> Result<()> {
         check_eltwise("relu_bwd", &[("y", y), ("dy", dy)], ("dx", dx))?;
-        self.eltwise("relu::relu_bwd", y, Some(dy), dx, acc)
+        self.eltwise(Kernel::ReluBwd, y, Some(dy), dx, acc)
     }
 
     fn tanh_fwd(&mut self, x: View, y: View) -> Result<()> {
         check_eltwise("tanh_fwd", &[("x", x)], ("y", y))?;
-        self.eltwise("tanh::tanh_fwd", x, None, y, false)
+        self.eltwise(Kernel::TanhFwd, x, None, y, false)
     }
 
     fn tanh_bwd(&mut self, y: View, dy: View, dx: View, acc: bool) -> Result<()> {
         check_eltwise("tanh_bwd", &[("y", y), ("dy", dy)], ("dx", dx))?;
-        self.eltwise("tanh::tanh_bwd", y, Some(dy), dx, acc)
+        self.eltwise(Kernel::TanhBwd, y, Some(dy), dx, acc)
     }
 
     fn layernorm_fwd(
@@ -162,7 +163,7 @@ impl NnOps for GpuBackend {
             };
             // mean, rstd and dy are not read here: x fills their slots.
             let bufs = [x.buf, gain.buf, bias.buf, x.buf, x.buf, x.buf, out];
-            self.dispatch("layernorm::layernorm_fwd", bytes_of(&p), &bufs, groups)?;
+            self.dispatch(Kernel::LayernormFwd, bytes_of(&p), &bufs, groups)?;
         }
         Ok(())
     }
@@ -205,21 +206,11 @@ impl NnOps for GpuBackend {
             b
         };
         let rows = self.groups_rows(n);
-        self.dispatch(
-            "layernorm::layernorm_bwd_dx",
-            bytes_of(&base),
-            &bufs(dx.buf),
-            rows,
-        )?;
+        self.dispatch(Kernel::LayernormBwdDx, bytes_of(&base), &bufs(dx.buf), rows)?;
         let cols = self.groups_rows(f);
         for (out, mask) in outputs_by_buffer(&[(dgain, 1), (dbias, 2)]) {
             let p = LnParams { mask, ..base };
-            self.dispatch(
-                "layernorm::layernorm_bwd_param",
-                bytes_of(&p),
-                &bufs(out),
-                cols,
-            )?;
+            self.dispatch(Kernel::LayernormBwdParam, bytes_of(&p), &bufs(out), cols)?;
         }
         Ok(())
     }
@@ -244,7 +235,7 @@ impl NnOps for GpuBackend {
             ..Default::default()
         };
         let g = self.groups_1d(out.len);
-        self.dispatch("concat::concat", bytes_of(&p), &[a.buf, b.buf, out.buf], g)
+        self.dispatch(Kernel::Concat, bytes_of(&p), &[a.buf, b.buf, out.buf], g)
     }
 
     fn split(
@@ -272,12 +263,7 @@ impl NnOps for GpuBackend {
                 ..Default::default()
             };
             let g = self.groups_1d(n * width);
-            self.dispatch(
-                "concat::split",
-                bytes_of(&p),
-                &[src.buf, src.buf, dst.buf],
-                g,
-            )?;
+            self.dispatch(Kernel::Split, bytes_of(&p), &[src.buf, src.buf, dst.buf], g)?;
         }
         Ok(())
     }

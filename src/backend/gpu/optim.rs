@@ -1,5 +1,6 @@
 //! Adam and EMA on the GPU (shaders/adam.wgsl, shaders/ema.wgsl): one dispatch each for all ranges,
 //! the ranges in the uniform block.
+use super::registry::Kernel;
 use super::GpuBackend;
 use crate::backend::optim::{check_adam, check_ema};
 use crate::backend::{AdamParams, OptimOps, Range, View, MAX_RANGES};
@@ -83,7 +84,7 @@ impl OptimOps for GpuBackend {
         };
         let g = self.groups_1d(total);
         self.dispatch(
-            "adam::adam",
+            Kernel::Adam,
             bytemuck::bytes_of(&u),
             &[grads.buf, bias.buf, params.buf, m.buf, v.buf],
             g,
@@ -104,7 +105,7 @@ impl OptimOps for GpuBackend {
         };
         let g = self.groups_1d(total);
         self.dispatch(
-            "ema::ema",
+            Kernel::Ema,
             bytemuck::bytes_of(&u),
             &[online.buf, target.buf],
             g,

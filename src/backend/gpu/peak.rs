@@ -1,4 +1,5 @@
 //! The FMA-peak probe (shaders/peak.wgsl): the attainable fp32 rate each kernel is measured against.
+use super::registry::Kernel;
 use super::GpuBackend;
 use crate::backend::Backend;
 use crate::Result;
@@ -33,7 +34,7 @@ impl GpuBackend {
                 _pad: [0; 3],
             };
             let g = self.groups_1d(threads);
-            self.dispatch("peak::peak", bytemuck::bytes_of(&p), &[out], g)?;
+            self.dispatch(Kernel::Peak, bytemuck::bytes_of(&p), &[out], g)?;
             let t = Instant::now();
             self.sync()?;
             let dt = t.elapsed().as_secs_f64();

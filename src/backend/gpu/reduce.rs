@@ -1,4 +1,5 @@
 //! Tree reductions on the GPU (shaders/reduce.wgsl).
+use super::registry::Kernel;
 use super::{GpuBackend, Tuning};
 use crate::backend::{check_len, ReduceOps, View};
 use crate::Result;
@@ -50,7 +51,7 @@ impl ReduceOps for GpuBackend {
         if outer * inner <= SERIAL_MAX && mid >= 64 {
             let g = self.groups_1d(mid);
             let bufs = [x.buf, out.buf];
-            return self.dispatch("reduce::sum_axes_serial", bytemuck::bytes_of(&p), &bufs, g);
+            return self.dispatch(Kernel::SumAxesSerial, bytemuck::bytes_of(&p), &bufs, g);
         }
         let splits = self.reduce_splits(outer, mid, inner);
         self.sum_split(x, out, p, splits)
@@ -66,7 +67,7 @@ impl GpuBackend {
         let splits = outer.div_ceil(os).max(1);
         if splits == 1 {
             return self.dispatch(
-                "reduce::sum_axes",
+                Kernel::SumAxes,
                 bytemuck::bytes_of(&p),
                 &[x.buf, out.buf],
                 [gx, gy, 1],
@@ -82,7 +83,7 @@ impl GpuBackend {
             ..p
         };
         self.dispatch(
-            "reduce::sum_axes",
+            Kernel::SumAxes,
             bytemuck::bytes_of(&p1),
             &[x.buf, slabs.buf],
             [gx, gy, splits as u32],

@@ -32,6 +32,70 @@ pub const SHADERS: &[(&str, &str)] = &[
     ),
 ];
 
+macro_rules! kernels {
+    ($($v:ident = $key:literal,)*) => {
+        /// Every compute entry point the backend dispatches. [`Registry::build`] fails at start-up
+        /// if one is missing from the shaders, and a test fails if a shader has one not listed.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+        pub enum Kernel {
+            $($v),*
+        }
+        impl Kernel {
+            pub const ALL: &'static [Kernel] = &[$(Kernel::$v),*];
+            /// `"file::entry"`.
+            pub fn key(self) -> &'static str {
+                match self {
+                    $(Kernel::$v => $key),*
+                }
+            }
+        }
+    };
+}
+
+kernels! {
+    Fill = "fill::fill",
+    Peak = "peak::peak",
+    MatmulReg = "matmul::matmul_reg",
+    MatmulRows = "matmul::matmul_rows",
+    MatmulVecNn = "matmul::matmul_vec_nn",
+    MatmulTiled = "matmul::matmul_tiled",
+    SumAxesSerial = "reduce::sum_axes_serial",
+    SumAxes = "reduce::sum_axes",
+    Conv2dFwdS1 = "conv2d::conv2d_fwd_s1",
+    Conv2dFwdS2 = "conv2d::conv2d_fwd_s2",
+    Conv2dDxS1 = "conv2d::conv2d_dx_s1",
+    Conv2dDxS2 = "conv2d::conv2d_dx_s2",
+    Conv2dDwS1 = "conv2d::conv2d_dw_s1",
+    Conv2dDwS2 = "conv2d::conv2d_dw_s2",
+    ReluFwd = "relu::relu_fwd",
+    ReluBwd = "relu::relu_bwd",
+    TanhFwd = "tanh::tanh_fwd",
+    TanhBwd = "tanh::tanh_bwd",
+    LayernormFwd = "layernorm::layernorm_fwd",
+    LayernormBwdDx = "layernorm::layernorm_bwd_dx",
+    LayernormBwdParam = "layernorm::layernorm_bwd_param",
+    Concat = "concat::concat",
+    Split = "concat::split",
+    MseFwd = "mse::mse_fwd",
+    MseBwd = "mse::mse_bwd",
+    CosineFwd = "cosine::cosine_fwd",
+    CosineBwd = "cosine::cosine_bwd",
+    SoftmaxXent = "infonce::softmax_xent",
+    Dlogits = "infonce::dlogits",
+    PolicyFwd = "policy::policy_fwd",
+    PolicyBwd = "policy::policy_bwd",
+    Min2Fwd = "qtarget::min2_fwd",
+    Min2Bwd = "qtarget::min2_bwd",
+    TdTarget = "qtarget::td_target",
+    Adam = "adam::adam",
+    Ema = "ema::ema",
+    Augment = "augment::augment",
+    GatherRows = "gather::gather_rows",
+    SampleBatch = "sample::sample_batch",
+    Randn = "sample::randn",
+    Temperature = "temperature::temperature",
+}
+
 /// The constants (name, value) shader `name` is built with: the op's own numbers, so a tile size is
 /// written once, in Rust, and the shader's array sizes are expressions of it.
 pub fn constants(name: &str) -> &'static [(&'static str, u32)] {
@@ -175,15 +239,16 @@ pub struct Pipeline {
     pub key: String,
 }
 
-/// Pipelines by `"file::entry"`.
+/// Pipelines by `"file::entry"`, and by [`Kernel`].
 pub struct Registry {
     pub files: Vec<ShaderFile>,
     pub pipelines: Vec<Pipeline>,
     pub index: HashMap<String, usize>,
+    by_kernel: Vec<usize>,
 }
 
 impl Registry {
-    pub fn build(device: &wgpu::Device, shaders: &[Reflected], checked: bool) -> Registry {
+    pub fn build(device: &wgpu::Device, shaders: &[Reflected], checked: bool) -> Result<Registry> {
         let mut files = Vec::new();
         let mut pipelines = Vec::new();
         let mut index = HashMap::new();
@@ -261,14 +326,44 @@ impl Registry {
                 slots: r.slots.clone(),
             });
         }
-        Registry {
+        let by_kernel = Kernel::ALL
+            .iter()
+            .map(|k| {
+                index.get(k.key()).copied().ok_or_else(|| Error::Shader {
+                    name: k.key().to_string(),
+                    msg: "no such entry point in the shaders".into(),
+                })
+            })
+            .collect::<Result<_>>()?;
+        Ok(Registry {
             files,
             pipelines,
             index,
-        }
+            by_kernel,
+        })
     }
 
-    pub fn get(&self, key: &str) -> Option<usize> {
-        self.index.get(key).copied()
+    /// The pipeline of `k`.
+    pub fn pipeline(&self, k: Kernel) -> usize {
+        self.by_kernel[k as usize]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{reflect_all, Kernel};
+
+    /// The shaders' entry points are exactly [`Kernel::ALL`].
+    #[test]
+    fn every_entry_point_is_a_kernel_and_back() {
+        let mut shaders: Vec<String> = reflect_all()
+            .unwrap()
+            .iter()
+            .flat_map(|r| r.entries.iter().map(move |e| format!("{}::{e}", r.name)))
+            .collect();
+        let mut kernels: Vec<String> = Kernel::ALL.iter().map(|k| k.key().to_string()).collect();
+        shaders.sort();
+        kernels.sort();
+        assert_eq!(shaders, kernels);
     }
 }

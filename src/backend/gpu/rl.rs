@@ -1,5 +1,6 @@
 //! SAC's ops on the GPU (shaders/policy.wgsl, shaders/qtarget.wgsl, shaders/augment.wgsl,
 //! shaders/sample.wgsl, shaders/temperature.wgsl).
+use super::registry::Kernel;
 use super::{outputs_by_buffer, GpuBackend, Tuning, WG};
 use crate::backend::rl::{
     check_augment, check_min2_bwd, check_min2_fwd, check_policy_bwd, check_policy_fwd, check_randn,
@@ -147,7 +148,7 @@ impl RlOps for GpuBackend {
         for (buf, mask) in outputs_by_buffer(&[(action, 1), (logp, 2), (mean_action, 4)]) {
             let p = PolicyParams { mask, ..base };
             self.dispatch(
-                "policy::policy_fwd",
+                Kernel::PolicyFwd,
                 bytemuck::bytes_of(&p),
                 &[x.buf, eps.buf, x.buf, x.buf, x.buf, buf],
                 g,
@@ -183,7 +184,7 @@ impl RlOps for GpuBackend {
         };
         let g = self.groups_1d(n);
         self.dispatch(
-            "policy::policy_bwd",
+            Kernel::PolicyBwd,
             bytemuck::bytes_of(&p),
             &[x.buf, eps.buf, action.buf, daction.buf, dlogp.buf, dx.buf],
             g,
@@ -201,7 +202,7 @@ impl RlOps for GpuBackend {
         };
         let g = self.groups_1d(q1.len);
         self.dispatch(
-            "qtarget::min2_fwd",
+            Kernel::Min2Fwd,
             bytemuck::bytes_of(&p),
             &[q1.buf, q2.buf, q1.buf, q1.buf, q1.buf, q1.buf, out.buf],
             g,
@@ -232,7 +233,7 @@ impl RlOps for GpuBackend {
         for (buf, mask) in outputs_by_buffer(&[(dq1, 1), (dq2, 2)]) {
             let p = QParams { mask, ..base };
             self.dispatch(
-                "qtarget::min2_bwd",
+                Kernel::Min2Bwd,
                 bytemuck::bytes_of(&p),
                 &[q1.buf, q2.buf, dout.buf, q1.buf, q1.buf, q1.buf, buf],
                 g,
@@ -267,7 +268,7 @@ impl RlOps for GpuBackend {
         };
         let g = self.groups_1d(r.len);
         self.dispatch(
-            "qtarget::td_target",
+            Kernel::TdTarget,
             bytemuck::bytes_of(&p),
             &[
                 q1.buf,
@@ -340,7 +341,7 @@ impl RlOps for GpuBackend {
                 stride: 4 * s.frame_words() as u32,
             };
             self.dispatch(
-                "augment::augment",
+                Kernel::Augment,
                 bytemuck::bytes_of(&p),
                 &[v.buf, idx.buf, offsets.buf, out.buf],
                 groups,
@@ -406,7 +407,7 @@ impl RlOps for GpuBackend {
         for (buf, mask) in outputs_by_buffer(&outs) {
             let p = SampleParams { mask, ..base };
             self.dispatch(
-                "sample::sample_batch",
+                Kernel::SampleBatch,
                 bytemuck::bytes_of(&p),
                 &[key.buf, table.buf, actions.buf, rewards.buf, buf],
                 g,
@@ -430,7 +431,7 @@ impl RlOps for GpuBackend {
         let dummy = self.scratch(1)?;
         let g = self.groups_1d(out.len);
         self.dispatch(
-            "sample::randn",
+            Kernel::Randn,
             bytemuck::bytes_of(&p),
             &[key.buf, dummy, dummy, dummy, out.buf],
             g,
@@ -461,7 +462,7 @@ impl RlOps for GpuBackend {
         for (buf, mask) in outputs_by_buffer(&[(dlogp, 1), (dlog_alpha, 2), (entropy, 4)]) {
             let p = TemperatureParams { mask, ..base };
             self.dispatch(
-                "temperature::temperature",
+                Kernel::Temperature,
                 bytemuck::bytes_of(&p),
                 &[logp.buf, log_alpha.buf, buf],
                 [1, 1, 1],
