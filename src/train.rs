@@ -14,8 +14,8 @@ use crate::agent::{Agent, AgentConfig, AuxLoss, Frame, FrameKind, ObsSpec, Repla
 use crate::backend::{draw, AugmentMode, Ops};
 use crate::checkpoint::{self, Checkpoint, MetricsLog};
 use crate::config::{Augmentation, Config, ObsKind, TargetView, Variant};
-use crate::env::pixels::{PixelEnv, FRAME_STACK, IMAGE_SIZE};
-use crate::env::{Env, RandomState};
+use crate::env::pixels::{FRAME_STACK, IMAGE_SIZE};
+use crate::env::{RandomState, RunEnv, StateEnv};
 use crate::error::Error;
 use crate::Result;
 use serde_json::json;
@@ -77,133 +77,10 @@ pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentC
     }
 }
 
-/// A state-vector environment with dmc2gym's action repeat.
-pub struct StateEnv {
-    env: Env,
-    repeat: usize,
-    obs: Vec<f32>,
-    ctrl: Vec<f64>,
-}
-
-impl StateEnv {
-    pub fn new(task: &str, seed: u32, repeat: usize) -> Result<Self> {
-        let env = Env::new(task, seed)?;
-        let ctrl = vec![0.0; env.action_dim()];
-        let obs = vec![0.0; env.obs_dim()];
-        Ok(Self {
-            env,
-            repeat,
-            obs,
-            ctrl,
-        })
-    }
-    fn reset(&mut self) -> Result<()> {
-        self.env.reset()?;
-        self.copy_obs();
-        Ok(())
-    }
-    fn copy_obs(&mut self) {
-        for (o, &v) in self.obs.iter_mut().zip(self.env.observation()) {
-            *o = v as f32;
-        }
-    }
-    fn step(&mut self, action: &[f32]) -> Result<(f64, bool)> {
-        for (c, &a) in self.ctrl.iter_mut().zip(action) {
-            // dmc2gym maps [-1, 1] onto the spec's bounds (also [-1, 1]) in f64, then to f32.
-            *c = (((a as f64 + 1.0) / 2.0) * 2.0 - 1.0) as f32 as f64;
-        }
-        let mut reward = 0.0;
-        for _ in 0..self.repeat {
-            let t = self.env.step(&self.ctrl)?;
-            reward += t.reward.unwrap_or(0.0);
-            if t.last {
-                self.copy_obs();
-                return Ok((reward, true));
-            }
-        }
-        self.copy_obs();
-        Ok((reward, false))
-    }
-}
-
-/// The training or evaluation environment of a run.
-pub enum RunEnv {
-    Pixels(Box<PixelEnv>),
-    State(Box<StateEnv>),
-}
-
-impl RunEnv {
-    pub fn new(cfg: &Config, seed: u32) -> Result<Self> {
-        Ok(match cfg.obs {
-            ObsKind::Pixels => RunEnv::Pixels(Box::new(PixelEnv::new(
-                &cfg.task,
-                seed,
-                cfg.action_repeat,
-                cfg.image_size,
-            )?)),
-            ObsKind::State => {
-                RunEnv::State(Box::new(StateEnv::new(&cfg.task, seed, cfg.action_repeat)?))
-            }
-        })
-    }
-    fn inner(&self) -> &Env {
-        match self {
-            RunEnv::Pixels(p) => p.env(),
-            RunEnv::State(s) => &s.env,
-        }
-    }
-    pub fn action_dim(&self) -> usize {
-        self.inner().action_dim()
-    }
-    pub fn state_dim(&self) -> usize {
-        self.inner().obs_dim()
-    }
-    pub fn rng_words(&self) -> Vec<u32> {
-        self.inner().rng().to_words()
-    }
-    pub fn set_rng(&mut self, rng: RandomState) {
-        match self {
-            RunEnv::Pixels(p) => p.env_mut().set_rng(rng),
-            RunEnv::State(s) => s.env.set_rng(rng),
-        }
-    }
-    pub fn reset(&mut self) -> Result<()> {
-        match self {
-            RunEnv::Pixels(p) => p.reset().map(|_| ()),
-            RunEnv::State(s) => s.reset(),
-        }
-    }
-    /// The current observation: the stacked frames or the state.
-    pub fn obs(&self) -> Frame<'_> {
-        match self {
-            RunEnv::Pixels(p) => Frame::Pixels(p.observation()),
-            RunEnv::State(s) => Frame::State(&s.obs),
-        }
-    }
-    /// The newest frame alone (what the replay stores per step).
-    pub fn newest(&self) -> Frame<'_> {
-        match self {
-            RunEnv::Pixels(p) => {
-                let o = p.observation();
-                Frame::Pixels(&o[o.len() - p.frame_len()..])
-            }
-            RunEnv::State(s) => Frame::State(&s.obs),
-        }
-    }
-    /// (reward, done).
-    pub fn step(&mut self, action: &[f32]) -> Result<(f64, bool)> {
-        match self {
-            RunEnv::Pixels(p) => p.step(action).map(|s| (s.reward, s.done)),
-            RunEnv::State(s) => s.step(action),
-        }
-    }
-    /// Seconds spent rendering so far.
-    pub fn render_s(&self) -> f64 {
-        match self {
-            RunEnv::Pixels(p) => p.render_s,
-            RunEnv::State(_) => 0.0,
-        }
-    }
+/// The training or evaluation environment of a run: `cfg`'s task, observations and repeat.
+pub fn run_env(cfg: &Config, seed: u32) -> Result<RunEnv> {
+    let render = (cfg.obs == ObsKind::Pixels).then_some(cfg.image_size);
+    RunEnv::new(&cfg.task, seed, cfg.action_repeat, render)
 }
 
 /// How `train` runs.
@@ -396,8 +273,8 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
         None
     };
 
-    let mut env = RunEnv::new(cfg, cfg.seed)?;
-    let mut eval_env = RunEnv::new(cfg, cfg.eval_seed)?;
+    let mut env = run_env(cfg, cfg.seed)?;
+    let mut eval_env = run_env(cfg, cfg.eval_seed)?;
     let (a_dim, s_dim) = (env.action_dim(), env.state_dim());
     let mut agent = Agent::new(b, agent_config(cfg, a_dim, s_dim)).map_err(|e| match e {
         Error::Limit { .. } => Error::Train(format!(
@@ -789,7 +666,7 @@ pub fn write_views<B: Ops>(b: &mut B, run: &Path, n: usize, png: &Path) -> Resul
             cfg.obs
         )));
     }
-    let env = RunEnv::new(&cfg, cfg.eval_seed)?;
+    let env = run_env(&cfg, cfg.eval_seed)?;
     let mut agent = Agent::new(b, agent_config(&cfg, env.action_dim(), env.state_dim()))?;
     agent.load(b, &ck)?;
     let kind = frame_kind(&cfg, env.state_dim());
@@ -840,7 +717,7 @@ pub fn eval_run<B: Ops>(
     gif: Option<&Path>,
 ) -> Result<Vec<Episode>> {
     let (cfg, ck) = last_checkpoint(run)?;
-    let mut env = RunEnv::new(&cfg, cfg.eval_seed)?;
+    let mut env = run_env(&cfg, cfg.eval_seed)?;
     let mut agent = Agent::new(b, agent_config(&cfg, env.action_dim(), env.state_dim()))?;
     agent.load(b, &ck)?;
     let Some(gif_path) = gif else {

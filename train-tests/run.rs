@@ -259,17 +259,17 @@ fn a_batch_too_large_for_webgpu_limits_fails_at_start() {
 fn evaluation_reports_the_discounted_return_obtained() {
     use pcr_gpu::agent::Agent;
     use pcr_gpu::env::RandomState;
-    use pcr_gpu::train::{agent_config, evaluate, RunEnv};
+    use pcr_gpu::train::{agent_config, evaluate, run_env};
     let cfg = small(Variant::Rad, ObsKind::State, 1000);
     let mut b = CpuBackend::new();
-    let mut env = RunEnv::new(&cfg, cfg.eval_seed).unwrap();
+    let mut env = run_env(&cfg, cfg.eval_seed).unwrap();
     let mut agent = Agent::new(
         &mut b,
         agent_config(&cfg, env.action_dim(), env.state_dim()),
     )
     .unwrap();
     let eps = evaluate(&mut b, &mut agent, &mut env, cfg.eval_seed, 1, |_| Ok(())).unwrap();
-    let mut env = RunEnv::new(&cfg, cfg.eval_seed).unwrap();
+    let mut env = run_env(&cfg, cfg.eval_seed).unwrap();
     env.set_rng(RandomState::new(cfg.eval_seed));
     env.reset().unwrap();
     let (mut rewards, mut q0) = (Vec::new(), None);

@@ -28,12 +28,7 @@ impl FrameKind {
     }
 }
 
-/// One observation to store.
-#[derive(Clone, Copy, Debug)]
-pub enum Frame<'a> {
-    Pixels(&'a [u8]),
-    State(&'a [f32]),
-}
+pub use crate::env::Frame;
 
 pub struct Replay {
     pub kind: FrameKind,

@@ -17,10 +17,19 @@ pub mod replay;
 pub mod rewards;
 pub mod rng;
 mod walker;
+pub mod wrappers;
 
 pub use physics::Physics;
 pub use pixels::{PixelEnv, PixelStep, Renderer};
 pub use rng::RandomState;
+pub use wrappers::{RunEnv, StateEnv};
+
+/// One observation: stacked camera frames (uint8, channels first) or a state vector.
+#[derive(Clone, Copy, Debug)]
+pub enum Frame<'a> {
+    Pixels(&'a [u8]),
+    State(&'a [f32]),
+}
 
 /// The tasks, named `domain-task`.
 pub const TASKS: [&str; 6] = [
