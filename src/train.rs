@@ -236,33 +236,27 @@ fn episode_len(cfg: &Config) -> usize {
 /// Trains `cfg` into the run directory `out` (or continues it with `opts.resume`).
 pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -> Result<Summary> {
     let t0 = Instant::now();
-    if cfg.obs == ObsKind::Pixels && cfg.frame_stack != FRAME_STACK {
-        return Err(Error::Config(format!(
-            "config key frame_stack = {}: the pixel environment stacks {FRAME_STACK}",
-            cfg.frame_stack
-        )));
-    }
-    // A run stopped before its first checkpoint has nothing to lose: resuming it starts it afresh.
-    let mut afresh = false;
-    let ck_in = if opts.resume {
-        match checkpoint::latest(out)? {
-            Some(p) => Some((Checkpoint::load(&p)?, p)),
-            None if out.join(crate::config::RUN_CONFIG_FILE).exists() => {
-                eprintln!(
-                    "{}: no checkpoint yet (the run stopped before its first): starting it afresh",
-                    out.display()
-                );
-                afresh = true;
-                None
-            }
-            None => {
-                return Err(Error::Checkpoint(format!(
-                    "{}: no run to resume (no config.toml, no checkpoint); start a new run without --resume",
-                    out.display()
-                )))
-            }
+    let mut t = Trainer::open(b, cfg, out, opts)?;
+    while t.c.env_step < cfg.env_steps {
+        if opts.interrupt_at.is_some_and(|stop| t.c.env_step >= stop) {
+            t.bar.finish();
+            return Ok(Summary {
+                env_steps: t.c.env_step,
+                last_eval: t.c.last_eval,
+                wall_s: t0.elapsed().as_secs_f64(),
+                checkpoint: t.last_ckpt,
+                time: t.ts,
+            });
         }
-    } else {
+        t.step()?;
+    }
+    Ok(t.finish(t0))
+}
+
+/// Where a run starts: the checkpoint to resume from, and whether a run directory without one
+/// starts afresh (a run stopped before its first checkpoint has nothing to lose).
+fn resume_point(out: &Path, resume: bool) -> Result<(Option<(Checkpoint, PathBuf)>, bool)> {
+    if !resume {
         if out.join("config.toml").exists() || checkpoint::latest(out)?.is_some() {
             return Err(Error::Train(format!(
                 "{} already holds a run; pass --resume {} to continue it, or choose another --out",
@@ -270,225 +264,339 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
                 out.display()
             )));
         }
-        None
-    };
-
-    let mut env = run_env(cfg, cfg.seed)?;
-    let mut eval_env = run_env(cfg, cfg.eval_seed)?;
-    let (a_dim, s_dim) = (env.action_dim(), env.state_dim());
-    let mut agent = Agent::new(b, agent_config(cfg, a_dim, s_dim)).map_err(|e| match e {
-        Error::Limit { .. } => Error::Train(format!(
-            "{e}: the agent's buffers at batch_size {} do not fit this adapter; lower batch_size, or use --backend cpu",
-            cfg.batch_size
-        )),
-        e => e,
-    })?;
-    // Device memory for the frames this run will write (all of them by --env-steps), and at
-    // least what a checkpoint holds: a resume to more env steps allocates the rest here, at start.
-    let kind = frame_kind(cfg, s_dim);
-    let stack = agent.cfg.obs.stack();
-    let transitions = cfg.env_steps.div_ceil(cfg.action_repeat as u64) as usize;
-    let mut frames = Replay::frames_for(cfg.replay_capacity, stack, episode_len(cfg), transitions);
-    if let Some((ck, _)) = &ck_in {
-        frames = frames.max(Replay::checkpoint_frames(ck, kind)?);
+        return Ok((None, false));
     }
-    let mut replay = Replay::with_frames(
-        b,
-        kind,
-        cfg.replay_capacity,
-        stack,
-        a_dim,
-        episode_len(cfg),
-        frames,
-        opts.replay_chunk_bytes,
-    )?;
-    let mut c = Counters {
-        next_eval: cfg.eval_every,
-        next_ckpt: cfg.checkpoint_every,
-        ..Default::default()
-    };
-    let mut last_ckpt = None;
-    let mut metrics = match &ck_in {
-        Some((ck, p)) => {
-            agent.load(b, ck)?;
-            replay.load(b, ck)?;
-            let words = ck.u32("env.rng")?;
-            let rng = RandomState::from_words(words)
-                .ok_or_else(|| Error::Checkpoint(format!("{}: corrupt env.rng", p.display())))?;
-            env.set_rng(rng);
-            c.agent_step = ck.meta_parse("agent_step")?;
-            c.env_step = ck.meta_parse("env_step")?;
-            c.episodes = ck.meta_parse("episodes")?;
-            c.next_eval = ck.meta_parse("next_eval")?;
-            c.next_ckpt = ck.meta_parse("next_ckpt")?;
-            c.last_eval = ck.meta("last_eval").ok().and_then(|s| s.parse().ok());
-            last_ckpt = Some(p.clone());
-            // What a resume may change (env steps, backend, adapter) is recorded.
-            cfg.save_run(out)?;
-            MetricsLog::open_at(out, ck.meta_parse("metrics_len")?)?
+    match checkpoint::latest(out)? {
+        Some(p) => Ok((Some((Checkpoint::load(&p)?, p)), false)),
+        None if out.join(crate::config::RUN_CONFIG_FILE).exists() => {
+            eprintln!(
+                "{}: no checkpoint yet (the run stopped before its first): starting it afresh",
+                out.display()
+            );
+            Ok((None, true))
         }
-        None => {
-            std::fs::create_dir_all(out).map_err(|e| {
-                Error::Train(format!(
-                    "{}: cannot create the run directory: {e}",
-                    out.display()
-                ))
-            })?;
-            cfg.save_run(out)?;
-            if afresh {
-                // The lines of the lost attempt go.
-                MetricsLog::open_at(out, 0)?
-            } else {
-                MetricsLog::open(out)?
-            }
-        }
-    };
+        None => Err(Error::Checkpoint(format!(
+            "{}: no run to resume (no config.toml, no checkpoint); start a new run without --resume",
+            out.display()
+        ))),
+    }
+}
 
-    let bar = Progress::new(opts.progress, cfg.env_steps, c.env_step, cfg.action_repeat);
-    let mut episode_return = 0.0;
-    let mut in_episode = false;
-    let mut interval = (Instant::now(), c.agent_step);
-    let mut ck_state = CkState::default();
-    let mut ts = TimeSplit::default();
-    let mut update_traffic = (0u64, 0u64);
-    let mut clock = Instant::now();
-    // Seconds since the last lap, added to one phase.
-    let mut lap = |slot: &mut f64| {
-        *slot += clock.elapsed().as_secs_f64();
-        clock = Instant::now();
-    };
-    while c.env_step < cfg.env_steps {
-        if let Some(stop) = opts.interrupt_at {
-            if c.env_step >= stop {
-                bar.finish();
-                return Ok(Summary {
-                    env_steps: c.env_step,
-                    last_eval: c.last_eval,
-                    wall_s: t0.elapsed().as_secs_f64(),
-                    checkpoint: last_ckpt,
-                    time: ts,
-                });
-            }
+/// A run in progress: the environments, the agent and its replay, the counters and the logs that
+/// `train` steps, evaluates and checkpoints.
+struct Trainer<'a, B: Ops> {
+    b: &'a mut B,
+    cfg: &'a Config,
+    out: &'a Path,
+    env: RunEnv,
+    eval_env: RunEnv,
+    agent: Agent,
+    replay: Replay,
+    c: Counters,
+    metrics: MetricsLog,
+    last_ckpt: Option<PathBuf>,
+    bar: Progress,
+    episode_return: f64,
+    in_episode: bool,
+    /// (when, agent step) of the last `update` line, for its steps per second.
+    interval: (Instant, u64),
+    ts: TimeSplit,
+    update_traffic: (u64, u64),
+    /// The start of the current phase (see [`Trainer::lap`]).
+    clock: Instant,
+}
+
+impl<'a, B: Ops> Trainer<'a, B> {
+    /// Builds the run, or restores it from its last checkpoint.
+    fn open(b: &'a mut B, cfg: &'a Config, out: &'a Path, opts: &TrainOptions) -> Result<Self> {
+        if cfg.obs == ObsKind::Pixels && cfg.frame_stack != FRAME_STACK {
+            return Err(Error::Config(format!(
+                "config key frame_stack = {}: the pixel environment stacks {FRAME_STACK}",
+                cfg.frame_stack
+            )));
         }
-        if !in_episode {
-            env.reset()?;
-            replay.start_episode(b, env.newest())?;
-            episode_return = 0.0;
-            in_episode = true;
+        let (ck_in, afresh) = resume_point(out, opts.resume)?;
+        let mut env = run_env(cfg, cfg.seed)?;
+        let eval_env = run_env(cfg, cfg.eval_seed)?;
+        let (a_dim, s_dim) = (env.action_dim(), env.state_dim());
+        let mut agent = Agent::new(b, agent_config(cfg, a_dim, s_dim)).map_err(|e| match e {
+            Error::Limit { .. } => Error::Train(format!(
+                "{e}: the agent's buffers at batch_size {} do not fit this adapter; lower batch_size, or use --backend cpu",
+                cfg.batch_size
+            )),
+            e => e,
+        })?;
+        // Device memory for the frames this run will write (all of them by --env-steps), and at
+        // least what a checkpoint holds: a resume to more env steps allocates the rest here.
+        let kind = frame_kind(cfg, s_dim);
+        let stack = agent.cfg.obs.stack();
+        let transitions = cfg.env_steps.div_ceil(cfg.action_repeat as u64) as usize;
+        let mut frames =
+            Replay::frames_for(cfg.replay_capacity, stack, episode_len(cfg), transitions);
+        if let Some((ck, _)) = &ck_in {
+            frames = frames.max(Replay::checkpoint_frames(ck, kind)?);
         }
-        lap(&mut ts.other_s);
-        let action = if c.agent_step < cfg.init_steps {
-            random_action(cfg.seed, c.agent_step, a_dim)
-        } else {
-            agent.act(b, env.obs(), false, c.agent_step)?
+        let mut replay = Replay::with_frames(
+            b,
+            kind,
+            cfg.replay_capacity,
+            stack,
+            a_dim,
+            episode_len(cfg),
+            frames,
+            opts.replay_chunk_bytes,
+        )?;
+        let mut c = Counters {
+            next_eval: cfg.eval_every,
+            next_ckpt: cfg.checkpoint_every,
+            ..Default::default()
         };
-        lap(&mut ts.act_s);
+        let mut last_ckpt = None;
+        let metrics = match &ck_in {
+            Some((ck, p)) => {
+                agent.load(b, ck)?;
+                replay.load(b, ck)?;
+                let words = ck.u32("env.rng")?;
+                let rng = RandomState::from_words(words).ok_or_else(|| {
+                    Error::Checkpoint(format!("{}: corrupt env.rng", p.display()))
+                })?;
+                env.set_rng(rng);
+                c.agent_step = ck.meta_parse("agent_step")?;
+                c.env_step = ck.meta_parse("env_step")?;
+                c.episodes = ck.meta_parse("episodes")?;
+                c.next_eval = ck.meta_parse("next_eval")?;
+                c.next_ckpt = ck.meta_parse("next_ckpt")?;
+                c.last_eval = ck.meta("last_eval").ok().and_then(|s| s.parse().ok());
+                last_ckpt = Some(p.clone());
+                // What a resume may change (env steps, backend, adapter) is recorded.
+                cfg.save_run(out)?;
+                MetricsLog::open_at(out, ck.meta_parse("metrics_len")?)?
+            }
+            None => {
+                std::fs::create_dir_all(out).map_err(|e| {
+                    Error::Train(format!(
+                        "{}: cannot create the run directory: {e}",
+                        out.display()
+                    ))
+                })?;
+                cfg.save_run(out)?;
+                if afresh {
+                    // The lines of the lost attempt go.
+                    MetricsLog::open_at(out, 0)?
+                } else {
+                    MetricsLog::open(out)?
+                }
+            }
+        };
+        let bar = Progress::new(opts.progress, cfg.env_steps, c.env_step, cfg.action_repeat);
+        Ok(Trainer {
+            b,
+            cfg,
+            out,
+            env,
+            eval_env,
+            agent,
+            replay,
+            interval: (Instant::now(), c.agent_step),
+            c,
+            metrics,
+            last_ckpt,
+            bar,
+            episode_return: 0.0,
+            in_episode: false,
+            ts: TimeSplit::default(),
+            update_traffic: (0, 0),
+            clock: Instant::now(),
+        })
+    }
+
+    /// Seconds since the last lap (the phase just ended), and a new lap begins.
+    fn lap(&mut self) -> f64 {
+        let dt = self.clock.elapsed().as_secs_f64();
+        self.clock = Instant::now();
+        dt
+    }
+
+    /// One agent step: act, update (on the GPU recorded and submitted, so it runs while the host
+    /// steps the environment), step and render, store; at an episode end, evaluate and
+    /// checkpoint when due.
+    fn step(&mut self) -> Result<()> {
+        let cfg = self.cfg;
+        if !self.in_episode {
+            self.env.reset()?;
+            self.replay.start_episode(self.b, self.env.newest())?;
+            self.episode_return = 0.0;
+            self.in_episode = true;
+        }
+        self.ts.other_s += self.lap();
+        let action = if self.c.agent_step < cfg.init_steps {
+            random_action(cfg.seed, self.c.agent_step, self.env.action_dim())
+        } else {
+            self.agent
+                .act(self.b, self.env.obs(), false, self.c.agent_step)?
+        };
+        self.ts.act_s += self.lap();
         // The previous update's statistics came back with this action.
-        if let Some((u, s)) = agent.take_stats() {
-            log_update(&mut metrics, &s, u, &c, &mut interval, cfg, &last_ckpt)?;
+        if let Some((u, s)) = self.agent.take_stats() {
+            self.log_update(&s, u)?;
         }
-        let updating = c.agent_step >= cfg.init_steps && replay.size() > 0;
-        let traffic0 = b.traffic();
+        let updating = self.c.agent_step >= cfg.init_steps && self.replay.size() > 0;
+        let traffic0 = self.b.traffic();
         if updating {
-            agent.update(b, &replay, c.agent_step)?;
-            b.flush()?;
-            ts.updates += 1;
+            self.agent.update(self.b, &self.replay, self.c.agent_step)?;
+            self.b.flush()?;
+            self.ts.updates += 1;
         }
-        let traffic1 = b.traffic();
-        update_traffic.0 += traffic1.0 - traffic0.0;
-        update_traffic.1 += traffic1.1 - traffic0.1;
-        lap(&mut ts.update_s);
-        let render0 = env.render_s();
-        let (r, done) = env.step(&action)?;
-        let render = env.render_s() - render0;
-        ts.render_s += render;
-        ts.env_step_s -= render;
-        lap(&mut ts.env_step_s);
-        episode_return += r;
-        replay.push(b, &action, r as f32, env.newest())?;
-        lap(&mut ts.store_s);
-        c.agent_step += 1;
-        c.env_step += cfg.action_repeat as u64;
-        bar.set(c.env_step, c.last_eval);
-        let last = c.env_step >= cfg.env_steps;
+        let traffic1 = self.b.traffic();
+        self.update_traffic.0 += traffic1.0 - traffic0.0;
+        self.update_traffic.1 += traffic1.1 - traffic0.1;
+        self.ts.update_s += self.lap();
+        let render0 = self.env.render_s();
+        let (r, done) = self.env.step(&action)?;
+        let render = self.env.render_s() - render0;
+        self.ts.render_s += render;
+        self.ts.env_step_s += self.lap() - render;
+        self.episode_return += r;
+        self.replay
+            .push(self.b, &action, r as f32, self.env.newest())?;
+        self.ts.store_s += self.lap();
+        self.c.agent_step += 1;
+        self.c.env_step += cfg.action_repeat as u64;
+        self.bar.set(self.c.env_step, self.c.last_eval);
+        let last = self.c.env_step >= cfg.env_steps;
         if done || last {
-            // Nothing unread before an evaluation or a checkpoint (a sync of its own).
-            if let Some((u, s)) = agent.drain_stats(b)? {
-                lap(&mut ts.wait_s);
-                log_update(&mut metrics, &s, u, &c, &mut interval, cfg, &last_ckpt)?;
-            }
-            if done {
-                c.episodes += 1;
-                metrics.write(&json!({
-                    "kind": "train",
-                    "env_step": c.env_step,
-                    "episode_return": episode_return,
-                }))?;
-                in_episode = false;
-            }
-            lap(&mut ts.other_s);
-            if c.env_step >= c.next_eval || last {
-                let returns = evaluate(
-                    b,
-                    &mut agent,
-                    &mut eval_env,
-                    cfg.eval_seed,
-                    cfg.eval_episodes,
-                    |_| Ok(()),
-                )?;
-                let mean = returns.iter().map(|e| e.ret).sum::<f64>() / returns.len() as f64;
-                metrics.write(&json!({
-                    "kind": "eval",
-                    "env_step": c.env_step,
-                    "mean_return": mean,
-                    "returns": returns.iter().map(|e| e.ret).collect::<Vec<_>>(),
-                    "q_start": returns.iter().map(|e| e.q_start).collect::<Vec<_>>(),
-                    "disc_return": returns.iter().map(|e| e.disc_return).collect::<Vec<_>>(),
-                }))?;
-                c.last_eval = Some(mean);
-                bar.eval(c.env_step, mean);
-                while c.next_eval <= c.env_step {
-                    c.next_eval += cfg.eval_every;
-                }
-            }
-            lap(&mut ts.eval_s);
-            if c.env_step >= c.next_ckpt || last {
-                while c.next_ckpt <= c.env_step {
-                    c.next_ckpt += cfg.checkpoint_every;
-                }
-                ck_state.open_episode = in_episode;
-                // The log on disk must hold at least what the checkpoint says it does.
-                metrics.sync()?;
-                let p =
-                    save_checkpoint(b, cfg, out, &agent, &replay, &env, &c, &metrics, &ck_state)?;
-                last_ckpt = Some(p);
-            }
+            self.episode_end(done, last)?;
+        }
+        Ok(())
+    }
+
+    /// After the last step of an episode (or of the run): the statistics read, the episode
+    /// logged, an evaluation and a checkpoint if due.
+    fn episode_end(&mut self, done: bool, last: bool) -> Result<()> {
+        // Nothing unread before an evaluation or a checkpoint (a sync of its own).
+        if let Some((u, s)) = self.agent.drain_stats(self.b)? {
+            self.ts.wait_s += self.lap();
+            self.log_update(&s, u)?;
+        }
+        if done {
+            self.c.episodes += 1;
+            self.metrics.write(&json!({
+                "kind": "train",
+                "env_step": self.c.env_step,
+                "episode_return": self.episode_return,
+            }))?;
+            self.in_episode = false;
+        }
+        self.ts.other_s += self.lap();
+        if self.c.env_step >= self.c.next_eval || last {
+            self.evaluate()?;
+        }
+        self.ts.eval_s += self.lap();
+        if self.c.env_step >= self.c.next_ckpt || last {
+            self.checkpoint()?;
+            self.ts.checkpoint_s += self.lap();
+        }
+        Ok(())
+    }
+
+    /// `eval_episodes` deterministic episodes on the evaluation env: one `eval` line.
+    fn evaluate(&mut self) -> Result<()> {
+        let cfg = self.cfg;
+        let eps = evaluate(
+            self.b,
+            &mut self.agent,
+            &mut self.eval_env,
+            cfg.eval_seed,
+            cfg.eval_episodes,
+            |_| Ok(()),
+        )?;
+        let field = |f: fn(&Episode) -> f64| eps.iter().map(f).collect::<Vec<_>>();
+        let mean = eps.iter().map(|e| e.ret).sum::<f64>() / eps.len() as f64;
+        self.metrics.write(&json!({
+            "kind": "eval",
+            "env_step": self.c.env_step,
+            "mean_return": mean,
+            "returns": field(|e| e.ret),
+            "q_start": field(|e| e.q_start),
+            "disc_return": field(|e| e.disc_return),
+        }))?;
+        self.c.last_eval = Some(mean);
+        self.bar.eval(self.c.env_step, mean);
+        while self.c.next_eval <= self.c.env_step {
+            self.c.next_eval += cfg.eval_every;
+        }
+        Ok(())
+    }
+
+    /// Everything a resume needs, written atomically; the log on disk first holds at least what
+    /// the checkpoint says it does.
+    fn checkpoint(&mut self) -> Result<()> {
+        let (cfg, c) = (self.cfg, &mut self.c);
+        while c.next_ckpt <= c.env_step {
+            c.next_ckpt += cfg.checkpoint_every;
+        }
+        self.metrics.sync()?;
+        let mut ck = Checkpoint::new();
+        self.agent.save(self.b, &mut ck)?;
+        self.replay.save(self.b, &mut ck)?;
+        ck.put_u32("env.rng", self.env.rng_words());
+        ck.set_meta("task", &cfg.task);
+        ck.set_meta("variant", cfg.variant);
+        let c = &self.c;
+        ck.set_meta("agent_step", c.agent_step);
+        ck.set_meta("env_step", c.env_step);
+        ck.set_meta("episodes", c.episodes);
+        ck.set_meta("next_eval", c.next_eval);
+        ck.set_meta("next_ckpt", c.next_ckpt);
+        if let Some(e) = c.last_eval {
+            ck.set_meta("last_eval", e);
+        }
+        // A run cut mid-episode (its last step) resumes with a fresh episode.
+        ck.set_meta("open_episode", self.in_episode);
+        ck.set_meta("metrics_len", self.metrics.len());
+        self.last_ckpt = Some(ck.save(self.out, c.env_step, cfg.checkpoint_keep)?);
+        Ok(())
+    }
+
+    fn log_update(&mut self, s: &Stats, update: u64) -> Result<()> {
+        log_update(
+            &mut self.metrics,
+            s,
+            update,
+            &self.c,
+            &mut self.interval,
+            self.cfg,
+            &self.last_ckpt,
+        )
+    }
+
+    /// The summary of a finished run; set-up (before the loop) counts as other.
+    fn finish(mut self, t0: Instant) -> Summary {
+        self.bar.finish();
+        self.ts.other_s += self.lap();
+        let wall_s = t0.elapsed().as_secs_f64();
+        let ts = &mut self.ts;
+        let phases = ts.act_s
+            + ts.update_s
+            + ts.env_step_s
+            + ts.render_s
+            + ts.store_s
+            + ts.wait_s
+            + ts.eval_s
+            + ts.checkpoint_s
+            + ts.other_s;
+        ts.other_s += (wall_s - phases).max(0.0);
+        let per = ts.updates.max(1) as f64;
+        ts.bytes_up_per_update = self.update_traffic.0 as f64 / per;
+        ts.bytes_down_per_update = self.update_traffic.1 as f64 / per;
+        Summary {
+            env_steps: self.c.env_step,
+            last_eval: self.c.last_eval,
+            wall_s,
+            checkpoint: self.last_ckpt,
+            time: self.ts,
         }
     }
-    bar.finish();
-    lap(&mut ts.other_s);
-    let wall_s = t0.elapsed().as_secs_f64();
-    // Set-up (before the loop) counts as other.
-    let phases = ts.act_s
-        + ts.update_s
-        + ts.env_step_s
-        + ts.render_s
-        + ts.store_s
-        + ts.wait_s
-        + ts.eval_s
-        + ts.checkpoint_s
-        + ts.other_s;
-    ts.other_s += (wall_s - phases).max(0.0);
-    let per = ts.updates.max(1) as f64;
-    ts.bytes_up_per_update = update_traffic.0 as f64 / per;
-    ts.bytes_down_per_update = update_traffic.1 as f64 / per;
-    Ok(Summary {
-        env_steps: c.env_step,
-        last_eval: c.last_eval,
-        wall_s,
-        checkpoint: last_ckpt,
-        time: ts,
-    })
 }
 
 /// Checks one update's statistics and writes its `update` line every `log_every` updates.
@@ -524,43 +632,6 @@ fn log_update(
     }
     m["steps_per_s"] = json!(sps);
     metrics.write(&m)
-}
-
-#[derive(Default)]
-struct CkState {
-    open_episode: bool,
-}
-
-#[allow(clippy::too_many_arguments)]
-fn save_checkpoint<B: Ops>(
-    b: &mut B,
-    cfg: &Config,
-    out: &Path,
-    agent: &Agent,
-    replay: &Replay,
-    env: &RunEnv,
-    c: &Counters,
-    metrics: &MetricsLog,
-    st: &CkState,
-) -> Result<PathBuf> {
-    let mut ck = Checkpoint::new();
-    agent.save(b, &mut ck)?;
-    replay.save(b, &mut ck)?;
-    ck.put_u32("env.rng", env.rng_words());
-    ck.set_meta("task", &cfg.task);
-    ck.set_meta("variant", cfg.variant);
-    ck.set_meta("agent_step", c.agent_step);
-    ck.set_meta("env_step", c.env_step);
-    ck.set_meta("episodes", c.episodes);
-    ck.set_meta("next_eval", c.next_eval);
-    ck.set_meta("next_ckpt", c.next_ckpt);
-    if let Some(e) = c.last_eval {
-        ck.set_meta("last_eval", e);
-    }
-    // A run cut mid-episode (its last step) resumes with a fresh episode.
-    ck.set_meta("open_episode", st.open_episode);
-    ck.set_meta("metrics_len", metrics.len());
-    ck.save(out, c.env_step, cfg.checkpoint_keep)
 }
 
 /// Progress: an indicatif bar on a terminal (env steps, agent steps/s, last evaluation, ETA), else
