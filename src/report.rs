@@ -624,6 +624,34 @@ pub fn report(roots: &[PathBuf], out: &Path, opts: &ReportOptions) -> Result<Rep
     };
 
     let mut md = String::new();
+    intro(&mut md, &groups, &roots_s, &skipped, n_runs);
+    let obs_kinds: BTreeSet<(usize, String)> = groups
+        .iter()
+        .map(|g| (obs_rank(&g.key.obs), g.key.obs.clone()))
+        .collect();
+    for (_, obs) in &obs_kinds {
+        let in_obs: Vec<&Group> = groups.iter().filter(|g| &g.key.obs == obs).collect();
+        score_tables(&mut md, obs, &in_obs);
+    }
+    config_differences(&mut md, &groups);
+    figures(&mut md, &groups, out, &mut summary)?;
+    if opts.gifs {
+        videos(&mut md, &groups, out, &mut summary);
+    }
+    runs_table(&mut md, &groups, &skipped);
+    checkpoint::write_atomic(&summary.index, md.as_bytes())
+        .map_err(|e| out_err(&summary.index, e))?;
+    Ok(summary)
+}
+
+/// The title, what was read, and how to read the cells.
+fn intro(
+    md: &mut String,
+    groups: &[Group],
+    roots_s: &[String],
+    skipped: &[Skipped],
+    n_runs: usize,
+) {
     let _ = writeln!(md, "# pcr-gpu report\n");
     let _ = writeln!(
         md,
@@ -661,114 +689,113 @@ pub fn report(roots: &[PathBuf], out: &Path, opts: &ReportOptions) -> Result<Rep
          it (`n=k of m` when some of the group's m seeds did not). A blank cell: no run reached the \
          step. `mixed †`: the seeds' configurations differ (see below), so they are not averaged.\n"
     );
+}
 
-    let obs_kinds: BTreeSet<(usize, String)> = groups
-        .iter()
-        .map(|g| (obs_rank(&g.key.obs), g.key.obs.clone()))
-        .collect();
-    for (_, obs) in &obs_kinds {
-        let in_obs: Vec<&Group> = groups.iter().filter(|g| &g.key.obs == obs).collect();
-        let pixels = obs == "pixels";
-        let mut tasks: Vec<String> = if pixels {
-            crate::env::TASKS.iter().map(|t| t.to_string()).collect()
-        } else {
-            Vec::new()
-        };
-        for g in &in_obs {
-            if !tasks.contains(&g.key.task) {
-                tasks.push(g.key.task.clone());
-            }
+/// Table 1 (pcr and rad at 100k and 500k, the paper's "Ours" beside pcr) and Table 2 (the
+/// variants at 100k, the paper's Table 2 beside each) for one observation kind.
+fn score_tables(md: &mut String, obs: &str, in_obs: &[&Group]) {
+    let pixels = obs == "pixels";
+    let mut tasks: Vec<String> = if pixels {
+        crate::env::TASKS.iter().map(|t| t.to_string()).collect()
+    } else {
+        Vec::new()
+    };
+    for g in in_obs {
+        if !tasks.contains(&g.key.task) {
+            tasks.push(g.key.task.clone());
         }
-        let find = |task: &str, variant: &str| {
-            in_obs
-                .iter()
-                .find(|g| g.key.task == task && g.key.variant == variant)
-        };
-        let cell = |task: &str, variant: &str, step: u64| {
-            find(task, variant).map_or(String::new(), |g| format_cell(&g.cell(step)))
-        };
-        // Table 1: pcr and rad at 100k and 500k, the paper's "Ours" beside pcr.
-        let _ = writeln!(md, "## Table 1 ({obs} observations)\n");
+    }
+    let find = |task: &str, variant: &str| {
+        in_obs
+            .iter()
+            .find(|g| g.key.task == task && g.key.variant == variant)
+    };
+    let cell = |task: &str, variant: &str, step: u64| {
+        find(task, variant).map_or(String::new(), |g| format_cell(&g.cell(step)))
+    };
+    // Table 1: pcr and rad at 100k and 500k, the paper's "Ours" beside pcr.
+    let _ = writeln!(md, "## Table 1 ({obs} observations)\n");
+    if pixels {
+        let _ = writeln!(
+            md,
+            "`paper` is the paper's Table 1 column \"Ours\" (PCR, five seeds, from pixels).\n"
+        );
+    } else {
+        let _ = writeln!(
+            md,
+            "The paper reports pixel runs only: no reference values.\n"
+        );
+    }
+    for step in TARGETS {
+        let _ = writeln!(md, "### {}k step scores\n", step / 1000);
         if pixels {
-            let _ = writeln!(
-                md,
-                "`paper` is the paper's Table 1 column \"Ours\" (PCR, five seeds, from pixels).\n"
-            );
+            let _ = writeln!(md, "| Task | pcr | paper (Ours) | rad |\n|---|---|---|---|");
         } else {
-            let _ = writeln!(
-                md,
-                "The paper reports pixel runs only: no reference values.\n"
-            );
+            let _ = writeln!(md, "| Task | pcr | rad |\n|---|---|---|");
         }
-        for step in TARGETS {
-            let _ = writeln!(md, "### {}k step scores\n", step / 1000);
-            if pixels {
-                let _ = writeln!(md, "| Task | pcr | paper (Ours) | rad |\n|---|---|---|---|");
-            } else {
-                let _ = writeln!(md, "| Task | pcr | rad |\n|---|---|---|");
-            }
-            for t in &tasks {
-                let paper = paper_table1(t, step)
-                    .map_or(String::new(), |(m, s)| format!("{m:.0} ± {s:.0}"));
-                if pixels {
-                    let _ = writeln!(
-                        md,
-                        "| {t} | {} | {paper} | {} |",
-                        cell(t, "pcr", step),
-                        cell(t, "rad", step)
-                    );
-                } else {
-                    let _ = writeln!(
-                        md,
-                        "| {t} | {} | {} |",
-                        cell(t, "pcr", step),
-                        cell(t, "rad", step)
-                    );
-                }
-            }
-            md.push('\n');
-        }
-        // Table 2: the variants at 100k, the paper's Table 2 beside each.
-        let mut variants: Vec<String> = Variant::ALL.iter().map(|v| v.name().to_string()).collect();
-        for g in &in_obs {
-            if !variants.contains(&g.key.variant) {
-                variants.push(g.key.variant.clone());
-            }
-        }
-        let _ = writeln!(md, "## Table 2 ({obs} observations, 100k step scores)\n");
-        if pixels {
-            let _ = writeln!(
-                md,
-                "`paper` is the paper's Table 2 (means only, as printed; its PCR row differs from \
-                 Table 1's \"Ours\").\n"
-            );
-        }
-        let mut head = String::from("| Task |");
-        let mut rule = String::from("|---|");
-        for v in &variants {
-            head.push_str(&format!(" {v} |"));
-            rule.push_str("---|");
-            if pixels && paper_table2("finger-spin", v).is_some() {
-                head.push_str(" paper |");
-                rule.push_str("---|");
-            }
-        }
-        let _ = writeln!(md, "{head}\n{rule}");
         for t in &tasks {
-            let mut row = format!("| {t} |");
-            for v in &variants {
-                row.push_str(&format!(" {} |", cell(t, v, TARGETS[0])));
-                if pixels && paper_table2("finger-spin", v).is_some() {
-                    let p = paper_table2(t, v).map_or(String::new(), |p| format!("{p:.1}"));
-                    row.push_str(&format!(" {p} |"));
-                }
+            let paper =
+                paper_table1(t, step).map_or(String::new(), |(m, s)| format!("{m:.0} ± {s:.0}"));
+            if pixels {
+                let _ = writeln!(
+                    md,
+                    "| {t} | {} | {paper} | {} |",
+                    cell(t, "pcr", step),
+                    cell(t, "rad", step)
+                );
+            } else {
+                let _ = writeln!(
+                    md,
+                    "| {t} | {} | {} |",
+                    cell(t, "pcr", step),
+                    cell(t, "rad", step)
+                );
             }
-            let _ = writeln!(md, "{row}");
         }
         md.push('\n');
     }
+    // Table 2: the variants at 100k, the paper's Table 2 beside each.
+    let mut variants: Vec<String> = Variant::ALL.iter().map(|v| v.name().to_string()).collect();
+    for g in in_obs {
+        if !variants.contains(&g.key.variant) {
+            variants.push(g.key.variant.clone());
+        }
+    }
+    let _ = writeln!(md, "## Table 2 ({obs} observations, 100k step scores)\n");
+    if pixels {
+        let _ = writeln!(
+            md,
+            "`paper` is the paper's Table 2 (means only, as printed; its PCR row differs from \
+             Table 1's \"Ours\").\n"
+        );
+    }
+    let mut head = String::from("| Task |");
+    let mut rule = String::from("|---|");
+    for v in &variants {
+        head.push_str(&format!(" {v} |"));
+        rule.push_str("---|");
+        if pixels && paper_table2("finger-spin", v).is_some() {
+            head.push_str(" paper |");
+            rule.push_str("---|");
+        }
+    }
+    let _ = writeln!(md, "{head}\n{rule}");
+    for t in &tasks {
+        let mut row = format!("| {t} |");
+        for v in &variants {
+            row.push_str(&format!(" {} |", cell(t, v, TARGETS[0])));
+            if pixels && paper_table2("finger-spin", v).is_some() {
+                let p = paper_table2(t, v).map_or(String::new(), |p| format!("{p:.1}"));
+                row.push_str(&format!(" {p} |"));
+            }
+        }
+        let _ = writeln!(md, "{row}");
+    }
+    md.push('\n');
+}
 
-    // Mixed configurations and duplicate seeds.
+/// Groups whose seeds' configurations differ, or that hold a seed twice.
+fn config_differences(md: &mut String, groups: &[Group]) {
     let flagged: Vec<&Group> = groups
         .iter()
         .filter(|g| g.is_mixed() || !g.dup_seeds.is_empty())
@@ -812,11 +839,18 @@ pub fn report(roots: &[PathBuf], out: &Path, opts: &ReportOptions) -> Result<Rep
         }
         md.push('\n');
     }
+}
 
-    // Figures.
+/// A returns and an auxiliary-loss PNG per (task, observation kind).
+fn figures(
+    md: &mut String,
+    groups: &[Group],
+    out: &Path,
+    summary: &mut ReportSummary,
+) -> Result<()> {
     let _ = writeln!(md, "## Learning curves and auxiliary losses\n");
     let mut by_task: BTreeMap<(usize, String, usize, String), Vec<&Group>> = BTreeMap::new();
-    for g in &groups {
+    for g in groups {
         by_task
             .entry((
                 task_rank(&g.key.task),
@@ -857,77 +891,81 @@ pub fn report(roots: &[PathBuf], out: &Path, opts: &ReportOptions) -> Result<Rep
         }
     }
 
-    // GIFs of the best seed of each group.
-    if opts.gifs {
-        let _ = writeln!(
-            md,
-            "## Videos (best seed of each group, one evaluation episode)\n"
-        );
-        for g in &groups {
-            let k = &g.key;
-            let Some(best) = g.best_run() else {
-                let _ = writeln!(
-                    md,
-                    "- {} {} {}: skipped, no evaluation to pick the best seed by",
-                    k.task, k.obs, k.variant
-                );
-                continue;
-            };
-            let what = format!(
-                "{} {} {} seed {} (last evaluation {:.1})",
-                k.task,
-                k.obs,
-                k.variant,
-                best.seed,
-                best.last_eval().unwrap_or(f64::NAN)
+    Ok(())
+}
+
+/// A GIF of one evaluation episode of the best seed of each group.
+fn videos(md: &mut String, groups: &[Group], out: &Path, summary: &mut ReportSummary) {
+    let _ = writeln!(
+        md,
+        "## Videos (best seed of each group, one evaluation episode)\n"
+    );
+    for g in groups {
+        let k = &g.key;
+        let Some(best) = g.best_run() else {
+            let _ = writeln!(
+                md,
+                "- {} {} {}: skipped, no evaluation to pick the best seed by",
+                k.task, k.obs, k.variant
             );
-            match checkpoint::latest(&best.dir) {
-                Ok(Some(_)) => {}
-                Ok(None) => {
-                    let _ = writeln!(md, "- {what}: skipped, no checkpoint");
-                    continue;
-                }
-                Err(e) => {
-                    let _ = writeln!(md, "- {what}: skipped, {e}");
-                    continue;
-                }
+            continue;
+        };
+        let what = format!(
+            "{} {} {} seed {} (last evaluation {:.1})",
+            k.task,
+            k.obs,
+            k.variant,
+            best.seed,
+            best.last_eval().unwrap_or(f64::NAN)
+        );
+        match checkpoint::latest(&best.dir) {
+            Ok(Some(_)) => {}
+            Ok(None) => {
+                let _ = writeln!(md, "- {what}: skipped, no checkpoint");
+                continue;
             }
-            let name = if k.obs == "pixels" {
-                format!("{}-{}.gif", slug(&k.task), slug(&k.variant))
-            } else {
-                format!(
-                    "{}-{}-{}.gif",
-                    slug(&k.task),
-                    slug(&k.variant),
-                    slug(&k.obs)
-                )
-            };
-            let path = out.join(&name);
-            let mut b = crate::backend::cpu::CpuBackend::new();
-            match crate::train::eval_run(&mut b, &best.dir, 1, Some(&path)) {
-                Ok(r) => {
-                    let _ = writeln!(
-                        md,
-                        "- {what}: [{name}]({name}) (this episode's return {:.1})",
-                        r.first().map_or(f64::NAN, |e| e.ret)
-                    );
-                    summary.gifs.push(path);
-                }
-                Err(e) => {
-                    let _ = writeln!(md, "- {what}: skipped, {e}");
-                }
+            Err(e) => {
+                let _ = writeln!(md, "- {what}: skipped, {e}");
+                continue;
             }
         }
-        md.push('\n');
+        let name = if k.obs == "pixels" {
+            format!("{}-{}.gif", slug(&k.task), slug(&k.variant))
+        } else {
+            format!(
+                "{}-{}-{}.gif",
+                slug(&k.task),
+                slug(&k.variant),
+                slug(&k.obs)
+            )
+        };
+        let path = out.join(&name);
+        let mut b = crate::backend::cpu::CpuBackend::new();
+        match crate::train::eval_run(&mut b, &best.dir, 1, Some(&path)) {
+            Ok(r) => {
+                let _ = writeln!(
+                    md,
+                    "- {what}: [{name}]({name}) (this episode's return {:.1})",
+                    r.first().map_or(f64::NAN, |e| e.ret)
+                );
+                summary.gifs.push(path);
+            }
+            Err(e) => {
+                let _ = writeln!(md, "- {what}: skipped, {e}");
+            }
+        }
     }
+    md.push('\n');
+}
 
-    // Runs, notes and skipped directories.
+/// Every run with its last evaluation and notes, and the skipped directories.
+fn runs_table(md: &mut String, groups: &[Group], skipped: &[Skipped]) {
     let _ = writeln!(md, "## Runs\n");
     let _ = writeln!(
         md,
         "| Task | Obs | Variant | Seed | Evaluations | Last eval step | Last eval | Notes | Directory |\n|---|---|---|---|---|---|---|---|---|"
     );
-    for g in &groups {
+    for g in groups {
         for r in &g.runs {
             let last = r.metrics.evals.last();
             let _ = writeln!(
@@ -948,14 +986,11 @@ pub fn report(roots: &[PathBuf], out: &Path, opts: &ReportOptions) -> Result<Rep
     md.push('\n');
     if !skipped.is_empty() {
         let _ = writeln!(md, "## Skipped directories\n");
-        for s in &skipped {
+        for s in skipped {
             let _ = writeln!(md, "- `{}`: {}", s.dir.display(), s.reason);
         }
         md.push('\n');
     }
-    checkpoint::write_atomic(&summary.index, md.as_bytes())
-        .map_err(|e| out_err(&summary.index, e))?;
-    Ok(summary)
 }
 
 /// The PNG figures (plotters, bitmap backend, an embedded font).
