@@ -159,10 +159,25 @@ impl<T: crate::backend::Ops> BenchOps for T {}
 /// Every op at the agent's shapes for a batch of `n` (the paper trains at 512): F = 50 features,
 /// H = 1024 hidden, |A| = 6 (cheetah, walker, finger... the widest action), 84 x 84 crops.
 pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>> {
-    const F: usize = 50;
-    const H: usize = 1024;
-    const A: usize = 6;
     let mut cases = Vec::new();
+    conv_cases(b, &mut cases, n)?;
+    dense_cases(b, &mut cases, n)?;
+    activation_cases(b, &mut cases, n)?;
+    feature_cases(b, &mut cases, n)?;
+    critic_cases(b, &mut cases, n)?;
+    policy_cases(b, &mut cases, n)?;
+    optim_cases(b, &mut cases)?;
+    augment_cases(b, &mut cases, n)?;
+    Ok(cases)
+}
+
+/// The paper's feature, hidden and (cheetah's, walker's) action sizes.
+const F: usize = 50;
+const H: usize = 1024;
+const A: usize = 6;
+
+/// The encoder's four convs, forward and backward.
+fn conv_cases<B: BenchOps + 'static>(b: &mut B, cases: &mut Vec<Case<B>>, n: usize) -> Result<()> {
     // The encoder's four convs at 84 x 84 (9 -> 32 stride 2, then 32 -> 32 three times).
     let (mut c_in, mut h) = (9, 84);
     for (l, stride) in [2, 1, 1, 1].into_iter().enumerate() {
@@ -216,10 +231,15 @@ pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>>
         c_in = 32;
         h = s.ho();
     }
+    Ok(())
+}
+
+/// The encoder fc, the hidden layer, a Q head's input; a column sum.
+fn dense_cases<B: BenchOps + 'static>(b: &mut B, cases: &mut Vec<Case<B>>, n: usize) -> Result<()> {
     // Encoder fc at 84 x 84 (35 x 35 x 32 features), the critic's hidden layer, a Q head's input.
-    linear_cases(b, &mut cases, n, 32 * 35 * 35, F, "encoder_fc")?;
-    linear_cases(b, &mut cases, n, H, H, "hidden")?;
-    linear_cases(b, &mut cases, n, F + A, H, "q_in")?;
+    linear_cases(b, cases, n, 32 * 35 * 35, F, "encoder_fc")?;
+    linear_cases(b, cases, n, H, H, "hidden")?;
+    linear_cases(b, cases, n, F + A, H, "q_in")?;
     {
         let x = filled(b, n * H, 8)?;
         let o = filled(b, H, 9)?;
@@ -231,6 +251,15 @@ pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>>
             move |b: &mut B| b.sum_axes(x, o, n, H, 1, 1.0, false),
         ));
     }
+    Ok(())
+}
+
+/// ReLU and tanh on the largest activation.
+fn activation_cases<B: BenchOps + 'static>(
+    b: &mut B,
+    cases: &mut Vec<Case<B>>,
+    n: usize,
+) -> Result<()> {
     // Activations on the first conv's output, the largest activation of the update.
     let act = n * 32 * 41 * 41;
     {
@@ -262,6 +291,15 @@ pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>>
             move |b: &mut B| b.tanh_fwd(x, y),
         ));
     }
+    Ok(())
+}
+
+/// LayerNorm and the auxiliary losses on [n, feature] rows.
+fn feature_cases<B: BenchOps + 'static>(
+    b: &mut B,
+    cases: &mut Vec<Case<B>>,
+    n: usize,
+) -> Result<()> {
     {
         let x = filled(b, n * F, 14)?;
         let g = filled(b, F, 15)?;
@@ -345,6 +383,15 @@ pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>>
             run: Box::new(move |b: &mut B| b.infonce_bwd(x, t, w, sc, 1.0, dx, dw, n, F, false)),
         });
     }
+    Ok(())
+}
+
+/// The critic's losses and target.
+fn critic_cases<B: BenchOps + 'static>(
+    b: &mut B,
+    cases: &mut Vec<Case<B>>,
+    n: usize,
+) -> Result<()> {
     {
         let q = filled(b, n, 31)?;
         let t = filled(b, n, 32)?;
@@ -384,6 +431,15 @@ pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>>
             move |b: &mut B| b.min2_fwd(q, t, y),
         ));
     }
+    Ok(())
+}
+
+/// The policy head, forward and backward.
+fn policy_cases<B: BenchOps + 'static>(
+    b: &mut B,
+    cases: &mut Vec<Case<B>>,
+    n: usize,
+) -> Result<()> {
     {
         let x = filled(b, n * 2 * A, 40)?;
         let eps = filled(b, n * A, 41)?;
@@ -408,6 +464,11 @@ pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>>
             move |b: &mut B| b.policy_bwd(x, eps, act, da, dlp, dx, n, A, false),
         ));
     }
+    Ok(())
+}
+
+/// Adam and EMA over the critic's parameters.
+fn optim_cases<B: BenchOps + 'static>(b: &mut B, cases: &mut Vec<Case<B>>) -> Result<()> {
     {
         // The critic's parameters at 84 x 84: encoder (~1.97M) and two Q heads (~1.11M each).
         let len = 32 * 9 * 9
@@ -453,6 +514,15 @@ pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>>
             move |b: &mut B| b.ema(p, t, &tau),
         ));
     }
+    Ok(())
+}
+
+/// Crop and translate of a batch of frame stacks.
+fn augment_cases<B: BenchOps + 'static>(
+    b: &mut B,
+    cases: &mut Vec<Case<B>>,
+    n: usize,
+) -> Result<()> {
     for (mode, out, label) in [
         (AugmentMode::Crop, 84, "crop 100->84"),
         (AugmentMode::Translate, 108, "translate 100->108"),
@@ -494,7 +564,7 @@ pub fn cases<B: BenchOps + 'static>(b: &mut B, n: usize) -> Result<Vec<Case<B>>>
             move |b: &mut B| b.augment(FrameChunks::one(&fr), idx, offs, o, s),
         ));
     }
-    Ok(cases)
+    Ok(())
 }
 
 /// Runs the cases whose op name or shape contains `filter` and returns one result each.
