@@ -41,6 +41,113 @@ struct EvalArgs {
     backend: Option<BackendKind>,
 }
 
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// The task, e.g. cartpole-swingup (see docs/algorithm.md#presets).
+    #[arg(long, required_unless_present = "resume")]
+    task: Option<String>,
+    /// pcr | pcr-no-cons | pcr-contrastive | rad.
+    #[arg(long)]
+    variant: Option<String>,
+    #[arg(long)]
+    seed: Option<u32>,
+    /// Env steps (control steps: agent steps x action repeat).
+    #[arg(long)]
+    env_steps: Option<u64>,
+    /// The run directory (default runs/TASK-VARIANT-OBS-seedSEED); must not hold a run.
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
+    #[arg(long, value_enum)]
+    backend: Option<BackendKind>,
+    /// pixels | state.
+    #[arg(long)]
+    obs: Option<String>,
+    /// A TOML file of overrides (same keys as --set).
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
+    /// key=value overrides, applied after --config (e.g. --set batch_size=128).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Continue the run in DIR from its last checkpoint (its config.toml decides; only
+    /// --env-steps, --backend and --adapter may change).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["task", "variant", "seed", "obs", "config", "sets", "out"])]
+    resume: Option<std::path::PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct SweepArgs {
+    /// Comma-separated tasks, e.g. cheetah-run,walker-walk.
+    #[arg(long)]
+    tasks: String,
+    /// Comma-separated variants: pcr, pcr-no-cons, pcr-contrastive, rad.
+    #[arg(long)]
+    variants: String,
+    /// 1-5 or 1,3,7.
+    #[arg(long)]
+    seeds: String,
+    /// Env steps per run (default: the preset's).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    env_steps: Option<u64>,
+    /// The sweep root (default runs/sweep).
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
+    /// pixels | state.
+    #[arg(long, default_value = "pixels")]
+    obs: String,
+    /// key=value overrides for every new run (see `train --set`).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    #[arg(long, value_enum)]
+    backend: Option<BackendKind>,
+    /// local: run the grid here; slurm: write ROOT/sweep.sbatch (a job array).
+    #[arg(long, value_enum)]
+    emit: SweepEmit,
+    /// local: runs at once.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=256))]
+    jobs: u64,
+}
+
+#[derive(clap::Args)]
+struct UpdateArgs {
+    #[arg(long, value_enum, default_value = "gpu")]
+    backend: BackendKind,
+    /// pcr | pcr-no-cons | pcr-contrastive | rad.
+    #[arg(long, default_value = "pcr")]
+    variant: String,
+    #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    batch: u32,
+    /// The encoder's input side: 84 (crop of 100) or 108 (translate of 100).
+    #[arg(long, default_value_t = 108, value_parser = clap::value_parser!(u32).range(15..=512))]
+    image_size: u32,
+    /// Timed updates (after 2 warm-up updates).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=10000))]
+    iters: u32,
+    /// Action dimension (6: cheetah-run and walker-walk).
+    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..=64))]
+    action_dim: u32,
+    /// GPU: after the timing, two more updates with a timestamp per dispatch; one JSON line
+    /// per pipeline (its share of the update) on stderr, largest first.
+    #[arg(long)]
+    profile: bool,
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    #[arg(long, default_value = "cartpole-swingup")]
+    task: String,
+    #[arg(long, default_value = "pcr")]
+    variant: String,
+    #[arg(long, default_value = "pixels")]
+    obs: String,
+    #[arg(long, value_enum, default_value = "gpu")]
+    backend: BackendKind,
+    #[arg(long, default_value_t = 10000, value_parser = clap::value_parser!(u64).range(1..))]
+    env_steps: u64,
+    /// key=value overrides (as train's --set).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// List every GPU adapter: backend, type, driver, the limits pcr-gpu requests, features used.
@@ -75,37 +182,7 @@ enum Cmd {
         out: std::path::PathBuf,
     },
     /// Train an agent (PCR, its variants, or plain RAD) on a DeepMind Control task.
-    Train {
-        /// The task, e.g. cartpole-swingup (see docs/algorithm.md#presets).
-        #[arg(long, required_unless_present = "resume")]
-        task: Option<String>,
-        /// pcr | pcr-no-cons | pcr-contrastive | rad.
-        #[arg(long)]
-        variant: Option<String>,
-        #[arg(long)]
-        seed: Option<u32>,
-        /// Env steps (control steps: agent steps x action repeat).
-        #[arg(long)]
-        env_steps: Option<u64>,
-        /// The run directory (default runs/TASK-VARIANT-OBS-seedSEED); must not hold a run.
-        #[arg(long)]
-        out: Option<std::path::PathBuf>,
-        #[arg(long, value_enum)]
-        backend: Option<BackendKind>,
-        /// pixels | state.
-        #[arg(long)]
-        obs: Option<String>,
-        /// A TOML file of overrides (same keys as --set).
-        #[arg(long)]
-        config: Option<std::path::PathBuf>,
-        /// key=value overrides, applied after --config (e.g. --set batch_size=128).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        sets: Vec<String>,
-        /// Continue the run in DIR from its last checkpoint (its config.toml decides; only
-        /// --env-steps, --backend and --adapter may change).
-        #[arg(long, value_name = "DIR", conflicts_with_all = ["task", "variant", "seed", "obs", "config", "sets", "out"])]
-        resume: Option<std::path::PathBuf>,
-    },
+    Train(TrainArgs),
     /// Evaluate the last checkpoint of a run (deterministic policy, the run's evaluation seed).
     Eval(EvalArgs),
     /// Benchmarks.
@@ -126,37 +203,7 @@ enum Cmd {
         gifs: bool,
     },
     /// A grid of runs: ROOT/<task>/<variant>-<obs>/seed<S>, run here or as a Slurm job array.
-    Sweep {
-        /// Comma-separated tasks, e.g. cheetah-run,walker-walk.
-        #[arg(long)]
-        tasks: String,
-        /// Comma-separated variants: pcr, pcr-no-cons, pcr-contrastive, rad.
-        #[arg(long)]
-        variants: String,
-        /// 1-5 or 1,3,7.
-        #[arg(long)]
-        seeds: String,
-        /// Env steps per run (default: the preset's).
-        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
-        env_steps: Option<u64>,
-        /// The sweep root (default runs/sweep).
-        #[arg(long)]
-        out: Option<std::path::PathBuf>,
-        /// pixels | state.
-        #[arg(long, default_value = "pixels")]
-        obs: String,
-        /// key=value overrides for every new run (see `train --set`).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        sets: Vec<String>,
-        #[arg(long, value_enum)]
-        backend: Option<BackendKind>,
-        /// local: run the grid here; slurm: write ROOT/sweep.sbatch (a job array).
-        #[arg(long, value_enum)]
-        emit: SweepEmit,
-        /// local: runs at once.
-        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=256))]
-        jobs: u64,
-    },
+    Sweep(SweepArgs),
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -193,46 +240,11 @@ enum BenchCmd {
     },
     /// The complete update (critic, actor, temperature, aux, EMA) at the paper's network sizes on
     /// random data: per-update time after warm-up; one JSON line last.
-    Update {
-        #[arg(long, value_enum, default_value = "gpu")]
-        backend: BackendKind,
-        /// pcr | pcr-no-cons | pcr-contrastive | rad.
-        #[arg(long, default_value = "pcr")]
-        variant: String,
-        #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(1..=4096))]
-        batch: u32,
-        /// The encoder's input side: 84 (crop of 100) or 108 (translate of 100).
-        #[arg(long, default_value_t = 108, value_parser = clap::value_parser!(u32).range(15..=512))]
-        image_size: u32,
-        /// Timed updates (after 2 warm-up updates).
-        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=10000))]
-        iters: u32,
-        /// Action dimension (6: cheetah-run and walker-walk).
-        #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..=64))]
-        action_dim: u32,
-        /// GPU: after the timing, two more updates with a timestamp per dispatch; one JSON line
-        /// per pipeline (its share of the update) on stderr, largest first.
-        #[arg(long)]
-        profile: bool,
-    },
+    Update(UpdateArgs),
     /// A short training run (into a temporary run directory, removed after) with its wall time
     /// split into act, update, env step, render, store, wait, evaluation and checkpoint: one JSON
     /// line, and a table on stderr.
-    Run {
-        #[arg(long, default_value = "cartpole-swingup")]
-        task: String,
-        #[arg(long, default_value = "pcr")]
-        variant: String,
-        #[arg(long, default_value = "pixels")]
-        obs: String,
-        #[arg(long, value_enum, default_value = "gpu")]
-        backend: BackendKind,
-        #[arg(long, default_value_t = 10000, value_parser = clap::value_parser!(u64).range(1..))]
-        env_steps: u64,
-        /// key=value overrides (as train's --set).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        sets: Vec<String>,
-    },
+    Run(RunArgs),
     /// Control steps per second of each DeepMind Control task, physics only and with pixels: one
     /// JSON line per task and mode (compare with benches/dmc_reference.py on the same machine).
     Env {
@@ -363,7 +375,6 @@ fn env_replay(
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
 /// Per-pipeline GPU time, one JSON line each on stderr, largest total first.
 fn print_profile(p: std::collections::BTreeMap<String, pcr_gpu::backend::gpu::OpTime>) {
     let all: f64 = p.values().map(|t| t.total_ms).sum();
@@ -377,18 +388,15 @@ fn print_profile(p: std::collections::BTreeMap<String, pcr_gpu::backend::gpu::Op
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn bench_update(
-    backend: BackendKind,
-    adapter: Option<&str>,
-    variant: &str,
-    batch: usize,
-    image_size: usize,
-    iters: usize,
-    action_dim: usize,
-    profile: bool,
-) -> Result<()> {
+fn bench_update(adapter: Option<&str>, a: &UpdateArgs) -> Result<()> {
     use pcr_gpu::bench_update::{bench_config, time_updates, UpdateResult};
+    let backend = a.backend;
+    let variant = &a.variant;
+    let batch = a.batch as usize;
+    let image_size = a.image_size as usize;
+    let iters = a.iters as usize;
+    let action_dim = a.action_dim as usize;
+    let profile = a.profile;
     let v: pcr_gpu::config::Variant = variant.parse()?;
     let cfg = bench_config(pcr_gpu::train::aux_loss(v), batch, image_size, action_dim);
     let r = match backend {
@@ -425,17 +433,14 @@ fn bench_update(
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn bench_run(
-    adapter: Option<&str>,
-    task: &str,
-    variant: &str,
-    obs: &str,
-    backend: BackendKind,
-    env_steps: u64,
-    sets: &[String],
-) -> Result<()> {
+fn bench_run(adapter: Option<&str>, a: &RunArgs) -> Result<()> {
     use pcr_gpu::config::Config;
+    let task = &a.task;
+    let variant = &a.variant;
+    let obs = &a.obs;
+    let backend = a.backend;
+    let env_steps = a.env_steps;
+    let sets = &a.sets;
     let mut cfg = Config::preset(task, variant.parse()?, obs.parse()?)?;
     for kv in sets {
         cfg.apply_set(kv)?;
@@ -524,21 +529,18 @@ fn backend_kind(b: BackendKind) -> pcr_gpu::config::BackendKind {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn train_cmd(
-    adapter: Option<&str>,
-    task: Option<&str>,
-    variant: Option<&str>,
-    seed: Option<u32>,
-    env_steps: Option<u64>,
-    out: Option<&std::path::Path>,
-    backend: Option<BackendKind>,
-    obs: Option<&str>,
-    config: Option<&std::path::Path>,
-    sets: &[String],
-    resume: Option<&std::path::Path>,
-) -> Result<()> {
+fn train_cmd(adapter: Option<&str>, a: &TrainArgs) -> Result<()> {
     use pcr_gpu::config::{Config, ObsKind, Variant};
+    let task = a.task.as_deref();
+    let variant = a.variant.as_deref();
+    let seed = a.seed;
+    let env_steps = a.env_steps;
+    let out = a.out.as_deref();
+    let backend = a.backend;
+    let obs = a.obs.as_deref();
+    let config = a.config.as_deref();
+    let sets = &a.sets;
+    let resume = a.resume.as_deref();
     let (mut cfg, dir) = match resume {
         Some(dir) => (Config::load_run(dir)?, dir.to_path_buf()),
         None => {
@@ -677,30 +679,7 @@ fn main() {
             steps,
             out,
         } => env_render(task, *seed, *steps, out),
-        Cmd::Train {
-            task,
-            variant,
-            seed,
-            env_steps,
-            out,
-            backend,
-            obs,
-            config,
-            sets,
-            resume,
-        } => train_cmd(
-            cli.adapter.as_deref(),
-            task.as_deref(),
-            variant.as_deref(),
-            *seed,
-            *env_steps,
-            out.as_deref(),
-            *backend,
-            obs.as_deref(),
-            config.as_deref(),
-            sets,
-            resume.as_deref(),
-        ),
+        Cmd::Train(a) => train_cmd(cli.adapter.as_deref(), a),
         Cmd::Eval(a) => eval_cmd(cli.adapter.as_deref(), a),
         Cmd::Bench { what } => match what {
             BenchCmd::Ops {
@@ -717,40 +696,8 @@ fn main() {
                 *samples as usize,
                 *profile,
             ),
-            BenchCmd::Update {
-                backend,
-                variant,
-                batch,
-                image_size,
-                iters,
-                action_dim,
-                profile,
-            } => bench_update(
-                *backend,
-                cli.adapter.as_deref(),
-                variant,
-                *batch as usize,
-                *image_size as usize,
-                *iters as usize,
-                *action_dim as usize,
-                *profile,
-            ),
-            BenchCmd::Run {
-                task,
-                variant,
-                obs,
-                backend,
-                env_steps,
-                sets,
-            } => bench_run(
-                cli.adapter.as_deref(),
-                task,
-                variant,
-                obs,
-                *backend,
-                *env_steps,
-                sets,
-            ),
+            BenchCmd::Update(a) => bench_update(cli.adapter.as_deref(), a),
+            BenchCmd::Run(a) => bench_run(cli.adapter.as_deref(), a),
             BenchCmd::Env {
                 task,
                 steps,
@@ -764,29 +711,7 @@ fn main() {
             ),
         },
         Cmd::Report { runs, out, gifs } => report_cmd(runs, out, *gifs),
-        Cmd::Sweep {
-            tasks,
-            variants,
-            seeds,
-            env_steps,
-            out,
-            obs,
-            sets,
-            backend,
-            emit,
-            jobs,
-        } => sweep_cmd(
-            tasks,
-            variants,
-            seeds,
-            *env_steps,
-            out.as_deref(),
-            obs,
-            sets,
-            *backend,
-            *emit,
-            *jobs as usize,
-        ),
+        Cmd::Sweep(a) => sweep_cmd(a),
     };
     if let Err(e) = r {
         eprintln!("error: {e:#}");
@@ -809,20 +734,18 @@ fn report_cmd(runs: &[std::path::PathBuf], out: &std::path::Path, gifs: bool) ->
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn sweep_cmd(
-    tasks: &str,
-    variants: &str,
-    seeds: &str,
-    env_steps: Option<u64>,
-    out: Option<&std::path::Path>,
-    obs: &str,
-    sets: &[String],
-    backend: Option<BackendKind>,
-    emit: SweepEmit,
-    jobs: usize,
-) -> Result<()> {
+fn sweep_cmd(a: &SweepArgs) -> Result<()> {
     use pcr_gpu::sweep;
+    let tasks = &a.tasks;
+    let variants = &a.variants;
+    let seeds = &a.seeds;
+    let env_steps = a.env_steps;
+    let out = a.out.as_deref();
+    let obs = &a.obs;
+    let sets = &a.sets;
+    let backend = a.backend;
+    let emit = a.emit;
+    let jobs = a.jobs as usize;
     let spec = sweep::Spec::parse(
         tasks,
         variants,
