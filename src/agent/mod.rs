@@ -7,7 +7,7 @@ pub mod replay;
 mod sac;
 
 pub use replay::{Frame, FrameKind, Replay};
-pub use sac::{Agent, Part, Stats};
+pub use sac::{Agent, Optimisers, Part, Stats};
 
 use crate::backend::AugmentMode;
 

@@ -88,6 +88,43 @@ struct Aux {
     dz: View,
 }
 
+/// The agent's Adam optimisers. Their order in [`Optimisers::all_mut`] is that of the bias
+/// corrections in the clock buffer and of `agent.steps` in checkpoints.
+pub struct Optimisers {
+    pub critic: Adam,
+    /// The actor's own parameters (fc, LayerNorm, trunk; not the tied convs).
+    pub actor: Adam,
+    /// log alpha.
+    pub alpha: Adam,
+    /// The auxiliary networks (h, q_alpha, q_beta, W).
+    pub aux: Adam,
+    /// The auxiliary loss's step over the critic encoder, with moments of its own.
+    pub aux_encoder: Adam,
+}
+
+impl Optimisers {
+    pub const COUNT: usize = 5;
+    /// Each optimiser's step count, in [`Optimisers::all_mut`]'s order.
+    pub fn steps(&self) -> [u32; Self::COUNT] {
+        [
+            self.critic.step,
+            self.actor.step,
+            self.alpha.step,
+            self.aux.step,
+            self.aux_encoder.step,
+        ]
+    }
+    pub fn all_mut(&mut self) -> [&mut Adam; Self::COUNT] {
+        [
+            &mut self.critic,
+            &mut self.actor,
+            &mut self.alpha,
+            &mut self.aux,
+            &mut self.aux_encoder,
+        ]
+    }
+}
+
 pub struct Agent {
     pub cfg: AgentConfig,
     enc_cfg: EncoderConfig,
@@ -140,8 +177,7 @@ pub struct Agent {
     act_offs: Buf,
     act_obs: View,
     act_eps: View,
-    /// The optimisers: critic, actor, log alpha, aux networks, aux over the critic encoder.
-    pub opt: [Adam; 5],
+    pub opt: Optimisers,
     /// The per-update scalars, in device memory so that every dispatch's parameters stay the same
     /// from update to update: u32 `[seed, updates, replay size | seed, act counter]` (the batch
     /// draw's key, whose first two words are the update's randn key | act's randn key) and f32
@@ -308,28 +344,28 @@ impl Agent {
             trunk,
             aux,
             enc_range,
-            opt: [
-                Adam::new(cfg.lr, cfg.beta1, cfg.adam_eps, clock_f32.slice(0, 2)),
-                Adam::new(cfg.lr, cfg.beta1, cfg.adam_eps, clock_f32.slice(2, 2)),
-                Adam::new(
+            opt: Optimisers {
+                critic: Adam::new(cfg.lr, cfg.beta1, cfg.adam_eps, clock_f32.slice(0, 2)),
+                actor: Adam::new(cfg.lr, cfg.beta1, cfg.adam_eps, clock_f32.slice(2, 2)),
+                alpha: Adam::new(
                     cfg.alpha_lr,
                     cfg.alpha_beta1,
                     cfg.adam_eps,
                     clock_f32.slice(4, 2),
                 ),
-                Adam::new(
+                aux: Adam::new(
                     cfg.encoder_lr,
                     cfg.beta1,
                     cfg.adam_eps,
                     clock_f32.slice(6, 2),
                 ),
-                Adam::new(
+                aux_encoder: Adam::new(
                     cfg.encoder_lr,
                     cfg.beta1,
                     cfg.adam_eps,
                     clock_f32.slice(8, 2),
                 ),
-            ],
+            },
             clock,
             clock_f32,
             updates: 0,
@@ -422,7 +458,12 @@ impl Agent {
             self.clock.slice(0, 3),
             &[self.cfg.seed, self.updates as u32, replay.size() as u32],
         )?;
-        let bias: Vec<f32> = self.opt.iter_mut().flat_map(|o| o.stage()).collect();
+        let bias: Vec<f32> = self
+            .opt
+            .all_mut()
+            .into_iter()
+            .flat_map(|o| o.stage())
+            .collect();
         b.write(self.clock_f32.view(), &bias)
     }
 
@@ -670,7 +711,7 @@ impl Agent {
 
     fn critic_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         self.critic_grads(b)?;
-        self.opt[0].step(b, &self.critic)
+        self.opt.critic.step(b, &self.critic)
     }
 
     /// Actor loss gradients into the actor's grads (fc, LayerNorm, trunk) and the temperature
@@ -734,8 +775,8 @@ impl Agent {
 
     fn actor_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         self.actor_grads(b)?;
-        self.opt[1].step(b, &self.actor)?;
-        self.opt[2].step(b, &self.log_alpha)
+        self.opt.actor.step(b, &self.actor)?;
+        self.opt.alpha.step(b, &self.log_alpha)
     }
 
     /// Aux loss gradients into the aux networks' grads and the critic encoder's.
@@ -816,10 +857,12 @@ impl Agent {
     fn aux_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         self.aux_grads(b)?;
         let aux = self.aux.as_ref().expect("aux step without aux networks");
-        self.opt[3].step(b, &aux.set)?;
+        self.opt.aux.step(b, &aux.set)?;
         // The aux optimiser also holds the critic encoder, with moments of its own (a second
         // torch optimiser over the same tensors) and its own step count.
-        self.opt[4].step_range(b, &self.critic, self.enc_range, aux.enc_m, aux.enc_v)
+        self.opt
+            .aux_encoder
+            .step_range(b, &self.critic, self.enc_range, aux.enc_m, aux.enc_v)
     }
 
     /// Tests: draws the batch of update `self.updates` and writes one loss's gradients at the
@@ -1006,7 +1049,7 @@ impl Agent {
             ck.put_f32("agent.aux.enc_m", b.read(aux.enc_m.view())?);
             ck.put_f32("agent.aux.enc_v", b.read(aux.enc_v.view())?);
         }
-        ck.put_u32("agent.steps", self.opt.iter().map(|o| o.step).collect());
+        ck.put_u32("agent.steps", self.opt.steps().to_vec());
         ck.put_u64("agent.updates", vec![self.updates]);
         Ok(())
     }
@@ -1043,10 +1086,10 @@ impl Agent {
         }
         let steps = ck.u32("agent.steps")?;
         let updates = ck.u64("agent.updates")?;
-        if steps.len() != self.opt.len() || updates.len() != 1 {
+        if steps.len() != Optimisers::COUNT || updates.len() != 1 {
             return Err(Error::Checkpoint("checkpoint: bad agent counters".into()));
         }
-        for (o, &s) in self.opt.iter_mut().zip(steps) {
+        for (o, &s) in self.opt.all_mut().into_iter().zip(steps) {
             o.step = s;
         }
         self.updates = updates[0];
