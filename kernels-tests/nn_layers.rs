@@ -136,9 +136,9 @@ fn run_mlp<B: Ops>(b: &mut B) -> [Vec<f32>; 4] {
     let dy = b.upload(&to32(&randv(2, n * out, 1.0))).unwrap().view();
     b.fill(set.grads.view(), f32::NAN).unwrap();
     let y = mlp.forward(b, x, n).unwrap();
-    let dx = mlp.backward(b, dy, false, true).unwrap().unwrap();
+    let dx = mlp.backward_dx(b, dy, false).unwrap();
     let (y, g1, dx) = (read(b, y), read(b, set.grads), read(b, dx));
-    mlp.backward(b, dy, true, false).unwrap();
+    mlp.backward(b, dy, true).unwrap();
     let g2 = read(b, set.grads);
     [y, g1, g2, dx]
 }
@@ -338,10 +338,7 @@ fn count_buffers<B: Ops>(b: &mut B, count: impl Fn(&B) -> usize, warm_up: bool) 
             .forward(b, x.slice(0, batch * 9 * 576), batch, detach)
             .unwrap();
         q.forward(b, z, batch).unwrap();
-        let dz: View = q
-            .backward(b, dq.slice(0, batch), false, true)
-            .unwrap()
-            .unwrap();
+        let dz: View = q.backward_dx(b, dq.slice(0, batch), false).unwrap();
         enc.backward(b, dz, true).unwrap();
         b.sync().unwrap();
     };

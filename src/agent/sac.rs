@@ -702,9 +702,9 @@ impl Agent {
         b.mse_fwd(q2, self.y, st.slice(S_Q2, 1))?;
         b.mse_bwd(q1, self.y, 1.0, self.dq1, false)?;
         b.mse_bwd(q2, self.y, 1.0, self.dq2, false)?;
-        let d1 = self.q1.backward(b, self.dq1, false, true)?.expect("dx");
+        let d1 = self.q1.backward_dx(b, self.dq1, false)?;
         b.split(d1, Some(self.dz), None, n, f, a, false)?;
-        let d2 = self.q2.backward(b, self.dq2, false, true)?.expect("dx");
+        let d2 = self.q2.backward_dx(b, self.dq2, false)?;
         b.split(d2, Some(self.dz), None, n, f, a, true)?;
         self.critic_enc.backward(b, self.dz, false)
     }
@@ -769,7 +769,7 @@ impl Agent {
         b.policy_bwd(
             self.pol_x, self.eps, self.pol_a, self.da, self.dlogp, self.dpol, n, a, false,
         )?;
-        let dzx = self.trunk.backward(b, self.dpol, false, true)?.expect("dx");
+        let dzx = self.trunk.backward_dx(b, self.dpol, false)?;
         self.actor_enc.backward(b, dzx, false)
     }
 
@@ -818,7 +818,7 @@ impl Agent {
         let p = aux.pred.forward(b, hz, n)?;
         b.cosine_fwd(p, zbar_next, st.slice(S_PRED, 1), n, f)?;
         b.cosine_bwd(p, zbar_next, cfg.lambda_pred, aux.dp, n, f, false)?;
-        let dh_pred = aux.pred.backward(b, aux.dp, false, true)?.expect("dx");
+        let dh_pred = aux.pred.backward_dx(b, aux.dp, false)?;
         b.split(dh_pred, Some(aux.dh), None, n, f, 0, false)?;
         if let Some(cons) = aux.cons.as_mut() {
             let c = cons.forward(b, hz, n)?;
@@ -843,12 +843,12 @@ impl Agent {
                     b.cosine_bwd(c, zhat, cfg.lambda_cons, aux.dc, n, f, false)?;
                 }
             }
-            let dh_cons = cons.backward(b, aux.dc, false, true)?.expect("dx");
+            let dh_cons = cons.backward_dx(b, aux.dc, false)?;
             // dh += dh_cons (split with an empty second block is a strided add).
             b.split(dh_cons, Some(aux.dh), None, n, f, 0, true)?;
         }
         let dho = aux.ln_on.backward(b, aux.dh, false)?;
-        let dcat = aux.dyn_on.backward(b, dho, false, true)?.expect("dx");
+        let dcat = aux.dyn_on.backward_dx(b, dho, false)?;
         b.split(dcat, Some(aux.dz), None, n, f, a, false)?;
         // dyn_tg and ln_tg ran without gradients: their tensors' gradients are dyn_on's alone.
         self.critic_enc.backward(b, aux.dz, false)

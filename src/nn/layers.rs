@@ -244,23 +244,28 @@ impl Mlp {
         Ok(h)
     }
 
-    pub fn backward<B: Ops>(
-        &mut self,
-        b: &mut B,
-        dy: View,
-        acc: bool,
-        want_dx: bool,
-    ) -> Result<Option<View>> {
-        self.backward_with(b, dy, Some(acc), want_dx)
+    /// The parameter gradients of the last forward from `dy` (`acc` adds to them).
+    pub fn backward<B: Ops>(&mut self, b: &mut B, dy: View, acc: bool) -> Result<()> {
+        self.backward_with(b, dy, Some(acc), false).map(|_| ())
+    }
+
+    /// As [`Mlp::backward`], and the input gradient it computed (built with `need_dx`).
+    pub fn backward_dx<B: Ops>(&mut self, b: &mut B, dy: View, acc: bool) -> Result<View> {
+        self.backward_with(b, dy, Some(acc), true)?
+            .ok_or_else(|| Self::no_dx("Mlp::backward_dx"))
     }
 
     /// The input gradient alone, parameter gradients untouched (built with `need_dx`).
     pub fn backward_input<B: Ops>(&mut self, b: &mut B, dy: View) -> Result<View> {
         self.backward_with(b, dy, None, true)?
-            .ok_or_else(|| crate::Error::Shape {
-                op: "Mlp::backward_input",
-                msg: "input gradient asked of a network built without one".into(),
-            })
+            .ok_or_else(|| Self::no_dx("Mlp::backward_input"))
+    }
+
+    fn no_dx(op: &'static str) -> crate::Error {
+        crate::Error::Shape {
+            op,
+            msg: "input gradient asked of a network built without one".into(),
+        }
     }
 
     fn backward_with<B: Ops>(
