@@ -506,3 +506,25 @@ fn gather_rows_gpu_cpu_exact() {
         .gather_rows(sg.view(), ig.view(), og.slice(0, d), d)
         .is_err());
 }
+
+/// copy and add: `dst = src` and `dst += src` on both backends, exactly; a length mismatch is an
+/// error.
+#[test]
+fn copy_and_add_on_both_backends() {
+    fn run<B: Backend + NnOps>(b: &mut B) -> (Vec<f32>, Vec<f32>) {
+        let src = b.upload(&[1.5, -2.0, 0.25, 8.0, 3.0]).unwrap().view();
+        let dst = b.upload(&[10.0, 20.0, 30.0, 40.0, 50.0]).unwrap().view();
+        b.add(src.slice(0, 4), dst.slice(1, 4)).unwrap();
+        let added = b.read(dst).unwrap();
+        b.copy(src.slice(1, 3), dst.slice(0, 3)).unwrap();
+        let copied = b.read(dst).unwrap();
+        assert!(b.copy(src, dst.slice(0, 4)).is_err());
+        (added, copied)
+    }
+    let want = (
+        vec![10.0, 21.5, 28.0, 40.25, 58.0],
+        vec![-2.0, 0.25, 8.0, 40.25, 58.0],
+    );
+    assert_eq!(run(&mut CpuBackend::new()), want);
+    assert_eq!(run(&mut *gpu()), want);
+}

@@ -590,15 +590,7 @@ impl Agent {
         self.updates += 1;
         // The statistics ride back with the next action read (see `act`).
         let a = self.cfg.action_dim;
-        b.split(
-            self.stats.view(),
-            Some(self.out.slice(a, N_STATS)),
-            None,
-            1,
-            N_STATS,
-            0,
-            false,
-        )?;
+        b.copy(self.stats.view(), self.out.slice(a, N_STATS))?;
         self.pending = Some(self.updates - 1);
         Ok(())
     }
@@ -751,15 +743,7 @@ impl Agent {
             la.grad,
             st.slice(S_ENTROPY, 1),
         )?;
-        b.split(
-            la.value,
-            Some(st.slice(S_LOG_ALPHA, 1)),
-            None,
-            1,
-            1,
-            0,
-            false,
-        )?;
+        b.copy(la.value, st.slice(S_LOG_ALPHA, 1))?;
         b.fill(self.dqmin, -1.0 / n as f32)?;
         b.min2_bwd(q1, q2, self.dqmin, self.dq1, self.dq2, false)?;
         let d1 = self.q1.backward_input(b, self.dq1)?;
@@ -819,7 +803,7 @@ impl Agent {
         b.cosine_fwd(p, zbar_next, st.slice(S_PRED, 1), n, f)?;
         b.cosine_bwd(p, zbar_next, cfg.lambda_pred, aux.dp, n, f, false)?;
         let dh_pred = aux.pred.backward_dx(b, aux.dp, false)?;
-        b.split(dh_pred, Some(aux.dh), None, n, f, 0, false)?;
+        b.copy(dh_pred, aux.dh)?;
         if let Some(cons) = aux.cons.as_mut() {
             let c = cons.forward(b, hz, n)?;
             match (aux.w, aux.nce) {
@@ -845,7 +829,7 @@ impl Agent {
             }
             let dh_cons = cons.backward_dx(b, aux.dc, false)?;
             // dh += dh_cons (split with an empty second block is a strided add).
-            b.split(dh_cons, Some(aux.dh), None, n, f, 0, true)?;
+            b.add(dh_cons, aux.dh)?;
         }
         let dho = aux.ln_on.backward(b, aux.dh, false)?;
         let dcat = aux.dyn_on.backward_dx(b, dho, false)?;

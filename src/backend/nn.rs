@@ -62,6 +62,18 @@ pub trait NnOps {
         fb: usize,
         acc: bool,
     ) -> Result<()>;
+
+    /// `dst = src` (the same length, f32).
+    fn copy(&mut self, src: View, dst: View) -> Result<()> {
+        super::check_len("copy", "dst", dst, src.len)?;
+        self.split(src, Some(dst), None, 1, src.len, 0, false)
+    }
+
+    /// `dst += src` (the same length, f32).
+    fn add(&mut self, src: View, dst: View) -> Result<()> {
+        super::check_len("add", "dst", dst, src.len)?;
+        self.split(src, Some(dst), None, 1, src.len, 0, true)
+    }
 }
 
 /// The buffer rules of every op in this family and `loss`: all tensors are f32, plus `check_io`.
