@@ -17,6 +17,11 @@ line also carries `q_start` (min(Q1, Q2) of the first state and deterministic ac
 can be compared with what they predict. `--save-views N` writes OUT/views.png: N augmented observations and
 next observations of the first update, laid out as `pcr-gpu eval --views` lays out its own.
 
+OUT/checkpoint.pt (every --checkpoint-every env steps, at an episode end, written atomically)
+holds the agent, its optimisers, the replay, every random generator and the counters; `--resume`
+continues OUT from it to --env-steps with the same metrics as an uninterrupted run (checked: a
+run of 12k env steps equals 8k then a resume to 12k, every line but steps_per_s).
+
 Usage (venv: scripts/torch-venv, then .venv-torch/bin/pip install dm_control==1.0.50 mujoco==3.17.0):
   MUJOCO_GL=egl .venv-torch/bin/python benches/rad_reference.py --task cartpole-swingup --batch 32 \
       --env-steps 100000 --out /tmp/ref-rad-b32 [--variant rad|pcr] [--seed 1] [--threads 2] [--image-size 100]
@@ -163,6 +168,25 @@ def evaluate(agent, env, episodes, device, discount):
     return returns, qs, disc
 
 
+def agent_state(agent):
+    st = {k: getattr(agent, k).state_dict() for k in ("critic", "critic_target", "actor",
+                                                       "critic_opt", "actor_opt", "alpha_opt")}
+    st["log_alpha"] = agent.log_alpha.detach().clone()
+    if agent.aux is not None:
+        st["aux"], st["aux_opt"] = agent.aux.state_dict(), agent.aux_opt.state_dict()
+    return st
+
+
+def load_agent(agent, st):
+    for k in ("critic", "critic_target", "actor", "critic_opt", "actor_opt", "alpha_opt"):
+        getattr(agent, k).load_state_dict(st[k])
+    with torch.no_grad():
+        agent.log_alpha.copy_(st["log_alpha"])
+    if agent.aux is not None:
+        agent.aux.load_state_dict(st["aux"])
+        agent.aux_opt.load_state_dict(st["aux_opt"])
+
+
 def write_run_config(args, repeat):
     keys = {"task": args.task, "variant": f"torch-{args.variant}", "seed": args.seed, "obs": "pixels",
             "backend": "torch-cpu", "env_steps": args.env_steps, "batch_size": args.batch,
@@ -190,12 +214,19 @@ def main():
     ap.add_argument("--save-views", type=int, default=0)
     ap.add_argument("--image-size", type=int, default=100,
                     help="rendered side (pcr-gpu's image_size); the crop the encoder sees is 16 smaller")
+    ap.add_argument("--checkpoint-every", type=int, default=10_000,
+                    help="env steps; OUT/checkpoint.pt at the first episode end on or after each multiple")
+    ap.add_argument("--resume", action="store_true",
+                    help="continue OUT from its checkpoint.pt to --env-steps (the other flags must match)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
     global SIDE, CROP
     SIDE, CROP = args.image_size, args.image_size - 16
-    if os.path.exists(os.path.join(args.out, "metrics.jsonl")):
-        ap.error(f"{args.out} already holds a run; choose another --out")
+    ck_path = os.path.join(args.out, "checkpoint.pt")
+    if args.resume and not os.path.exists(ck_path):
+        ap.error(f"{args.out} has no checkpoint.pt to resume from")
+    if not args.resume and os.path.exists(os.path.join(args.out, "metrics.jsonl")):
+        ap.error(f"{args.out} already holds a run; choose another --out (or --resume it)")
     os.makedirs(args.out, exist_ok=True)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -208,19 +239,56 @@ def main():
     agent = ref.Agent(args.variant, CROP, env.action_dim, device)
     agent_steps = -(-args.env_steps // repeat)
     replay = Replay(agent_steps, env.action_dim)
-    log = open(os.path.join(args.out, "metrics.jsonl"), "a")
+    t0, step, env_step, updates, next_eval = time.time(), 0, 0, 0, args.eval_every
+    next_ck = args.checkpoint_every
+    metrics_path = os.path.join(args.out, "metrics.jsonl")
+    if args.resume:
+        ck = torch.load(ck_path, weights_only=False)
+        load_agent(agent, ck["agent"])
+        n = ck["replay_n"]
+        for k in ("obs", "next", "act", "rew"):
+            getattr(replay, k)[:n] = ck["replay"][k]
+        replay.n, replay.i = n, n % replay.cap
+        rng.bit_generator.state = ck["rng"]
+        torch.set_rng_state(ck["torch_rng"])
+        env.env.task.random.set_state(ck["env_random"])
+        eval_env.env.task.random.set_state(ck["eval_random"])
+        step, env_step, updates, next_eval, next_ck = ck["counters"]
+        # The log as the checkpoint saw it: lines written after it are dropped.
+        with open(metrics_path) as f:
+            lines = f.readlines()[:ck["metrics_lines"]]
+        with open(metrics_path, "w") as f:
+            f.writelines(lines)
+    log = open(metrics_path, "a")
+    log_lines = sum(1 for _ in open(metrics_path))
 
     def write(d):
+        nonlocal log_lines
         log.write(json.dumps(d) + "\n")
         log.flush()
+        log_lines += 1
+
+    def save_checkpoint():
+        n = replay.n
+        ck = {"agent": agent_state(agent), "replay_n": n,
+              "replay": {k: getattr(replay, k)[:n].copy() for k in ("obs", "next", "act", "rew")},
+              "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+              "env_random": env.env.task.random.get_state(),
+              "eval_random": eval_env.env.task.random.get_state(),
+              "counters": (step, env_step, updates, next_eval, next_ck), "metrics_lines": log_lines}
+        torch.save(ck, ck_path + ".tmp")
+        os.replace(ck_path + ".tmp", ck_path)
 
     json.dump(vars(args) | {"action_repeat": repeat, "torch": torch.__version__},
               open(os.path.join(args.out, "reference-config.json"), "w"), indent=1)
     # A config.toml as `pcr-gpu report` reads one, so the reference draws as its own variant.
     write_run_config(args, repeat)
-    t0, step, env_step, updates, next_eval = time.time(), 0, 0, 0, args.eval_every
-    o, ep_ret, interval = env.reset(), 0.0, (time.time(), 0)
+    # An episode starts at the top of the loop, so a checkpoint (taken at an episode end) holds
+    # no environment state beyond the task's random generator.
+    o, ep_ret, interval = None, 0.0, (time.time(), step)
     while env_step < args.env_steps:
+        if o is None:
+            o = env.reset()
         if step < args.init_steps:
             a = rng.uniform(-1, 1, env.action_dim).astype(np.float32)
         else:
@@ -258,13 +326,17 @@ def main():
         if done:
             write({"kind": "train", "env_step": env_step, "episode_return": ep_ret})
             print(f"env step {env_step}: episode return {ep_ret:.1f} ({time.time() - t0:.0f} s)", file=sys.stderr)
-            o, ep_ret = env.reset(), 0.0
+            o, ep_ret = None, 0.0
         if env_step >= next_eval or env_step >= args.env_steps:
             rets, qs, disc = evaluate(agent, eval_env, args.eval_episodes, device, ref.GAMMA)
             write({"kind": "eval", "env_step": env_step, "mean_return": float(np.mean(rets)), "returns": rets,
                    "q_start": qs, "disc_return": disc})
             print(f"env step {env_step}: evaluation {np.mean(rets):.1f}", file=sys.stderr)
             next_eval += args.eval_every
+        if o is None and (env_step >= next_ck or env_step >= args.env_steps):
+            while next_ck <= env_step:
+                next_ck += args.checkpoint_every
+            save_checkpoint()
     print(json.dumps({"run": args.out, "env_steps": env_step, "wall_s": time.time() - t0}))
 
 
