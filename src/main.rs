@@ -626,41 +626,27 @@ fn train_cmd(adapter: Option<&str>, a: &TrainArgs) -> Result<()> {
 }
 
 fn eval_cmd(adapter: Option<&str>, a: &EvalArgs) -> Result<()> {
-    use pcr_gpu::train::{eval_run, write_views};
+    use pcr_gpu::train::{eval_fields, eval_run};
     let run = a.run.as_path();
     let cfg = pcr_gpu::config::Config::load_run(run)?;
     let kind = a.backend.map(backend_kind).unwrap_or(cfg.backend);
     let adapter = adapter.or(cfg.adapter.as_deref());
-    let (episodes, gif, views) = (a.episodes as usize, a.gif.as_deref(), a.views.as_deref());
-    let n = a.view_samples as usize;
+    let (episodes, gif) = (a.episodes as usize, a.gif.as_deref());
+    let views = a.views.as_deref().map(|p| (p, a.view_samples as usize));
     let returns = match kind {
         pcr_gpu::config::BackendKind::Gpu => {
             let mut g = GpuBackend::new(adapter).context("opening the GPU")?;
-            if let Some(png) = views {
-                write_views(&mut g, run, n, png)?;
-            }
-            eval_run(&mut g, run, episodes, gif)?
+            eval_run(&mut g, run, episodes, gif, views)?
         }
         pcr_gpu::config::BackendKind::Cpu => {
-            let mut c = CpuBackend::new();
-            if let Some(png) = views {
-                write_views(&mut c, run, n, png)?;
-            }
-            eval_run(&mut c, run, episodes, gif)?
+            eval_run(&mut CpuBackend::new(), run, episodes, gif, views)?
         }
     };
-    let mean = returns.iter().map(|e| e.ret).sum::<f64>() / returns.len() as f64;
-    let field = |f: fn(&pcr_gpu::train::Episode) -> f64| returns.iter().map(f).collect::<Vec<_>>();
-    println!(
-        "{}",
-        serde_json::json!({
-            "run": run.display().to_string(),
-            "mean_return": mean,
-            "returns": field(|e| e.ret),
-            "q_start": field(|e| e.q_start),
-            "disc_return": field(|e| e.disc_return),
-        })
-    );
+    let mut line = serde_json::json!({"run": run.display().to_string()});
+    line.as_object_mut()
+        .expect("an object")
+        .extend(eval_fields(&returns).1);
+    println!("{line}");
     Ok(())
 }
 

@@ -941,7 +941,7 @@ fn videos(md: &mut String, groups: &[Group], out: &Path, summary: &mut ReportSum
         };
         let path = out.join(&name);
         let mut b = crate::backend::cpu::CpuBackend::new();
-        match crate::train::eval_run(&mut b, &best.dir, 1, Some(&path)) {
+        match crate::train::eval_run(&mut b, &best.dir, 1, Some(&path), None) {
             Ok(r) => {
                 let _ = writeln!(
                     md,

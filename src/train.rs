@@ -165,6 +165,23 @@ pub struct Episode {
     pub disc_return: f64,
 }
 
+/// The mean return and the `mean_return`, `returns`, `q_start` and `disc_return` fields of an
+/// evaluation, as metrics.jsonl's `eval` lines and `pcr-gpu eval` print them.
+pub fn eval_fields(eps: &[Episode]) -> (f64, serde_json::Map<String, serde_json::Value>) {
+    let field = |f: fn(&Episode) -> f64| eps.iter().map(f).collect::<Vec<_>>();
+    let mean = eps.iter().map(|e| e.ret).sum::<f64>() / eps.len() as f64;
+    let v = json!({
+        "mean_return": mean,
+        "returns": field(|e| e.ret),
+        "q_start": field(|e| e.q_start),
+        "disc_return": field(|e| e.disc_return),
+    });
+    match v {
+        serde_json::Value::Object(m) => (mean, m),
+        _ => unreachable!("json! of an object"),
+    }
+}
+
 /// Deterministic episodes on `env`, re-seeded with `seed` (so each evaluation sees the same
 /// initial states).
 pub fn evaluate<B: Ops>(
@@ -510,16 +527,10 @@ impl<'a, B: Ops> Trainer<'a, B> {
             cfg.eval_episodes,
             |_| Ok(()),
         )?;
-        let field = |f: fn(&Episode) -> f64| eps.iter().map(f).collect::<Vec<_>>();
-        let mean = eps.iter().map(|e| e.ret).sum::<f64>() / eps.len() as f64;
-        self.metrics.write(&json!({
-            "kind": "eval",
-            "env_step": self.c.env_step,
-            "mean_return": mean,
-            "returns": field(|e| e.ret),
-            "q_start": field(|e| e.q_start),
-            "disc_return": field(|e| e.disc_return),
-        }))?;
+        let (mean, fields) = eval_fields(&eps);
+        let mut line = json!({"kind": "eval", "env_step": self.c.env_step});
+        line.as_object_mut().expect("an object").extend(fields);
+        self.metrics.write(&line)?;
         self.c.last_eval = Some(mean);
         self.bar.eval(self.c.env_step, mean);
         while self.c.next_eval <= self.c.env_step {
@@ -725,35 +736,32 @@ fn last_checkpoint(run: &Path) -> Result<(Config, Checkpoint)> {
     Ok((cfg, Checkpoint::load(&p)?))
 }
 
-/// `pcr-gpu eval --views`: the first `n` samples of the batch the next update of a pixel run's
-/// last checkpoint would draw from its replay, written as one PNG: a row per sample, the stacked
-/// frames of the augmented observation and then of the next observation, oldest first.
-pub fn write_views<B: Ops>(b: &mut B, run: &Path, n: usize, png: &Path) -> Result<()> {
-    let (cfg, ck) = last_checkpoint(run)?;
-    if cfg.obs != ObsKind::Pixels {
-        return Err(Error::Train(format!(
-            "{}: --views needs a pixel run (this one learns from {} observations)",
-            run.display(),
-            cfg.obs
-        )));
-    }
-    let env = run_env(&cfg, cfg.eval_seed)?;
-    let mut agent = Agent::new(b, agent_config(&cfg, env.action_dim(), env.state_dim()))?;
-    agent.load(b, &ck)?;
-    let kind = frame_kind(&cfg, env.state_dim());
+/// `pcr-gpu eval --views`: the first `n` samples of the batch the next update of `agent` (loaded
+/// from `ck`, a pixel run's checkpoint) would draw from the checkpoint's replay, written as one
+/// PNG: a row per sample, the stacked frames of the augmented observation and then of the next
+/// observation, oldest first.
+fn write_views<B: Ops>(
+    b: &mut B,
+    (cfg, ck): (&Config, &Checkpoint),
+    agent: &mut Agent,
+    n: usize,
+    png: &Path,
+) -> Result<()> {
+    // A pixel run (eval_run checks): the state size does not enter.
+    let kind = frame_kind(cfg, 0);
     let stack = agent.cfg.obs.stack();
-    let frames = Replay::checkpoint_frames(&ck, kind)?;
+    let frames = Replay::checkpoint_frames(ck, kind)?;
     let mut replay = Replay::with_frames(
         b,
         kind,
         cfg.replay_capacity,
         stack,
-        env.action_dim(),
-        episode_len(&cfg),
+        agent.cfg.action_dim,
+        episode_len(cfg),
         frames,
         None,
     )?;
-    replay.load(b, &ck)?;
+    replay.load(b, ck)?;
     let (obs, next) = agent.draw_views(b, &replay)?;
     let n = n.clamp(1, cfg.batch_size);
     let side = agent.encoder_config().size;
@@ -780,17 +788,30 @@ pub fn write_views<B: Ops>(b: &mut B, run: &Path, n: usize, png: &Path) -> Resul
 }
 
 /// `pcr-gpu eval`: the last checkpoint of a run, `episodes` deterministic episodes on the
-/// evaluation seed, and optionally a GIF of the first (camera 0 frames).
+/// evaluation seed; optionally a GIF of the first (camera 0 frames) and, before the episodes,
+/// the augmented views of the checkpoint's replay (`views`: the PNG and its samples; pixel runs).
 pub fn eval_run<B: Ops>(
     b: &mut B,
     run: &Path,
     episodes: usize,
     gif: Option<&Path>,
+    views: Option<(&Path, usize)>,
 ) -> Result<Vec<Episode>> {
     let (cfg, ck) = last_checkpoint(run)?;
+    if views.is_some() && cfg.obs != ObsKind::Pixels {
+        return Err(Error::Train(format!(
+            "{}: --views needs a pixel run (this one learns from {} observations)",
+            run.display(),
+            cfg.obs
+        )));
+    }
     let mut env = run_env(&cfg, cfg.eval_seed)?;
     let mut agent = Agent::new(b, agent_config(&cfg, env.action_dim(), env.state_dim()))?;
     agent.load(b, &ck)?;
+    if let Some((png, n)) = views {
+        // The draw leaves what the episodes read (weights, the acting buffers) as it was.
+        write_views(b, (&cfg, &ck), &mut agent, n, png)?;
+    }
     let Some(gif_path) = gif else {
         return evaluate(b, &mut agent, &mut env, cfg.eval_seed, episodes, |_| Ok(()));
     };
