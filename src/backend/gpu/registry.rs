@@ -239,11 +239,10 @@ pub struct Pipeline {
     pub key: String,
 }
 
-/// Pipelines by `"file::entry"`, and by [`Kernel`].
+/// The shader files and their pipelines, found by [`Kernel`].
 pub struct Registry {
     pub files: Vec<ShaderFile>,
     pub pipelines: Vec<Pipeline>,
-    pub index: HashMap<String, usize>,
     by_kernel: Vec<usize>,
 }
 
@@ -338,7 +337,6 @@ impl Registry {
         Ok(Registry {
             files,
             pipelines,
-            index,
             by_kernel,
         })
     }
