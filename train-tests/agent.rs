@@ -472,8 +472,14 @@ fn reusing_the_actor_steps_features_changes_nothing() {
     }
 }
 
-/// The observation `act` last packed and a fixed action: `q_value` on this backend.
-fn q_after_updates<B: Ops>(b: &mut B, cfg: &AgentConfig, updates: u64) -> (Vec<f32>, Vec<f32>) {
+/// `updates` updates, each followed by a deterministic `act` on a fixed observation and, with
+/// `with_q`, `q_value` of that action: (the Qs, the critic's and actor's parameters after).
+fn q_after_updates<B: Ops>(
+    b: &mut B,
+    cfg: &AgentConfig,
+    updates: u64,
+    with_q: bool,
+) -> (Vec<f32>, Vec<f32>) {
     let replay = filled(b, cfg, 8, 31);
     let mut agent = Agent::new(b, cfg.clone()).unwrap();
     let obs: Vec<u8> = (0..3 * 3 * 9 * 9).map(|i| (i * 37 % 251) as u8).collect();
@@ -481,7 +487,13 @@ fn q_after_updates<B: Ops>(b: &mut B, cfg: &AgentConfig, updates: u64) -> (Vec<f
     for step in 0..updates {
         agent.update(b, &replay, step).unwrap();
         let a = agent.act(b, Frame::Pixels(&obs), true, 0).unwrap();
-        qs.push(agent.q_value(b, &a).unwrap());
+        if with_q {
+            qs.push(agent.q_value(b, &a).unwrap());
+        }
+    }
+    if with_q {
+        let err = agent.q_value(b, &[0.0; 3]).unwrap_err().to_string();
+        assert!(err.contains("expected 2"), "{err}");
     }
     let mut v = b.read(agent.critic.params.view()).unwrap();
     v.extend(b.read(agent.actor.params.view()).unwrap());
@@ -495,23 +507,13 @@ fn q_after_updates<B: Ops>(b: &mut B, cfg: &AgentConfig, updates: u64) -> (Vec<f
 fn q_value_leaves_training_unchanged_and_gpu_equals_cpu() {
     let cfg = tiny(tiny_pixels(), AuxLoss::PredCons, 4);
     let mut b = CpuBackend::new();
-    let (qs, with_q) = q_after_updates(&mut b, &cfg, 4);
-    let replay = filled(&mut b, &cfg, 8, 31);
-    let mut agent = Agent::new(&mut b, cfg.clone()).unwrap();
-    let obs: Vec<u8> = (0..3 * 3 * 9 * 9).map(|i| (i * 37 % 251) as u8).collect();
-    for step in 0..4 {
-        agent.update(&mut b, &replay, step).unwrap();
-        agent.act(&mut b, Frame::Pixels(&obs), true, 0).unwrap();
-    }
-    let mut without = b.read(agent.critic.params.view()).unwrap();
-    without.extend(b.read(agent.actor.params.view()).unwrap());
+    let (qs, with_q) = q_after_updates(&mut b, &cfg, 4, true);
+    let (_, without) = q_after_updates(&mut b, &cfg, 4, false);
     assert!(with_q == without, "q_value changed the updates after it");
     assert!(qs.iter().all(|q| q.is_finite()), "{qs:?}");
     assert!(qs.windows(2).any(|w| w[0] != w[1]), "Q never moved: {qs:?}");
-    let err = agent.q_value(&mut b, &[0.0; 3]).unwrap_err().to_string();
-    assert!(err.contains("expected 2"), "{err}");
 
     let mut g = gpu();
-    let (gq, _) = q_after_updates(g.as_mut().unwrap(), &cfg, 4);
+    let (gq, _) = q_after_updates(g.as_mut().unwrap(), &cfg, 4, true);
     assert_close("q_value", &gq, &qs, 1e-4);
 }
