@@ -4,7 +4,9 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::CpuBackend;
 use pcr_gpu::backend::{Backend, Ops, View};
-use pcr_gpu::nn::{EncoderConfig, Init, Mlp, ParamSet, ParamSpec, PixelEncoder, RELU_GAIN};
+use pcr_gpu::nn::{
+    EncoderConfig, Init, Mlp, MlpShape, ParamSet, ParamSpec, PixelEncoder, RELU_GAIN,
+};
 
 /// Max |M M^T - g^2 I| (rows <= cols) or |M^T M - g^2 I| (rows > cols) of a row-major matrix.
 fn gram_err(m: &[f64], rows: usize, cols: usize, g: f64) -> f64 {
@@ -36,7 +38,7 @@ fn enc_cfg(size: usize, tanh: bool) -> EncoderConfig {
 #[test]
 fn init_is_orthogonal_and_deterministic() {
     let mut spec = ParamSpec::new();
-    Mlp::register(&mut spec, "m", 64, &[16, 16], 64).unwrap(); // wide, square, tall
+    Mlp::register(&mut spec, "m", &MlpShape::new(64, &[16, 16], 64)).unwrap(); // wide, square, tall
     pcr_gpu::nn::Linear::register(&mut spec, "fc", 32 * 35 * 35, 50).unwrap(); // the encoder's fc
     pcr_gpu::nn::Conv2d::register(&mut spec, "c0", 9, 32).unwrap(); // tall centre
     pcr_gpu::nn::Conv2d::register(&mut spec, "c1", 32, 32).unwrap(); // square centre
@@ -89,7 +91,7 @@ fn init_is_orthogonal_and_deterministic() {
     // One stream per tensor: registering another tensor first changes no other tensor's values.
     let mut other = ParamSpec::new();
     pcr_gpu::nn::Linear::register(&mut other, "extra", 7, 5).unwrap();
-    Mlp::register(&mut other, "m", 64, &[16, 16], 64).unwrap();
+    Mlp::register(&mut other, "m", &MlpShape::new(64, &[16, 16], 64)).unwrap();
     let o = other.init_values(11);
     let wo = other.find("m.0.w").unwrap();
     assert_eq!(o[wo.off..wo.off + wo.len], p[w.off..w.off + w.len]);
@@ -107,8 +109,8 @@ fn optimiser_ranges_by_prefix() {
     let mut spec = ParamSpec::new();
     let cfg = enc_cfg(84, false);
     PixelEncoder::register(&mut spec, "enc", &cfg).unwrap();
-    Mlp::register(&mut spec, "q1", 51, &[8], 1).unwrap();
-    Mlp::register(&mut spec, "q2", 51, &[8], 1).unwrap();
+    Mlp::register(&mut spec, "q1", &MlpShape::new(51, &[8], 1)).unwrap();
+    Mlp::register(&mut spec, "q2", &MlpShape::new(51, &[8], 1)).unwrap();
     let mut b = CpuBackend::new();
     let set = ParamSet::new(&mut b, spec, 0).unwrap();
     let enc = set.ranges("enc.", 0.05);
@@ -128,10 +130,11 @@ fn optimiser_ranges_by_prefix() {
 /// Returns y, the gradient buffer after one and after two backwards, and dx.
 fn run_mlp<B: Ops>(b: &mut B) -> [Vec<f32>; 4] {
     let (inp, hidden, out, n) = (20, [64, 48], 6, 5);
+    let shape = MlpShape::new(inp, &hidden, out);
     let mut spec = ParamSpec::new();
-    Mlp::register(&mut spec, "m", inp, &hidden, out).unwrap();
+    Mlp::register(&mut spec, "m", &shape).unwrap();
     let set = ParamSet::new(b, spec, 3).unwrap();
-    let mut mlp = Mlp::new(b, &set, "m", inp, &hidden, out, 8, true).unwrap();
+    let mut mlp = Mlp::new(b, &set, "m", &shape, 8, true).unwrap();
     let x = b.upload(&to32(&randv(1, n * inp, 1.0))).unwrap().view();
     let dy = b.upload(&to32(&randv(2, n * out, 1.0))).unwrap().view();
     b.fill(set.grads.view(), f32::NAN).unwrap();
@@ -327,10 +330,11 @@ fn count_buffers<B: Ops>(b: &mut B, count: impl Fn(&B) -> usize, warm_up: bool) 
     let n = 3;
     let mut spec = ParamSpec::new();
     PixelEncoder::register(&mut spec, "enc", &cfg).unwrap();
-    Mlp::register(&mut spec, "q", 50, &[32, 32], 1).unwrap();
+    let q_shape = MlpShape::new(50, &[32, 32], 1);
+    Mlp::register(&mut spec, "q", &q_shape).unwrap();
     let set = ParamSet::new(b, spec, 1).unwrap();
     let mut enc = PixelEncoder::new(b, &set, "enc", cfg, n, true).unwrap();
-    let mut q = Mlp::new(b, &set, "q", 50, &[32, 32], 1, n, true).unwrap();
+    let mut q = Mlp::new(b, &set, "q", &q_shape, n, true).unwrap();
     let x = b.upload(&to32(&randv(1, n * 9 * 576, 1.0))).unwrap().view();
     let dq = b.upload(&to32(&randv(2, n, 1.0))).unwrap().view();
     let mut pass = |b: &mut B, detach: bool, batch: usize| {

@@ -55,7 +55,7 @@ impl Adam {
     }
 
     /// One step over `params[0..len]` with moments `m`, `v` (all of `params`' length).
-    pub fn step_views<B: Ops>(
+    pub fn step_views<B: Ops + ?Sized>(
         &mut self,
         b: &mut B,
         params: View,
@@ -86,7 +86,7 @@ impl Adam {
     }
 
     /// One step over a whole parameter set, with the set's own moments.
-    pub fn step<B: Ops>(&mut self, b: &mut B, set: &ParamSet) -> Result<()> {
+    pub fn step<B: Ops + ?Sized>(&mut self, b: &mut B, set: &ParamSet) -> Result<()> {
         self.step_views(
             b,
             set.params.view(),
@@ -97,7 +97,7 @@ impl Adam {
     }
 
     /// One step over `range` of `set` with moments of its own (`m`, `v`: `range.len` each).
-    pub fn step_range<B: Ops>(
+    pub fn step_range<B: Ops + ?Sized>(
         &mut self,
         b: &mut B,
         set: &ParamSet,
@@ -117,6 +117,11 @@ impl Adam {
 
 /// `target = (1 - tau) target + tau online` over each range (`Range::value` is its tau); the two
 /// sets share one table.
-pub fn ema<B: Ops>(b: &mut B, online: &ParamSet, target: &ParamSet, taus: &[Range]) -> Result<()> {
+pub fn ema<B: Ops + ?Sized>(
+    b: &mut B,
+    online: &ParamSet,
+    target: &ParamSet,
+    taus: &[Range],
+) -> Result<()> {
     b.ema(online.params.view(), target.params.view(), taus)
 }

@@ -217,9 +217,13 @@ fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, what: 
         );
     }
     let mut pairs = vec![
-        ("critic", &ac.critic, &ag.critic),
-        ("actor", &ac.actor, &ag.actor),
-        ("critic_target", &ac.critic_target, &ag.critic_target),
+        ("critic", &ac.critic.set, &ag.critic.set),
+        ("actor", &ac.actor.set, &ag.actor.set),
+        (
+            "critic_target",
+            &ac.critic_target.set,
+            &ag.critic_target.set,
+        ),
     ];
     if let (Some(x), Some(y)) = (ac.aux_set(), ag.aux_set()) {
         pairs.push(("aux", x, y));
@@ -367,9 +371,9 @@ fn agent_gradients_match_finite_differences() {
         // zero (the pre-activation is then the bias itself), which central differences straddle.
         let mut rng = rand::rngs::StdRng::seed_from_u64(17);
         let mut sets = vec![
-            agent.critic.params,
-            agent.critic_target.params,
-            agent.actor.params,
+            agent.critic.set.params,
+            agent.critic_target.set.params,
+            agent.actor.set.params,
         ];
         sets.push(agent.aux_set().unwrap().params);
         for p in sets {
@@ -386,9 +390,9 @@ fn agent_gradients_match_finite_differences() {
             (Part::Actor, "actor"),
             (Part::Aux, "aux"),
         ] {
-            agent.freeze_targets = false;
+            agent.testing().freeze_targets = false;
             agent.loss_grads(&mut b, &replay, part).unwrap();
-            agent.freeze_targets = true;
+            agent.testing().freeze_targets = true;
             let enc_only = |s: &pcr_gpu::nn::ParamSet| -> Vec<pcr_gpu::nn::Entry> {
                 s.spec()
                     .entries()
@@ -407,15 +411,15 @@ fn agent_gradients_match_finite_differences() {
             let sets: Vec<SetRow> = match part {
                 Part::Critic => vec![(
                     "critic",
-                    agent.critic.params,
-                    agent.critic.grads,
-                    all(&agent.critic),
+                    agent.critic.set.params,
+                    agent.critic.set.grads,
+                    all(&agent.critic.set),
                 )],
                 Part::Actor => vec![(
                     "actor",
-                    agent.actor.params,
-                    agent.actor.grads,
-                    all(&agent.actor),
+                    agent.actor.set.params,
+                    agent.actor.set.grads,
+                    all(&agent.actor.set),
                 )],
                 Part::Aux => {
                     let aux = agent.aux_set().unwrap();
@@ -424,9 +428,9 @@ fn agent_gradients_match_finite_differences() {
                         // Only the encoder's range carries the aux gradient.
                         (
                             "critic encoder",
-                            agent.critic.params,
-                            agent.critic.grads,
-                            enc_only(&agent.critic),
+                            agent.critic.set.params,
+                            agent.critic.set.grads,
+                            enc_only(&agent.critic.set),
                         ),
                     ]
                 }
@@ -460,11 +464,11 @@ fn reusing_the_actor_steps_features_changes_nothing() {
             let mut b = CpuBackend::new();
             let replay = filled(&mut b, &cfg, 8, 21);
             let mut agent = Agent::new(&mut b, cfg.clone()).unwrap();
-            agent.no_reuse = no_reuse;
+            agent.testing().no_reuse = no_reuse;
             for step in 0..4 {
                 agent.update(&mut b, &replay, step).unwrap();
             }
-            let mut v = b.read(agent.critic.params.view()).unwrap();
+            let mut v = b.read(agent.critic.set.params.view()).unwrap();
             v.extend(b.read(agent.aux_set().unwrap().params.view()).unwrap());
             out.push(v);
         }
@@ -495,8 +499,8 @@ fn q_after_updates<B: Ops>(
         let err = agent.q_value(b, &[0.0; 3]).unwrap_err().to_string();
         assert!(err.contains("expected 2"), "{err}");
     }
-    let mut v = b.read(agent.critic.params.view()).unwrap();
-    v.extend(b.read(agent.actor.params.view()).unwrap());
+    let mut v = b.read(agent.critic.set.params.view()).unwrap();
+    v.extend(b.read(agent.actor.set.params.view()).unwrap());
     (qs, v)
 }
 

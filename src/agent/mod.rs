@@ -3,11 +3,17 @@
 //! update (docs/algorithm.md#update-order). Written once against [`Ops`]: the same code runs on
 //! the GPU and on the CPU. Everything a batch needs is drawn on the device from (seed, update
 //! counter).
+mod actor;
+mod critic;
+pub mod losses;
 pub mod replay;
 mod sac;
 
+pub use actor::{Actor, ActorShape};
+pub use critic::{Critic, CriticShape};
+pub use losses::{AuxBatch, AuxiliaryLoss};
 pub use replay::{Frame, FrameKind, Replay};
-pub use sac::{Agent, Optimisers, Part, Stats};
+pub use sac::{Agent, Optimisers, Part, Stats, Testing};
 
 use crate::backend::AugmentMode;
 

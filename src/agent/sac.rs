@@ -1,13 +1,14 @@
 //! One agent: its networks (flat parameter sets), the layers over them, the buffers a batch needs,
 //! and the update of docs/algorithm.md#update-order in its order: critic, (actor, temperature),
 //! aux, (target EMA).
+use super::actor::{Actor, ActorShape};
+use super::critic::{Critic, CriticShape};
+use super::losses::{self, AuxBatch, AuxiliaryLoss};
 use super::{AgentConfig, AuxLoss, ObsSpec, Replay};
-use crate::backend::{
-    AugmentShape, Buf, DType, FrameChunks, InfoNceScratch, Ops, Range, SampleShape, View,
-};
+use crate::backend::{AugmentShape, Buf, DType, FrameChunks, Ops, Range, SampleShape, View};
 use crate::checkpoint::Checkpoint;
 use crate::error::Error;
-use crate::nn::{EncoderConfig, Init, Kind, LayerNorm, Mlp, ParamSet, ParamSpec, PixelEncoder};
+use crate::nn::{EncoderConfig, Init, Kind, ParamSet, ParamSpec};
 use crate::optim::Adam;
 use crate::Result;
 
@@ -63,31 +64,6 @@ impl Stats {
     }
 }
 
-/// PCR's networks: dynamics model h (MLP + LayerNorm), predictors q_alpha, q_beta, bilinear W.
-struct Aux {
-    set: ParamSet,
-    /// h on the online features (with gradient) and on the target features (without).
-    dyn_on: Mlp,
-    ln_on: LayerNorm,
-    dyn_tg: Mlp,
-    ln_tg: LayerNorm,
-    pred: Mlp,
-    cons: Option<Mlp>,
-    w: Option<View>,
-    w_grad: Option<View>,
-    nce: Option<InfoNceScratch>,
-    /// The aux optimiser's own Adam moments for the critic encoder (as a second torch optimiser
-    /// over the same tensors would keep).
-    enc_m: Buf,
-    enc_v: Buf,
-    in_on: View,
-    in_tg: View,
-    dp: View,
-    dc: View,
-    dh: View,
-    dz: View,
-}
-
 /// The agent's Adam optimisers. Their order in [`Optimisers::all_mut`] is that of the bias
 /// corrections in the clock buffer and of `agent.steps` in checkpoints.
 pub struct Optimisers {
@@ -125,25 +101,27 @@ impl Optimisers {
     }
 }
 
-pub struct Agent {
-    pub cfg: AgentConfig,
-    enc_cfg: EncoderConfig,
-    pub critic: ParamSet,
-    pub critic_target: ParamSet,
-    pub actor: ParamSet,
-    pub log_alpha: ParamSet,
-    critic_enc: PixelEncoder,
-    q1: Mlp,
-    q2: Mlp,
-    target_enc: PixelEncoder,
-    tq1: Mlp,
-    tq2: Mlp,
-    actor_enc: PixelEncoder,
-    trunk: Mlp,
-    aux: Option<Aux>,
-    /// The critic's encoder tensors (`enc.*`): one range.
-    enc_range: Range,
-    // Batch buffers.
+/// Tests only: switches that change what an update computes, so that a test can isolate one
+/// path. Reached through [`Agent::testing`]; both off in every run.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Testing {
+    /// Recompute the critic encoder in the aux step even where the actor step's would do.
+    pub no_reuse: bool,
+    /// Keep the no-gradient targets (y, zbar, zhat) of the previous call instead of recomputing
+    /// them, so finite differences see the loss the gradients are of.
+    pub freeze_targets: bool,
+}
+
+/// The auxiliary step: the loss, and the aux optimiser's own Adam moments for the critic encoder
+/// (as a second torch optimiser over the same tensors would keep).
+struct AuxStep {
+    loss: Box<dyn AuxiliaryLoss>,
+    enc_m: Buf,
+    enc_v: Buf,
+}
+
+/// Batch buffers: the draw and its augmented observations.
+struct Batch {
     idx_both: Buf,
     offs_obs: Buf,
     offs_next: Buf,
@@ -151,32 +129,40 @@ pub struct Agent {
     act: View,
     rew: View,
     not_done: View,
+    /// `[augmented obs; augmented next obs]`.
     aug_both: Buf,
+    /// The same as centre views, when the aux loss's targets see those.
     center_both: Option<Buf>,
+}
+
+/// Acting buffers (batch 1).
+struct Acting {
+    frames: Buf,
+    idx: Buf,
+    offs: Buf,
+    obs: View,
     eps: View,
-    /// The last policy forward's trunk output (mu | log_std), the policy backward's input.
-    pol_x: View,
-    pol_a: View,
-    pol_logp: View,
-    pol_mean: View,
-    qin: View,
-    tin: View,
+}
+
+pub struct Agent {
+    pub cfg: AgentConfig,
+    enc_cfg: EncoderConfig,
+    pub critic: Critic,
+    pub critic_target: Critic,
+    pub actor: Actor,
+    pub log_alpha: ParamSet,
+    aux: Option<AuxStep>,
+    /// The critic's encoder tensors (`enc.*`): one range.
+    enc_range: Range,
+    batch: Batch,
+    acting: Acting,
+    /// TD targets.
     y: View,
-    dq1: View,
-    dq2: View,
-    dz: View,
     qmin: View,
     dqmin: View,
     dlogp: View,
     da: View,
-    dpol: View,
     stats: Buf,
-    // Acting (batch 1).
-    act_frames: Buf,
-    act_idx: Buf,
-    act_offs: Buf,
-    act_obs: View,
-    act_eps: View,
     pub opt: Optimisers,
     /// The per-update scalars, in device memory so that every dispatch's parameters stay the same
     /// from update to update: u32 `[seed, updates, replay size | seed, act counter]` (the batch
@@ -193,11 +179,7 @@ pub struct Agent {
     fetched: Option<(u64, Stats)>,
     /// Set by `update` for its aux step (see there).
     reuse_critic_features: bool,
-    /// Tests: recompute the critic encoder in the aux step even where the actor step's would do.
-    pub no_reuse: bool,
-    /// Tests: keep the no-gradient targets (y, zbar, zhat) of the previous call instead of
-    /// recomputing them, so finite differences see the loss the gradients are of.
-    pub freeze_targets: bool,
+    testing: Testing,
 }
 
 fn alloc<B: Ops>(b: &mut B, len: usize) -> Result<View> {
@@ -208,170 +190,154 @@ fn alloc_u32<B: Ops>(b: &mut B, len: usize) -> Result<Buf> {
     b.alloc(len, DType::U32)
 }
 
-impl Agent {
-    pub fn new<B: Ops>(b: &mut B, cfg: AgentConfig) -> Result<Self> {
-        let n = cfg.batch;
-        let (a, f, h) = (cfg.action_dim, cfg.feature_dim, cfg.hidden);
-        let enc_cfg = match cfg.obs {
-            ObsSpec::Pixels { stack, .. } => EncoderConfig::pixels(
-                3 * stack,
-                cfg.obs.input_size(),
-                cfg.filters,
-                f,
-                cfg.encoder_tanh,
-            ),
-            ObsSpec::State { dim } => EncoderConfig::state(dim, f, cfg.encoder_tanh),
-        };
-        let seed = cfg.seed as u64 * 16;
+fn zeroed<B: Ops>(b: &mut B, len: usize) -> Result<Buf> {
+    let x = b.alloc_f32(len)?;
+    b.fill(x.view(), 0.0)?;
+    Ok(x)
+}
 
-        let mut cs = ParamSpec::new();
-        PixelEncoder::register(&mut cs, "enc", &enc_cfg)?;
-        Mlp::register(&mut cs, "q1", f + a, &[h, h], 1)?;
-        Mlp::register(&mut cs, "q2", f + a, &[h, h], 1)?;
-        let critic = ParamSet::new(b, cs, seed)?;
-        let critic_target = ParamSet::copy_of(b, &critic)?;
-
-        let mut acs = ParamSpec::new();
-        PixelEncoder::register_head(&mut acs, "enc", &enc_cfg)?;
-        Mlp::register(&mut acs, "trunk", f, &[h, h], 2 * a)?;
-        let actor = ParamSet::new(b, acs, seed + 1)?;
-
-        let mut als = ParamSpec::new();
-        als.add(
-            "log_alpha",
-            &[1],
-            Kind::Bias,
-            Init::Const(cfg.init_temperature.ln()),
-        )?;
-        let log_alpha = ParamSet::new(b, als, seed + 2)?;
-
-        let critic_enc = PixelEncoder::new(b, &critic, "enc", enc_cfg, n, true)?;
-        let q1 = Mlp::new(b, &critic, "q1", f + a, &[h, h], 1, n, true)?;
-        let q2 = Mlp::new(b, &critic, "q2", f + a, &[h, h], 1, n, true)?;
-        let target_enc = PixelEncoder::new(b, &critic_target, "enc", enc_cfg, 2 * n, false)?;
-        let tq1 = Mlp::new(b, &critic_target, "q1", f + a, &[h, h], 1, n, false)?;
-        let tq2 = Mlp::new(b, &critic_target, "q2", f + a, &[h, h], 1, n, false)?;
-        let actor_enc =
-            PixelEncoder::with_convs_from(b, &critic, "enc", &actor, "enc", enc_cfg, n, false)?;
-        let trunk = Mlp::new(b, &actor, "trunk", f, &[h, h], 2 * a, n, true)?;
-        // Set by each policy forward (a view of the trunk's output).
-        let trunk_placeholder = alloc(b, 2 * a)?;
-
-        let enc_ranges = critic.ranges("enc.", 0.0);
-        if enc_ranges.len() != 1 {
-            return Err(Error::Train("the critic encoder is not one range".into()));
-        }
-        let enc_range = enc_ranges[0];
-
-        let aux = match cfg.aux {
-            AuxLoss::None => None,
-            kind => Some(Self::build_aux(b, &cfg, kind, enc_range.len, seed + 3)?),
-        };
-
-        let in_len = enc_cfg.input_len();
-        let stack = cfg.obs.stack();
-        let idx_both = alloc_u32(b, 2 * n * stack)?;
-        let offs_obs = alloc_u32(b, 2 * n)?;
-        let offs_next = alloc_u32(b, 2 * n)?;
+impl Batch {
+    fn new<B: Ops>(b: &mut B, cfg: &AgentConfig, in_len: usize) -> Result<Self> {
+        let (n, stack) = (cfg.batch, cfg.obs.stack());
         let c = cfg.obs.center_offset();
-        let offs_center = b.upload_u32(&vec![c; 4 * n])?;
-        let clock = b.upload_u32(&[cfg.seed, 0, 0, cfg.seed, 0])?;
-        let clock_f32 = b.alloc_f32(10)?;
         let not_done = alloc(b, n)?;
         b.fill(not_done, 1.0)?;
         let needs_center = cfg.aux != AuxLoss::None
             && cfg.target_center
             && matches!(cfg.obs, ObsSpec::Pixels { .. });
-        let center_both = if needs_center {
-            Some(b.alloc_f32(2 * n * in_len)?)
-        } else {
-            None
-        };
-        let act_frames = match cfg.obs {
-            ObsSpec::Pixels { image, .. } => alloc_u32(b, stack * (3 * image * image).div_ceil(4))?,
-            ObsSpec::State { dim } => b.alloc_f32(dim)?,
-        };
-        let act_idx = b.upload_u32(&(0..stack as u32).collect::<Vec<_>>())?;
-        let act_offs = b.upload_u32(&[c, c])?;
         Ok(Self {
-            act: alloc(b, n * a)?,
+            idx_both: alloc_u32(b, 2 * n * stack)?,
+            offs_obs: alloc_u32(b, 2 * n)?,
+            offs_next: alloc_u32(b, 2 * n)?,
+            offs_center: b.upload_u32(&vec![c; 4 * n])?,
+            act: alloc(b, n * cfg.action_dim)?,
             rew: alloc(b, n)?,
             not_done,
             aug_both: b.alloc_f32(2 * n * in_len)?,
-            center_both,
-            eps: alloc(b, n * a)?,
-            pol_x: trunk_placeholder,
-            pol_a: alloc(b, n * a)?,
-            pol_logp: alloc(b, n)?,
-            pol_mean: alloc(b, n * a)?,
-            qin: alloc(b, n * (f + a))?,
-            tin: alloc(b, n * (f + a))?,
+            center_both: match needs_center {
+                true => Some(b.alloc_f32(2 * n * in_len)?),
+                false => None,
+            },
+        })
+    }
+
+    /// Rows `0..n` (observations) or `n..2n` (next observations) of `aug_both`.
+    fn obs(&self, n: usize, in_len: usize, next: bool) -> View {
+        self.aug_both
+            .slice(if next { n * in_len } else { 0 }, n * in_len)
+    }
+}
+
+impl Acting {
+    fn new<B: Ops>(b: &mut B, cfg: &AgentConfig, in_len: usize) -> Result<Self> {
+        let stack = cfg.obs.stack();
+        let c = cfg.obs.center_offset();
+        Ok(Self {
+            frames: match cfg.obs {
+                ObsSpec::Pixels { image, .. } => alloc_u32(b, stack * pixel_words(image))?,
+                ObsSpec::State { dim } => b.alloc_f32(dim)?,
+            },
+            idx: b.upload_u32(&(0..stack as u32).collect::<Vec<_>>())?,
+            offs: b.upload_u32(&[c, c])?,
+            obs: alloc(b, in_len)?,
+            eps: alloc(b, cfg.action_dim)?,
+        })
+    }
+}
+
+/// Words of one `3 x image x image` frame packed as u8, from a whole word on (as the replay and
+/// augment store them).
+fn pixel_words(image: usize) -> usize {
+    (3 * image * image).div_ceil(4)
+}
+
+impl Optimisers {
+    /// The five optimisers of `cfg`, their bias corrections in `clock_f32`'s slots.
+    fn new(cfg: &AgentConfig, clock_f32: Buf) -> Self {
+        let adam =
+            |lr, beta1, k: usize| Adam::new(lr, beta1, cfg.adam_eps, clock_f32.slice(2 * k, 2));
+        Optimisers {
+            critic: adam(cfg.lr, cfg.beta1, 0),
+            actor: adam(cfg.lr, cfg.beta1, 1),
+            alpha: adam(cfg.alpha_lr, cfg.alpha_beta1, 2),
+            aux: adam(cfg.encoder_lr, cfg.beta1, 3),
+            aux_encoder: adam(cfg.encoder_lr, cfg.beta1, 4),
+        }
+    }
+}
+
+impl Agent {
+    pub fn new<B: Ops>(b: &mut B, cfg: AgentConfig) -> Result<Self> {
+        let (n, a) = (cfg.batch, cfg.action_dim);
+        let enc_cfg = match cfg.obs {
+            ObsSpec::Pixels { stack, .. } => EncoderConfig::pixels(
+                3 * stack,
+                cfg.obs.input_size(),
+                cfg.filters,
+                cfg.feature_dim,
+                cfg.encoder_tanh,
+            ),
+            ObsSpec::State { dim } => EncoderConfig::state(dim, cfg.feature_dim, cfg.encoder_tanh),
+        };
+        // Each set draws its init from its own seed (critic, actor, log alpha, aux).
+        let seed = cfg.seed as u64 * 16;
+
+        let critic_shape = CriticShape::new(enc_cfg, a, cfg.hidden);
+        let mut cs = ParamSpec::new();
+        Critic::register(&mut cs, &critic_shape)?;
+        let critic_set = ParamSet::new(b, cs, seed)?;
+        let target_set = ParamSet::copy_of(b, &critic_set)?;
+        let critic = Critic::new(b, critic_set, &critic_shape, (n, n), true)?;
+        // The target encoder also gives the aux loss's targets of obs and next obs: batch 2n.
+        let critic_target = Critic::new(b, target_set, &critic_shape, (2 * n, n), false)?;
+
+        let actor_shape = ActorShape::new(enc_cfg, a, cfg.hidden);
+        let mut acs = ParamSpec::new();
+        Actor::register(&mut acs, &actor_shape)?;
+        let actor_set = ParamSet::new(b, acs, seed + 1)?;
+        let actor = Actor::new(b, actor_set, &critic, &actor_shape, n)?;
+
+        let mut als = ParamSpec::new();
+        let init = Init::Const(cfg.init_temperature.ln());
+        als.add("log_alpha", &[1], Kind::Bias, init)?;
+        let log_alpha = ParamSet::new(b, als, seed + 2)?;
+
+        let enc_ranges = critic.set.ranges("enc.", 0.0);
+        if enc_ranges.len() != 1 {
+            return Err(Error::Train("the critic encoder is not one range".into()));
+        }
+        let enc_range = enc_ranges[0];
+        let aux = match losses::build(b, &cfg, seed + 3)? {
+            Some(loss) => Some(AuxStep {
+                loss,
+                enc_m: zeroed(b, enc_range.len)?,
+                enc_v: zeroed(b, enc_range.len)?,
+            }),
+            None => None,
+        };
+        let clock_f32 = b.alloc_f32(10)?;
+        Ok(Self {
+            batch: Batch::new(b, &cfg, enc_cfg.input_len())?,
+            acting: Acting::new(b, &cfg, enc_cfg.input_len())?,
             y: alloc(b, n)?,
-            dq1: alloc(b, n)?,
-            dq2: alloc(b, n)?,
-            dz: alloc(b, n * f)?,
             qmin: alloc(b, n)?,
             dqmin: alloc(b, n)?,
             dlogp: alloc(b, n)?,
             da: alloc(b, n * a)?,
-            dpol: alloc(b, n * 2 * a)?,
-            stats: {
-                let s = b.alloc_f32(N_STATS)?;
-                b.fill(s.view(), 0.0)?;
-                s
-            },
-            act_obs: alloc(b, in_len)?,
-            act_eps: alloc(b, a)?,
-            act_frames,
-            act_idx,
-            act_offs,
-            idx_both,
-            offs_obs,
-            offs_next,
-            offs_center,
+            stats: zeroed(b, N_STATS)?,
             enc_cfg,
             critic,
             critic_target,
             actor,
             log_alpha,
-            critic_enc,
-            q1,
-            q2,
-            target_enc,
-            tq1,
-            tq2,
-            actor_enc,
-            trunk,
             aux,
             enc_range,
-            opt: Optimisers {
-                critic: Adam::new(cfg.lr, cfg.beta1, cfg.adam_eps, clock_f32.slice(0, 2)),
-                actor: Adam::new(cfg.lr, cfg.beta1, cfg.adam_eps, clock_f32.slice(2, 2)),
-                alpha: Adam::new(
-                    cfg.alpha_lr,
-                    cfg.alpha_beta1,
-                    cfg.adam_eps,
-                    clock_f32.slice(4, 2),
-                ),
-                aux: Adam::new(
-                    cfg.encoder_lr,
-                    cfg.beta1,
-                    cfg.adam_eps,
-                    clock_f32.slice(6, 2),
-                ),
-                aux_encoder: Adam::new(
-                    cfg.encoder_lr,
-                    cfg.beta1,
-                    cfg.adam_eps,
-                    clock_f32.slice(8, 2),
-                ),
-            },
-            clock,
+            opt: Optimisers::new(&cfg, clock_f32),
+            clock: b.upload_u32(&[cfg.seed, 0, 0, cfg.seed, 0])?,
             clock_f32,
             updates: 0,
-            freeze_targets: false,
             reuse_critic_features: false,
-            no_reuse: false,
+            testing: Testing::default(),
             out: b.alloc_f32(a + N_STATS)?,
             pending: None,
             fetched: None,
@@ -379,73 +345,10 @@ impl Agent {
         })
     }
 
-    fn build_aux<B: Ops>(
-        b: &mut B,
-        cfg: &AgentConfig,
-        kind: AuxLoss,
-        enc_len: usize,
-        seed: u64,
-    ) -> Result<Aux> {
-        let (n, a, f, h) = (cfg.batch, cfg.action_dim, cfg.feature_dim, cfg.aux_hidden);
-        let mut s = ParamSpec::new();
-        Mlp::register(&mut s, "dyn", f + a, &[h], f)?;
-        LayerNorm::register(&mut s, "dyn_ln", f)?;
-        Mlp::register(&mut s, "pred", f, &[h], f)?;
-        if kind != AuxLoss::Pred {
-            Mlp::register(&mut s, "cons", f, &[h], f)?;
-        }
-        if kind == AuxLoss::PredContrastive {
-            s.add("w", &[f, f], Kind::Weight, Init::Orthogonal { gain: 1.0 })?;
-        }
-        let set = ParamSet::new(b, s, seed)?;
-        let dyn_on = Mlp::new(b, &set, "dyn", f + a, &[h], f, n, true)?;
-        let ln_on = LayerNorm::new(b, &set, "dyn_ln", f, n)?;
-        let dyn_tg = Mlp::new(b, &set, "dyn", f + a, &[h], f, n, false)?;
-        let ln_tg = LayerNorm::new(b, &set, "dyn_ln", f, n)?;
-        let pred = Mlp::new(b, &set, "pred", f, &[h], f, n, true)?;
-        let cons = if kind != AuxLoss::Pred {
-            Some(Mlp::new(b, &set, "cons", f, &[h], f, n, true)?)
-        } else {
-            None
-        };
-        let (w, w_grad, nce) = if kind == AuxLoss::PredContrastive {
-            let p = set.get("w", &[f, f])?;
-            let scratch = InfoNceScratch {
-                kw: alloc(b, n * f)?,
-                prob: alloc(b, n * n)?,
-                dlogits: alloc(b, n * n)?,
-                dlk: alloc(b, n * f)?,
-            };
-            (Some(p.value), Some(p.grad), Some(scratch))
-        } else {
-            (None, None, None)
-        };
-        let zeroed = |b: &mut B| -> Result<Buf> {
-            let x = b.alloc_f32(enc_len)?;
-            b.fill(x.view(), 0.0)?;
-            Ok(x)
-        };
-        let (enc_m, enc_v) = (zeroed(b)?, zeroed(b)?);
-        Ok(Aux {
-            dyn_on,
-            ln_on,
-            dyn_tg,
-            ln_tg,
-            pred,
-            cons,
-            w,
-            w_grad,
-            nce,
-            enc_m,
-            enc_v,
-            in_on: alloc(b, n * (f + a))?,
-            in_tg: alloc(b, n * (f + a))?,
-            dp: alloc(b, n * f)?,
-            dc: alloc(b, n * f)?,
-            dh: alloc(b, n * f)?,
-            dz: alloc(b, n * f)?,
-            set,
-        })
+    /// Tests only: the switches of [`Testing`].
+    #[doc(hidden)]
+    pub fn testing(&mut self) -> &mut Testing {
+        &mut self.testing
     }
 
     pub fn encoder_config(&self) -> &EncoderConfig {
@@ -486,9 +389,10 @@ impl Agent {
             max_off: self.cfg.obs.max_offset(),
             same_offsets: same,
         };
-        let idx_obs = self.idx_both.slice(0, n * stack);
-        let idx_next = self.idx_both.slice(n * stack, n * stack);
         self.write_clock(b, replay)?;
+        let bt = &self.batch;
+        let idx_obs = bt.idx_both.slice(0, n * stack);
+        let idx_next = bt.idx_both.slice(n * stack, n * stack);
         b.sample_batch(
             self.clock.slice(0, 3),
             replay.table.view(),
@@ -496,13 +400,12 @@ impl Agent {
             replay.rewards.view(),
             idx_obs,
             idx_next,
-            self.offs_obs.view(),
-            self.offs_next.view(),
-            self.act,
-            self.rew,
+            bt.offs_obs.view(),
+            bt.offs_next.view(),
+            bt.act,
+            bt.rew,
             shape,
         )?;
-        let in_len = self.enc_cfg.input_len();
         match self.cfg.obs {
             ObsSpec::Pixels { image, mode, .. } => {
                 let s = AugmentShape {
@@ -514,36 +417,25 @@ impl Agent {
                     mode,
                 };
                 let fr = replay.frames();
-                b.augment(
-                    fr,
-                    idx_obs,
-                    self.offs_obs.view(),
-                    self.aug_both.slice(0, n * in_len),
-                    s,
-                )?;
+                let in_len = self.enc_cfg.input_len();
+                b.augment(fr, idx_obs, bt.offs_obs.view(), bt.obs(n, in_len, false), s)?;
                 b.augment(
                     fr,
                     idx_next,
-                    self.offs_next.view(),
-                    self.aug_both.slice(n * in_len, n * in_len),
+                    bt.offs_next.view(),
+                    bt.obs(n, in_len, true),
                     s,
                 )?;
-                if let Some(c) = self.center_both {
+                if let Some(c) = bt.center_both {
                     let s2 = AugmentShape { n: 2 * n, ..s };
-                    b.augment(
-                        fr,
-                        self.idx_both.view(),
-                        self.offs_center.view(),
-                        c.view(),
-                        s2,
-                    )?;
+                    b.augment(fr, bt.idx_both.view(), bt.offs_center.view(), c.view(), s2)?;
                 }
             }
             ObsSpec::State { dim } => {
                 b.gather_rows(
                     replay.chunks[0],
-                    self.idx_both.view(),
-                    self.aug_both.view(),
+                    bt.idx_both.view(),
+                    bt.aug_both.view(),
                     dim,
                 )?;
             }
@@ -580,7 +472,7 @@ impl Agent {
         if self.aux.is_some() {
             // The actor step ran the critic encoder on this batch's obs with the weights the aux
             // step sees (it changes no critic tensor): its activations serve the aux step too.
-            self.reuse_critic_features = actor && !self.no_reuse;
+            self.reuse_critic_features = actor && !self.testing.no_reuse;
             self.aux_step(b)?;
             self.reuse_critic_features = false;
         }
@@ -608,245 +500,160 @@ impl Agent {
 
     fn parse_stats(&self, s: &[f32]) -> Stats {
         let alpha = s[S_LOG_ALPHA].exp();
-        let (pred, cons) = match self.cfg.aux {
-            AuxLoss::None => (None, None),
-            AuxLoss::Pred => (Some(s[S_PRED]), None),
-            _ => (Some(s[S_PRED]), Some(s[S_CONS])),
+        let (pred, cons) = match &self.aux {
+            None => (false, false),
+            Some(x) => x.loss.reports(),
         };
         Stats {
             critic_loss: s[S_Q1] + s[S_Q2],
             actor_loss: -alpha * s[S_ENTROPY] - s[S_QMIN],
             alpha,
             entropy: s[S_ENTROPY],
-            pred_loss: pred,
-            cons_loss: cons,
+            pred_loss: pred.then_some(s[S_PRED]),
+            cons_loss: cons.then_some(s[S_CONS]),
         }
     }
 
     fn obs_view(&self) -> View {
-        let n = self.cfg.batch * self.enc_cfg.input_len();
-        self.aug_both.slice(0, n)
+        self.batch
+            .obs(self.cfg.batch, self.enc_cfg.input_len(), false)
     }
 
     fn next_view(&self) -> View {
-        let n = self.cfg.batch * self.enc_cfg.input_len();
-        self.aug_both.slice(n, n)
+        self.batch
+            .obs(self.cfg.batch, self.enc_cfg.input_len(), true)
     }
 
-    /// `a ~ pi(. | obs)` into pol_a / pol_logp (pol_x, eps saved for the backward).
-    /// `a ~ pi(. | obs)`; `conv_features`: the critic encoder's conv output on `obs` with the
-    /// current (tied) conv weights, if it has just been computed (the actor then runs its head only).
-    fn policy<B: Ops>(
-        &mut self,
-        b: &mut B,
-        obs: View,
-        stream: u32,
-        conv_features: Option<View>,
-    ) -> Result<()> {
-        let (n, a) = (self.cfg.batch, self.cfg.action_dim);
-        let z = match conv_features {
-            Some(flat) => self.actor_enc.forward_head(b, flat, n)?,
-            None => self.actor_enc.forward(b, obs, n, true)?,
-        };
-        // The trunk's output stays in its buffer until the next trunk forward: the backward's x.
-        self.pol_x = self.trunk.forward(b, z, n)?;
-        b.randn(self.clock.slice(0, 2), stream, self.eps)?;
-        b.policy_fwd(
-            self.pol_x,
-            self.eps,
-            self.pol_a,
-            self.pol_logp,
-            self.pol_mean,
-            n,
-            a,
-        )
-    }
-
-    /// Critic loss gradients into the critic's grads (convs included).
+    /// Critic loss gradients into the critic's grads (convs included):
+    /// `(Q1(s, a) - y)^2 + (Q2(s, a) - y)^2`, `y = r + gamma (min Q'(s', a') - alpha log pi(a'|s'))`
+    /// with `a' ~ pi(s')`.
     fn critic_grads<B: Ops>(&mut self, b: &mut B) -> Result<()> {
-        let (n, a, f) = (self.cfg.batch, self.cfg.action_dim, self.cfg.feature_dim);
+        let n = self.cfg.batch;
         let (obs, next) = (self.obs_view(), self.next_view());
-        // Target: y = r + gamma (min Q'(s', a') - alpha log pi(a'|s')), a' ~ pi(s').
-        if !self.freeze_targets {
-            self.policy(b, next, STREAM_NEXT_POLICY, None)?;
-            let zt = self.target_enc.forward(b, next, n, true)?;
-            b.concat(zt, self.pol_a, self.tin, n, f, a)?;
-            let t1 = self.tq1.forward(b, self.tin, n)?;
-            let t2 = self.tq2.forward(b, self.tin, n)?;
+        let bt = &self.batch;
+        if !self.testing.freeze_targets {
+            let key = (self.clock.slice(0, 2), STREAM_NEXT_POLICY);
+            self.actor.sample(b, next, key, None)?;
+            let (t1, t2) = self.critic_target.forward(b, next, self.actor.a, n, true)?;
+            let alpha = self.log_alpha.params.view();
+            let y = self.y;
             b.td_target(
-                self.rew,
-                self.not_done,
+                bt.rew,
+                bt.not_done,
                 t1,
                 t2,
-                self.pol_logp,
-                self.log_alpha.params.view(),
-                self.y,
+                self.actor.logp,
+                alpha,
+                y,
                 self.cfg.discount,
             )?;
         }
-        // Q(s, a) with gradients into the whole critic, convs included.
-        let z = self.critic_enc.forward(b, obs, n, false)?;
-        b.concat(z, self.act, self.qin, n, f, a)?;
-        let q1 = self.q1.forward(b, self.qin, n)?;
-        let q2 = self.q2.forward(b, self.qin, n)?;
+        let (q1, q2) = self.critic.forward(b, obs, bt.act, n, false)?;
+        let (dq1, dq2) = self.critic.dq();
         let st = self.stats;
         b.mse_fwd(q1, self.y, st.slice(S_Q1, 1))?;
         b.mse_fwd(q2, self.y, st.slice(S_Q2, 1))?;
-        b.mse_bwd(q1, self.y, 1.0, self.dq1, false)?;
-        b.mse_bwd(q2, self.y, 1.0, self.dq2, false)?;
-        let d1 = self.q1.backward_dx(b, self.dq1, false)?;
-        b.split(d1, Some(self.dz), None, n, f, a, false)?;
-        let d2 = self.q2.backward_dx(b, self.dq2, false)?;
-        b.split(d2, Some(self.dz), None, n, f, a, true)?;
-        self.critic_enc.backward(b, self.dz, false)
+        b.mse_bwd(q1, self.y, 1.0, dq1, false)?;
+        b.mse_bwd(q2, self.y, 1.0, dq2, false)?;
+        self.critic.backward(b)
     }
 
     fn critic_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         self.critic_grads(b)?;
-        self.opt.critic.step(b, &self.critic)
+        self.opt.critic.step(b, &self.critic.set)
     }
 
     /// Actor loss gradients into the actor's grads (fc, LayerNorm, trunk) and the temperature
-    /// loss gradient into log alpha's.
+    /// loss gradient into log alpha's: `mean(alpha log pi(a|s) - min Q(s, a))`, `a ~ pi(s)`.
     fn actor_grads<B: Ops>(&mut self, b: &mut B) -> Result<()> {
-        let (n, a, f) = (self.cfg.batch, self.cfg.action_dim, self.cfg.feature_dim);
+        let n = self.cfg.batch;
         let obs = self.obs_view();
         // Q(s, pi(s)) through the updated critic, encoder detached; the actor's encoder shares
         // its convs (tied, just updated by the critic step), so it runs its head on the same
         // conv features.
-        let z = self.critic_enc.forward(b, obs, n, true)?;
-        let flat = (!self.no_reuse)
-            .then(|| self.critic_enc.features())
+        let z = self.critic.encode(b, obs, n, true)?;
+        let flat = (!self.testing.no_reuse)
+            .then(|| self.critic.enc.features())
             .transpose()?;
-        self.policy(b, obs, STREAM_ACTOR, flat)?;
-        b.concat(z, self.pol_a, self.qin, n, f, a)?;
-        let q1 = self.q1.forward(b, self.qin, n)?;
-        let q2 = self.q2.forward(b, self.qin, n)?;
+        let key = (self.clock.slice(0, 2), STREAM_ACTOR);
+        self.actor.sample(b, obs, key, flat)?;
+        let (q1, q2) = self.critic.q(b, z, self.actor.a, n)?;
         b.min2_fwd(q1, q2, self.qmin)?;
         let st = self.stats;
-        b.sum_axes(
-            self.qmin,
-            st.slice(S_QMIN, 1),
-            n,
-            1,
-            1,
-            1.0 / n as f32,
-            false,
-        )?;
-        // Loss mean(alpha log pi - min Q): d/dlogp = alpha / n, d/dminQ = -1 / n.
+        let mean = 1.0 / n as f32;
+        b.sum_axes(self.qmin, st.slice(S_QMIN, 1), n, 1, 1, mean, false)?;
+        // d/dlogp = alpha / n, d/dminQ = -1 / n.
         let la = self.log_alpha.get("log_alpha", &[1])?;
+        let entropy = self.cfg.target_entropy();
+        let st_entropy = st.slice(S_ENTROPY, 1);
         b.temperature(
-            self.pol_logp,
+            self.actor.logp,
             la.value,
-            self.cfg.target_entropy(),
+            entropy,
             self.dlogp,
             la.grad,
-            st.slice(S_ENTROPY, 1),
+            st_entropy,
         )?;
         b.copy(la.value, st.slice(S_LOG_ALPHA, 1))?;
-        b.fill(self.dqmin, -1.0 / n as f32)?;
-        b.min2_bwd(q1, q2, self.dqmin, self.dq1, self.dq2, false)?;
-        let d1 = self.q1.backward_input(b, self.dq1)?;
-        b.split(d1, None, Some(self.da), n, f, a, false)?;
-        let d2 = self.q2.backward_input(b, self.dq2)?;
-        b.split(d2, None, Some(self.da), n, f, a, true)?;
-        b.policy_bwd(
-            self.pol_x, self.eps, self.pol_a, self.da, self.dlogp, self.dpol, n, a, false,
-        )?;
-        let dzx = self.trunk.backward_dx(b, self.dpol, false)?;
-        self.actor_enc.backward(b, dzx, false)
+        b.fill(self.dqmin, -mean)?;
+        let (dq1, dq2) = self.critic.dq();
+        b.min2_bwd(q1, q2, self.dqmin, dq1, dq2, false)?;
+        self.critic.backward_action(b, self.da)?;
+        self.actor.backward(b, self.da, self.dlogp)
     }
 
     fn actor_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         self.actor_grads(b)?;
-        self.opt.actor.step(b, &self.actor)?;
+        self.opt.actor.step(b, &self.actor.set)?;
         self.opt.alpha.step(b, &self.log_alpha)
     }
 
     /// Aux loss gradients into the aux networks' grads and the critic encoder's.
     fn aux_grads<B: Ops>(&mut self, b: &mut B) -> Result<()> {
-        let (n, a, f) = (self.cfg.batch, self.cfg.action_dim, self.cfg.feature_dim);
+        let (n, f) = (self.cfg.batch, self.cfg.feature_dim);
         let obs = self.obs_view();
-        let both = match self.center_both {
+        let both = match self.batch.center_both {
             Some(c) => c.view(),
-            None => self.aug_both.view(),
+            None => self.batch.aug_both.view(),
         };
-        let cfg = self.cfg.clone();
-        let st = self.stats;
-        let aux = self.aux.as_mut().expect("aux step without aux networks");
+        let frozen = self.testing.freeze_targets;
         // Targets: zbar_t, zbar_{t+1} from the target encoder, no gradient; they stay in the
         // target encoder's output until its next forward.
-        let zbar = if self.freeze_targets {
-            self.target_enc.output(2 * n)
+        let zbar = if frozen {
+            self.critic_target.enc.output(2 * n)
         } else {
-            self.target_enc.forward(b, both, 2 * n, true)?
+            self.critic_target.encode(b, both, 2 * n, true)?
         };
-        let (zbar_t, zbar_next) = (zbar.slice(0, n * f), zbar.slice(n * f, n * f));
-        // zhat_{t+1} = h(zbar_t, a_t) with the current h, no gradient.
-        let zhat = if self.freeze_targets {
-            aux.ln_tg.output(n)
-        } else {
-            b.concat(zbar_t, self.act, aux.in_tg, n, f, a)?;
-            let ht = aux.dyn_tg.forward(b, aux.in_tg, n)?;
-            aux.ln_tg.forward(b, ht, n)?
-        };
-        // Online: z'_t with gradients into the convs.
+        // Online: z_t with gradients into the convs.
         let z = if self.reuse_critic_features {
-            self.critic_enc.reattach()?
+            self.critic.enc.reattach()?
         } else {
-            self.critic_enc.forward(b, obs, n, false)?
+            self.critic.encode(b, obs, n, false)?
         };
-        b.concat(z, self.act, aux.in_on, n, f, a)?;
-        let ho = aux.dyn_on.forward(b, aux.in_on, n)?;
-        let hz = aux.ln_on.forward(b, ho, n)?;
-        let p = aux.pred.forward(b, hz, n)?;
-        b.cosine_fwd(p, zbar_next, st.slice(S_PRED, 1), n, f)?;
-        b.cosine_bwd(p, zbar_next, cfg.lambda_pred, aux.dp, n, f, false)?;
-        let dh_pred = aux.pred.backward_dx(b, aux.dp, false)?;
-        b.copy(dh_pred, aux.dh)?;
-        if let Some(cons) = aux.cons.as_mut() {
-            let c = cons.forward(b, hz, n)?;
-            match (aux.w, aux.nce) {
-                (Some(w), Some(scratch)) => {
-                    b.infonce_fwd(c, zhat, w, st.slice(S_CONS, 1), scratch, n, f)?;
-                    b.infonce_bwd(
-                        c,
-                        zhat,
-                        w,
-                        scratch,
-                        cfg.lambda_cons,
-                        aux.dc,
-                        aux.w_grad.expect("w grad"),
-                        n,
-                        f,
-                        false,
-                    )?;
-                }
-                _ => {
-                    b.cosine_fwd(c, zhat, st.slice(S_CONS, 1), n, f)?;
-                    b.cosine_bwd(c, zhat, cfg.lambda_cons, aux.dc, n, f, false)?;
-                }
-            }
-            let dh_cons = cons.backward_dx(b, aux.dc, false)?;
-            // dh += dh_cons (split with an empty second block is a strided add).
-            b.add(dh_cons, aux.dh)?;
-        }
-        let dho = aux.ln_on.backward(b, aux.dh, false)?;
-        let dcat = aux.dyn_on.backward_dx(b, dho, false)?;
-        b.split(dcat, Some(aux.dz), None, n, f, a, false)?;
-        // dyn_tg and ln_tg ran without gradients: their tensors' gradients are dyn_on's alone.
-        self.critic_enc.backward(b, aux.dz, false)
+        let x = AuxBatch {
+            z,
+            zbar_t: zbar.slice(0, n * f),
+            zbar_next: zbar.slice(n * f, n * f),
+            act: self.batch.act,
+            stats: [self.stats.slice(S_PRED, 1), self.stats.slice(S_CONS, 1)],
+            frozen_targets: frozen,
+        };
+        let aux = self.aux.as_mut().expect("aux step without an aux loss");
+        let dz = aux.loss.grads(b, &x)?;
+        self.critic.encoder_backward(b, dz)
     }
 
     fn aux_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         self.aux_grads(b)?;
-        let aux = self.aux.as_ref().expect("aux step without aux networks");
-        self.opt.aux.step(b, &aux.set)?;
+        let aux = self.aux.as_ref().expect("aux step without an aux loss");
+        self.opt.aux.step(b, aux.loss.params())?;
         // The aux optimiser also holds the critic encoder, with moments of its own (a second
         // torch optimiser over the same tensors) and its own step count.
+        let (m, v) = (aux.enc_m, aux.enc_v);
+        let set = &self.critic.set;
         self.opt
             .aux_encoder
-            .step_range(b, &self.critic, self.enc_range, aux.enc_m, aux.enc_v)
+            .step_range(b, set, self.enc_range, m, v)
     }
 
     /// Tests: draws the batch of update `self.updates` and writes one loss's gradients at the
@@ -871,17 +678,17 @@ impl Agent {
 
     /// The aux networks' parameter set, if the variant has one.
     pub fn aux_set(&self) -> Option<&ParamSet> {
-        self.aux.as_ref().map(|a| &a.set)
+        self.aux.as_ref().map(|a| a.loss.params())
     }
 
+    /// Critic target EMA: tau per range (encoder, then the Q heads).
     fn target_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         let r = self.enc_range;
-        let total = self.critic.spec().total();
+        let total = self.critic.set.spec().total();
         let ranges = [
             Range {
-                off: r.off,
-                len: r.len,
                 value: self.cfg.encoder_tau,
+                ..r
             },
             Range {
                 off: r.off + r.len,
@@ -889,7 +696,7 @@ impl Agent {
                 value: self.cfg.critic_tau,
             },
         ];
-        crate::optim::ema(b, &self.critic, &self.critic_target, &ranges)
+        crate::optim::ema(b, &self.critic.set, &self.critic_target.set, &ranges)
     }
 
     /// The action for one observation: `deterministic` gives tanh(mu) (evaluation), else a draw
@@ -902,18 +709,20 @@ impl Agent {
         counter: u64,
     ) -> Result<Vec<f32>> {
         let a = self.cfg.action_dim;
+        let ac = &self.acting;
         match (obs, self.cfg.obs) {
             (super::Frame::Pixels(px), ObsSpec::Pixels { image, mode, stack }) => {
-                if px.len() != stack * 3 * image * image {
+                let frame = 3 * image * image;
+                if px.len() != stack * frame {
                     return Err(Error::Train(format!(
                         "act: observation of {} bytes, expected {}",
                         px.len(),
-                        stack * 3 * image * image
+                        stack * frame
                     )));
                 }
                 // Each frame from a whole word on, as augment reads them.
                 let words: Vec<u32> = px
-                    .chunks(3 * image * image)
+                    .chunks(frame)
                     .flat_map(|f| {
                         f.chunks(4).map(|c| {
                             let mut q = [0u8; 4];
@@ -922,7 +731,8 @@ impl Agent {
                         })
                     })
                     .collect();
-                b.write_u32(self.act_frames.view(), &words)?;
+                debug_assert_eq!(words.len(), stack * pixel_words(image));
+                b.write_u32(ac.frames.view(), &words)?;
                 let s = AugmentShape {
                     n: 1,
                     stack,
@@ -931,16 +741,12 @@ impl Agent {
                     out: self.enc_cfg.size,
                     mode,
                 };
-                b.augment(
-                    FrameChunks::one(&self.act_frames.view()),
-                    self.act_idx.view(),
-                    self.act_offs.view(),
-                    self.act_obs,
-                    s,
-                )?;
+                let frames = ac.frames.view();
+                let frames = FrameChunks::one(&frames);
+                b.augment(frames, ac.idx.view(), ac.offs.view(), ac.obs, s)?;
             }
             (super::Frame::State(x), ObsSpec::State { dim }) if x.len() == dim => {
-                b.write(self.act_obs, x)?;
+                b.write(ac.obs, x)?;
             }
             _ => {
                 return Err(Error::Train(
@@ -948,30 +754,22 @@ impl Agent {
                 ))
             }
         }
-        let z = self.actor_enc.forward(b, self.act_obs, 1, true)?;
-        let px = self.trunk.forward(b, z, 1)?;
+        let px = self.actor.forward(b, ac.obs, 1, None)?;
         if deterministic {
-            b.fill(self.act_eps, 0.0)?;
+            b.fill(ac.eps, 0.0)?;
         } else {
             b.write_u32(self.clock.slice(4, 1), &[counter as u32])?;
-            b.randn(self.clock.slice(3, 2), STREAM_ACT, self.act_eps)?;
+            b.randn(self.clock.slice(3, 2), STREAM_ACT, ac.eps)?;
         }
         // The action goes into `out` beside the last update's statistics: one read for both.
-        let (sampled, mean) = (self.pol_a.slice(0, a), self.pol_mean.slice(0, a));
+        let (sampled, mean) = (self.actor.a.slice(0, a), self.actor.mean.slice(0, a));
         let (sampled, mean) = if deterministic {
             (sampled, self.out.slice(0, a))
         } else {
             (self.out.slice(0, a), mean)
         };
-        b.policy_fwd(
-            px,
-            self.act_eps,
-            sampled,
-            self.pol_logp.slice(0, 1),
-            mean,
-            1,
-            a,
-        )?;
+        let logp = self.actor.logp.slice(0, 1);
+        b.policy_fwd(px, ac.eps, sampled, logp, mean, 1, a)?;
         let v = b.read(self.out.view())?;
         if let Some(u) = self.pending.take() {
             self.fetched = Some((u, self.parse_stats(&v[a..])));
@@ -984,23 +782,17 @@ impl Agent {
     /// obtained. Reads back. Uses the first row of the batch buffers, which the next update
     /// overwrites before it reads them, so training is unchanged.
     pub fn q_value<B: Ops>(&mut self, b: &mut B, action: &[f32]) -> Result<f32> {
-        let (a, f) = (self.cfg.action_dim, self.cfg.feature_dim);
+        let a = self.cfg.action_dim;
         if action.len() != a {
             return Err(Error::Train(format!(
                 "q_value: action of {} values, expected {a}",
                 action.len()
             )));
         }
-        let act = self.act.slice(0, a);
+        let act = self.batch.act.slice(0, a);
         b.write(act, action)?;
-        let z = self.critic_enc.forward(b, self.act_obs, 1, true)?;
-        let qin = self.qin.slice(0, f + a);
-        b.concat(z, act, qin, 1, f, a)?;
-        let q1 = self.q1.forward(b, qin, 1)?;
-        let q1 = b.read(q1)?[0];
-        let q2 = self.q2.forward(b, qin, 1)?;
-        let q2 = b.read(q2)?[0];
-        Ok(q1.min(q2))
+        let (q1, q2) = self.critic.forward(b, self.acting.obs, act, 1, true)?;
+        Ok(b.read(q1)?[0].min(b.read(q2)?[0]))
     }
 
     /// Reads the last update's statistics back (a sync of its own; `act` brings them along).
@@ -1082,13 +874,13 @@ impl Agent {
 
     fn sets(&self) -> Vec<(&'static str, &ParamSet)> {
         let mut v = vec![
-            ("critic", &self.critic),
-            ("critic_target", &self.critic_target),
-            ("actor", &self.actor),
+            ("critic", &self.critic.set),
+            ("critic_target", &self.critic_target.set),
+            ("actor", &self.actor.set),
             ("log_alpha", &self.log_alpha),
         ];
         if let Some(aux) = &self.aux {
-            v.push(("aux", &aux.set));
+            v.push(("aux", aux.loss.params()));
         }
         v
     }

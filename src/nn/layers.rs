@@ -12,7 +12,7 @@ use crate::Result;
 /// The ReLU gain of the conv init.
 pub const RELU_GAIN: f32 = std::f32::consts::SQRT_2;
 
-fn alloc<B: Ops>(b: &mut B, len: usize) -> Result<View> {
+fn alloc<B: Ops + ?Sized>(b: &mut B, len: usize) -> Result<View> {
     Ok(b.alloc_f32(len)?.view())
 }
 
@@ -55,7 +55,7 @@ impl Linear {
     }
 
     /// `need_dx`: allocate an input-gradient buffer (false for a network's first layer).
-    pub fn new<B: Ops>(
+    pub fn new<B: Ops + ?Sized>(
         b: &mut B,
         set: &ParamSet,
         name: &str,
@@ -83,7 +83,7 @@ impl Linear {
         })
     }
 
-    pub fn forward<B: Ops>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
+    pub fn forward<B: Ops + ?Sized>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
         check_batch("Linear::forward", n, self.n_max)?;
         let y = self.y.slice(0, n * self.out);
         b.linear_fwd(x, self.w.value, self.b.value, y, n, self.inp, self.out)?;
@@ -94,7 +94,7 @@ impl Linear {
 
     /// Parameter gradients (`acc` adds) and, if `want_dx` (and built with `need_dx`), the input
     /// gradient, overwritten.
-    pub fn backward<B: Ops>(
+    pub fn backward<B: Ops + ?Sized>(
         &mut self,
         b: &mut B,
         dy: View,
@@ -106,7 +106,7 @@ impl Linear {
 
     /// `grads`: None leaves the parameter gradients alone (a path that only carries the gradient
     /// through the layer, such as the actor's through the critic's Q heads); Some(acc) as backward.
-    pub fn backward_with<B: Ops>(
+    pub fn backward_with<B: Ops + ?Sized>(
         &mut self,
         b: &mut B,
         dy: View,
@@ -157,6 +157,32 @@ impl Linear {
     }
 }
 
+/// An MLP's sizes: the one description both [`Mlp::register`] and [`Mlp::new`] take.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct MlpShape {
+    pub inp: usize,
+    pub hidden: Vec<usize>,
+    pub out: usize,
+}
+
+impl MlpShape {
+    pub fn new(inp: usize, hidden: &[usize], out: usize) -> Self {
+        Self {
+            inp,
+            hidden: hidden.to_vec(),
+            out,
+        }
+    }
+
+    /// Input, hidden and output sizes in order.
+    fn dims(&self) -> Vec<usize> {
+        let mut d = vec![self.inp];
+        d.extend_from_slice(&self.hidden);
+        d.push(self.out);
+        d
+    }
+}
+
 /// Linear - ReLU - ... - Linear, hidden sizes given; no activation after the last layer.
 pub struct Mlp {
     pub layers: Vec<Linear>,
@@ -168,39 +194,24 @@ pub struct Mlp {
 
 impl Mlp {
     /// `name.0`, `name.1`, ... one Linear each.
-    pub fn register(
-        spec: &mut ParamSpec,
-        name: &str,
-        inp: usize,
-        hidden: &[usize],
-        out: usize,
-    ) -> Result<()> {
-        let dims = Self::dims(inp, hidden, out);
-        for (i, d) in dims.windows(2).enumerate() {
+    pub fn register(spec: &mut ParamSpec, name: &str, shape: &MlpShape) -> Result<()> {
+        for (i, d) in shape.dims().windows(2).enumerate() {
             Linear::register(spec, &format!("{name}.{i}"), d[0], d[1])?;
         }
         Ok(())
     }
 
-    fn dims(inp: usize, hidden: &[usize], out: usize) -> Vec<usize> {
-        let mut d = vec![inp];
-        d.extend_from_slice(hidden);
-        d.push(out);
-        d
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    pub fn new<B: Ops>(
+    /// The layers of `name` in `set` (registered with the same `shape`), for batches up to
+    /// `n_max`; `need_dx`: whether backward can give the input gradient.
+    pub fn new<B: Ops + ?Sized>(
         b: &mut B,
         set: &ParamSet,
         name: &str,
-        inp: usize,
-        hidden: &[usize],
-        out: usize,
+        shape: &MlpShape,
         n_max: usize,
         need_dx: bool,
     ) -> Result<Self> {
-        let dims = Self::dims(inp, hidden, out);
+        let dims = shape.dims();
         let mut layers = Vec::new();
         for (i, d) in dims.windows(2).enumerate() {
             layers.push(Linear::new(
@@ -215,7 +226,7 @@ impl Mlp {
         }
         let mut acts = Vec::new();
         let mut dacts = Vec::new();
-        for &h in hidden {
+        for &h in &shape.hidden {
             acts.push(alloc(b, n_max * h)?);
             dacts.push(alloc(b, n_max * h)?);
         }
@@ -227,7 +238,7 @@ impl Mlp {
         })
     }
 
-    pub fn forward<B: Ops>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
+    pub fn forward<B: Ops + ?Sized>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
         let mut h = x;
         let last = self.layers.len() - 1;
         for (i, l) in self.layers.iter_mut().enumerate() {
@@ -245,18 +256,18 @@ impl Mlp {
     }
 
     /// The parameter gradients of the last forward from `dy` (`acc` adds to them).
-    pub fn backward<B: Ops>(&mut self, b: &mut B, dy: View, acc: bool) -> Result<()> {
+    pub fn backward<B: Ops + ?Sized>(&mut self, b: &mut B, dy: View, acc: bool) -> Result<()> {
         self.backward_with(b, dy, Some(acc), false).map(|_| ())
     }
 
     /// As [`Mlp::backward`], and the input gradient it computed (built with `need_dx`).
-    pub fn backward_dx<B: Ops>(&mut self, b: &mut B, dy: View, acc: bool) -> Result<View> {
+    pub fn backward_dx<B: Ops + ?Sized>(&mut self, b: &mut B, dy: View, acc: bool) -> Result<View> {
         self.backward_with(b, dy, Some(acc), true)?
             .ok_or_else(|| Self::no_dx("Mlp::backward_dx"))
     }
 
     /// The input gradient alone, parameter gradients untouched (built with `need_dx`).
-    pub fn backward_input<B: Ops>(&mut self, b: &mut B, dy: View) -> Result<View> {
+    pub fn backward_input<B: Ops + ?Sized>(&mut self, b: &mut B, dy: View) -> Result<View> {
         self.backward_with(b, dy, None, true)?
             .ok_or_else(|| Self::no_dx("Mlp::backward_input"))
     }
@@ -268,7 +279,7 @@ impl Mlp {
         }
     }
 
-    fn backward_with<B: Ops>(
+    fn backward_with<B: Ops + ?Sized>(
         &mut self,
         b: &mut B,
         dy: View,
@@ -313,7 +324,7 @@ impl LayerNorm {
         spec.add(&format!("{name}.bias"), &[f], Kind::Bias, Init::Const(0.0))
     }
 
-    pub fn new<B: Ops>(
+    pub fn new<B: Ops + ?Sized>(
         b: &mut B,
         set: &ParamSet,
         name: &str,
@@ -334,7 +345,7 @@ impl LayerNorm {
         })
     }
 
-    pub fn forward<B: Ops>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
+    pub fn forward<B: Ops + ?Sized>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
         check_batch("LayerNorm::forward", n, self.n_max)?;
         let y = self.y.slice(0, n * self.f);
         b.layernorm_fwd(
@@ -358,7 +369,7 @@ impl LayerNorm {
     }
 
     /// Gain and bias gradients (`acc` adds) and the input gradient (overwritten).
-    pub fn backward<B: Ops>(&mut self, b: &mut B, dy: View, acc: bool) -> Result<View> {
+    pub fn backward<B: Ops + ?Sized>(&mut self, b: &mut B, dy: View, acc: bool) -> Result<View> {
         let x = saved("LayerNorm::backward", self.x)?;
         let n = self.n;
         let dx = self.dx.slice(0, n * self.f);
@@ -413,7 +424,7 @@ impl Conv2d {
 
     /// `shape.n` is the maximum batch; `grads`: whether backward may run, `need_dx`: whether it
     /// may be asked for the input's gradient.
-    pub fn new<B: Ops>(
+    pub fn new<B: Ops + ?Sized>(
         b: &mut B,
         set: &ParamSet,
         name: &str,
@@ -451,7 +462,7 @@ impl Conv2d {
     }
 
     /// `relu(conv(x) + b)`.
-    pub fn forward<B: Ops>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
+    pub fn forward<B: Ops + ?Sized>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
         check_batch("Conv2d::forward", n, self.shape.n)?;
         let s = self.at(n);
         let y = self.y.slice(0, s.y_len());
@@ -463,7 +474,7 @@ impl Conv2d {
 
     /// From `dact`, the gradient of the last forward's output: the ReLU's mask (from that output),
     /// then the conv's gradients; `acc` adds to the parameter gradients (and dx).
-    pub fn backward<B: Ops>(
+    pub fn backward<B: Ops + ?Sized>(
         &mut self,
         b: &mut B,
         dact: View,
@@ -618,7 +629,7 @@ impl PixelEncoder {
 
     /// An encoder whose convs and head both live in `set`; `conv_grads`: whether backward can
     /// reach the convs (false for a target encoder or an encoder only ever run detached).
-    pub fn new<B: Ops>(
+    pub fn new<B: Ops + ?Sized>(
         b: &mut B,
         set: &ParamSet,
         name: &str,
@@ -632,7 +643,7 @@ impl PixelEncoder {
     /// An encoder whose convs are `conv_name`'s in `conv_set` (views into that set's buffers, not a
     /// copy) and whose fc and LayerNorm are `head_name`'s in `head_set`.
     #[allow(clippy::too_many_arguments)]
-    pub fn with_convs_from<B: Ops>(
+    pub fn with_convs_from<B: Ops + ?Sized>(
         b: &mut B,
         conv_set: &ParamSet,
         conv_name: &str,
@@ -692,7 +703,13 @@ impl PixelEncoder {
 
     /// `x[n, c_in, size, size]` -> `z[n, F]`. `detach`: the following backward stops at the fc's
     /// input (the convs get no gradient), as the actor's and the critic target's paths need.
-    pub fn forward<B: Ops>(&mut self, b: &mut B, x: View, n: usize, detach: bool) -> Result<View> {
+    pub fn forward<B: Ops + ?Sized>(
+        &mut self,
+        b: &mut B,
+        x: View,
+        n: usize,
+        detach: bool,
+    ) -> Result<View> {
         ensure(
             "PixelEncoder::forward",
             detach || self.conv_grads || self.convs.is_empty(),
@@ -720,11 +737,22 @@ impl PixelEncoder {
     /// fc, LayerNorm (and tanh) over conv features computed elsewhere: an encoder whose convs are
     /// tied to another's runs only its head when that other has just run the convs on the same
     /// input ([`PixelEncoder::features`]). Detached: the backward stops at the fc's input.
-    pub fn forward_head<B: Ops>(&mut self, b: &mut B, flat: View, n: usize) -> Result<View> {
+    pub fn forward_head<B: Ops + ?Sized>(
+        &mut self,
+        b: &mut B,
+        flat: View,
+        n: usize,
+    ) -> Result<View> {
         self.head(b, flat, n, true)
     }
 
-    fn head<B: Ops>(&mut self, b: &mut B, h: View, n: usize, detach: bool) -> Result<View> {
+    fn head<B: Ops + ?Sized>(
+        &mut self,
+        b: &mut B,
+        h: View,
+        n: usize,
+        detach: bool,
+    ) -> Result<View> {
         let f = self.fc.forward(b, h, n)?;
         let mut z = self.ln.forward(b, f, n)?;
         if let Some((t, _)) = self.tanh {
@@ -763,7 +791,7 @@ impl PixelEncoder {
 
     /// Gradients of the head (and, unless the forward was detached, the convs); `acc` adds to the
     /// parameter gradients. The input is the observation and takes no gradient.
-    pub fn backward<B: Ops>(&mut self, b: &mut B, dz: View, acc: bool) -> Result<()> {
+    pub fn backward<B: Ops + ?Sized>(&mut self, b: &mut B, dz: View, acc: bool) -> Result<()> {
         let mut d = dz;
         if let Some((t, dt)) = self.tanh {
             let dt = dt.slice(0, dz.len);

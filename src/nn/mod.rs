@@ -4,5 +4,7 @@
 pub mod layers;
 pub mod params;
 
-pub use layers::{Conv2d, EncoderConfig, LayerNorm, Linear, Mlp, PixelEncoder, RELU_GAIN};
+pub use layers::{
+    Conv2d, EncoderConfig, LayerNorm, Linear, Mlp, MlpShape, PixelEncoder, RELU_GAIN,
+};
 pub use params::{orthogonal, Entry, Init, Kind, Param, ParamSet, ParamSpec};

@@ -214,7 +214,7 @@ pub struct ParamSet {
 impl ParamSet {
     /// Allocates the buffers, writes the initial parameters (drawn from `seed`) and zeroes the
     /// gradients and moments.
-    pub fn new<B: Backend>(b: &mut B, spec: ParamSpec, seed: u64) -> Result<Self> {
+    pub fn new<B: Backend + ?Sized>(b: &mut B, spec: ParamSpec, seed: u64) -> Result<Self> {
         let n = spec.total();
         ensure("ParamSet::new", n > 0, || "no tensors registered".into())?;
         let params = b.alloc_f32(n)?;
@@ -236,7 +236,7 @@ impl ParamSet {
 
     /// A set with `other`'s table and current parameter values (a target network's start), zero
     /// gradients and moments; copies instead of re-running the init.
-    pub fn copy_of<B: Backend>(b: &mut B, other: &ParamSet) -> Result<Self> {
+    pub fn copy_of<B: Backend + ?Sized>(b: &mut B, other: &ParamSet) -> Result<Self> {
         let n = other.spec.total();
         let values = b.read(other.params.view())?;
         let params = b.alloc_f32(n)?;

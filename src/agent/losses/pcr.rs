@@ -1,0 +1,186 @@
+//! PCR's auxiliary loss (docs/algorithm.md#losses): a dynamics model h (MLP + LayerNorm) on
+//! `[z_t | a_t]`, the prediction term `L_pred = cos(q_alpha(h(z_t, a_t)), zbar_{t+1})` and the
+//! consistency term against `zhat_{t+1} = h(zbar_t, a_t)`: cosine through q_beta (`pcr`), InfoNCE
+//! through q_beta and a bilinear W (`pcr-contrastive`), or none (`pcr-no-cons`).
+use super::{AuxBatch, AuxiliaryLoss};
+use crate::agent::{AgentConfig, AuxLoss};
+use crate::backend::{InfoNceScratch, Ops, View};
+use crate::nn::{Init, Kind, LayerNorm, Mlp, MlpShape, ParamSet, ParamSpec};
+use crate::Result;
+
+/// The consistency term.
+enum Consistency {
+    None,
+    /// Cosine through q_beta.
+    Cosine {
+        head: Mlp,
+        dc: View,
+    },
+    /// InfoNCE through q_beta and W.
+    InfoNce {
+        head: Mlp,
+        dc: View,
+        w: View,
+        w_grad: View,
+        scratch: InfoNceScratch,
+    },
+}
+
+pub struct Pcr {
+    set: ParamSet,
+    /// h on the online features (with gradient) and on the target features (without).
+    dyn_on: Mlp,
+    ln_on: LayerNorm,
+    dyn_tg: Mlp,
+    ln_tg: LayerNorm,
+    /// q_alpha.
+    pred: Mlp,
+    cons: Consistency,
+    lambda_pred: f32,
+    lambda_cons: f32,
+    in_on: View,
+    in_tg: View,
+    dp: View,
+    dh: View,
+    dz: View,
+    n: usize,
+    f: usize,
+    a: usize,
+}
+
+impl Pcr {
+    pub fn new<B: Ops>(b: &mut B, cfg: &AgentConfig, seed: u64) -> Result<Self> {
+        let (n, a, f, h) = (cfg.batch, cfg.action_dim, cfg.feature_dim, cfg.aux_hidden);
+        let dynamics = MlpShape::new(f + a, &[h], f);
+        let head = MlpShape::new(f, &[h], f);
+        let (cosine, infonce) = match cfg.aux {
+            AuxLoss::PredCons => (true, false),
+            AuxLoss::PredContrastive => (false, true),
+            _ => (false, false),
+        };
+        let mut s = ParamSpec::new();
+        Mlp::register(&mut s, "dyn", &dynamics)?;
+        LayerNorm::register(&mut s, "dyn_ln", f)?;
+        Mlp::register(&mut s, "pred", &head)?;
+        if cosine || infonce {
+            Mlp::register(&mut s, "cons", &head)?;
+        }
+        if infonce {
+            s.add("w", &[f, f], Kind::Weight, Init::Orthogonal { gain: 1.0 })?;
+        }
+        let set = ParamSet::new(b, s, seed)?;
+        let alloc = |b: &mut B, len: usize| -> Result<View> { Ok(b.alloc_f32(len)?.view()) };
+        let dyn_on = Mlp::new(b, &set, "dyn", &dynamics, n, true)?;
+        let ln_on = LayerNorm::new(b, &set, "dyn_ln", f, n)?;
+        let dyn_tg = Mlp::new(b, &set, "dyn", &dynamics, n, false)?;
+        let ln_tg = LayerNorm::new(b, &set, "dyn_ln", f, n)?;
+        let pred = Mlp::new(b, &set, "pred", &head, n, true)?;
+        let cons = if cosine || infonce {
+            Some(Mlp::new(b, &set, "cons", &head, n, true)?)
+        } else {
+            None
+        };
+        let cons = match cons {
+            None => Consistency::None,
+            Some(head) if cosine => Consistency::Cosine {
+                head,
+                dc: alloc(b, n * f)?,
+            },
+            Some(head) => {
+                let p = set.get("w", &[f, f])?;
+                Consistency::InfoNce {
+                    head,
+                    dc: alloc(b, n * f)?,
+                    w: p.value,
+                    w_grad: p.grad,
+                    scratch: InfoNceScratch {
+                        kw: alloc(b, n * f)?,
+                        prob: alloc(b, n * n)?,
+                        dlogits: alloc(b, n * n)?,
+                        dlk: alloc(b, n * f)?,
+                    },
+                }
+            }
+        };
+        Ok(Self {
+            in_on: alloc(b, n * (f + a))?,
+            in_tg: alloc(b, n * (f + a))?,
+            dp: alloc(b, n * f)?,
+            dh: alloc(b, n * f)?,
+            dz: alloc(b, n * f)?,
+            dyn_on,
+            ln_on,
+            dyn_tg,
+            ln_tg,
+            pred,
+            cons,
+            lambda_pred: cfg.lambda_pred,
+            lambda_cons: cfg.lambda_cons,
+            set,
+            n,
+            f,
+            a,
+        })
+    }
+}
+
+impl AuxiliaryLoss for Pcr {
+    fn params(&self) -> &ParamSet {
+        &self.set
+    }
+
+    fn reports(&self) -> (bool, bool) {
+        (true, !matches!(self.cons, Consistency::None))
+    }
+
+    fn grads(&mut self, b: &mut dyn Ops, x: &AuxBatch) -> Result<View> {
+        let (n, f, a) = (self.n, self.f, self.a);
+        // zhat_{t+1} = h(zbar_t, a_t) with the current h, no gradient.
+        let zhat = if x.frozen_targets {
+            self.ln_tg.output(n)
+        } else {
+            b.concat(x.zbar_t, x.act, self.in_tg, n, f, a)?;
+            let ht = self.dyn_tg.forward(b, self.in_tg, n)?;
+            self.ln_tg.forward(b, ht, n)?
+        };
+        b.concat(x.z, x.act, self.in_on, n, f, a)?;
+        let ho = self.dyn_on.forward(b, self.in_on, n)?;
+        let hz = self.ln_on.forward(b, ho, n)?;
+        let p = self.pred.forward(b, hz, n)?;
+        b.cosine_fwd(p, x.zbar_next, x.stats[0], n, f)?;
+        b.cosine_bwd(p, x.zbar_next, self.lambda_pred, self.dp, n, f, false)?;
+        let dh_pred = self.pred.backward_dx(b, self.dp, false)?;
+        b.copy(dh_pred, self.dh)?;
+        let lambda = self.lambda_cons;
+        let cons_head = match &mut self.cons {
+            Consistency::None => None,
+            Consistency::Cosine { head, dc } => {
+                let c = head.forward(b, hz, n)?;
+                b.cosine_fwd(c, zhat, x.stats[1], n, f)?;
+                b.cosine_bwd(c, zhat, lambda, *dc, n, f, false)?;
+                Some((head, *dc))
+            }
+            Consistency::InfoNce {
+                head,
+                dc,
+                w,
+                w_grad,
+                scratch,
+            } => {
+                let c = head.forward(b, hz, n)?;
+                b.infonce_fwd(c, zhat, *w, x.stats[1], *scratch, n, f)?;
+                b.infonce_bwd(c, zhat, *w, *scratch, lambda, *dc, *w_grad, n, f, false)?;
+                Some((head, *dc))
+            }
+        };
+        if let Some((head, dc)) = cons_head {
+            let dh_cons = head.backward_dx(b, dc, false)?;
+            b.add(dh_cons, self.dh)?;
+        }
+        let dho = self.ln_on.backward(b, self.dh, false)?;
+        let dcat = self.dyn_on.backward_dx(b, dho, false)?;
+        b.split(dcat, Some(self.dz), None, n, f, a, false)?;
+        // dyn_tg and ln_tg ran without gradients: their tensors' gradients are dyn_on's alone.
+        Ok(self.dz)
+    }
+}
