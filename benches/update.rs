@@ -2,7 +2,7 @@
 //! the paper's (batch 512, 108 x 108 translate), with GFLOP/s from the analytic count and the
 //! fraction of each adapter's peak. `cargo bench --bench update` runs both sizes; under `cargo test`
 //! (no `--bench` argument) only the small one runs, once, as a smoke test.
-use pcr_gpu::agent::AuxLoss;
+use pcr_gpu::agent::losses::pcr::PCR;
 use pcr_gpu::backend::cpu::CpuBackend;
 use pcr_gpu::backend::gpu::GpuBackend;
 use pcr_gpu::bench::cpu_peak_gflops;
@@ -16,7 +16,7 @@ fn main() {
         &[(2, 84)]
     };
     let iters = if full { 5 } else { 1 };
-    let variants = [("pcr", AuxLoss::PredCons), ("rad", AuxLoss::None)];
+    let variants = [("pcr", Some(&PCR)), ("rad", None)];
     let mut gpu = GpuBackend::new(None).ok();
     let gpu_peak = gpu.as_mut().map(|g| g.peak_gflops(3).unwrap_or(f64::NAN));
     let cpu_peak = cpu_peak_gflops();

@@ -3,7 +3,10 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::{rl as cpu_rl, CpuBackend};
 use pcr_gpu::backend::gpu::GpuBackend;
-use pcr_gpu::backend::{AugmentMode, AugmentShape, Backend, Buf, DType, FrameChunks, RlOps, View};
+use pcr_gpu::backend::{
+    AugmentMode, AugmentShape, Backend, Buf, DType, FrameChunks, PolicyBwd, PolicyFwd, RlOps,
+    TdTarget, View,
+};
 use rand::RngExt;
 
 /// Policy inputs: mu and raw log-std in [-scale, scale], eps in [-1.5, 1.5].
@@ -22,10 +25,26 @@ fn policy_fwd_both(seed: u64, n: usize, a: usize) {
     let (ac, ag) = out2(&mut c, &mut g, n * a);
     let (lc, lg) = out2(&mut c, &mut g, n);
     let (mc, mg) = out2(&mut c, &mut g, n * a);
-    c.policy_fwd(xc.view(), ec.view(), ac.view(), lc.view(), mc.view(), n, a)
-        .unwrap();
-    g.policy_fwd(xg.view(), eg.view(), ag.view(), lg.view(), mg.view(), n, a)
-        .unwrap();
+    c.policy_fwd(PolicyFwd {
+        x: xc.view(),
+        eps: ec.view(),
+        action: ac.view(),
+        logp: lc.view(),
+        mean_action: mc.view(),
+        n,
+        a,
+    })
+    .unwrap();
+    g.policy_fwd(PolicyFwd {
+        x: xg.view(),
+        eps: eg.view(),
+        action: ag.view(),
+        logp: lg.view(),
+        mean_action: mg.view(),
+        n,
+        a,
+    })
+    .unwrap();
     let what = format!("policy_fwd n={n} a={a}");
     assert_close32(
         &format!("{what} action"),
@@ -72,32 +91,40 @@ fn policy_fwd_outputs_sharing_a_buffer() {
     let ac = c.alloc_f32(n * a).unwrap();
     let lc = c.alloc_f32(n).unwrap();
     let mc = c.alloc_f32(n * a).unwrap();
-    c.policy_fwd(xc.view(), ec.view(), ac.view(), lc.view(), mc.view(), n, a)
-        .unwrap();
+    c.policy_fwd(PolicyFwd {
+        x: xc.view(),
+        eps: ec.view(),
+        action: ac.view(),
+        logp: lc.view(),
+        mean_action: mc.view(),
+        n,
+        a,
+    })
+    .unwrap();
     let want = [read(&mut c, ac), read(&mut c, lc), read(&mut c, mc)];
     // Layout in one flat buffer: [gap 3][mean][gap 2][logp][action][gap 1].
     let (mo, lo, ao) = (3, 3 + n * a + 2, 3 + n * a + 2 + n);
     let len = ao + n * a + 1;
     let (fc, fg) = out2(&mut c, &mut g, len);
-    c.policy_fwd(
-        xc.view(),
-        ec.view(),
-        fc.slice(ao, n * a),
-        fc.slice(lo, n),
-        fc.slice(mo, n * a),
+    c.policy_fwd(PolicyFwd {
+        x: xc.view(),
+        eps: ec.view(),
+        action: fc.slice(ao, n * a),
+        logp: fc.slice(lo, n),
+        mean_action: fc.slice(mo, n * a),
         n,
         a,
-    )
+    })
     .unwrap();
-    g.policy_fwd(
-        xg.view(),
-        eg.view(),
-        fg.slice(ao, n * a),
-        fg.slice(lo, n),
-        fg.slice(mo, n * a),
+    g.policy_fwd(PolicyFwd {
+        x: xg.view(),
+        eps: eg.view(),
+        action: fg.slice(ao, n * a),
+        logp: fg.slice(lo, n),
+        mean_action: fg.slice(mo, n * a),
         n,
         a,
-    )
+    })
     .unwrap();
     for (name, flat) in [("cpu", read(&mut c, fc)), ("gpu", read(&mut *g, fg))] {
         assert_close32(
@@ -128,25 +155,25 @@ fn policy_fwd_outputs_sharing_a_buffer() {
     // action and mean in one buffer, logp in another.
     let (pc, pg) = out2(&mut c, &mut g, 2 * n * a);
     let (lc2, lg2) = out2(&mut c, &mut g, n);
-    g.policy_fwd(
-        xg.view(),
-        eg.view(),
-        pg.slice(n * a, n * a),
-        lg2.view(),
-        pg.slice(0, n * a),
+    g.policy_fwd(PolicyFwd {
+        x: xg.view(),
+        eps: eg.view(),
+        action: pg.slice(n * a, n * a),
+        logp: lg2.view(),
+        mean_action: pg.slice(0, n * a),
         n,
         a,
-    )
+    })
     .unwrap();
-    c.policy_fwd(
-        xc.view(),
-        ec.view(),
-        pc.slice(n * a, n * a),
-        lc2.view(),
-        pc.slice(0, n * a),
+    c.policy_fwd(PolicyFwd {
+        x: xc.view(),
+        eps: ec.view(),
+        action: pc.slice(n * a, n * a),
+        logp: lc2.view(),
+        mean_action: pc.slice(0, n * a),
         n,
         a,
-    )
+    })
     .unwrap();
     let pair = read(&mut *g, pg);
     assert_close32("gpu pair action", &pair[n * a..], &want[0], GPU_TOL);
@@ -175,10 +202,26 @@ fn policy_tanh_is_accurate_per_element() {
     let (ac, ag) = out2(&mut c, &mut g, n);
     let (lc, lg) = out2(&mut c, &mut g, n);
     let (mc, mg) = out2(&mut c, &mut g, n);
-    c.policy_fwd(xc.view(), ec.view(), ac.view(), lc.view(), mc.view(), n, 1)
-        .unwrap();
-    g.policy_fwd(xg.view(), eg.view(), ag.view(), lg.view(), mg.view(), n, 1)
-        .unwrap();
+    c.policy_fwd(PolicyFwd {
+        x: xc.view(),
+        eps: ec.view(),
+        action: ac.view(),
+        logp: lc.view(),
+        mean_action: mc.view(),
+        n,
+        a: 1,
+    })
+    .unwrap();
+    g.policy_fwd(PolicyFwd {
+        x: xg.view(),
+        eps: eg.view(),
+        action: ag.view(),
+        logp: lg.view(),
+        mean_action: mg.view(),
+        n,
+        a: 1,
+    })
+    .unwrap();
     let got = read(&mut *g, mg);
     let want = read(&mut c, mc);
     for i in 0..n {
@@ -198,7 +241,15 @@ fn policy_bwd_case(seed: u64, n: usize, a: usize, acc: bool) {
     let (x, eps) = (to32(&x), to32(&eps));
     // Forward on the CPU once, so both backward passes see the same action.
     let (mut act, mut lp, mut mean) = (vec![0.0; n * a], vec![0.0; n], vec![0.0; n * a]);
-    cpu_rl::policy_fwd(&x, &eps, &mut act, &mut lp, &mut mean, n, a);
+    cpu_rl::policy_fwd(PolicyFwd {
+        x: &x,
+        eps: &eps,
+        action: &mut act,
+        logp: &mut lp,
+        mean_action: &mut mean,
+        n,
+        a,
+    });
     let da = to32(&randv(seed + 2, n * a, 1.0));
     let dl = to32(&randv(seed + 3, n, 1.0));
     let (xc, xg) = up2(&mut c, &mut g, &x);
@@ -211,29 +262,29 @@ fn policy_bwd_case(seed: u64, n: usize, a: usize, acc: bool) {
     } else {
         out2(&mut c, &mut g, n * 2 * a)
     };
-    c.policy_bwd(
-        xc.view(),
-        ec.view(),
-        acc_c.view(),
-        dac.view(),
-        dlc.view(),
-        dxc.view(),
+    c.policy_bwd(PolicyBwd {
+        x: xc.view(),
+        eps: ec.view(),
+        action: acc_c.view(),
+        daction: dac.view(),
+        dlogp: dlc.view(),
+        dx: dxc.view(),
         n,
         a,
         acc,
-    )
+    })
     .unwrap();
-    g.policy_bwd(
-        xg.view(),
-        eg.view(),
-        acc_g.view(),
-        dag.view(),
-        dlg.view(),
-        dxg.view(),
+    g.policy_bwd(PolicyBwd {
+        x: xg.view(),
+        eps: eg.view(),
+        action: acc_g.view(),
+        daction: dag.view(),
+        dlogp: dlg.view(),
+        dx: dxg.view(),
         n,
         a,
         acc,
-    )
+    })
     .unwrap();
     assert_close32(
         &format!("policy_bwd n={n} a={a} acc={acc}"),
@@ -261,7 +312,15 @@ fn policy_bwd_cpu_matches_finite_differences() {
         let dl = randv(43, n, 1.0);
         let fwd = |x: &[f64]| {
             let (mut act, mut lp, mut mean) = (vec![0.0; n * a], vec![0.0; n], vec![0.0; n * a]);
-            cpu_rl::policy_fwd(x, &eps, &mut act, &mut lp, &mut mean, n, a);
+            cpu_rl::policy_fwd(PolicyFwd {
+                x,
+                eps: &eps,
+                action: &mut act,
+                logp: &mut lp,
+                mean_action: &mut mean,
+                n,
+                a,
+            });
             (act, lp)
         };
         let (act, _) = fwd(&x);
@@ -270,7 +329,17 @@ fn policy_bwd_cpu_matches_finite_differences() {
             "inputs too near the kink"
         );
         let mut dx = vec![0.0; n * 2 * a];
-        cpu_rl::policy_bwd(&x, &eps, &act, &da, &dl, &mut dx, n, a, false);
+        cpu_rl::policy_bwd(PolicyBwd {
+            x: &x,
+            eps: &eps,
+            action: &act,
+            daction: &da,
+            dlogp: &dl,
+            dx: &mut dx,
+            n,
+            a,
+            acc: false,
+        });
         let fd = fd_grad(&x, 1e-6, |x| {
             let (act, lp) = fwd(x);
             dot(&act, &da) + dot(&lp, &dl)
@@ -278,7 +347,17 @@ fn policy_bwd_cpu_matches_finite_differences() {
         assert_close(&format!("policy dx n={n} a={a}"), &dx, &fd, FD_TOL);
         // acc adds the same gradient on top.
         let mut dx2 = vec![1.0; n * 2 * a];
-        cpu_rl::policy_bwd(&x, &eps, &act, &da, &dl, &mut dx2, n, a, true);
+        cpu_rl::policy_bwd(PolicyBwd {
+            x: &x,
+            eps: &eps,
+            action: &act,
+            daction: &da,
+            dlogp: &dl,
+            dx: &mut dx2,
+            n,
+            a,
+            acc: true,
+        });
         let want: Vec<f64> = dx.iter().map(|v| v + 1.0).collect();
         assert_close("policy dx acc", &dx2, &want, 1e-12);
     }
@@ -412,27 +491,27 @@ fn td_target_gpu_matches_cpu_and_formula() {
         // log_alpha as one element inside a larger parameter buffer.
         let (pc, pg) = up2(&mut c, &mut g, &[0.5, la[0], 0.7]);
         let (yc, yg) = out2(&mut c, &mut g, n);
-        c.td_target(
-            rc.view(),
-            nc.view(),
-            ac.view(),
-            bc.view(),
-            lc.view(),
-            pc.slice(1, 1),
-            yc.view(),
+        c.td_target(TdTarget {
+            r: rc.view(),
+            not_done: nc.view(),
+            q1: ac.view(),
+            q2: bc.view(),
+            logp: lc.view(),
+            log_alpha: pc.slice(1, 1),
+            y: yc.view(),
             discount,
-        )
+        })
         .unwrap();
-        g.td_target(
-            rg.view(),
-            ng.view(),
-            ag.view(),
-            bg.view(),
-            lg.view(),
-            pg.slice(1, 1),
-            yg.view(),
+        g.td_target(TdTarget {
+            r: rg.view(),
+            not_done: ng.view(),
+            q1: ag.view(),
+            q2: bg.view(),
+            logp: lg.view(),
+            log_alpha: pg.slice(1, 1),
+            y: yg.view(),
             discount,
-        )
+        })
         .unwrap();
         let want = read(&mut c, yc);
         let alpha = (la[0] as f64).exp();
@@ -753,55 +832,55 @@ fn bad_shapes<B: Backend + RlOps>(b: &mut B) {
     let mean = b.alloc_f32(2 * 3).unwrap();
     let short = b.alloc_f32(5).unwrap();
     let e = b
-        .policy_fwd(
-            x.view(),
-            short.view(),
-            act.view(),
-            lp.view(),
-            mean.view(),
-            2,
-            3,
-        )
+        .policy_fwd(PolicyFwd {
+            x: x.view(),
+            eps: short.view(),
+            action: act.view(),
+            logp: lp.view(),
+            mean_action: mean.view(),
+            n: 2,
+            a: 3,
+        })
         .unwrap_err()
         .to_string();
     assert!(e.contains("policy_fwd") && e.contains("eps"), "{e}");
     // Outputs overlapping in one buffer, and an output aliasing an input.
     let flat = b.alloc_f32(20).unwrap();
     assert!(b
-        .policy_fwd(
-            x.view(),
-            eps.view(),
-            flat.slice(0, 6),
-            flat.slice(5, 2),
-            mean.view(),
-            2,
-            3
-        )
+        .policy_fwd(PolicyFwd {
+            x: x.view(),
+            eps: eps.view(),
+            action: flat.slice(0, 6),
+            logp: flat.slice(5, 2),
+            mean_action: mean.view(),
+            n: 2,
+            a: 3
+        })
         .is_err());
     assert!(b
-        .policy_fwd(
-            x.view(),
-            eps.view(),
-            act.view(),
-            lp.view(),
-            eps.view(),
-            2,
-            3
-        )
+        .policy_fwd(PolicyFwd {
+            x: x.view(),
+            eps: eps.view(),
+            action: act.view(),
+            logp: lp.view(),
+            mean_action: eps.view(),
+            n: 2,
+            a: 3
+        })
         .is_err());
     let dx = b.alloc_f32(12).unwrap();
     let e = b
-        .policy_bwd(
-            x.view(),
-            eps.view(),
-            act.view(),
-            act.view(),
-            short.view(),
-            dx.view(),
-            2,
-            3,
-            false,
-        )
+        .policy_bwd(PolicyBwd {
+            x: x.view(),
+            eps: eps.view(),
+            action: act.view(),
+            daction: act.view(),
+            dlogp: short.view(),
+            dx: dx.view(),
+            n: 2,
+            a: 3,
+            acc: false,
+        })
         .unwrap_err()
         .to_string();
     assert!(e.contains("policy_bwd") && e.contains("dlogp"), "{e}");
@@ -833,16 +912,16 @@ fn bad_shapes<B: Backend + RlOps>(b: &mut B) {
         )
         .is_err());
     let e = b
-        .td_target(
-            lp.view(),
-            lp.view(),
-            lp.view(),
-            lp.view(),
-            lp.view(),
-            lp.view(),
-            mean.slice(0, 2),
-            0.99,
-        )
+        .td_target(TdTarget {
+            r: lp.view(),
+            not_done: lp.view(),
+            q1: lp.view(),
+            q2: lp.view(),
+            logp: lp.view(),
+            log_alpha: lp.view(),
+            y: mean.slice(0, 2),
+            discount: 0.99,
+        })
         .unwrap_err()
         .to_string();
     assert!(e.contains("td_target") && e.contains("log_alpha"), "{e}");

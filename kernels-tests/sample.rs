@@ -4,7 +4,7 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::CpuBackend;
 use pcr_gpu::backend::gpu::GpuBackend;
-use pcr_gpu::backend::{draw, randn_value, Backend, DType, RlOps, SampleShape, View};
+use pcr_gpu::backend::{draw, randn_value, Backend, DType, RlOps, SampleBatch, SampleShape, View};
 use rand::RngExt;
 
 /// A replay store of `cap` transitions: table row `t` holds frame ids `1000 t + j` (so a sampled
@@ -104,8 +104,20 @@ fn run_sample<B: Backend + RlOps>(
     };
     let [io, inx, oo, on, ao, ro] = views;
     let key = pad_u(b, &[seed, counter, size], 2);
-    b.sample_batch(key, table, actions, rewards, io, inx, oo, on, ao, ro, s)
-        .unwrap();
+    b.sample_batch(SampleBatch {
+        key,
+        table,
+        actions,
+        rewards,
+        idx_obs: io,
+        idx_next: inx,
+        offs_obs: oo,
+        offs_next: on,
+        act_out: ao,
+        rew_out: ro,
+        shape: s,
+    })
+    .unwrap();
     if let Layout::Shared = layout {
         let all = b.read_u32(io.buf().view()).unwrap();
         for k in [0, 1 + n2 + ns, 2 + 2 * ns + 2 * n2] {
@@ -315,19 +327,19 @@ fn bad_sample<B: Backend + RlOps>(b: &mut B, checks_size: bool) {
     let key = u(b, 3);
     let run_key = |b: &mut B, key: View, size, table, io, ro, s| {
         b.write_u32(key, &[1, 2, size][..key.len]).unwrap();
-        b.sample_batch(
+        b.sample_batch(SampleBatch {
             key,
             table,
-            actions.view(),
-            rewards.view(),
-            io,
-            inx,
-            oo,
-            on,
-            ao,
-            ro,
-            s,
-        )
+            actions: actions.view(),
+            rewards: rewards.view(),
+            idx_obs: io,
+            idx_next: inx,
+            offs_obs: oo,
+            offs_next: on,
+            act_out: ao,
+            rew_out: ro,
+            shape: s,
+        })
         .map_err(|e| e.to_string())
     };
     let run = |b: &mut B, size, table, io, ro, s| run_key(b, key, size, table, io, ro, s);

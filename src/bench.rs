@@ -5,7 +5,7 @@
 //! update amortises it.
 use crate::backend::{
     AdamParams, AugmentMode, AugmentShape, Backend, Conv2dShape, DType, FrameChunks,
-    InfoNceScratch, LinearOps, MatmulShape, Range, View,
+    InfoNceScratch, LinearOps, MatmulShape, PolicyBwd, PolicyFwd, Range, TdTarget, View,
 };
 use crate::Result;
 use std::time::Instant;
@@ -421,7 +421,18 @@ fn critic_cases<B: BenchOps + 'static>(
             format!("[{n}]"),
             (6 * n) as f64,
             24.0 * n as f64,
-            move |b: &mut B| b.td_target(r, nd, q, t, lp, la, y, 0.99),
+            move |b: &mut B| {
+                b.td_target(TdTarget {
+                    r,
+                    not_done: nd,
+                    q1: q,
+                    q2: t,
+                    logp: lp,
+                    log_alpha: la,
+                    y,
+                    discount: 0.99,
+                })
+            },
         ));
         cases.push(mem_case(
             "min2_fwd",
@@ -454,14 +465,36 @@ fn policy_cases<B: BenchOps + 'static>(
             format!("[{n},{}]", 2 * A),
             (30 * n * A) as f64,
             4.0 * (5 * n * A) as f64,
-            move |b: &mut B| b.policy_fwd(x, eps, act, lp, mean, n, A),
+            move |b: &mut B| {
+                b.policy_fwd(PolicyFwd {
+                    x,
+                    eps,
+                    action: act,
+                    logp: lp,
+                    mean_action: mean,
+                    n,
+                    a: A,
+                })
+            },
         ));
         cases.push(mem_case(
             "policy_bwd",
             format!("[{n},{}]", 2 * A),
             (40 * n * A) as f64,
             4.0 * (6 * n * A) as f64,
-            move |b: &mut B| b.policy_bwd(x, eps, act, da, dlp, dx, n, A, false),
+            move |b: &mut B| {
+                b.policy_bwd(PolicyBwd {
+                    x,
+                    eps,
+                    action: act,
+                    daction: da,
+                    dlogp: dlp,
+                    dx,
+                    n,
+                    a: A,
+                    acc: false,
+                })
+            },
         ));
     }
     Ok(())

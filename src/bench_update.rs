@@ -1,6 +1,6 @@
 //! `pcr-gpu bench update`: the complete update (critic, actor, temperature, aux, EMA) timed after
 //! warm-up on random data of the real shapes, with an analytic count of its floating-point work.
-use crate::agent::{Agent, AgentConfig, AuxLoss, Frame, FrameKind, ObsSpec, Replay};
+use crate::agent::{Agent, AgentConfig, Frame, FrameKind, LossVariant, ObsSpec, Replay};
 use crate::backend::{AugmentMode, Ops};
 use crate::error::Error;
 use crate::Result;
@@ -14,22 +14,21 @@ use std::time::Instant;
 ///   enc_fwd = sum_i conv_i + flat F;   enc_bwd_full = 2 flat F + conv_0 + 2 (conv_1 + conv_2 + conv_3)
 ///   (fc dw and dx, conv0 dw only, the others dw and dx);   enc_bwd_head = flat F (the detached actor head)
 ///   q_fwd = (F+A) H + H H + H;  q_bwd = 2 q_fwd;  q_bwd_input = q_fwd
-///   t_fwd = F H + H H + 2 A H;  t_bwd = 2 t_fwd;  d_fwd = (F+A) G + G F;  d_bwd = 2 d_fwd;
-///   p_fwd = 2 F G;  p_bwd = 2 p_fwd
+///   t_fwd = F H + H H + 2 A H;  t_bwd = 2 t_fwd
 /// critic = B (enc_fwd + t_fwd + enc_fwd + 2 q_fwd + enc_fwd + 2 q_fwd + 2 q_bwd + enc_bwd_full)
 /// actor = B (enc_fwd + t_fwd + enc_fwd + 2 q_fwd + 2 q_bwd_input + t_bwd + enc_bwd_head)
-/// aux = B (2 enc_fwd + d_fwd + enc_fwd + d_fwd + p_fwd + p_bwd + d_bwd + enc_bwd_full)
-///       + [cons head] B (p_fwd + p_bwd) + [InfoNCE] 3 (B F F + B B F)
+/// aux = B (2 enc_fwd + enc_fwd + enc_bwd_full) + the loss's own products ([`LossVariant::flops`];
+///       PCR's: B (2 d_fwd + p_fwd + p_bwd + d_bwd) + [cons head] B (p_fwd + p_bwd) + [InfoNCE]
+///       3 (B F F + B B F), with d_fwd = (F+A) G + G F, d_bwd = 2 d_fwd, p_fwd = 2 F G, p_bwd = 2 p_fwd)
 /// (benches/torch_reference.py counts the same way.) The count is of the update as specified;
 /// pcr-gpu runs less than that (the actor's head and the aux step reuse the critic encoder's
 /// activations of the same obs and weights), so its GFLOP/s is an effective rate.
 pub fn update_flops(cfg: &AgentConfig) -> f64 {
-    let (b, a, f, h, g) = (
+    let (b, a, f, h) = (
         cfg.batch as f64,
         cfg.action_dim as f64,
         cfg.feature_dim as f64,
         cfg.hidden as f64,
-        cfg.aux_hidden as f64,
     );
     let enc = match cfg.obs {
         ObsSpec::Pixels { stack, .. } => crate::nn::EncoderConfig::pixels(
@@ -56,10 +55,6 @@ pub fn update_flops(cfg: &AgentConfig) -> f64 {
     let (q_bwd, q_bwd_input) = (2.0 * q_fwd, q_fwd);
     let t_fwd = f * h + h * h + 2.0 * a * h;
     let t_bwd = 2.0 * t_fwd;
-    let d_fwd = (f + a) * g + g * f;
-    let d_bwd = 2.0 * d_fwd;
-    let p_fwd = 2.0 * f * g;
-    let p_bwd = 2.0 * p_fwd;
     let critic = b
         * (enc_fwd
             + t_fwd
@@ -71,19 +66,11 @@ pub fn update_flops(cfg: &AgentConfig) -> f64 {
             + enc_bwd_full);
     let actor =
         b * (enc_fwd + t_fwd + enc_fwd + 2.0 * q_fwd + 2.0 * q_bwd_input + t_bwd + enc_bwd_head);
+    // The aux step's encoder passes (targets of obs and next obs, the online features, their
+    // backward); the loss's own products come from its variant.
     let aux = match cfg.aux {
-        AuxLoss::None => 0.0,
-        kind => {
-            let mut x = b
-                * (2.0 * enc_fwd + d_fwd + enc_fwd + d_fwd + p_fwd + p_bwd + d_bwd + enc_bwd_full);
-            if kind != AuxLoss::Pred {
-                x += b * (p_fwd + p_bwd);
-            }
-            if kind == AuxLoss::PredContrastive {
-                x += 3.0 * (b * f * f + b * b * f);
-            }
-            x
-        }
+        None => 0.0,
+        Some(v) => b * (3.0 * enc_fwd + enc_bwd_full) + (v.flops)(cfg) / 2.0,
     };
     2.0 * (critic + actor + aux)
 }
@@ -91,7 +78,12 @@ pub fn update_flops(cfg: &AgentConfig) -> f64 {
 /// The agent of docs/algorithm.md#networks at `batch` and encoder input `image_size` (84: crop
 /// of 100; 108: translate of 100; other sizes crop or translate from image_size +- 16 / 8),
 /// action dim `a`.
-pub fn bench_config(aux: AuxLoss, batch: usize, image_size: usize, a: usize) -> AgentConfig {
+pub fn bench_config(
+    aux: Option<&'static LossVariant>,
+    batch: usize,
+    image_size: usize,
+    a: usize,
+) -> AgentConfig {
     let obs = if image_size <= 100 {
         ObsSpec::Pixels {
             stack: 3,
@@ -281,17 +273,18 @@ impl UpdateResult {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::agent::losses::pcr::PCR;
 
     /// The same count as benches/torch_reference.py's `update_gflop` (its values for A = 6).
     #[test]
     fn flop_count_matches_the_torch_reference() {
         for (aux, batch, size, want) in [
-            (AuxLoss::PredCons, 64, 108, 119.682),
-            (AuxLoss::None, 64, 108, 71.0257),
-            (AuxLoss::PredCons, 512, 108, 957.4559),
-            (AuxLoss::PredCons, 128, 84, 138.9869),
-            (AuxLoss::None, 512, 108, 568.2057),
-            (AuxLoss::None, 128, 84, 83.2055),
+            (Some(&PCR), 64, 108, 119.682),
+            (None, 64, 108, 71.0257),
+            (Some(&PCR), 512, 108, 957.4559),
+            (Some(&PCR), 128, 84, 138.9869),
+            (None, 512, 108, 568.2057),
+            (None, 128, 84, 83.2055),
         ] {
             let got = update_flops(&bench_config(aux, batch, size, 6)) / 1e9;
             assert!(

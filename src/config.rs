@@ -25,6 +25,7 @@
 //!
 //! Units: `env_steps`, `eval_every` and `checkpoint_every` count environment (simulator control)
 //! steps, `init_steps` counts agent steps (RAD's convention), `log_every` counts updates.
+use crate::agent::{LossVariant, LOSSES};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -52,11 +53,11 @@ pub const RUN_CONFIG_FILE: &str = "config.toml";
 trait Named: Sized + Copy + PartialEq + 'static {
     /// What the enum is, for error messages ("variant").
     const WHAT: &'static str;
-    const ALL: &'static [Self];
+    fn all() -> &'static [Self];
     fn name(self) -> &'static str;
 
     fn names() -> String {
-        Self::ALL
+        Self::all()
             .iter()
             .map(|v| v.name())
             .collect::<Vec<_>>()
@@ -64,7 +65,7 @@ trait Named: Sized + Copy + PartialEq + 'static {
     }
 
     fn parse_name(s: &str) -> Result<Self> {
-        Self::ALL
+        Self::all()
             .iter()
             .copied()
             .find(|v| v.name() == s)
@@ -88,7 +89,9 @@ macro_rules! named_enum {
 
         impl Named for $ty {
             const WHAT: &'static str = $what;
-            const ALL: &'static [Self] = &[$($ty::$var),+];
+            fn all() -> &'static [Self] {
+                $ty::ALL
+            }
             fn name(self) -> &'static str {
                 match self {
                     $($ty::$var => $name),+
@@ -98,7 +101,7 @@ macro_rules! named_enum {
 
         impl $ty {
             /// Every value, in declaration order.
-            pub const ALL: &'static [$ty] = <$ty as Named>::ALL;
+            pub const ALL: &'static [$ty] = &[$($ty::$var),+];
             /// The name used in TOML, `--set` and the CLI.
             pub fn name(self) -> &'static str {
                 Named::name(self)
@@ -119,19 +122,6 @@ macro_rules! named_enum {
         }
     };
 }
-
-named_enum!(
-    /// The algorithm (docs/algorithm.md#variants).
-    Variant, "variant",
-    /// PCR: L_pred and the cosine consistency term L_cons.
-    Pcr = "pcr",
-    /// PCR without the consistency term (lambda_cons = 0).
-    PcrNoCons = "pcr-no-cons",
-    /// PCR with InfoNCE in place of L_cons (weighted by lambda_cons).
-    PcrContrastive = "pcr-contrastive",
-    /// Plain RAD-SAC: no auxiliary loss (lambda_pred = lambda_cons = 0).
-    Rad = "rad",
-);
 
 named_enum!(
     /// What the agent observes.
@@ -167,24 +157,106 @@ named_enum!(
     Random = "random",
 );
 
+/// The algorithm (docs/algorithm.md#variants): `rad` (no auxiliary loss) or one of the
+/// auxiliary losses of `agent::LOSSES` (a new loss registered there is a variant here).
+#[derive(Clone, Copy)]
+pub struct Variant(Option<&'static LossVariant>);
+
 impl Variant {
+    pub const RAD: Variant = Variant(None);
+    pub const PCR: Variant = Variant(Some(&crate::agent::losses::pcr::PCR));
+
+    /// Every variant: the auxiliary losses in their registry's order, then `rad`.
+    pub fn all() -> &'static [Variant] {
+        static ALL: std::sync::LazyLock<Vec<Variant>> = std::sync::LazyLock::new(|| {
+            let mut v: Vec<Variant> = LOSSES.iter().map(|&l| Variant(Some(l))).collect();
+            v.push(Variant::RAD);
+            v
+        });
+        &ALL
+    }
+
+    /// The name used in TOML, `--set` and the CLI.
+    pub fn name(self) -> &'static str {
+        self.0.map_or("rad", |l| l.name)
+    }
+
+    /// Its auxiliary loss; `None` for `rad`.
+    pub fn aux(self) -> Option<&'static LossVariant> {
+        self.0
+    }
+
     /// (lambda_pred, lambda_cons) of the variant's preset.
     pub fn default_lambdas(self) -> (f32, f32) {
-        match self {
-            Variant::Pcr | Variant::PcrContrastive => (1.0, 1.0),
-            Variant::PcrNoCons => (1.0, 0.0),
-            Variant::Rad => (0.0, 0.0),
-        }
+        self.0.map_or((0.0, 0.0), |l| {
+            (l.lambda_pred.unwrap_or(0.0), l.lambda_cons.unwrap_or(0.0))
+        })
     }
 
     /// Whether the variant has the prediction term L_pred.
     pub fn has_pred(self) -> bool {
-        self != Variant::Rad
+        self.0.is_some_and(|l| l.lambda_pred.is_some())
     }
 
     /// Whether the variant has a consistency term (cosine L_cons or InfoNCE).
     pub fn has_cons(self) -> bool {
-        matches!(self, Variant::Pcr | Variant::PcrContrastive)
+        self.0.is_some_and(|l| l.lambda_cons.is_some())
+    }
+}
+
+impl Named for Variant {
+    const WHAT: &'static str = "variant";
+    fn all() -> &'static [Self] {
+        Variant::all()
+    }
+    fn name(self) -> &'static str {
+        Variant::name(self)
+    }
+}
+
+impl PartialEq for Variant {
+    fn eq(&self, other: &Self) -> bool {
+        self.name() == other.name()
+    }
+}
+
+impl Eq for Variant {}
+
+impl std::hash::Hash for Variant {
+    fn hash<H: std::hash::Hasher>(&self, h: &mut H) {
+        self.name().hash(h)
+    }
+}
+
+impl fmt::Debug for Variant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl fmt::Display for Variant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Variant {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        <Variant as Named>::parse_name(s)
+    }
+}
+
+impl Serialize for Variant {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for Variant {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
     }
 }
 
@@ -927,7 +999,7 @@ mod tests {
     use crate::env::TASKS;
 
     fn pcr(task: &str) -> Config {
-        Config::preset(task, Variant::Pcr, ObsKind::Pixels).unwrap()
+        Config::preset(task, Variant::PCR, ObsKind::Pixels).unwrap()
     }
 
     fn err(r: Result<impl fmt::Debug>) -> String {
@@ -994,7 +1066,7 @@ mod tests {
 
     #[test]
     fn unknown_task_names_the_valid_tasks() {
-        let m = err(Config::preset("hopper-hop", Variant::Pcr, ObsKind::Pixels));
+        let m = err(Config::preset("hopper-hop", Variant::PCR, ObsKind::Pixels));
         assert!(m.contains("hopper-hop") && m.contains("task"), "{m}");
         for t in TASKS {
             assert!(m.contains(t), "{m}");
@@ -1003,7 +1075,7 @@ mod tests {
 
     #[test]
     fn enum_names_roundtrip_and_errors_list_names() {
-        for v in Variant::ALL {
+        for v in Variant::all() {
             assert_eq!(v.to_string().parse::<Variant>().unwrap(), *v);
         }
         for v in ObsKind::ALL {
@@ -1019,8 +1091,8 @@ mod tests {
             assert_eq!(v.to_string().parse::<TargetView>().unwrap(), *v);
         }
         assert_eq!(
-            "pcr-no-cons".parse::<Variant>().unwrap(),
-            Variant::PcrNoCons
+            "pcr-no-cons".parse::<Variant>().unwrap().aux(),
+            Some(&crate::agent::losses::pcr::PCR_NO_CONS)
         );
         let m = err("sac".parse::<Variant>());
         assert!(m.contains("pcr, pcr-no-cons, pcr-contrastive, rad"), "{m}");
@@ -1056,7 +1128,7 @@ mod tests {
     #[test]
     fn toml_roundtrip() {
         for task in TASKS {
-            for v in Variant::ALL {
+            for v in Variant::all() {
                 let mut c = Config::preset(task, *v, ObsKind::Pixels).unwrap();
                 let back: Config = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
                 assert_eq!(back, c);
@@ -1107,7 +1179,7 @@ mod tests {
         c.apply_set("variant=rad").unwrap();
         assert_eq!(
             (c.variant, c.lambda_pred, c.lambda_cons),
-            (Variant::Rad, 0.0, 0.0)
+            (Variant::RAD, 0.0, 0.0)
         );
         c.validate().unwrap();
         // An explicit eval_seed, encoder_lr or aux_hidden_dim no longer follows its source.
@@ -1138,7 +1210,7 @@ mod tests {
         )
         .unwrap();
         // variant applies before lambda_cons (KEYS order), so the file's lambda_cons wins.
-        assert_eq!(c.variant, Variant::PcrContrastive);
+        assert_eq!(c.variant.name(), "pcr-contrastive");
         assert_eq!((c.lambda_pred, c.lambda_cons), (1.0, 0.5));
         assert_eq!((c.batch_size, c.lr, c.encoder_lr), (128, 5e-4, 5e-4));
         c.validate().unwrap();
@@ -1252,7 +1324,12 @@ mod tests {
 
     #[test]
     fn variant_lambda_rule() {
-        let c = Config::preset("walker-walk", Variant::PcrNoCons, ObsKind::Pixels).unwrap();
+        let c = Config::preset(
+            "walker-walk",
+            "pcr-no-cons".parse().unwrap(),
+            ObsKind::Pixels,
+        )
+        .unwrap();
         assert_eq!((c.lambda_pred, c.lambda_cons), (1.0, 0.0));
         c.validate().unwrap();
         let mut d = c.clone();
@@ -1262,7 +1339,7 @@ mod tests {
             m.starts_with("config key lambda_cons = 1 is not allowed with variant pcr-no-cons"),
             "{m}"
         );
-        let r = Config::preset("walker-walk", Variant::Rad, ObsKind::Pixels).unwrap();
+        let r = Config::preset("walker-walk", Variant::RAD, ObsKind::Pixels).unwrap();
         assert_eq!((r.lambda_pred, r.lambda_cons), (0.0, 0.0));
         r.validate().unwrap();
         let mut d = r.clone();

@@ -41,13 +41,21 @@ struct EvalArgs {
     backend: Option<BackendKind>,
 }
 
+/// The variant names (`rad` and every registered auxiliary loss), for help texts.
+fn variant_help(lead: &str) -> String {
+    let names: Vec<&str> = pcr_gpu::config::Variant::all()
+        .iter()
+        .map(|v| v.name())
+        .collect();
+    format!("{lead}{} (docs/algorithm.md#variants).", names.join(" | "))
+}
+
 #[derive(clap::Args)]
 struct TrainArgs {
     /// The task, e.g. cartpole-swingup (see docs/algorithm.md#presets).
     #[arg(long, required_unless_present = "resume")]
     task: Option<String>,
-    /// pcr | pcr-no-cons | pcr-contrastive | rad.
-    #[arg(long)]
+    #[arg(long, help = variant_help(""))]
     variant: Option<String>,
     #[arg(long)]
     seed: Option<u32>,
@@ -79,8 +87,7 @@ struct SweepArgs {
     /// Comma-separated tasks, e.g. cheetah-run,walker-walk.
     #[arg(long)]
     tasks: String,
-    /// Comma-separated variants: pcr, pcr-no-cons, pcr-contrastive, rad.
-    #[arg(long)]
+    #[arg(long, help = variant_help("Comma-separated variants: "))]
     variants: String,
     /// 1-5 or 1,3,7.
     #[arg(long)]
@@ -111,8 +118,7 @@ struct SweepArgs {
 struct UpdateArgs {
     #[arg(long, value_enum, default_value = "gpu")]
     backend: BackendKind,
-    /// pcr | pcr-no-cons | pcr-contrastive | rad.
-    #[arg(long, default_value = "pcr")]
+    #[arg(long, default_value = "pcr", help = variant_help(""))]
     variant: String,
     #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(1..=4096))]
     batch: u32,
@@ -398,7 +404,7 @@ fn bench_update(adapter: Option<&str>, a: &UpdateArgs) -> Result<()> {
     let action_dim = a.action_dim as usize;
     let profile = a.profile;
     let v: pcr_gpu::config::Variant = variant.parse()?;
-    let cfg = bench_config(pcr_gpu::train::aux_loss(v), batch, image_size, action_dim);
+    let cfg = bench_config(v.aux(), batch, image_size, action_dim);
     let r = match backend {
         BackendKind::Gpu => {
             let mut g = GpuBackend::new(adapter).context("opening the GPU")?;

@@ -460,7 +460,7 @@ fn task_rank(task: &str) -> usize {
 }
 
 fn variant_rank(v: &str) -> usize {
-    Variant::ALL
+    Variant::all()
         .iter()
         .position(|x| x.name() == v)
         .unwrap_or(usize::MAX)
@@ -755,7 +755,10 @@ fn score_tables(md: &mut String, obs: &str, in_obs: &[&Group]) {
         md.push('\n');
     }
     // Table 2: the variants at 100k, the paper's Table 2 beside each.
-    let mut variants: Vec<String> = Variant::ALL.iter().map(|v| v.name().to_string()).collect();
+    let mut variants: Vec<String> = Variant::all()
+        .iter()
+        .map(|v| v.name().to_string())
+        .collect();
     for g in in_obs {
         if !variants.contains(&g.key.variant) {
             variants.push(g.key.variant.clone());

@@ -563,7 +563,7 @@ mod tests {
             g[0],
             Job {
                 task: "cheetah-run".into(),
-                variant: Variant::Pcr,
+                variant: Variant::PCR,
                 seed: 1,
                 dir: root.join("cheetah-run/pcr-pixels/seed1"),
             }

@@ -10,10 +10,10 @@
 //! checkpoint needs only counters, the parameters, the optimiser state, the replay and the two
 //! task RNGs. Checkpoints are written at episode ends (the environment then holds no state but
 //! its RNG), so a resumed run continues bit for bit on the CPU backend.
-use crate::agent::{Agent, AgentConfig, AuxLoss, Frame, FrameKind, ObsSpec, Replay, Stats};
+use crate::agent::{Agent, AgentConfig, Frame, FrameKind, ObsSpec, Replay, Stats};
 use crate::backend::{draw, AugmentMode, Ops};
 use crate::checkpoint::{self, Checkpoint, MetricsLog};
-use crate::config::{Augmentation, Config, ObsKind, TargetView, Variant};
+use crate::config::{Augmentation, Config, ObsKind, TargetView};
 use crate::env::pixels::{FRAME_STACK, IMAGE_SIZE};
 use crate::env::{RandomState, RunEnv, StateEnv};
 use crate::error::Error;
@@ -24,16 +24,6 @@ use std::time::Instant;
 
 /// The random-action stream of the first `init_steps` agent steps.
 const STREAM_RANDOM_ACTION: u32 = 20;
-
-/// The auxiliary loss of a variant.
-pub fn aux_loss(v: Variant) -> AuxLoss {
-    match v {
-        Variant::Rad => AuxLoss::None,
-        Variant::PcrNoCons => AuxLoss::Pred,
-        Variant::Pcr => AuxLoss::PredCons,
-        Variant::PcrContrastive => AuxLoss::PredContrastive,
-    }
-}
 
 /// The agent's configuration for a run's config and action/state sizes.
 pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentConfig {
@@ -57,7 +47,7 @@ pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentC
         feature_dim: cfg.feature_dim,
         filters: cfg.num_filters,
         encoder_tanh: cfg.encoder_tanh,
-        aux: aux_loss(cfg.variant),
+        aux: cfg.variant.aux(),
         target_center: cfg.target_view == TargetView::Center,
         lr: cfg.lr,
         encoder_lr: cfg.encoder_lr,

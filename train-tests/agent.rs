@@ -1,6 +1,12 @@
 //! The agent's update: every variant learns a fixed batch, the GPU and CPU backends agree, and the
 //! gradients of each loss match finite differences.
-use pcr_gpu::agent::{Agent, AgentConfig, AuxLoss, Frame, FrameKind, ObsSpec, Part, Replay};
+use pcr_gpu::agent::losses::pcr::{PCR, PCR_CONTRASTIVE};
+use pcr_gpu::agent::{
+    Agent, AgentConfig, Frame, FrameKind, LossVariant, ObsSpec, Part, Replay, LOSSES,
+};
+
+/// An agent's auxiliary loss (`None`: rad).
+pub type AuxLoss = Option<&'static LossVariant>;
 use pcr_gpu::backend::cpu::CpuBackend;
 use pcr_gpu::backend::gpu::{GpuBackend, Tuning};
 use pcr_gpu::backend::{AugmentMode, Backend, Conv2dShape, Ops};
@@ -18,12 +24,10 @@ pub fn gpu() -> MutexGuard<'static, Option<GpuBackend>> {
     g
 }
 
-pub const ALL: [AuxLoss; 4] = [
-    AuxLoss::None,
-    AuxLoss::Pred,
-    AuxLoss::PredCons,
-    AuxLoss::PredContrastive,
-];
+/// rad, then every registered auxiliary loss.
+pub fn all_variants() -> impl Iterator<Item = AuxLoss> {
+    std::iter::once(None).chain(LOSSES.iter().map(|&v| Some(v)))
+}
 
 /// Tiny pixels: 3 frames of 3 x 9 x 9 translated into 17 x 17 (convs 17 -> 8 -> 6 -> 4 -> 2).
 pub fn tiny_pixels() -> ObsSpec {
@@ -130,16 +134,16 @@ fn check_falls(what: &str, st: &[pcr_gpu::agent::Stats], aux: AuxLoss) {
         a.critic_loss,
         z.critic_loss
     );
-    if aux != AuxLoss::None {
+    if aux.is_some_and(|v| v.lambda_pred.is_some()) {
         let (p0, p1) = (a.pred_loss.unwrap(), z.pred_loss.unwrap());
         assert!(p1 < 0.8 * p0, "{what}: pred loss {p0} -> {p1}");
-    } else {
+    } else if aux.is_none() {
         assert!(
             a.pred_loss.is_none() && a.cons_loss.is_none(),
             "{what}: rad has no aux loss"
         );
     }
-    if matches!(aux, AuxLoss::PredCons | AuxLoss::PredContrastive) {
+    if aux.is_some_and(|v| v.lambda_cons.is_some()) {
         let (c0, c1) = (a.cons_loss.unwrap(), z.cons_loss.unwrap());
         assert!(c1 < 0.8 * c0, "{what}: cons loss {c0} -> {c1}");
     }
@@ -150,7 +154,7 @@ fn check_falls(what: &str, st: &[pcr_gpu::agent::Stats], aux: AuxLoss) {
 const NUP: usize = 100;
 #[test]
 fn every_variant_learns_a_fixed_batch_on_the_cpu() {
-    for aux in ALL {
+    for aux in all_variants() {
         for obs in [tiny_pixels(), ObsSpec::State { dim: 5 }] {
             let st = fixed_batch(&mut CpuBackend::new(), tiny(obs, aux, 4), NUP);
             check_falls(&format!("{aux:?} {obs:?}"), &st, aux);
@@ -162,7 +166,7 @@ fn every_variant_learns_a_fixed_batch_on_the_cpu() {
 fn pcr_learns_a_fixed_batch_on_the_gpu() {
     let mut g = gpu();
     let g = g.as_mut().unwrap();
-    for aux in [AuxLoss::PredCons, AuxLoss::PredContrastive] {
+    for aux in [Some(&PCR), Some(&PCR_CONTRASTIVE)] {
         let st = fixed_batch(g, tiny(tiny_pixels(), aux, 4), NUP);
         check_falls(&format!("gpu {aux:?}"), &st, aux);
     }
@@ -206,7 +210,7 @@ fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, what: 
         rel(sg.actor_loss, sc.actor_loss) < 1e-3,
         "{what}: {sg:?} vs {sc:?}"
     );
-    if aux != AuxLoss::None {
+    if aux.is_some() {
         assert!(
             rel(sg.pred_loss.unwrap(), sc.pred_loss.unwrap()) < 1e-3,
             "{what}: {sg:?} vs {sc:?}"
@@ -249,7 +253,7 @@ fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, what: 
 fn gpu_and_cpu_give_the_same_update() {
     let mut g = gpu();
     let g = g.as_mut().unwrap();
-    for aux in [AuxLoss::PredCons, AuxLoss::PredContrastive] {
+    for aux in [Some(&PCR), Some(&PCR_CONTRASTIVE)] {
         check_same_update(g, &tiny(tiny_pixels(), aux, 4), 2, "tiny");
     }
 }
@@ -271,7 +275,7 @@ fn gpu_tuned_path_gives_the_cpu_update() {
         image: 60,
         mode: AugmentMode::Translate,
     };
-    let cfg = tiny(obs, AuxLoss::PredCons, 32);
+    let cfg = tiny(obs, Some(&PCR), 32);
     let conv1 = Conv2dShape {
         n: 32,
         c_in: 9,
@@ -351,7 +355,7 @@ fn fd_check(
 
 #[test]
 fn agent_gradients_match_finite_differences() {
-    for aux in [AuxLoss::PredCons, AuxLoss::PredContrastive] {
+    for aux in [Some(&PCR), Some(&PCR_CONTRASTIVE)] {
         let mut b = CpuBackend::new();
         // Big enough that the LayerNorms see features with some spread (with 16 mostly-zero
         // features a LayerNorm's 1/std is ~300 and central differences do not converge), and
@@ -457,7 +461,7 @@ fn agent_gradients_match_finite_differences() {
 /// for bit, as recomputing them.
 #[test]
 fn reusing_the_actor_steps_features_changes_nothing() {
-    for aux in [AuxLoss::PredCons, AuxLoss::PredContrastive] {
+    for aux in [Some(&PCR), Some(&PCR_CONTRASTIVE)] {
         let cfg = tiny(tiny_pixels(), aux, 4);
         let mut out = Vec::new();
         for no_reuse in [false, true] {
@@ -509,7 +513,7 @@ fn q_after_updates<B: Ops>(
 /// gives the CPU's Q.
 #[test]
 fn q_value_leaves_training_unchanged_and_gpu_equals_cpu() {
-    let cfg = tiny(tiny_pixels(), AuxLoss::PredCons, 4);
+    let cfg = tiny(tiny_pixels(), Some(&PCR), 4);
     let mut b = CpuBackend::new();
     let (qs, with_q) = q_after_updates(&mut b, &cfg, 4, true);
     let (_, without) = q_after_updates(&mut b, &cfg, 4, false);

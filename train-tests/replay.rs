@@ -2,7 +2,9 @@
 //! wrapping without clobbering live frames), and a drawn batch's observations are those stacks.
 use pcr_gpu::agent::{Frame, FrameKind, Replay};
 use pcr_gpu::backend::cpu::CpuBackend;
-use pcr_gpu::backend::{AugmentMode, AugmentShape, Backend, DType, RlOps, SampleShape};
+use pcr_gpu::backend::{
+    AugmentMode, AugmentShape, Backend, DType, RlOps, SampleBatch, SampleShape,
+};
 
 const SIDE: usize = 4;
 const BYTES: usize = 3 * SIDE * SIDE;
@@ -116,19 +118,19 @@ fn a_drawn_batch_is_the_stacks_of_the_drawn_transitions() {
         same_offsets: true,
     };
     let key = b.upload_u32(&[5, 3, r.size() as u32]).unwrap();
-    b.sample_batch(
-        key.view(),
-        r.table.view(),
-        r.actions.view(),
-        r.rewards.view(),
-        io.view(),
-        inx.view(),
-        oo.view(),
-        on.view(),
-        ao.view(),
-        ro.view(),
-        s,
-    )
+    b.sample_batch(SampleBatch {
+        key: key.view(),
+        table: r.table.view(),
+        actions: r.actions.view(),
+        rewards: r.rewards.view(),
+        idx_obs: io.view(),
+        idx_next: inx.view(),
+        offs_obs: oo.view(),
+        offs_next: on.view(),
+        act_out: ao.view(),
+        rew_out: ro.view(),
+        shape: s,
+    })
     .unwrap();
     let shape = AugmentShape {
         n,
@@ -220,19 +222,19 @@ fn draw<B: Backend + RlOps>(
         max_off: s.max_offset() as u32,
         same_offsets: same,
     };
-    b.sample_batch(
-        key.view(),
-        r.table.view(),
-        r.actions.view(),
-        r.rewards.view(),
-        io.view(),
-        inx.view(),
-        oo.view(),
-        on.view(),
-        ao.view(),
-        ro.view(),
+    b.sample_batch(SampleBatch {
+        key: key.view(),
+        table: r.table.view(),
+        actions: r.actions.view(),
+        rewards: r.rewards.view(),
+        idx_obs: io.view(),
+        idx_next: inx.view(),
+        offs_obs: oo.view(),
+        offs_next: on.view(),
+        act_out: ao.view(),
+        rew_out: ro.view(),
         shape,
-    )
+    })
     .unwrap();
     let obs = b.alloc_f32(s.out_len()).unwrap();
     let next = b.alloc_f32(s.out_len()).unwrap();

@@ -111,24 +111,29 @@ fn resume_case_on<B: pcr_gpu::backend::Ops>(
 
 #[test]
 fn resumed_state_run_equals_uninterrupted() {
-    resume_case(Variant::Pcr, ObsKind::State, 3000, 2500);
+    resume_case(Variant::PCR, ObsKind::State, 3000, 2500);
 }
 
 #[test]
 fn resumed_state_run_on_the_gpu_equals_uninterrupted() {
-    resume_case_on(Variant::Pcr, ObsKind::State, 2000, 1500, &mut || {
+    resume_case_on(Variant::PCR, ObsKind::State, 2000, 1500, &mut || {
         pcr_gpu::backend::gpu::GpuBackend::new(None).expect("a GPU adapter")
     });
 }
 
 #[test]
 fn resumed_pixel_run_equals_uninterrupted() {
-    resume_case(Variant::PcrContrastive, ObsKind::Pixels, 2000, 1500);
+    resume_case(
+        "pcr-contrastive".parse::<Variant>().unwrap(),
+        ObsKind::Pixels,
+        2000,
+        1500,
+    );
 }
 
 #[test]
 fn a_non_finite_loss_stops_the_run_and_keeps_the_checkpoint() {
-    let mut cfg = small(Variant::Rad, ObsKind::State, 6000);
+    let mut cfg = small(Variant::RAD, ObsKind::State, 6000);
     // Updates start after the first episode (and its checkpoint); a huge step size then blows up.
     cfg.apply_set("init_steps=130").unwrap();
     cfg.apply_set("lr=1e30").unwrap();
@@ -159,7 +164,7 @@ fn a_non_finite_loss_stops_the_run_and_keeps_the_checkpoint() {
 /// frame store is sized to the run (a few MiB, not 3 GB), and the run trains and evaluates.
 #[test]
 fn pixel_run_on_the_gpu_with_the_default_capacity() {
-    let mut cfg = small(Variant::Pcr, ObsKind::Pixels, 1000);
+    let mut cfg = small(Variant::PCR, ObsKind::Pixels, 1000);
     cfg.apply_set("replay_capacity=100000").unwrap();
     cfg.validate().unwrap();
     let dir = tmp("gpu-pixels-default-capacity");
@@ -179,7 +184,7 @@ fn pixel_run_on_the_gpu_with_the_default_capacity() {
 #[test]
 fn pixel_run_under_webgpu_default_limits() {
     use pcr_gpu::backend::gpu::{GpuBackend, LimitsMode};
-    let mut cfg = small(Variant::Pcr, ObsKind::Pixels, 1000);
+    let mut cfg = small(Variant::PCR, ObsKind::Pixels, 1000);
     cfg.apply_set("replay_capacity=100000").unwrap();
     cfg.validate().unwrap();
     let dir = tmp("gpu-pixels-webgpu");
@@ -199,7 +204,7 @@ fn pixel_run_under_webgpu_default_limits() {
 /// chunks of another size), ends as a run to 2000 from the start: the same metrics, bit for bit.
 #[test]
 fn resume_across_a_chunk_allocation_and_a_chunk_size_change() {
-    let cfg = small(Variant::Pcr, ObsKind::Pixels, 2000);
+    let cfg = small(Variant::PCR, ObsKind::Pixels, 2000);
     let whole = tmp("chunks-whole");
     let cut = tmp("chunks-cut");
     let with = |c: u64| TrainOptions {
@@ -238,7 +243,7 @@ fn resume_across_a_chunk_allocation_and_a_chunk_size_change() {
 #[test]
 fn a_batch_too_large_for_webgpu_limits_fails_at_start() {
     use pcr_gpu::backend::gpu::{GpuBackend, LimitsMode};
-    let mut cfg = Config::preset("cartpole-swingup", Variant::Pcr, ObsKind::Pixels).unwrap();
+    let mut cfg = Config::preset("cartpole-swingup", Variant::PCR, ObsKind::Pixels).unwrap();
     cfg.apply_set("batch_size=256").unwrap();
     cfg.validate().unwrap();
     let dir = tmp("webgpu-too-large");
@@ -260,7 +265,7 @@ fn evaluation_reports_the_discounted_return_obtained() {
     use pcr_gpu::agent::Agent;
     use pcr_gpu::env::RandomState;
     use pcr_gpu::train::{agent_config, evaluate, run_env};
-    let cfg = small(Variant::Rad, ObsKind::State, 1000);
+    let cfg = small(Variant::RAD, ObsKind::State, 1000);
     let mut b = CpuBackend::new();
     let mut env = run_env(&cfg, cfg.eval_seed).unwrap();
     let mut agent = Agent::new(
@@ -303,7 +308,7 @@ fn evaluation_reports_the_discounted_return_obtained() {
 #[test]
 fn a_pixel_run_renders_at_the_configured_image_size() {
     let dir = tmp("image-size");
-    let mut cfg = small(Variant::Pcr, ObsKind::Pixels, 600);
+    let mut cfg = small(Variant::PCR, ObsKind::Pixels, 600);
     cfg.apply_set("image_size=52").unwrap();
     cfg.apply_set("augmentation=crop").unwrap();
     cfg.validate().unwrap();

@@ -1,7 +1,7 @@
 //! The actor (RAD's `Actor`): an encoder head (fc, LayerNorm) over the critic's convs (tied: views
 //! into the critic's set), a trunk giving `mu | log_std`, and the tanh-Gaussian policy.
 use super::critic::Critic;
-use crate::backend::{Ops, View};
+use crate::backend::{Ops, PolicyBwd, PolicyFwd, View};
 use crate::nn::{EncoderConfig, Mlp, MlpShape, ParamSet, ParamSpec, PixelEncoder};
 use crate::Result;
 
@@ -106,13 +106,31 @@ impl Actor {
         let (n, a) = (self.n, self.action_dim);
         let x = self.forward(b, obs, n, conv_features)?;
         b.randn(key, stream, self.eps)?;
-        b.policy_fwd(x, self.eps, self.a, self.logp, self.mean, n, a)
+        b.policy_fwd(PolicyFwd {
+            x,
+            eps: self.eps,
+            action: self.a,
+            logp: self.logp,
+            mean_action: self.mean,
+            n,
+            a,
+        })
     }
 
     /// The parameter gradients (head and trunk) of the last sample from dL/da and dL/dlogp.
     pub fn backward<B: Ops + ?Sized>(&mut self, b: &mut B, da: View, dlogp: View) -> Result<()> {
         let (n, a) = (self.n, self.action_dim);
-        b.policy_bwd(self.x, self.eps, self.a, da, dlogp, self.dx, n, a, false)?;
+        b.policy_bwd(PolicyBwd {
+            x: self.x,
+            eps: self.eps,
+            action: self.a,
+            daction: da,
+            dlogp,
+            dx: self.dx,
+            n,
+            a,
+            acc: false,
+        })?;
         let dz = self.trunk.backward_dx(b, self.dx, false)?;
         self.enc.backward(b, dz, false)
     }

@@ -11,24 +11,11 @@ mod sac;
 
 pub use actor::{Actor, ActorShape};
 pub use critic::{Critic, CriticShape};
-pub use losses::{AuxBatch, AuxiliaryLoss};
+pub use losses::{AuxBatch, AuxiliaryLoss, LossVariant, LOSSES};
 pub use replay::{Frame, FrameKind, Replay};
 pub use sac::{Agent, Optimisers, Part, Stats, Testing};
 
 use crate::backend::AugmentMode;
-
-/// The four variants (docs/algorithm.md#variants).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum AuxLoss {
-    /// `rad`: no auxiliary step.
-    None,
-    /// `pcr-no-cons`: L_pred only.
-    Pred,
-    /// `pcr`: L_pred + cosine L_cons.
-    PredCons,
-    /// `pcr-contrastive`: L_pred + InfoNCE against the consistency target.
-    PredContrastive,
-}
 
 /// What the agent sees.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -86,7 +73,8 @@ pub struct AgentConfig {
     pub feature_dim: usize,
     pub filters: usize,
     pub encoder_tanh: bool,
-    pub aux: AuxLoss,
+    /// The auxiliary loss (docs/algorithm.md#variants); `None` for `rad`.
+    pub aux: Option<&'static LossVariant>,
     /// Target encoder on the centre views (true) or on the augmented ones.
     pub target_center: bool,
     pub lr: f32,

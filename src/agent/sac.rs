@@ -3,9 +3,12 @@
 //! aux, (target EMA).
 use super::actor::{Actor, ActorShape};
 use super::critic::{Critic, CriticShape};
-use super::losses::{self, AuxBatch, AuxiliaryLoss};
-use super::{AgentConfig, AuxLoss, ObsSpec, Replay};
-use crate::backend::{AugmentShape, Buf, DType, FrameChunks, Ops, Range, SampleShape, View};
+use super::losses::{AuxBatch, AuxiliaryLoss};
+use super::{AgentConfig, ObsSpec, Replay};
+use crate::backend::{
+    AugmentShape, Buf, DType, FrameChunks, Ops, PolicyFwd, Range, SampleBatch, SampleShape,
+    TdTarget, View,
+};
 use crate::checkpoint::Checkpoint;
 use crate::error::Error;
 use crate::nn::{EncoderConfig, Init, Kind, ParamSet, ParamSpec};
@@ -202,9 +205,8 @@ impl Batch {
         let c = cfg.obs.center_offset();
         let not_done = alloc(b, n)?;
         b.fill(not_done, 1.0)?;
-        let needs_center = cfg.aux != AuxLoss::None
-            && cfg.target_center
-            && matches!(cfg.obs, ObsSpec::Pixels { .. });
+        let needs_center =
+            cfg.aux.is_some() && cfg.target_center && matches!(cfg.obs, ObsSpec::Pixels { .. });
         Ok(Self {
             idx_both: alloc_u32(b, 2 * n * stack)?,
             offs_obs: alloc_u32(b, 2 * n)?,
@@ -307,9 +309,9 @@ impl Agent {
             return Err(Error::Train("the critic encoder is not one range".into()));
         }
         let enc_range = enc_ranges[0];
-        let aux = match losses::build(b, &cfg, seed + 3)? {
-            Some(loss) => Some(AuxStep {
-                loss,
+        let aux = match cfg.aux {
+            Some(v) => Some(AuxStep {
+                loss: (v.build)(b, &cfg, seed + 3)?,
                 enc_m: zeroed(b, enc_range.len)?,
                 enc_v: zeroed(b, enc_range.len)?,
             }),
@@ -393,19 +395,19 @@ impl Agent {
         let bt = &self.batch;
         let idx_obs = bt.idx_both.slice(0, n * stack);
         let idx_next = bt.idx_both.slice(n * stack, n * stack);
-        b.sample_batch(
-            self.clock.slice(0, 3),
-            replay.table.view(),
-            replay.actions.view(),
-            replay.rewards.view(),
+        b.sample_batch(SampleBatch {
+            key: self.clock.slice(0, 3),
+            table: replay.table.view(),
+            actions: replay.actions.view(),
+            rewards: replay.rewards.view(),
             idx_obs,
             idx_next,
-            bt.offs_obs.view(),
-            bt.offs_next.view(),
-            bt.act,
-            bt.rew,
+            offs_obs: bt.offs_obs.view(),
+            offs_next: bt.offs_next.view(),
+            act_out: bt.act,
+            rew_out: bt.rew,
             shape,
-        )?;
+        })?;
         match self.cfg.obs {
             ObsSpec::Pixels { image, mode, .. } => {
                 let s = AugmentShape {
@@ -500,9 +502,9 @@ impl Agent {
 
     fn parse_stats(&self, s: &[f32]) -> Stats {
         let alpha = s[S_LOG_ALPHA].exp();
-        let (pred, cons) = match &self.aux {
+        let (pred, cons) = match self.cfg.aux {
             None => (false, false),
-            Some(x) => x.loss.reports(),
+            Some(v) => (v.lambda_pred.is_some(), v.lambda_cons.is_some()),
         };
         Stats {
             critic_loss: s[S_Q1] + s[S_Q2],
@@ -535,18 +537,16 @@ impl Agent {
             let key = (self.clock.slice(0, 2), STREAM_NEXT_POLICY);
             self.actor.sample(b, next, key, None)?;
             let (t1, t2) = self.critic_target.forward(b, next, self.actor.a, n, true)?;
-            let alpha = self.log_alpha.params.view();
-            let y = self.y;
-            b.td_target(
-                bt.rew,
-                bt.not_done,
-                t1,
-                t2,
-                self.actor.logp,
-                alpha,
-                y,
-                self.cfg.discount,
-            )?;
+            b.td_target(TdTarget {
+                r: bt.rew,
+                not_done: bt.not_done,
+                q1: t1,
+                q2: t2,
+                logp: self.actor.logp,
+                log_alpha: self.log_alpha.params.view(),
+                y: self.y,
+                discount: self.cfg.discount,
+            })?;
         }
         let (q1, q2) = self.critic.forward(b, obs, bt.act, n, false)?;
         let (dq1, dq2) = self.critic.dq();
@@ -769,7 +769,15 @@ impl Agent {
             (self.out.slice(0, a), mean)
         };
         let logp = self.actor.logp.slice(0, 1);
-        b.policy_fwd(px, ac.eps, sampled, logp, mean, 1, a)?;
+        b.policy_fwd(PolicyFwd {
+            x: px,
+            eps: ac.eps,
+            action: sampled,
+            logp,
+            mean_action: mean,
+            n: 1,
+            a,
+        })?;
         let v = b.read(self.out.view())?;
         if let Some(u) = self.pending.take() {
             self.fetched = Some((u, self.parse_stats(&v[a..])));

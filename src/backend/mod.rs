@@ -23,8 +23,8 @@ pub use nn::{NnOps, LAYERNORM_EPS};
 pub use optim::{AdamParams, OptimOps, Range, MAX_RANGES};
 pub use reduce::ReduceOps;
 pub use rl::{
-    draw, pcg, randn_value, AugmentMode, AugmentShape, FrameChunks, RlOps, SampleShape,
-    LOG_STD_MAX, LOG_STD_MIN,
+    draw, pcg, randn_value, AugmentMode, AugmentShape, FrameChunks, PolicyBwd, PolicyFwd, RlOps,
+    SampleBatch, SampleShape, TdTarget, LOG_STD_MAX, LOG_STD_MIN,
 };
 
 use crate::Result;

@@ -56,36 +56,85 @@ pub struct AugmentShape {
     pub mode: AugmentMode,
 }
 
+/// `policy_fwd`: `x[n, 2a]` holds `(mu, log_std_raw)` per row.
+/// `log_std = MIN + (MAX - MIN)(tanh(raw) + 1) / 2`, `u = mu + exp(log_std) eps`,
+/// `action = tanh(u)`, `mean_action = tanh(mu)`,
+/// `logp = sum(-eps^2 / 2 - log_std) - a log(2 pi) / 2 - sum log(relu(1 - action^2) + 1e-6)`.
+/// `I` / `O` are the input and output tensors: views for the trait, slices for the CPU kernel.
+#[derive(Clone, Copy, Debug)]
+pub struct PolicyFwd<I = View, O = View> {
+    pub x: I,
+    pub eps: I,
+    pub action: O,
+    pub logp: O,
+    pub mean_action: O,
+    pub n: usize,
+    pub a: usize,
+}
+
+/// `policy_bwd`: `dx (+)=` the gradient of `sum(daction * action) + sum(dlogp * logp)` with
+/// respect to `x` (eps held fixed, as in the reparameterisation trick); `action` is the forward's.
+#[derive(Clone, Copy, Debug)]
+pub struct PolicyBwd<I = View, O = View> {
+    pub x: I,
+    pub eps: I,
+    pub action: I,
+    pub daction: I,
+    pub dlogp: I,
+    pub dx: O,
+    pub n: usize,
+    pub a: usize,
+    pub acc: bool,
+}
+
+/// `td_target`: the soft TD target
+/// `y = r + discount * not_done * (min(q1, q2) - exp(log_alpha) * logp)`, all of length n but
+/// `log_alpha[1]`.
+#[derive(Clone, Copy, Debug)]
+pub struct TdTarget<I = View, O = View> {
+    pub r: I,
+    pub not_done: I,
+    pub q1: I,
+    pub q2: I,
+    pub logp: I,
+    pub log_alpha: I,
+    pub y: O,
+    pub discount: f32,
+}
+
+/// `sample_batch`: draws a replay minibatch (see [`SampleShape`] and [`draw`]). `key` is u32
+/// `[seed, counter, size]` in device memory, so the dispatch's parameters stay the same from one
+/// update to the next and nothing but those 12 bytes goes up per draw. Transition `t` has frame
+/// ids `table[t (S + 1) ..][..S + 1]` (S = `stack`): its observation stacks the first S, its next
+/// observation the last S. For sample `i`, `t = draw(seed, counter, 0, i) % size`;
+/// `idx_obs[i S + j] = table[t (S + 1) + j]`, `idx_next[i S + j] = table[t (S + 1) + 1 + j]`,
+/// `act_out[i, ..] = actions[t, ..]`, `rew_out[i] = rewards[t]`;
+/// `offs_obs[2i + k] = draw(seed, counter, 1, 2i + k) % (max_off + 1)` (k = 0 row, 1 column), and
+/// `offs_next` the same as `offs_obs` if `same_offsets`, else the same formula with stream 2.
+/// The capacity is `rewards.len()`; `size` (the filled transitions) must be in `1..=capacity`:
+/// the CPU returns an error otherwise, the GPU (which cannot see it without a read-back) clamps
+/// it into that range. `table`, the idx and the offset views are u32; `idx_*` and `offs_*` feed
+/// `augment` directly.
+#[derive(Clone, Copy, Debug)]
+pub struct SampleBatch {
+    pub key: View,
+    pub table: View,
+    pub actions: View,
+    pub rewards: View,
+    pub idx_obs: View,
+    pub idx_next: View,
+    pub offs_obs: View,
+    pub offs_next: View,
+    pub act_out: View,
+    pub rew_out: View,
+    pub shape: SampleShape,
+}
+
 pub trait RlOps {
-    /// `x[n, 2a]` holds `(mu, log_std_raw)` per row. `log_std = MIN + (MAX - MIN)(tanh(raw) + 1) / 2`,
-    /// `u = mu + exp(log_std) eps`, `action = tanh(u)`, `mean_action = tanh(mu)`,
-    /// `logp = sum(-eps^2 / 2 - log_std) - a log(2 pi) / 2 - sum log(relu(1 - action^2) + 1e-6)`.
-    #[allow(clippy::too_many_arguments)]
-    fn policy_fwd(
-        &mut self,
-        x: View,
-        eps: View,
-        action: View,
-        logp: View,
-        mean_action: View,
-        n: usize,
-        a: usize,
-    ) -> Result<()>;
-    /// `dx (+)=` the gradient of `sum(daction * action) + sum(dlogp * logp)` with respect to `x`
-    /// (eps held fixed, as in the reparameterisation trick).
-    #[allow(clippy::too_many_arguments)]
-    fn policy_bwd(
-        &mut self,
-        x: View,
-        eps: View,
-        action: View,
-        daction: View,
-        dlogp: View,
-        dx: View,
-        n: usize,
-        a: usize,
-        acc: bool,
-    ) -> Result<()>;
+    /// The squashed-Gaussian policy head (see [`PolicyFwd`]).
+    fn policy_fwd(&mut self, p: PolicyFwd) -> Result<()>;
+    /// Its gradient (see [`PolicyBwd`]).
+    fn policy_bwd(&mut self, p: PolicyBwd) -> Result<()>;
 
     /// `out = min(q1, q2)` elementwise.
     fn min2_fwd(&mut self, q1: View, q2: View, out: View) -> Result<()>;
@@ -99,19 +148,8 @@ pub trait RlOps {
         dq2: View,
         acc: bool,
     ) -> Result<()>;
-    /// Soft TD target: `y = r + discount * not_done * (min(q1, q2) - exp(log_alpha) * logp)`.
-    #[allow(clippy::too_many_arguments)]
-    fn td_target(
-        &mut self,
-        r: View,
-        not_done: View,
-        q1: View,
-        q2: View,
-        logp: View,
-        log_alpha: View,
-        y: View,
-        discount: f32,
-    ) -> Result<()>;
+    /// The soft TD target (see [`TdTarget`]).
+    fn td_target(&mut self, p: TdTarget) -> Result<()>;
 
     /// uint8 frames to f32 / 255 with per-sample crop or translate offsets (see `AugmentShape`),
     /// from a store in chunks (see `FrameChunks`). The CPU returns an error for a frame index or
@@ -127,34 +165,8 @@ pub trait RlOps {
         s: AugmentShape,
     ) -> Result<()>;
 
-    /// Draws a replay minibatch (see `SampleShape` and `draw`). `key` is u32 `[seed, counter, size]`
-    /// in device memory, so the dispatch's parameters stay the same from one update to the next and
-    /// nothing but those 12 bytes goes up per draw. Transition
-    /// `t` has frame ids `table[t (S + 1) ..][..S + 1]` (S = `stack`): its observation stacks the first
-    /// S, its next observation the last S. For sample `i`, `t = draw(seed, counter, 0, i) % size`;
-    /// `idx_obs[i S + j] = table[t (S + 1) + j]`, `idx_next[i S + j] = table[t (S + 1) + 1 + j]`,
-    /// `act_out[i, ..] = actions[t, ..]`, `rew_out[i] = rewards[t]`;
-    /// `offs_obs[2i + k] = draw(seed, counter, 1, 2i + k) % (max_off + 1)` (k = 0 row, 1 column), and
-    /// `offs_next` the same as `offs_obs` if `same_offsets`, else the same formula with stream 2.
-    /// The capacity is `rewards.len()`; `size` (the filled transitions) must be in `1..=capacity`:
-    /// the CPU returns an error otherwise, the GPU (which cannot see it without a read-back) clamps
-    /// it into that range. `table`, the idx and the offset views are u32; `idx_*` and `offs_*` feed
-    /// `augment` directly.
-    #[allow(clippy::too_many_arguments)]
-    fn sample_batch(
-        &mut self,
-        key: View,
-        table: View,
-        actions: View,
-        rewards: View,
-        idx_obs: View,
-        idx_next: View,
-        offs_obs: View,
-        offs_next: View,
-        act_out: View,
-        rew_out: View,
-        s: SampleShape,
-    ) -> Result<()>;
+    /// Draws a replay minibatch (see [`SampleBatch`]).
+    fn sample_batch(&mut self, p: SampleBatch) -> Result<()>;
 
     /// Standard normal noise: `out[j] = randn_value(seed, counter, stream, j)` (Box-Muller of two
     /// `draw`s; see `randn_value`), `key` being u32 `[seed, counter]` in device memory (as for
@@ -238,62 +250,51 @@ fn box_muller(h1: u32, h2: u32) -> f32 {
     (-2.0 * ln_u1).sqrt() * c
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn check_policy_fwd(
-    x: View,
-    eps: View,
-    action: View,
-    logp: View,
-    mean_action: View,
-    n: usize,
-    a: usize,
-) -> Result<()> {
-    let op = "policy_fwd";
-    check_len(op, "x", x, n * 2 * a)?;
-    check_len(op, "eps", eps, n * a)?;
-    check_len(op, "action", action, n * a)?;
-    check_len(op, "logp", logp, n)?;
-    check_len(op, "mean_action", mean_action, n * a)?;
-    let outs = [
-        ("action", action),
-        ("logp", logp),
-        ("mean_action", mean_action),
-    ];
-    let ins = [("x", x), ("eps", eps)];
-    check_f32(op, &outs)?;
-    check_f32(op, &ins)?;
-    check_io(op, &ins, &outs)
+impl PolicyFwd {
+    /// Lengths, dtypes and buffer rules.
+    pub fn check(&self) -> Result<()> {
+        let op = "policy_fwd";
+        let (n, a) = (self.n, self.a);
+        check_len(op, "x", self.x, n * 2 * a)?;
+        check_len(op, "eps", self.eps, n * a)?;
+        check_len(op, "action", self.action, n * a)?;
+        check_len(op, "logp", self.logp, n)?;
+        check_len(op, "mean_action", self.mean_action, n * a)?;
+        let outs = [
+            ("action", self.action),
+            ("logp", self.logp),
+            ("mean_action", self.mean_action),
+        ];
+        let ins = [("x", self.x), ("eps", self.eps)];
+        check_f32(op, &outs)?;
+        check_f32(op, &ins)?;
+        check_io(op, &ins, &outs)
+    }
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn check_policy_bwd(
-    x: View,
-    eps: View,
-    action: View,
-    daction: View,
-    dlogp: View,
-    dx: View,
-    n: usize,
-    a: usize,
-) -> Result<()> {
-    let op = "policy_bwd";
-    check_len(op, "x", x, n * 2 * a)?;
-    check_len(op, "eps", eps, n * a)?;
-    check_len(op, "action", action, n * a)?;
-    check_len(op, "daction", daction, n * a)?;
-    check_len(op, "dlogp", dlogp, n)?;
-    check_len(op, "dx", dx, n * 2 * a)?;
-    let outs = [("dx", dx)];
-    let ins = [
-        ("x", x),
-        ("eps", eps),
-        ("action", action),
-        ("daction", daction),
-        ("dlogp", dlogp),
-    ];
-    check_f32(op, &outs)?;
-    check_f32(op, &ins)?;
-    check_io(op, &ins, &outs)
+impl PolicyBwd {
+    /// Lengths, dtypes and buffer rules.
+    pub fn check(&self) -> Result<()> {
+        let op = "policy_bwd";
+        let (n, a) = (self.n, self.a);
+        check_len(op, "x", self.x, n * 2 * a)?;
+        check_len(op, "eps", self.eps, n * a)?;
+        check_len(op, "action", self.action, n * a)?;
+        check_len(op, "daction", self.daction, n * a)?;
+        check_len(op, "dlogp", self.dlogp, n)?;
+        check_len(op, "dx", self.dx, n * 2 * a)?;
+        let outs = [("dx", self.dx)];
+        let ins = [
+            ("x", self.x),
+            ("eps", self.eps),
+            ("action", self.action),
+            ("daction", self.daction),
+            ("dlogp", self.dlogp),
+        ];
+        check_f32(op, &outs)?;
+        check_f32(op, &ins)?;
+        check_io(op, &ins, &outs)
+    }
 }
 
 pub(crate) fn check_min2_fwd(q1: View, q2: View, out: View) -> Result<()> {
@@ -322,36 +323,30 @@ pub(crate) fn check_min2_bwd(q1: View, q2: View, dout: View, dq1: View, dq2: Vie
     check_io(op, &ins, &outs)
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn check_td_target(
-    r: View,
-    not_done: View,
-    q1: View,
-    q2: View,
-    logp: View,
-    log_alpha: View,
-    y: View,
-) -> Result<()> {
-    let op = "td_target";
-    let n = r.len;
-    check_len(op, "not_done", not_done, n)?;
-    check_len(op, "q1", q1, n)?;
-    check_len(op, "q2", q2, n)?;
-    check_len(op, "logp", logp, n)?;
-    check_len(op, "log_alpha", log_alpha, 1)?;
-    check_len(op, "y", y, n)?;
-    let outs = [("y", y)];
-    let ins = [
-        ("r", r),
-        ("not_done", not_done),
-        ("q1", q1),
-        ("q2", q2),
-        ("logp", logp),
-        ("log_alpha", log_alpha),
-    ];
-    check_f32(op, &outs)?;
-    check_f32(op, &ins)?;
-    check_io(op, &ins, &outs)
+impl TdTarget {
+    /// Lengths, dtypes and buffer rules.
+    pub fn check(&self) -> Result<()> {
+        let op = "td_target";
+        let n = self.r.len;
+        check_len(op, "not_done", self.not_done, n)?;
+        check_len(op, "q1", self.q1, n)?;
+        check_len(op, "q2", self.q2, n)?;
+        check_len(op, "logp", self.logp, n)?;
+        check_len(op, "log_alpha", self.log_alpha, 1)?;
+        check_len(op, "y", self.y, n)?;
+        let outs = [("y", self.y)];
+        let ins = [
+            ("r", self.r),
+            ("not_done", self.not_done),
+            ("q1", self.q1),
+            ("q2", self.q2),
+            ("logp", self.logp),
+            ("log_alpha", self.log_alpha),
+        ];
+        check_f32(op, &outs)?;
+        check_f32(op, &ins)?;
+        check_io(op, &ins, &outs)
+    }
 }
 
 impl AugmentShape {
@@ -390,69 +385,58 @@ pub(crate) fn check_sample_size(size: u32, rewards: View) -> Result<()> {
     })
 }
 
-/// The lengths and dtypes of a sample_batch.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn check_sample_batch(
-    key: View,
-    table: View,
-    actions: View,
-    rewards: View,
-    idx_obs: View,
-    idx_next: View,
-    offs_obs: View,
-    offs_next: View,
-    act_out: View,
-    rew_out: View,
-    s: SampleShape,
-) -> Result<()> {
-    let op = "sample_batch";
-    let cap = rewards.len;
-    check_key(op, key, 3)?;
-    crate::error::ensure(op, s.stack >= 1, || format!("stack 0 in {s:?}"))?;
-    crate::error::ensure(op, s.max_off < u32::MAX, || {
-        format!("max_off {} leaves no range", s.max_off)
-    })?;
-    check_len(op, "table", table, cap * (s.stack + 1))?;
-    check_len(op, "actions", actions, cap * s.a)?;
-    check_len(op, "idx_obs", idx_obs, s.n * s.stack)?;
-    check_len(op, "idx_next", idx_next, s.n * s.stack)?;
-    check_len(op, "offs_obs", offs_obs, 2 * s.n)?;
-    check_len(op, "offs_next", offs_next, 2 * s.n)?;
-    check_len(op, "act_out", act_out, s.n * s.a)?;
-    check_len(op, "rew_out", rew_out, s.n)?;
-    for (name, v) in [
-        ("table", table),
-        ("idx_obs", idx_obs),
-        ("idx_next", idx_next),
-        ("offs_obs", offs_obs),
-        ("offs_next", offs_next),
-    ] {
-        check_dtype(op, name, v, DType::U32)?;
+impl SampleBatch {
+    /// Lengths, dtypes and buffer rules (the size in the key is the backend's to check).
+    pub fn check(&self) -> Result<()> {
+        let op = "sample_batch";
+        let s = self.shape;
+        let cap = self.rewards.len;
+        check_key(op, self.key, 3)?;
+        crate::error::ensure(op, s.stack >= 1, || format!("stack 0 in {s:?}"))?;
+        crate::error::ensure(op, s.max_off < u32::MAX, || {
+            format!("max_off {} leaves no range", s.max_off)
+        })?;
+        check_len(op, "table", self.table, cap * (s.stack + 1))?;
+        check_len(op, "actions", self.actions, cap * s.a)?;
+        check_len(op, "idx_obs", self.idx_obs, s.n * s.stack)?;
+        check_len(op, "idx_next", self.idx_next, s.n * s.stack)?;
+        check_len(op, "offs_obs", self.offs_obs, 2 * s.n)?;
+        check_len(op, "offs_next", self.offs_next, 2 * s.n)?;
+        check_len(op, "act_out", self.act_out, s.n * s.a)?;
+        check_len(op, "rew_out", self.rew_out, s.n)?;
+        let u32s = [
+            ("table", self.table),
+            ("idx_obs", self.idx_obs),
+            ("idx_next", self.idx_next),
+            ("offs_obs", self.offs_obs),
+            ("offs_next", self.offs_next),
+        ];
+        for (name, v) in u32s {
+            check_dtype(op, name, v, DType::U32)?;
+        }
+        let ins = [
+            ("key", self.key),
+            ("table", self.table),
+            ("actions", self.actions),
+            ("rewards", self.rewards),
+        ];
+        let outs = [
+            ("idx_obs", self.idx_obs),
+            ("idx_next", self.idx_next),
+            ("offs_obs", self.offs_obs),
+            ("offs_next", self.offs_next),
+            ("act_out", self.act_out),
+            ("rew_out", self.rew_out),
+        ];
+        let f32s = [
+            ("actions", self.actions),
+            ("rewards", self.rewards),
+            ("act_out", self.act_out),
+            ("rew_out", self.rew_out),
+        ];
+        check_f32(op, &f32s)?;
+        check_io(op, &ins, &outs)
     }
-    let ins = [
-        ("key", key),
-        ("table", table),
-        ("actions", actions),
-        ("rewards", rewards),
-    ];
-    let outs = [
-        ("idx_obs", idx_obs),
-        ("idx_next", idx_next),
-        ("offs_obs", offs_obs),
-        ("offs_next", offs_next),
-        ("act_out", act_out),
-        ("rew_out", rew_out),
-    ];
-    check_f32(
-        op,
-        &[
-            ("actions", actions),
-            ("rewards", rewards),
-            ("act_out", act_out),
-            ("rew_out", rew_out),
-        ],
-    )?;
-    check_io(op, &ins, &outs)
 }
 
 pub(crate) fn check_randn(key: View, out: View) -> Result<()> {

@@ -2,13 +2,70 @@
 //! `[z_t | a_t]`, the prediction term `L_pred = cos(q_alpha(h(z_t, a_t)), zbar_{t+1})` and the
 //! consistency term against `zhat_{t+1} = h(zbar_t, a_t)`: cosine through q_beta (`pcr`), InfoNCE
 //! through q_beta and a bilinear W (`pcr-contrastive`), or none (`pcr-no-cons`).
-use super::{AuxBatch, AuxiliaryLoss};
-use crate::agent::{AgentConfig, AuxLoss};
+use super::{AuxBatch, AuxiliaryLoss, LossVariant};
+use crate::agent::AgentConfig;
 use crate::backend::{InfoNceScratch, Ops, View};
 use crate::nn::{Init, Kind, LayerNorm, Mlp, MlpShape, ParamSet, ParamSpec};
 use crate::Result;
 
-/// The consistency term.
+/// `pcr`: L_pred and the cosine consistency term.
+pub const PCR: LossVariant = LossVariant {
+    name: "pcr",
+    lambda_pred: Some(1.0),
+    lambda_cons: Some(1.0),
+    build: |b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, Term::Cosine)?)),
+    flops: |cfg| flops(cfg, Term::Cosine),
+};
+
+/// `pcr-no-cons`: L_pred alone.
+pub const PCR_NO_CONS: LossVariant = LossVariant {
+    name: "pcr-no-cons",
+    lambda_pred: Some(1.0),
+    lambda_cons: None,
+    build: |b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, Term::None)?)),
+    flops: |cfg| flops(cfg, Term::None),
+};
+
+/// `pcr-contrastive`: L_pred and InfoNCE in place of the cosine consistency term.
+pub const PCR_CONTRASTIVE: LossVariant = LossVariant {
+    name: "pcr-contrastive",
+    lambda_pred: Some(1.0),
+    lambda_cons: Some(1.0),
+    build: |b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, Term::InfoNce)?)),
+    flops: |cfg| flops(cfg, Term::InfoNce),
+};
+
+/// Which consistency term.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Term {
+    None,
+    Cosine,
+    InfoNce,
+}
+
+/// Per update, with G the aux hidden size: h forward twice (target and online) and backward
+/// once, q_alpha forward and backward; q_beta forward and backward where there is a consistency
+/// term; InfoNCE's three products of B x F x F and B x B x F.
+fn flops(cfg: &AgentConfig, term: Term) -> f64 {
+    let (b, a, f, g) = (
+        cfg.batch as f64,
+        cfg.action_dim as f64,
+        cfg.feature_dim as f64,
+        cfg.aux_hidden as f64,
+    );
+    let d_fwd = (f + a) * g + g * f;
+    let p_fwd = 2.0 * f * g;
+    let mut x = b * (d_fwd + d_fwd + p_fwd + 2.0 * p_fwd + 2.0 * d_fwd);
+    if term != Term::None {
+        x += b * (p_fwd + 2.0 * p_fwd);
+    }
+    if term == Term::InfoNce {
+        x += 3.0 * (b * f * f + b * b * f);
+    }
+    2.0 * x
+}
+
+/// The consistency term's head and buffers.
 enum Consistency {
     None,
     /// Cosine through q_beta.
@@ -49,15 +106,11 @@ pub struct Pcr {
 }
 
 impl Pcr {
-    pub fn new<B: Ops>(b: &mut B, cfg: &AgentConfig, seed: u64) -> Result<Self> {
+    fn new<B: Ops + ?Sized>(b: &mut B, cfg: &AgentConfig, seed: u64, term: Term) -> Result<Self> {
         let (n, a, f, h) = (cfg.batch, cfg.action_dim, cfg.feature_dim, cfg.aux_hidden);
         let dynamics = MlpShape::new(f + a, &[h], f);
         let head = MlpShape::new(f, &[h], f);
-        let (cosine, infonce) = match cfg.aux {
-            AuxLoss::PredCons => (true, false),
-            AuxLoss::PredContrastive => (false, true),
-            _ => (false, false),
-        };
+        let (cosine, infonce) = (term == Term::Cosine, term == Term::InfoNce);
         let mut s = ParamSpec::new();
         Mlp::register(&mut s, "dyn", &dynamics)?;
         LayerNorm::register(&mut s, "dyn_ln", f)?;
@@ -127,10 +180,6 @@ impl Pcr {
 impl AuxiliaryLoss for Pcr {
     fn params(&self) -> &ParamSet {
         &self.set
-    }
-
-    fn reports(&self) -> (bool, bool) {
-        (true, !matches!(self.cons, Consistency::None))
     }
 
     fn grads(&mut self, b: &mut dyn Ops, x: &AuxBatch) -> Result<View> {

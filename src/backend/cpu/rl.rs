@@ -2,12 +2,12 @@
 //! replay sampling, noise and the temperature gradients.
 use super::{store, CpuBackend, Scalar};
 use crate::backend::rl::{
-    check_augment, check_min2_bwd, check_min2_fwd, check_policy_bwd, check_policy_fwd, check_randn,
-    check_sample_batch, check_sample_size, check_td_target, check_temperature,
+    check_augment, check_min2_bwd, check_min2_fwd, check_randn, check_sample_size,
+    check_temperature,
 };
 use crate::backend::{
-    draw, randn_value, AugmentMode, AugmentShape, FrameChunks, RlOps, SampleShape, View,
-    LOG_STD_MAX, LOG_STD_MIN,
+    draw, randn_value, AugmentMode, AugmentShape, FrameChunks, PolicyBwd, PolicyFwd, RlOps,
+    SampleBatch, SampleShape, TdTarget, View, LOG_STD_MAX, LOG_STD_MIN,
 };
 use crate::{Error, Result};
 
@@ -18,15 +18,16 @@ fn squash_log_std<T: Scalar>(raw: T) -> (T, T) {
 }
 
 /// `x[n, 2a] = (mu | log_std_raw)` to the action, its log-probability and the mean action.
-pub fn policy_fwd<T: Scalar>(
-    x: &[T],
-    eps: &[T],
-    action: &mut [T],
-    logp: &mut [T],
-    mean_action: &mut [T],
-    n: usize,
-    a: usize,
-) {
+pub fn policy_fwd<T: Scalar>(p: PolicyFwd<&[T], &mut [T]>) {
+    let PolicyFwd {
+        x,
+        eps,
+        action,
+        logp,
+        mean_action,
+        n,
+        a,
+    } = p;
     let half_log_2pi = T::lit(0.5 * (2.0 * std::f64::consts::PI).ln());
     for i in 0..n {
         let xr = &x[i * 2 * a..(i + 1) * 2 * a];
@@ -47,18 +48,18 @@ pub fn policy_fwd<T: Scalar>(
 
 /// `dx (+)=` the gradient of `sum(daction * action) + sum(dlogp * logp)`, eps fixed; `action` is the
 /// forward's.
-#[allow(clippy::too_many_arguments)]
-pub fn policy_bwd<T: Scalar>(
-    x: &[T],
-    eps: &[T],
-    action: &[T],
-    daction: &[T],
-    dlogp: &[T],
-    dx: &mut [T],
-    n: usize,
-    a: usize,
-    acc: bool,
-) {
+pub fn policy_bwd<T: Scalar>(p: PolicyBwd<&[T], &mut [T]>) {
+    let PolicyBwd {
+        x,
+        eps,
+        action,
+        daction,
+        dlogp,
+        dx,
+        n,
+        a,
+        acc,
+    } = p;
     let half_range = T::lit(0.5 * (LOG_STD_MAX - LOG_STD_MIN) as f64);
     for i in 0..n {
         let dl = dlogp[i];
@@ -113,17 +114,18 @@ pub fn min2_bwd<T: Scalar>(
 }
 
 /// `y = r + discount * not_done * (min(q1, q2) - exp(log_alpha[0]) * logp)`.
-#[allow(clippy::too_many_arguments)]
-pub fn td_target<T: Scalar>(
-    r: &[T],
-    not_done: &[T],
-    q1: &[T],
-    q2: &[T],
-    logp: &[T],
-    log_alpha: &[T],
-    y: &mut [T],
-    discount: T,
-) {
+pub fn td_target<T: Scalar>(p: TdTarget<&[T], &mut [T]>) {
+    let TdTarget {
+        r,
+        not_done,
+        q1,
+        q2,
+        logp,
+        log_alpha,
+        y,
+        discount,
+    } = p;
+    let discount = T::lit(discount as f64);
     let alpha = log_alpha[0].exp();
     for i in 0..r.len() {
         let m = if first_is_min(q1[i], q2[i]) {
@@ -202,38 +204,39 @@ pub fn augment<T: Scalar>(
     Ok(())
 }
 
-/// The sampled batch's u32 outputs, written by `sample_batch`.
-pub struct SampledIndices<'a> {
+/// What a minibatch is drawn from: the key's words and the replay's tensors.
+pub struct Draw<'a, T> {
+    pub seed: u32,
+    pub counter: u32,
+    pub size: u32,
+    pub table: &'a [u32],
+    pub actions: &'a [T],
+    pub rewards: &'a [T],
+}
+
+/// The sampled batch, written by `sample_batch`.
+pub struct SampledBatch<'a, T> {
     pub idx_obs: &'a mut [u32],
     pub idx_next: &'a mut [u32],
     pub offs_obs: &'a mut [u32],
     pub offs_next: &'a mut [u32],
+    pub act_out: &'a mut [T],
+    pub rew_out: &'a mut [T],
 }
 
-/// A replay minibatch (see `RlOps::sample_batch`): transitions `draw(seed, counter, 0, i) % size`,
+/// A replay minibatch (see `SampleBatch`): transitions `draw(seed, counter, 0, i) % size`,
 /// their frame ids, actions and rewards gathered, and augmentation offsets drawn from streams 1 and 2.
-#[allow(clippy::too_many_arguments)]
-pub fn sample_batch<T: Scalar>(
-    seed: u32,
-    counter: u32,
-    size: u32,
-    table: &[u32],
-    actions: &[T],
-    rewards: &[T],
-    out: SampledIndices,
-    act_out: &mut [T],
-    rew_out: &mut [T],
-    s: SampleShape,
-) {
+pub fn sample_batch<T: Scalar>(d: Draw<T>, out: SampledBatch<T>, s: SampleShape) {
     let (st, a) = (s.stack, s.a);
     let range = s.max_off + 1;
+    let (seed, counter) = (d.seed, d.counter);
     for i in 0..s.n {
-        let t = (draw(seed, counter, 0, i as u32) % size) as usize;
-        let row = &table[t * (st + 1)..(t + 1) * (st + 1)];
+        let t = (draw(seed, counter, 0, i as u32) % d.size) as usize;
+        let row = &d.table[t * (st + 1)..(t + 1) * (st + 1)];
         out.idx_obs[i * st..(i + 1) * st].copy_from_slice(&row[..st]);
         out.idx_next[i * st..(i + 1) * st].copy_from_slice(&row[1..]);
-        act_out[i * a..(i + 1) * a].copy_from_slice(&actions[t * a..(t + 1) * a]);
-        rew_out[i] = rewards[t];
+        out.act_out[i * a..(i + 1) * a].copy_from_slice(&d.actions[t * a..(t + 1) * a]);
+        out.rew_out[i] = d.rewards[t];
         for k in 2 * i..2 * i + 2 {
             let o = draw(seed, counter, 1, k as u32) % range;
             out.offs_obs[k] = o;
@@ -272,48 +275,41 @@ pub fn temperature<T: Scalar>(
 }
 
 impl RlOps for CpuBackend {
-    fn policy_fwd(
-        &mut self,
-        x: View,
-        eps: View,
-        action: View,
-        logp: View,
-        mean_action: View,
-        n: usize,
-        a: usize,
-    ) -> Result<()> {
-        check_policy_fwd(x, eps, action, logp, mean_action, n, a)?;
-        self.with_outs([action, logp, mean_action], |me, [ac, lp, ma]| {
-            policy_fwd(me.f(x)?, me.f(eps)?, ac, lp, ma, n, a);
-            Ok(())
-        })
+    fn policy_fwd(&mut self, p: PolicyFwd) -> Result<()> {
+        p.check()?;
+        self.with_outs(
+            [p.action, p.logp, p.mean_action],
+            |me, [action, logp, mean_action]| {
+                let (x, eps) = (me.f(p.x)?, me.f(p.eps)?);
+                let (n, a) = (p.n, p.a);
+                policy_fwd(PolicyFwd {
+                    x,
+                    eps,
+                    action,
+                    logp,
+                    mean_action,
+                    n,
+                    a,
+                });
+                Ok(())
+            },
+        )
     }
 
-    fn policy_bwd(
-        &mut self,
-        x: View,
-        eps: View,
-        action: View,
-        daction: View,
-        dlogp: View,
-        dx: View,
-        n: usize,
-        a: usize,
-        acc: bool,
-    ) -> Result<()> {
-        check_policy_bwd(x, eps, action, daction, dlogp, dx, n, a)?;
-        self.with_out(dx, |me, o| {
-            policy_bwd(
-                me.f(x)?,
-                me.f(eps)?,
-                me.f(action)?,
-                me.f(daction)?,
-                me.f(dlogp)?,
-                o,
-                n,
-                a,
-                acc,
-            );
+    fn policy_bwd(&mut self, p: PolicyBwd) -> Result<()> {
+        p.check()?;
+        self.with_out(p.dx, |me, dx| {
+            policy_bwd(PolicyBwd {
+                x: me.f(p.x)?,
+                eps: me.f(p.eps)?,
+                action: me.f(p.action)?,
+                daction: me.f(p.daction)?,
+                dlogp: me.f(p.dlogp)?,
+                dx,
+                n: p.n,
+                a: p.a,
+                acc: p.acc,
+            });
             Ok(())
         })
     }
@@ -342,29 +338,19 @@ impl RlOps for CpuBackend {
         })
     }
 
-    fn td_target(
-        &mut self,
-        r: View,
-        not_done: View,
-        q1: View,
-        q2: View,
-        logp: View,
-        log_alpha: View,
-        y: View,
-        discount: f32,
-    ) -> Result<()> {
-        check_td_target(r, not_done, q1, q2, logp, log_alpha, y)?;
-        self.with_out(y, |me, o| {
-            td_target(
-                me.f(r)?,
-                me.f(not_done)?,
-                me.f(q1)?,
-                me.f(q2)?,
-                me.f(logp)?,
-                me.f(log_alpha)?,
-                o,
-                discount,
-            );
+    fn td_target(&mut self, p: TdTarget) -> Result<()> {
+        p.check()?;
+        self.with_out(p.y, |me, y| {
+            td_target(TdTarget {
+                r: me.f(p.r)?,
+                not_done: me.f(p.not_done)?,
+                q1: me.f(p.q1)?,
+                q2: me.f(p.q2)?,
+                logp: me.f(p.logp)?,
+                log_alpha: me.f(p.log_alpha)?,
+                y,
+                discount: p.discount,
+            });
             Ok(())
         })
     }
@@ -388,59 +374,42 @@ impl RlOps for CpuBackend {
         })
     }
 
-    fn sample_batch(
-        &mut self,
-        key: View,
-        table: View,
-        actions: View,
-        rewards: View,
-        idx_obs: View,
-        idx_next: View,
-        offs_obs: View,
-        offs_next: View,
-        act_out: View,
-        rew_out: View,
-        s: SampleShape,
-    ) -> Result<()> {
-        check_sample_batch(
-            key, table, actions, rewards, idx_obs, idx_next, offs_obs, offs_next, act_out, rew_out,
-            s,
-        )?;
-        let (seed, counter, size) = match *self.u(key)? {
+    fn sample_batch(&mut self, p: SampleBatch) -> Result<()> {
+        p.check()?;
+        let (seed, counter, size) = match *self.u(p.key)? {
             [seed, counter, size] => (seed, counter, size),
             _ => unreachable!("check_key: 3 words"),
         };
-        check_sample_size(size, rewards)?;
+        check_sample_size(size, p.rewards)?;
         // The u32 outputs are built here and written after (outputs never share an input's buffer).
-        let mut io = vec![0; idx_obs.len];
-        let mut inx = vec![0; idx_next.len];
-        let mut oo = vec![0; offs_obs.len];
-        let mut on = vec![0; offs_next.len];
-        self.with_outs([act_out, rew_out], |me, [ao, ro]| {
-            let out = SampledIndices {
+        let mut io = vec![0; p.idx_obs.len];
+        let mut inx = vec![0; p.idx_next.len];
+        let mut oo = vec![0; p.offs_obs.len];
+        let mut on = vec![0; p.offs_next.len];
+        self.with_outs([p.act_out, p.rew_out], |me, [act_out, rew_out]| {
+            let draw = Draw {
+                seed,
+                counter,
+                size,
+                table: me.u(p.table)?,
+                actions: me.f(p.actions)?,
+                rewards: me.f(p.rewards)?,
+            };
+            let out = SampledBatch {
                 idx_obs: &mut io,
                 idx_next: &mut inx,
                 offs_obs: &mut oo,
                 offs_next: &mut on,
+                act_out,
+                rew_out,
             };
-            sample_batch(
-                seed,
-                counter,
-                size,
-                me.u(table)?,
-                me.f(actions)?,
-                me.f(rewards)?,
-                out,
-                ao,
-                ro,
-                s,
-            );
+            sample_batch(draw, out, p.shape);
             Ok(())
         })?;
-        self.store_u32(idx_obs, &io)?;
-        self.store_u32(idx_next, &inx)?;
-        self.store_u32(offs_obs, &oo)?;
-        self.store_u32(offs_next, &on)
+        self.store_u32(p.idx_obs, &io)?;
+        self.store_u32(p.idx_next, &inx)?;
+        self.store_u32(p.offs_obs, &oo)?;
+        self.store_u32(p.offs_next, &on)
     }
 
     fn randn(&mut self, key: View, stream: u32, out: View) -> Result<()> {

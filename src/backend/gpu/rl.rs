@@ -3,10 +3,12 @@
 use super::registry::Kernel;
 use super::{outputs_by_buffer, GpuBackend, Tuning, WG};
 use crate::backend::rl::{
-    check_augment, check_min2_bwd, check_min2_fwd, check_policy_bwd, check_policy_fwd, check_randn,
-    check_sample_batch, check_td_target, check_temperature,
+    check_augment, check_min2_bwd, check_min2_fwd, check_randn, check_temperature,
 };
-use crate::backend::{AugmentMode, AugmentShape, FrameChunks, RlOps, SampleShape, View};
+use crate::backend::{
+    AugmentMode, AugmentShape, FrameChunks, PolicyBwd, PolicyFwd, RlOps, SampleBatch, TdTarget,
+    View,
+};
 use crate::{Error, Result};
 
 uniform! {
@@ -123,17 +125,17 @@ fn fits_u32(op: &'static str, what: &'static str, n: usize) -> Result<()> {
 }
 
 impl RlOps for GpuBackend {
-    fn policy_fwd(
-        &mut self,
-        x: View,
-        eps: View,
-        action: View,
-        logp: View,
-        mean_action: View,
-        n: usize,
-        a: usize,
-    ) -> Result<()> {
-        check_policy_fwd(x, eps, action, logp, mean_action, n, a)?;
+    fn policy_fwd(&mut self, p: PolicyFwd) -> Result<()> {
+        p.check()?;
+        let PolicyFwd {
+            x,
+            eps,
+            action,
+            logp,
+            mean_action,
+            n,
+            a,
+        } = p;
         let base = PolicyParams {
             n: n as u32,
             a: a as u32,
@@ -157,19 +159,19 @@ impl RlOps for GpuBackend {
         Ok(())
     }
 
-    fn policy_bwd(
-        &mut self,
-        x: View,
-        eps: View,
-        action: View,
-        daction: View,
-        dlogp: View,
-        dx: View,
-        n: usize,
-        a: usize,
-        acc: bool,
-    ) -> Result<()> {
-        check_policy_bwd(x, eps, action, daction, dlogp, dx, n, a)?;
+    fn policy_bwd(&mut self, p: PolicyBwd) -> Result<()> {
+        p.check()?;
+        let PolicyBwd {
+            x,
+            eps,
+            action,
+            daction,
+            dlogp,
+            dx,
+            n,
+            a,
+            acc,
+        } = p;
         let p = PolicyParams {
             n: n as u32,
             a: a as u32,
@@ -242,18 +244,18 @@ impl RlOps for GpuBackend {
         Ok(())
     }
 
-    fn td_target(
-        &mut self,
-        r: View,
-        not_done: View,
-        q1: View,
-        q2: View,
-        logp: View,
-        log_alpha: View,
-        y: View,
-        discount: f32,
-    ) -> Result<()> {
-        check_td_target(r, not_done, q1, q2, logp, log_alpha, y)?;
+    fn td_target(&mut self, p: TdTarget) -> Result<()> {
+        p.check()?;
+        let TdTarget {
+            r,
+            not_done,
+            q1,
+            q2,
+            logp,
+            log_alpha,
+            y,
+            discount,
+        } = p;
         let p = QParams {
             n: r.len as u32,
             q1_off: q1.off as u32,
@@ -350,24 +352,21 @@ impl RlOps for GpuBackend {
         Ok(())
     }
 
-    fn sample_batch(
-        &mut self,
-        key: View,
-        table: View,
-        actions: View,
-        rewards: View,
-        idx_obs: View,
-        idx_next: View,
-        offs_obs: View,
-        offs_next: View,
-        act_out: View,
-        rew_out: View,
-        s: SampleShape,
-    ) -> Result<()> {
-        check_sample_batch(
-            key, table, actions, rewards, idx_obs, idx_next, offs_obs, offs_next, act_out, rew_out,
-            s,
-        )?;
+    fn sample_batch(&mut self, p: SampleBatch) -> Result<()> {
+        p.check()?;
+        let SampleBatch {
+            key,
+            table,
+            actions,
+            rewards,
+            idx_obs,
+            idx_next,
+            offs_obs,
+            offs_next,
+            act_out,
+            rew_out,
+            shape: s,
+        } = p;
         // Table rows and gathered actions are indexed in u32 (view offset included).
         fits_u32("sample_batch", "table elements", table.off + table.len)?;
         fits_u32("sample_batch", "action elements", actions.off + actions.len)?;
