@@ -3,7 +3,10 @@
 //! against the CPU through the backend traits.
 use crate::common::*;
 use pcr_gpu::backend::cpu::{conv, linear::matmul, nn, CpuBackend};
-use pcr_gpu::backend::{Backend, Conv2dOps, Conv2dShape, LinearOps, MatmulShape, NnOps, View};
+use pcr_gpu::backend::{
+    Backend, Conv2dOps, Conv2dShape, LayerNormBwd, LayerNormFwd, LinearOps, MatmulShape, NnOps,
+    View,
+};
 
 const C: usize = 32;
 const F: usize = 50;
@@ -119,7 +122,16 @@ fn forward(x: &[f64], p: &[f64], n: usize, size: usize) -> Saved {
         false,
     );
     let (mut z, mut mean, mut rstd) = (vec![0.0; n * F], vec![0.0; n], vec![0.0; n]);
-    nn::layernorm_fwd(&fc_out, g(10), g(11), &mut z, &mut mean, &mut rstd, n, F);
+    nn::layernorm_fwd(LayerNormFwd {
+        x: &fc_out,
+        gain: g(10),
+        bias: g(11),
+        y: &mut z,
+        mean: &mut mean,
+        rstd: &mut rstd,
+        n,
+        f: F,
+    });
     Saved {
         acts,
         fc_out,
@@ -137,19 +149,19 @@ fn backward(sv: &Saved, p: &[f64], dz: &[f64], n: usize, size: usize) -> (Vec<f6
     let mut dfc = vec![0.0; n * F];
     {
         let (a, rest) = dp.split_at_mut(r[11].0);
-        nn::layernorm_bwd(
-            &sv.fc_out,
-            g(10),
-            &sv.mean,
-            &sv.rstd,
-            dz,
-            &mut dfc,
-            &mut a[r[10].0..r[10].0 + F],
-            &mut rest[..F],
+        nn::layernorm_bwd(LayerNormBwd {
+            x: &sv.fc_out,
+            gain: g(10),
+            mean: &sv.mean,
+            rstd: &sv.rstd,
+            dy: dz,
+            dx: &mut dfc,
+            dgain: &mut a[r[10].0..r[10].0 + F],
+            dbias: &mut rest[..F],
             n,
-            F,
-            false,
-        );
+            f: F,
+            acc: false,
+        });
     }
     let last = sv.acts.last().unwrap();
     let flat = last.len() / n;
@@ -319,23 +331,32 @@ pub(crate) fn run_encoder<B: Backend + LinearOps + Conv2dOps + NnOps>(
     let z = b.alloc_f32(n * F).unwrap().view();
     let mean = b.alloc_f32(n).unwrap().view();
     let rstd = b.alloc_f32(n).unwrap().view();
-    b.layernorm_fwd(fc, pv(10), pv(11), z, mean, rstd, n, F)
-        .unwrap();
-    let dzb = b.upload(dz).unwrap().view();
-    let dfc = b.alloc_f32(n * F).unwrap().view();
-    b.layernorm_bwd(
-        fc,
-        pv(10),
+    b.layernorm_fwd(LayerNormFwd {
+        x: fc,
+        gain: pv(10),
+        bias: pv(11),
+        y: z,
         mean,
         rstd,
-        dzb,
-        dfc,
-        gv(10),
-        gv(11),
         n,
-        F,
-        false,
-    )
+        f: F,
+    })
+    .unwrap();
+    let dzb = b.upload(dz).unwrap().view();
+    let dfc = b.alloc_f32(n * F).unwrap().view();
+    b.layernorm_bwd(LayerNormBwd {
+        x: fc,
+        gain: pv(10),
+        mean,
+        rstd,
+        dy: dzb,
+        dx: dfc,
+        dgain: gv(10),
+        dbias: gv(11),
+        n,
+        f: F,
+        acc: false,
+    })
     .unwrap();
     let mut dact = b.alloc_f32(n * flat).unwrap().view();
     b.linear_bwd(

@@ -3,7 +3,7 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::{loss as k, CpuBackend};
 use pcr_gpu::backend::gpu::GpuBackend;
-use pcr_gpu::backend::{Backend, InfoNceScratch, LossOps, View};
+use pcr_gpu::backend::{Backend, CosineBwd, InfoNceBwd, InfoNceFwd, InfoNceScratch, LossOps, View};
 use pcr_gpu::Result;
 
 /// The loss lands at element 1 of a poisoned 3-element buffer, to check the offset.
@@ -81,10 +81,26 @@ fn cosine_case(seed: u64, p: &[f32], t: &[f32], n: usize, f: usize) {
     );
     for acc in [false, true] {
         let (dc, dg) = grad2(&mut c, &mut g, seed + 2, n * f, acc);
-        c.cosine_bwd(pc.view(), tc.view(), 1.3, dc, n, f, acc)
-            .unwrap();
-        g.cosine_bwd(pg.view(), tg.view(), 1.3, dg, n, f, acc)
-            .unwrap();
+        c.cosine_bwd(CosineBwd {
+            p: pc.view(),
+            t: tc.view(),
+            scale: 1.3,
+            dp: dc,
+            n,
+            f,
+            acc,
+        })
+        .unwrap();
+        g.cosine_bwd(CosineBwd {
+            p: pg.view(),
+            t: tg.view(),
+            scale: 1.3,
+            dp: dg,
+            n,
+            f,
+            acc,
+        })
+        .unwrap();
         assert_close32(
             &format!("cosine_bwd n={n} f={f} acc={acc}"),
             &read(&mut *g, dg),
@@ -171,10 +187,26 @@ fn infonce_case(seed: u64, n: usize, f: usize) {
     );
     let s = scratch2(&mut c, &mut g, n, f);
     let (lc, lg) = loss2(&mut c, &mut g);
-    c.infonce_fwd(qc.view(), kc.view(), wc.view(), lc, s.c, n, f)
-        .unwrap();
-    g.infonce_fwd(qg.view(), kg.view(), wg.view(), lg, s.g, n, f)
-        .unwrap();
+    c.infonce_fwd(InfoNceFwd {
+        q: qc.view(),
+        k: kc.view(),
+        w: wc.view(),
+        loss: lc,
+        scratch: s.c,
+        n,
+        f,
+    })
+    .unwrap();
+    g.infonce_fwd(InfoNceFwd {
+        q: qg.view(),
+        k: kg.view(),
+        w: wg.view(),
+        loss: lg,
+        scratch: s.g,
+        n,
+        f,
+    })
+    .unwrap();
     for (name, vc, vg) in [
         ("loss", lc, lg),
         ("kw", s.c.kw, s.g.kw),
@@ -190,31 +222,31 @@ fn infonce_case(seed: u64, n: usize, f: usize) {
     for acc in [false, true] {
         let (dqc, dqg) = grad2(&mut c, &mut g, seed + 3, n * f, acc);
         let (dwc, dwg) = grad2(&mut c, &mut g, seed + 4, f * f, acc);
-        c.infonce_bwd(
-            qc.view(),
-            kc.view(),
-            wc.view(),
-            s.c,
-            0.9,
-            dqc,
-            dwc,
+        c.infonce_bwd(InfoNceBwd {
+            q: qc.view(),
+            k: kc.view(),
+            w: wc.view(),
+            scratch: s.c,
+            scale: 0.9,
+            dq: dqc,
+            dw: dwc,
             n,
             f,
             acc,
-        )
+        })
         .unwrap();
-        g.infonce_bwd(
-            qg.view(),
-            kg.view(),
-            wg.view(),
-            s.g,
-            0.9,
-            dqg,
-            dwg,
+        g.infonce_bwd(InfoNceBwd {
+            q: qg.view(),
+            k: kg.view(),
+            w: wg.view(),
+            scratch: s.g,
+            scale: 0.9,
+            dq: dqg,
+            dw: dwg,
             n,
             f,
             acc,
-        )
+        })
         .unwrap();
         for (name, vc, vg) in [("dq", dqc, dqg), ("dw", dwc, dwg)] {
             assert_close32(
@@ -247,22 +279,48 @@ fn infonce_bwd_cpu_matches_finite_differences() {
     let scale = 0.7;
     let loss = |q: &[f64], w: &[f64]| {
         let (mut kw, mut lg, mut pr) = (vec![0.0; n * f], vec![0.0; n * n], vec![0.0; n * n]);
-        scale * k::infonce_fwd(q, &kk, w, &mut kw, &mut lg, &mut pr, n, f)
+        let tmp = k::InfoNceTmp {
+            kw: &mut kw,
+            logits: &mut lg,
+            prob: &mut pr,
+        };
+        scale * k::infonce_fwd(q, &kk, w, tmp, n, f)
     };
     let (mut kw, mut lg, mut pr) = (vec![0.0; n * f], vec![0.0; n * n], vec![0.0; n * n]);
-    k::infonce_fwd(&q, &kk, &w, &mut kw, &mut lg, &mut pr, n, f);
+    let tmp = k::InfoNceTmp {
+        kw: &mut kw,
+        logits: &mut lg,
+        prob: &mut pr,
+    };
+    k::infonce_fwd(&q, &kk, &w, tmp, n, f);
+    let saved = || k::InfoNceSaved {
+        q: &q,
+        k: &kk,
+        kw: &kw,
+        prob: &pr,
+        n,
+        f,
+    };
     let (mut dq, mut dw) = (vec![0.0; n * f], vec![0.0; f * f]);
     let (mut dl, mut dlk) = (vec![0.0; n * n], vec![0.0; n * f]);
-    k::infonce_bwd(
-        &q, &kk, &kw, &pr, scale, &mut dq, &mut dw, &mut dl, &mut dlk, n, f, false,
-    );
+    let grads = k::InfoNceGrads {
+        dq: &mut dq,
+        dw: &mut dw,
+        dlogits: &mut dl,
+        dlk: &mut dlk,
+    };
+    k::infonce_bwd(saved(), scale, grads, false);
     assert_close("dq", &dq, &fd_grad(&q, 1e-6, |q| loss(q, &w)), FD_TOL);
     assert_close("dw", &dw, &fd_grad(&w, 1e-6, |w| loss(&q, w)), FD_TOL);
     // acc adds both gradients to what is there.
     let (mut dq2, mut dw2) = (vec![1.0; n * f], vec![1.0; f * f]);
-    k::infonce_bwd(
-        &q, &kk, &kw, &pr, scale, &mut dq2, &mut dw2, &mut dl, &mut dlk, n, f, true,
-    );
+    let grads = k::InfoNceGrads {
+        dq: &mut dq2,
+        dw: &mut dw2,
+        dlogits: &mut dl,
+        dlk: &mut dlk,
+    };
+    k::infonce_bwd(saved(), scale, grads, true);
     for (name, got, want) in [("dq", dq2, dq), ("dw", dw2, dw)] {
         let want: Vec<f64> = want.iter().map(|v| v + 1.0).collect();
         assert_close(&format!("{name} acc"), &got, &want, 1e-14);
@@ -299,7 +357,15 @@ fn bad_shapes<B: Backend + LossOps>(be: &mut B) {
         "p",
     );
     err(
-        be.cosine_bwd(a.view(), b.view(), 1.0, out.slice(0, 5), n, f, false),
+        be.cosine_bwd(CosineBwd {
+            p: a.view(),
+            t: b.view(),
+            scale: 1.0,
+            dp: out.slice(0, 5),
+            n,
+            f,
+            acc: false,
+        }),
         "cosine_bwd",
         "dp",
     );
@@ -315,7 +381,15 @@ fn bad_shapes<B: Backend + LossOps>(be: &mut B) {
         dlk: dlk.view(),
     };
     err(
-        be.infonce_fwd(a.view(), b.view(), w.slice(0, 8), out.slice(0, 1), s, n, f),
+        be.infonce_fwd(InfoNceFwd {
+            q: a.view(),
+            k: b.view(),
+            w: w.slice(0, 8),
+            loss: out.slice(0, 1),
+            scratch: s,
+            n,
+            f,
+        }),
         "infonce_fwd",
         "w",
     );
@@ -326,23 +400,31 @@ fn bad_shapes<B: Backend + LossOps>(be: &mut B) {
         ..s
     };
     err(
-        be.infonce_fwd(a.view(), b.view(), w.view(), out.slice(0, 1), shared, n, f),
+        be.infonce_fwd(InfoNceFwd {
+            q: a.view(),
+            k: b.view(),
+            w: w.view(),
+            loss: out.slice(0, 1),
+            scratch: shared,
+            n,
+            f,
+        }),
         "infonce_fwd",
         "dlogits",
     );
     err(
-        be.infonce_bwd(
-            a.view(),
-            b.view(),
-            w.view(),
-            s,
-            1.0,
-            out.view(),
-            dw8.view(),
+        be.infonce_bwd(InfoNceBwd {
+            q: a.view(),
+            k: b.view(),
+            w: w.view(),
+            scratch: s,
+            scale: 1.0,
+            dq: out.view(),
+            dw: dw8.view(),
             n,
             f,
-            false,
-        ),
+            acc: false,
+        }),
         "infonce_bwd",
         "dw",
     );

@@ -3,7 +3,7 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::{nn as k, CpuBackend};
 use pcr_gpu::backend::gpu::GpuBackend;
-use pcr_gpu::backend::{Backend, NnOps, View};
+use pcr_gpu::backend::{Backend, Cols, LayerNormBwd, LayerNormFwd, NnOps, View};
 use pcr_gpu::Result;
 
 #[derive(Clone, Copy, Debug)]
@@ -167,10 +167,28 @@ fn layernorm_case(seed: u64, n: usize, f: usize, shared: bool, acc: bool) {
     let (dyc, dyg) = up2(&mut c, &mut g, &dy);
     let (yc, yg) = out2(&mut c, &mut g, n * f);
     let [(mc, mg), (rc, rg)] = pair2(&mut c, &mut g, n, shared);
-    c.layernorm_fwd(xc.view(), gc.view(), bc.view(), yc.view(), mc, rc, n, f)
-        .unwrap();
-    g.layernorm_fwd(xg.view(), gg.view(), bg.view(), yg.view(), mg, rg, n, f)
-        .unwrap();
+    c.layernorm_fwd(LayerNormFwd {
+        x: xc.view(),
+        gain: gc.view(),
+        bias: bc.view(),
+        y: yc.view(),
+        mean: mc,
+        rstd: rc,
+        n,
+        f,
+    })
+    .unwrap();
+    g.layernorm_fwd(LayerNormFwd {
+        x: xg.view(),
+        gain: gg.view(),
+        bias: bg.view(),
+        y: yg.view(),
+        mean: mg,
+        rstd: rg,
+        n,
+        f,
+    })
+    .unwrap();
     for (name, vc, vg) in [
         ("y", yc.view(), yg.view()),
         ("mean", mc, mg),
@@ -195,33 +213,33 @@ fn layernorm_case(seed: u64, n: usize, f: usize, shared: bool, acc: bool) {
             g.write(vg, &v).unwrap();
         }
     }
-    c.layernorm_bwd(
-        xc.view(),
-        gc.view(),
-        mc,
-        rc,
-        dyc.view(),
-        dxc.view(),
-        dgc,
-        dbc,
+    c.layernorm_bwd(LayerNormBwd {
+        x: xc.view(),
+        gain: gc.view(),
+        mean: mc,
+        rstd: rc,
+        dy: dyc.view(),
+        dx: dxc.view(),
+        dgain: dgc,
+        dbias: dbc,
         n,
         f,
         acc,
-    )
+    })
     .unwrap();
-    g.layernorm_bwd(
-        xg.view(),
-        gg.view(),
-        mg,
-        rg,
-        dyg.view(),
-        dxg.view(),
-        dgg,
-        dbg,
+    g.layernorm_bwd(LayerNormBwd {
+        x: xg.view(),
+        gain: gg.view(),
+        mean: mg,
+        rstd: rg,
+        dy: dyg.view(),
+        dx: dxg.view(),
+        dgain: dgg,
+        dbias: dbg,
         n,
         f,
         acc,
-    )
+    })
     .unwrap();
     for (name, vc, vg) in [
         ("dx", dxc.view(), dxg.view()),
@@ -258,15 +276,34 @@ fn layernorm_bwd_cpu_matches_finite_differences() {
     let dy = randv(4, n * f, 1.0);
     let fwd = |x: &[f64], g: &[f64], b: &[f64]| {
         let (mut y, mut m, mut r) = (vec![0.0; n * f], vec![0.0; n], vec![0.0; n]);
-        k::layernorm_fwd(x, g, b, &mut y, &mut m, &mut r, n, f);
+        k::layernorm_fwd(LayerNormFwd {
+            x,
+            gain: g,
+            bias: b,
+            y: &mut y,
+            mean: &mut m,
+            rstd: &mut r,
+            n,
+            f,
+        });
         (y, m, r)
     };
     let loss = |x: &[f64], g: &[f64], b: &[f64]| dot(&fwd(x, g, b).0, &dy);
     let (_, m, r) = fwd(&x, &gain, &bias);
     let (mut dx, mut dg, mut db) = (vec![0.0; n * f], vec![0.0; f], vec![0.0; f]);
-    k::layernorm_bwd(
-        &x, &gain, &m, &r, &dy, &mut dx, &mut dg, &mut db, n, f, false,
-    );
+    k::layernorm_bwd(LayerNormBwd {
+        x: &x,
+        gain: &gain,
+        mean: &m,
+        rstd: &r,
+        dy: &dy,
+        dx: &mut dx,
+        dgain: &mut dg,
+        dbias: &mut db,
+        n,
+        f,
+        acc: false,
+    });
     let h = 1e-6;
     assert_close(
         "dx",
@@ -288,9 +325,19 @@ fn layernorm_bwd_cpu_matches_finite_differences() {
     );
     // acc adds every gradient to what is there.
     let (mut dx2, mut dg2, mut db2) = (vec![1.0; n * f], vec![1.0; f], vec![1.0; f]);
-    k::layernorm_bwd(
-        &x, &gain, &m, &r, &dy, &mut dx2, &mut dg2, &mut db2, n, f, true,
-    );
+    k::layernorm_bwd(LayerNormBwd {
+        x: &x,
+        gain: &gain,
+        mean: &m,
+        rstd: &r,
+        dy: &dy,
+        dx: &mut dx2,
+        dgain: &mut dg2,
+        dbias: &mut db2,
+        n,
+        f,
+        acc: true,
+    });
     for (name, got, want) in [("dx", dx2, dx), ("dgain", dg2, dg), ("dbias", db2, db)] {
         let want: Vec<f64> = want.iter().map(|v| v + 1.0).collect();
         assert_close(&format!("{name} acc"), &got, &want, 1e-15);
@@ -308,8 +355,10 @@ fn concat_split_case(seed: u64, n: usize, fa: usize, fb: usize) {
     let (bc, bg) = up2(&mut c, &mut g, &b);
     let (oc, og) = out2(&mut c, &mut g, 2 + n * w);
     let (oc, og) = (oc.slice(2, n * w), og.slice(2, n * w));
-    c.concat(ac.view(), bc.view(), oc, n, fa, fb).unwrap();
-    g.concat(ag.view(), bg.view(), og, n, fa, fb).unwrap();
+    c.concat(ac.view(), bc.view(), oc, Cols { n, fa, fb })
+        .unwrap();
+    g.concat(ag.view(), bg.view(), og, Cols { n, fa, fb })
+        .unwrap();
     let want = read(&mut c, oc);
     assert_close32(&what, &read(&mut *g, og), &want, GPU_TOL);
     let exact: Vec<f32> = (0..n)
@@ -346,10 +395,22 @@ fn concat_split_case(seed: u64, n: usize, fa: usize, fb: usize) {
             (x.view(), y.view())
         };
         let pick = |on: bool, v: View| on.then_some(v);
-        c.split(sc.view(), pick(wa, dac), pick(wb, dbc), n, fa, fb, acc)
-            .unwrap();
-        g.split(sg.view(), pick(wa, dag), pick(wb, dbg), n, fa, fb, acc)
-            .unwrap();
+        c.split(
+            sc.view(),
+            pick(wa, dac),
+            pick(wb, dbc),
+            Cols { n, fa, fb },
+            acc,
+        )
+        .unwrap();
+        g.split(
+            sg.view(),
+            pick(wa, dag),
+            pick(wb, dbg),
+            Cols { n, fa, fb },
+            acc,
+        )
+        .unwrap();
         for (on, name, vc, vg) in [(wa, "da", dac, dag), (wb, "db", dbc, dbg)] {
             let (got, want) = (read(&mut *g, vg), read(&mut c, vc));
             if on {
@@ -387,11 +448,11 @@ fn split_cpu_matches_finite_differences_of_concat() {
     let dy = randv(3, n * (fa + fb), 1.0);
     let loss = |a: &[f64], b: &[f64]| {
         let mut out = vec![0.0; n * (fa + fb)];
-        k::concat(a, b, &mut out, n, fa, fb);
+        k::concat(a, b, &mut out, Cols { n, fa, fb });
         dot(&out, &dy)
     };
     let (mut da, mut db) = (vec![0.0; n * fa], vec![0.0; n * fb]);
-    k::split(&dy, Some(&mut da), Some(&mut db), n, fa, fb, false);
+    k::split(&dy, Some(&mut da), Some(&mut db), Cols { n, fa, fb }, false);
     assert_close("da", &da, &fd_grad(&a, 1e-6, |a| loss(a, &b)), FD_TOL);
     assert_close("db", &db, &fd_grad(&b, 1e-6, |b| loss(&a, b)), FD_TOL);
 }
@@ -414,59 +475,70 @@ fn bad_shapes<B: Backend + NnOps>(be: &mut B) {
     // Output in the input's buffer.
     err(be.relu_fwd(x.slice(0, 6), x.slice(6, 6)), "relu_fwd", "x");
     err(
-        be.layernorm_fwd(
-            x.view(),
-            small.view(),
-            small.view(),
-            y.view(),
-            stats.slice(0, 3),
-            stats.slice(3, 3),
-            3,
-            4,
-        ),
+        be.layernorm_fwd(LayerNormFwd {
+            x: x.view(),
+            gain: small.view(),
+            bias: small.view(),
+            y: y.view(),
+            mean: stats.slice(0, 3),
+            rstd: stats.slice(3, 3),
+            n: 3,
+            f: 4,
+        }),
         "layernorm_fwd",
         "gain",
     );
     // Overlapping outputs.
     let g4 = be.upload(&[1.0; 4]).unwrap();
     err(
-        be.layernorm_fwd(
-            x.view(),
-            g4.view(),
-            g4.view(),
-            y.view(),
-            stats.slice(0, 3),
-            stats.slice(2, 3),
-            3,
-            4,
-        ),
+        be.layernorm_fwd(LayerNormFwd {
+            x: x.view(),
+            gain: g4.view(),
+            bias: g4.view(),
+            y: y.view(),
+            mean: stats.slice(0, 3),
+            rstd: stats.slice(2, 3),
+            n: 3,
+            f: 4,
+        }),
         "layernorm_fwd",
         "overlap",
     );
     err(
-        be.layernorm_bwd(
-            x.view(),
-            g4.view(),
-            stats.slice(0, 3),
-            stats.slice(3, 3),
-            x.view(),
-            y.view(),
-            small.slice(0, 4),
-            small.slice(0, 1),
-            3,
-            4,
-            false,
-        ),
+        be.layernorm_bwd(LayerNormBwd {
+            x: x.view(),
+            gain: g4.view(),
+            mean: stats.slice(0, 3),
+            rstd: stats.slice(3, 3),
+            dy: x.view(),
+            dx: y.view(),
+            dgain: small.slice(0, 4),
+            dbias: small.slice(0, 1),
+            n: 3,
+            f: 4,
+            acc: false,
+        }),
         "layernorm_bwd",
         "dbias",
     );
     err(
-        be.concat(x.slice(0, 6), x.slice(6, 6), small.view(), 3, 2, 2),
+        be.concat(
+            x.slice(0, 6),
+            x.slice(6, 6),
+            small.view(),
+            Cols { n: 3, fa: 2, fb: 2 },
+        ),
         "concat",
         "out",
     );
     err(
-        be.split(x.view(), Some(small.view()), None, 3, 2, 2, false),
+        be.split(
+            x.view(),
+            Some(small.view()),
+            None,
+            Cols { n: 3, fa: 2, fb: 2 },
+            false,
+        ),
         "split",
         "a",
     );

@@ -4,8 +4,9 @@
 //! back (then one sync) to last at least ~10 ms, so submit overhead is amortised the way a training
 //! update amortises it.
 use crate::backend::{
-    AdamParams, AugmentMode, AugmentShape, Backend, Conv2dShape, DType, FrameChunks,
-    InfoNceScratch, LinearOps, MatmulShape, PolicyBwd, PolicyFwd, Range, TdTarget, View,
+    AdamParams, AugmentMode, AugmentShape, Backend, Conv2dShape, CosineBwd, DType, FrameChunks,
+    InfoNceBwd, InfoNceFwd, InfoNceScratch, LayerNormBwd, LayerNormFwd, LinearOps, MatmulShape,
+    PolicyBwd, PolicyFwd, Range, TdTarget, View,
 };
 use crate::Result;
 use std::time::Instant;
@@ -316,7 +317,18 @@ fn feature_cases<B: BenchOps + 'static>(
             format!("[{n},{F}]"),
             (8 * n * F) as f64,
             by,
-            move |b: &mut B| b.layernorm_fwd(x, g, bi, y, mean, rstd, n, F),
+            move |b: &mut B| {
+                b.layernorm_fwd(LayerNormFwd {
+                    x,
+                    gain: g,
+                    bias: bi,
+                    y,
+                    mean,
+                    rstd,
+                    n,
+                    f: F,
+                })
+            },
         ));
         cases.push(mem_case(
             "layernorm_bwd",
@@ -324,19 +336,19 @@ fn feature_cases<B: BenchOps + 'static>(
             (12 * n * F) as f64,
             by,
             move |b: &mut B| {
-                b.layernorm_bwd(
+                b.layernorm_bwd(LayerNormBwd {
                     x,
-                    g,
+                    gain: g,
                     mean,
                     rstd,
                     dy,
                     dx,
-                    dg.slice(0, F),
-                    dg.slice(F, F),
+                    dgain: dg.slice(0, F),
+                    dbias: dg.slice(F, F),
                     n,
-                    F,
-                    false,
-                )
+                    f: F,
+                    acc: false,
+                })
             },
         ));
         let t = filled(b, n * F, 23)?;
@@ -353,7 +365,17 @@ fn feature_cases<B: BenchOps + 'static>(
             format!("[{n},{F}]"),
             (10 * n * F) as f64,
             12.0 * (n * F) as f64,
-            move |b: &mut B| b.cosine_bwd(x, t, 1.0, dx, n, F, false),
+            move |b: &mut B| {
+                b.cosine_bwd(CosineBwd {
+                    p: x,
+                    t,
+                    scale: 1.0,
+                    dp: dx,
+                    n,
+                    f: F,
+                    acc: false,
+                })
+            },
         ));
         let w = filled(b, F * F, 25)?;
         let kw = filled(b, n * F, 26)?;
@@ -373,14 +395,37 @@ fn feature_cases<B: BenchOps + 'static>(
             shape: format!("[{n},{F}] w[{F},{F}]"),
             flops: fwd_flops,
             bytes: None,
-            run: Box::new(move |b: &mut B| b.infonce_fwd(x, t, w, loss, sc, n, F)),
+            run: Box::new(move |b: &mut B| {
+                b.infonce_fwd(InfoNceFwd {
+                    q: x,
+                    k: t,
+                    w,
+                    loss,
+                    scratch: sc,
+                    n,
+                    f: F,
+                })
+            }),
         });
         cases.push(Case {
             op: "infonce_bwd",
             shape: format!("[{n},{F}] w[{F},{F}]"),
             flops: (2 * n * n * F * 2 + 2 * n * F * F) as f64,
             bytes: None,
-            run: Box::new(move |b: &mut B| b.infonce_bwd(x, t, w, sc, 1.0, dx, dw, n, F, false)),
+            run: Box::new(move |b: &mut B| {
+                b.infonce_bwd(InfoNceBwd {
+                    q: x,
+                    k: t,
+                    w,
+                    scratch: sc,
+                    scale: 1.0,
+                    dq: dx,
+                    dw,
+                    n,
+                    f: F,
+                    acc: false,
+                })
+            }),
         });
     }
     Ok(())

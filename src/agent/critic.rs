@@ -1,6 +1,6 @@
 //! The critic: an encoder and two Q heads over `[z | a]` (RAD's `Critic`), in one parameter set.
 //! The critic target is a second `Critic` over a copy of the set, built without gradients.
-use crate::backend::{Ops, View};
+use crate::backend::{Cols, Ops, View};
 use crate::nn::{EncoderConfig, Mlp, MlpShape, ParamSet, ParamSpec, PixelEncoder};
 use crate::Result;
 
@@ -107,7 +107,7 @@ impl Critic {
     ) -> Result<(View, View)> {
         let (f, a) = (self.f, self.a);
         let za = self.za.slice(0, n * (f + a));
-        b.concat(z, act, za, n, f, a)?;
+        b.concat(z, act, za, Cols { n, fa: f, fb: a })?;
         let q1 = self.q1.forward(b, za, n)?;
         let q2 = self.q2.forward(b, za, n)?;
         Ok((q1, q2))
@@ -145,9 +145,9 @@ impl Critic {
         let (f, a, n) = (self.f, self.a, self.n);
         let Grads { dq1, dq2, dz } = *self.grads();
         let d1 = self.q1.backward_dx(b, dq1, false)?;
-        b.split(d1, Some(dz), None, n, f, a, false)?;
+        b.split(d1, Some(dz), None, Cols { n, fa: f, fb: a }, false)?;
         let d2 = self.q2.backward_dx(b, dq2, false)?;
-        b.split(d2, Some(dz), None, n, f, a, true)?;
+        b.split(d2, Some(dz), None, Cols { n, fa: f, fb: a }, true)?;
         self.enc.backward(b, dz, false)
     }
 
@@ -156,9 +156,9 @@ impl Critic {
         let (f, a, n) = (self.f, self.a, self.n);
         let (dq1, dq2) = self.dq();
         let d1 = self.q1.backward_input(b, dq1)?;
-        b.split(d1, None, Some(da), n, f, a, false)?;
+        b.split(d1, None, Some(da), Cols { n, fa: f, fb: a }, false)?;
         let d2 = self.q2.backward_input(b, dq2)?;
-        b.split(d2, None, Some(da), n, f, a, true)
+        b.split(d2, None, Some(da), Cols { n, fa: f, fb: a }, true)
     }
 
     /// The encoder's parameter gradients from a feature gradient of another loss.

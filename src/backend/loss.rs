@@ -29,46 +29,62 @@ pub trait LossOps {
 
     /// `loss = mean over rows of 2 - 2 cos(p_i, t_i)`, `p, t: [n, f]`; `t` is a stop-gradient target.
     fn cosine_fwd(&mut self, p: View, t: View, loss: View, n: usize, f: usize) -> Result<()>;
-    #[allow(clippy::too_many_arguments)]
-    fn cosine_bwd(
-        &mut self,
-        p: View,
-        t: View,
-        scale: f32,
-        dp: View,
-        n: usize,
-        f: usize,
-        acc: bool,
-    ) -> Result<()>;
+    /// Its gradient (see [`CosineBwd`]).
+    fn cosine_bwd(&mut self, p: CosineBwd) -> Result<()>;
 
-    /// CURL's bilinear InfoNCE: `logits_ij = q_i^T w k_j`, minus the row max, cross-entropy with the
-    /// diagonal as labels, averaged over rows. `q, k: [n, f]`, `w: [f, f]`; `k` carries no gradient.
-    #[allow(clippy::too_many_arguments)]
-    fn infonce_fwd(
-        &mut self,
-        q: View,
-        k: View,
-        w: View,
-        loss: View,
-        scratch: InfoNceScratch,
-        n: usize,
-        f: usize,
-    ) -> Result<()>;
-    /// `dq (+)= ...`, `dw (+)= ...`, from the scratch the forward filled.
-    #[allow(clippy::too_many_arguments)]
-    fn infonce_bwd(
-        &mut self,
-        q: View,
-        k: View,
-        w: View,
-        scratch: InfoNceScratch,
-        scale: f32,
-        dq: View,
-        dw: View,
-        n: usize,
-        f: usize,
-        acc: bool,
-    ) -> Result<()>;
+    /// CURL's bilinear InfoNCE (see [`InfoNceFwd`]).
+    fn infonce_fwd(&mut self, p: InfoNceFwd) -> Result<()>;
+    /// Its gradients, from the scratch the forward filled (see [`InfoNceBwd`]).
+    fn infonce_bwd(&mut self, p: InfoNceBwd) -> Result<()>;
+}
+
+/// `cosine_bwd`: `dp (+)= d(scale * loss) / dp` of `cosine_fwd`'s loss, `p, t: [n, f]`.
+#[derive(Clone, Copy, Debug)]
+pub struct CosineBwd {
+    pub p: View,
+    pub t: View,
+    pub scale: f32,
+    pub dp: View,
+    pub n: usize,
+    pub f: usize,
+    pub acc: bool,
+}
+
+/// `infonce_fwd`: `logits_ij = q_i^T w k_j`, minus the row max, cross-entropy with the diagonal
+/// as labels, averaged over rows, into `loss[1]`. `q, k: [n, f]`, `w: [f, f]`; `k` carries no
+/// gradient.
+#[derive(Clone, Copy, Debug)]
+pub struct InfoNceFwd {
+    pub q: View,
+    pub k: View,
+    pub w: View,
+    pub loss: View,
+    pub scratch: InfoNceScratch,
+    pub n: usize,
+    pub f: usize,
+}
+
+/// `infonce_bwd`: `dq (+)=` and `dw (+)=` the gradients of `scale * loss`, from the scratch the
+/// forward filled.
+#[derive(Clone, Copy, Debug)]
+pub struct InfoNceBwd {
+    pub q: View,
+    pub k: View,
+    pub w: View,
+    pub scratch: InfoNceScratch,
+    pub scale: f32,
+    pub dq: View,
+    pub dw: View,
+    pub n: usize,
+    pub f: usize,
+    pub acc: bool,
+}
+
+impl CosineBwd {
+    pub fn check(&self) -> Result<()> {
+        let (n, f) = (self.n, self.f);
+        check_cosine("cosine_bwd", self.p, self.t, ("dp", self.dp), n * f, n, f)
+    }
 }
 
 pub(crate) fn check_mse_fwd(p: View, t: View, loss: View) -> Result<()> {
@@ -117,83 +133,87 @@ fn check_own_buffer(op: &'static str, name: &str, v: View, others: &[(&str, View
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn check_infonce_fwd(
-    q: View,
-    k: View,
-    w: View,
-    loss: View,
-    s: &InfoNceScratch,
-    n: usize,
-    f: usize,
-) -> Result<()> {
-    const OP: &str = "infonce_fwd";
-    check_len(OP, "q", q, n * f)?;
-    check_len(OP, "k", k, n * f)?;
-    check_len(OP, "w", w, f * f)?;
-    check_len(OP, "loss", loss, 1)?;
-    check_scratch(OP, s, n, f)?;
-    check_f32_io(
-        OP,
-        &[("q", q), ("k", k), ("w", w)],
-        &[
-            ("loss", loss),
-            ("scratch.kw", s.kw),
-            ("scratch.prob", s.prob),
-            ("scratch.dlogits", s.dlogits),
-        ],
-    )?;
-    check_own_buffer(
-        OP,
-        "scratch.dlogits",
-        s.dlogits,
-        &[
-            ("loss", loss),
-            ("scratch.kw", s.kw),
-            ("scratch.prob", s.prob),
-        ],
-    )
+impl InfoNceFwd {
+    pub fn check(&self) -> Result<()> {
+        const OP: &str = "infonce_fwd";
+        let (q, k, w, loss, s, n, f) = (
+            self.q,
+            self.k,
+            self.w,
+            self.loss,
+            &self.scratch,
+            self.n,
+            self.f,
+        );
+        check_len(OP, "q", q, n * f)?;
+        check_len(OP, "k", k, n * f)?;
+        check_len(OP, "w", w, f * f)?;
+        check_len(OP, "loss", loss, 1)?;
+        check_scratch(OP, s, n, f)?;
+        check_f32_io(
+            OP,
+            &[("q", q), ("k", k), ("w", w)],
+            &[
+                ("loss", loss),
+                ("scratch.kw", s.kw),
+                ("scratch.prob", s.prob),
+                ("scratch.dlogits", s.dlogits),
+            ],
+        )?;
+        check_own_buffer(
+            OP,
+            "scratch.dlogits",
+            s.dlogits,
+            &[
+                ("loss", loss),
+                ("scratch.kw", s.kw),
+                ("scratch.prob", s.prob),
+            ],
+        )
+    }
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn check_infonce_bwd(
-    q: View,
-    k: View,
-    w: View,
-    s: &InfoNceScratch,
-    dq: View,
-    dw: View,
-    n: usize,
-    f: usize,
-) -> Result<()> {
-    const OP: &str = "infonce_bwd";
-    check_len(OP, "q", q, n * f)?;
-    check_len(OP, "k", k, n * f)?;
-    check_len(OP, "w", w, f * f)?;
-    check_len(OP, "dq", dq, n * f)?;
-    check_len(OP, "dw", dw, f * f)?;
-    check_scratch(OP, s, n, f)?;
-    check_f32_io(
-        OP,
-        &[
-            ("q", q),
-            ("k", k),
-            ("w", w),
-            ("scratch.kw", s.kw),
-            ("scratch.prob", s.prob),
-        ],
-        &[
-            ("dq", dq),
-            ("dw", dw),
-            ("scratch.dlogits", s.dlogits),
-            ("scratch.dlk", s.dlk),
-        ],
-    )?;
-    check_own_buffer(
-        OP,
-        "scratch.dlogits",
-        s.dlogits,
-        &[("dq", dq), ("dw", dw), ("scratch.dlk", s.dlk)],
-    )?;
-    check_own_buffer(OP, "scratch.dlk", s.dlk, &[("dq", dq), ("dw", dw)])
+impl InfoNceBwd {
+    pub fn check(&self) -> Result<()> {
+        const OP: &str = "infonce_bwd";
+        let (q, k, w, s, dq, dw, n, f) = (
+            self.q,
+            self.k,
+            self.w,
+            &self.scratch,
+            self.dq,
+            self.dw,
+            self.n,
+            self.f,
+        );
+        check_len(OP, "q", q, n * f)?;
+        check_len(OP, "k", k, n * f)?;
+        check_len(OP, "w", w, f * f)?;
+        check_len(OP, "dq", dq, n * f)?;
+        check_len(OP, "dw", dw, f * f)?;
+        check_scratch(OP, s, n, f)?;
+        check_f32_io(
+            OP,
+            &[
+                ("q", q),
+                ("k", k),
+                ("w", w),
+                ("scratch.kw", s.kw),
+                ("scratch.prob", s.prob),
+            ],
+            &[
+                ("dq", dq),
+                ("dw", dw),
+                ("scratch.dlogits", s.dlogits),
+                ("scratch.dlk", s.dlk),
+            ],
+        )?;
+        check_own_buffer(
+            OP,
+            "scratch.dlogits",
+            s.dlogits,
+            &[("dq", dq), ("dw", dw), ("scratch.dlk", s.dlk)],
+        )?;
+        check_own_buffer(OP, "scratch.dlk", s.dlk, &[("dq", dq), ("dw", dw)])
+    }
 }

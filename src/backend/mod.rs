@@ -18,8 +18,8 @@ mod rl;
 
 pub use conv::{Conv2dOps, Conv2dShape};
 pub use linear::{LinearOps, MatmulShape};
-pub use loss::{InfoNceScratch, LossOps};
-pub use nn::{NnOps, LAYERNORM_EPS};
+pub use loss::{CosineBwd, InfoNceBwd, InfoNceFwd, InfoNceScratch, LossOps};
+pub use nn::{Cols, LayerNormBwd, LayerNormFwd, NnOps, LAYERNORM_EPS};
 pub use optim::{AdamParams, OptimOps, Range, MAX_RANGES};
 pub use reduce::ReduceOps;
 pub use rl::{

@@ -5,7 +5,7 @@
 //! its own outputs: the input's contents must stay as they were until the backward); `backward` writes the parameter gradients (`acc`: add instead of overwrite) and,
 //! when asked, the input gradient into a buffer the layer owns.
 use super::params::{Init, Kind, Param, ParamSet, ParamSpec};
-use crate::backend::{Conv2dShape, Ops, View};
+use crate::backend::{Conv2dShape, LayerNormBwd, LayerNormFwd, Ops, View};
 use crate::error::ensure;
 use crate::Result;
 
@@ -348,16 +348,16 @@ impl LayerNorm {
     pub fn forward<B: Ops + ?Sized>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
         check_batch("LayerNorm::forward", n, self.n_max)?;
         let y = self.y.slice(0, n * self.f);
-        b.layernorm_fwd(
+        b.layernorm_fwd(LayerNormFwd {
             x,
-            self.gain.value,
-            self.bias.value,
+            gain: self.gain.value,
+            bias: self.bias.value,
             y,
-            self.mean.slice(0, n),
-            self.rstd.slice(0, n),
+            mean: self.mean.slice(0, n),
+            rstd: self.rstd.slice(0, n),
             n,
-            self.f,
-        )?;
+            f: self.f,
+        })?;
         self.x = Some(x);
         self.n = n;
         Ok(y)
@@ -377,19 +377,19 @@ impl LayerNorm {
             // The op's `acc` covers dx too; dx is the layer's own buffer, so start it at zero.
             b.fill(dx, 0.0)?;
         }
-        b.layernorm_bwd(
+        b.layernorm_bwd(LayerNormBwd {
             x,
-            self.gain.value,
-            self.mean.slice(0, n),
-            self.rstd.slice(0, n),
+            gain: self.gain.value,
+            mean: self.mean.slice(0, n),
+            rstd: self.rstd.slice(0, n),
             dy,
             dx,
-            self.gain.grad,
-            self.bias.grad,
+            dgain: self.gain.grad,
+            dbias: self.bias.grad,
             n,
-            self.f,
+            f: self.f,
             acc,
-        )?;
+        })?;
         Ok(dx)
     }
 }

@@ -1,7 +1,8 @@
 //! Auxiliary losses: a self-supervised loss on the critic encoder's features, stepped after the
 //! critic and actor (docs/algorithm.md#update-order). Each loss is one file that implements
-//! [`AuxiliaryLoss`] and declares its variants as [`LossVariant`] constants; its line in
-//! [`losses!`] below makes them `variant` values of the config, the CLI, sweeps and reports.
+//! [`AuxiliaryLoss`] and declares its variants as [`LossVariant`] constants; its `mod` line and
+//! its entries in [`LOSSES`] below make them `variant` values of the config, the CLI, sweeps and
+//! reports.
 //! (Not `aux/`: that name is reserved on Windows.)
 use super::AgentConfig;
 use crate::backend::{Ops, View};
@@ -9,19 +10,11 @@ use crate::nn::ParamSet;
 use crate::Result;
 use std::fmt;
 
-/// `file => [VARIANT, ...]`: each file's module and the variants it declares, in the order
-/// `--help`, errors and reports list them (`rad`, which has no auxiliary loss, comes last).
-macro_rules! losses {
-    ($($file:ident => [$($variant:ident),+ $(,)?]),+ $(,)?) => {
-        $(pub mod $file;)+
-        /// Every variant with an auxiliary loss.
-        pub const LOSSES: &[&LossVariant] = &[$($(&$file::$variant),+),+];
-    };
-}
+pub mod pcr;
 
-losses! {
-    pcr => [PCR, PCR_NO_CONS, PCR_CONTRASTIVE],
-}
+/// Every variant with an auxiliary loss, in the order `--help`, errors and reports list them
+/// (`rad`, which has none, comes last).
+pub const LOSSES: &[&LossVariant] = &[&pcr::PCR, &pcr::PCR_NO_CONS, &pcr::PCR_CONTRASTIVE];
 
 /// Builds a variant's loss for an agent of `AgentConfig`, its parameters drawn from the seed.
 pub type BuildLoss = fn(&mut dyn Ops, &AgentConfig, u64) -> Result<Box<dyn AuxiliaryLoss>>;

@@ -4,7 +4,7 @@
 //! through q_beta and a bilinear W (`pcr-contrastive`), or none (`pcr-no-cons`).
 use super::{AuxBatch, AuxiliaryLoss, LossVariant};
 use crate::agent::AgentConfig;
-use crate::backend::{InfoNceScratch, Ops, View};
+use crate::backend::{Cols, CosineBwd, InfoNceBwd, InfoNceFwd, InfoNceScratch, Ops, View};
 use crate::nn::{Init, Kind, LayerNorm, Mlp, MlpShape, ParamSet, ParamSpec};
 use crate::Result;
 
@@ -188,16 +188,24 @@ impl AuxiliaryLoss for Pcr {
         let zhat = if x.frozen_targets {
             self.ln_tg.output(n)
         } else {
-            b.concat(x.zbar_t, x.act, self.in_tg, n, f, a)?;
+            b.concat(x.zbar_t, x.act, self.in_tg, Cols { n, fa: f, fb: a })?;
             let ht = self.dyn_tg.forward(b, self.in_tg, n)?;
             self.ln_tg.forward(b, ht, n)?
         };
-        b.concat(x.z, x.act, self.in_on, n, f, a)?;
+        b.concat(x.z, x.act, self.in_on, Cols { n, fa: f, fb: a })?;
         let ho = self.dyn_on.forward(b, self.in_on, n)?;
         let hz = self.ln_on.forward(b, ho, n)?;
         let p = self.pred.forward(b, hz, n)?;
         b.cosine_fwd(p, x.zbar_next, x.stats[0], n, f)?;
-        b.cosine_bwd(p, x.zbar_next, self.lambda_pred, self.dp, n, f, false)?;
+        b.cosine_bwd(CosineBwd {
+            p,
+            t: x.zbar_next,
+            scale: self.lambda_pred,
+            dp: self.dp,
+            n,
+            f,
+            acc: false,
+        })?;
         let dh_pred = self.pred.backward_dx(b, self.dp, false)?;
         b.copy(dh_pred, self.dh)?;
         let lambda = self.lambda_cons;
@@ -206,7 +214,15 @@ impl AuxiliaryLoss for Pcr {
             Consistency::Cosine { head, dc } => {
                 let c = head.forward(b, hz, n)?;
                 b.cosine_fwd(c, zhat, x.stats[1], n, f)?;
-                b.cosine_bwd(c, zhat, lambda, *dc, n, f, false)?;
+                b.cosine_bwd(CosineBwd {
+                    p: c,
+                    t: zhat,
+                    scale: lambda,
+                    dp: *dc,
+                    n,
+                    f,
+                    acc: false,
+                })?;
                 Some((head, *dc))
             }
             Consistency::InfoNce {
@@ -217,8 +233,27 @@ impl AuxiliaryLoss for Pcr {
                 scratch,
             } => {
                 let c = head.forward(b, hz, n)?;
-                b.infonce_fwd(c, zhat, *w, x.stats[1], *scratch, n, f)?;
-                b.infonce_bwd(c, zhat, *w, *scratch, lambda, *dc, *w_grad, n, f, false)?;
+                b.infonce_fwd(InfoNceFwd {
+                    q: c,
+                    k: zhat,
+                    w: *w,
+                    loss: x.stats[1],
+                    scratch: *scratch,
+                    n,
+                    f,
+                })?;
+                b.infonce_bwd(InfoNceBwd {
+                    q: c,
+                    k: zhat,
+                    w: *w,
+                    scratch: *scratch,
+                    scale: lambda,
+                    dq: *dc,
+                    dw: *w_grad,
+                    n,
+                    f,
+                    acc: false,
+                })?;
                 Some((head, *dc))
             }
         };
@@ -228,7 +263,7 @@ impl AuxiliaryLoss for Pcr {
         }
         let dho = self.ln_on.backward(b, self.dh, false)?;
         let dcat = self.dyn_on.backward_dx(b, dho, false)?;
-        b.split(dcat, Some(self.dz), None, n, f, a, false)?;
+        b.split(dcat, Some(self.dz), None, Cols { n, fa: f, fb: a }, false)?;
         // dyn_tg and ln_tg ran without gradients: their tensors' gradients are dyn_on's alone.
         Ok(self.dz)
     }

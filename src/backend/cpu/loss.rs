@@ -1,10 +1,8 @@
 //! loss ops on the CPU.
 use super::linear::matmul;
 use super::{store, CpuBackend, Scalar};
-use crate::backend::loss::{
-    check_cosine, check_infonce_bwd, check_infonce_fwd, check_mse_bwd, check_mse_fwd,
-};
-use crate::backend::{InfoNceScratch, LossOps, MatmulShape, View};
+use crate::backend::loss::{check_cosine, check_mse_bwd, check_mse_fwd};
+use crate::backend::{CosineBwd, InfoNceBwd, InfoNceFwd, LossOps, MatmulShape, View};
 use crate::Result;
 
 /// F.normalize's eps: norms are clamped to at least this before dividing.
@@ -47,7 +45,6 @@ pub fn cosine_fwd<T: Scalar>(p: &[T], t: &[T], n: usize, f: usize) -> T {
 
 /// `d(scale * loss)/dp = -2 scale / n (t / (|p| |t|) - cos p / |p|^2)` per row; where the norm is
 /// clamped at eps the clamp has no gradient and only the first term remains.
-#[allow(clippy::too_many_arguments)]
 pub fn cosine_bwd<T: Scalar>(
     p: &[T],
     t: &[T],
@@ -91,15 +88,21 @@ pub fn softmax_xent<T: Scalar>(logits: &[T], prob: &mut [T], n: usize) -> T {
     total / T::from_usize(n).unwrap()
 }
 
-/// `kw = k w^T`, `logits = q kw^T`, then `softmax_xent`; returns the loss.
-#[allow(clippy::too_many_arguments)]
+/// The forward's products, kept for the backward.
+pub struct InfoNceTmp<'a, T> {
+    /// `k w^T`, `[n, f]`.
+    pub kw: &'a mut [T],
+    pub logits: &'a mut [T],
+    /// Row-softmax of the logits, `[n, n]`.
+    pub prob: &'a mut [T],
+}
+
+/// `k w^T`, the logits `q (k w^T)^T` and their row-softmax into `tmp`; returns the loss.
 pub fn infonce_fwd<T: Scalar>(
     q: &[T],
     k: &[T],
     w: &[T],
-    kw: &mut [T],
-    logits: &mut [T],
-    prob: &mut [T],
+    tmp: InfoNceTmp<T>,
     n: usize,
     f: usize,
 ) -> T {
@@ -110,29 +113,34 @@ pub fn infonce_fwd<T: Scalar>(
         trans_a: false,
         trans_b: true,
     };
-    matmul(k, w, None, kw, s(n, f, f), false);
-    matmul(q, kw, None, logits, s(n, n, f), false);
-    softmax_xent(logits, prob, n)
+    matmul(k, w, None, tmp.kw, s(n, f, f), false);
+    matmul(q, tmp.kw, None, tmp.logits, s(n, n, f), false);
+    softmax_xent(tmp.logits, tmp.prob, n)
+}
+
+/// What the InfoNCE backward reads: the inputs and the forward's `kw` and `prob`.
+pub struct InfoNceSaved<'a, T> {
+    pub q: &'a [T],
+    pub k: &'a [T],
+    pub kw: &'a [T],
+    pub prob: &'a [T],
+    pub n: usize,
+    pub f: usize,
+}
+
+/// What it writes: the gradients and its temporaries.
+pub struct InfoNceGrads<'a, T> {
+    pub dq: &'a mut [T],
+    pub dw: &'a mut [T],
+    pub dlogits: &'a mut [T],
+    pub dlk: &'a mut [T],
 }
 
 /// `dlogits = (prob - I) scale / n`, `dq (+)= dlogits kw`, `dlk = dlogits k`, `dw (+)= q^T dlk`.
-#[allow(clippy::too_many_arguments)]
-pub fn infonce_bwd<T: Scalar>(
-    q: &[T],
-    k: &[T],
-    kw: &[T],
-    prob: &[T],
-    scale: T,
-    dq: &mut [T],
-    dw: &mut [T],
-    dlogits: &mut [T],
-    dlk: &mut [T],
-    n: usize,
-    f: usize,
-    acc: bool,
-) {
+pub fn infonce_bwd<T: Scalar>(x: InfoNceSaved<T>, scale: T, out: InfoNceGrads<T>, acc: bool) {
+    let (n, f) = (x.n, x.f);
     let c = scale / T::from_usize(n).unwrap();
-    for (e, (d, &pv)) in dlogits.iter_mut().zip(prob).enumerate() {
+    for (e, (d, &pv)) in out.dlogits.iter_mut().zip(x.prob).enumerate() {
         let diag = if e / n == e % n { T::one() } else { T::zero() };
         *d = (pv - diag) * c;
     }
@@ -143,9 +151,9 @@ pub fn infonce_bwd<T: Scalar>(
         trans_a,
         trans_b: false,
     };
-    matmul(dlogits, kw, None, dq, s(n, f, n, false), acc);
-    matmul(dlogits, k, None, dlk, s(n, f, n, false), false);
-    matmul(q, dlk, None, dw, s(f, f, n, true), acc);
+    matmul(out.dlogits, x.kw, None, out.dq, s(n, f, n, false), acc);
+    matmul(out.dlogits, x.k, None, out.dlk, s(n, f, n, false), false);
+    matmul(x.q, out.dlk, None, out.dw, s(f, f, n, true), acc);
 }
 
 impl LossOps for CpuBackend {
@@ -173,70 +181,50 @@ impl LossOps for CpuBackend {
         })
     }
 
-    fn cosine_bwd(
-        &mut self,
-        p: View,
-        t: View,
-        scale: f32,
-        dp: View,
-        n: usize,
-        f: usize,
-        acc: bool,
-    ) -> Result<()> {
-        check_cosine("cosine_bwd", p, t, ("dp", dp), n * f, n, f)?;
-        self.with_out(dp, |me, o| {
-            cosine_bwd(me.f(p)?, me.f(t)?, scale, o, n, f, acc);
+    fn cosine_bwd(&mut self, p: CosineBwd) -> Result<()> {
+        p.check()?;
+        self.with_out(p.dp, |me, o| {
+            cosine_bwd(me.f(p.p)?, me.f(p.t)?, p.scale, o, p.n, p.f, p.acc);
             Ok(())
         })
     }
 
-    fn infonce_fwd(
-        &mut self,
-        q: View,
-        k: View,
-        w: View,
-        loss: View,
-        s: InfoNceScratch,
-        n: usize,
-        f: usize,
-    ) -> Result<()> {
-        check_infonce_fwd(q, k, w, loss, &s, n, f)?;
-        self.with_outs([loss, s.kw, s.dlogits, s.prob], |me, [lo, kw, lg, pr]| {
-            lo[0] = infonce_fwd(me.f(q)?, me.f(k)?, me.f(w)?, kw, lg, pr, n, f);
-            Ok(())
-        })
+    fn infonce_fwd(&mut self, p: InfoNceFwd) -> Result<()> {
+        p.check()?;
+        let s = p.scratch;
+        self.with_outs(
+            [p.loss, s.kw, s.dlogits, s.prob],
+            |me, [lo, kw, logits, prob]| {
+                let tmp = InfoNceTmp { kw, logits, prob };
+                lo[0] = infonce_fwd(me.f(p.q)?, me.f(p.k)?, me.f(p.w)?, tmp, p.n, p.f);
+                Ok(())
+            },
+        )
     }
 
-    fn infonce_bwd(
-        &mut self,
-        q: View,
-        k: View,
-        w: View,
-        s: InfoNceScratch,
-        scale: f32,
-        dq: View,
-        dw: View,
-        n: usize,
-        f: usize,
-        acc: bool,
-    ) -> Result<()> {
-        check_infonce_bwd(q, k, w, &s, dq, dw, n, f)?;
-        self.with_outs([dq, dw, s.dlogits, s.dlk], |me, [dqo, dwo, dl, dlk]| {
-            infonce_bwd(
-                me.f(q)?,
-                me.f(k)?,
-                me.f(s.kw)?,
-                me.f(s.prob)?,
-                scale,
-                dqo,
-                dwo,
-                dl,
-                dlk,
-                n,
-                f,
-                acc,
-            );
-            Ok(())
-        })
+    fn infonce_bwd(&mut self, p: InfoNceBwd) -> Result<()> {
+        p.check()?;
+        let s = p.scratch;
+        self.with_outs(
+            [p.dq, p.dw, s.dlogits, s.dlk],
+            |me, [dq, dw, dlogits, dlk]| {
+                let saved = InfoNceSaved {
+                    q: me.f(p.q)?,
+                    k: me.f(p.k)?,
+                    kw: me.f(s.kw)?,
+                    prob: me.f(s.prob)?,
+                    n: p.n,
+                    f: p.f,
+                };
+                let grads = InfoNceGrads {
+                    dq,
+                    dw,
+                    dlogits,
+                    dlk,
+                };
+                infonce_bwd(saved, p.scale, grads, p.acc);
+                Ok(())
+            },
+        )
     }
 }

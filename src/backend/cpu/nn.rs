@@ -1,10 +1,7 @@
 //! nn ops on the CPU.
 use super::{store, CpuBackend, Scalar};
-use crate::backend::nn::{
-    check_concat, check_eltwise, check_gather_rows, check_layernorm_bwd, check_layernorm_fwd,
-    check_split,
-};
-use crate::backend::{NnOps, View, LAYERNORM_EPS};
+use crate::backend::nn::{check_concat, check_eltwise, check_gather_rows, check_split};
+use crate::backend::{Cols, LayerNormBwd, LayerNormFwd, NnOps, View, LAYERNORM_EPS};
 use crate::{Error, Result};
 
 /// `y = max(x, 0)`, letting NaN through (like PyTorch) so a bad input stays visible.
@@ -35,17 +32,17 @@ pub fn tanh_bwd<T: Scalar>(y: &[T], dy: &[T], dx: &mut [T], acc: bool) {
 }
 
 /// LayerNorm over rows of `x[n, f]`, two-pass biased variance (PyTorch's), eps `LAYERNORM_EPS`.
-#[allow(clippy::too_many_arguments)]
-pub fn layernorm_fwd<T: Scalar>(
-    x: &[T],
-    gain: &[T],
-    bias: &[T],
-    y: &mut [T],
-    mean: &mut [T],
-    rstd: &mut [T],
-    n: usize,
-    f: usize,
-) {
+pub fn layernorm_fwd<T: Scalar>(p: LayerNormFwd<&[T], &mut [T]>) {
+    let LayerNormFwd {
+        x,
+        gain,
+        bias,
+        y,
+        mean,
+        rstd,
+        n,
+        f,
+    } = p;
     let ft = T::from_usize(f).unwrap();
     let eps = T::lit(LAYERNORM_EPS as f64);
     for i in 0..n {
@@ -63,20 +60,20 @@ pub fn layernorm_fwd<T: Scalar>(
 
 /// With `xhat = (x - mean) rstd` and `g = dy gain`: `dx = rstd (g - mean_row(g) - xhat
 /// mean_row(g xhat))`; `dgain = sum_rows(dy xhat)`, `dbias = sum_rows(dy)`.
-#[allow(clippy::too_many_arguments)]
-pub fn layernorm_bwd<T: Scalar>(
-    x: &[T],
-    gain: &[T],
-    mean: &[T],
-    rstd: &[T],
-    dy: &[T],
-    dx: &mut [T],
-    dgain: &mut [T],
-    dbias: &mut [T],
-    n: usize,
-    f: usize,
-    acc: bool,
-) {
+pub fn layernorm_bwd<T: Scalar>(p: LayerNormBwd<&[T], &mut [T]>) {
+    let LayerNormBwd {
+        x,
+        gain,
+        mean,
+        rstd,
+        dy,
+        dx,
+        dgain,
+        dbias,
+        n,
+        f,
+        acc,
+    } = p;
     let ft = T::from_usize(f).unwrap();
     let xhat = |i: usize, j: usize| (x[i * f + j] - mean[i]) * rstd[i];
     for i in 0..n {
@@ -107,7 +104,8 @@ pub fn layernorm_bwd<T: Scalar>(
     }
 }
 
-pub fn concat<T: Scalar>(a: &[T], b: &[T], out: &mut [T], n: usize, fa: usize, fb: usize) {
+pub fn concat<T: Scalar>(a: &[T], b: &[T], out: &mut [T], c: Cols) {
+    let Cols { n, fa, fb } = c;
     let w = fa + fb;
     for i in 0..n {
         out[i * w..i * w + fa].copy_from_slice(&a[i * fa..(i + 1) * fa]);
@@ -116,15 +114,8 @@ pub fn concat<T: Scalar>(a: &[T], b: &[T], out: &mut [T], n: usize, fa: usize, f
 }
 
 /// `a (+)= src[:, ..fa]`, `b (+)= src[:, fa..]`.
-pub fn split<T: Scalar>(
-    src: &[T],
-    a: Option<&mut [T]>,
-    b: Option<&mut [T]>,
-    n: usize,
-    fa: usize,
-    fb: usize,
-    acc: bool,
-) {
+pub fn split<T: Scalar>(src: &[T], a: Option<&mut [T]>, b: Option<&mut [T]>, c: Cols, acc: bool) {
+    let Cols { n, fa, fb } = c;
     let w = fa + fb;
     for (dst, col, width) in [(a, 0, fa), (b, fa, fb)] {
         let Some(dst) = dst else { continue };
@@ -186,69 +177,47 @@ impl NnOps for CpuBackend {
         })
     }
 
-    fn layernorm_fwd(
-        &mut self,
-        x: View,
-        gain: View,
-        bias: View,
-        y: View,
-        mean: View,
-        rstd: View,
-        n: usize,
-        f: usize,
-    ) -> Result<()> {
-        check_layernorm_fwd(x, gain, bias, y, mean, rstd, n, f)?;
-        self.with_outs([y, mean, rstd], |me, [yo, mo, ro]| {
-            layernorm_fwd(me.f(x)?, me.f(gain)?, me.f(bias)?, yo, mo, ro, n, f);
+    fn layernorm_fwd(&mut self, p: LayerNormFwd) -> Result<()> {
+        p.check()?;
+        self.with_outs([p.y, p.mean, p.rstd], |me, [y, mean, rstd]| {
+            layernorm_fwd(LayerNormFwd {
+                x: me.f(p.x)?,
+                gain: me.f(p.gain)?,
+                bias: me.f(p.bias)?,
+                y,
+                mean,
+                rstd,
+                n: p.n,
+                f: p.f,
+            });
             Ok(())
         })
     }
 
-    fn layernorm_bwd(
-        &mut self,
-        x: View,
-        gain: View,
-        mean: View,
-        rstd: View,
-        dy: View,
-        dx: View,
-        dgain: View,
-        dbias: View,
-        n: usize,
-        f: usize,
-        acc: bool,
-    ) -> Result<()> {
-        check_layernorm_bwd(x, gain, mean, rstd, dy, dx, dgain, dbias, n, f)?;
-        self.with_outs([dx, dgain, dbias], |me, [dxo, dgo, dbo]| {
-            layernorm_bwd(
-                me.f(x)?,
-                me.f(gain)?,
-                me.f(mean)?,
-                me.f(rstd)?,
-                me.f(dy)?,
-                dxo,
-                dgo,
-                dbo,
-                n,
-                f,
-                acc,
-            );
+    fn layernorm_bwd(&mut self, p: LayerNormBwd) -> Result<()> {
+        p.check()?;
+        self.with_outs([p.dx, p.dgain, p.dbias], |me, [dx, dgain, dbias]| {
+            layernorm_bwd(LayerNormBwd {
+                x: me.f(p.x)?,
+                gain: me.f(p.gain)?,
+                mean: me.f(p.mean)?,
+                rstd: me.f(p.rstd)?,
+                dy: me.f(p.dy)?,
+                dx,
+                dgain,
+                dbias,
+                n: p.n,
+                f: p.f,
+                acc: p.acc,
+            });
             Ok(())
         })
     }
 
-    fn concat(
-        &mut self,
-        a: View,
-        b: View,
-        out: View,
-        n: usize,
-        fa: usize,
-        fb: usize,
-    ) -> Result<()> {
-        check_concat(a, b, out, n, fa, fb)?;
+    fn concat(&mut self, a: View, b: View, out: View, c: Cols) -> Result<()> {
+        check_concat(a, b, out, c)?;
         self.with_out(out, |me, o| {
-            concat(me.f(a)?, me.f(b)?, o, n, fa, fb);
+            concat(me.f(a)?, me.f(b)?, o, c);
             Ok(())
         })
     }
@@ -258,23 +227,21 @@ impl NnOps for CpuBackend {
         src: View,
         a: Option<View>,
         b: Option<View>,
-        n: usize,
-        fa: usize,
-        fb: usize,
+        c: Cols,
         acc: bool,
     ) -> Result<()> {
-        check_split(src, a, b, n, fa, fb)?;
+        check_split(src, a, b, c)?;
         match (a, b) {
             (Some(a), Some(b)) => self.with_outs([a, b], |me, [ao, bo]| {
-                split(me.f(src)?, Some(ao), Some(bo), n, fa, fb, acc);
+                split(me.f(src)?, Some(ao), Some(bo), c, acc);
                 Ok(())
             }),
             (Some(a), None) => self.with_out(a, |me, ao| {
-                split(me.f(src)?, Some(ao), None, n, fa, fb, acc);
+                split(me.f(src)?, Some(ao), None, c, acc);
                 Ok(())
             }),
             (None, Some(b)) => self.with_out(b, |me, bo| {
-                split(me.f(src)?, None, Some(bo), n, fa, fb, acc);
+                split(me.f(src)?, None, Some(bo), c, acc);
                 Ok(())
             }),
             (None, None) => Ok(()),

@@ -3,10 +3,8 @@
 use super::outputs_by_buffer;
 use super::registry::Kernel;
 use super::GpuBackend;
-use crate::backend::loss::{
-    check_cosine, check_infonce_bwd, check_infonce_fwd, check_mse_bwd, check_mse_fwd,
-};
-use crate::backend::{InfoNceScratch, LinearOps, LossOps, MatmulShape, View};
+use crate::backend::loss::{check_cosine, check_mse_bwd, check_mse_fwd};
+use crate::backend::{CosineBwd, InfoNceBwd, InfoNceFwd, LinearOps, LossOps, MatmulShape, View};
 use crate::Result;
 use bytemuck::bytes_of;
 
@@ -110,17 +108,17 @@ impl LossOps for GpuBackend {
         )
     }
 
-    fn cosine_bwd(
-        &mut self,
-        p: View,
-        t: View,
-        scale: f32,
-        dp: View,
-        n: usize,
-        f: usize,
-        acc: bool,
-    ) -> Result<()> {
-        check_cosine("cosine_bwd", p, t, ("dp", dp), n * f, n, f)?;
+    fn cosine_bwd(&mut self, c: CosineBwd) -> Result<()> {
+        c.check()?;
+        let CosineBwd {
+            p,
+            t,
+            scale,
+            dp,
+            n,
+            f,
+            acc,
+        } = c;
         let pr = CosParams {
             n: n as u32,
             f: f as u32,
@@ -135,17 +133,17 @@ impl LossOps for GpuBackend {
         self.dispatch(Kernel::CosineBwd, bytes_of(&pr), &[p.buf, t.buf, dp.buf], g)
     }
 
-    fn infonce_fwd(
-        &mut self,
-        q: View,
-        k: View,
-        w: View,
-        loss: View,
-        s: InfoNceScratch,
-        n: usize,
-        f: usize,
-    ) -> Result<()> {
-        check_infonce_fwd(q, k, w, loss, &s, n, f)?;
+    fn infonce_fwd(&mut self, p: InfoNceFwd) -> Result<()> {
+        p.check()?;
+        let InfoNceFwd {
+            q,
+            k,
+            w,
+            loss,
+            scratch: s,
+            n,
+            f,
+        } = p;
         self.matmul(k, w, None, s.kw, shape(n, f, f, false, true), false)?;
         // The logits wait in dlogits until the backward overwrites them.
         self.matmul(q, s.kw, None, s.dlogits, shape(n, n, f, false, true), false)?;
@@ -168,20 +166,20 @@ impl LossOps for GpuBackend {
         Ok(())
     }
 
-    fn infonce_bwd(
-        &mut self,
-        q: View,
-        k: View,
-        w: View,
-        s: InfoNceScratch,
-        scale: f32,
-        dq: View,
-        dw: View,
-        n: usize,
-        f: usize,
-        acc: bool,
-    ) -> Result<()> {
-        check_infonce_bwd(q, k, w, &s, dq, dw, n, f)?;
+    fn infonce_bwd(&mut self, p: InfoNceBwd) -> Result<()> {
+        p.check()?;
+        let InfoNceBwd {
+            q,
+            k,
+            scratch: s,
+            scale,
+            dq,
+            dw,
+            n,
+            f,
+            acc,
+            ..
+        } = p;
         let pr = NceParams {
             n: n as u32,
             src_off: s.prob.off as u32,

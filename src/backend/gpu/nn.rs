@@ -1,11 +1,8 @@
 //! nn ops on the GPU (shaders/relu.wgsl, tanh.wgsl, layernorm.wgsl, concat.wgsl).
 use super::registry::Kernel;
 use super::{outputs_by_buffer, GpuBackend};
-use crate::backend::nn::{
-    check_concat, check_eltwise, check_gather_rows, check_layernorm_bwd, check_layernorm_fwd,
-    check_split,
-};
-use crate::backend::{Buf, NnOps, View, LAYERNORM_EPS};
+use crate::backend::nn::{check_concat, check_eltwise, check_gather_rows, check_split};
+use crate::backend::{Buf, Cols, LayerNormBwd, LayerNormFwd, NnOps, View, LAYERNORM_EPS};
 use crate::Result;
 use bytemuck::bytes_of;
 
@@ -134,18 +131,18 @@ impl NnOps for GpuBackend {
         self.eltwise(Kernel::TanhBwd, y, Some(dy), dx, acc)
     }
 
-    fn layernorm_fwd(
-        &mut self,
-        x: View,
-        gain: View,
-        bias: View,
-        y: View,
-        mean: View,
-        rstd: View,
-        n: usize,
-        f: usize,
-    ) -> Result<()> {
-        check_layernorm_fwd(x, gain, bias, y, mean, rstd, n, f)?;
+    fn layernorm_fwd(&mut self, p: LayerNormFwd) -> Result<()> {
+        p.check()?;
+        let LayerNormFwd {
+            x,
+            gain,
+            bias,
+            y,
+            mean,
+            rstd,
+            n,
+            f,
+        } = p;
         let groups = self.groups_rows(n);
         for (out, mask) in outputs_by_buffer(&[(y, 1), (mean, 2), (rstd, 4)]) {
             let p = LnParams {
@@ -168,21 +165,21 @@ impl NnOps for GpuBackend {
         Ok(())
     }
 
-    fn layernorm_bwd(
-        &mut self,
-        x: View,
-        gain: View,
-        mean: View,
-        rstd: View,
-        dy: View,
-        dx: View,
-        dgain: View,
-        dbias: View,
-        n: usize,
-        f: usize,
-        acc: bool,
-    ) -> Result<()> {
-        check_layernorm_bwd(x, gain, mean, rstd, dy, dx, dgain, dbias, n, f)?;
+    fn layernorm_bwd(&mut self, p: LayerNormBwd) -> Result<()> {
+        p.check()?;
+        let LayerNormBwd {
+            x,
+            gain,
+            mean,
+            rstd,
+            dy,
+            dx,
+            dgain,
+            dbias,
+            n,
+            f,
+            acc,
+        } = p;
         let base = LnParams {
             n: n as u32,
             f: f as u32,
@@ -215,16 +212,9 @@ impl NnOps for GpuBackend {
         Ok(())
     }
 
-    fn concat(
-        &mut self,
-        a: View,
-        b: View,
-        out: View,
-        n: usize,
-        fa: usize,
-        fb: usize,
-    ) -> Result<()> {
-        check_concat(a, b, out, n, fa, fb)?;
+    fn concat(&mut self, a: View, b: View, out: View, c: Cols) -> Result<()> {
+        check_concat(a, b, out, c)?;
+        let Cols { n, fa, fb } = c;
         let p = CatParams {
             n: n as u32,
             fa: fa as u32,
@@ -243,12 +233,11 @@ impl NnOps for GpuBackend {
         src: View,
         a: Option<View>,
         b: Option<View>,
-        n: usize,
-        fa: usize,
-        fb: usize,
+        c: Cols,
         acc: bool,
     ) -> Result<()> {
-        check_split(src, a, b, n, fa, fb)?;
+        check_split(src, a, b, c)?;
+        let Cols { n, fa, fb } = c;
         for (dst, col0, width) in [(a, 0, fa), (b, fa, fb)] {
             let Some(dst) = dst else { continue };
             let p = CatParams {
