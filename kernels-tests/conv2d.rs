@@ -3,7 +3,7 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::conv::{conv2d_bwd_b, conv2d_bwd_w, conv2d_bwd_x, conv2d_fwd};
 use pcr_gpu::backend::cpu::CpuBackend;
-use pcr_gpu::backend::{Backend, Conv2dOps, Conv2dShape};
+use pcr_gpu::backend::{Backend, Conv2dBwd, Conv2dOps, Conv2dShape};
 
 fn shape(n: usize, c_in: usize, c_out: usize, h: usize, w: usize, stride: usize) -> Conv2dShape {
     Conv2dShape {
@@ -74,27 +74,27 @@ fn gpu_vs_cpu_split(seed: u64, s: Conv2dShape, acc: bool, with_dx: bool, splits:
         out2(&mut c, &mut g, total)
     };
     let dx = |v: pcr_gpu::backend::Buf| with_dx.then(|| v.slice(0, xl));
-    c.conv2d_bwd(
-        xc.view(),
-        wc.view(),
-        dyc.view(),
-        dx(gc),
-        gc.slice(xl, s.w_len()),
-        gc.slice(xl + s.w_len(), s.c_out),
-        s,
+    c.conv2d_bwd(Conv2dBwd {
+        x: xc.view(),
+        w: wc.view(),
+        dy: dyc.view(),
+        dx: dx(gc),
+        dw: gc.slice(xl, s.w_len()),
+        db: gc.slice(xl + s.w_len(), s.c_out),
+        shape: s,
         acc,
-    )
+    })
     .unwrap();
-    g.conv2d_bwd(
-        xg.view(),
-        wg.view(),
-        dyg.view(),
-        dx(gg),
-        gg.slice(xl, s.w_len()),
-        gg.slice(xl + s.w_len(), s.c_out),
-        s,
+    g.conv2d_bwd(Conv2dBwd {
+        x: xg.view(),
+        w: wg.view(),
+        dy: dyg.view(),
+        dx: dx(gg),
+        dw: gg.slice(xl, s.w_len()),
+        db: gg.slice(xl + s.w_len(), s.c_out),
+        shape: s,
         acc,
-    )
+    })
     .unwrap();
     let got = read(&mut *g, gg);
     g.set_dw_splits(None);
@@ -288,31 +288,58 @@ fn conv2d_rejects_bad_shapes() {
         let dw = g.slice(xl, wl);
         let db = g.slice(xl + wl, s.c_out);
         let e = be
-            .conv2d_bwd(xv, wv, y.slice(0, 7), None, dw, db, s, false)
+            .conv2d_bwd(Conv2dBwd {
+                x: xv,
+                w: wv,
+                dy: y.slice(0, 7),
+                dx: None,
+                dw,
+                db,
+                shape: s,
+                acc: false,
+            })
             .unwrap_err()
             .to_string();
         assert!(e.contains("conv2d_bwd") && e.contains("dy has"), "{e}");
         // Overlapping outputs in one buffer.
         let e = be
-            .conv2d_bwd(
-                xv,
-                wv,
-                yv,
-                Some(g.slice(0, xl)),
-                g.slice(1, wl),
+            .conv2d_bwd(Conv2dBwd {
+                x: xv,
+                w: wv,
+                dy: yv,
+                dx: Some(g.slice(0, xl)),
+                dw: g.slice(1, wl),
                 db,
-                s,
-                false,
-            )
+                shape: s,
+                acc: false,
+            })
             .unwrap_err()
             .to_string();
         assert!(e.contains("overlap"), "{e}");
         assert!(be
-            .conv2d_bwd(xv, wv, yv, None, w.slice(0, wl), db, s, false)
+            .conv2d_bwd(Conv2dBwd {
+                x: xv,
+                w: wv,
+                dy: yv,
+                dx: None,
+                dw: w.slice(0, wl),
+                db,
+                shape: s,
+                acc: false
+            })
             .is_err());
         // Disjoint ranges of one buffer are fine.
-        be.conv2d_bwd(xv, wv, yv, Some(g.slice(0, xl)), dw, db, s, false)
-            .unwrap();
+        be.conv2d_bwd(Conv2dBwd {
+            x: xv,
+            w: wv,
+            dy: yv,
+            dx: Some(g.slice(0, xl)),
+            dw,
+            db,
+            shape: s,
+            acc: false,
+        })
+        .unwrap();
     }
     check(&mut CpuBackend::new(), s);
     check(&mut *gpu(), s);

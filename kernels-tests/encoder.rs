@@ -4,8 +4,8 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::{conv, linear::matmul, nn, CpuBackend};
 use pcr_gpu::backend::{
-    Backend, Conv2dOps, Conv2dShape, LayerNormBwd, LayerNormFwd, LinearOps, MatmulShape, NnOps,
-    View,
+    Axes, Backend, Conv2dBwd, Conv2dOps, Conv2dShape, LayerNormBwd, LayerNormFwd, LinearBwd,
+    LinearFwd, LinearOps, MatmulShape, NnOps, View,
 };
 
 const C: usize = 32;
@@ -194,7 +194,17 @@ fn backward(sv: &Saved, p: &[f64], dz: &[f64], n: usize, size: usize) -> (Vec<f6
         },
         false,
     );
-    pcr_gpu::backend::cpu::reduce::sum_axes(&dfc, &mut dp[r[9].0..r[9].0 + F], n, F, 1, 1.0, false);
+    pcr_gpu::backend::cpu::reduce::sum_axes(
+        &dfc,
+        &mut dp[r[9].0..r[9].0 + F],
+        Axes {
+            outer: n,
+            mid: F,
+            inner: 1,
+        },
+        1.0,
+        false,
+    );
     let ls = layers(n, size);
     let mut dact = dflat;
     for l in (0..4).rev() {
@@ -327,7 +337,16 @@ pub(crate) fn run_encoder<B: Backend + LinearOps + Conv2dOps + NnOps>(
     let last = *acts.last().unwrap();
     let flat = last.len / n;
     let fc = b.alloc_f32(n * F).unwrap().view();
-    b.linear_fwd(last, pv(8), pv(9), fc, n, flat, F).unwrap();
+    b.linear_fwd(LinearFwd {
+        x: last,
+        w: pv(8),
+        b: pv(9),
+        y: fc,
+        n,
+        inp: flat,
+        out: F,
+    })
+    .unwrap();
     let z = b.alloc_f32(n * F).unwrap().view();
     let mean = b.alloc_f32(n).unwrap().view();
     let rstd = b.alloc_f32(n).unwrap().view();
@@ -359,18 +378,18 @@ pub(crate) fn run_encoder<B: Backend + LinearOps + Conv2dOps + NnOps>(
     })
     .unwrap();
     let mut dact = b.alloc_f32(n * flat).unwrap().view();
-    b.linear_bwd(
-        last,
-        pv(8),
-        dfc,
-        Some(dact),
-        gv(8),
-        gv(9),
+    b.linear_bwd(LinearBwd {
+        x: last,
+        w: pv(8),
+        dy: dfc,
+        dx: Some(dact),
+        dw: gv(8),
+        db: gv(9),
         n,
-        flat,
-        F,
-        false,
-    )
+        inp: flat,
+        out: F,
+        acc: false,
+    })
     .unwrap();
     for l in (0..4).rev() {
         let s = ls[l];
@@ -378,16 +397,16 @@ pub(crate) fn run_encoder<B: Backend + LinearOps + Conv2dOps + NnOps>(
         b.relu_bwd(acts[l + 1], dact, dy, false).unwrap();
         let dx = b.alloc_f32(s.x_len()).unwrap().view();
         b.fill(dx, f32::NAN).unwrap();
-        b.conv2d_bwd(
-            acts[l],
-            pv(2 * l),
+        b.conv2d_bwd(Conv2dBwd {
+            x: acts[l],
+            w: pv(2 * l),
             dy,
-            Some(dx),
-            gv(2 * l),
-            gv(2 * l + 1),
-            s,
-            false,
-        )
+            dx: Some(dx),
+            dw: gv(2 * l),
+            db: gv(2 * l + 1),
+            shape: s,
+            acc: false,
+        })
         .unwrap();
         dact = dx;
     }

@@ -3,7 +3,7 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::{linear::matmul, CpuBackend};
 use pcr_gpu::backend::gpu::{vec_nn_ok, MatmulKernel};
-use pcr_gpu::backend::{Backend, LinearOps, MatmulShape};
+use pcr_gpu::backend::{Axes, Backend, LinearBwd, LinearFwd, LinearOps, MatmulShape};
 
 fn gpu_vs_cpu(seed: u64, s: MatmulShape, bias: bool, acc: bool, kernel: MatmulKernel) {
     let mut g = gpu();
@@ -199,51 +199,51 @@ fn linear_bwd_gpu_matches_cpu() {
     let (dxc, dxg) = out2(&mut c, &mut g, n * inp);
     let (gc, gg) = out2(&mut c, &mut g, flat.len());
     let wl = out * inp;
-    c.linear_fwd(
-        xc.view(),
-        pc.slice(0, wl),
-        pc.slice(wl, out),
-        yc.view(),
+    c.linear_fwd(LinearFwd {
+        x: xc.view(),
+        w: pc.slice(0, wl),
+        b: pc.slice(wl, out),
+        y: yc.view(),
         n,
         inp,
         out,
-    )
+    })
     .unwrap();
-    g.linear_fwd(
-        xg.view(),
-        pg.slice(0, wl),
-        pg.slice(wl, out),
-        yg.view(),
+    g.linear_fwd(LinearFwd {
+        x: xg.view(),
+        w: pg.slice(0, wl),
+        b: pg.slice(wl, out),
+        y: yg.view(),
         n,
         inp,
         out,
-    )
+    })
     .unwrap();
-    c.linear_bwd(
-        xc.view(),
-        pc.slice(0, wl),
-        dyc.view(),
-        Some(dxc.view()),
-        gc.slice(0, wl),
-        gc.slice(wl, out),
+    c.linear_bwd(LinearBwd {
+        x: xc.view(),
+        w: pc.slice(0, wl),
+        dy: dyc.view(),
+        dx: Some(dxc.view()),
+        dw: gc.slice(0, wl),
+        db: gc.slice(wl, out),
         n,
         inp,
         out,
-        false,
-    )
+        acc: false,
+    })
     .unwrap();
-    g.linear_bwd(
-        xg.view(),
-        pg.slice(0, wl),
-        dyg.view(),
-        Some(dxg.view()),
-        gg.slice(0, wl),
-        gg.slice(wl, out),
+    g.linear_bwd(LinearBwd {
+        x: xg.view(),
+        w: pg.slice(0, wl),
+        dy: dyg.view(),
+        dx: Some(dxg.view()),
+        dw: gg.slice(0, wl),
+        db: gg.slice(wl, out),
         n,
         inp,
         out,
-        false,
-    )
+        acc: false,
+    })
     .unwrap();
     assert_close32("linear y", &read(&mut *g, yg), &read(&mut c, yc), GPU_TOL);
     assert_close32(
@@ -312,7 +312,17 @@ fn linear_bwd_cpu_matches_finite_differences() {
         false,
     );
     let mut db = vec![0.0; out];
-    pcr_gpu::backend::cpu::reduce::sum_axes(&dy, &mut db, n, out, 1, 1.0, false);
+    pcr_gpu::backend::cpu::reduce::sum_axes(
+        &dy,
+        &mut db,
+        Axes {
+            outer: n,
+            mid: out,
+            inner: 1,
+        },
+        1.0,
+        false,
+    );
     assert_close("dx", &dx, &fd_grad(&x, 1e-6, |x| loss(x, &w, &b)), FD_TOL);
     assert_close("dw", &dw, &fd_grad(&w, 1e-6, |w| loss(&x, w, &b)), FD_TOL);
     assert_close("db", &db, &fd_grad(&b, 1e-6, |b| loss(&x, &w, b)), FD_TOL);

@@ -3,7 +3,7 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::{optim as cpu_optim, CpuBackend};
 use pcr_gpu::backend::gpu::GpuBackend;
-use pcr_gpu::backend::{AdamParams, Backend, OptimOps, Range, View, MAX_RANGES};
+use pcr_gpu::backend::{AdamParams, AdamViews, Backend, OptimOps, Range, View, MAX_RANGES};
 
 const B1: f32 = 0.9;
 const B2: f32 = 0.999;
@@ -144,10 +144,30 @@ fn adam_hand_on<B: Backend + OptimOps>(b: &mut B, name: &str) {
     let g2 = b.upload(&G2).unwrap();
     let (bias1, bias2) = (bias(b, 1), bias(b, 2));
     let (pv, mv, vv) = (p.view(), m.view(), v.view());
-    b.adam(pv, g1.view(), mv, vv, &RANGES, adam_params(), bias1)
-        .unwrap();
-    b.adam(pv, g2.view(), mv, vv, &RANGES, adam_params(), bias2)
-        .unwrap();
+    b.adam(
+        AdamViews {
+            params: pv,
+            grads: g1.view(),
+            m: mv,
+            v: vv,
+        },
+        &RANGES,
+        adam_params(),
+        bias1,
+    )
+    .unwrap();
+    b.adam(
+        AdamViews {
+            params: pv,
+            grads: g2.view(),
+            m: mv,
+            v: vv,
+        },
+        &RANGES,
+        adam_params(),
+        bias2,
+    )
+    .unwrap();
     let (gp, gm, gv) = (read(b, p), read(b, m), read(b, v));
     let [wp, wm, wv] = expected_two_steps();
     for e in 0..6 {
@@ -268,14 +288,36 @@ fn adam_large(len: usize, ranges: &[Range], seed: u64) {
             vc.slice(pad, len),
             gc.slice(pad, len),
         );
-        c.adam(sp, sg, sm, sv, ranges, p, bc).unwrap();
+        c.adam(
+            AdamViews {
+                params: sp,
+                grads: sg,
+                m: sm,
+                v: sv,
+            },
+            ranges,
+            p,
+            bc,
+        )
+        .unwrap();
         let (sp, sm, sv, sg) = (
             pg.slice(pad, len),
             mg.slice(pad, len),
             vg.slice(pad, len),
             gg.slice(pad, len),
         );
-        g.adam(sp, sg, sm, sv, ranges, p, bg).unwrap();
+        g.adam(
+            AdamViews {
+                params: sp,
+                grads: sg,
+                m: sm,
+                v: sv,
+            },
+            ranges,
+            p,
+            bg,
+        )
+        .unwrap();
     }
     for (name, cb, gb, start) in [
         ("params", pc, pg, &p0),
@@ -365,10 +407,12 @@ fn bad_ranges<B: Backend + OptimOps>(b: &mut B) {
     let bias3 = b.alloc_f32(3).unwrap();
     let adam = |b: &mut B, ranges: &[Range], bias: View| {
         b.adam(
-            p.view(),
-            g.view(),
-            m.view(),
-            v.slice(0, 90),
+            AdamViews {
+                params: p.view(),
+                grads: g.view(),
+                m: m.view(),
+                v: v.slice(0, 90),
+            },
             ranges,
             adam_params(),
             bias,
@@ -391,10 +435,12 @@ fn bad_ranges<B: Backend + OptimOps>(b: &mut B) {
     assert!(e.contains("share a buffer"), "{e}");
     let e = b
         .adam(
-            p.view(),
-            g.view(),
-            m.view(),
-            m.view(),
+            AdamViews {
+                params: p.view(),
+                grads: g.view(),
+                m: m.view(),
+                v: m.view(),
+            },
             &[r(0, 1)],
             adam_params(),
             bias1,

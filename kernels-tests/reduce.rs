@@ -1,7 +1,7 @@
 //! sum_axes: GPU against CPU for the layouts the agent uses, and against a plain sum.
 use crate::common::*;
 use pcr_gpu::backend::cpu::CpuBackend;
-use pcr_gpu::backend::{Backend, ReduceOps};
+use pcr_gpu::backend::{Axes, Backend, ReduceOps};
 
 #[test]
 fn sum_axes_gpu_matches_cpu() {
@@ -40,10 +40,30 @@ fn sum_axes_cases(cases: &[(usize, usize, usize)], splits: Option<usize>) {
             } else {
                 out2(&mut c, &mut g, m)
             };
-            c.sum_axes(xc.view(), yc.view(), o, m, inn, 0.5, acc)
-                .unwrap();
-            g.sum_axes(xg.view(), yg.view(), o, m, inn, 0.5, acc)
-                .unwrap();
+            c.sum_axes(
+                xc.view(),
+                yc.view(),
+                Axes {
+                    outer: o,
+                    mid: m,
+                    inner: inn,
+                },
+                0.5,
+                acc,
+            )
+            .unwrap();
+            g.sum_axes(
+                xg.view(),
+                yg.view(),
+                Axes {
+                    outer: o,
+                    mid: m,
+                    inner: inn,
+                },
+                0.5,
+                acc,
+            )
+            .unwrap();
             let want = read(&mut c, yc);
             let got = read(&mut *g, yg);
             g.set_reduce_splits(None);
@@ -85,10 +105,30 @@ fn sum_axes_uses_both_kernels_and_profiling_reports_them() {
     g.take_profile();
     let x = g.upload(&vec![1.0; 5000 * 70]).unwrap();
     let y = g.alloc_f32(70).unwrap();
-    g.sum_axes(x.slice(0, 350), y.view(), 5, 70, 1, 1.0, false)
-        .unwrap();
-    g.sum_axes(x.view(), y.view(), 5000, 70, 1, 1.0, false)
-        .unwrap();
+    g.sum_axes(
+        x.slice(0, 350),
+        y.view(),
+        Axes {
+            outer: 5,
+            mid: 70,
+            inner: 1,
+        },
+        1.0,
+        false,
+    )
+    .unwrap();
+    g.sum_axes(
+        x.view(),
+        y.view(),
+        Axes {
+            outer: 5000,
+            mid: 70,
+            inner: 1,
+        },
+        1.0,
+        false,
+    )
+    .unwrap();
     g.sync().unwrap();
     let prof = g.take_profile();
     g.set_profiling(false);

@@ -4,9 +4,9 @@
 //! back (then one sync) to last at least ~10 ms, so submit overhead is amortised the way a training
 //! update amortises it.
 use crate::backend::{
-    AdamParams, AugmentMode, AugmentShape, Backend, Conv2dShape, CosineBwd, DType, FrameChunks,
-    InfoNceBwd, InfoNceFwd, InfoNceScratch, LayerNormBwd, LayerNormFwd, LinearOps, MatmulShape,
-    PolicyBwd, PolicyFwd, Range, TdTarget, View,
+    AdamParams, AdamViews, AugmentMode, AugmentShape, Axes, Backend, Conv2dBwd, Conv2dShape,
+    CosineBwd, DType, FrameChunks, InfoNceBwd, InfoNceFwd, InfoNceScratch, LayerNormBwd,
+    LayerNormFwd, LinearOps, MatmulShape, PolicyBwd, PolicyFwd, Range, TdTarget, View,
 };
 use crate::Result;
 use std::time::Instant;
@@ -217,16 +217,16 @@ fn conv_cases<B: BenchOps + 'static>(b: &mut B, cases: &mut Vec<Case<B>>, n: usi
             flops: s.flops() * if l > 0 { 2.0 } else { 1.0 },
             bytes: None,
             run: Box::new(move |b: &mut B| {
-                b.conv2d_bwd(
+                b.conv2d_bwd(Conv2dBwd {
                     x,
                     w,
                     dy,
-                    dxo,
-                    dw.slice(0, s.w_len()),
-                    dw.slice(s.w_len(), 32),
-                    s,
-                    false,
-                )
+                    dx: dxo,
+                    dw: dw.slice(0, s.w_len()),
+                    db: dw.slice(s.w_len(), 32),
+                    shape: s,
+                    acc: false,
+                })
             }),
         });
         c_in = 32;
@@ -249,7 +249,19 @@ fn dense_cases<B: BenchOps + 'static>(b: &mut B, cases: &mut Vec<Case<B>>, n: us
             format!("columns of [{n},{H}]"),
             (n * H) as f64,
             4.0 * (n * H + H) as f64,
-            move |b: &mut B| b.sum_axes(x, o, n, H, 1, 1.0, false),
+            move |b: &mut B| {
+                b.sum_axes(
+                    x,
+                    o,
+                    Axes {
+                        outer: n,
+                        mid: H,
+                        inner: 1,
+                    },
+                    1.0,
+                    false,
+                )
+            },
         ));
     }
     Ok(())
@@ -577,7 +589,19 @@ fn optim_cases<B: BenchOps + 'static>(b: &mut B, cases: &mut Vec<Case<B>>) -> Re
             format!("{len} params"),
             (12 * len) as f64,
             28.0 * len as f64,
-            move |b: &mut B| b.adam(p, g, m, v, &ranges, adam, bias),
+            move |b: &mut B| {
+                b.adam(
+                    AdamViews {
+                        params: p,
+                        grads: g,
+                        m,
+                        v,
+                    },
+                    &ranges,
+                    adam,
+                    bias,
+                )
+            },
         ));
         let tau = [Range {
             off: 0,

@@ -1,6 +1,6 @@
 //! Adam and EMA over flat parameter buffers (docs/design.md#flat-parameters): one `adam` dispatch
 //! per network (or per range of one), one `ema` dispatch per target network with a tau per range.
-use crate::backend::{AdamParams, Buf, Ops, Range, View};
+use crate::backend::{AdamParams, AdamViews, Buf, Ops, Range, View};
 use crate::nn::ParamSet;
 use crate::Result;
 
@@ -71,10 +71,12 @@ impl Adam {
         }
         self.step += 1;
         b.adam(
-            params,
-            grads,
-            m,
-            v,
+            AdamViews {
+                params,
+                grads,
+                m,
+                v,
+            },
             &[Range {
                 off: 0,
                 len: params.len,

@@ -6,7 +6,7 @@ use super::critic::{Critic, CriticShape};
 use super::losses::{AuxBatch, AuxiliaryLoss};
 use super::{AgentConfig, ObsSpec, Replay};
 use crate::backend::{
-    AugmentShape, Buf, DType, FrameChunks, Ops, PolicyFwd, Range, SampleBatch, SampleShape,
+    AugmentShape, Axes, Buf, DType, FrameChunks, Ops, PolicyFwd, Range, SampleBatch, SampleShape,
     TdTarget, View,
 };
 use crate::checkpoint::Checkpoint;
@@ -581,7 +581,17 @@ impl Agent {
         b.min2_fwd(q1, q2, self.qmin)?;
         let st = self.stats;
         let mean = 1.0 / n as f32;
-        b.sum_axes(self.qmin, st.slice(S_QMIN, 1), n, 1, 1, mean, false)?;
+        b.sum_axes(
+            self.qmin,
+            st.slice(S_QMIN, 1),
+            Axes {
+                outer: n,
+                mid: 1,
+                inner: 1,
+            },
+            mean,
+            false,
+        )?;
         // d/dlogp = alpha / n, d/dminQ = -1 / n.
         let la = self.log_alpha.get("log_alpha", &[1])?;
         let entropy = self.cfg.target_entropy();

@@ -48,19 +48,23 @@ pub trait Conv2dOps {
         s: Conv2dShape,
         relu: bool,
     ) -> Result<()>;
-    /// `dx (+)= conv2d_x_grad`, `dw (+)= conv2d_w_grad`, `db (+)= sum over n, h, w of dy`.
-    #[allow(clippy::too_many_arguments)]
-    fn conv2d_bwd(
-        &mut self,
-        x: View,
-        w: View,
-        dy: View,
-        dx: Option<View>,
-        dw: View,
-        db: View,
-        s: Conv2dShape,
-        acc: bool,
-    ) -> Result<()>;
+    /// Its gradients (see [`Conv2dBwd`]).
+    fn conv2d_bwd(&mut self, p: Conv2dBwd) -> Result<()>;
+}
+
+/// `conv2d_bwd`: `dx (+)= conv2d_x_grad`, `dw (+)= conv2d_w_grad`, `db (+)= sum over n, h, w of
+/// dy`; `dx` is optional (the first conv's input is the observation). The outputs may share one
+/// buffer (a flat gradient buffer) as long as their ranges do not overlap.
+#[derive(Clone, Copy, Debug)]
+pub struct Conv2dBwd {
+    pub x: View,
+    pub w: View,
+    pub dy: View,
+    pub dx: Option<View>,
+    pub dw: View,
+    pub db: View,
+    pub shape: Conv2dShape,
+    pub acc: bool,
 }
 
 fn check_shape(op: &'static str, s: Conv2dShape) -> Result<()> {
@@ -101,16 +105,29 @@ pub(crate) fn check_conv2d_fwd(x: View, w: View, b: View, y: View, s: Conv2dShap
     distinct(OP, ("y", y), &[("x", x), ("w", w), ("b", b)])
 }
 
-/// The checks every backend runs before a conv2d backward. Outputs may share one buffer (a flat
-/// gradient buffer) as long as their ranges do not overlap.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn check_conv2d_bwd(
+impl Conv2dBwd {
+    /// Lengths, the shape, and the buffer rules (see the struct).
+    pub fn check(&self) -> Result<()> {
+        let Conv2dBwd {
+            x,
+            w,
+            dy,
+            dx,
+            dw,
+            db,
+            shape,
+            ..
+        } = *self;
+        check_conv2d_bwd(x, w, dy, dx, (dw, db), shape)
+    }
+}
+
+fn check_conv2d_bwd(
     x: View,
     w: View,
     dy: View,
     dx: Option<View>,
-    dw: View,
-    db: View,
+    (dw, db): (View, View),
     s: Conv2dShape,
 ) -> Result<()> {
     use super::check_len;

@@ -1,5 +1,5 @@
 //! Matrix multiply and the linear layer built on it.
-use super::{ReduceOps, View};
+use super::{Axes, ReduceOps, View};
 use crate::Result;
 
 /// `c[m, n] (+)= op(a) op(b) (+ bias[n])`, op(a) is `[m, k]`: `a` is stored `[m, k]`, or `[k, m]` when
@@ -19,6 +19,35 @@ impl MatmulShape {
     }
 }
 
+/// `linear_fwd`: `y[n, out] = x[n, inp] w[out, inp]^T + b[out]` (PyTorch's nn.Linear layout).
+/// Two matmuls' checks cover it.
+#[derive(Clone, Copy, Debug)]
+pub struct LinearFwd {
+    pub x: View,
+    pub w: View,
+    pub b: View,
+    pub y: View,
+    pub n: usize,
+    pub inp: usize,
+    pub out: usize,
+}
+
+/// `linear_bwd`: `dx[n, inp] (+)= dy w`, `dw[out, inp] (+)= dy^T x`, `db[out] (+)= sum over rows
+/// of dy`. `dx` is optional: the first layer of a network needs no input gradient.
+#[derive(Clone, Copy, Debug)]
+pub struct LinearBwd {
+    pub x: View,
+    pub w: View,
+    pub dy: View,
+    pub dx: Option<View>,
+    pub dw: View,
+    pub db: View,
+    pub n: usize,
+    pub inp: usize,
+    pub out: usize,
+    pub acc: bool,
+}
+
 pub trait LinearOps: ReduceOps {
     /// `c (+)= op(a) op(b) + bias`, bias broadcast over rows. `acc` adds to `c` instead of overwriting.
     fn matmul(
@@ -31,18 +60,17 @@ pub trait LinearOps: ReduceOps {
         acc: bool,
     ) -> Result<()>;
 
-    /// `y[n, out] = x[n, inp] w[out, inp]^T + b[out]` (PyTorch's nn.Linear layout).
-    #[allow(clippy::too_many_arguments)]
-    fn linear_fwd(
-        &mut self,
-        x: View,
-        w: View,
-        b: View,
-        y: View,
-        n: usize,
-        inp: usize,
-        out: usize,
-    ) -> Result<()> {
+    /// The linear layer (see [`LinearFwd`]).
+    fn linear_fwd(&mut self, p: LinearFwd) -> Result<()> {
+        let LinearFwd {
+            x,
+            w,
+            b,
+            y,
+            n,
+            inp,
+            out,
+        } = p;
         let s = MatmulShape {
             m: n,
             n: out,
@@ -53,22 +81,20 @@ pub trait LinearOps: ReduceOps {
         self.matmul(x, w, Some(b), y, s, false)
     }
 
-    /// `dx[n, inp] (+)= dy w`, `dw[out, inp] (+)= dy^T x`, `db[out] (+)= sum over rows of dy`.
-    /// `dx` is optional: the first layer of a network needs no input gradient.
-    #[allow(clippy::too_many_arguments)]
-    fn linear_bwd(
-        &mut self,
-        x: View,
-        w: View,
-        dy: View,
-        dx: Option<View>,
-        dw: View,
-        db: View,
-        n: usize,
-        inp: usize,
-        out: usize,
-        acc: bool,
-    ) -> Result<()> {
+    /// Its gradients (see [`LinearBwd`]).
+    fn linear_bwd(&mut self, p: LinearBwd) -> Result<()> {
+        let LinearBwd {
+            x,
+            w,
+            dy,
+            dx,
+            dw,
+            db,
+            n,
+            inp,
+            out,
+            acc,
+        } = p;
         if let Some(dx) = dx {
             let s = MatmulShape {
                 m: n,
@@ -87,7 +113,17 @@ pub trait LinearOps: ReduceOps {
             trans_b: false,
         };
         self.matmul(dy, x, None, dw, s, acc)?;
-        self.sum_axes(dy, db, n, out, 1, 1.0, acc)
+        self.sum_axes(
+            dy,
+            db,
+            Axes {
+                outer: n,
+                mid: out,
+                inner: 1,
+            },
+            1.0,
+            acc,
+        )
     }
 }
 

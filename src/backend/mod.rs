@@ -16,12 +16,12 @@ mod optim;
 mod reduce;
 mod rl;
 
-pub use conv::{Conv2dOps, Conv2dShape};
-pub use linear::{LinearOps, MatmulShape};
+pub use conv::{Conv2dBwd, Conv2dOps, Conv2dShape};
+pub use linear::{LinearBwd, LinearFwd, LinearOps, MatmulShape};
 pub use loss::{CosineBwd, InfoNceBwd, InfoNceFwd, InfoNceScratch, LossOps};
 pub use nn::{Cols, LayerNormBwd, LayerNormFwd, NnOps, LAYERNORM_EPS};
-pub use optim::{AdamParams, OptimOps, Range, MAX_RANGES};
-pub use reduce::ReduceOps;
+pub use optim::{AdamParams, AdamViews, OptimOps, Range, MAX_RANGES};
+pub use reduce::{Axes, ReduceOps};
 pub use rl::{
     draw, pcg, randn_value, AugmentMode, AugmentShape, FrameChunks, PolicyBwd, PolicyFwd, RlOps,
     SampleBatch, SampleShape, TdTarget, LOG_STD_MAX, LOG_STD_MIN,

@@ -21,6 +21,15 @@ pub struct AdamParams {
     pub eps: f32,
 }
 
+/// The tensors an Adam step reads and writes: `params`, `m` and `v` are updated, `grads` read.
+#[derive(Clone, Copy, Debug)]
+pub struct AdamViews {
+    pub params: View,
+    pub grads: View,
+    pub m: View,
+    pub v: View,
+}
+
 /// Both ops take at most `MAX_RANGES` ranges, each inside every view and none overlapping another
 /// (an error otherwise); elements outside every range are left as they are.
 pub trait OptimOps {
@@ -29,17 +38,7 @@ pub trait OptimOps {
     /// `p -= (lr bias[0]) * m / (sqrt(v) / bias[1] + eps)`, where `bias` is f32
     /// `[1 / (1 - b1^t), sqrt(1 - b2^t)]` for step `t` (`AdamParams::bias`) in device memory, so
     /// the dispatch's parameters stay the same from step to step and only those 8 bytes go up.
-    #[allow(clippy::too_many_arguments)]
-    fn adam(
-        &mut self,
-        params: View,
-        grads: View,
-        m: View,
-        v: View,
-        ranges: &[Range],
-        p: AdamParams,
-        bias: View,
-    ) -> Result<()>;
+    fn adam(&mut self, t: AdamViews, ranges: &[Range], p: AdamParams, bias: View) -> Result<()>;
     /// `target = tau * online + (1 - tau) * target` on each range (offsets into both views).
     fn ema(&mut self, online: View, target: View, ranges: &[Range]) -> Result<()>;
 }

@@ -5,7 +5,9 @@
 //! its own outputs: the input's contents must stay as they were until the backward); `backward` writes the parameter gradients (`acc`: add instead of overwrite) and,
 //! when asked, the input gradient into a buffer the layer owns.
 use super::params::{Init, Kind, Param, ParamSet, ParamSpec};
-use crate::backend::{Conv2dShape, LayerNormBwd, LayerNormFwd, Ops, View};
+use crate::backend::{
+    Conv2dBwd, Conv2dShape, LayerNormBwd, LayerNormFwd, LinearBwd, LinearFwd, Ops, View,
+};
 use crate::error::ensure;
 use crate::Result;
 
@@ -86,7 +88,15 @@ impl Linear {
     pub fn forward<B: Ops + ?Sized>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
         check_batch("Linear::forward", n, self.n_max)?;
         let y = self.y.slice(0, n * self.out);
-        b.linear_fwd(x, self.w.value, self.b.value, y, n, self.inp, self.out)?;
+        b.linear_fwd(LinearFwd {
+            x,
+            w: self.w.value,
+            b: self.b.value,
+            y,
+            n,
+            inp: self.inp,
+            out: self.out,
+        })?;
         self.x = Some(x);
         self.n = n;
         Ok(y)
@@ -140,18 +150,18 @@ impl Linear {
             None
         };
         if let Some(acc) = grads {
-            b.linear_bwd(
+            b.linear_bwd(LinearBwd {
                 x,
-                self.w.value,
+                w: self.w.value,
                 dy,
-                None,
-                self.w.grad,
-                self.b.grad,
+                dx: None,
+                dw: self.w.grad,
+                db: self.b.grad,
                 n,
-                self.inp,
-                self.out,
+                inp: self.inp,
+                out: self.out,
                 acc,
-            )?;
+            })?;
         }
         Ok(dx)
     }
@@ -502,7 +512,16 @@ impl Conv2d {
         } else {
             None
         };
-        b.conv2d_bwd(x, self.w.value, dy, dx, self.w.grad, self.b.grad, s, acc)?;
+        b.conv2d_bwd(Conv2dBwd {
+            x,
+            w: self.w.value,
+            dy,
+            dx,
+            dw: self.w.grad,
+            db: self.b.grad,
+            shape: s,
+            acc,
+        })?;
         Ok(dx)
     }
 }

@@ -4,8 +4,8 @@
 //! layouts are chosen so the GEMM's left operand (after it makes its output column-major) is
 //! column-major, which it packs by contiguous copies.
 use super::{par_runs, CpuBackend, Scalar};
-use crate::backend::conv::{check_conv2d_bwd, check_conv2d_fwd};
-use crate::backend::{Conv2dOps, Conv2dShape, View};
+use crate::backend::conv::check_conv2d_fwd;
+use crate::backend::{Conv2dBwd, Conv2dOps, Conv2dShape, View};
 use crate::Result;
 
 /// One input plane `[h, w]` to its 9 rows of the column matrix, `col[tap][ho * wo]`.
@@ -267,18 +267,18 @@ impl Conv2dOps for CpuBackend {
         })
     }
 
-    fn conv2d_bwd(
-        &mut self,
-        x: View,
-        w: View,
-        dy: View,
-        dx: Option<View>,
-        dw: View,
-        db: View,
-        s: Conv2dShape,
-        acc: bool,
-    ) -> Result<()> {
-        check_conv2d_bwd(x, w, dy, dx, dw, db, s)?;
+    fn conv2d_bwd(&mut self, p: Conv2dBwd) -> Result<()> {
+        p.check()?;
+        let Conv2dBwd {
+            x,
+            w,
+            dy,
+            dx,
+            dw,
+            db,
+            shape: s,
+            acc,
+        } = p;
         // One output at a time, so outputs that are ranges of one buffer each get taken alone.
         if let Some(dx) = dx {
             self.with_out(dx, |me, out| {

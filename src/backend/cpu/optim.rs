@@ -1,7 +1,7 @@
 //! Adam and EMA on the CPU.
 use super::{CpuBackend, Scalar};
 use crate::backend::optim::{check_adam, check_ema};
-use crate::backend::{AdamParams, OptimOps, Range, View};
+use crate::backend::{AdamParams, AdamViews, OptimOps, Range, View};
 use crate::Result;
 
 /// One Adam step on each range (PyTorch's formula, see `OptimOps::adam`); elements outside every
@@ -45,16 +45,13 @@ pub fn ema<T: Scalar>(online: &[T], target: &mut [T], ranges: &[Range]) {
 }
 
 impl OptimOps for CpuBackend {
-    fn adam(
-        &mut self,
-        params: View,
-        grads: View,
-        m: View,
-        v: View,
-        ranges: &[Range],
-        p: AdamParams,
-        bias: View,
-    ) -> Result<()> {
+    fn adam(&mut self, t: AdamViews, ranges: &[Range], p: AdamParams, bias: View) -> Result<()> {
+        let AdamViews {
+            params,
+            grads,
+            m,
+            v,
+        } = t;
         check_adam(params, grads, m, v, ranges, bias)?;
         let bias = [self.f(bias)?[0], self.f(bias)?[1]];
         self.with_outs([params, m, v], |me, [pd, md, vd]| {

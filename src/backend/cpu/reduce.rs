@@ -1,18 +1,11 @@
 //! Reductions on the CPU.
 use super::{store, CpuBackend, Scalar};
-use crate::backend::{check_len, ReduceOps, View};
+use crate::backend::{check_len, Axes, ReduceOps, View};
 use crate::Result;
 
 /// `out[b] (+)= scale * sum_{i, j} x[i, b, j]` over `x: [outer, mid, inner]`.
-pub fn sum_axes<T: Scalar>(
-    x: &[T],
-    out: &mut [T],
-    outer: usize,
-    mid: usize,
-    inner: usize,
-    scale: T,
-    acc: bool,
-) {
+pub fn sum_axes<T: Scalar>(x: &[T], out: &mut [T], axes: Axes, scale: T, acc: bool) {
+    let Axes { outer, mid, inner } = axes;
     if inner == 1 {
         // Column sums (bias gradients over a batch): row by row so the adds vectorize; each column
         // is still summed in row order from zero, as below.
@@ -38,20 +31,12 @@ pub fn sum_axes<T: Scalar>(
 }
 
 impl ReduceOps for CpuBackend {
-    fn sum_axes(
-        &mut self,
-        x: View,
-        out: View,
-        outer: usize,
-        mid: usize,
-        inner: usize,
-        scale: f32,
-        acc: bool,
-    ) -> Result<()> {
+    fn sum_axes(&mut self, x: View, out: View, axes: Axes, scale: f32, acc: bool) -> Result<()> {
+        let Axes { outer, mid, inner } = axes;
         check_len("sum_axes", "x", x, outer * mid * inner)?;
         check_len("sum_axes", "out", out, mid)?;
         self.with_out(out, |me, o| {
-            sum_axes(me.f(x)?, o, outer, mid, inner, scale, acc);
+            sum_axes(me.f(x)?, o, axes, scale, acc);
             Ok(())
         })
     }

@@ -1,8 +1,8 @@
 //! conv2d on the GPU (shaders/conv2d.wgsl); the bias gradient is `sum_axes`.
 use super::registry::Kernel;
 use super::{GpuBackend, Tuning};
-use crate::backend::conv::{check_conv2d_bwd, check_conv2d_fwd};
-use crate::backend::{Conv2dOps, Conv2dShape, ReduceOps, View};
+use crate::backend::conv::check_conv2d_fwd;
+use crate::backend::{Axes, Conv2dBwd, Conv2dOps, Conv2dShape, ReduceOps, View};
 use crate::Result;
 
 uniform! {
@@ -102,18 +102,18 @@ impl Conv2dOps for GpuBackend {
         )
     }
 
-    fn conv2d_bwd(
-        &mut self,
-        x: View,
-        w: View,
-        dy: View,
-        dx: Option<View>,
-        dw: View,
-        db: View,
-        s: Conv2dShape,
-        acc: bool,
-    ) -> Result<()> {
-        check_conv2d_bwd(x, w, dy, dx, dw, db, s)?;
+    fn conv2d_bwd(&mut self, p: Conv2dBwd) -> Result<()> {
+        p.check()?;
+        let Conv2dBwd {
+            x,
+            w,
+            dy,
+            dx,
+            dw,
+            db,
+            shape: s,
+            acc,
+        } = p;
         if let Some(dx) = dx {
             let p = params(s, dy, w, dy, dx, acc);
             let (key, groups) = if s.stride == 1 {
@@ -162,9 +162,29 @@ impl Conv2dOps for GpuBackend {
         )?;
         if splits > 1 {
             let parts = out.slice(0, splits * s.w_len());
-            self.sum_axes(parts, dw, splits, s.w_len(), 1, 1.0, acc)?;
+            self.sum_axes(
+                parts,
+                dw,
+                Axes {
+                    outer: splits,
+                    mid: s.w_len(),
+                    inner: 1,
+                },
+                1.0,
+                acc,
+            )?;
         }
-        self.sum_axes(dy, db, s.n, s.c_out, s.ho() * s.wo(), 1.0, acc)
+        self.sum_axes(
+            dy,
+            db,
+            Axes {
+                outer: s.n,
+                mid: s.c_out,
+                inner: s.ho() * s.wo(),
+            },
+            1.0,
+            acc,
+        )
     }
 }
 

@@ -2,7 +2,7 @@
 use super::registry::Kernel;
 use super::{GpuBackend, Tuning};
 use crate::backend::linear::check_matmul;
-use crate::backend::{LinearOps, MatmulShape, ReduceOps, View};
+use crate::backend::{Axes, LinearOps, MatmulShape, ReduceOps, View};
 use crate::Result;
 
 uniform! {
@@ -160,7 +160,17 @@ impl GpuBackend {
         )?;
         if splits > 1 {
             let parts = out.slice(0, splits * s.m * s.n);
-            self.sum_axes(parts, c, splits, s.m * s.n, 1, 1.0, acc)?;
+            self.sum_axes(
+                parts,
+                c,
+                Axes {
+                    outer: splits,
+                    mid: s.m * s.n,
+                    inner: 1,
+                },
+                1.0,
+                acc,
+            )?;
         }
         Ok(())
     }

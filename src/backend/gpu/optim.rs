@@ -3,7 +3,7 @@
 use super::registry::Kernel;
 use super::GpuBackend;
 use crate::backend::optim::{check_adam, check_ema};
-use crate::backend::{AdamParams, OptimOps, Range, View, MAX_RANGES};
+use crate::backend::{AdamParams, AdamViews, OptimOps, Range, View, MAX_RANGES};
 use crate::Result;
 
 /// 16 values as the shaders read them: `[r / 4][r % 4]` (an array of 4 vec4s).
@@ -54,16 +54,13 @@ uniform! {
 }
 
 impl OptimOps for GpuBackend {
-    fn adam(
-        &mut self,
-        params: View,
-        grads: View,
-        m: View,
-        v: View,
-        ranges: &[Range],
-        p: AdamParams,
-        bias: View,
-    ) -> Result<()> {
+    fn adam(&mut self, t: AdamViews, ranges: &[Range], p: AdamParams, bias: View) -> Result<()> {
+        let AdamViews {
+            params,
+            grads,
+            m,
+            v,
+        } = t;
         let total = check_adam(params, grads, m, v, ranges, bias)?;
         let (offs, lens, lr) = range_tables(ranges);
         let u = AdamUniform {

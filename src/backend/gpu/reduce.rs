@@ -1,7 +1,7 @@
 //! Tree reductions on the GPU (shaders/reduce.wgsl).
 use super::registry::Kernel;
 use super::{GpuBackend, Tuning};
-use crate::backend::{check_len, ReduceOps, View};
+use crate::backend::{check_len, Axes, ReduceOps, View};
 use crate::Result;
 
 uniform! {
@@ -21,16 +21,8 @@ uniform! {
 const SERIAL_MAX: usize = 4096;
 
 impl ReduceOps for GpuBackend {
-    fn sum_axes(
-        &mut self,
-        x: View,
-        out: View,
-        outer: usize,
-        mid: usize,
-        inner: usize,
-        scale: f32,
-        acc: bool,
-    ) -> Result<()> {
+    fn sum_axes(&mut self, x: View, out: View, axes: Axes, scale: f32, acc: bool) -> Result<()> {
+        let Axes { outer, mid, inner } = axes;
         check_len("sum_axes", "x", x, outer * mid * inner)?;
         check_len("sum_axes", "out", out, mid)?;
         crate::error::ensure("sum_axes", x.buf != out.buf, || {
