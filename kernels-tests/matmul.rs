@@ -3,7 +3,7 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::{linear::matmul, CpuBackend};
 use pcr_gpu::backend::gpu::{vec_nn_ok, MatmulKernel};
-use pcr_gpu::backend::{Axes, Backend, LinearBwd, LinearFwd, LinearOps, MatmulShape};
+use pcr_gpu::backend::{Axes, Backend, LinearBwd, LinearFwd, LinearOps, Matmul, MatmulShape};
 
 fn gpu_vs_cpu(seed: u64, s: MatmulShape, bias: bool, acc: bool, kernel: MatmulKernel) {
     let mut g = gpu();
@@ -22,10 +22,24 @@ fn gpu_vs_cpu(seed: u64, s: MatmulShape, bias: bool, acc: bool, kernel: MatmulKe
     };
     let bias_c = bias.then(|| bic.view());
     let bias_g = bias.then(|| big.view());
-    c.matmul(ac.view(), bc.view(), bias_c, cc.view(), s, acc)
-        .unwrap();
-    g.matmul_with(kernel, ag.view(), bg.view(), bias_g, cg.view(), s, acc)
-        .unwrap();
+    c.matmul(Matmul {
+        a: ac.view(),
+        b: bc.view(),
+        bias: bias_c,
+        c: cc.view(),
+        shape: s,
+        acc,
+    })
+    .unwrap();
+    let p = Matmul {
+        a: ag.view(),
+        b: bg.view(),
+        bias: bias_g,
+        c: cg.view(),
+        shape: s,
+        acc,
+    };
+    g.matmul_with(kernel, p).unwrap();
     let want = read(&mut c, cc);
     let got = read(&mut *g, cg);
     assert_close32(
@@ -120,23 +134,27 @@ fn vec_kernel_refuses_unaligned_views() {
     };
     let e = g.matmul_with(
         MatmulKernel::VecNN,
-        a.slice(0, 8),
-        b.slice(1, 8),
-        None,
-        c.slice(0, 16),
-        s,
-        false,
+        Matmul {
+            a: a.slice(0, 8),
+            b: b.slice(1, 8),
+            bias: None,
+            c: c.slice(0, 16),
+            shape: s,
+            acc: false,
+        },
     );
     assert!(e.unwrap_err().to_string().contains("4-aligned"));
     // The same shape aligned runs.
     g.matmul_with(
         MatmulKernel::VecNN,
-        a.slice(0, 8),
-        b.slice(4, 8),
-        None,
-        c.slice(0, 16),
-        s,
-        false,
+        Matmul {
+            a: a.slice(0, 8),
+            b: b.slice(4, 8),
+            bias: None,
+            c: c.slice(0, 16),
+            shape: s,
+            acc: false,
+        },
     )
     .unwrap();
 }
@@ -342,7 +360,14 @@ fn matmul_rejects_bad_shapes() {
         trans_b: false,
     };
     let e = c
-        .matmul(a.view(), b.view(), None, y.view(), s, false)
+        .matmul(Matmul {
+            a: a.view(),
+            b: b.view(),
+            bias: None,
+            c: y.view(),
+            shape: s,
+            acc: false,
+        })
         .unwrap_err();
     assert!(
         e.to_string().contains("matmul") && e.to_string().contains("expected 8"),
@@ -353,7 +378,14 @@ fn matmul_rejects_bad_shapes() {
     let b = g.alloc_f32(6).unwrap();
     let y = g.alloc_f32(4).unwrap();
     assert!(g
-        .matmul(a.view(), b.view(), None, y.view(), s, false)
+        .matmul(Matmul {
+            a: a.view(),
+            b: b.view(),
+            bias: None,
+            c: y.view(),
+            shape: s,
+            acc: false
+        })
         .is_err());
     // Output aliasing an input is refused too.
     let s2 = MatmulShape {
@@ -364,7 +396,14 @@ fn matmul_rejects_bad_shapes() {
         trans_b: false,
     };
     assert!(g
-        .matmul(a.slice(0, 6), a.slice(0, 3), None, a.slice(0, 2), s2, false)
+        .matmul(Matmul {
+            a: a.slice(0, 6),
+            b: a.slice(0, 3),
+            bias: None,
+            c: a.slice(0, 2),
+            shape: s2,
+            acc: false
+        })
         .is_err());
 }
 

@@ -298,9 +298,8 @@ fn tied_convs_are_shared_ranges() {
     let actor = ParamSet::new(&mut b, as_, 2).unwrap();
     let n = 2;
     let mut cenc = PixelEncoder::new(&mut b, &critic, "enc", cfg, n, true).unwrap();
-    let mut aenc =
-        PixelEncoder::with_convs_from(&mut b, &critic, "enc", &actor, "actor.enc", cfg, n, false)
-            .unwrap();
+    let (convs, head) = ((&critic, "enc"), (&actor, "actor.enc"));
+    let mut aenc = PixelEncoder::with_convs_from(&mut b, convs, head, cfg, n, false).unwrap();
     for (a, c) in aenc.convs.iter().zip(&cenc.convs) {
         assert_eq!(a.w, c.w);
         assert_eq!(a.b, c.b);

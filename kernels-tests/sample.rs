@@ -56,7 +56,6 @@ enum Layout {
 }
 
 /// Uploads the replay (at offsets inside larger buffers) and runs one sample_batch.
-#[allow(clippy::too_many_arguments)]
 fn run_sample<B: Backend + RlOps>(
     b: &mut B,
     r: &Replay,

@@ -6,7 +6,7 @@
 use crate::backend::{
     AdamParams, AdamViews, AugmentMode, AugmentShape, Axes, Backend, Conv2dBwd, Conv2dShape,
     CosineBwd, DType, FrameChunks, InfoNceBwd, InfoNceFwd, InfoNceScratch, LayerNormBwd,
-    LayerNormFwd, LinearOps, MatmulShape, PolicyBwd, PolicyFwd, Range, TdTarget, View,
+    LayerNormFwd, LinearOps, Matmul, MatmulShape, PolicyBwd, PolicyFwd, Range, TdTarget, View,
 };
 use crate::Result;
 use std::time::Instant;
@@ -117,21 +117,48 @@ fn linear_cases<B: Backend + LinearOps + 'static>(
         shape: format!("{label} x[{n},{inp}] w[{out},{inp}]"),
         flops: fwd.flops(),
         bytes: None,
-        run: Box::new(move |b: &mut B| b.matmul(x, w, Some(bias), y, fwd, false)),
+        run: Box::new(move |b: &mut B| {
+            b.matmul(Matmul {
+                a: x,
+                b: w,
+                bias: Some(bias),
+                c: y,
+                shape: fwd,
+                acc: false,
+            })
+        }),
     });
     cases.push(Case {
         op: "linear_bwd_dx",
         shape: format!("{label} dy[{n},{out}] w[{out},{inp}]"),
         flops: sdx.flops(),
         bytes: None,
-        run: Box::new(move |b: &mut B| b.matmul(dy, w, None, dx, sdx, false)),
+        run: Box::new(move |b: &mut B| {
+            b.matmul(Matmul {
+                a: dy,
+                b: w,
+                bias: None,
+                c: dx,
+                shape: sdx,
+                acc: false,
+            })
+        }),
     });
     cases.push(Case {
         op: "linear_bwd_dw",
         shape: format!("{label} dy[{n},{out}]^T x[{n},{inp}]"),
         flops: sdw.flops(),
         bytes: None,
-        run: Box::new(move |b: &mut B| b.matmul(dy, x, None, dw, sdw, false)),
+        run: Box::new(move |b: &mut B| {
+            b.matmul(Matmul {
+                a: dy,
+                b: x,
+                bias: None,
+                c: dw,
+                shape: sdw,
+                acc: false,
+            })
+        }),
     });
     Ok(())
 }

@@ -1,6 +1,8 @@
 //! `pcr-gpu bench update`: the complete update (critic, actor, temperature, aux, EMA) timed after
 //! warm-up on random data of the real shapes, with an analytic count of its floating-point work.
-use crate::agent::{Agent, AgentConfig, Frame, FrameKind, LossVariant, ObsSpec, Replay};
+use crate::agent::{
+    Agent, AgentConfig, Frame, FrameKind, LossVariant, ObsSpec, Replay, ReplayShape,
+};
 use crate::backend::{AugmentMode, Ops};
 use crate::error::Error;
 use crate::Result;
@@ -155,14 +157,14 @@ pub fn time_updates<B: Ops>(
     };
     let bytes = 3 * image * image;
     let cap = 2 * cfg.batch;
-    let mut replay = Replay::new(
-        b,
-        FrameKind::Pixels { bytes },
-        cap,
+    let shape = ReplayShape {
+        kind: FrameKind::Pixels { bytes },
+        capacity: cap,
         stack,
-        cfg.action_dim,
-        125,
-    )?;
+        action_dim: cfg.action_dim,
+        episode_len: 125,
+    };
+    let mut replay = Replay::new(b, shape)?;
     let mut frame = vec![0u8; bytes];
     for t in 0..cap {
         if t % 125 == 0 {

@@ -738,16 +738,16 @@ fn sweep_cmd(a: &SweepArgs) -> Result<()> {
     let backend = a.backend;
     let emit = a.emit;
     let jobs = a.jobs as usize;
-    let spec = sweep::Spec::parse(
+    let spec = sweep::Spec::parse(sweep::SpecArgs {
         tasks,
         variants,
         seeds,
         obs,
         env_steps,
-        out,
+        root: out,
         sets,
-        backend.map(backend_kind),
-    )?;
+        backend: backend.map(backend_kind),
+    })?;
     let exe = std::env::current_exe().context("locating the pcr-gpu executable")?;
     match emit {
         SweepEmit::Slurm => {

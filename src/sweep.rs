@@ -77,20 +77,37 @@ pub struct Spec {
     pub backend: Option<BackendKind>,
 }
 
+/// A sweep's command line as typed (`pcr-gpu sweep`'s flags), for [`Spec::parse`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SpecArgs<'a> {
+    /// Comma-separated tasks.
+    pub tasks: &'a str,
+    /// Comma-separated variants.
+    pub variants: &'a str,
+    /// `1-5` or `1,3,7`.
+    pub seeds: &'a str,
+    pub obs: &'a str,
+    pub env_steps: Option<u64>,
+    pub root: Option<&'a Path>,
+    /// `--set key=value` layers for every run.
+    pub sets: &'a [String],
+    pub backend: Option<BackendKind>,
+}
+
 impl Spec {
     /// Parses and validates the CLI's strings: unknown tasks, variants, seeds or `--set` keys
     /// fail here, before anything runs.
-    #[allow(clippy::too_many_arguments)]
-    pub fn parse(
-        tasks: &str,
-        variants: &str,
-        seeds: &str,
-        obs: &str,
-        env_steps: Option<u64>,
-        root: Option<&Path>,
-        sets: &[String],
-        backend: Option<BackendKind>,
-    ) -> Result<Spec> {
+    pub fn parse(args: SpecArgs) -> Result<Spec> {
+        let SpecArgs {
+            tasks,
+            variants,
+            seeds,
+            obs,
+            env_steps,
+            root,
+            sets,
+            backend,
+        } = args;
         let tasks = parse_list(tasks);
         if tasks.is_empty() {
             return Err(Error::Config("--tasks: no task given".into()));
@@ -528,16 +545,16 @@ mod tests {
     }
 
     fn spec(root: &Path, seeds: &str, env_steps: Option<u64>) -> Spec {
-        Spec::parse(
-            "cheetah-run,walker-walk",
-            "pcr,rad",
+        Spec::parse(SpecArgs {
+            tasks: "cheetah-run,walker-walk",
+            variants: "pcr,rad",
             seeds,
-            "pixels",
+            obs: "pixels",
             env_steps,
-            Some(root),
-            &["batch_size=128".to_string()],
-            None,
-        )
+            root: Some(root),
+            sets: &["batch_size=128".to_string()],
+            backend: None,
+        })
         .unwrap()
     }
 
@@ -583,9 +600,16 @@ mod tests {
         );
         let p = |t: &str, v: &str, sets: &[&str]| {
             let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-            Spec::parse(t, v, "1", "pixels", None, None, &sets, None)
-                .unwrap_err()
-                .to_string()
+            Spec::parse(SpecArgs {
+                tasks: t,
+                variants: v,
+                seeds: "1",
+                obs: "pixels",
+                sets: &sets,
+                ..Default::default()
+            })
+            .unwrap_err()
+            .to_string()
         };
         assert!(p("cheetah-rn", "pcr", &[]).contains("unknown task 'cheetah-rn'"));
         assert!(p("cheetah-run", "pcrr", &[]).contains("unknown variant 'pcrr'"));
@@ -593,8 +617,14 @@ mod tests {
         assert!(p("", "pcr", &[]).contains("no task"));
         assert!(p("cheetah-run", "pcr", &["seed=3"]).contains("use --seeds instead"));
         assert!(p("cheetah-run", "pcr", &["env_steps=3"]).contains("use --env-steps instead"));
-        let default =
-            Spec::parse("cheetah-run", "pcr", "1", "state", None, None, &[], None).unwrap();
+        let default = Spec::parse(SpecArgs {
+            tasks: "cheetah-run",
+            variants: "pcr",
+            seeds: "1",
+            obs: "state",
+            ..Default::default()
+        })
+        .unwrap();
         assert_eq!(
             default.grid()[0].dir,
             Path::new("runs/sweep/cheetah-run/pcr-state/seed1")
@@ -687,16 +717,16 @@ mod tests {
     #[test]
     fn local_mode_skips_finished_runs_and_resumes_partial_ones() {
         let root = tmp("local");
-        let s = Spec::parse(
-            "cheetah-run",
-            "pcr",
-            "1-4",
-            "pixels",
-            Some(100_000),
-            Some(&root),
-            &[],
-            Some(BackendKind::Cpu),
-        )
+        let s = Spec::parse(SpecArgs {
+            tasks: "cheetah-run",
+            variants: "pcr",
+            seeds: "1-4",
+            obs: "pixels",
+            env_steps: Some(100_000),
+            root: Some(&root),
+            sets: &[],
+            backend: Some(BackendKind::Cpu),
+        })
         .unwrap();
         let g = s.grid();
         let ck = |j: &Job, step: u64| {

@@ -10,7 +10,7 @@
 //! checkpoint needs only counters, the parameters, the optimiser state, the replay and the two
 //! task RNGs. Checkpoints are written at episode ends (the environment then holds no state but
 //! its RNG), so a resumed run continues bit for bit on the CPU backend.
-use crate::agent::{Agent, AgentConfig, Frame, FrameKind, ObsSpec, Replay, Stats};
+use crate::agent::{Agent, AgentConfig, Frame, FrameKind, ObsSpec, Replay, ReplayShape, Stats};
 use crate::backend::{draw, AugmentMode, Ops};
 use crate::checkpoint::{self, Checkpoint, MetricsLog};
 use crate::config::{Augmentation, Config, ObsKind, TargetView};
@@ -64,6 +64,17 @@ pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentC
         lambda_pred: cfg.lambda_pred,
         lambda_cons: cfg.lambda_cons,
         seed: cfg.seed,
+    }
+}
+
+/// The replay of a run of `cfg`.
+fn replay_shape(cfg: &Config, kind: FrameKind, stack: usize, action_dim: usize) -> ReplayShape {
+    ReplayShape {
+        kind,
+        capacity: cfg.replay_capacity,
+        stack,
+        action_dim,
+        episode_len: episode_len(cfg),
     }
 }
 
@@ -338,21 +349,12 @@ impl<'a, B: Ops> Trainer<'a, B> {
         let kind = frame_kind(cfg, s_dim);
         let stack = agent.cfg.obs.stack();
         let transitions = cfg.env_steps.div_ceil(cfg.action_repeat as u64) as usize;
-        let mut frames =
-            Replay::frames_for(cfg.replay_capacity, stack, episode_len(cfg), transitions);
+        let shape = replay_shape(cfg, kind, stack, a_dim);
+        let mut frames = shape.frames_for(transitions);
         if let Some((ck, _)) = &ck_in {
             frames = frames.max(Replay::checkpoint_frames(ck, kind)?);
         }
-        let mut replay = Replay::with_frames(
-            b,
-            kind,
-            cfg.replay_capacity,
-            stack,
-            a_dim,
-            episode_len(cfg),
-            frames,
-            opts.replay_chunk_bytes,
-        )?;
+        let mut replay = Replay::with_frames(b, shape, frames, opts.replay_chunk_bytes)?;
         let mut c = Counters {
             next_eval: cfg.eval_every,
             next_ckpt: cfg.checkpoint_every,
@@ -741,16 +743,8 @@ fn write_views<B: Ops>(
     let kind = frame_kind(cfg, 0);
     let stack = agent.cfg.obs.stack();
     let frames = Replay::checkpoint_frames(ck, kind)?;
-    let mut replay = Replay::with_frames(
-        b,
-        kind,
-        cfg.replay_capacity,
-        stack,
-        agent.cfg.action_dim,
-        episode_len(cfg),
-        frames,
-        None,
-    )?;
+    let shape = replay_shape(cfg, kind, stack, agent.cfg.action_dim);
+    let mut replay = Replay::with_frames(b, shape, frames, None)?;
     replay.load(b, ck)?;
     let (obs, next) = agent.draw_views(b, &replay)?;
     let n = n.clamp(1, cfg.batch_size);

@@ -2,7 +2,7 @@
 //! gradients of each loss match finite differences.
 use pcr_gpu::agent::losses::pcr::{PCR, PCR_CONTRASTIVE};
 use pcr_gpu::agent::{
-    Agent, AgentConfig, Frame, FrameKind, LossVariant, ObsSpec, Part, Replay, LOSSES,
+    Agent, AgentConfig, Frame, FrameKind, LossVariant, ObsSpec, Part, Replay, ReplayShape, LOSSES,
 };
 
 /// An agent's auxiliary loss (`None`: rad).
@@ -77,7 +77,14 @@ pub fn filled<B: Ops>(b: &mut B, cfg: &AgentConfig, len: usize, seed: u64) -> Re
         },
         ObsSpec::State { dim } => FrameKind::State { dim },
     };
-    let mut r = Replay::new(b, kind, len, cfg.obs.stack(), cfg.action_dim, 5).unwrap();
+    let shape = ReplayShape {
+        kind,
+        capacity: len,
+        stack: cfg.obs.stack(),
+        action_dim: cfg.action_dim,
+        episode_len: 5,
+    };
+    let mut r = Replay::new(b, shape).unwrap();
     let frame = |rng: &mut rand::rngs::StdRng| -> (Vec<u8>, Vec<f32>) {
         match kind {
             FrameKind::Pixels { bytes } => {
@@ -303,16 +310,12 @@ fn gpu_tuned_path_gives_the_cpu_update() {
 /// Central differences of `loss` over the `k` largest-gradient coordinates of every tensor of
 /// `set` (so each conv, fc, LayerNorm and head is checked), against the gradients `grad` the agent
 /// wrote; errors are relative to the set's largest gradient.
-#[allow(clippy::too_many_arguments)]
 fn fd_check(
     what: &str,
     b: &mut CpuBackend,
-    agent: &mut Agent,
-    replay: &Replay,
-    part: Part,
+    (agent, replay, part): (&mut Agent, &Replay, Part),
     params: pcr_gpu::backend::Buf,
-    entries: &[pcr_gpu::nn::Entry],
-    grad: &[f32],
+    (entries, grad): (&[pcr_gpu::nn::Entry], &[f32]),
     k: usize,
 ) {
     let base = b.read(params.view()).unwrap();
@@ -444,12 +447,9 @@ fn agent_gradients_match_finite_differences() {
                 fd_check(
                     &format!("{aux:?} {name} loss, {set}"),
                     &mut b,
-                    &mut agent,
-                    &replay,
-                    part,
+                    (&mut agent, &replay, part),
                     params,
-                    &entries,
-                    &g,
+                    (&entries, &g),
                     2,
                 );
             }

@@ -1,6 +1,6 @@
 //! The device replay: transitions refer to the right frames (stacks across resets, the ring
 //! wrapping without clobbering live frames), and a drawn batch's observations are those stacks.
-use pcr_gpu::agent::{Frame, FrameKind, Replay};
+use pcr_gpu::agent::{Frame, FrameKind, Replay, ReplayShape};
 use pcr_gpu::backend::cpu::CpuBackend;
 use pcr_gpu::backend::{
     AugmentMode, AugmentShape, Backend, DType, RlOps, SampleBatch, SampleShape,
@@ -30,15 +30,14 @@ fn frame_bytes<B: Backend>(b: &mut B, r: &Replay) -> Vec<u8> {
 fn transitions_refer_to_the_stacked_frames_across_resets_and_wraps() {
     let mut b = CpuBackend::new();
     let (cap, stack, a, ep) = (7, 3, 2, 3);
-    let mut r = Replay::new(
-        &mut b,
-        FrameKind::Pixels { bytes: BYTES },
-        cap,
+    let shape = ReplayShape {
+        kind: FrameKind::Pixels { bytes: BYTES },
+        capacity: cap,
         stack,
-        a,
-        ep,
-    )
-    .unwrap();
+        action_dim: a,
+        episode_len: ep,
+    };
+    let mut r = Replay::new(&mut b, shape).unwrap();
     // What each stored transition should be: the serials of its 4 frames, its action, reward.
     let mut expected: Vec<(Vec<usize>, Vec<f32>, f32)> = Vec::new();
     let mut serial = 0;
@@ -90,7 +89,14 @@ fn transitions_refer_to_the_stacked_frames_across_resets_and_wraps() {
 fn a_drawn_batch_is_the_stacks_of_the_drawn_transitions() {
     let mut b = CpuBackend::new();
     let (cap, stack, a, n) = (6, 3, 1, 16);
-    let mut r = Replay::new(&mut b, FrameKind::Pixels { bytes: BYTES }, cap, stack, a, 4).unwrap();
+    let shape = ReplayShape {
+        kind: FrameKind::Pixels { bytes: BYTES },
+        capacity: cap,
+        stack,
+        action_dim: a,
+        episode_len: 4,
+    };
+    let mut r = Replay::new(&mut b, shape).unwrap();
     let mut serial = 0;
     for t in 0..cap {
         if t % 4 == 0 {
@@ -262,11 +268,16 @@ fn chunked_replay_batches_on_the_gpu_equal_the_cpu_bit_for_bit() {
     let mut c = CpuBackend::new();
     let kind = FrameKind::Pixels { bytes: 30_000 };
     for (cap, len) in [(200, 120), (60, 150)] {
-        let frames = Replay::frames_for(cap, 3, 25, len);
-        let mut rc =
-            Replay::with_frames(&mut c, kind, cap, 3, 2, 25, frames, Some(1 << 20)).unwrap();
-        let mut rg =
-            Replay::with_frames(&mut g, kind, cap, 3, 2, 25, frames, Some(1 << 20)).unwrap();
+        let shape = ReplayShape {
+            kind,
+            capacity: cap,
+            stack: 3,
+            action_dim: 2,
+            episode_len: 25,
+        };
+        let frames = shape.frames_for(len);
+        let mut rc = Replay::with_frames(&mut c, shape, frames, Some(1 << 20)).unwrap();
+        let mut rg = Replay::with_frames(&mut g, shape, frames, Some(1 << 20)).unwrap();
         assert_eq!(rc.per_chunk, 34);
         assert!(rc.chunks.len() >= 2, "{} chunks", rc.chunks.len());
         fill_big(&mut c, &mut rc, len, 25);
@@ -353,10 +364,17 @@ fn frame_bytes_big<B: Backend>(b: &mut B, r: &Replay) -> Vec<u8> {
 fn a_replay_sized_to_the_run_allocates_only_its_frames() {
     let mut c = CpuBackend::new();
     let kind = FrameKind::Pixels { bytes: 30_000 };
-    let frames = Replay::frames_for(100_000, 3, 125, 150);
+    let shape = ReplayShape {
+        kind,
+        capacity: 100_000,
+        stack: 3,
+        action_dim: 1,
+        episode_len: 125,
+    };
+    let frames = shape.frames_for(150);
     assert_eq!(frames, 150 + 2 + 3 + 2);
     let before = c.allocated_bytes();
-    let mut r = Replay::with_frames(&mut c, kind, 100_000, 3, 1, 125, frames, None).unwrap();
+    let mut r = Replay::with_frames(&mut c, shape, frames, None).unwrap();
     let bytes = c.allocated_bytes() - before;
     // Frames, plus the table (4 ids), action and reward of 100,000 transitions.
     assert_eq!(bytes, frames as u64 * 30_000 + 100_000 * 4 * 6);

@@ -57,8 +57,8 @@ impl Actor {
         n: usize,
     ) -> Result<Self> {
         let a = shape.action_dim;
-        let enc =
-            PixelEncoder::with_convs_from(b, &critic.set, "enc", &set, "enc", shape.enc, n, false)?;
+        let (convs, head) = ((&critic.set, "enc"), (&set, "enc"));
+        let enc = PixelEncoder::with_convs_from(b, convs, head, shape.enc, n, false)?;
         let trunk = Mlp::new(b, &set, "trunk", &shape.trunk, n, true)?;
         let mut alloc = |len: usize| -> Result<View> { Ok(b.alloc_f32(len)?.view()) };
         Ok(Self {

@@ -12,7 +12,7 @@ mod sac;
 pub use actor::{Actor, ActorShape};
 pub use critic::{Critic, CriticShape};
 pub use losses::{AuxBatch, AuxiliaryLoss, LossVariant, LOSSES};
-pub use replay::{Frame, FrameKind, Replay};
+pub use replay::{Frame, FrameKind, Replay, ReplayShape};
 pub use sac::{Agent, Optimisers, Part, Stats, Testing};
 
 use crate::backend::AugmentMode;

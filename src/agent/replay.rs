@@ -9,6 +9,32 @@ use crate::checkpoint::Checkpoint;
 use crate::error::Error;
 use crate::Result;
 
+/// What a replay stores and how its ring is laid out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ReplayShape {
+    pub kind: FrameKind,
+    /// Transitions kept.
+    pub capacity: usize,
+    /// Frames per observation.
+    pub stack: usize,
+    pub action_dim: usize,
+    /// Agent steps per episode (each reset stores one more frame).
+    pub episode_len: usize,
+}
+
+impl ReplayShape {
+    /// The ring's length in frames (see [`Replay::ring_frames`]).
+    pub fn ring_frames(&self) -> usize {
+        Replay::ring_frames(self.capacity, self.stack, self.episode_len)
+    }
+
+    /// The frames a run that stores `transitions` transitions writes (see
+    /// [`Replay::frames_for`]).
+    pub fn frames_for(&self, transitions: usize) -> usize {
+        Replay::frames_for(self.capacity, self.stack, self.episode_len, transitions)
+    }
+}
+
 /// What one stored observation is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FrameKind {
@@ -101,25 +127,8 @@ impl Replay {
     }
 
     /// A replay whose frame ring is allocated whole (tests and benches).
-    pub fn new<B: Backend>(
-        b: &mut B,
-        kind: FrameKind,
-        capacity: usize,
-        stack: usize,
-        action_dim: usize,
-        episode_len: usize,
-    ) -> Result<Self> {
-        let ring = Self::ring_frames(capacity, stack, episode_len);
-        Self::with_frames(
-            b,
-            kind,
-            capacity,
-            stack,
-            action_dim,
-            episode_len,
-            ring,
-            None,
-        )
+    pub fn new<B: Backend>(b: &mut B, shape: ReplayShape) -> Result<Self> {
+        Self::with_frames(b, shape, shape.ring_frames(), None)
     }
 
     /// A replay whose ring (and so capacity semantics and frame ids) is that of `capacity`, with
@@ -127,17 +136,19 @@ impl Replay {
     /// will write ([`Replay::frames_for`]), so a short run of a large capacity takes little.
     /// Pixel chunks are as large as the device binds, or `chunk_bytes` (else
     /// `PCR_REPLAY_CHUNK_MIB`) where that is smaller.
-    #[allow(clippy::too_many_arguments)]
     pub fn with_frames<B: Backend>(
         b: &mut B,
-        kind: FrameKind,
-        capacity: usize,
-        stack: usize,
-        action_dim: usize,
-        episode_len: usize,
+        shape: ReplayShape,
         frames: usize,
         chunk_bytes: Option<u64>,
     ) -> Result<Self> {
+        let ReplayShape {
+            kind,
+            capacity,
+            stack,
+            action_dim,
+            episode_len,
+        } = shape;
         let frame_cap = Self::ring_frames(capacity, stack, episode_len);
         let allocated = frames.clamp(1, frame_cap);
         let frame_bytes = 4 * kind.words() as u64;

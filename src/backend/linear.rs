@@ -1,5 +1,6 @@
 //! Matrix multiply and the linear layer built on it.
 use super::{Axes, ReduceOps, View};
+
 use crate::Result;
 
 /// `c[m, n] (+)= op(a) op(b) (+ bias[n])`, op(a) is `[m, k]`: `a` is stored `[m, k]`, or `[k, m]` when
@@ -16,6 +17,25 @@ pub struct MatmulShape {
 impl MatmulShape {
     pub fn flops(&self) -> f64 {
         2.0 * self.m as f64 * self.n as f64 * self.k as f64
+    }
+}
+
+/// `matmul`: `c (+)= op(a) op(b) + bias`, bias broadcast over rows (see [`MatmulShape`]). `acc`
+/// adds to `c` instead of overwriting.
+#[derive(Clone, Copy, Debug)]
+pub struct Matmul {
+    pub a: View,
+    pub b: View,
+    pub bias: Option<View>,
+    pub c: View,
+    pub shape: MatmulShape,
+    pub acc: bool,
+}
+
+impl Matmul {
+    /// The lengths every backend checks.
+    pub fn check(&self) -> Result<()> {
+        check_matmul(self.a, self.b, self.bias, self.c, self.shape)
     }
 }
 
@@ -49,16 +69,8 @@ pub struct LinearBwd {
 }
 
 pub trait LinearOps: ReduceOps {
-    /// `c (+)= op(a) op(b) + bias`, bias broadcast over rows. `acc` adds to `c` instead of overwriting.
-    fn matmul(
-        &mut self,
-        a: View,
-        b: View,
-        bias: Option<View>,
-        c: View,
-        s: MatmulShape,
-        acc: bool,
-    ) -> Result<()>;
+    /// A matrix product (see [`Matmul`]).
+    fn matmul(&mut self, p: Matmul) -> Result<()>;
 
     /// The linear layer (see [`LinearFwd`]).
     fn linear_fwd(&mut self, p: LinearFwd) -> Result<()> {
@@ -78,7 +90,14 @@ pub trait LinearOps: ReduceOps {
             trans_a: false,
             trans_b: true,
         };
-        self.matmul(x, w, Some(b), y, s, false)
+        self.matmul(Matmul {
+            a: x,
+            b: w,
+            bias: Some(b),
+            c: y,
+            shape: s,
+            acc: false,
+        })
     }
 
     /// Its gradients (see [`LinearBwd`]).
@@ -103,7 +122,14 @@ pub trait LinearOps: ReduceOps {
                 trans_a: false,
                 trans_b: false,
             };
-            self.matmul(dy, w, None, dx, s, acc)?;
+            self.matmul(Matmul {
+                a: dy,
+                b: w,
+                bias: None,
+                c: dx,
+                shape: s,
+                acc,
+            })?;
         }
         let s = MatmulShape {
             m: out,
@@ -112,7 +138,14 @@ pub trait LinearOps: ReduceOps {
             trans_a: true,
             trans_b: false,
         };
-        self.matmul(dy, x, None, dw, s, acc)?;
+        self.matmul(Matmul {
+            a: dy,
+            b: x,
+            bias: None,
+            c: dw,
+            shape: s,
+            acc,
+        })?;
         self.sum_axes(
             dy,
             db,
@@ -127,14 +160,7 @@ pub trait LinearOps: ReduceOps {
     }
 }
 
-/// The lengths every backend checks before a matmul.
-pub(crate) fn check_matmul(
-    a: View,
-    b: View,
-    bias: Option<View>,
-    c: View,
-    s: MatmulShape,
-) -> Result<()> {
+fn check_matmul(a: View, b: View, bias: Option<View>, c: View, s: MatmulShape) -> Result<()> {
     use super::check_len;
     check_len("matmul", "a", a, s.m * s.k)?;
     check_len("matmul", "b", b, s.k * s.n)?;

@@ -17,7 +17,7 @@ mod reduce;
 mod rl;
 
 pub use conv::{Conv2dBwd, Conv2dOps, Conv2dShape};
-pub use linear::{LinearBwd, LinearFwd, LinearOps, MatmulShape};
+pub use linear::{LinearBwd, LinearFwd, LinearOps, Matmul, MatmulShape};
 pub use loss::{CosineBwd, InfoNceBwd, InfoNceFwd, InfoNceScratch, LossOps};
 pub use nn::{Cols, LayerNormBwd, LayerNormFwd, NnOps, LAYERNORM_EPS};
 pub use optim::{AdamParams, AdamViews, OptimOps, Range, MAX_RANGES};

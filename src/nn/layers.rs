@@ -6,7 +6,7 @@
 //! when asked, the input gradient into a buffer the layer owns.
 use super::params::{Init, Kind, Param, ParamSet, ParamSpec};
 use crate::backend::{
-    Conv2dBwd, Conv2dShape, LayerNormBwd, LayerNormFwd, LinearBwd, LinearFwd, Ops, View,
+    Conv2dBwd, Conv2dShape, LayerNormBwd, LayerNormFwd, LinearBwd, LinearFwd, Matmul, Ops, View,
 };
 use crate::error::ensure;
 use crate::Result;
@@ -131,20 +131,20 @@ impl Linear {
                 msg: "input gradient asked of a layer built without one".into(),
             })?;
             let dx = dx.slice(0, n * self.inp);
-            b.matmul(
-                dy,
-                self.w.value,
-                None,
-                dx,
-                crate::backend::MatmulShape {
+            b.matmul(Matmul {
+                a: dy,
+                b: self.w.value,
+                bias: None,
+                c: dx,
+                shape: crate::backend::MatmulShape {
                     m: n,
                     n: self.inp,
                     k: self.out,
                     trans_a: false,
                     trans_b: false,
                 },
-                false,
-            )?;
+                acc: false,
+            })?;
             Some(dx)
         } else {
             None
@@ -656,18 +656,15 @@ impl PixelEncoder {
         n_max: usize,
         conv_grads: bool,
     ) -> Result<Self> {
-        Self::with_convs_from(b, set, name, set, name, cfg, n_max, conv_grads)
+        Self::with_convs_from(b, (set, name), (set, name), cfg, n_max, conv_grads)
     }
 
     /// An encoder whose convs are `conv_name`'s in `conv_set` (views into that set's buffers, not a
     /// copy) and whose fc and LayerNorm are `head_name`'s in `head_set`.
-    #[allow(clippy::too_many_arguments)]
     pub fn with_convs_from<B: Ops + ?Sized>(
         b: &mut B,
-        conv_set: &ParamSet,
-        conv_name: &str,
-        head_set: &ParamSet,
-        head_name: &str,
+        (conv_set, conv_name): (&ParamSet, &str),
+        (head_set, head_name): (&ParamSet, &str),
         cfg: EncoderConfig,
         n_max: usize,
         conv_grads: bool,

@@ -3,7 +3,7 @@
 //! channels), so threading inside one would fork and join per block for little work. Operand
 //! layouts are chosen so the GEMM's left operand (after it makes its output column-major) is
 //! column-major, which it packs by contiguous copies.
-use super::{par_runs, CpuBackend, Scalar};
+use super::{par_runs, CpuBackend, Scalar, Strided};
 use crate::backend::conv::check_conv2d_fwd;
 use crate::backend::{Conv2dBwd, Conv2dOps, Conv2dShape, View};
 use crate::Result;
@@ -78,17 +78,14 @@ fn col2im_plane<T: Scalar>(col: &[T], dx: &mut [T], s: Conv2dShape) {
     }
 }
 
-/// `c = a b + beta c` on strided views; the lengths are asserted to cover every element.
-#[allow(clippy::too_many_arguments)]
+/// `c = a b + beta c` on strided views, each matrix given with its (row, column) strides; the
+/// lengths are asserted to cover every element.
 fn gemm<T: Scalar>(
     (m, k, n): (usize, usize, usize),
-    a: &[T],
-    (rsa, csa): (usize, usize),
-    b: &[T],
-    (rsb, csb): (usize, usize),
+    (a, (rsa, csa)): (&[T], (usize, usize)),
+    (b, (rsb, csb)): (&[T], (usize, usize)),
     beta: T,
-    c: &mut [T],
-    (rsc, csc): (usize, usize),
+    (c, (rsc, csc)): (&mut [T], (usize, usize)),
 ) {
     // Every conv GEMM has k > 0 (channels or pixels), so beta never has to be applied alone.
     assert!(k > 0);
@@ -101,22 +98,26 @@ fn gemm<T: Scalar>(
     assert!(last(m, n, rsc, csc) < c.len());
     // SAFETY: the asserts above keep every access inside the slices; c is a distinct &mut.
     unsafe {
-        T::gemm(
-            m,
-            k,
-            n,
-            T::one(),
-            a.as_ptr(),
-            rsa as isize,
-            csa as isize,
-            b.as_ptr(),
-            rsb as isize,
-            csb as isize,
-            beta,
-            c.as_mut_ptr(),
-            rsc as isize,
-            csc as isize,
-        )
+        let strided = |rs: usize, cs: usize| (rs as isize, cs as isize);
+        let (rs, cs) = strided(rsa, csa);
+        let a = Strided {
+            ptr: a.as_ptr(),
+            rs,
+            cs,
+        };
+        let (rs, cs) = strided(rsb, csb);
+        let b = Strided {
+            ptr: b.as_ptr(),
+            rs,
+            cs,
+        };
+        let (rs, cs) = strided(rsc, csc);
+        let c = Strided {
+            ptr: c.as_mut_ptr(),
+            rs,
+            cs,
+        };
+        T::gemm((m, k, n), T::one(), a, b, beta, c)
     }
 }
 
@@ -138,13 +139,10 @@ pub fn conv2d_fwd<T: Scalar>(x: &[T], w: &[T], b: &[T], y: &mut [T], s: Conv2dSh
             // y_b[c_out, p] += w[c_out, kk] col[kk, p]
             gemm(
                 (s.c_out, kk, hwo),
-                w,
-                (kk, 1),
-                &col,
-                (hwo, 1),
+                (w, (kk, 1)),
+                (&col, (hwo, 1)),
                 T::one(),
-                yb,
-                (hwo, 1),
+                (yb, (hwo, 1)),
             );
             if relu {
                 // A select and a store for every element (a store only where negative would
@@ -168,13 +166,10 @@ pub fn conv2d_bwd_x<T: Scalar>(w: &[T], dy: &[T], dx: &mut [T], s: Conv2dShape, 
             // dcol[kk, p] = w^T[kk, c_out] dy_b[c_out, p]
             gemm(
                 (kk, s.c_out, hwo),
-                w,
-                (1, kk),
-                dyb,
-                (hwo, 1),
+                (w, (1, kk)),
+                (dyb, (hwo, 1)),
                 T::zero(),
-                &mut col,
-                (hwo, 1),
+                (&mut col, (hwo, 1)),
             );
             if !acc {
                 dxb.fill(T::zero());
@@ -206,13 +201,10 @@ pub fn conv2d_bwd_w<T: Scalar>(x: &[T], dy: &[T], dw: &mut [T], s: Conv2dShape, 
             // GEMM then reads col^T by contiguous columns (a row-major g runs at half the rate).
             gemm(
                 (s.c_out, hwo, kk),
-                &dy[b * ohw..(b + 1) * ohw],
-                (hwo, 1),
-                &col,
-                (1, hwo),
+                (&dy[b * ohw..(b + 1) * ohw], (hwo, 1)),
+                (&col, (1, hwo)),
                 T::zero(),
-                g,
-                (1, s.c_out),
+                (g, (1, s.c_out)),
             );
         }
     });

@@ -1,7 +1,6 @@
 //! matmul on the CPU: serial GEMMs (strides for the transposes) on a fixed number of blocks.
-use super::{CpuBackend, Scalar};
-use crate::backend::linear::check_matmul;
-use crate::backend::{LinearOps, MatmulShape, View};
+use super::{CpuBackend, Scalar, Strided};
+use crate::backend::{LinearOps, Matmul, MatmulShape};
 use crate::Result;
 use rayon::prelude::*;
 
@@ -61,22 +60,22 @@ pub fn matmul<T: Scalar>(
             // SAFETY: the lengths were checked against the shape, the ranges lie inside it, and
             // every caller gives each block its own part of c (or a buffer of its own).
             unsafe {
-                T::gemm(
-                    i1 - i0,
-                    k1 - k0,
-                    j1 - j0,
-                    T::one(),
-                    a.as_ptr().add(i0 * rsa + k0 * csa),
-                    rsa as isize,
-                    csa as isize,
-                    b.as_ptr().add(k0 * rsb + j0 * csb),
-                    rsb as isize,
-                    csb as isize,
-                    beta,
-                    c.0,
-                    rsc as isize,
-                    1,
-                )
+                let a = Strided {
+                    ptr: a.as_ptr().add(i0 * rsa + k0 * csa),
+                    rs: rsa as isize,
+                    cs: csa as isize,
+                };
+                let b = Strided {
+                    ptr: b.as_ptr().add(k0 * rsb + j0 * csb),
+                    rs: rsb as isize,
+                    cs: csb as isize,
+                };
+                let c = Strided {
+                    ptr: c.0,
+                    rs: rsc as isize,
+                    cs: 1,
+                };
+                T::gemm((i1 - i0, k1 - k0, j1 - j0), T::one(), a, b, beta, c)
             }
         };
     if k == 0 {
@@ -171,19 +170,11 @@ fn matmul_nt_small_a<T: Scalar>(
 }
 
 impl LinearOps for CpuBackend {
-    fn matmul(
-        &mut self,
-        a: View,
-        b: View,
-        bias: Option<View>,
-        c: View,
-        s: MatmulShape,
-        acc: bool,
-    ) -> Result<()> {
-        check_matmul(a, b, bias, c, s)?;
-        self.with_out(c, |me, out| {
-            let bias = bias.map(|v| me.f(v)).transpose()?;
-            matmul(me.f(a)?, me.f(b)?, bias, out, s, acc);
+    fn matmul(&mut self, p: Matmul) -> Result<()> {
+        p.check()?;
+        self.with_out(p.c, |me, out| {
+            let bias = p.bias.map(|v| me.f(v)).transpose()?;
+            matmul(me.f(p.a)?, me.f(p.b)?, bias, out, p.shape, p.acc);
             Ok(())
         })
     }

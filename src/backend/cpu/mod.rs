@@ -12,6 +12,14 @@ pub mod rl;
 use super::{Backend, Buf, DType, View};
 use crate::{Error, Result};
 
+/// A strided matrix operand of [`Scalar::gemm`]: element (i, j) at `ptr + i rs + j cs`.
+#[derive(Clone, Copy, Debug)]
+pub struct Strided<P> {
+    pub ptr: P,
+    pub rs: isize,
+    pub cs: isize,
+}
+
 /// The element types the CPU kernels run in.
 pub trait Scalar:
     num_traits::Float
@@ -28,23 +36,31 @@ pub trait Scalar:
     /// # Safety
     /// The pointers and strides must describe valid `m x k`, `k x n` and `m x n` matrices, `c` not
     /// overlapping `a` or `b`.
-    #[allow(clippy::too_many_arguments)]
     unsafe fn gemm(
-        m: usize,
-        k: usize,
-        n: usize,
+        (m, k, n): (usize, usize, usize),
         alpha: Self,
-        a: *const Self,
-        rsa: isize,
-        csa: isize,
-        b: *const Self,
-        rsb: isize,
-        csb: isize,
+        a: Strided<*const Self>,
+        b: Strided<*const Self>,
         beta: Self,
-        c: *mut Self,
-        rsc: isize,
-        csc: isize,
+        c: Strided<*mut Self>,
     ) {
+        let (
+            Strided {
+                ptr: a,
+                rs: rsa,
+                cs: csa,
+            },
+            Strided {
+                ptr: b,
+                rs: rsb,
+                cs: csb,
+            },
+        ) = (a, b);
+        let Strided {
+            ptr: c,
+            rs: rsc,
+            cs: csc,
+        } = c;
         // The crate's convention is `dst = alpha dst + beta lhs rhs`, hence the swap.
         gemm::gemm(
             m,

@@ -1,8 +1,7 @@
 //! matmul on the GPU (shaders/matmul.wgsl).
 use super::registry::Kernel;
 use super::{GpuBackend, Tuning};
-use crate::backend::linear::check_matmul;
-use crate::backend::{Axes, LinearOps, MatmulShape, ReduceOps, View};
+use crate::backend::{Axes, LinearOps, Matmul, MatmulShape, ReduceOps, View};
 use crate::Result;
 
 uniform! {
@@ -101,18 +100,16 @@ impl GpuBackend {
     }
 
     /// `matmul` with an explicit kernel choice (tests run every kernel).
-    #[allow(clippy::too_many_arguments)]
-    pub fn matmul_with(
-        &mut self,
-        kernel: MatmulKernel,
-        a: View,
-        b: View,
-        bias: Option<View>,
-        c: View,
-        s: MatmulShape,
-        acc: bool,
-    ) -> Result<()> {
-        check_matmul(a, b, bias, c, s)?;
+    pub fn matmul_with(&mut self, kernel: MatmulKernel, p: Matmul) -> Result<()> {
+        p.check()?;
+        let Matmul {
+            a,
+            b,
+            bias,
+            c,
+            shape: s,
+            acc,
+        } = p;
         crate::error::ensure(
             "matmul",
             kernel != MatmulKernel::VecNN || vec_nn_ok(a, b, s),
@@ -196,15 +193,7 @@ pub fn vec_nn_ok(a: View, b: View, s: MatmulShape) -> bool {
 }
 
 impl LinearOps for GpuBackend {
-    fn matmul(
-        &mut self,
-        a: View,
-        b: View,
-        bias: Option<View>,
-        c: View,
-        s: MatmulShape,
-        acc: bool,
-    ) -> Result<()> {
-        self.matmul_with(self.matmul_kernel(a, b, s), a, b, bias, c, s, acc)
+    fn matmul(&mut self, p: Matmul) -> Result<()> {
+        self.matmul_with(self.matmul_kernel(p.a, p.b, p.shape), p)
     }
 }

@@ -4,7 +4,9 @@ use super::outputs_by_buffer;
 use super::registry::Kernel;
 use super::GpuBackend;
 use crate::backend::loss::{check_cosine, check_mse_bwd, check_mse_fwd};
-use crate::backend::{CosineBwd, InfoNceBwd, InfoNceFwd, LinearOps, LossOps, MatmulShape, View};
+use crate::backend::{
+    CosineBwd, InfoNceBwd, InfoNceFwd, LinearOps, LossOps, Matmul, MatmulShape, View,
+};
 use crate::Result;
 use bytemuck::bytes_of;
 
@@ -144,9 +146,23 @@ impl LossOps for GpuBackend {
             n,
             f,
         } = p;
-        self.matmul(k, w, None, s.kw, shape(n, f, f, false, true), false)?;
+        self.matmul(Matmul {
+            a: k,
+            b: w,
+            bias: None,
+            c: s.kw,
+            shape: shape(n, f, f, false, true),
+            acc: false,
+        })?;
         // The logits wait in dlogits until the backward overwrites them.
-        self.matmul(q, s.kw, None, s.dlogits, shape(n, n, f, false, true), false)?;
+        self.matmul(Matmul {
+            a: q,
+            b: s.kw,
+            bias: None,
+            c: s.dlogits,
+            shape: shape(n, n, f, false, true),
+            acc: false,
+        })?;
         for (out, mask) in outputs_by_buffer(&[(s.prob, 1), (loss, 2)]) {
             let pr = NceParams {
                 n: n as u32,
@@ -194,15 +210,29 @@ impl LossOps for GpuBackend {
             &[s.prob.buf, s.dlogits.buf],
             g,
         )?;
-        self.matmul(s.dlogits, s.kw, None, dq, shape(n, f, n, false, false), acc)?;
-        self.matmul(
-            s.dlogits,
-            k,
-            None,
-            s.dlk,
-            shape(n, f, n, false, false),
-            false,
-        )?;
-        self.matmul(q, s.dlk, None, dw, shape(f, f, n, true, false), acc)
+        self.matmul(Matmul {
+            a: s.dlogits,
+            b: s.kw,
+            bias: None,
+            c: dq,
+            shape: shape(n, f, n, false, false),
+            acc,
+        })?;
+        self.matmul(Matmul {
+            a: s.dlogits,
+            b: k,
+            bias: None,
+            c: s.dlk,
+            shape: shape(n, f, n, false, false),
+            acc: false,
+        })?;
+        self.matmul(Matmul {
+            a: q,
+            b: s.dlk,
+            bias: None,
+            c: dw,
+            shape: shape(f, f, n, true, false),
+            acc,
+        })
     }
 }

@@ -1,0 +1,298 @@
+//! Adapters: listing and choosing one, the limits a run requests of it (`PCR_LIMITS`), what the
+//! kernels are tuned for (`PCR_TUNING`), and the report `pcr-gpu devices` prints.
+use super::registry::{self, Reflected};
+use crate::{Error, Result};
+
+/// What the kernel choices and work splits are tuned for: a software adapter's few cores
+/// (lavapipe), or a GPU's thousands of lanes. Chosen from the adapter; `PCR_TUNING=gpu|software`
+/// or [`GpuBackend::set_tuning`] overrides, so lavapipe can run the exact path a GPU takes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tuning {
+    Software,
+    Gpu,
+}
+
+impl std::str::FromStr for Tuning {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "gpu" => Ok(Tuning::Gpu),
+            "software" => Ok(Tuning::Software),
+            _ => Err(Error::Config(format!(
+                "PCR_TUNING={s}: expected gpu or software (or unset it)"
+            ))),
+        }
+    }
+}
+
+/// Which limits the device is requested with: the adapter's own (buffer sizes as large as it
+/// allows), or exactly WebGPU's defaults (`wgpu::Limits::default()`: 128 MiB bindings, 256 MiB
+/// buffers), which any WebGPU implementation (Metal, DX12, Vulkan, browsers) offers.
+/// `PCR_LIMITS=adapter|webgpu` chooses; adapter by default.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LimitsMode {
+    Adapter,
+    WebGpu,
+}
+
+impl LimitsMode {
+    pub fn from_env() -> Result<Self> {
+        match std::env::var("PCR_LIMITS") {
+            Err(_) => Ok(LimitsMode::Adapter),
+            Ok(v) => match v.as_str() {
+                "adapter" => Ok(LimitsMode::Adapter),
+                "webgpu" => Ok(LimitsMode::WebGpu),
+                _ => Err(Error::Config(format!(
+                    "PCR_LIMITS={v}: expected adapter or webgpu (or unset it)"
+                ))),
+            },
+        }
+    }
+}
+
+/// One adapter as `pcr-gpu devices` shows it.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AdapterSummary {
+    pub name: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+    pub driver_info: String,
+}
+
+fn instance() -> wgpu::Instance {
+    wgpu::Instance::new(wgpu::InstanceDescriptor {
+        backends: wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY),
+        ..wgpu::InstanceDescriptor::new_without_display_handle()
+    })
+}
+
+/// One limit: what the adapter offers and what pcr-gpu requests of it.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct LimitUse {
+    pub name: &'static str,
+    pub adapter: u64,
+    pub requested: u64,
+}
+
+/// Everything `pcr-gpu devices` prints about an adapter.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AdapterReport {
+    #[serde(flatten)]
+    pub summary: AdapterSummary,
+    pub limits: Vec<LimitUse>,
+    /// Whose limits are requested (`PCR_LIMITS`).
+    pub limits_mode: LimitsMode,
+    /// Features pcr-gpu uses when present, and whether this adapter has them.
+    pub features: Vec<(&'static str, bool)>,
+    /// Why the kernels cannot run here, if they cannot.
+    pub unusable: Option<String>,
+}
+
+pub fn summary(a: &wgpu::Adapter) -> AdapterSummary {
+    let i = a.get_info();
+    AdapterSummary {
+        name: i.name,
+        backend: format!("{:?}", i.backend),
+        device_type: format!("{:?}", i.device_type),
+        driver: i.driver,
+        driver_info: i.driver_info,
+    }
+}
+
+/// The adapter with the limits the kernels would request of it.
+pub fn report(a: &wgpu::Adapter) -> Result<AdapterReport> {
+    let shaders = registry::reflect_all()?;
+    let have = a.limits();
+    let mode = LimitsMode::from_env()?;
+    let (need, unusable) = match required_limits(a, &shaders, mode) {
+        Ok(l) => (l, None),
+        Err(e) => (wgpu::Limits::default(), Some(e.to_string())),
+    };
+    let l = |name, h: u64, r: u64| LimitUse {
+        name,
+        adapter: h,
+        requested: r,
+    };
+    let limits = vec![
+        l(
+            "max_storage_buffers_per_shader_stage",
+            have.max_storage_buffers_per_shader_stage as u64,
+            need.max_storage_buffers_per_shader_stage as u64,
+        ),
+        l(
+            "max_compute_invocations_per_workgroup",
+            have.max_compute_invocations_per_workgroup as u64,
+            need.max_compute_invocations_per_workgroup as u64,
+        ),
+        l(
+            "max_compute_workgroup_storage_size",
+            have.max_compute_workgroup_storage_size as u64,
+            need.max_compute_workgroup_storage_size as u64,
+        ),
+        l(
+            "max_compute_workgroups_per_dimension",
+            have.max_compute_workgroups_per_dimension as u64,
+            need.max_compute_workgroups_per_dimension as u64,
+        ),
+        l(
+            "max_storage_buffer_binding_size",
+            have.max_storage_buffer_binding_size,
+            need.max_storage_buffer_binding_size,
+        ),
+        l(
+            "max_buffer_size",
+            have.max_buffer_size,
+            need.max_buffer_size,
+        ),
+    ];
+    let f = a.features();
+    Ok(AdapterReport {
+        summary: summary(a),
+        limits,
+        limits_mode: mode,
+        features: vec![(
+            "TIMESTAMP_QUERY",
+            f.contains(wgpu::Features::TIMESTAMP_QUERY),
+        )],
+        unusable,
+    })
+}
+
+fn type_rank(t: wgpu::DeviceType) -> u8 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 3,
+        wgpu::DeviceType::Other => 4,
+    }
+}
+
+/// Every adapter, in the order they are preferred: discrete, integrated, virtual, CPU.
+pub fn adapters() -> Vec<wgpu::Adapter> {
+    let mut v = pollster::block_on(instance().enumerate_adapters(wgpu::Backends::all()));
+    v.sort_by_key(|a| type_rank(a.get_info().device_type));
+    v
+}
+
+/// The preferred adapter, or the first whose name contains `wanted` (case-insensitive). `None` falls
+/// back to `PCR_ADAPTER`.
+pub fn choose_adapter(wanted: Option<&str>) -> Result<wgpu::Adapter> {
+    let env = std::env::var("PCR_ADAPTER").ok().filter(|s| !s.is_empty());
+    let wanted = wanted.map(str::to_string).or(env);
+    let all = adapters();
+    let names: Vec<String> = all
+        .iter()
+        .map(|a| {
+            let i = a.get_info();
+            format!("{} ({:?}, {:?})", i.name, i.backend, i.device_type)
+        })
+        .collect();
+    let available = if names.is_empty() {
+        "none found".to_string()
+    } else {
+        format!("available: {}", names.join("; "))
+    };
+    let pick = match &wanted {
+        Some(w) => {
+            let w = w.to_lowercase();
+            all.into_iter()
+                .find(|a| a.get_info().name.to_lowercase().contains(&w))
+        }
+        None => all.into_iter().next(),
+    };
+    pick.ok_or(Error::NoAdapter {
+        wanted: wanted
+            .map(|w| format!(" matching '{w}'"))
+            .unwrap_or_default(),
+        available,
+    })
+}
+
+/// The limits the kernels need: the defaults raised to what the shaders declare, and buffer sizes as
+/// large as the adapter allows (the replay's frame chunks are the big allocations). Under
+/// `LimitsMode::WebGpu`, exactly the defaults, which the shaders must then fit.
+pub fn required_limits(
+    adapter: &wgpu::Adapter,
+    shaders: &[Reflected],
+    mode: LimitsMode,
+) -> Result<wgpu::Limits> {
+    let have = match mode {
+        LimitsMode::Adapter => adapter.limits(),
+        LimitsMode::WebGpu => wgpu::Limits::default(),
+    };
+    let mut need = wgpu::Limits::default();
+    let storage = shaders
+        .iter()
+        .map(|r| {
+            r.slots
+                .iter()
+                .filter(|s| **s != registry::Slot::Uniform)
+                .count() as u32
+        })
+        .max()
+        .unwrap_or(0);
+    let inv = shaders.iter().map(|r| r.max_invocations).max().unwrap_or(0);
+    let wg_bytes = shaders.iter().map(|r| r.workgroup_bytes).max().unwrap_or(0);
+    let dims: Vec<u32> = (0..3)
+        .map(|d| shaders.iter().map(|r| r.max_wg_dim[d]).max().unwrap_or(0))
+        .collect();
+    let checks: [(&'static str, u64, u64); 6] = [
+        (
+            "storage buffers per shader stage",
+            storage as u64,
+            have.max_storage_buffers_per_shader_stage as u64,
+        ),
+        (
+            "invocations per workgroup",
+            inv as u64,
+            have.max_compute_invocations_per_workgroup as u64,
+        ),
+        (
+            "workgroup storage bytes",
+            wg_bytes as u64,
+            have.max_compute_workgroup_storage_size as u64,
+        ),
+        (
+            "workgroup size x",
+            dims[0] as u64,
+            have.max_compute_workgroup_size_x as u64,
+        ),
+        (
+            "workgroup size y",
+            dims[1] as u64,
+            have.max_compute_workgroup_size_y as u64,
+        ),
+        (
+            "workgroup size z",
+            dims[2] as u64,
+            have.max_compute_workgroup_size_z as u64,
+        ),
+    ];
+    for (what, n, limit) in checks {
+        if n > limit {
+            return Err(Error::Limit {
+                op: "device",
+                what,
+                need: n,
+                limit,
+            });
+        }
+    }
+    need.max_storage_buffers_per_shader_stage =
+        need.max_storage_buffers_per_shader_stage.max(storage);
+    need.max_compute_invocations_per_workgroup =
+        need.max_compute_invocations_per_workgroup.max(inv);
+    need.max_compute_workgroup_storage_size = need.max_compute_workgroup_storage_size.max(wg_bytes);
+    need.max_compute_workgroup_size_x = need.max_compute_workgroup_size_x.max(dims[0]);
+    need.max_compute_workgroup_size_y = need.max_compute_workgroup_size_y.max(dims[1]);
+    need.max_compute_workgroup_size_z = need.max_compute_workgroup_size_z.max(dims[2]);
+    if mode == LimitsMode::WebGpu {
+        return Ok(have);
+    }
+    need.max_storage_buffer_binding_size = have.max_storage_buffer_binding_size;
+    need.max_buffer_size = have.max_buffer_size;
+    Ok(need)
+}
