@@ -21,7 +21,7 @@ struct Params {
 @group(0) @binding(3) var<storage, read> offsets: array<u32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn augment(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>,
            @builtin(num_workgroups) nwg: vec3<u32>) {
     let row = wg.y + wg.z * nwg.y;               // sample * stack + stack slot
@@ -34,7 +34,7 @@ fn augment(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) 
     let col = min(offsets[p.ofs_off + 2u * s + 1u], p.max_ofs);
     let o = p.out;
     // The plane's elements, strided over the row's nwg.x workgroups.
-    for (var e = wg.x * 256u + lid.x; e < p.plane; e += nwg.x * 256u) {
+    for (var e = wg.x * WG + lid.x; e < p.plane; e += nwg.x * WG) {
         let xx = e % o;
         let r1 = e / o;
         let yy = r1 % o;

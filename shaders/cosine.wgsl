@@ -12,12 +12,12 @@ struct Params {
 
 const EPS: f32 = 1e-12;
 
-var<workgroup> red: array<vec4<f32>, 256>;
+var<workgroup> red: array<vec4<f32>, WG>;
 
 fn tree(li: u32, v: vec4<f32>) -> vec4<f32> {
     red[li] = v;
     workgroupBarrier();
-    for (var w = 128u; w > 0u; w >>= 1u) {
+    for (var w = WG / 2u; w > 0u; w >>= 1u) {
         if (li < w) { red[li] += red[li + w]; }
         workgroupBarrier();
     }
@@ -25,10 +25,10 @@ fn tree(li: u32, v: vec4<f32>) -> vec4<f32> {
 }
 
 // One workgroup: each invocation takes whole rows (strided), then a tree over the row losses.
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn cosine_fwd(@builtin(local_invocation_index) li: u32) {
     var s = 0.0;
-    for (var r = li; r < p.n; r += 256u) {
+    for (var r = li; r < p.n; r += WG) {
         var d = 0.0;
         var pp = 0.0;
         var tt = 0.0;
@@ -46,7 +46,7 @@ fn cosine_fwd(@builtin(local_invocation_index) li: u32) {
 }
 
 // One workgroup per row: dp (+)= -2 scale / n (targ / (|p| |t|) - cos pred / |p|^2).
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn cosine_bwd(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) li: u32) {
     let row = wg.x + wg.y * nwg.x;
@@ -54,7 +54,7 @@ fn cosine_bwd(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
     let base = row * p.f;
     var s = vec4<f32>(0.0);
     if (live) {
-        for (var j = li; j < p.f; j += 256u) {
+        for (var j = li; j < p.f; j += WG) {
             let a = pred[p.p_off + base + j];
             let b = targ[p.t_off + base + j];
             s += vec4<f32>(a * b, a * a, b * b, 0.0);
@@ -69,7 +69,7 @@ fn cosine_bwd(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
     let ct = k / (np * nt);
     var cp = 0.0;
     if (pn > EPS) { cp = k * t.x / (np * nt) / (np * np); }
-    for (var j = li; j < p.f; j += 256u) {
+    for (var j = li; j < p.f; j += WG) {
         var g = ct * targ[p.t_off + base + j] - cp * pred[p.p_off + base + j];
         if (p.acc != 0u) { g += out[p.out_off + base + j]; }
         out[p.out_off + base + j] = g;

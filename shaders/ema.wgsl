@@ -10,9 +10,9 @@ struct Params {
 @group(0) @binding(1) var<storage, read> online: array<f32>;
 @group(0) @binding(2) var<storage, read_write> target_: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn ema(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let t = gid.x + gid.y * nwg.x * 256u;
+    let t = gid.x + gid.y * nwg.x * WG;
     if (t >= p.total) { return; }
     var start = 0u;
     var r = 0u;

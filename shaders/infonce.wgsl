@@ -13,12 +13,12 @@ struct Params {
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
 
-var<workgroup> red: array<f32, 256>;
+var<workgroup> red: array<f32, WG>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn softmax_xent(@builtin(local_invocation_index) li: u32) {
     var s = 0.0;
-    for (var r = li; r < p.n; r += 256u) {
+    for (var r = li; r < p.n; r += WG) {
         let base = p.src_off + r * p.n;
         var m = src[base];
         for (var j = 1u; j < p.n; j++) { m = max(m, src[base + j]); }
@@ -33,16 +33,16 @@ fn softmax_xent(@builtin(local_invocation_index) li: u32) {
     }
     red[li] = s;
     workgroupBarrier();
-    for (var w = 128u; w > 0u; w >>= 1u) {
+    for (var w = WG / 2u; w > 0u; w >>= 1u) {
         if (li < w) { red[li] += red[li + w]; }
         workgroupBarrier();
     }
     if (li == 0u && (p.mask & 2u) != 0u) { out[p.loss_off] = red[0] / f32(p.n); }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn dlogits(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = gid.x + gid.y * nwg.x * WG;
     if (i < p.n * p.n) {
         let r = i / p.n;
         var v = src[p.src_off + i];

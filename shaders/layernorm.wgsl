@@ -19,13 +19,13 @@ struct Params {
 @group(0) @binding(6) var<storage, read> dy: array<f32>;
 @group(0) @binding(7) var<storage, read_write> out: array<f32>;
 
-var<workgroup> red: array<vec2<f32>, 256>;
+var<workgroup> red: array<vec2<f32>, WG>;
 
 // The workgroup's sum of v; every invocation must call it (it has barriers).
 fn tree(li: u32, v: vec2<f32>) -> vec2<f32> {
     red[li] = v;
     workgroupBarrier();
-    for (var w = 128u; w > 0u; w >>= 1u) {
+    for (var w = WG / 2u; w > 0u; w >>= 1u) {
         if (li < w) { red[li] += red[li + w]; }
         workgroupBarrier();
     }
@@ -35,7 +35,7 @@ fn tree(li: u32, v: vec2<f32>) -> vec2<f32> {
 }
 
 // One workgroup per row. mask: 1 y, 2 mean, 4 rstd.
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn layernorm_fwd(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) li: u32) {
     let row = wg.x + wg.y * nwg.x;
@@ -44,12 +44,12 @@ fn layernorm_fwd(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     let ff = f32(p.f);
     var s = 0.0;
     if (live) {
-        for (var j = li; j < p.f; j += 256u) { s += x[base + j]; }
+        for (var j = li; j < p.f; j += WG) { s += x[base + j]; }
     }
     let m = tree(li, vec2<f32>(s, 0.0)).x / ff;
     var v = 0.0;
     if (live) {
-        for (var j = li; j < p.f; j += 256u) {
+        for (var j = li; j < p.f; j += WG) {
             let d = x[base + j] - m;
             v += d * d;
         }
@@ -57,7 +57,7 @@ fn layernorm_fwd(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     let r = 1.0 / sqrt(tree(li, vec2<f32>(v, 0.0)).x / ff + p.eps);
     if (!live) { return; }
     if ((p.mask & 1u) != 0u) {
-        for (var j = li; j < p.f; j += 256u) {
+        for (var j = li; j < p.f; j += WG) {
             out[p.y_off + row * p.f + j] =
                 (x[base + j] - m) * r * gain[p.gain_off + j] + bias[p.bias_off + j];
         }
@@ -70,7 +70,7 @@ fn layernorm_fwd(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
 
 // dx, one workgroup per row: with xhat = (x - mean) rstd and g = dy gain,
 // dx (+)= rstd (g - mean_row(g) - xhat mean_row(g xhat)).
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn layernorm_bwd_dx(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                     @builtin(local_invocation_index) li: u32) {
     let row = wg.x + wg.y * nwg.x;
@@ -82,7 +82,7 @@ fn layernorm_bwd_dx(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroup
     if (live) {
         m = mean[p.mean_off + row];
         r = rstd[p.rstd_off + row];
-        for (var j = li; j < p.f; j += 256u) {
+        for (var j = li; j < p.f; j += WG) {
             let xh = (x[p.x_off + base + j] - m) * r;
             let g = dy[p.dy_off + base + j] * gain[p.gain_off + j];
             s += vec2<f32>(g, g * xh);
@@ -90,7 +90,7 @@ fn layernorm_bwd_dx(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroup
     }
     let t = tree(li, s) / f32(p.f);
     if (!live) { return; }
-    for (var j = li; j < p.f; j += 256u) {
+    for (var j = li; j < p.f; j += WG) {
         let xh = (x[p.x_off + base + j] - m) * r;
         let g = dy[p.dy_off + base + j] * gain[p.gain_off + j];
         var d = r * (g - t.x - xh * t.y);
@@ -101,14 +101,14 @@ fn layernorm_bwd_dx(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroup
 
 // dgain (+)= sum_rows(dy xhat), dbias (+)= sum_rows(dy): one workgroup per feature, a tree over the
 // rows. mask: 1 dgain, 2 dbias.
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn layernorm_bwd_param(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                        @builtin(local_invocation_index) li: u32) {
     let col = wg.x + wg.y * nwg.x;
     let live = col < p.f;
     var s = vec2<f32>(0.0);
     if (live) {
-        for (var i = li; i < p.n; i += 256u) {
+        for (var i = li; i < p.n; i += WG) {
             let d = dy[p.dy_off + i * p.f + col];
             let xh = (x[p.x_off + i * p.f + col] - mean[p.mean_off + i]) * rstd[p.rstd_off + i];
             s += vec2<f32>(d * xh, d);

@@ -9,27 +9,27 @@ struct Params {
 @group(0) @binding(2) var<storage, read> targ: array<f32>;
 @group(0) @binding(3) var<storage, read_write> out: array<f32>;
 
-var<workgroup> red: array<f32, 256>;
+var<workgroup> red: array<f32, WG>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn mse_fwd(@builtin(local_invocation_index) li: u32) {
     var s = 0.0;
-    for (var i = li; i < p.len; i += 256u) {
+    for (var i = li; i < p.len; i += WG) {
         let d = pred[p.p_off + i] - targ[p.t_off + i];
         s += d * d;
     }
     red[li] = s;
     workgroupBarrier();
-    for (var w = 128u; w > 0u; w >>= 1u) {
+    for (var w = WG / 2u; w > 0u; w >>= 1u) {
         if (li < w) { red[li] += red[li + w]; }
         workgroupBarrier();
     }
     if (li == 0u) { out[p.out_off] = red[0] / f32(p.len); }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn mse_bwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = gid.x + gid.y * nwg.x * WG;
     if (i < p.len) {
         var g = p.scale * 2.0 * (pred[p.p_off + i] - targ[p.t_off + i]) / f32(p.len);
         if (p.acc != 0u) { g += out[p.out_off + i]; }

@@ -4,9 +4,9 @@ struct Params { iters: u32, _a: u32, _b: u32, _c: u32 }
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read_write> out: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn peak(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = gid.x + gid.y * nwg.x * WG;
     let s = f32(i) * 1e-9;
     var a0 = vec4<f32>(s, s + 0.1, s + 0.2, s + 0.3);
     var a1 = a0 + 1.0;

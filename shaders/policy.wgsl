@@ -44,10 +44,10 @@ fn tanh_s(v: f32) -> f32 {
 }
 
 fn row_index(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return gid.x + gid.y * nwg.x * 256u;
+    return gid.x + gid.y * nwg.x * WG;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn policy_fwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = row_index(gid, nwg);
     if (i >= p.n) { return; }
@@ -67,7 +67,7 @@ fn policy_fwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
 }
 
 // dx (+)= d/dx [sum(daction * action) + sum(dlogp * logp)], eps fixed, action from the forward.
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn policy_bwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = row_index(gid, nwg);
     if (i >= p.n) { return; }

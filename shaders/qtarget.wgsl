@@ -19,10 +19,10 @@ struct Params {
 @group(0) @binding(7) var<storage, read_write> y: array<f32>;
 
 fn elem(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return gid.x + gid.y * nwg.x * 256u;
+    return gid.x + gid.y * nwg.x * WG;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn min2_fwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = elem(gid, nwg);
     if (i >= p.n) { return; }
@@ -31,7 +31,7 @@ fn min2_fwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
     y[p.y_off + i] = select(b, a, a <= b);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn min2_bwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = elem(gid, nwg);
     if (i >= p.n) { return; }
@@ -49,7 +49,7 @@ fn min2_bwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn td_target(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = elem(gid, nwg);
     if (i >= p.n) { return; }

@@ -12,9 +12,9 @@ struct Params {
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
 
-var<workgroup> part: array<f32, 256>;
+var<workgroup> part: array<f32, WG>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn sum_axes(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
             @builtin(local_invocation_index) li: u32) {
     let b = wg.x + wg.y * nwg.x;
@@ -23,11 +23,11 @@ fn sum_axes(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: 
     var s = 0.0;
     if (b < p.mid) {
         if (p.inner == 1u) {
-            for (var i = li; i < total; i += 256u) {
+            for (var i = li; i < total; i += WG) {
                 s += x[p.x_off + (i0 + i) * p.mid + b];
             }
         } else {
-            for (var e = li; e < total; e += 256u) {
+            for (var e = li; e < total; e += WG) {
                 let i = e / p.inner;
                 let j = e - i * p.inner;
                 s += x[p.x_off + ((i0 + i) * p.mid + b) * p.inner + j];
@@ -36,7 +36,7 @@ fn sum_axes(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: 
     }
     part[li] = s;
     workgroupBarrier();
-    for (var w = 128u; w > 0u; w >>= 1u) {
+    for (var w = WG / 2u; w > 0u; w >>= 1u) {
         if (li < w) { part[li] += part[li + w]; }
         workgroupBarrier();
     }
@@ -48,9 +48,9 @@ fn sum_axes(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: 
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn sum_axes_serial(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let b = gid.x + gid.y * nwg.x * 256u;
+    let b = gid.x + gid.y * nwg.x * WG;
     if (b >= p.mid) { return; }
     var s = 0.0;
     for (var i = 0u; i < p.outer; i++) {

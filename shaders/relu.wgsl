@@ -9,18 +9,18 @@ struct Params {
 @group(0) @binding(2) var<storage, read> dy: array<f32>;   // backward only
 @group(0) @binding(3) var<storage, read_write> out: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn relu_fwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = gid.x + gid.y * nwg.x * WG;
     if (i < p.len) {
         let v = x[p.x_off + i];
         out[p.out_off + i] = select(v, 0.0, v < 0.0);
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn relu_bwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = gid.x + gid.y * nwg.x * WG;
     if (i < p.len) {
         var g = select(0.0, dy[p.dy_off + i], x[p.x_off + i] > 0.0);
         if (p.acc != 0u) { g += out[p.out_off + i]; }

@@ -34,10 +34,10 @@ fn draw(seed: u32, counter: u32, stream: u32, j: u32) -> u32 {
 }
 
 fn elem(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return gid.x + gid.y * nwg.x * 256u;
+    return gid.x + gid.y * nwg.x * WG;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn sample_batch(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = elem(gid, nwg);
     if (i >= p.n) { return; }
@@ -75,7 +75,7 @@ const TWO_PI: f32 = 6.283185307179586;
 // z = sqrt(-2 ln u1) cos(2 pi u2), u1 = ((h1 >> 8) + 1) 2^-24 in (0, 1], u2 = (h2 >> 8) 2^-24. As
 // backend::rl::randn_value: ln u1 by its series in m = 1 - u1 (exact) below 2^-7, where the built-in
 // log is only accurate absolutely; cos(2 pi u2) as -cos(2 pi (u2 - 1/2)), argument in [-pi, pi).
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn randn(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let j = elem(gid, nwg);
     if (j >= p.len) { return; }

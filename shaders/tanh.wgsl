@@ -21,17 +21,17 @@ fn tanh_safe(v: f32) -> f32 {
     return sign(v) * (1.0 - t) / (1.0 + t);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn tanh_fwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = gid.x + gid.y * nwg.x * WG;
     if (i < p.len) {
         out[p.out_off + i] = tanh_safe(x[p.x_off + i]);
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn tanh_bwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = gid.x + gid.y * nwg.x * WG;
     if (i < p.len) {
         let y = x[p.x_off + i];
         var g = dy[p.dy_off + i] * (1.0 - y * y);

@@ -13,24 +13,24 @@ struct Params {
 @group(0) @binding(2) var<storage, read> log_alpha: array<f32>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
 
-var<workgroup> part: array<f32, 256>;
+var<workgroup> part: array<f32, WG>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn temperature(@builtin(local_invocation_index) li: u32) {
     var s = 0.0;
-    for (var i = li; i < p.n; i += 256u) {
+    for (var i = li; i < p.n; i += WG) {
         s += logp[p.lp_off + i];
     }
     part[li] = s;
     workgroupBarrier();
-    for (var w = 128u; w > 0u; w >>= 1u) {
+    for (var w = WG / 2u; w > 0u; w >>= 1u) {
         if (li < w) { part[li] += part[li + w]; }
         workgroupBarrier();
     }
     let alpha = exp(log_alpha[p.la_off]);
     let nf = f32(p.n);
     if ((p.mask & 1u) != 0u) {
-        for (var i = li; i < p.n; i += 256u) {
+        for (var i = li; i < p.n; i += WG) {
             y[p.y_dlogp + i] = alpha / nf;
         }
     }
