@@ -5,6 +5,81 @@ use pcr_gpu::backend::cpu::CpuBackend;
 use pcr_gpu::backend::gpu::{self, GpuBackend};
 use pcr_gpu::bench;
 
+/// What the commands need of a backend besides its ops: a name and a peak probe for benchmark
+/// lines, the start-up line of a run, and per-dispatch profiling where there is one.
+trait CliBackend: pcr_gpu::backend::Ops {
+    fn name(&self) -> String;
+    /// The FMA (GPU) or sgemm (CPU) peak probe in GFLOP/s, also printed on stderr.
+    fn peak(&mut self) -> Result<f64>;
+    /// What a run prints first about the backend.
+    fn announce(&self) {}
+    /// Per-dispatch timestamps on or off; false where the backend has none.
+    fn set_profiling(&mut self, _on: bool) -> bool {
+        false
+    }
+    fn take_profile(&mut self) -> std::collections::BTreeMap<String, gpu::OpTime> {
+        Default::default()
+    }
+}
+
+impl CliBackend for GpuBackend {
+    fn name(&self) -> String {
+        self.adapter_name().to_string()
+    }
+    fn peak(&mut self) -> Result<f64> {
+        let peak = self.peak_gflops(5)?;
+        eprintln!("{}: FMA peak probe {peak:.1} GFLOP/s", self.name());
+        Ok(peak)
+    }
+    fn announce(&self) {
+        let limits = match self.limits_mode {
+            gpu::LimitsMode::WebGpu => " (WebGPU's default limits)",
+            gpu::LimitsMode::Adapter => "",
+        };
+        eprintln!("adapter: {}{limits}", self.adapter_name());
+    }
+    fn set_profiling(&mut self, on: bool) -> bool {
+        GpuBackend::set_profiling(self, on)
+    }
+    fn take_profile(&mut self) -> std::collections::BTreeMap<String, gpu::OpTime> {
+        GpuBackend::take_profile(self)
+    }
+}
+
+impl CliBackend for CpuBackend {
+    fn name(&self) -> String {
+        // The pool the kernels run on (RAYON_NUM_THREADS may shrink it).
+        format!("cpu ({} threads)", rayon::current_num_threads())
+    }
+    fn peak(&mut self) -> Result<f64> {
+        let peak = bench::cpu_peak_gflops();
+        eprintln!("{}: sgemm peak probe {peak:.1} GFLOP/s", self.name());
+        Ok(peak)
+    }
+}
+
+/// `$f(&mut backend, $args..)` on the backend `$kind` names (the GPU opened on `$adapter`): the
+/// one place a command opens a backend.
+macro_rules! on_backend {
+    ($kind:expr, $adapter:expr, $f:ident($($arg:expr),* $(,)?)) => {
+        match $kind {
+            pcr_gpu::config::BackendKind::Gpu => {
+                let mut g = GpuBackend::new($adapter).context("opening the GPU")?;
+                $f(&mut g, $($arg),*)
+            }
+            pcr_gpu::config::BackendKind::Cpu => $f(&mut CpuBackend::new(), $($arg),*),
+        }
+    };
+}
+
+/// `--profile` times GPU dispatches only.
+fn check_profile(kind: pcr_gpu::config::BackendKind, profile: bool) -> Result<()> {
+    if profile && kind == pcr_gpu::config::BackendKind::Cpu {
+        anyhow::bail!("--profile times GPU dispatches: use it with --backend gpu");
+    }
+    Ok(())
+}
+
 #[derive(Parser)]
 #[command(
     name = "pcr-gpu",
@@ -332,37 +407,32 @@ fn bench_ops(
     samples: usize,
     profile: bool,
 ) -> Result<()> {
-    let results = match backend {
-        BackendKind::Gpu => {
-            let mut g = GpuBackend::new(adapter).context("opening the GPU")?;
-            let peak = g.peak_gflops(5)?;
-            let name = g.adapter_name().to_string();
-            eprintln!("{name}: FMA peak probe {peak:.1} GFLOP/s");
-            let cases = bench::cases(&mut g, batch)?;
-            if profile && !g.set_profiling(true) {
-                anyhow::bail!("{name} has no timestamp queries: run without --profile");
-            }
-            let r = bench::run_cases(&mut g, cases, filter, samples, &name, peak)?;
-            print_profile(g.take_profile());
-            r
-        }
-        BackendKind::Cpu => {
-            if profile {
-                anyhow::bail!("--profile times GPU dispatches: use it with --backend gpu");
-            }
-            let mut c = CpuBackend::new();
-            let peak = bench::cpu_peak_gflops();
-            // The pool the kernels run on (RAYON_NUM_THREADS may shrink it).
-            let name = format!("cpu ({} threads)", rayon::current_num_threads());
-            eprintln!("{name}: sgemm peak probe {peak:.1} GFLOP/s");
-            let cases = bench::cases(&mut c, batch)?;
-            bench::run_cases(&mut c, cases, filter, samples, &name, peak)?
-        }
-    };
+    let kind = backend_kind(backend);
+    check_profile(kind, profile)?;
+    let results = on_backend!(kind, adapter, bench_ops_on(batch, filter, samples, profile))?;
     for r in results {
         println!("{}", serde_json::to_string(&r)?);
     }
     Ok(())
+}
+
+fn bench_ops_on<B: CliBackend + 'static>(
+    b: &mut B,
+    batch: usize,
+    filter: Option<&str>,
+    samples: usize,
+    profile: bool,
+) -> Result<Vec<bench::OpResult>> {
+    let (name, peak) = (b.name(), b.peak()?);
+    let cases = bench::cases(b, batch)?;
+    if profile && !b.set_profiling(true) {
+        anyhow::bail!("{name} has no timestamp queries: run without --profile");
+    }
+    let r = bench::run_cases(b, cases, filter, samples, &name, peak)?;
+    if profile {
+        print_profile(b.take_profile());
+    }
+    Ok(r)
 }
 
 fn env_replay(
@@ -395,7 +465,7 @@ fn print_profile(p: std::collections::BTreeMap<String, pcr_gpu::backend::gpu::Op
 }
 
 fn bench_update(adapter: Option<&str>, a: &UpdateArgs) -> Result<()> {
-    use pcr_gpu::bench_update::{bench_config, time_updates, UpdateResult};
+    use pcr_gpu::bench_update::{bench_config, UpdateResult};
     let backend = a.backend;
     let variant = &a.variant;
     let batch = a.batch as usize;
@@ -405,38 +475,33 @@ fn bench_update(adapter: Option<&str>, a: &UpdateArgs) -> Result<()> {
     let profile = a.profile;
     let v: pcr_gpu::config::Variant = variant.parse()?;
     let cfg = bench_config(v.aux(), batch, image_size, action_dim);
-    let r = match backend {
-        BackendKind::Gpu => {
-            let mut g = GpuBackend::new(adapter).context("opening the GPU")?;
-            let peak = g.peak_gflops(5)?;
-            let name = g.adapter_name().to_string();
-            eprintln!("{name}: FMA peak probe {peak:.1} GFLOP/s");
-            let ms = time_updates(&mut g, cfg.clone(), iters, 2)?;
-            if profile {
-                if !g.set_profiling(true) {
-                    anyhow::bail!("{name} has no timestamp queries: run without --profile");
-                }
-                time_updates(&mut g, cfg.clone(), 2, 1)?;
-                g.set_profiling(false);
-                print_profile(g.take_profile());
-            }
-            UpdateResult::new(variant, "gpu", &name, &cfg, image_size, ms, peak)
-        }
-        BackendKind::Cpu => {
-            if profile {
-                anyhow::bail!("--profile times GPU dispatches: use it with --backend gpu");
-            }
-            let peak = bench::cpu_peak_gflops();
-            // The pool the kernels run on (RAYON_NUM_THREADS may shrink it).
-            let name = format!("cpu ({} threads)", rayon::current_num_threads());
-            eprintln!("{name}: sgemm peak probe {peak:.1} GFLOP/s");
-            let mut c = CpuBackend::new();
-            let ms = time_updates(&mut c, cfg.clone(), iters, 2)?;
-            UpdateResult::new(variant, "cpu", &name, &cfg, image_size, ms, peak)
-        }
-    };
+    let kind = backend_kind(backend);
+    check_profile(kind, profile)?;
+    let (name, ms, peak) = on_backend!(kind, adapter, time_on(&cfg, iters, profile))?;
+    let r = UpdateResult::new(variant, kind.name(), &name, &cfg, image_size, ms, peak);
     println!("{}", serde_json::to_string(&r)?);
     Ok(())
+}
+
+/// `bench update`'s timing on one backend: (its name, the update times, its peak probe).
+fn time_on<B: CliBackend>(
+    b: &mut B,
+    cfg: &pcr_gpu::agent::AgentConfig,
+    iters: usize,
+    profile: bool,
+) -> Result<(String, pcr_gpu::bench_update::Timing, f64)> {
+    use pcr_gpu::bench_update::time_updates;
+    let (name, peak) = (b.name(), b.peak()?);
+    let ms = time_updates(b, cfg.clone(), iters, 2)?;
+    if profile {
+        if !b.set_profiling(true) {
+            anyhow::bail!("{name} has no timestamp queries: run without --profile");
+        }
+        time_updates(b, cfg.clone(), 2, 1)?;
+        b.set_profiling(false);
+        print_profile(b.take_profile());
+    }
+    Ok((name, ms, peak))
 }
 
 fn bench_run(adapter: Option<&str>, a: &RunArgs) -> Result<()> {
@@ -458,17 +523,7 @@ fn bench_run(adapter: Option<&str>, a: &RunArgs) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("pcr-bench-run-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let opts = pcr_gpu::train::TrainOptions::default();
-    let (summary, name) = match backend {
-        BackendKind::Gpu => {
-            let mut g = GpuBackend::new(adapter).context("opening the GPU")?;
-            let name = g.adapter_name().to_string();
-            (pcr_gpu::train::train(&mut g, &cfg, &dir, &opts), name)
-        }
-        BackendKind::Cpu => (
-            pcr_gpu::train::train(&mut CpuBackend::new(), &cfg, &dir, &opts),
-            "cpu".to_string(),
-        ),
-    };
+    let (summary, name) = on_backend!(cfg.backend, adapter, train_on(&cfg, &dir, &opts));
     let _ = std::fs::remove_dir_all(&dir);
     let s = summary?;
     let t = &s.time;
@@ -600,23 +655,9 @@ fn train_cmd(adapter: Option<&str>, a: &TrainArgs) -> Result<()> {
         cfg.backend,
         dir.display()
     );
-    let summary = match cfg.backend {
-        pcr_gpu::config::BackendKind::Gpu => {
-            let mut g = GpuBackend::new(cfg.adapter.as_deref()).context("opening the GPU")?;
-            eprintln!(
-                "adapter: {}{}",
-                g.adapter_name(),
-                match g.limits_mode {
-                    gpu::LimitsMode::WebGpu => " (WebGPU's default limits)",
-                    gpu::LimitsMode::Adapter => "",
-                }
-            );
-            pcr_gpu::train::train(&mut g, &cfg, &dir, &opts)?
-        }
-        pcr_gpu::config::BackendKind::Cpu => {
-            pcr_gpu::train::train(&mut CpuBackend::new(), &cfg, &dir, &opts)?
-        }
-    };
+    let adapter = cfg.adapter.clone();
+    let (summary, _) = on_backend!(cfg.backend, adapter.as_deref(), train_on(&cfg, &dir, &opts));
+    let summary = summary?;
     println!(
         "{}",
         serde_json::json!({
@@ -631,6 +672,17 @@ fn train_cmd(adapter: Option<&str>, a: &TrainArgs) -> Result<()> {
     Ok(())
 }
 
+/// A training run on one backend (announced on stderr): its summary, and the backend's name.
+fn train_on<B: CliBackend>(
+    b: &mut B,
+    cfg: &pcr_gpu::config::Config,
+    dir: &std::path::Path,
+    opts: &pcr_gpu::train::TrainOptions,
+) -> (pcr_gpu::Result<pcr_gpu::train::Summary>, String) {
+    b.announce();
+    (pcr_gpu::train::train(b, cfg, dir, opts), b.name())
+}
+
 fn eval_cmd(adapter: Option<&str>, a: &EvalArgs) -> Result<()> {
     use pcr_gpu::train::{eval_fields, eval_run};
     let run = a.run.as_path();
@@ -639,15 +691,7 @@ fn eval_cmd(adapter: Option<&str>, a: &EvalArgs) -> Result<()> {
     let adapter = adapter.or(cfg.adapter.as_deref());
     let (episodes, gif) = (a.episodes as usize, a.gif.as_deref());
     let views = a.views.as_deref().map(|p| (p, a.view_samples as usize));
-    let returns = match kind {
-        pcr_gpu::config::BackendKind::Gpu => {
-            let mut g = GpuBackend::new(adapter).context("opening the GPU")?;
-            eval_run(&mut g, run, episodes, gif, views)?
-        }
-        pcr_gpu::config::BackendKind::Cpu => {
-            eval_run(&mut CpuBackend::new(), run, episodes, gif, views)?
-        }
-    };
+    let returns = on_backend!(kind, adapter, eval_run(run, episodes, gif, views))?;
     let mut line = serde_json::json!({"run": run.display().to_string()});
     line.as_object_mut()
         .expect("an object")
