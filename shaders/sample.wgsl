@@ -45,7 +45,7 @@ fn sample_batch(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     let counter = key[p.key_off + 1u];
     let size = clamp(key[p.key_off + 2u], 1u, p.cap);
     let st = p.stack;
-    let t = draw(seed, counter, 0u, i) % size;
+    let t = draw(seed, counter, STREAM_TRANSITION, i) % size;
     let row = p.table_off + t * (st + 1u);
     for (var j = 0u; j < st; j++) {
         if ((p.mask & 1u) != 0u) { y[p.y_io + i * st + j] = table[row + j]; }
@@ -53,11 +53,11 @@ fn sample_batch(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     }
     let range = p.max_off + 1u;
     for (var k = 2u * i; k < 2u * i + 2u; k++) {
-        let o = draw(seed, counter, 1u, k) % range;
+        let o = draw(seed, counter, STREAM_OFFSETS_OBS, k) % range;
         if ((p.mask & 4u) != 0u) { y[p.y_oo + k] = o; }
         if ((p.mask & 8u) != 0u) {
             var o2 = o;
-            if (p.same == 0u) { o2 = draw(seed, counter, 2u, k) % range; }
+            if (p.same == 0u) { o2 = draw(seed, counter, STREAM_OFFSETS_NEXT, k) % range; }
             y[p.y_on + k] = o2;
         }
     }

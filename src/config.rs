@@ -41,10 +41,7 @@ pub const EVAL_SEED_OFFSET: u32 = 1_000_000;
 /// no padding, must leave at least 1 x 1 (15 -> 7 -> 5 -> 3 -> 1).
 pub const MIN_ENCODER_INPUT: usize = 15;
 
-/// Pixels a crop removes from the rendered side (offsets uniform in [0, 16]).
-pub const CROP_MARGIN: usize = 16;
-/// Pixels translate adds to the rendered side (offsets uniform in [0, 8]).
-pub const TRANSLATE_PAD: usize = 8;
+pub use crate::backend::{CROP_MARGIN, TRANSLATE_PAD};
 
 /// The file of a run directory holding its resolved configuration.
 pub const RUN_CONFIG_FILE: &str = "config.toml";
@@ -899,30 +896,17 @@ impl Config {
         self.env_steps.div_ceil(self.action_repeat.max(1) as u64)
     }
 
-    /// Side of the augmented image the encoder sees: image_size - 16 (crop) or + 8 (translate).
+    /// The augmentation as the kernels know it.
+    pub fn augment_mode(&self) -> crate::backend::AugmentMode {
+        match self.augmentation {
+            Augmentation::Crop => crate::backend::AugmentMode::Crop,
+            Augmentation::Translate => crate::backend::AugmentMode::Translate,
+        }
+    }
+
+    /// Side of the augmented image the encoder sees (`AugmentMode::out_size`).
     pub fn crop_size(&self) -> usize {
-        match self.augmentation {
-            Augmentation::Crop => self.image_size.saturating_sub(CROP_MARGIN),
-            Augmentation::Translate => self.image_size + TRANSLATE_PAD,
-        }
-    }
-
-    /// Same as [`Config::crop_size`]: the encoder's input side S.
-    pub fn encoder_input_size(&self) -> usize {
-        self.crop_size()
-    }
-
-    /// Offset of the centre view used when acting (8 for crop, 4 for translate).
-    pub fn center_offset(&self) -> usize {
-        match self.augmentation {
-            Augmentation::Crop => CROP_MARGIN / 2,
-            Augmentation::Translate => TRANSLATE_PAD / 2,
-        }
-    }
-
-    /// SAC's target entropy, -|A|.
-    pub fn target_entropy(&self, action_dim: usize) -> f32 {
-        -(action_dim as f32)
+        self.augment_mode().out_size(self.image_size)
     }
 
     /// The resolved configuration as the text of a run's config.toml.
@@ -1057,11 +1041,9 @@ mod tests {
             assert_eq!(c.eval_seed, c.seed + EVAL_SEED_OFFSET);
             let s = if aug == Crop { 84 } else { 108 };
             assert_eq!(c.crop_size(), s);
-            assert_eq!(c.encoder_input_size(), s);
             assert_eq!(c.agent_steps(), 100_000u64.div_ceil(repeat as u64));
         }
         assert_eq!(pcr("cheetah-run").agent_steps(), 25_000);
-        assert_eq!(pcr("cheetah-run").target_entropy(6), -6.0);
     }
 
     #[test]

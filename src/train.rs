@@ -11,9 +11,9 @@
 //! task RNGs. Checkpoints are written at episode ends (the environment then holds no state but
 //! its RNG), so a resumed run continues bit for bit on the CPU backend.
 use crate::agent::{Agent, AgentConfig, Frame, FrameKind, ObsSpec, Replay, ReplayShape, Stats};
-use crate::backend::{draw, AugmentMode, Ops};
+use crate::backend::{draw, stream, Ops};
 use crate::checkpoint::{self, Checkpoint, MetricsLog};
-use crate::config::{Augmentation, Config, ObsKind, TargetView};
+use crate::config::{Config, ObsKind, TargetView};
 use crate::env::pixels::{FRAME_STACK, IMAGE_SIZE};
 use crate::env::{RandomState, RunEnv, StateEnv};
 use crate::error::Error;
@@ -22,19 +22,13 @@ use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// The random-action stream of the first `init_steps` agent steps.
-const STREAM_RANDOM_ACTION: u32 = 20;
-
 /// The agent's configuration for a run's config and action/state sizes.
 pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentConfig {
     let obs = match cfg.obs {
         ObsKind::Pixels => ObsSpec::Pixels {
             stack: cfg.frame_stack,
             image: cfg.image_size,
-            mode: match cfg.augmentation {
-                Augmentation::Crop => AugmentMode::Crop,
-                Augmentation::Translate => AugmentMode::Translate,
-            },
+            mode: cfg.augment_mode(),
         },
         ObsKind::State => ObsSpec::State { dim: state_dim },
     };
@@ -151,7 +145,7 @@ struct Counters {
 fn random_action(seed: u32, step: u64, a: usize) -> Vec<f32> {
     (0..a as u32)
         .map(|j| {
-            let h = draw(seed, step as u32, STREAM_RANDOM_ACTION, j);
+            let h = draw(seed, step as u32, stream::RANDOM_ACTION, j);
             (h >> 8) as f32 * (2.0 / 16_777_216.0) - 1.0
         })
         .collect()

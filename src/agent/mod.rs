@@ -31,13 +31,10 @@ pub enum ObsSpec {
 }
 
 impl ObsSpec {
-    /// The encoder's input side (crop: image - 16; translate: image + 8).
+    /// The encoder's input side ([`AugmentMode::out_size`]).
     pub fn input_size(&self) -> usize {
         match *self {
-            ObsSpec::Pixels { image, mode, .. } => match mode {
-                AugmentMode::Crop => image - 16,
-                AugmentMode::Translate => image + 8,
-            },
+            ObsSpec::Pixels { image, mode, .. } => mode.out_size(image),
             ObsSpec::State { .. } => 1,
         }
     }
@@ -50,10 +47,7 @@ impl ObsSpec {
     /// The centre offset of the augmentation (acting and evaluation view).
     pub fn center_offset(&self) -> u32 {
         match *self {
-            ObsSpec::Pixels { image, mode, .. } => match mode {
-                AugmentMode::Crop => 8.min(image as u32 / 2),
-                AugmentMode::Translate => 4,
-            },
+            ObsSpec::Pixels { image, mode, .. } => mode.center_offset(image),
             ObsSpec::State { .. } => 0,
         }
     }

@@ -9,6 +9,16 @@ use crate::checkpoint::Checkpoint;
 use crate::error::Error;
 use crate::Result;
 
+/// A uint8 frame as the device stores it: four bytes to a little-endian u32, the last word
+/// zero-padded, so every frame starts on a whole word (as `augment` reads them).
+pub fn pack_frame(bytes: &[u8]) -> impl Iterator<Item = u32> + '_ {
+    bytes.chunks(4).map(|c| {
+        let mut q = [0u8; 4];
+        q[..c.len()].copy_from_slice(c);
+        u32::from_le_bytes(q)
+    })
+}
+
 /// What a replay stores and how its ring is laid out.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ReplayShape {
@@ -241,11 +251,7 @@ impl Replay {
         match (f, self.kind) {
             (Frame::Pixels(px), FrameKind::Pixels { bytes }) if px.len() == bytes => {
                 self.words.clear();
-                self.words.extend(px.chunks(4).map(|c| {
-                    let mut q = [0u8; 4];
-                    q[..c.len()].copy_from_slice(c);
-                    u32::from_le_bytes(q)
-                }));
+                self.words.extend(pack_frame(px));
                 b.write_u32(dst, &self.words)?;
             }
             (Frame::State(s), FrameKind::State { dim }) if s.len() == dim => b.write(dst, s)?,

@@ -4,21 +4,17 @@
 use super::actor::{Actor, ActorShape};
 use super::critic::{Critic, CriticShape};
 use super::losses::{AuxBatch, AuxiliaryLoss};
-use super::{AgentConfig, ObsSpec, Replay};
+use super::replay::pack_frame;
+use super::{AgentConfig, FrameKind, ObsSpec, Replay};
 use crate::backend::{
-    AugmentShape, Axes, Buf, DType, FrameChunks, Ops, PolicyFwd, Range, SampleBatch, SampleShape,
-    TdTarget, View,
+    stream, AugmentShape, Axes, Buf, DType, FrameChunks, Ops, PolicyFwd, Range, SampleBatch,
+    SampleShape, TdTarget, View,
 };
 use crate::checkpoint::Checkpoint;
 use crate::error::Error;
 use crate::nn::{EncoderConfig, Init, Kind, ParamSet, ParamSpec};
 use crate::optim::Adam;
 use crate::Result;
-
-/// randn streams (the batch draws use 0..=2 inside `sample_batch`).
-const STREAM_NEXT_POLICY: u32 = 16;
-const STREAM_ACTOR: u32 = 17;
-const STREAM_ACT: u32 = 18;
 
 /// Slots of the on-device statistics buffer.
 const S_Q1: usize = 0;
@@ -236,7 +232,13 @@ impl Acting {
         let c = cfg.obs.center_offset();
         Ok(Self {
             frames: match cfg.obs {
-                ObsSpec::Pixels { image, .. } => alloc_u32(b, stack * pixel_words(image))?,
+                ObsSpec::Pixels { image, .. } => {
+                    let words = FrameKind::Pixels {
+                        bytes: 3 * image * image,
+                    }
+                    .words();
+                    alloc_u32(b, stack * words)?
+                }
                 ObsSpec::State { dim } => b.alloc_f32(dim)?,
             },
             idx: b.upload_u32(&(0..stack as u32).collect::<Vec<_>>())?,
@@ -245,12 +247,6 @@ impl Acting {
             eps: alloc(b, cfg.action_dim)?,
         })
     }
-}
-
-/// Words of one `3 x image x image` frame packed as u8, from a whole word on (as the replay and
-/// augment store them).
-fn pixel_words(image: usize) -> usize {
-    (3 * image * image).div_ceil(4)
 }
 
 impl Optimisers {
@@ -534,7 +530,7 @@ impl Agent {
         let (obs, next) = (self.obs_view(), self.next_view());
         let bt = &self.batch;
         if !self.testing.freeze_targets {
-            let key = (self.clock.slice(0, 2), STREAM_NEXT_POLICY);
+            let key = (self.clock.slice(0, 2), stream::NEXT_POLICY);
             self.actor.sample(b, next, key, None)?;
             let (t1, t2) = self.critic_target.forward(b, next, self.actor.a, n, true)?;
             b.td_target(TdTarget {
@@ -575,7 +571,7 @@ impl Agent {
         let flat = (!self.testing.no_reuse)
             .then(|| self.critic.enc.features())
             .transpose()?;
-        let key = (self.clock.slice(0, 2), STREAM_ACTOR);
+        let key = (self.clock.slice(0, 2), stream::ACTOR);
         self.actor.sample(b, obs, key, flat)?;
         let (q1, q2) = self.critic.q(b, z, self.actor.a, n)?;
         b.min2_fwd(q1, q2, self.qmin)?;
@@ -730,18 +726,7 @@ impl Agent {
                         stack * frame
                     )));
                 }
-                // Each frame from a whole word on, as augment reads them.
-                let words: Vec<u32> = px
-                    .chunks(frame)
-                    .flat_map(|f| {
-                        f.chunks(4).map(|c| {
-                            let mut q = [0u8; 4];
-                            q[..c.len()].copy_from_slice(c);
-                            u32::from_le_bytes(q)
-                        })
-                    })
-                    .collect();
-                debug_assert_eq!(words.len(), stack * pixel_words(image));
+                let words: Vec<u32> = px.chunks(frame).flat_map(pack_frame).collect();
                 b.write_u32(ac.frames.view(), &words)?;
                 let s = AugmentShape {
                     n: 1,
@@ -769,7 +754,7 @@ impl Agent {
             b.fill(ac.eps, 0.0)?;
         } else {
             b.write_u32(self.clock.slice(4, 1), &[counter as u32])?;
-            b.randn(self.clock.slice(3, 2), STREAM_ACT, ac.eps)?;
+            b.randn(self.clock.slice(3, 2), stream::ACT, ac.eps)?;
         }
         // The action goes into `out` beside the last update's statistics: one read for both.
         let (sampled, mean) = (self.actor.a.slice(0, a), self.actor.mean.slice(0, a));

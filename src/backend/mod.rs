@@ -23,8 +23,9 @@ pub use nn::{Cols, LayerNormBwd, LayerNormFwd, NnOps, LAYERNORM_EPS};
 pub use optim::{AdamParams, AdamViews, OptimOps, Range, MAX_RANGES};
 pub use reduce::{Axes, ReduceOps};
 pub use rl::{
-    draw, pcg, randn_value, AugmentMode, AugmentShape, FrameChunks, PolicyBwd, PolicyFwd, RlOps,
-    SampleBatch, SampleShape, TdTarget, LOG_STD_MAX, LOG_STD_MIN,
+    draw, pcg, randn_value, stream, AugmentMode, AugmentShape, FrameChunks, PolicyBwd, PolicyFwd,
+    RlOps, SampleBatch, SampleShape, TdTarget, CROP_MARGIN, LOG_STD_MAX, LOG_STD_MIN,
+    TRANSLATE_PAD,
 };
 
 use crate::Result;

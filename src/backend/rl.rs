@@ -15,6 +15,31 @@ pub enum AugmentMode {
     Translate,
 }
 
+/// Pixels a crop removes from the rendered side (offsets uniform in `0..=16`).
+pub const CROP_MARGIN: usize = 16;
+/// Pixels translate adds to the rendered side (offsets uniform in `0..=8`).
+pub const TRANSLATE_PAD: usize = 8;
+
+impl AugmentMode {
+    /// The augmented side (the encoder's input) of a rendered side `image`: `image - 16` (crop)
+    /// or `image + 8` (translate). The one place this geometry is written.
+    pub fn out_size(self, image: usize) -> usize {
+        match self {
+            AugmentMode::Crop => image.saturating_sub(CROP_MARGIN),
+            AugmentMode::Translate => image + TRANSLATE_PAD,
+        }
+    }
+
+    /// The offset of the centre view (acting, evaluation, the aux loss's centre targets): half
+    /// the offset range, 8 for crop (at most half the image) and 4 for translate.
+    pub fn center_offset(self, image: usize) -> u32 {
+        match self {
+            AugmentMode::Crop => (CROP_MARGIN / 2).min(image / 2) as u32,
+            AugmentMode::Translate => (TRANSLATE_PAD / 2) as u32,
+        }
+    }
+}
+
 /// A frame store in chunks, each its own buffer (no device binds more than 2 GiB, WebGPU's
 /// defaults 128 MiB): chunk `c` holds frame ids `c * per_chunk ..`, as many frames as its view
 /// holds (at most `per_chunk`), no frame straddling two chunks. Every view is u32; frame ids are u32.
@@ -203,6 +228,25 @@ pub struct SampleShape {
     /// true: the next observation takes the observation's offsets (translate); false: independent
     /// draws (crop).
     pub same_offsets: bool,
+}
+
+/// The purposes of the counter-based draws ([`draw`]'s `stream`): every number in one place, so
+/// that no two uses share a stream. sample.wgsl gets the first three as constants.
+pub mod stream {
+    /// `sample_batch`'s transition index.
+    pub const TRANSITION: u32 = 0;
+    /// `sample_batch`'s augmentation offsets of the observations.
+    pub const OFFSETS_OBS: u32 = 1;
+    /// Those of the next observations (crop; translate reuses the observations').
+    pub const OFFSETS_NEXT: u32 = 2;
+    /// The policy's noise on the next observations (the TD target).
+    pub const NEXT_POLICY: u32 = 16;
+    /// The policy's noise in the actor loss.
+    pub const ACTOR: u32 = 17;
+    /// The noise of a sampled action while training.
+    pub const ACT: u32 = 18;
+    /// The uniform warm-up actions.
+    pub const RANDOM_ACTION: u32 = 20;
 }
 
 /// The PCG output hash (the RXS-M-XS permutation of one LCG step), wrapping u32 arithmetic:

@@ -6,7 +6,7 @@ use crate::backend::rl::{
     check_temperature,
 };
 use crate::backend::{
-    draw, randn_value, AugmentMode, AugmentShape, FrameChunks, PolicyBwd, PolicyFwd, RlOps,
+    draw, randn_value, stream, AugmentMode, AugmentShape, FrameChunks, PolicyBwd, PolicyFwd, RlOps,
     SampleBatch, SampleShape, TdTarget, View, LOG_STD_MAX, LOG_STD_MIN,
 };
 use crate::{Error, Result};
@@ -231,19 +231,19 @@ pub fn sample_batch<T: Scalar>(d: Draw<T>, out: SampledBatch<T>, s: SampleShape)
     let range = s.max_off + 1;
     let (seed, counter) = (d.seed, d.counter);
     for i in 0..s.n {
-        let t = (draw(seed, counter, 0, i as u32) % d.size) as usize;
+        let t = (draw(seed, counter, stream::TRANSITION, i as u32) % d.size) as usize;
         let row = &d.table[t * (st + 1)..(t + 1) * (st + 1)];
         out.idx_obs[i * st..(i + 1) * st].copy_from_slice(&row[..st]);
         out.idx_next[i * st..(i + 1) * st].copy_from_slice(&row[1..]);
         out.act_out[i * a..(i + 1) * a].copy_from_slice(&d.actions[t * a..(t + 1) * a]);
         out.rew_out[i] = d.rewards[t];
         for k in 2 * i..2 * i + 2 {
-            let o = draw(seed, counter, 1, k as u32) % range;
+            let o = draw(seed, counter, stream::OFFSETS_OBS, k as u32) % range;
             out.offs_obs[k] = o;
             out.offs_next[k] = if s.same_offsets {
                 o
             } else {
-                draw(seed, counter, 2, k as u32) % range
+                draw(seed, counter, stream::OFFSETS_NEXT, k as u32) % range
             };
         }
     }

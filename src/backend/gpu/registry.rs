@@ -102,6 +102,7 @@ pub fn constants(name: &str) -> &'static [(&'static str, u32)] {
     match name {
         "conv2d" => super::conv::SHADER_CONSTS,
         "matmul" => super::linear::SHADER_CONSTS,
+        "sample" => super::rl::SHADER_CONSTS,
         // Every other kernel is 1-D and `WG` wide: its workgroup size, its reduction trees and the
         // index it rebuilds from a 2-D grid (`groups_1d`, `groups_rows`).
         _ => &[("WG", super::WG)],

@@ -6,10 +6,18 @@ use crate::backend::rl::{
     check_augment, check_min2_bwd, check_min2_fwd, check_randn, check_temperature,
 };
 use crate::backend::{
-    AugmentMode, AugmentShape, FrameChunks, PolicyBwd, PolicyFwd, RlOps, SampleBatch, TdTarget,
-    View,
+    stream, AugmentMode, AugmentShape, FrameChunks, PolicyBwd, PolicyFwd, RlOps, SampleBatch,
+    TdTarget, View,
 };
 use crate::{Error, Result};
+
+/// sample.wgsl's constants: its workgroup size and the streams of its draws.
+pub(super) const SHADER_CONSTS: &[(&str, u32)] = &[
+    ("WG", WG),
+    ("STREAM_TRANSITION", stream::TRANSITION),
+    ("STREAM_OFFSETS_OBS", stream::OFFSETS_OBS),
+    ("STREAM_OFFSETS_NEXT", stream::OFFSETS_NEXT),
+];
 
 uniform! {
     struct PolicyParams for "policy" {
