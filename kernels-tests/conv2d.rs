@@ -3,7 +3,7 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::conv::{conv2d_bwd_b, conv2d_bwd_w, conv2d_bwd_x, conv2d_fwd};
 use pcr_gpu::backend::cpu::CpuBackend;
-use pcr_gpu::backend::{Backend, Conv2dBwd, Conv2dOps, Conv2dShape};
+use pcr_gpu::backend::{Backend, Conv2dBwd, Conv2dFwd, Conv2dOps, Conv2dShape};
 
 fn shape(n: usize, c_in: usize, c_out: usize, h: usize, w: usize, stride: usize) -> Conv2dShape {
     Conv2dShape {
@@ -41,10 +41,24 @@ fn gpu_vs_cpu_split(seed: u64, s: Conv2dShape, acc: bool, with_dx: bool, splits:
     // Plain, then with the fused ReLU: GPU against CPU each time.
     let mut outs = Vec::new();
     for relu in [false, true] {
-        c.conv2d_fwd(xc.view(), wc.view(), bc.view(), yc.view(), s, relu)
-            .unwrap();
-        g.conv2d_fwd(xg.view(), wg.view(), bg.view(), yg.view(), s, relu)
-            .unwrap();
+        c.conv2d_fwd(Conv2dFwd {
+            x: xc.view(),
+            w: wc.view(),
+            b: bc.view(),
+            y: yc.view(),
+            shape: s,
+            relu,
+        })
+        .unwrap();
+        g.conv2d_fwd(Conv2dFwd {
+            x: xg.view(),
+            w: wg.view(),
+            b: bg.view(),
+            y: yg.view(),
+            shape: s,
+            relu,
+        })
+        .unwrap();
         let want = read(&mut c, yc);
         let name = format!("conv2d y relu={relu} {what}");
         assert_close32(&name, &read(&mut *g, yg), &want, GPU_TOL);
@@ -259,14 +273,36 @@ fn conv2d_rejects_bad_shapes() {
         let g = be.alloc_f32(s.x_len() + s.w_len() + s.c_out).unwrap();
         let (xv, wv, bv, yv) = (x.view(), w.view(), b.view(), y.view());
         // Sanity: the right shapes pass.
-        be.conv2d_fwd(xv, wv, bv, yv, s, true).unwrap();
+        be.conv2d_fwd(Conv2dFwd {
+            x: xv,
+            w: wv,
+            b: bv,
+            y: yv,
+            shape: s,
+            relu: true,
+        })
+        .unwrap();
         let e = be
-            .conv2d_fwd(x.slice(0, s.x_len() - 1), wv, bv, yv, s, false)
+            .conv2d_fwd(Conv2dFwd {
+                x: x.slice(0, s.x_len() - 1),
+                w: wv,
+                b: bv,
+                y: yv,
+                shape: s,
+                relu: false,
+            })
             .unwrap_err()
             .to_string();
         assert!(e.contains("conv2d_fwd") && e.contains("x has"), "{e}");
         let e = be
-            .conv2d_fwd(xv, wv, bv, y.slice(0, 5), s, true)
+            .conv2d_fwd(Conv2dFwd {
+                x: xv,
+                w: wv,
+                b: bv,
+                y: y.slice(0, 5),
+                shape: s,
+                relu: true,
+            })
             .unwrap_err()
             .to_string();
         assert!(e.contains("y has"), "{e}");
@@ -276,13 +312,28 @@ fn conv2d_rejects_bad_shapes() {
             Conv2dShape { c_in: 0, ..s },
         ] {
             assert!(
-                be.conv2d_fwd(xv, wv, bv, yv, bad, false).is_err(),
+                be.conv2d_fwd(Conv2dFwd {
+                    x: xv,
+                    w: wv,
+                    b: bv,
+                    y: yv,
+                    shape: bad,
+                    relu: false
+                })
+                .is_err(),
                 "{bad:?}"
             );
         }
         // Output aliasing an input.
         assert!(be
-            .conv2d_fwd(xv, wv, bv, x.slice(0, s.y_len()), s, true)
+            .conv2d_fwd(Conv2dFwd {
+                x: xv,
+                w: wv,
+                b: bv,
+                y: x.slice(0, s.y_len()),
+                shape: s,
+                relu: true
+            })
             .is_err());
         let (wl, xl) = (s.w_len(), s.x_len());
         let dw = g.slice(xl, wl);

@@ -4,8 +4,8 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::{conv, linear::matmul, nn, CpuBackend};
 use pcr_gpu::backend::{
-    Axes, Backend, Conv2dBwd, Conv2dOps, Conv2dShape, LayerNormBwd, LayerNormFwd, LinearBwd,
-    LinearFwd, LinearOps, MatmulShape, NnOps, View,
+    Axes, Backend, Conv2dBwd, Conv2dFwd, Conv2dOps, Conv2dShape, LayerNormBwd, LayerNormFwd,
+    LinearBwd, LinearFwd, LinearOps, MatmulShape, NnOps, View,
 };
 
 const C: usize = 32;
@@ -320,14 +320,14 @@ pub(crate) fn run_encoder<B: Backend + LinearOps + Conv2dOps + NnOps>(
     let mut pre = Vec::new();
     for (l, s) in ls.iter().enumerate() {
         let y = b.alloc_f32(s.y_len()).unwrap().view();
-        b.conv2d_fwd(
-            *acts.last().unwrap(),
-            pv(2 * l),
-            pv(2 * l + 1),
+        b.conv2d_fwd(Conv2dFwd {
+            x: *acts.last().unwrap(),
+            w: pv(2 * l),
+            b: pv(2 * l + 1),
             y,
-            *s,
-            false,
-        )
+            shape: *s,
+            relu: false,
+        })
         .unwrap();
         let a = b.alloc_f32(s.y_len()).unwrap().view();
         b.relu_fwd(y, a).unwrap();

@@ -4,8 +4,8 @@ use crate::common::*;
 use pcr_gpu::backend::cpu::{rl as cpu_rl, CpuBackend};
 use pcr_gpu::backend::gpu::GpuBackend;
 use pcr_gpu::backend::{
-    AugmentMode, AugmentShape, Backend, Buf, DType, FrameChunks, PolicyBwd, PolicyFwd, RlOps,
-    TdTarget, View,
+    AugmentMode, AugmentShape, Backend, Buf, DType, FrameChunks, Min2Bwd, PolicyBwd, PolicyFwd,
+    RlOps, TdTarget, View,
 };
 use rand::RngExt;
 
@@ -422,10 +422,24 @@ fn min2_bwd_case(seed: u64, n: usize, acc: bool, shared: bool) {
     } else {
         (f2c.slice(0, n), f2g.slice(0, n))
     };
-    c.min2_bwd(ac.view(), bc.view(), dc.view(), d1c, d2c, acc)
-        .unwrap();
-    g.min2_bwd(ag.view(), bg.view(), dg.view(), d1g, d2g, acc)
-        .unwrap();
+    c.min2_bwd(Min2Bwd {
+        q1: ac.view(),
+        q2: bc.view(),
+        dout: dc.view(),
+        dq1: d1c,
+        dq2: d2c,
+        acc,
+    })
+    .unwrap();
+    g.min2_bwd(Min2Bwd {
+        q1: ag.view(),
+        q2: bg.view(),
+        dout: dg.view(),
+        dq1: d1g,
+        dq2: d2g,
+        acc,
+    })
+    .unwrap();
     let what = format!("min2_bwd n={n} acc={acc} shared={shared}");
     let (g1, g2) = (read(&mut *g, d1g), read(&mut *g, d2g));
     let (c1, c2) = (read(&mut c, d1c), read(&mut c, d2c));
@@ -890,26 +904,26 @@ fn bad_shapes<B: Backend + RlOps>(b: &mut B) {
         .to_string();
     assert!(e.contains("min2_fwd") && e.contains("q2"), "{e}");
     let e = b
-        .min2_bwd(
-            act.view(),
-            eps.view(),
-            act.view(),
-            mean.view(),
-            short.view(),
-            false,
-        )
+        .min2_bwd(Min2Bwd {
+            q1: act.view(),
+            q2: eps.view(),
+            dout: act.view(),
+            dq1: mean.view(),
+            dq2: short.view(),
+            acc: false,
+        })
         .unwrap_err()
         .to_string();
     assert!(e.contains("min2_bwd") && e.contains("dq2"), "{e}");
     assert!(b
-        .min2_bwd(
-            act.view(),
-            eps.view(),
-            act.view(),
-            flat.slice(0, 6),
-            flat.slice(3, 6),
-            false
-        )
+        .min2_bwd(Min2Bwd {
+            q1: act.view(),
+            q2: eps.view(),
+            dout: act.view(),
+            dq1: flat.slice(0, 6),
+            dq2: flat.slice(3, 6),
+            acc: false
+        })
         .is_err());
     let e = b
         .td_target(TdTarget {

@@ -3,7 +3,7 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::{rl as cpu_rl, CpuBackend};
 use pcr_gpu::backend::gpu::GpuBackend;
-use pcr_gpu::backend::{Backend, Buf, RlOps};
+use pcr_gpu::backend::{Backend, Buf, RlOps, Temperature};
 
 /// logp in [-4, 2] shifted by `shift` (SAC's logp for a 6-d action sits around -5..5).
 fn logp_values(seed: u64, n: usize, shift: f64) -> Vec<f64> {
@@ -35,10 +35,24 @@ fn temperature_case(seed: u64, n: usize, shared: bool) {
     };
     let (dlc, dac, enc) = views(fc, oc, ac, ec);
     let (dlg, dag, eng) = views(fg, og, ag, eg);
-    c.temperature(lc.view(), pc.slice(2, 1), target, dlc, dac, enc)
-        .unwrap();
-    g.temperature(lg.view(), pg.slice(2, 1), target, dlg, dag, eng)
-        .unwrap();
+    c.temperature(Temperature {
+        logp: lc.view(),
+        log_alpha: pc.slice(2, 1),
+        target_entropy: target,
+        dlogp: dlc,
+        dlog_alpha: dac,
+        entropy: enc,
+    })
+    .unwrap();
+    g.temperature(Temperature {
+        logp: lg.view(),
+        log_alpha: pg.slice(2, 1),
+        target_entropy: target,
+        dlogp: dlg,
+        dlog_alpha: dag,
+        entropy: eng,
+    })
+    .unwrap();
     let what = format!("temperature n={n} shared={shared}");
     for (name, gv, cv) in [
         ("dlogp", dlg, dlc),
@@ -107,14 +121,14 @@ fn temperature_cpu_matches_finite_differences() {
         let l = c.upload(&to32(&lp)).unwrap();
         let a = c.upload(&[la as f32]).unwrap();
         let o = c.alloc_f32(n + 2).unwrap();
-        c.temperature(
-            l.view(),
-            a.view(),
-            target as f32,
-            o.slice(0, n),
-            o.slice(n, 1),
-            o.slice(n + 1, 1),
-        )
+        c.temperature(Temperature {
+            logp: l.view(),
+            log_alpha: a.view(),
+            target_entropy: target as f32,
+            dlogp: o.slice(0, n),
+            dlog_alpha: o.slice(n, 1),
+            entropy: o.slice(n + 1, 1),
+        })
         .unwrap();
         let got = to64(&read(&mut c, o));
         assert_close("dlogp f32", &got[..n], &fd_dl, 1e-5);
@@ -130,8 +144,15 @@ fn bad_temperature<B: Backend + RlOps>(b: &mut B) {
     let one = b.alloc_f32(1).unwrap();
     let one2 = b.alloc_f32(1).unwrap();
     let run = |b: &mut B, lp, la, d, a, e| {
-        b.temperature(lp, la, -1.0, d, a, e)
-            .map_err(|e| e.to_string())
+        b.temperature(Temperature {
+            logp: lp,
+            log_alpha: la,
+            target_entropy: -1.0,
+            dlogp: d,
+            dlog_alpha: a,
+            entropy: e,
+        })
+        .map_err(|e| e.to_string())
     };
     assert!(run(
         b,

@@ -4,9 +4,10 @@
 //! back (then one sync) to last at least ~10 ms, so submit overhead is amortised the way a training
 //! update amortises it.
 use crate::backend::{
-    AdamParams, AdamViews, AugmentMode, AugmentShape, Axes, Backend, Conv2dBwd, Conv2dShape,
-    CosineBwd, DType, FrameChunks, InfoNceBwd, InfoNceFwd, InfoNceScratch, LayerNormBwd,
-    LayerNormFwd, LinearOps, Matmul, MatmulShape, PolicyBwd, PolicyFwd, Range, TdTarget, View,
+    AdamParams, AdamViews, AugmentMode, AugmentShape, Axes, Backend, Conv2dBwd, Conv2dFwd,
+    Conv2dShape, CosineBwd, DType, FrameChunks, InfoNceBwd, InfoNceFwd, InfoNceScratch,
+    LayerNormBwd, LayerNormFwd, LinearOps, Matmul, MatmulShape, PolicyBwd, PolicyFwd, Range,
+    TdTarget, View,
 };
 use crate::Result;
 use std::time::Instant;
@@ -234,7 +235,16 @@ fn conv_cases<B: BenchOps + 'static>(b: &mut B, cases: &mut Vec<Case<B>>, n: usi
             shape: shape.clone(),
             flops: s.flops(),
             bytes: None,
-            run: Box::new(move |b: &mut B| b.conv2d_fwd(x, w, bias, y, s, true)),
+            run: Box::new(move |b: &mut B| {
+                b.conv2d_fwd(Conv2dFwd {
+                    x,
+                    w,
+                    b: bias,
+                    y,
+                    shape: s,
+                    relu: true,
+                })
+            }),
         });
         // The first conv takes pixels, so the agent never asks for its input gradient.
         let dxo = (l > 0).then_some(dx);

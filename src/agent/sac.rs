@@ -7,8 +7,8 @@ use super::losses::{AuxBatch, AuxiliaryLoss};
 use super::replay::pack_frame;
 use super::{AgentConfig, FrameKind, ObsSpec, Replay};
 use crate::backend::{
-    stream, AugmentShape, Axes, Buf, DType, FrameChunks, Ops, PolicyFwd, Range, SampleBatch,
-    SampleShape, TdTarget, View,
+    stream, AugmentShape, Axes, Buf, DType, FrameChunks, Min2Bwd, Ops, PolicyFwd, Range,
+    SampleBatch, SampleShape, TdTarget, Temperature, View,
 };
 use crate::checkpoint::Checkpoint;
 use crate::error::Error;
@@ -592,18 +592,25 @@ impl Agent {
         let la = self.log_alpha.get("log_alpha", &[1])?;
         let entropy = self.cfg.target_entropy();
         let st_entropy = st.slice(S_ENTROPY, 1);
-        b.temperature(
-            self.actor.logp,
-            la.value,
-            entropy,
-            self.dlogp,
-            la.grad,
-            st_entropy,
-        )?;
+        b.temperature(Temperature {
+            logp: self.actor.logp,
+            log_alpha: la.value,
+            target_entropy: entropy,
+            dlogp: self.dlogp,
+            dlog_alpha: la.grad,
+            entropy: st_entropy,
+        })?;
         b.copy(la.value, st.slice(S_LOG_ALPHA, 1))?;
         b.fill(self.dqmin, -mean)?;
         let (dq1, dq2) = self.critic.dq();
-        b.min2_bwd(q1, q2, self.dqmin, dq1, dq2, false)?;
+        b.min2_bwd(Min2Bwd {
+            q1,
+            q2,
+            dout: self.dqmin,
+            dq1,
+            dq2,
+            acc: false,
+        })?;
         self.critic.backward_action(b, self.da)?;
         self.actor.backward(b, self.da, self.dlogp)
     }

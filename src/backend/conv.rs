@@ -37,19 +37,22 @@ impl Conv2dShape {
 }
 
 pub trait Conv2dOps {
-    /// `y = conv(x, w) + b`, then `y = max(y, 0)` when `relu` (the encoder's conv and ReLU in one
-    /// pass, so the pre-activation is never stored).
-    fn conv2d_fwd(
-        &mut self,
-        x: View,
-        w: View,
-        b: View,
-        y: View,
-        s: Conv2dShape,
-        relu: bool,
-    ) -> Result<()>;
+    /// A 3x3 convolution (see [`Conv2dFwd`]).
+    fn conv2d_fwd(&mut self, p: Conv2dFwd) -> Result<()>;
     /// Its gradients (see [`Conv2dBwd`]).
     fn conv2d_bwd(&mut self, p: Conv2dBwd) -> Result<()>;
+}
+
+/// `conv2d_fwd`: `y = conv(x, w) + b`, then `y = max(y, 0)` when `relu` (the encoder's conv and
+/// ReLU in one pass, so the pre-activation is never stored).
+#[derive(Clone, Copy, Debug)]
+pub struct Conv2dFwd {
+    pub x: View,
+    pub w: View,
+    pub b: View,
+    pub y: View,
+    pub shape: Conv2dShape,
+    pub relu: bool,
 }
 
 /// `conv2d_bwd`: `dx (+)= conv2d_x_grad`, `dw (+)= conv2d_w_grad`, `db (+)= sum over n, h, w of
@@ -93,16 +96,26 @@ fn distinct(op: &'static str, out: (&str, View), inputs: &[(&str, View)]) -> Res
     Ok(())
 }
 
-/// The checks every backend runs before a conv2d forward.
-pub(crate) fn check_conv2d_fwd(x: View, w: View, b: View, y: View, s: Conv2dShape) -> Result<()> {
-    use super::check_len;
-    const OP: &str = "conv2d_fwd";
-    check_shape(OP, s)?;
-    check_len(OP, "x", x, s.x_len())?;
-    check_len(OP, "w", w, s.w_len())?;
-    check_len(OP, "b", b, s.c_out)?;
-    check_len(OP, "y", y, s.y_len())?;
-    distinct(OP, ("y", y), &[("x", x), ("w", w), ("b", b)])
+impl Conv2dFwd {
+    /// Lengths, the shape, and that `y` shares no input's buffer.
+    pub fn check(&self) -> Result<()> {
+        use super::check_len;
+        const OP: &str = "conv2d_fwd";
+        let Conv2dFwd {
+            x,
+            w,
+            b,
+            y,
+            shape: s,
+            ..
+        } = *self;
+        check_shape(OP, s)?;
+        check_len(OP, "x", x, s.x_len())?;
+        check_len(OP, "w", w, s.w_len())?;
+        check_len(OP, "b", b, s.c_out)?;
+        check_len(OP, "y", y, s.y_len())?;
+        distinct(OP, ("y", y), &[("x", x), ("w", w), ("b", b)])
+    }
 }
 
 impl Conv2dBwd {

@@ -16,16 +16,16 @@ mod optim;
 mod reduce;
 mod rl;
 
-pub use conv::{Conv2dBwd, Conv2dOps, Conv2dShape};
+pub use conv::{Conv2dBwd, Conv2dFwd, Conv2dOps, Conv2dShape};
 pub use linear::{LinearBwd, LinearFwd, LinearOps, Matmul, MatmulShape};
 pub use loss::{CosineBwd, InfoNceBwd, InfoNceFwd, InfoNceScratch, LossOps};
 pub use nn::{Cols, LayerNormBwd, LayerNormFwd, NnOps, LAYERNORM_EPS};
 pub use optim::{AdamParams, AdamViews, OptimOps, Range, MAX_RANGES};
 pub use reduce::{Axes, ReduceOps};
 pub use rl::{
-    draw, pcg, randn_value, stream, AugmentMode, AugmentShape, FrameChunks, PolicyBwd, PolicyFwd,
-    RlOps, SampleBatch, SampleShape, TdTarget, CROP_MARGIN, LOG_STD_MAX, LOG_STD_MIN,
-    TRANSLATE_PAD,
+    draw, pcg, randn_value, stream, AugmentMode, AugmentShape, FrameChunks, Min2Bwd, PolicyBwd,
+    PolicyFwd, RlOps, SampleBatch, SampleShape, TdTarget, Temperature, CROP_MARGIN, LOG_STD_MAX,
+    LOG_STD_MIN, TRANSLATE_PAD,
 };
 
 use crate::Result;

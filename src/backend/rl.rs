@@ -112,6 +112,34 @@ pub struct PolicyBwd<I = View, O = View> {
     pub acc: bool,
 }
 
+/// `min2_bwd`: the gradient of `min(q1, q2)` goes to the smaller of the two (to `q1` on a tie,
+/// as `torch.min` does): `dq1 (+)= dout` where q1 is the minimum, `dq2 (+)= dout` elsewhere.
+#[derive(Clone, Copy, Debug)]
+pub struct Min2Bwd {
+    pub q1: View,
+    pub q2: View,
+    pub dout: View,
+    pub dq1: View,
+    pub dq2: View,
+    pub acc: bool,
+}
+
+/// `temperature`: SAC's temperature pieces from the policy's `logp[n]`, with
+/// `alpha = exp(log_alpha[0])`: `dlogp[i] = alpha / n` (the gradient of the actor's
+/// `mean(alpha logp)`, alpha held fixed), `entropy[0] = -mean(logp)`, and
+/// `dlog_alpha[0] = alpha (entropy - target_entropy)` (the gradient of
+/// `mean(alpha (-logp - target_entropy))` with respect to `log_alpha`). The mean is a fixed-order
+/// reduction (no atomics): the same bits every run. `n` must be at least 1.
+#[derive(Clone, Copy, Debug)]
+pub struct Temperature {
+    pub logp: View,
+    pub log_alpha: View,
+    pub target_entropy: f32,
+    pub dlogp: View,
+    pub dlog_alpha: View,
+    pub entropy: View,
+}
+
 /// `td_target`: the soft TD target
 /// `y = r + discount * not_done * (min(q1, q2) - exp(log_alpha) * logp)`, all of length n but
 /// `log_alpha[1]`.
@@ -163,16 +191,8 @@ pub trait RlOps {
 
     /// `out = min(q1, q2)` elementwise.
     fn min2_fwd(&mut self, q1: View, q2: View, out: View) -> Result<()>;
-    /// The gradient goes to the smaller of the two (to `q1` on a tie, as `torch.min` does).
-    fn min2_bwd(
-        &mut self,
-        q1: View,
-        q2: View,
-        dout: View,
-        dq1: View,
-        dq2: View,
-        acc: bool,
-    ) -> Result<()>;
+    /// Its gradient (see [`Min2Bwd`]).
+    fn min2_bwd(&mut self, p: Min2Bwd) -> Result<()>;
     /// The soft TD target (see [`TdTarget`]).
     fn td_target(&mut self, p: TdTarget) -> Result<()>;
 
@@ -198,20 +218,8 @@ pub trait RlOps {
     /// `sample_batch`). CPU and GPU agree to float rounding.
     fn randn(&mut self, key: View, stream: u32, out: View) -> Result<()>;
 
-    /// SAC's temperature pieces from the policy's `logp[n]`, with `alpha = exp(log_alpha[0])`:
-    /// `dlogp[i] = alpha / n` (the gradient of the actor's `mean(alpha logp)`, alpha held fixed),
-    /// `entropy[0] = -mean(logp)`, and `dlog_alpha[0] = alpha (entropy - target_entropy)` (the
-    /// gradient of `mean(alpha (-logp - target_entropy))` with respect to `log_alpha`). The mean is
-    /// a fixed-order reduction (no atomics): the same bits every run. `n` must be at least 1.
-    fn temperature(
-        &mut self,
-        logp: View,
-        log_alpha: View,
-        target_entropy: f32,
-        dlogp: View,
-        dlog_alpha: View,
-        entropy: View,
-    ) -> Result<()>;
+    /// SAC's temperature pieces (see [`Temperature`]).
+    fn temperature(&mut self, p: Temperature) -> Result<()>;
 }
 
 /// The shape of a `sample_batch`.
@@ -353,7 +361,21 @@ pub(crate) fn check_min2_fwd(q1: View, q2: View, out: View) -> Result<()> {
     check_io(op, &ins, &outs)
 }
 
-pub(crate) fn check_min2_bwd(q1: View, q2: View, dout: View, dq1: View, dq2: View) -> Result<()> {
+impl Min2Bwd {
+    pub fn check(&self) -> Result<()> {
+        let Min2Bwd {
+            q1,
+            q2,
+            dout,
+            dq1,
+            dq2,
+            ..
+        } = *self;
+        check_min2_bwd(q1, q2, dout, (dq1, dq2))
+    }
+}
+
+fn check_min2_bwd(q1: View, q2: View, dout: View, (dq1, dq2): (View, View)) -> Result<()> {
     let op = "min2_bwd";
     let n = q1.len;
     check_len(op, "q2", q2, n)?;
@@ -489,9 +511,22 @@ pub(crate) fn check_randn(key: View, out: View) -> Result<()> {
     check_io("randn", &[("key", key)], &[("out", out)])
 }
 
-pub(crate) fn check_temperature(
-    logp: View,
-    log_alpha: View,
+impl Temperature {
+    pub fn check(&self) -> Result<()> {
+        let Temperature {
+            logp,
+            log_alpha,
+            dlogp,
+            dlog_alpha,
+            entropy,
+            ..
+        } = *self;
+        check_temperature((logp, log_alpha), dlogp, dlog_alpha, entropy)
+    }
+}
+
+fn check_temperature(
+    (logp, log_alpha): (View, View),
     dlogp: View,
     dlog_alpha: View,
     entropy: View,

@@ -6,7 +6,8 @@
 //! when asked, the input gradient into a buffer the layer owns.
 use super::params::{Init, Kind, Param, ParamSet, ParamSpec};
 use crate::backend::{
-    Conv2dBwd, Conv2dShape, LayerNormBwd, LayerNormFwd, LinearBwd, LinearFwd, Matmul, Ops, View,
+    Conv2dBwd, Conv2dFwd, Conv2dShape, LayerNormBwd, LayerNormFwd, LinearBwd, LinearFwd, Matmul,
+    Ops, View,
 };
 use crate::error::ensure;
 use crate::Result;
@@ -476,7 +477,14 @@ impl Conv2d {
         check_batch("Conv2d::forward", n, self.shape.n)?;
         let s = self.at(n);
         let y = self.y.slice(0, s.y_len());
-        b.conv2d_fwd(x, self.w.value, self.b.value, y, s, true)?;
+        b.conv2d_fwd(Conv2dFwd {
+            x,
+            w: self.w.value,
+            b: self.b.value,
+            y,
+            shape: s,
+            relu: true,
+        })?;
         self.x = Some(x);
         self.n = n;
         Ok(y)

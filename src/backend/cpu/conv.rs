@@ -4,8 +4,7 @@
 //! layouts are chosen so the GEMM's left operand (after it makes its output column-major) is
 //! column-major, which it packs by contiguous copies.
 use super::{par_runs, CpuBackend, Scalar, Strided};
-use crate::backend::conv::check_conv2d_fwd;
-use crate::backend::{Conv2dBwd, Conv2dOps, Conv2dShape, View};
+use crate::backend::{Conv2dBwd, Conv2dFwd, Conv2dOps, Conv2dShape};
 use crate::Result;
 
 /// One input plane `[h, w]` to its 9 rows of the column matrix, `col[tap][ho * wo]`.
@@ -243,16 +242,16 @@ pub fn conv2d_bwd_b<T: Scalar>(dy: &[T], db: &mut [T], s: Conv2dShape, acc: bool
 }
 
 impl Conv2dOps for CpuBackend {
-    fn conv2d_fwd(
-        &mut self,
-        x: View,
-        w: View,
-        b: View,
-        y: View,
-        s: Conv2dShape,
-        relu: bool,
-    ) -> Result<()> {
-        check_conv2d_fwd(x, w, b, y, s)?;
+    fn conv2d_fwd(&mut self, p: Conv2dFwd) -> Result<()> {
+        p.check()?;
+        let Conv2dFwd {
+            x,
+            w,
+            b,
+            y,
+            shape: s,
+            relu,
+        } = p;
         self.with_out(y, |me, out| {
             conv2d_fwd(me.f(x)?, me.f(w)?, me.f(b)?, out, s, relu);
             Ok(())

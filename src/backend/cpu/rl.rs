@@ -1,13 +1,11 @@
 //! SAC's ops on the CPU: the squashed-Gaussian policy head, min2 and the TD target, augmentation,
 //! replay sampling, noise and the temperature gradients.
 use super::{store, CpuBackend, Scalar};
-use crate::backend::rl::{
-    check_augment, check_min2_bwd, check_min2_fwd, check_randn, check_sample_size,
-    check_temperature,
-};
+use crate::backend::rl::{check_augment, check_min2_fwd, check_randn, check_sample_size};
 use crate::backend::{
-    draw, randn_value, stream, AugmentMode, AugmentShape, FrameChunks, PolicyBwd, PolicyFwd, RlOps,
-    SampleBatch, SampleShape, TdTarget, View, LOG_STD_MAX, LOG_STD_MIN,
+    draw, randn_value, stream, AugmentMode, AugmentShape, FrameChunks, Min2Bwd, PolicyBwd,
+    PolicyFwd, RlOps, SampleBatch, SampleShape, TdTarget, Temperature, View, LOG_STD_MAX,
+    LOG_STD_MIN,
 };
 use crate::{Error, Result};
 
@@ -322,16 +320,16 @@ impl RlOps for CpuBackend {
         })
     }
 
-    fn min2_bwd(
-        &mut self,
-        q1: View,
-        q2: View,
-        dout: View,
-        dq1: View,
-        dq2: View,
-        acc: bool,
-    ) -> Result<()> {
-        check_min2_bwd(q1, q2, dout, dq1, dq2)?;
+    fn min2_bwd(&mut self, p: Min2Bwd) -> Result<()> {
+        p.check()?;
+        let Min2Bwd {
+            q1,
+            q2,
+            dout,
+            dq1,
+            dq2,
+            acc,
+        } = p;
         self.with_outs([dq1, dq2], |me, [g1, g2]| {
             min2_bwd(me.f(q1)?, me.f(q2)?, me.f(dout)?, g1, g2, acc);
             Ok(())
@@ -424,16 +422,16 @@ impl RlOps for CpuBackend {
         })
     }
 
-    fn temperature(
-        &mut self,
-        logp: View,
-        log_alpha: View,
-        target_entropy: f32,
-        dlogp: View,
-        dlog_alpha: View,
-        entropy: View,
-    ) -> Result<()> {
-        check_temperature(logp, log_alpha, dlogp, dlog_alpha, entropy)?;
+    fn temperature(&mut self, p: Temperature) -> Result<()> {
+        p.check()?;
+        let Temperature {
+            logp,
+            log_alpha,
+            target_entropy,
+            dlogp,
+            dlog_alpha,
+            entropy,
+        } = p;
         self.with_outs([dlogp, dlog_alpha, entropy], |me, [dl, da, en]| {
             temperature(
                 me.f(logp)?,

@@ -1,8 +1,7 @@
 //! conv2d on the GPU (shaders/conv2d.wgsl); the bias gradient is `sum_axes`.
 use super::registry::Kernel;
 use super::{GpuBackend, Tuning};
-use crate::backend::conv::check_conv2d_fwd;
-use crate::backend::{Axes, Conv2dBwd, Conv2dOps, Conv2dShape, ReduceOps, View};
+use crate::backend::{Axes, Conv2dBwd, Conv2dFwd, Conv2dOps, Conv2dShape, ReduceOps, View};
 use crate::Result;
 
 uniform! {
@@ -76,16 +75,16 @@ fn seg_groups(segs: usize, channels: usize) -> [u32; 3] {
 }
 
 impl Conv2dOps for GpuBackend {
-    fn conv2d_fwd(
-        &mut self,
-        x: View,
-        w: View,
-        b: View,
-        y: View,
-        s: Conv2dShape,
-        relu: bool,
-    ) -> Result<()> {
-        check_conv2d_fwd(x, w, b, y, s)?;
+    fn conv2d_fwd(&mut self, p: Conv2dFwd) -> Result<()> {
+        p.check()?;
+        let Conv2dFwd {
+            x,
+            w,
+            b,
+            y,
+            shape: s,
+            relu,
+        } = p;
         let mut p = params(s, x, w, b, y, false);
         p.relu = relu as u32;
         let key = if s.stride == 1 {

@@ -2,12 +2,10 @@
 //! shaders/sample.wgsl, shaders/temperature.wgsl).
 use super::registry::Kernel;
 use super::{outputs_by_buffer, GpuBackend, Tuning, WG};
-use crate::backend::rl::{
-    check_augment, check_min2_bwd, check_min2_fwd, check_randn, check_temperature,
-};
+use crate::backend::rl::{check_augment, check_min2_fwd, check_randn};
 use crate::backend::{
-    stream, AugmentMode, AugmentShape, FrameChunks, PolicyBwd, PolicyFwd, RlOps, SampleBatch,
-    TdTarget, View,
+    stream, AugmentMode, AugmentShape, FrameChunks, Min2Bwd, PolicyBwd, PolicyFwd, RlOps,
+    SampleBatch, TdTarget, Temperature, View,
 };
 use crate::{Error, Result};
 
@@ -219,16 +217,16 @@ impl RlOps for GpuBackend {
         )
     }
 
-    fn min2_bwd(
-        &mut self,
-        q1: View,
-        q2: View,
-        dout: View,
-        dq1: View,
-        dq2: View,
-        acc: bool,
-    ) -> Result<()> {
-        check_min2_bwd(q1, q2, dout, dq1, dq2)?;
+    fn min2_bwd(&mut self, p: Min2Bwd) -> Result<()> {
+        p.check()?;
+        let Min2Bwd {
+            q1,
+            q2,
+            dout,
+            dq1,
+            dq2,
+            acc,
+        } = p;
         let base = QParams {
             n: q1.len as u32,
             acc: acc as u32,
@@ -445,16 +443,16 @@ impl RlOps for GpuBackend {
         )
     }
 
-    fn temperature(
-        &mut self,
-        logp: View,
-        log_alpha: View,
-        target_entropy: f32,
-        dlogp: View,
-        dlog_alpha: View,
-        entropy: View,
-    ) -> Result<()> {
-        check_temperature(logp, log_alpha, dlogp, dlog_alpha, entropy)?;
+    fn temperature(&mut self, p: Temperature) -> Result<()> {
+        p.check()?;
+        let Temperature {
+            logp,
+            log_alpha,
+            target_entropy,
+            dlogp,
+            dlog_alpha,
+            entropy,
+        } = p;
         fits_u32("temperature", "logp elements", logp.len)?;
         let base = TemperatureParams {
             n: logp.len as u32,
