@@ -70,11 +70,11 @@ pub fn update_flops(cfg: &AgentConfig) -> f64 {
         b * (enc_fwd + t_fwd + enc_fwd + 2.0 * q_fwd + 2.0 * q_bwd_input + t_bwd + enc_bwd_head);
     // The aux step's encoder passes (targets of obs and next obs, the online features, their
     // backward); the loss's own products come from its variant.
-    let aux = match cfg.aux {
-        None => 0.0,
-        Some(v) => b * (3.0 * enc_fwd + enc_bwd_full) + (v.flops)(cfg) / 2.0,
+    let (aux_enc, aux_loss) = match cfg.aux {
+        None => (0.0, 0.0),
+        Some(v) => (b * (3.0 * enc_fwd + enc_bwd_full), (v.flops)(cfg)),
     };
-    2.0 * (critic + actor + aux)
+    2.0 * (critic + actor + aux_enc) + aux_loss
 }
 
 /// The agent of docs/algorithm.md#networks at `batch` and encoder input `image_size` (84: crop

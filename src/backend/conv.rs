@@ -128,45 +128,35 @@ impl Conv2dBwd {
             dx,
             dw,
             db,
-            shape,
+            shape: s,
             ..
         } = *self;
-        check_conv2d_bwd(x, w, dy, dx, (dw, db), shape)
-    }
-}
-
-fn check_conv2d_bwd(
-    x: View,
-    w: View,
-    dy: View,
-    dx: Option<View>,
-    (dw, db): (View, View),
-    s: Conv2dShape,
-) -> Result<()> {
-    use super::check_len;
-    const OP: &str = "conv2d_bwd";
-    check_shape(OP, s)?;
-    check_len(OP, "x", x, s.x_len())?;
-    check_len(OP, "w", w, s.w_len())?;
-    check_len(OP, "dy", dy, s.y_len())?;
-    check_len(OP, "dw", dw, s.w_len())?;
-    check_len(OP, "db", db, s.c_out)?;
-    if let Some(dx) = dx {
-        check_len(OP, "dx", dx, s.x_len())?;
-    }
-    let inputs = [("x", x), ("w", w), ("dy", dy)];
-    let outs: Vec<(&str, View)> = [("dx", dx), ("dw", Some(dw)), ("db", Some(db))]
-        .into_iter()
-        .filter_map(|(n, v)| v.map(|v| (n, v)))
-        .collect();
-    for (i, &o) in outs.iter().enumerate() {
-        distinct(OP, o, &inputs)?;
-        for &(name, v) in &outs[i + 1..] {
-            let overlap = o.1.buf == v.buf && o.1.off < v.off + v.len && v.off < o.1.off + o.1.len;
-            crate::error::ensure(OP, !overlap, || {
-                format!("outputs {} and {name} overlap", o.0)
-            })?;
+        use super::check_len;
+        const OP: &str = "conv2d_bwd";
+        check_shape(OP, s)?;
+        check_len(OP, "x", x, s.x_len())?;
+        check_len(OP, "w", w, s.w_len())?;
+        check_len(OP, "dy", dy, s.y_len())?;
+        check_len(OP, "dw", dw, s.w_len())?;
+        check_len(OP, "db", db, s.c_out)?;
+        if let Some(dx) = dx {
+            check_len(OP, "dx", dx, s.x_len())?;
         }
+        let inputs = [("x", x), ("w", w), ("dy", dy)];
+        let outs: Vec<(&str, View)> = [("dx", dx), ("dw", Some(dw)), ("db", Some(db))]
+            .into_iter()
+            .filter_map(|(n, v)| v.map(|v| (n, v)))
+            .collect();
+        for (i, &o) in outs.iter().enumerate() {
+            distinct(OP, o, &inputs)?;
+            for &(name, v) in &outs[i + 1..] {
+                let overlap =
+                    o.1.buf == v.buf && o.1.off < v.off + v.len && v.off < o.1.off + o.1.len;
+                crate::error::ensure(OP, !overlap, || {
+                    format!("outputs {} and {name} overlap", o.0)
+                })?;
+            }
+        }
+        Ok(())
     }
-    Ok(())
 }

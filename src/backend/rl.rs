@@ -371,22 +371,18 @@ impl Min2Bwd {
             dq2,
             ..
         } = *self;
-        check_min2_bwd(q1, q2, dout, (dq1, dq2))
+        let op = "min2_bwd";
+        let n = q1.len;
+        check_len(op, "q2", q2, n)?;
+        check_len(op, "dout", dout, n)?;
+        check_len(op, "dq1", dq1, n)?;
+        check_len(op, "dq2", dq2, n)?;
+        let outs = [("dq1", dq1), ("dq2", dq2)];
+        let ins = [("q1", q1), ("q2", q2), ("dout", dout)];
+        check_f32(op, &outs)?;
+        check_f32(op, &ins)?;
+        check_io(op, &ins, &outs)
     }
-}
-
-fn check_min2_bwd(q1: View, q2: View, dout: View, (dq1, dq2): (View, View)) -> Result<()> {
-    let op = "min2_bwd";
-    let n = q1.len;
-    check_len(op, "q2", q2, n)?;
-    check_len(op, "dout", dout, n)?;
-    check_len(op, "dq1", dq1, n)?;
-    check_len(op, "dq2", dq2, n)?;
-    let outs = [("dq1", dq1), ("dq2", dq2)];
-    let ins = [("q1", q1), ("q2", q2), ("dout", dout)];
-    check_f32(op, &outs)?;
-    check_f32(op, &ins)?;
-    check_io(op, &ins, &outs)
 }
 
 impl TdTarget {
@@ -521,32 +517,23 @@ impl Temperature {
             entropy,
             ..
         } = *self;
-        check_temperature((logp, log_alpha), dlogp, dlog_alpha, entropy)
+        let op = "temperature";
+        let n = logp.len;
+        crate::error::ensure(op, n >= 1, || "logp is empty".into())?;
+        check_len(op, "log_alpha", log_alpha, 1)?;
+        check_len(op, "dlogp", dlogp, n)?;
+        check_len(op, "dlog_alpha", dlog_alpha, 1)?;
+        check_len(op, "entropy", entropy, 1)?;
+        let ins = [("logp", logp), ("log_alpha", log_alpha)];
+        let outs = [
+            ("dlogp", dlogp),
+            ("dlog_alpha", dlog_alpha),
+            ("entropy", entropy),
+        ];
+        check_f32(op, &ins)?;
+        check_f32(op, &outs)?;
+        check_io(op, &ins, &outs)
     }
-}
-
-fn check_temperature(
-    (logp, log_alpha): (View, View),
-    dlogp: View,
-    dlog_alpha: View,
-    entropy: View,
-) -> Result<()> {
-    let op = "temperature";
-    let n = logp.len;
-    crate::error::ensure(op, n >= 1, || "logp is empty".into())?;
-    check_len(op, "log_alpha", log_alpha, 1)?;
-    check_len(op, "dlogp", dlogp, n)?;
-    check_len(op, "dlog_alpha", dlog_alpha, 1)?;
-    check_len(op, "entropy", entropy, 1)?;
-    let ins = [("logp", logp), ("log_alpha", log_alpha)];
-    let outs = [
-        ("dlogp", dlogp),
-        ("dlog_alpha", dlog_alpha),
-        ("entropy", entropy),
-    ];
-    check_f32(op, &ins)?;
-    check_f32(op, &outs)?;
-    check_io(op, &ins, &outs)
 }
 
 /// The lengths and dtypes of an augment; returns how many whole frames each chunk holds. It reads no

@@ -110,15 +110,14 @@ impl Pcr {
         let (n, a, f, h) = (cfg.batch, cfg.action_dim, cfg.feature_dim, cfg.aux_hidden);
         let dynamics = MlpShape::new(f + a, &[h], f);
         let head = MlpShape::new(f, &[h], f);
-        let (cosine, infonce) = (term == Term::Cosine, term == Term::InfoNce);
         let mut s = ParamSpec::new();
         Mlp::register(&mut s, "dyn", &dynamics)?;
         LayerNorm::register(&mut s, "dyn_ln", f)?;
         Mlp::register(&mut s, "pred", &head)?;
-        if cosine || infonce {
+        if term != Term::None {
             Mlp::register(&mut s, "cons", &head)?;
         }
-        if infonce {
+        if term == Term::InfoNce {
             s.add("w", &[f, f], Kind::Weight, Init::Orthogonal { gain: 1.0 })?;
         }
         let set = ParamSet::new(b, s, seed)?;
@@ -128,21 +127,16 @@ impl Pcr {
         let dyn_tg = Mlp::new(b, &set, "dyn", &dynamics, n, false)?;
         let ln_tg = LayerNorm::new(b, &set, "dyn_ln", f, n)?;
         let pred = Mlp::new(b, &set, "pred", &head, n, true)?;
-        let cons = if cosine || infonce {
-            Some(Mlp::new(b, &set, "cons", &head, n, true)?)
-        } else {
-            None
-        };
-        let cons = match cons {
-            None => Consistency::None,
-            Some(head) if cosine => Consistency::Cosine {
-                head,
+        let cons = match term {
+            Term::None => Consistency::None,
+            Term::Cosine => Consistency::Cosine {
+                head: Mlp::new(b, &set, "cons", &head, n, true)?,
                 dc: alloc(b, n * f)?,
             },
-            Some(head) => {
+            Term::InfoNce => {
                 let p = set.get("w", &[f, f])?;
                 Consistency::InfoNce {
-                    head,
+                    head: Mlp::new(b, &set, "cons", &head, n, true)?,
                     dc: alloc(b, n * f)?,
                     w: p.value,
                     w_grad: p.grad,
