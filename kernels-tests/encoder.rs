@@ -345,6 +345,7 @@ pub(crate) fn run_encoder<B: Backend + LinearOps + Conv2dOps + NnOps>(
         n,
         inp: flat,
         out: F,
+        relu: false,
     })
     .unwrap();
     let z = b.alloc_f32(n * F).unwrap().view();

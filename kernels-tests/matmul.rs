@@ -3,7 +3,9 @@
 use crate::common::*;
 use pcr_gpu::backend::cpu::{linear::matmul, CpuBackend};
 use pcr_gpu::backend::gpu::{vec_nn_ok, MatmulKernel};
-use pcr_gpu::backend::{Axes, Backend, LinearBwd, LinearFwd, LinearOps, Matmul, MatmulShape};
+use pcr_gpu::backend::{
+    Axes, Backend, Epilogue, LinearBwd, LinearFwd, LinearOps, Matmul, MatmulShape, Ops,
+};
 
 fn gpu_vs_cpu(seed: u64, s: MatmulShape, bias: bool, acc: bool, kernel: MatmulKernel) {
     let mut g = gpu();
@@ -29,6 +31,7 @@ fn gpu_vs_cpu(seed: u64, s: MatmulShape, bias: bool, acc: bool, kernel: MatmulKe
         c: cc.view(),
         shape: s,
         acc,
+        epilogue: Epilogue::None,
     })
     .unwrap();
     let p = Matmul {
@@ -38,6 +41,7 @@ fn gpu_vs_cpu(seed: u64, s: MatmulShape, bias: bool, acc: bool, kernel: MatmulKe
         c: cg.view(),
         shape: s,
         acc,
+        epilogue: Epilogue::None,
     };
     g.matmul_with(kernel, p).unwrap();
     let want = read(&mut c, cc);
@@ -141,6 +145,7 @@ fn vec_kernel_refuses_unaligned_views() {
             c: c.slice(0, 16),
             shape: s,
             acc: false,
+            epilogue: Epilogue::None,
         },
     );
     assert!(e.unwrap_err().to_string().contains("4-aligned"));
@@ -154,6 +159,7 @@ fn vec_kernel_refuses_unaligned_views() {
             c: c.slice(0, 16),
             shape: s,
             acc: false,
+            epilogue: Epilogue::None,
         },
     )
     .unwrap();
@@ -225,6 +231,7 @@ fn linear_bwd_gpu_matches_cpu() {
         n,
         inp,
         out,
+        relu: false,
     })
     .unwrap();
     g.linear_fwd(LinearFwd {
@@ -235,6 +242,7 @@ fn linear_bwd_gpu_matches_cpu() {
         n,
         inp,
         out,
+        relu: false,
     })
     .unwrap();
     c.linear_bwd(LinearBwd {
@@ -367,6 +375,7 @@ fn matmul_rejects_bad_shapes() {
             c: y.view(),
             shape: s,
             acc: false,
+            epilogue: Epilogue::None,
         })
         .unwrap_err();
     assert!(
@@ -384,7 +393,8 @@ fn matmul_rejects_bad_shapes() {
             bias: None,
             c: y.view(),
             shape: s,
-            acc: false
+            acc: false,
+            epilogue: Epilogue::None,
         })
         .is_err());
     // Output aliasing an input is refused too.
@@ -402,7 +412,8 @@ fn matmul_rejects_bad_shapes() {
             bias: None,
             c: a.slice(0, 2),
             shape: s2,
-            acc: false
+            acc: false,
+            epilogue: Epilogue::None,
         })
         .is_err());
 }
@@ -468,4 +479,123 @@ fn cpu_results_do_not_depend_on_the_thread_count() {
         let same = a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
         assert!(same, "case {i}: 1 and 3 threads differ");
     }
+}
+
+/// relu(a b + bias) and mask ⊙ (a b), each fused into the matmul and as matmul then `relu_fwd` /
+/// `relu_bwd`, on one backend (`mm` runs the matmul): [(fused, separate); 2]. NaN-filled outputs.
+fn fused_and_separate<B: Ops>(
+    b: &mut B,
+    s: MatmulShape,
+    seed: u64,
+    mm: impl Fn(&mut B, Matmul) -> pcr_gpu::Result<()>,
+) -> [(Vec<f32>, Vec<f32>); 2] {
+    let up = |b: &mut B, v: &[f32]| b.upload(v).unwrap().view();
+    let a = up(b, &to32(&randv(seed, s.m * s.k, 1.0)));
+    let w = up(b, &to32(&randv(seed + 1, s.k * s.n, 1.0)));
+    let bias = up(b, &to32(&randv(seed + 2, s.n, 1.0)));
+    // Exact zeros in the mask too: the gradient stops there.
+    let mut mask = to32(&randv(seed + 3, s.m * s.n, 1.0));
+    mask.iter_mut().step_by(7).for_each(|x| *x = 0.0);
+    let mask = up(b, &mask);
+    let out = |b: &mut B| up(b, &vec![f32::NAN; s.m * s.n]);
+    let p = |bias, c, epilogue| Matmul {
+        a,
+        b: w,
+        bias,
+        c,
+        shape: s,
+        acc: false,
+        epilogue,
+    };
+    let mut res = Vec::new();
+    for (bias, epi) in [
+        (Some(bias), Epilogue::Relu),
+        (None, Epilogue::ReluMask(mask)),
+    ] {
+        let (fused, plain, sep) = (out(b), out(b), out(b));
+        mm(b, p(bias, fused, epi)).unwrap();
+        mm(b, p(bias, plain, Epilogue::None)).unwrap();
+        match epi {
+            Epilogue::Relu => b.relu_fwd(plain, sep).unwrap(),
+            _ => b.relu_bwd(mask, plain, sep, false).unwrap(),
+        }
+        res.push((b.read(fused).unwrap(), b.read(sep).unwrap()));
+    }
+    res.try_into().unwrap()
+}
+
+/// The fused ReLU and ReLU mask give the separate ops' bits on each backend and with every GPU
+/// kernel, and the GPU matches the CPU as any matmul does. K = 3001 would be split without the
+/// epilogue (a fused matmul is not), so there the GPU is compared with the CPU only.
+#[test]
+fn matmul_epilogues_give_the_separate_ops() {
+    let mut all = shapes();
+    all.push(MatmulShape {
+        m: 12,
+        n: 20,
+        k: 36,
+        trans_a: true,
+        trans_b: false,
+    });
+    for (i, s) in all.into_iter().enumerate() {
+        let seed = 100 + 10 * i as u64;
+        let mut c = CpuBackend::new();
+        let want = fused_and_separate(&mut c, s, seed, |c, p| c.matmul(p));
+        for (fused, sep) in &want {
+            assert_eq!(bits(fused), bits(sep), "cpu {s:?}");
+        }
+        for kernel in kernels_for(s) {
+            let mut g = gpu();
+            let got = fused_and_separate(&mut *g, s, seed, |g, p| g.matmul_with(kernel, p));
+            for ((fused, sep), (cpu, _)) in got.iter().zip(&want) {
+                if s.k < 2048 {
+                    assert_eq!(bits(fused), bits(sep), "{kernel:?} {s:?}");
+                }
+                assert_close32(&format!("epilogue {kernel:?} {s:?}"), fused, cpu, GPU_TOL);
+            }
+        }
+    }
+}
+
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+/// An epilogue does not combine with acc, nor a mask with a bias.
+#[test]
+fn matmul_epilogue_refuses_acc_and_a_masked_bias() {
+    let mut c = CpuBackend::new();
+    let s = MatmulShape {
+        m: 2,
+        n: 3,
+        k: 4,
+        trans_a: false,
+        trans_b: false,
+    };
+    let v = |c: &mut CpuBackend, n| c.alloc_f32(n).unwrap().view();
+    let (a, b, bias, out, mask) = (
+        v(&mut c, 8),
+        v(&mut c, 12),
+        v(&mut c, 3),
+        v(&mut c, 6),
+        v(&mut c, 6),
+    );
+    let p = Matmul {
+        a,
+        b,
+        bias: None,
+        c: out,
+        shape: s,
+        acc: true,
+        epilogue: Epilogue::Relu,
+    };
+    assert!(c.matmul(p).unwrap_err().to_string().contains("acc"));
+    let p = Matmul {
+        acc: false,
+        bias: Some(bias),
+        epilogue: Epilogue::ReluMask(mask),
+        ..p
+    };
+    assert!(c.matmul(p).unwrap_err().to_string().contains("mask"));
+    c.matmul(Matmul { bias: None, ..p }).unwrap();
 }

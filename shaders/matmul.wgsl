@@ -15,7 +15,9 @@
 // storage-buffer load, uniform or not, is a loop over the SIMD lanes with a bounds check per lane,
 // and a vec4 load costs about what a scalar one does, so these kernels maximise FMAs per load.
 struct Params {
-    m: u32, n: u32, k: u32, flags: u32,        // flags: bit 0 accumulate into c, bit 1 add bias
+    // flags: bit 0 accumulate into c, bit 1 add bias, bit 2 ReLU the result, bit 3 zero it where
+    // the mask (bound as bias, [m, n] at bias_off) is not > 0; 2 and 3 come without split or acc.
+    m: u32, n: u32, k: u32, flags: u32,
     a_off: u32, b_off: u32, c_off: u32, bias_off: u32,
     rsa: u32, csa: u32, rsb: u32, csb: u32,    // element (i, kk) of op(a) is a[a_off + i*rsa + kk*csa]
     kc: u32, _p0: u32, _p1: u32, _p2: u32,     // k per split
@@ -42,6 +44,9 @@ fn store4(z: u32, row: u32, col0: u32, step: u32, v: vec4<f32>) {
             var x = v[j];
             if ((p.flags & 2u) != 0u && z == 0u) { x += bias[p.bias_off + col]; }
             if ((p.flags & 1u) != 0u) { x += c[base + col]; }
+            // The same selects as relu.wgsl, so fused and separate agree bit for bit.
+            if ((p.flags & 4u) != 0u) { x = select(x, 0.0, x < 0.0); }
+            if ((p.flags & 8u) != 0u) { x = select(0.0, x, bias[p.bias_off + row * p.n + col] > 0.0); }
             c[base + col] = x;
         }
     }

@@ -5,7 +5,7 @@
 //! update amortises it.
 use crate::backend::{
     AdamParams, AdamViews, AugmentMode, AugmentShape, Axes, Backend, Conv2dBwd, Conv2dFwd,
-    Conv2dShape, CosineBwd, DType, FrameChunks, InfoNceBwd, InfoNceFwd, InfoNceScratch,
+    Conv2dShape, CosineBwd, DType, Epilogue, FrameChunks, InfoNceBwd, InfoNceFwd, InfoNceScratch,
     LayerNormBwd, LayerNormFwd, LinearOps, Matmul, MatmulShape, PolicyBwd, PolicyFwd, Range,
     TdTarget, View,
 };
@@ -126,6 +126,7 @@ fn linear_cases<B: Backend + LinearOps + 'static>(
                 c: y,
                 shape: fwd,
                 acc: false,
+                epilogue: Epilogue::None,
             })
         }),
     });
@@ -142,6 +143,7 @@ fn linear_cases<B: Backend + LinearOps + 'static>(
                 c: dx,
                 shape: sdx,
                 acc: false,
+                epilogue: Epilogue::None,
             })
         }),
     });
@@ -158,6 +160,7 @@ fn linear_cases<B: Backend + LinearOps + 'static>(
                 c: dw,
                 shape: sdw,
                 acc: false,
+                epilogue: Epilogue::None,
             })
         }),
     });

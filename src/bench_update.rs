@@ -140,6 +140,8 @@ pub struct Timing {
     /// Bytes host to device and device to host per timed update.
     pub up_per_update: f64,
     pub down_per_update: f64,
+    /// Kernel dispatches per timed update (GPU only).
+    pub dispatches_per_update: Option<f64>,
 }
 
 /// `iters` complete updates after `warmup`, each followed by a sync, on a replay of `2 * batch`
@@ -189,9 +191,11 @@ pub fn time_updates<B: Ops>(
     let mut out = Vec::with_capacity(iters);
     let mut host = Vec::with_capacity(iters);
     let mut traffic = b.traffic();
+    let mut dispatches = b.dispatches();
     for i in 0..warmup + iters {
         if i == warmup {
             traffic = b.traffic();
+            dispatches = b.dispatches();
         }
         let t = Instant::now();
         // Step 0 every time: every part of the update runs (actor, temperature and EMA too).
@@ -211,6 +215,10 @@ pub fn time_updates<B: Ops>(
         agent_bytes: b.allocated_bytes() - before_agent,
         up_per_update: (up - traffic.0) as f64 / iters as f64,
         down_per_update: (down - traffic.1) as f64 / iters as f64,
+        dispatches_per_update: b
+            .dispatches()
+            .zip(dispatches)
+            .map(|(end, start)| (end - start) as f64 / iters as f64),
     })
 }
 
@@ -234,6 +242,8 @@ pub struct UpdateResult {
     pub host_ms: f64,
     /// The agent's device memory in MiB (see [`Timing::agent_bytes`]); a training run adds the replay.
     pub agent_mib: f64,
+    /// Kernel dispatches per update (GPU; null on the CPU).
+    pub dispatches: Option<f64>,
 }
 
 impl UpdateResult {
@@ -268,6 +278,7 @@ impl UpdateResult {
             bytes_down_per_update: t.down_per_update,
             host_ms: host[host.len() / 2],
             agent_mib: t.agent_bytes as f64 / (1u64 << 20) as f64,
+            dispatches: t.dispatches_per_update,
         }
     }
 }

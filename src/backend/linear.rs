@@ -20,8 +20,8 @@ impl MatmulShape {
     }
 }
 
-/// `matmul`: `c (+)= op(a) op(b) + bias`, bias broadcast over rows (see [`MatmulShape`]). `acc`
-/// adds to `c` instead of overwriting.
+/// `matmul`: `c (+)= op(a) op(b) + bias`, bias broadcast over rows (see [`MatmulShape`]), then
+/// the `epilogue`. `acc` adds to `c` instead of overwriting.
 #[derive(Clone, Copy, Debug)]
 pub struct Matmul {
     pub a: View,
@@ -30,17 +30,47 @@ pub struct Matmul {
     pub c: View,
     pub shape: MatmulShape,
     pub acc: bool,
+    pub epilogue: Epilogue,
+}
+
+/// What a matmul does to each result before storing it, so that a ReLU after a layer (or its
+/// gradient) costs no dispatch of its own. Each gives the bits of the separate op: `relu_fwd` of
+/// the result, or `relu_bwd(mask, result)`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Epilogue {
+    #[default]
+    None,
+    /// `max(result, 0)`: a hidden layer's forward.
+    Relu,
+    /// The result where `mask > 0`, else 0 (`mask` is `[m, n]`, the ReLU output the gradient
+    /// flows back through); no bias.
+    ReluMask(View),
 }
 
 impl Matmul {
     /// The lengths every backend checks.
     pub fn check(&self) -> Result<()> {
-        check_matmul(self.a, self.b, self.bias, self.c, self.shape)
+        check_matmul(self.a, self.b, self.bias, self.c, self.shape)?;
+        let op = "matmul";
+        match self.epilogue {
+            Epilogue::None => Ok(()),
+            _ if self.acc => Err(crate::Error::Shape {
+                op,
+                msg: "an epilogue with acc: accumulate separately".into(),
+            }),
+            Epilogue::Relu => Ok(()),
+            Epilogue::ReluMask(mask) => {
+                super::check_len(op, "mask", mask, self.shape.m * self.shape.n)?;
+                crate::error::ensure(op, self.bias.is_none() && mask.buf != self.c.buf, || {
+                    "a ReLU mask takes no bias and is not the output".into()
+                })
+            }
+        }
     }
 }
 
-/// `linear_fwd`: `y[n, out] = x[n, inp] w[out, inp]^T + b[out]` (PyTorch's nn.Linear layout).
-/// Two matmuls' checks cover it.
+/// `linear_fwd`: `y[n, out] = x[n, inp] w[out, inp]^T + b[out]` (PyTorch's nn.Linear layout),
+/// ReLU'd when `relu`. Two matmuls' checks cover it.
 #[derive(Clone, Copy, Debug)]
 pub struct LinearFwd {
     pub x: View,
@@ -50,6 +80,7 @@ pub struct LinearFwd {
     pub n: usize,
     pub inp: usize,
     pub out: usize,
+    pub relu: bool,
 }
 
 /// `linear_bwd`: `dx[n, inp] (+)= dy w`, `dw[out, inp] (+)= dy^T x`, `db[out] (+)= sum over rows
@@ -82,6 +113,7 @@ pub trait LinearOps: ReduceOps {
             n,
             inp,
             out,
+            relu,
         } = p;
         let s = MatmulShape {
             m: n,
@@ -97,6 +129,7 @@ pub trait LinearOps: ReduceOps {
             c: y,
             shape: s,
             acc: false,
+            epilogue: if relu { Epilogue::Relu } else { Epilogue::None },
         })
     }
 
@@ -129,6 +162,7 @@ pub trait LinearOps: ReduceOps {
                 c: dx,
                 shape: s,
                 acc,
+                epilogue: Epilogue::None,
             })?;
         }
         let s = MatmulShape {
@@ -145,6 +179,7 @@ pub trait LinearOps: ReduceOps {
             c: dw,
             shape: s,
             acc,
+            epilogue: Epilogue::None,
         })?;
         self.sum_axes(
             dy,

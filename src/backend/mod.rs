@@ -17,7 +17,7 @@ mod reduce;
 mod rl;
 
 pub use conv::{Conv2dBwd, Conv2dFwd, Conv2dOps, Conv2dShape};
-pub use linear::{LinearBwd, LinearFwd, LinearOps, Matmul, MatmulShape};
+pub use linear::{Epilogue, LinearBwd, LinearFwd, LinearOps, Matmul, MatmulShape};
 pub use loss::{CosineBwd, InfoNceBwd, InfoNceFwd, InfoNceScratch, LossOps};
 pub use nn::{Cols, LayerNormBwd, LayerNormFwd, NnOps, LAYERNORM_EPS};
 pub use optim::{AdamParams, AdamViews, OptimOps, Range, MAX_RANGES};
@@ -128,6 +128,10 @@ pub trait Backend {
     fn traffic(&self) -> (u64, u64);
     /// Bytes of every buffer allocated so far (none is freed before the backend is dropped).
     fn allocated_bytes(&self) -> u64;
+    /// Kernel dispatches recorded so far (`None` where ops are not dispatched: the CPU).
+    fn dispatches(&self) -> Option<u64> {
+        None
+    }
     /// The most bytes one buffer may hold and be bound whole (the GPU's buffer and storage-binding
     /// limits; no limit on the CPU).
     fn max_binding_bytes(&self) -> u64 {

@@ -6,8 +6,8 @@
 //! when asked, the input gradient into a buffer the layer owns.
 use super::params::{Init, Kind, Param, ParamSet, ParamSpec};
 use crate::backend::{
-    Conv2dBwd, Conv2dFwd, Conv2dShape, LayerNormBwd, LayerNormFwd, LinearBwd, LinearFwd, Matmul,
-    Ops, View,
+    Conv2dBwd, Conv2dFwd, Conv2dShape, Epilogue, LayerNormBwd, LayerNormFwd, LinearBwd, LinearFwd,
+    Matmul, Ops, View,
 };
 use crate::error::ensure;
 use crate::Result;
@@ -43,6 +43,8 @@ pub struct Linear {
     dx: Option<View>,
     pub(crate) x: Option<View>,
     n: usize,
+    /// ReLU the output in the same kernel (an Mlp's hidden layers).
+    relu: bool,
 }
 
 impl Linear {
@@ -83,6 +85,7 @@ impl Linear {
             },
             x: None,
             n: 0,
+            relu: false,
         })
     }
 
@@ -97,6 +100,7 @@ impl Linear {
             n,
             inp: self.inp,
             out: self.out,
+            relu: self.relu,
         })?;
         self.x = Some(x);
         self.n = n;
@@ -112,17 +116,20 @@ impl Linear {
         acc: bool,
         want_dx: bool,
     ) -> Result<Option<View>> {
-        self.backward_with(b, dy, Some(acc), want_dx)
+        self.backward_with(b, dy, Some(acc), want_dx, None)
     }
 
     /// `grads`: None leaves the parameter gradients alone (a path that only carries the gradient
     /// through the layer, such as the actor's through the critic's Q heads); Some(acc) as backward.
+    /// `mask`: the output of a ReLU before this layer, whose gradient dx becomes (in the same
+    /// kernel).
     pub fn backward_with<B: Ops + ?Sized>(
         &mut self,
         b: &mut B,
         dy: View,
         grads: Option<bool>,
         want_dx: bool,
+        mask: Option<View>,
     ) -> Result<Option<View>> {
         let x = saved("Linear::backward", self.x)?;
         let n = self.n;
@@ -145,6 +152,7 @@ impl Linear {
                     trans_b: false,
                 },
                 acc: false,
+                epilogue: mask.map_or(Epilogue::None, Epilogue::ReluMask),
             })?;
             Some(dx)
         } else {
@@ -194,12 +202,10 @@ impl MlpShape {
     }
 }
 
-/// Linear - ReLU - ... - Linear, hidden sizes given; no activation after the last layer.
+/// Linear - ReLU - ... - Linear, hidden sizes given; no activation after the last layer. Each
+/// ReLU runs in its layer's matmul, and its gradient in the next layer's input-gradient matmul.
 pub struct Mlp {
     pub layers: Vec<Linear>,
-    /// ReLU outputs after every layer but the last, and their gradient buffers.
-    acts: Vec<View>,
-    dacts: Vec<View>,
     n: usize,
 }
 
@@ -223,9 +229,10 @@ impl Mlp {
         need_dx: bool,
     ) -> Result<Self> {
         let dims = shape.dims();
+        let last = dims.len() - 2;
         let mut layers = Vec::new();
         for (i, d) in dims.windows(2).enumerate() {
-            layers.push(Linear::new(
+            let mut l = Linear::new(
                 b,
                 set,
                 &format!("{name}.{i}"),
@@ -233,34 +240,17 @@ impl Mlp {
                 d[1],
                 n_max,
                 i > 0 || need_dx,
-            )?);
+            )?;
+            l.relu = i < last;
+            layers.push(l);
         }
-        let mut acts = Vec::new();
-        let mut dacts = Vec::new();
-        for &h in &shape.hidden {
-            acts.push(alloc(b, n_max * h)?);
-            dacts.push(alloc(b, n_max * h)?);
-        }
-        Ok(Self {
-            layers,
-            acts,
-            dacts,
-            n: 0,
-        })
+        Ok(Self { layers, n: 0 })
     }
 
     pub fn forward<B: Ops + ?Sized>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
         let mut h = x;
-        let last = self.layers.len() - 1;
-        for (i, l) in self.layers.iter_mut().enumerate() {
-            let y = l.forward(b, h, n)?;
-            if i < last {
-                let a = self.acts[i].slice(0, y.len);
-                b.relu_fwd(y, a)?;
-                h = a;
-            } else {
-                h = y;
-            }
+        for l in &mut self.layers {
+            h = l.forward(b, h, n)?;
         }
         self.n = n;
         Ok(h)
@@ -300,13 +290,13 @@ impl Mlp {
         let mut d = dy;
         for i in (0..self.layers.len()).rev() {
             let want = i > 0 || want_dx;
-            let dx = self.layers[i].backward_with(b, d, grads, want)?;
-            match dx {
-                Some(dx) if i > 0 => {
-                    let da = self.dacts[i - 1].slice(0, dx.len);
-                    b.relu_bwd(self.acts[i - 1].slice(0, dx.len), dx, da, false)?;
-                    d = da;
-                }
+            // The ReLU before layer i is layer i - 1's output.
+            let mask = (i > 0).then(|| {
+                let prev = &self.layers[i - 1];
+                prev.y.slice(0, self.n * prev.out)
+            });
+            match self.layers[i].backward_with(b, d, grads, want, mask)? {
+                Some(dx) if i > 0 => d = dx,
                 other => return Ok(other),
             }
         }

@@ -1,6 +1,7 @@
 //! matmul on the CPU: serial GEMMs (strides for the transposes) on a fixed number of blocks.
+use super::nn::{relu, relu_grad};
 use super::{CpuBackend, Scalar, Strided};
-use crate::backend::{LinearOps, Matmul, MatmulShape};
+use crate::backend::{Epilogue, LinearOps, Matmul, MatmulShape};
 use crate::Result;
 use rayon::prelude::*;
 
@@ -175,6 +176,16 @@ impl LinearOps for CpuBackend {
         self.with_out(p.c, |me, out| {
             let bias = p.bias.map(|v| me.f(v)).transpose()?;
             matmul(me.f(p.a)?, me.f(p.b)?, bias, out, p.shape, p.acc);
+            // In place, as the separate ops would compute it from the stored product.
+            match p.epilogue {
+                Epilogue::None => {}
+                Epilogue::Relu => out.iter_mut().for_each(|y| *y = relu(*y)),
+                Epilogue::ReluMask(mask) => {
+                    for (y, &m) in out.iter_mut().zip(me.f(mask)?) {
+                        *y = relu_grad(m, *y);
+                    }
+                }
+            }
             Ok(())
         })
     }

@@ -5,16 +5,34 @@ use crate::backend::{Cols, LayerNormBwd, LayerNormFwd, NnOps, View, LAYERNORM_EP
 use crate::{Error, Result};
 
 /// `y = max(x, 0)`, letting NaN through (like PyTorch) so a bad input stays visible.
+/// `max(x, 0)`, NaN passed through.
+pub fn relu<T: Scalar>(x: T) -> T {
+    if x < T::zero() {
+        T::zero()
+    } else {
+        x
+    }
+}
+
+/// The gradient `dy` through a ReLU whose output was `y`.
+pub fn relu_grad<T: Scalar>(y: T, dy: T) -> T {
+    if y > T::zero() {
+        dy
+    } else {
+        T::zero()
+    }
+}
+
 pub fn relu_fwd<T: Scalar>(x: &[T], y: &mut [T]) {
     for (y, &x) in y.iter_mut().zip(x) {
-        *y = if x < T::zero() { T::zero() } else { x };
+        *y = relu(x);
     }
 }
 
 /// `dx (+)= dy * (y > 0)`.
 pub fn relu_bwd<T: Scalar>(y: &[T], dy: &[T], dx: &mut [T], acc: bool) {
     for ((dx, &y), &dy) in dx.iter_mut().zip(y).zip(dy) {
-        store(dx, if y > T::zero() { dy } else { T::zero() }, acc);
+        store(dx, relu_grad(y, dy), acc);
     }
 }
 

@@ -1,7 +1,7 @@
 //! matmul on the GPU (shaders/matmul.wgsl).
 use super::registry::Kernel;
 use super::{GpuBackend, Tuning};
-use crate::backend::{Axes, LinearOps, Matmul, MatmulShape, ReduceOps, View};
+use crate::backend::{Axes, Epilogue, LinearOps, Matmul, MatmulShape, ReduceOps, View};
 use crate::Result;
 
 uniform! {
@@ -109,6 +109,7 @@ impl GpuBackend {
             c,
             shape: s,
             acc,
+            epilogue,
         } = p;
         crate::error::ensure(
             "matmul",
@@ -121,7 +122,13 @@ impl GpuBackend {
         let (rsa, csa) = if s.trans_a { (1, s.m) } else { (s.k, 1) };
         let (rsb, csb) = if s.trans_b { (1, s.k) } else { (s.n, 1) };
         let (gx, gy) = kernel.grid(s);
-        let splits = self.k_splits(gx * gy, s.k);
+        // The epilogue needs the whole sum, so a matmul with one is never split (the Mlp layers
+        // that have one are k <= 1024, below any split).
+        let splits = if epilogue == Epilogue::None {
+            self.k_splits(gx * gy, s.k)
+        } else {
+            1
+        };
         let kc = s.k.div_ceil(splits).max(1);
         let splits = s.k.div_ceil(kc).max(1);
         // Split partials go to scratch slabs and are added into c by a tree reduction afterwards.
@@ -130,6 +137,12 @@ impl GpuBackend {
             (scratch, 0, (bias.is_some() as u32) << 1)
         } else {
             (c.buf, c.off, acc as u32 | (bias.is_some() as u32) << 1)
+        };
+        // The mask takes the bias's binding (a masked matmul has no bias).
+        let (flags, bias) = match epilogue {
+            Epilogue::None => (flags, bias),
+            Epilogue::Relu => (flags | 1 << 2, bias),
+            Epilogue::ReluMask(mask) => (flags | 1 << 3, Some(mask)),
         };
         let p = Params {
             m: s.m as u32,

@@ -5,7 +5,7 @@ use super::registry::Kernel;
 use super::GpuBackend;
 use crate::backend::loss::{check_cosine, check_mse_bwd, check_mse_fwd};
 use crate::backend::{
-    CosineBwd, InfoNceBwd, InfoNceFwd, LinearOps, LossOps, Matmul, MatmulShape, View,
+    CosineBwd, Epilogue, InfoNceBwd, InfoNceFwd, LinearOps, LossOps, Matmul, MatmulShape, View,
 };
 use crate::Result;
 use bytemuck::bytes_of;
@@ -153,6 +153,7 @@ impl LossOps for GpuBackend {
             c: s.kw,
             shape: shape(n, f, f, false, true),
             acc: false,
+            epilogue: Epilogue::None,
         })?;
         // The logits wait in dlogits until the backward overwrites them.
         self.matmul(Matmul {
@@ -162,6 +163,7 @@ impl LossOps for GpuBackend {
             c: s.dlogits,
             shape: shape(n, n, f, false, true),
             acc: false,
+            epilogue: Epilogue::None,
         })?;
         for (out, mask) in outputs_by_buffer(&[(s.prob, 1), (loss, 2)]) {
             let pr = NceParams {
@@ -217,6 +219,7 @@ impl LossOps for GpuBackend {
             c: dq,
             shape: shape(n, f, n, false, false),
             acc,
+            epilogue: Epilogue::None,
         })?;
         self.matmul(Matmul {
             a: s.dlogits,
@@ -225,6 +228,7 @@ impl LossOps for GpuBackend {
             c: s.dlk,
             shape: shape(n, f, n, false, false),
             acc: false,
+            epilogue: Epilogue::None,
         })?;
         self.matmul(Matmul {
             a: q,
@@ -233,6 +237,7 @@ impl LossOps for GpuBackend {
             c: dw,
             shape: shape(f, f, n, true, false),
             acc,
+            epilogue: Epilogue::None,
         })
     }
 }

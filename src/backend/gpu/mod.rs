@@ -95,6 +95,8 @@ pub struct GpuBackend {
     pub bytes_up: u64,
     /// Bytes read back by `read`.
     pub bytes_down: u64,
+    /// Dispatches recorded (empty ones skipped), for `bench update`'s per-update count.
+    dispatches: u64,
 }
 
 impl GpuBackend {
@@ -204,6 +206,7 @@ impl GpuBackend {
             tuning,
             bytes_up: 0,
             bytes_down: 0,
+            dispatches: 0,
         };
         gpu.check_errors()?;
         Ok(gpu)
@@ -405,6 +408,10 @@ impl Backend for GpuBackend {
 
     fn allocated_bytes(&self) -> u64 {
         self.bufs.iter().map(|(b, _)| b.size()).sum()
+    }
+
+    fn dispatches(&self) -> Option<u64> {
+        Some(self.dispatches)
     }
 
     fn sync(&mut self) -> Result<()> {

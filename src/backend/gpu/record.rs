@@ -47,6 +47,7 @@ impl GpuBackend {
         self.uniform_bytes.extend_from_slice(params);
         // Each block takes a whole 256-byte slot (the dynamic-offset alignment), zero-padded.
         self.uniform_bytes.resize(uniform_off + UNIFORM_SLOT, 0);
+        self.dispatches += 1;
         self.pending.push(Recorded {
             pipeline,
             uniform_off,
