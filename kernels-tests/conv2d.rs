@@ -97,6 +97,7 @@ fn gpu_vs_cpu_split(seed: u64, s: Conv2dShape, acc: bool, with_dx: bool, splits:
         db: gc.slice(xl + s.w_len(), s.c_out),
         shape: s,
         acc,
+        mask: None,
     })
     .unwrap();
     g.conv2d_bwd(Conv2dBwd {
@@ -108,6 +109,7 @@ fn gpu_vs_cpu_split(seed: u64, s: Conv2dShape, acc: bool, with_dx: bool, splits:
         db: gg.slice(xl + s.w_len(), s.c_out),
         shape: s,
         acc,
+        mask: None,
     })
     .unwrap();
     let got = read(&mut *g, gg);
@@ -348,6 +350,7 @@ fn conv2d_rejects_bad_shapes() {
                 db,
                 shape: s,
                 acc: false,
+                mask: None,
             })
             .unwrap_err()
             .to_string();
@@ -363,6 +366,7 @@ fn conv2d_rejects_bad_shapes() {
                 db,
                 shape: s,
                 acc: false,
+                mask: None,
             })
             .unwrap_err()
             .to_string();
@@ -376,7 +380,8 @@ fn conv2d_rejects_bad_shapes() {
                 dw: w.slice(0, wl),
                 db,
                 shape: s,
-                acc: false
+                acc: false,
+                mask: None,
             })
             .is_err());
         // Disjoint ranges of one buffer are fine.
@@ -389,9 +394,110 @@ fn conv2d_rejects_bad_shapes() {
             db,
             shape: s,
             acc: false,
+            mask: None,
         })
         .unwrap();
     }
     check(&mut CpuBackend::new(), s);
     check(&mut *gpu(), s);
+}
+
+/// dx masked in the kernel, and as conv2d_bwd then `relu_bwd` with the same mask, on one backend
+/// (NaN-filled outputs): (fused, separate).
+fn masked_dx<B: pcr_gpu::backend::Ops>(
+    b: &mut B,
+    s: Conv2dShape,
+    seed: u64,
+) -> (Vec<f32>, Vec<f32>) {
+    let up = |b: &mut B, v: &[f32]| b.upload(v).unwrap().view();
+    let x = up(b, &to32(&randv(seed, s.x_len(), 1.0)));
+    let w = up(b, &to32(&randv(seed + 1, s.w_len(), 1.0)));
+    let dy = up(b, &to32(&randv(seed + 2, s.y_len(), 1.0)));
+    let mut m = to32(&randv(seed + 3, s.x_len(), 1.0));
+    m.iter_mut().step_by(5).for_each(|v| *v = 0.0);
+    let mask = up(b, &m);
+    let nan = |b: &mut B, n: usize| up(b, &vec![f32::NAN; n]);
+    let run = |b: &mut B, mask| {
+        let (dx, dw, db) = (nan(b, s.x_len()), nan(b, s.w_len()), nan(b, s.c_out));
+        b.conv2d_bwd(Conv2dBwd {
+            x,
+            w,
+            dy,
+            dx: Some(dx),
+            dw,
+            db,
+            shape: s,
+            acc: false,
+            mask,
+        })
+        .unwrap();
+        dx
+    };
+    let fused = run(b, Some(mask));
+    let plain = run(b, None);
+    let sep = nan(b, s.x_len());
+    b.relu_bwd(mask, plain, sep, false).unwrap();
+    (b.read(fused).unwrap(), b.read(sep).unwrap())
+}
+
+/// conv2d_bwd's dx mask gives the bits of a separate relu_bwd on each backend, at both strides,
+/// and the GPU's masked dx matches the CPU's.
+#[test]
+fn conv2d_dx_mask_gives_the_separate_relu_bwd() {
+    for (i, s) in [shape(2, 5, 6, 9, 11, 1), shape(3, 4, 9, 10, 9, 2)]
+        .into_iter()
+        .enumerate()
+    {
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let mut c = CpuBackend::new();
+        let (want, sep) = masked_dx(&mut c, s, 40 + 10 * i as u64);
+        assert_eq!(bits(&want), bits(&sep), "cpu {s:?}");
+        assert!(want.contains(&0.0) && want.iter().any(|v| *v != 0.0));
+        let (got, sep) = masked_dx(&mut *gpu(), s, 40 + 10 * i as u64);
+        assert_eq!(bits(&got), bits(&sep), "gpu {s:?}");
+        assert_close32(&format!("masked dx {s:?}"), &got, &want, GPU_TOL);
+    }
+}
+
+/// A mask comes with dx, outside dx's buffer, at x's length.
+#[test]
+fn conv2d_dx_mask_is_checked() {
+    let s = shape(1, 2, 3, 5, 5, 1);
+    let mut c = CpuBackend::new();
+    let mut v = |n| c.alloc_f32(n).unwrap().view();
+    let (x, w, dy, dx, dw, db, short) = (
+        v(s.x_len()),
+        v(s.w_len()),
+        v(s.y_len()),
+        v(s.x_len()),
+        v(s.w_len()),
+        v(s.c_out),
+        v(s.x_len() - 1),
+    );
+    let p = Conv2dBwd {
+        x,
+        w,
+        dy,
+        dx: Some(dx),
+        dw,
+        db,
+        shape: s,
+        acc: false,
+        mask: Some(short),
+    };
+    for bad in [
+        p,
+        Conv2dBwd {
+            mask: Some(x),
+            dx: None,
+            ..p
+        },
+        Conv2dBwd {
+            mask: Some(dx),
+            ..p
+        },
+    ] {
+        assert!(c.conv2d_bwd(bad).is_err(), "{bad:?}");
+    }
+    c.conv2d_bwd(Conv2dBwd { mask: Some(x), ..p }).unwrap();
 }

@@ -407,6 +407,7 @@ pub(crate) fn run_encoder<B: Backend + LinearOps + Conv2dOps + NnOps>(
             db: gv(2 * l + 1),
             shape: s,
             acc: false,
+            mask: None,
         })
         .unwrap();
         dact = dx;

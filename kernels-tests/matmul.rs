@@ -599,3 +599,78 @@ fn matmul_epilogue_refuses_acc_and_a_masked_bias() {
     assert!(c.matmul(p).unwrap_err().to_string().contains("mask"));
     c.matmul(Matmul { bias: None, ..p }).unwrap();
 }
+
+/// `RowSums` beside a matmul, with sums in c's buffer (the tiled kernel sums as it stages) and in
+/// a buffer of their own, with and without acc, split-K shapes included: the GPU (every kernel)
+/// matches the CPU, and the CPU's sums have the bits of `sum_axes`.
+#[test]
+fn matmul_row_sums_match_sum_axes() {
+    fn run<B: Ops>(
+        b: &mut B,
+        s: MatmulShape,
+        seed: u64,
+        acc: bool,
+        shared: bool,
+        mm: impl Fn(&mut B, Matmul) -> pcr_gpu::Result<()>,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let up = |b: &mut B, v: &[f32]| b.upload(v).unwrap();
+        let a = up(b, &to32(&randv(seed, s.m * s.k, 1.0))).view();
+        let w = up(b, &to32(&randv(seed + 1, s.k * s.n, 1.0))).view();
+        // [c | sums] in one buffer (as a gradient buffer holds dw and db), or two.
+        let init = to32(&randv(seed + 2, s.m * s.n + s.m, 1.0));
+        let start = |v: &[f32]| {
+            if acc {
+                v.to_vec()
+            } else {
+                vec![f32::NAN; v.len()]
+            }
+        };
+        let (c, sums) = if shared {
+            let g = up(b, &start(&init));
+            (g.slice(0, s.m * s.n), g.slice(s.m * s.n, s.m))
+        } else {
+            let c = up(b, &start(&init[..s.m * s.n])).view();
+            (c, up(b, &start(&init[s.m * s.n..])).view())
+        };
+        let p = Matmul {
+            a,
+            b: w,
+            bias: None,
+            c,
+            shape: s,
+            acc,
+            epilogue: Epilogue::RowSums(sums),
+        };
+        mm(b, p).unwrap();
+        let mut got = b.read(c).unwrap();
+        got.extend(b.read(sums).unwrap());
+        // The same sums by sum_axes.
+        let alone = up(b, &start(&init[s.m * s.n..])).view();
+        b.sum_axes(a, alone, p.row_sum_axes(), 1.0, acc).unwrap();
+        (got, b.read(alone).unwrap())
+    }
+    let mut all = shapes();
+    all.push(MatmulShape {
+        m: 130,
+        n: 70,
+        k: 300,
+        trans_a: true,
+        trans_b: false,
+    });
+    for (i, s) in all.into_iter().enumerate() {
+        let (acc, shared) = (i % 2 == 1, i % 3 != 2);
+        let seed = 300 + 10 * i as u64;
+        let mut c = CpuBackend::new();
+        let (want, alone) = run(&mut c, s, seed, acc, shared, |c, p| c.matmul(p));
+        let sums = &want[s.m * s.n..];
+        assert_eq!(bits(sums), bits(&alone), "cpu {s:?}");
+        for kernel in kernels_for(s) {
+            let mut g = gpu();
+            let (got, _) = run(&mut *g, s, seed, acc, shared, |g, p| {
+                g.matmul_with(kernel, p)
+            });
+            let what = format!("row sums {kernel:?} {s:?} acc={acc} shared={shared}");
+            assert_close32(&what, &got, &want, GPU_TOL);
+        }
+    }
+}

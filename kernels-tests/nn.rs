@@ -323,7 +323,7 @@ fn layernorm_bwd_cpu_matches_finite_differences() {
         &fd_grad(&bias, h, |b| loss(&x, &gain, b)),
         FD_TOL,
     );
-    // acc adds every gradient to what is there.
+    // acc adds the parameter gradients to what is there; dx is overwritten.
     let (mut dx2, mut dg2, mut db2) = (vec![1.0; n * f], vec![1.0; f], vec![1.0; f]);
     k::layernorm_bwd(LayerNormBwd {
         x: &x,
@@ -339,7 +339,8 @@ fn layernorm_bwd_cpu_matches_finite_differences() {
         acc: true,
     });
     for (name, got, want) in [("dx", dx2, dx), ("dgain", dg2, dg), ("dbias", db2, db)] {
-        let want: Vec<f64> = want.iter().map(|v| v + 1.0).collect();
+        let add = if name == "dx" { 0.0 } else { 1.0 };
+        let want: Vec<f64> = want.iter().map(|v| v + add).collect();
         assert_close(&format!("{name} acc"), &got, &want, 1e-15);
     }
 }

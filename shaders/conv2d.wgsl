@@ -22,7 +22,7 @@
 //                       one input channel's 9 taps x 4 output channels (of one batch split); its
 //                       64 invocations stride over the segments, then 9 of them sum the 64
 //                       partials in a fixed order.
-// Bindings: fwd (x, w, b, y), dx (dy, w, -, dx), dw (x, -, dy, dw); unused slots repeat an input.
+// Bindings: fwd (x, w, b, y), dx (dy, w, mask or -, dx), dw (x, -, dy, dw); unused slots repeat an input.
 struct Params {
     n: u32, c_in: u32, h: u32, w: u32,
     c_out: u32, ho: u32, wo: u32, stride: u32,
@@ -33,7 +33,8 @@ struct Params {
     // conv2d_dw: samples per batch split; split z (workgroup z) sums samples [z nb, (z + 1) nb)
     // into the z-th dw slab at dst_off (the host adds the slabs; one split writes dw itself).
     nb: u32,
-    // conv2d_fwd: ReLU the output (y = max(conv + b, 0)).
+    // conv2d_fwd: ReLU the output (y = max(conv + b, 0)); conv2d_dx: zero dx where aux (a mask of
+    // dx's shape) is not > 0.
     relu: u32, _p1: u32, _p2: u32,
 }
 @group(0) @binding(0) var<uniform> p: Params;
@@ -73,7 +74,8 @@ fn wload(r: vec4<u32>, k: u32) -> vec4<f32> {
 }
 
 // y (or dx) at `base + c * plane` for the 4 channels ch..ch+3 that exist; `bias` from aux (and the
-// ReLU if asked), or `acc` adds to what is there.
+// ReLU if asked), or (dx) zeroed where the mask in aux is not > 0 if asked; `acc` adds to what is
+// there.
 fn store4(base: u32, plane: u32, ch: u32, count: u32, v: vec4<f32>, bias: bool) {
     for (var c = 0u; c < 4u; c++) {
         if (ch + c < count) {
@@ -83,6 +85,9 @@ fn store4(base: u32, plane: u32, ch: u32, count: u32, v: vec4<f32>, bias: bool) 
                 x += aux[p.aux_off + ch + c];
                 // The same select as relu.wgsl, so fused and separate ReLU agree bit for bit.
                 if (p.relu != 0u) { x = select(x, 0.0, x < 0.0); }
+            } else if (p.relu != 0u) {
+                // As relu.wgsl's backward: the mask is dx's shape, at aux_off.
+                x = select(0.0, x, aux[p.aux_off + i - p.dst_off] > 0.0);
             }
             if (p.acc != 0u) { x += dst[i]; }
             dst[i] = x;

@@ -93,9 +93,7 @@ fn layernorm_bwd_dx(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroup
     for (var j = li; j < p.f; j += WG) {
         let xh = (x[p.x_off + base + j] - m) * r;
         let g = dy[p.dy_off + base + j] * gain[p.gain_off + j];
-        var d = r * (g - t.x - xh * t.y);
-        if (p.acc != 0u) { d += out[p.dx_off + base + j]; }
-        out[p.dx_off + base + j] = d;
+        out[p.dx_off + base + j] = r * (g - t.x - xh * t.y);
     }
 }
 

@@ -16,11 +16,12 @@
 // and a vec4 load costs about what a scalar one does, so these kernels maximise FMAs per load.
 struct Params {
     // flags: bit 0 accumulate into c, bit 1 add bias, bit 2 ReLU the result, bit 3 zero it where
-    // the mask (bound as bias, [m, n] at bias_off) is not > 0; 2 and 3 come without split or acc.
+    // the mask (bound as bias, [m, n] at bias_off) is not > 0; 2 and 3 come without split or acc;
+    // bit 4 (matmul_tiled, unsplit): also c[sums_off + i] (+)= sum over k of op(a)[i, k].
     m: u32, n: u32, k: u32, flags: u32,
     a_off: u32, b_off: u32, c_off: u32, bias_off: u32,
     rsa: u32, csa: u32, rsb: u32, csb: u32,    // element (i, kk) of op(a) is a[a_off + i*rsa + kk*csa]
-    kc: u32, _p0: u32, _p1: u32, _p2: u32,     // k per split
+    kc: u32, sums_off: u32, _p1: u32, _p2: u32,     // k per split
 }
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
@@ -141,6 +142,9 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
     var acc1 = vec4<f32>(0.0);
     var acc2 = vec4<f32>(0.0);
     var acc3 = vec4<f32>(0.0);
+    // Row sums of op(a): the first column of workgroups, its first lane per row group.
+    let sums = (p.flags & 16u) != 0u && wg.x == 0u && lid.x == 0u;
+    var rs = vec4<f32>(0.0);
     for (var k0 = kr.x; k0 < kr.y; k0 += BK) {
         // 256 invocations stage 1024 values of each operand: 4 apiece, zero past the edges.
         for (var e = 0u; e < 4u; e++) {
@@ -158,6 +162,12 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
             sb[idx] = bv;
         }
         workgroupBarrier();
+        if (sums) {
+            for (var t = 0u; t < BK; t++) {
+                rs += vec4<f32>(sa[t * TILE + lid.y], sa[t * TILE + lid.y + 16u],
+                                sa[t * TILE + lid.y + 32u], sa[t * TILE + lid.y + 48u]);
+            }
+        }
         for (var t = 0u; t < BK; t++) {
             let bv = vec4<f32>(sb[t * TILE + lid.x], sb[t * TILE + lid.x + 16u],
                                sb[t * TILE + lid.x + 32u], sb[t * TILE + lid.x + 48u]);
@@ -174,6 +184,16 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
     store4(wg.z, row0 + 16u, col0, 16u, acc1);
     store4(wg.z, row0 + 32u, col0, 16u, acc2);
     store4(wg.z, row0 + 48u, col0, 16u, acc3);
+    if (sums) {
+        for (var j = 0u; j < 4u; j++) {
+            let row = row0 + 16u * j;
+            if (row < p.m) {
+                var v = rs[j];
+                if ((p.flags & 1u) != 0u) { v += c[p.sums_off + row]; }
+                c[p.sums_off + row] = v;
+            }
+        }
+    }
 }
 
 @compute @workgroup_size(64)

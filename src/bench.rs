@@ -266,6 +266,7 @@ fn conv_cases<B: BenchOps + 'static>(b: &mut B, cases: &mut Vec<Case<B>>, n: usi
                     db: dw.slice(s.w_len(), 32),
                     shape: s,
                     acc: false,
+                    mask: None,
                 })
             }),
         });

@@ -55,9 +55,11 @@ pub struct Conv2dFwd {
     pub relu: bool,
 }
 
-/// `conv2d_bwd`: `dx (+)= conv2d_x_grad`, `dw (+)= conv2d_w_grad`, `db (+)= sum over n, h, w of
-/// dy`; `dx` is optional (the first conv's input is the observation). The outputs may share one
-/// buffer (a flat gradient buffer) as long as their ranges do not overlap.
+/// `conv2d_bwd`: `dx = conv2d_x_grad`, zeroed where `mask` (the input, when it is a ReLU's
+/// output: `x`'s shape) is not > 0, so the gradient leaves already through that ReLU;
+/// `dw (+)= conv2d_w_grad`, `db (+)= sum over n, h, w of dy` (`acc` adds to those two). `dx` is
+/// optional (the first conv's input is the observation). The outputs may share one buffer (a flat
+/// gradient buffer) as long as their ranges do not overlap.
 #[derive(Clone, Copy, Debug)]
 pub struct Conv2dBwd {
     pub x: View,
@@ -68,6 +70,7 @@ pub struct Conv2dBwd {
     pub db: View,
     pub shape: Conv2dShape,
     pub acc: bool,
+    pub mask: Option<View>,
 }
 
 fn check_shape(op: &'static str, s: Conv2dShape) -> Result<()> {
@@ -129,10 +132,17 @@ impl Conv2dBwd {
             dw,
             db,
             shape: s,
+            mask,
             ..
         } = *self;
         use super::check_len;
         const OP: &str = "conv2d_bwd";
+        if let Some(m) = mask {
+            check_len(OP, "mask", m, s.x_len())?;
+            crate::error::ensure(OP, dx.is_some_and(|dx| dx.buf != m.buf), || {
+                "a mask without dx, or in dx's buffer".into()
+            })?;
+        }
         check_shape(OP, s)?;
         check_len(OP, "x", x, s.x_len())?;
         check_len(OP, "w", w, s.w_len())?;

@@ -33,8 +33,8 @@ pub struct Matmul {
     pub epilogue: Epilogue,
 }
 
-/// What a matmul does to each result before storing it, so that a ReLU after a layer (or its
-/// gradient) costs no dispatch of its own. Each gives the bits of the separate op: `relu_fwd` of
+/// What a matmul does to each result before storing it (or beside it), so that a ReLU after a
+/// layer (or its gradient, or a bias gradient) costs no dispatch of its own. Each gives the bits of the separate op: `relu_fwd` of
 /// the result, or `relu_bwd(mask, result)`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Epilogue {
@@ -45,15 +45,48 @@ pub enum Epilogue {
     /// The result where `mask > 0`, else 0 (`mask` is `[m, n]`, the ReLU output the gradient
     /// flows back through); no bias.
     ReluMask(View),
+    /// The result as it is, and `sums[i] (+)= sum over kk of op(a)[i, kk]` (`acc` as for c): a
+    /// bias gradient beside its weight gradient, from the same pass over `a`. The CPU gives the
+    /// bits of `sum_axes`.
+    RowSums(View),
 }
 
 impl Matmul {
+    /// `op(a)` as `sum_axes` sees it when its rows are summed ([`Epilogue::RowSums`]).
+    pub fn row_sum_axes(&self) -> Axes {
+        let s = self.shape;
+        if s.trans_a {
+            Axes {
+                outer: s.k,
+                mid: s.m,
+                inner: 1,
+            }
+        } else {
+            Axes {
+                outer: 1,
+                mid: s.m,
+                inner: s.k,
+            }
+        }
+    }
+
     /// The lengths every backend checks.
     pub fn check(&self) -> Result<()> {
         check_matmul(self.a, self.b, self.bias, self.c, self.shape)?;
         let op = "matmul";
         match self.epilogue {
             Epilogue::None => Ok(()),
+            Epilogue::RowSums(sums) => {
+                super::check_len(op, "sums", sums, self.shape.m)?;
+                let c = self.c;
+                let apart =
+                    sums.buf != c.buf || sums.off >= c.off + c.len || c.off >= sums.off + sums.len;
+                crate::error::ensure(
+                    op,
+                    apart && sums.buf != self.a.buf && sums.buf != self.b.buf,
+                    || "the row sums overlap the output or share an input's buffer".into(),
+                )
+            }
             _ if self.acc => Err(crate::Error::Shape {
                 op,
                 msg: "an epilogue with acc: accumulate separately".into(),
@@ -179,19 +212,8 @@ pub trait LinearOps: ReduceOps {
             c: dw,
             shape: s,
             acc,
-            epilogue: Epilogue::None,
-        })?;
-        self.sum_axes(
-            dy,
-            db,
-            Axes {
-                outer: n,
-                mid: out,
-                inner: 1,
-            },
-            1.0,
-            acc,
-        )
+            epilogue: Epilogue::RowSums(db),
+        })
     }
 }
 

@@ -20,8 +20,8 @@ pub struct LayerNormFwd<I = View, O = View> {
     pub f: usize,
 }
 
-/// `layernorm_bwd`: `dx (+)= ...`, `dgain (+)= sum_rows(dy * xhat)`, `dbias (+)= sum_rows(dy)`,
-/// from the forward's `mean` and `rstd`.
+/// `layernorm_bwd`: `dx = ...` (overwritten), `dgain (+)= sum_rows(dy * xhat)`,
+/// `dbias (+)= sum_rows(dy)` (`acc` adds to those two), from the forward's `mean` and `rstd`.
 #[derive(Clone, Copy, Debug)]
 pub struct LayerNormBwd<I = View, O = View> {
     pub x: I,

@@ -332,14 +332,16 @@ impl LayerNorm {
         f: usize,
         n_max: usize,
     ) -> Result<Self> {
+        // The forward's three outputs in one buffer: one dispatch writes them all on the GPU.
+        let out = alloc(b, n_max * (f + 2))?;
         Ok(Self {
             gain: set.get(&format!("{name}.gain"), &[f])?,
             bias: set.get(&format!("{name}.bias"), &[f])?,
             f,
             n_max,
-            y: alloc(b, n_max * f)?,
-            mean: alloc(b, n_max)?,
-            rstd: alloc(b, n_max)?,
+            y: out.slice(0, n_max * f),
+            mean: out.slice(n_max * f, n_max),
+            rstd: out.slice(n_max * (f + 1), n_max),
             dx: alloc(b, n_max * f)?,
             x: None,
             n: 0,
@@ -374,10 +376,6 @@ impl LayerNorm {
         let x = saved("LayerNorm::backward", self.x)?;
         let n = self.n;
         let dx = self.dx.slice(0, n * self.f);
-        if acc {
-            // The op's `acc` covers dx too; dx is the layer's own buffer, so start it at zero.
-            b.fill(dx, 0.0)?;
-        }
         b.layernorm_bwd(LayerNormBwd {
             x,
             gain: self.gain.value,
@@ -404,8 +402,8 @@ pub struct Conv2d {
     /// The shape at the maximum batch.
     pub shape: Conv2dShape,
     y: View,
-    /// The pre-activation's gradient (layers that take gradients).
-    dy: Option<View>,
+    /// Whether backward may run.
+    grads: bool,
     dx: Option<View>,
     x: Option<View>,
     n: usize,
@@ -436,11 +434,6 @@ impl Conv2d {
         let w = set.get(&format!("{name}.w"), &[shape.c_out, shape.c_in, 3, 3])?;
         let bias = set.get(&format!("{name}.b"), &[shape.c_out])?;
         let y = alloc(b, shape.y_len())?;
-        let dy = if grads {
-            Some(alloc(b, shape.y_len())?)
-        } else {
-            None
-        };
         let dx = if grads && need_dx {
             Some(alloc(b, shape.x_len())?)
         } else {
@@ -451,7 +444,7 @@ impl Conv2d {
             b: bias,
             shape,
             y,
-            dy,
+            grads,
             dx,
             x: None,
             n: 0,
@@ -480,33 +473,35 @@ impl Conv2d {
         Ok(y)
     }
 
-    /// From `dact`, the gradient of the last forward's output: the ReLU's mask (from that output),
-    /// then the conv's gradients; `acc` adds to the parameter gradients (and dx).
+    /// The last forward's output, `relu(conv(x) + b)`: what the gradient flowing back into this
+    /// layer is masked by (see [`Conv2d::backward`]).
+    pub fn output(&self) -> View {
+        self.y.slice(0, self.at(self.n).y_len())
+    }
+
+    /// From `dy`, the gradient of the last forward's conv + bias, i.e. already through the ReLU
+    /// (whoever computes the gradient of [`Conv2d::output`] applies its mask, in the same kernel):
+    /// the parameter gradients (`acc` adds) and, if `want_dx`, the input gradient, overwritten and
+    /// masked by `mask` (the input, when it is the previous conv's output).
     pub fn backward<B: Ops + ?Sized>(
         &mut self,
         b: &mut B,
-        dact: View,
+        dy: View,
         acc: bool,
         want_dx: bool,
+        mask: Option<View>,
     ) -> Result<Option<View>> {
         let x = saved("Conv2d::backward", self.x)?;
         let s = self.at(self.n);
-        let no_grads = || crate::Error::Shape {
-            op: "Conv2d::backward",
-            msg: "a gradient asked of a layer built without gradients".into(),
-        };
-        let dy = self.dy.ok_or_else(no_grads)?.slice(0, s.y_len());
-        b.relu_bwd(self.y.slice(0, s.y_len()), dact, dy, false)?;
+        ensure("Conv2d::backward", self.grads, || {
+            "a gradient asked of a layer built without gradients".into()
+        })?;
         let dx = if want_dx {
             let dx = self.dx.ok_or_else(|| crate::Error::Shape {
                 op: "Conv2d::backward",
                 msg: "input gradient asked of a layer built without one".into(),
             })?;
-            let dx = dx.slice(0, s.x_len());
-            if acc {
-                b.fill(dx, 0.0)?;
-            }
-            Some(dx)
+            Some(dx.slice(0, s.x_len()))
         } else {
             None
         };
@@ -519,6 +514,7 @@ impl Conv2d {
             db: self.b.grad,
             shape: s,
             acc,
+            mask: mask.filter(|_| want_dx),
         })?;
         Ok(dx)
     }
@@ -814,13 +810,19 @@ impl PixelEncoder {
         }
         let dfc = self.ln.backward(b, d, acc)?;
         let through = !self.detached && !self.convs.is_empty();
-        let dflat = self.fc.backward(b, dfc, acc, through)?;
-        let Some(mut dact) = dflat else {
+        // Each gradient leaves its kernel already through the ReLU of the conv it flows into.
+        let mask = |convs: &[Conv2d], i: usize| (i > 0).then(|| convs[i - 1].output());
+        let last_mask = mask(&self.convs, self.convs.len()).filter(|_| through);
+        let dflat = self
+            .fc
+            .backward_with(b, dfc, Some(acc), through, last_mask)?;
+        let Some(mut dy) = dflat else {
             return Ok(());
         };
         for i in (0..self.convs.len()).rev() {
-            match self.convs[i].backward(b, dact, acc, i > 0)? {
-                Some(dx) => dact = dx,
+            let m = mask(&self.convs, i);
+            match self.convs[i].backward(b, dy, acc, i > 0, m)? {
+                Some(dx) => dy = dx,
                 None => break,
             }
         }

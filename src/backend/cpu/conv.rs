@@ -3,6 +3,7 @@
 //! channels), so threading inside one would fork and join per block for little work. Operand
 //! layouts are chosen so the GEMM's left operand (after it makes its output column-major) is
 //! column-major, which it packs by contiguous copies.
+use super::nn::relu_grad;
 use super::{par_runs, CpuBackend, Scalar, Strided};
 use crate::backend::{Conv2dBwd, Conv2dFwd, Conv2dOps, Conv2dShape};
 use crate::Result;
@@ -269,11 +270,17 @@ impl Conv2dOps for CpuBackend {
             db,
             shape: s,
             acc,
+            mask,
         } = p;
         // One output at a time, so outputs that are ranges of one buffer each get taken alone.
         if let Some(dx) = dx {
             self.with_out(dx, |me, out| {
-                conv2d_bwd_x(me.f(w)?, me.f(dy)?, out, s, acc);
+                conv2d_bwd_x(me.f(w)?, me.f(dy)?, out, s, false);
+                if let Some(m) = mask {
+                    for (d, &m) in out.iter_mut().zip(me.f(m)?) {
+                        *d = relu_grad(m, *d);
+                    }
+                }
                 Ok(())
             })?;
         }

@@ -1,7 +1,7 @@
 //! matmul on the CPU: serial GEMMs (strides for the transposes) on a fixed number of blocks.
 use super::nn::{relu, relu_grad};
 use super::{CpuBackend, Scalar, Strided};
-use crate::backend::{Epilogue, LinearOps, Matmul, MatmulShape};
+use crate::backend::{Epilogue, LinearOps, Matmul, MatmulShape, ReduceOps};
 use crate::Result;
 use rayon::prelude::*;
 
@@ -178,7 +178,7 @@ impl LinearOps for CpuBackend {
             matmul(me.f(p.a)?, me.f(p.b)?, bias, out, p.shape, p.acc);
             // In place, as the separate ops would compute it from the stored product.
             match p.epilogue {
-                Epilogue::None => {}
+                Epilogue::None | Epilogue::RowSums(_) => {}
                 Epilogue::Relu => out.iter_mut().for_each(|y| *y = relu(*y)),
                 Epilogue::ReluMask(mask) => {
                     for (y, &m) in out.iter_mut().zip(me.f(mask)?) {
@@ -187,6 +187,10 @@ impl LinearOps for CpuBackend {
                 }
             }
             Ok(())
-        })
+        })?;
+        match p.epilogue {
+            Epilogue::RowSums(sums) => self.sum_axes(p.a, sums, p.row_sum_axes(), 1.0, p.acc),
+            _ => Ok(()),
+        }
     }
 }

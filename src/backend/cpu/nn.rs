@@ -104,11 +104,7 @@ pub fn layernorm_bwd<T: Scalar>(p: LayerNormBwd<&[T], &mut [T]>) {
         let (s1, s2) = (s1 / ft, s2 / ft);
         for j in 0..f {
             let g = dy[i * f + j] * gain[j];
-            store(
-                &mut dx[i * f + j],
-                rstd[i] * (g - s1 - xhat(i, j) * s2),
-                acc,
-            );
+            dx[i * f + j] = rstd[i] * (g - s1 - xhat(i, j) * s2);
         }
     }
     for j in 0..f {

@@ -112,9 +112,12 @@ impl Conv2dOps for GpuBackend {
             db,
             shape: s,
             acc,
+            mask,
         } = p;
         if let Some(dx) = dx {
-            let p = params(s, dy, w, dy, dx, acc);
+            // The mask takes the aux binding; dx is overwritten.
+            let mut p = params(s, dy, w, mask.unwrap_or(dy), dx, false);
+            p.relu = mask.is_some() as u32;
             let (key, groups) = if s.stride == 1 {
                 let segs = s.n * s.h * s.w.div_ceil(SEG);
                 (Kernel::Conv2dDxS1, seg_groups(segs, s.c_in))
@@ -126,7 +129,7 @@ impl Conv2dOps for GpuBackend {
             self.dispatch(
                 key,
                 bytemuck::bytes_of(&p),
-                &[dy.buf, w.buf, dy.buf, dx.buf],
+                &[dy.buf, w.buf, mask.unwrap_or(dy).buf, dx.buf],
                 groups,
             )?;
         }

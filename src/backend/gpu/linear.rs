@@ -19,7 +19,8 @@ uniform! {
         rsb: u32,
         csb: u32,
         kc: u32,
-        _pad: [u32; 3],
+        sums_off: u32,
+        _pad: [u32; 2],
     }
 }
 
@@ -102,6 +103,7 @@ impl GpuBackend {
     /// `matmul` with an explicit kernel choice (tests run every kernel).
     pub fn matmul_with(&mut self, kernel: MatmulKernel, p: Matmul) -> Result<()> {
         p.check()?;
+        let p_axes = p.row_sum_axes();
         let Matmul {
             a,
             b,
@@ -122,15 +124,25 @@ impl GpuBackend {
         let (rsa, csa) = if s.trans_a { (1, s.m) } else { (s.k, 1) };
         let (rsb, csb) = if s.trans_b { (1, s.k) } else { (s.n, 1) };
         let (gx, gy) = kernel.grid(s);
-        // The epilogue needs the whole sum, so a matmul with one is never split (the Mlp layers
-        // that have one are k <= 1024, below any split).
-        let splits = if epilogue == Epilogue::None {
-            self.k_splits(gx * gy, s.k)
-        } else {
-            1
+        // A ReLU needs the whole sum, so a matmul with one is never split (the Mlp layers that
+        // have one are k <= 1024, below any split).
+        let splits = match epilogue {
+            Epilogue::Relu | Epilogue::ReluMask(_) => 1,
+            _ => self.k_splits(gx * gy, s.k),
         };
         let kc = s.k.div_ceil(splits).max(1);
         let splits = s.k.div_ceil(kc).max(1);
+        // The tiled kernel sums the rows of a as it stages them, into c's buffer, when it runs
+        // unsplit; otherwise sum_axes does, after.
+        let (fused_sums, later_sums) = match epilogue {
+            Epilogue::RowSums(v)
+                if kernel == MatmulKernel::Tiled && splits == 1 && v.buf == c.buf =>
+            {
+                (Some(v), None)
+            }
+            Epilogue::RowSums(v) => (None, Some(v)),
+            _ => (None, None),
+        };
         // Split partials go to scratch slabs and are added into c by a tree reduction afterwards.
         let (out, out_off, flags) = if splits > 1 {
             let scratch = self.scratch(splits * s.m * s.n)?;
@@ -140,7 +152,9 @@ impl GpuBackend {
         };
         // The mask takes the bias's binding (a masked matmul has no bias).
         let (flags, bias) = match epilogue {
-            Epilogue::None => (flags, bias),
+            Epilogue::None | Epilogue::RowSums(_) => {
+                (flags | (fused_sums.is_some() as u32) << 4, bias)
+            }
             Epilogue::Relu => (flags | 1 << 2, bias),
             Epilogue::ReluMask(mask) => (flags | 1 << 3, Some(mask)),
         };
@@ -158,7 +172,8 @@ impl GpuBackend {
             rsb: rsb as u32,
             csb: csb as u32,
             kc: kc as u32,
-            _pad: [0; 3],
+            sums_off: fused_sums.map_or(0, |v| v.off as u32),
+            _pad: [0; 2],
         };
         let groups = [gx as u32, gy as u32, splits as u32];
         let bias_buf = bias.map_or(a.buf, |v| v.buf);
@@ -181,6 +196,9 @@ impl GpuBackend {
                 1.0,
                 acc,
             )?;
+        }
+        if let Some(sums) = later_sums {
+            self.sum_axes(a, sums, p_axes, 1.0, acc)?;
         }
         Ok(())
     }
