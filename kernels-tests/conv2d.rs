@@ -143,6 +143,10 @@ fn conv2d_odd_shapes_gpu_matches_cpu() {
         shape(2, 1, 5, 4, 3, 2),
         // More pixels than one workgroup's tile, and a channel count past one tile.
         shape(2, 10, 13, 17, 12, 1),
+        // Past the GPU-tuned kernels' 32-channel tiles, on both sides, and an odd input count
+        // (their staging takes 2 input channels a step).
+        shape(2, 35, 40, 9, 10, 1),
+        shape(2, 33, 37, 11, 9, 2),
     ];
     for (i, &s) in shapes.iter().enumerate() {
         let seed = 10 * i as u64;

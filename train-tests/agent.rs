@@ -8,7 +8,7 @@ use pcr_gpu::agent::{
 /// An agent's auxiliary loss (`None`: rad).
 pub type AuxLoss = Option<&'static LossVariant>;
 use pcr_gpu::backend::cpu::CpuBackend;
-use pcr_gpu::backend::gpu::{GpuBackend, Tuning};
+use pcr_gpu::backend::gpu::{GpuBackend, KernelSet, Tuning};
 use pcr_gpu::backend::{AugmentMode, Backend, Conv2dShape, Ops};
 use rand::{RngExt, SeedableRng};
 use std::sync::{Mutex, MutexGuard};
@@ -298,10 +298,19 @@ fn gpu_tuned_path_gives_the_cpu_update() {
         "conv1 bias sum unsplit"
     );
     assert!(g.k_splits(1, 4 * 27 * 27) > 1, "encoder fc unsplit");
+    // Both kernel generations: the GPU-shaped convolutions (v2, split over pixels) and the first.
+    let kernels = g.kernels();
     let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        check_same_update(g, &cfg, 1, "gpu-tuned")
+        for (k, name) in [
+            (KernelSet::V2, "gpu-tuned v2"),
+            (KernelSet::V1, "gpu-tuned v1"),
+        ] {
+            g.set_kernels(k);
+            check_same_update(g, &cfg, 1, name);
+        }
     }));
     g.set_tuning(None);
+    g.set_kernels(kernels);
     if let Err(e) = r {
         std::panic::resume_unwind(e);
     }

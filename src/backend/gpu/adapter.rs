@@ -25,6 +25,29 @@ impl std::str::FromStr for Tuning {
     }
 }
 
+/// Which generation of kernels a GPU-tuned backend runs where both exist: the first ones (`v1`,
+/// tuned on lavapipe, kept so a GPU can compare) or the GPU-shaped ones (`v2`: the convolutions as
+/// implicit GEMMs through workgroup memory). `PCR_KERNELS=v1|v2`; v2 by default. Under
+/// [`Tuning::Software`] the v1 kernels always run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum KernelSet {
+    V1,
+    V2,
+}
+
+impl std::str::FromStr for KernelSet {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "v1" => Ok(KernelSet::V1),
+            "v2" => Ok(KernelSet::V2),
+            _ => Err(Error::Config(format!(
+                "PCR_KERNELS={s}: expected v1 or v2 (or unset it)"
+            ))),
+        }
+    }
+}
+
 /// Which limits the device is requested with: the adapter's own (buffer sizes as large as it
 /// allows), or exactly WebGPU's defaults (`wgpu::Limits::default()`: 128 MiB bindings, 256 MiB
 /// buffers), which any WebGPU implementation (Metal, DX12, Vulkan, browsers) offers.

@@ -1,4 +1,6 @@
-//! conv2d on the GPU (shaders/conv2d.wgsl); the bias gradient is `sum_axes`.
+//! conv2d on the GPU: shaders/conv2d.wgsl (v1, and every software adapter; the bias gradient is
+//! `sum_axes`) and shaders/conv2d_gemm.wgsl (v2 under GPU tuning: implicit GEMMs through workgroup
+//! memory, the bias gradient in the weight gradient's pass).
 use super::registry::Kernel;
 use super::{GpuBackend, Tuning};
 use crate::backend::{Axes, Conv2dBwd, Conv2dFwd, Conv2dOps, Conv2dShape, ReduceOps, View};
@@ -69,6 +71,68 @@ fn params(s: Conv2dShape, src: View, wts: View, aux: View, dst: View, acc: bool)
     }
 }
 
+uniform! {
+    struct GemmParams for "conv2d_gemm" {
+        n: u32,
+        c_in: u32,
+        h: u32,
+        w: u32,
+        c_out: u32,
+        ho: u32,
+        wo: u32,
+        stride: u32,
+        src_off: u32,
+        wts_off: u32,
+        aux_off: u32,
+        dst_off: u32,
+        acc: u32,
+        relu: u32,
+        db_off: u32,
+        slab: u32,
+        per_split: u32,
+        _pad: [u32; 3],
+    }
+}
+
+/// conv2d_gemm.wgsl's tiles: pixels and channels per fwd/dx workgroup, input channels staged per
+/// step (K = 9 of each), input channels and pixels per dw workgroup and chunk.
+const TP: usize = 64;
+const TC: usize = 32;
+const CI_STEP: usize = 2;
+const DW_CI: usize = 8;
+const DW_PK: usize = 16;
+// Its lane layouts: 16 x 4 lanes own 4 pixels x 8 channels (fwd, dx), 8 x 8 lanes own 4 channels
+// of one input channel (dw), and DW_PK divides the workgroup.
+const _: () = assert!(WG == 64 && TP == 64 && TC == 32 && DW_CI == 8 && WG % DW_PK == 0);
+
+/// The constants conv2d_gemm.wgsl is built with.
+pub(super) const GEMM_CONSTS: &[(&str, u32)] = &[
+    ("WG", WG as u32),
+    ("TP", TP as u32),
+    ("TC", TC as u32),
+    ("CI_STEP", CI_STEP as u32),
+    ("DW_CI", DW_CI as u32),
+    ("DW_PK", DW_PK as u32),
+];
+
+fn gemm_params(s: Conv2dShape, src: View, wts: View, aux: View, dst: View) -> GemmParams {
+    GemmParams {
+        n: s.n as u32,
+        c_in: s.c_in as u32,
+        h: s.h as u32,
+        w: s.w as u32,
+        c_out: s.c_out as u32,
+        ho: s.ho() as u32,
+        wo: s.wo() as u32,
+        stride: s.stride as u32,
+        src_off: src.off as u32,
+        wts_off: wts.off as u32,
+        aux_off: aux.off as u32,
+        dst_off: dst.off as u32,
+        ..Default::default()
+    }
+}
+
 /// Workgroups for `segs` row segments (`WG` per workgroup) by `channels` in tiles of `CH`.
 fn seg_groups(segs: usize, channels: usize) -> [u32; 3] {
     [segs.div_ceil(WG) as u32, channels.div_ceil(CH) as u32, 1]
@@ -85,6 +149,25 @@ impl Conv2dOps for GpuBackend {
             shape: s,
             relu,
         } = p;
+        if self.gpu_kernels() {
+            let p = GemmParams {
+                relu: relu as u32,
+                ..gemm_params(s, x, w, b, y)
+            };
+            let key = if s.stride == 1 {
+                Kernel::Conv2dFwdGemmS1
+            } else {
+                Kernel::Conv2dFwdGemmS2
+            };
+            let px = s.n * s.ho() * s.wo();
+            let groups = [px.div_ceil(TP) as u32, s.c_out.div_ceil(TC) as u32, 1];
+            return self.dispatch(
+                key,
+                bytemuck::bytes_of(&p),
+                &[x.buf, w.buf, b.buf, y.buf],
+                groups,
+            );
+        }
         let mut p = params(s, x, w, b, y, false);
         p.relu = relu as u32;
         let key = if s.stride == 1 {
@@ -114,7 +197,22 @@ impl Conv2dOps for GpuBackend {
             acc,
             mask,
         } = p;
-        if let Some(dx) = dx {
+        let gemm = self.gpu_kernels();
+        if let Some(dx) = dx.filter(|_| gemm && s.stride == 1) {
+            let aux = mask.unwrap_or(dy);
+            let p = GemmParams {
+                relu: mask.is_some() as u32,
+                ..gemm_params(s, dy, w, aux, dx)
+            };
+            let px = s.n * s.h * s.w;
+            let groups = [px.div_ceil(TP) as u32, s.c_in.div_ceil(TC) as u32, 1];
+            self.dispatch(
+                Kernel::Conv2dDxGemmS1,
+                bytemuck::bytes_of(&p),
+                &[dy.buf, w.buf, aux.buf, dx.buf],
+                groups,
+            )?;
+        } else if let Some(dx) = dx {
             // The mask takes the aux binding; dx is overwritten.
             let mut p = params(s, dy, w, mask.unwrap_or(dy), dx, false);
             p.relu = mask.is_some() as u32;
@@ -132,6 +230,10 @@ impl Conv2dOps for GpuBackend {
                 &[dy.buf, w.buf, mask.unwrap_or(dy).buf, dx.buf],
                 groups,
             )?;
+        }
+        // The GEMM weight gradient writes db in the same pass: into dw's buffer.
+        if gemm && db.buf == dw.buf {
+            return self.conv2d_dw_gemm(s, x, dy, dw, db, acc);
         }
         let splits = self.dw_splits(s);
         let nb = s.n.div_ceil(splits);
@@ -205,5 +307,83 @@ impl GpuBackend {
         }
         let groups = s.c_in * s.c_out.div_ceil(DW_CH);
         2048usize.div_ceil(groups.max(1)).min(s.n / 4).clamp(1, 64)
+    }
+}
+
+impl GpuBackend {
+    /// v2's dw and db: the pixels cut into splits until there are about 2048 workgroups (at
+    /// least 256 pixels each; `PCR_CONV_DW_SPLITS` or `set_dw_splits` overrides), each split's
+    /// [dw | db] into a scratch slab, and one tree reduction into dw and db where db follows dw
+    /// (a layer's gradients do); elsewhere one split, written in place.
+    fn conv2d_dw_gemm(
+        &mut self,
+        s: Conv2dShape,
+        x: View,
+        dy: View,
+        dw: View,
+        db: View,
+        acc: bool,
+    ) -> Result<()> {
+        let px = s.n * s.ho() * s.wo();
+        let groups = s.c_in.div_ceil(DW_CI) * s.c_out.div_ceil(TC);
+        let want = match self.dw_splits {
+            Some(n) => n,
+            None => 2048usize.div_ceil(groups).min(px / 256),
+        };
+        let adjacent = db.off == dw.off + s.w_len();
+        let splits = if adjacent {
+            want.clamp(1, px.max(1))
+        } else {
+            1
+        };
+        let per_split = px.div_ceil(splits);
+        let splits = px.div_ceil(per_split);
+        let slab = s.w_len() + s.c_out;
+        let out = if splits > 1 {
+            self.scratch(splits * slab)?.view()
+        } else {
+            dw
+        };
+        let p = GemmParams {
+            acc: acc as u32,
+            db_off: db.off as u32,
+            slab: if splits > 1 { slab as u32 } else { 0 },
+            per_split: per_split as u32,
+            ..gemm_params(s, x, x, dy, out)
+        };
+        let key = if s.stride == 1 {
+            Kernel::Conv2dDwGemmS1
+        } else {
+            Kernel::Conv2dDwGemmS2
+        };
+        self.dispatch(
+            key,
+            bytemuck::bytes_of(&p),
+            &[x.buf, x.buf, dy.buf, out.buf],
+            [
+                s.c_in.div_ceil(DW_CI) as u32,
+                s.c_out.div_ceil(TC) as u32,
+                splits as u32,
+            ],
+        )?;
+        if splits > 1 {
+            let both = View {
+                buf: dw.buf,
+                off: dw.off,
+                len: slab,
+            };
+            self.sum_axes(
+                out.slice(0, splits * slab),
+                both,
+                Axes {
+                    outer: splits,
+                    mid: slab,
+                    inner: 1,
+                },
+                1.0,
+                acc,
+            )?;
+        }
+        Ok(())
     }
 }

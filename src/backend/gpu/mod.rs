@@ -24,7 +24,7 @@ mod transfer;
 
 pub use adapter::{
     adapters, choose_adapter, report, required_limits, summary, AdapterReport, AdapterSummary,
-    LimitUse, LimitsMode, Tuning,
+    KernelSet, LimitUse, LimitsMode, Tuning,
 };
 pub use linear::{vec_nn_ok, MatmulKernel};
 pub(crate) use uniform::Uniform;
@@ -91,6 +91,8 @@ pub struct GpuBackend {
     reduce_splits: Option<usize>,
     /// What kernel choices and splits are tuned for (from the adapter unless overridden).
     tuning: Tuning,
+    /// `PCR_KERNELS`: which kernels a GPU tuning runs.
+    kernels: KernelSet,
     /// Bytes sent host to device by `write`, for the per-update transfer counter.
     pub bytes_up: u64,
     /// Bytes read back by `read`.
@@ -137,6 +139,10 @@ impl GpuBackend {
         let tuning = match std::env::var("PCR_TUNING") {
             Ok(v) => v.parse()?,
             Err(_) => Self::adapter_tuning(&info),
+        };
+        let kernels = match std::env::var("PCR_KERNELS") {
+            Ok(v) if !v.is_empty() => v.parse()?,
+            _ => KernelSet::V2,
         };
         let matmul_forced = match std::env::var("PCR_MATMUL") {
             Ok(v) if !v.is_empty() => Some(v.parse()?),
@@ -204,6 +210,7 @@ impl GpuBackend {
             reduce_scratch: None,
             reduce_splits: None,
             tuning,
+            kernels,
             bytes_up: 0,
             bytes_down: 0,
             dispatches: 0,
@@ -239,6 +246,20 @@ impl GpuBackend {
 
     pub fn tuning(&self) -> Tuning {
         self.tuning
+    }
+
+    /// Whether the GPU-shaped (v2) kernels run: GPU tuning, and `PCR_KERNELS` not v1.
+    pub fn gpu_kernels(&self) -> bool {
+        self.tuning == Tuning::Gpu && self.kernels == KernelSet::V2
+    }
+
+    pub fn kernels(&self) -> KernelSet {
+        self.kernels
+    }
+
+    /// Chooses the kernel generation (see [`KernelSet`]).
+    pub fn set_kernels(&mut self, k: KernelSet) {
+        self.kernels = k;
     }
 
     /// Tunes kernel choices and splits for `t` (None: for this adapter).
@@ -445,6 +466,7 @@ mod uniform_tests {
     fn uniform_layouts_match_the_shaders() {
         let all = [
             layout::<conv::Params>(),
+            layout::<conv::GemmParams>(),
             layout::<linear::Params>(),
             layout::<loss::MseParams>(),
             layout::<loss::CosParams>(),

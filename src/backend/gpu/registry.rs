@@ -12,6 +12,10 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("matmul", include_str!("../../../shaders/matmul.wgsl")),
     ("reduce", include_str!("../../../shaders/reduce.wgsl")),
     ("conv2d", include_str!("../../../shaders/conv2d.wgsl")),
+    (
+        "conv2d_gemm",
+        include_str!("../../../shaders/conv2d_gemm.wgsl"),
+    ),
     ("relu", include_str!("../../../shaders/relu.wgsl")),
     ("tanh", include_str!("../../../shaders/tanh.wgsl")),
     ("layernorm", include_str!("../../../shaders/layernorm.wgsl")),
@@ -67,6 +71,11 @@ kernels! {
     Conv2dDxS2 = "conv2d::conv2d_dx_s2",
     Conv2dDwS1 = "conv2d::conv2d_dw_s1",
     Conv2dDwS2 = "conv2d::conv2d_dw_s2",
+    Conv2dFwdGemmS1 = "conv2d_gemm::conv2d_fwd_gemm_s1",
+    Conv2dFwdGemmS2 = "conv2d_gemm::conv2d_fwd_gemm_s2",
+    Conv2dDxGemmS1 = "conv2d_gemm::conv2d_dx_gemm_s1",
+    Conv2dDwGemmS1 = "conv2d_gemm::conv2d_dw_gemm_s1",
+    Conv2dDwGemmS2 = "conv2d_gemm::conv2d_dw_gemm_s2",
     ReluFwd = "relu::relu_fwd",
     ReluBwd = "relu::relu_bwd",
     TanhFwd = "tanh::tanh_fwd",
@@ -101,6 +110,7 @@ kernels! {
 pub fn constants(name: &str) -> &'static [(&'static str, u32)] {
     match name {
         "conv2d" => super::conv::SHADER_CONSTS,
+        "conv2d_gemm" => super::conv::GEMM_CONSTS,
         "matmul" => super::linear::SHADER_CONSTS,
         "sample" => super::rl::SHADER_CONSTS,
         // Every other kernel is 1-D and `WG` wide: its workgroup size, its reduction trees and the
