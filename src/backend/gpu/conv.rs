@@ -103,7 +103,7 @@ const DW_CI: usize = 8;
 const DW_PK: usize = 16;
 // Its lane layouts: 16 x 4 lanes own 4 pixels x 8 channels (fwd, dx), 8 x 8 lanes own 4 channels
 // of one input channel (dw), and DW_PK divides the workgroup.
-const _: () = assert!(WG == 64 && TP == 64 && TC == 32 && DW_CI == 8 && WG % DW_PK == 0);
+const _: () = assert!(WG == 64 && TP == 64 && TC == 32 && DW_CI == 8 && WG.is_multiple_of(DW_PK));
 
 /// The constants conv2d_gemm.wgsl is built with.
 pub(super) const GEMM_CONSTS: &[(&str, u32)] = &[
