@@ -243,6 +243,25 @@ fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, what: 
         let want = c.read(pc.grads.view()).unwrap();
         let got = g.read(pg.grads.view()).unwrap();
         assert_close(&format!("{what} {aux:?} {name} grads"), &got, &want, 2e-3);
+        // Tensor by tensor too, each on its own scale (floored at 1e-3 of the set's, for tensors
+        // whose gradient is all but zero), so a small tensor's error is not lost in a large one's.
+        // 5e-3: at the paper's layer sizes enc.conv1.w differs by 2.8e-3 of its scale on every GPU
+        // path alike (software tuning, v1 and v2 to four digits; so at 307b494 too), a GPU-CPU
+        // difference upstream of the conv kernels whose cause is not yet found.
+        let floor = 1e-3 * max_abs(&want);
+        for e in pc.spec().entries() {
+            let r = e.off..e.off + e.len;
+            let scale = max_abs(&want[r.clone()]).max(floor);
+            let err = got[r.clone()]
+                .iter()
+                .zip(&want[r])
+                .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+            assert!(
+                err <= 5e-3 * scale,
+                "{what} {aux:?} {name} grads of {}: max error {err:e} on a scale of {scale:e}",
+                e.name
+            );
+        }
         // Adam moves each parameter by about lr per step whatever the gradient's size, so
         // parameters agree to a fraction of lr.
         let want = c.read(pc.params.view()).unwrap();
@@ -304,6 +323,51 @@ fn gpu_tuned_path_gives_the_cpu_update() {
         for (k, name) in [
             (KernelSet::V2, "gpu-tuned v2"),
             (KernelSet::V1, "gpu-tuned v1"),
+        ] {
+            g.set_kernels(k);
+            check_same_update(g, &cfg, 1, name);
+        }
+    }));
+    g.set_tuning(None);
+    g.set_kernels(kernels);
+    if let Err(e) = r {
+        std::panic::resume_unwind(e);
+    }
+}
+
+/// The same at the paper's layer sizes (32 filters, 84 x 84 crops so the fc reads 32 x 35 x 35,
+/// F = 50, hidden and aux hidden 1024, 6 actions) at batch 4, with both kernel generations: the
+/// kernels' tiles meet the real channel and feature counts. With learning rates of zero: Adam's
+/// first step is ±lr for any gradient, so at these widths the many coordinates whose gradient is
+/// rounding noise move the critic apart on the two backends, and the actor's and aux gradients,
+/// taken after the critic's step, differ by percents (seen: 6% on the actor with lr = 1e-3, both
+/// kernel generations alike). Unmoved parameters keep every gradient of the update comparable.
+#[test]
+fn gpu_tuned_path_gives_the_cpu_update_at_the_paper_layer_shapes() {
+    let mut guard = gpu();
+    let g = guard.as_mut().unwrap();
+    g.set_tuning(Some(Tuning::Gpu));
+    let obs = ObsSpec::Pixels {
+        stack: 3,
+        image: 84,
+        mode: AugmentMode::Crop,
+    };
+    let cfg = AgentConfig {
+        action_dim: 6,
+        hidden: 1024,
+        aux_hidden: 1024,
+        feature_dim: 50,
+        filters: 32,
+        lr: 0.0,
+        encoder_lr: 0.0,
+        alpha_lr: 0.0,
+        ..tiny(obs, Some(&PCR), 4)
+    };
+    let kernels = g.kernels();
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        for (k, name) in [
+            (KernelSet::V2, "paper shapes v2"),
+            (KernelSet::V1, "paper shapes v1"),
         ] {
             g.set_kernels(k);
             check_same_update(g, &cfg, 1, name);
