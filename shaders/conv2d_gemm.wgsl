@@ -59,6 +59,28 @@ fn lane_pixels(t: u32, lx: u32) -> vec4<u32> {
     return vec4<u32>(b, b + 16u, b + 32u, b + 48u);
 }
 
+// One staged step of the fwd / dx tile: lane (lx, ly)'s 4 pixels (16 apart) x 8 channels, as
+// acc[2j + h] for pixel j and channels 4h..4h+3.
+fn tile_step(lx: u32, ly: u32, acc: ptr<function, array<vec4<f32>, 8>>) {
+    for (var k = 0u; k < KS; k++) {
+        let xr = k * TP + lx;
+        let x0 = sx[xr];
+        let x1 = sx[xr + 16u];
+        let x2 = sx[xr + 32u];
+        let x3 = sx[xr + 48u];
+        let wa = sw[k * 8u + ly * 2u];
+        let wb = sw[k * 8u + ly * 2u + 1u];
+        (*acc)[0] = fma(vec4<f32>(x0), wa, (*acc)[0]);
+        (*acc)[1] = fma(vec4<f32>(x0), wb, (*acc)[1]);
+        (*acc)[2] = fma(vec4<f32>(x1), wa, (*acc)[2]);
+        (*acc)[3] = fma(vec4<f32>(x1), wb, (*acc)[3]);
+        (*acc)[4] = fma(vec4<f32>(x2), wa, (*acc)[4]);
+        (*acc)[5] = fma(vec4<f32>(x2), wb, (*acc)[5]);
+        (*acc)[6] = fma(vec4<f32>(x3), wa, (*acc)[6]);
+        (*acc)[7] = fma(vec4<f32>(x3), wb, (*acc)[7]);
+    }
+}
+
 fn gemm_fwd(wg: vec3<u32>, li: u32, s: u32) {
     let hw = p.h * p.w;
     let hwo = p.ho * p.wo;
@@ -95,23 +117,7 @@ fn gemm_fwd(wg: vec3<u32>, li: u32, s: u32) {
             sw[r] = v;
         }
         workgroupBarrier();
-        for (var k = 0u; k < KS; k++) {
-            let xr = k * TP + lx;
-            let x0 = sx[xr];
-            let x1 = sx[xr + 16u];
-            let x2 = sx[xr + 32u];
-            let x3 = sx[xr + 48u];
-            let wa = sw[k * 8u + ly * 2u];
-            let wb = sw[k * 8u + ly * 2u + 1u];
-            acc[0] = fma(vec4<f32>(x0), wa, acc[0]);
-            acc[1] = fma(vec4<f32>(x0), wb, acc[1]);
-            acc[2] = fma(vec4<f32>(x1), wa, acc[2]);
-            acc[3] = fma(vec4<f32>(x1), wb, acc[3]);
-            acc[4] = fma(vec4<f32>(x2), wa, acc[4]);
-            acc[5] = fma(vec4<f32>(x2), wb, acc[5]);
-            acc[6] = fma(vec4<f32>(x3), wa, acc[6]);
-            acc[7] = fma(vec4<f32>(x3), wb, acc[7]);
-        }
+        tile_step(lx, ly, &acc);
         workgroupBarrier();
     }
     let q = lane_pixels(wg.x, lx);
@@ -187,23 +193,7 @@ fn conv2d_dx_gemm_s1(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invoca
             sw[r] = v;
         }
         workgroupBarrier();
-        for (var k = 0u; k < KS; k++) {
-            let xr = k * TP + lx;
-            let x0 = sx[xr];
-            let x1 = sx[xr + 16u];
-            let x2 = sx[xr + 32u];
-            let x3 = sx[xr + 48u];
-            let wa = sw[k * 8u + ly * 2u];
-            let wb = sw[k * 8u + ly * 2u + 1u];
-            acc[0] = fma(vec4<f32>(x0), wa, acc[0]);
-            acc[1] = fma(vec4<f32>(x0), wb, acc[1]);
-            acc[2] = fma(vec4<f32>(x1), wa, acc[2]);
-            acc[3] = fma(vec4<f32>(x1), wb, acc[3]);
-            acc[4] = fma(vec4<f32>(x2), wa, acc[4]);
-            acc[5] = fma(vec4<f32>(x2), wb, acc[5]);
-            acc[6] = fma(vec4<f32>(x3), wa, acc[6]);
-            acc[7] = fma(vec4<f32>(x3), wb, acc[7]);
-        }
+        tile_step(lx, ly, &acc);
         workgroupBarrier();
     }
     let q = lane_pixels(wg.x, lx);

@@ -317,15 +317,17 @@ fn gpu_tuned_path_gives_the_cpu_update() {
         "conv1 bias sum unsplit"
     );
     assert!(g.k_splits(1, 4 * 27 * 27) > 1, "encoder fc unsplit");
-    // Both kernel generations: the GPU-shaped convolutions (v2, split over pixels) and the first.
+    check_gpu_tuned_update(g, &cfg, "gpu-tuned");
+}
+
+/// One update under GPU tuning with each kernel generation (the GPU-shaped convolutions, v2, split
+/// over pixels, and the first), against the CPU; the backend's tuning and kernels restored after.
+fn check_gpu_tuned_update(g: &mut GpuBackend, cfg: &AgentConfig, what: &str) {
     let kernels = g.kernels();
     let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        for (k, name) in [
-            (KernelSet::V2, "gpu-tuned v2"),
-            (KernelSet::V1, "gpu-tuned v1"),
-        ] {
+        for (k, name) in [(KernelSet::V2, "v2"), (KernelSet::V1, "v1")] {
             g.set_kernels(k);
-            check_same_update(g, &cfg, 1, name);
+            check_same_update(g, cfg, 1, &format!("{what} {name}"));
         }
     }));
     g.set_tuning(None);
@@ -363,21 +365,7 @@ fn gpu_tuned_path_gives_the_cpu_update_at_the_paper_layer_shapes() {
         alpha_lr: 0.0,
         ..tiny(obs, Some(&PCR), 4)
     };
-    let kernels = g.kernels();
-    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        for (k, name) in [
-            (KernelSet::V2, "paper shapes v2"),
-            (KernelSet::V1, "paper shapes v1"),
-        ] {
-            g.set_kernels(k);
-            check_same_update(g, &cfg, 1, name);
-        }
-    }));
-    g.set_tuning(None);
-    g.set_kernels(kernels);
-    if let Err(e) = r {
-        std::panic::resume_unwind(e);
-    }
+    check_gpu_tuned_update(g, &cfg, "paper shapes");
 }
 
 /// Central differences of `loss` over the `k` largest-gradient coordinates of every tensor of
