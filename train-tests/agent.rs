@@ -245,9 +245,6 @@ fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, what: 
         assert_close(&format!("{what} {aux:?} {name} grads"), &got, &want, 2e-3);
         // Tensor by tensor too, each on its own scale (floored at 1e-3 of the set's, for tensors
         // whose gradient is all but zero), so a small tensor's error is not lost in a large one's.
-        // 5e-3: at the paper's layer sizes enc.conv1.w differs by 2.8e-3 of its scale on every GPU
-        // path alike (software tuning, v1 and v2 to four digits; so at 307b494 too), a GPU-CPU
-        // difference upstream of the conv kernels whose cause is not yet found.
         let floor = 1e-3 * max_abs(&want);
         for e in pc.spec().entries() {
             let r = e.off..e.off + e.len;
@@ -257,7 +254,7 @@ fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, what: 
                 .zip(&want[r])
                 .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
             assert!(
-                err <= 5e-3 * scale,
+                err <= 2e-3 * scale,
                 "{what} {aux:?} {name} grads of {}: max error {err:e} on a scale of {scale:e}",
                 e.name
             );
@@ -337,7 +334,7 @@ fn check_gpu_tuned_update(g: &mut GpuBackend, cfg: &AgentConfig, what: &str) {
     }
 }
 
-/// The same at the paper's layer sizes (32 filters, 84 x 84 crops so the fc reads 32 x 35 x 35,
+/// The same at the paper's layer sizes (32 filters, 84 x 84 crops of 100 so the fc reads 32 x 35 x 35,
 /// F = 50, hidden and aux hidden 1024, 6 actions) at batch 4, with both kernel generations: the
 /// kernels' tiles meet the real channel and feature counts. With learning rates of zero: Adam's
 /// first step is ±lr for any gradient, so at these widths the many coordinates whose gradient is
@@ -351,7 +348,7 @@ fn gpu_tuned_path_gives_the_cpu_update_at_the_paper_layer_shapes() {
     g.set_tuning(Some(Tuning::Gpu));
     let obs = ObsSpec::Pixels {
         stack: 3,
-        image: 84,
+        image: 100,
         mode: AugmentMode::Crop,
     };
     let cfg = AgentConfig {
