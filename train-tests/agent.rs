@@ -341,6 +341,10 @@ fn check_gpu_tuned_update(g: &mut GpuBackend, cfg: &AgentConfig, what: &str) {
 /// rounding noise move the critic apart on the two backends, and the actor's and aux gradients,
 /// taken after the critic's step, differ by percents (seen: 6% on the actor with lr = 1e-3, both
 /// kernel generations alike). Unmoved parameters keep every gradient of the update comparable.
+/// Crops of 100 into 84, not 84 into 68: there, one of conv1's 123,008 pre-activations is 1.5e-8
+/// on the GPU and 0 on the CPU, so its ReLU passes a gradient of 0.005 on one backend only, and
+/// conv0's and conv1's gradients differ by 1% (every other tensor, and every activation, within
+/// 1e-4): a kink of the loss, not a kernel error.
 #[test]
 fn gpu_tuned_path_gives_the_cpu_update_at_the_paper_layer_shapes() {
     let mut guard = gpu();
