@@ -2,7 +2,7 @@
 //! differences.
 use crate::common::*;
 use pcr_gpu::backend::cpu::{linear::matmul, CpuBackend};
-use pcr_gpu::backend::gpu::{vec_nn_ok, MatmulKernel};
+use pcr_gpu::backend::gpu::{gemm_k_splits, vec_nn_ok, MatmulKernel};
 use pcr_gpu::backend::{
     Axes, Backend, Epilogue, LinearBwd, LinearFwd, LinearOps, Matmul, MatmulShape, Ops,
 };
@@ -83,7 +83,12 @@ fn shapes() -> Vec<MatmulShape> {
 /// Every kernel that can run the shape (the vec kernels need 4-aligned dimensions; the test views
 /// start at offset 0).
 fn kernels_for(s: MatmulShape) -> Vec<MatmulKernel> {
-    let mut v = vec![MatmulKernel::Reg, MatmulKernel::Rows, MatmulKernel::Tiled];
+    let mut v = vec![
+        MatmulKernel::Reg,
+        MatmulKernel::Rows,
+        MatmulKernel::Tiled,
+        MatmulKernel::Gemm,
+    ];
     let mut c = CpuBackend::new();
     let a = c.alloc_f32(s.m * s.k).unwrap().view();
     let b = c.alloc_f32(s.k * s.n).unwrap().view();
@@ -121,6 +126,79 @@ fn matmul_odd_shapes_gpu_matches_cpu() {
             gpu_vs_cpu(10 * i as u64, s, i % 2 == 0, i % 3 == 0, kernel);
         }
     }
+}
+
+/// matmul_gemm reads vec4s only where a view and its stride are 4-aligned: views at offsets 0, 1,
+/// 3 and 4 (each operand and c), 4-aligned and odd sizes, every transpose, split along k (k >= 2048)
+/// and not,
+/// against the CPU.
+#[test]
+fn matmul_gemm_at_any_view_offset() {
+    let mut g = gpu();
+    let mut c = CpuBackend::new();
+    let mut seed = 900;
+    for &(m, n, k) in &[(20, 36, 2300), (9, 70, 40), (66, 4, 2100), (1, 8, 260)] {
+        for (ta, tb) in [(false, false), (false, true), (true, false), (true, true)] {
+            let s = MatmulShape {
+                m,
+                n,
+                k,
+                trans_a: ta,
+                trans_b: tb,
+            };
+            for (oa, ob, oc) in [(0, 0, 0), (1, 0, 3), (0, 3, 1), (4, 4, 4)] {
+                seed += 10;
+                let pad = |off: usize, v: Vec<f32>| [vec![7.0; off], v].concat();
+                let a = pad(oa, to32(&randv(seed, m * k, 1.0)));
+                let b = pad(ob, to32(&randv(seed + 1, k * n, 1.0)));
+                let c0 = pad(oc, to32(&randv(seed + 2, m * n, 1.0)));
+                let (ac, ag) = up2(&mut c, &mut g, &a);
+                let (bc, bg) = up2(&mut c, &mut g, &b);
+                let (cc, cg) = init2(&mut c, &mut g, &c0);
+                let p = |a: pcr_gpu::backend::Buf,
+                         b: pcr_gpu::backend::Buf,
+                         cb: pcr_gpu::backend::Buf| {
+                    Matmul {
+                        a: a.slice(oa, m * k),
+                        b: b.slice(ob, k * n),
+                        bias: None,
+                        c: cb.slice(oc, m * n),
+                        shape: s,
+                        acc: seed % 20 == 0,
+                        epilogue: Epilogue::None,
+                    }
+                };
+                c.matmul(p(ac, bc, cc)).unwrap();
+                g.matmul_with(MatmulKernel::Gemm, p(ag, bg, cg)).unwrap();
+                let (want, got) = (read(&mut c, cc), read(&mut *g, cg));
+                assert_eq!(&got[..oc], &want[..oc], "{s:?}: before c's view");
+                assert_close32(
+                    &format!("gemm {s:?} offsets {oa} {ob} {oc}"),
+                    &got[oc..],
+                    &want[oc..],
+                    GPU_TOL,
+                );
+            }
+        }
+    }
+}
+
+/// v2's split policy: k at least the minimum (never below 256) and fewer tiles than twice the units
+/// it aims at; as many splits as keep tiles x splits within that, each at least 128 deep, at most 64.
+#[test]
+fn gemm_splits_follow_the_policy() {
+    // The encoder fc at batch 512: 8 x 1 tiles over k = 39200.
+    assert_eq!(gemm_k_splits(8, 39200, 2048), 33);
+    // A head at batch 512 (8 tiles, k = 1024): split only under a lower minimum.
+    assert_eq!(gemm_k_splits(8, 1024, 2048), 1);
+    assert_eq!(gemm_k_splits(8, 1024, 256), 8);
+    // The hidden layers' weight gradient at batch 512 (16 x 16 tiles): doubling would pass 264.
+    assert_eq!(gemm_k_splits(256, 512, 256), 1);
+    assert_eq!(gemm_k_splits(100, 512, 256), 2);
+    // Never below k = 256, nor shallower than 128 a split, nor more than 64.
+    assert_eq!(gemm_k_splits(1, 255, 0), 1);
+    assert_eq!(gemm_k_splits(1, 300, 0), 2);
+    assert_eq!(gemm_k_splits(1, 1 << 20, 2048), 64);
 }
 
 #[test]

@@ -41,12 +41,14 @@ timeout 150 "$pack/bin/train-tests" gpu --test-threads 2 >"$out/train-tests-gpu.
 echo "train-tests (gpu) exit $?: $(grep -E '^test result' "$out/train-tests-gpu.txt" | tail -1)" | tee -a "$out/log.txt"
 
 : >"$out/bench-update.jsonl"
-# Each line is tagged with the kernel set it ran ("kernels": "v2" or "v1").
+# Each line is tagged with the kernel set it ran ("kernels": "v2", "v1", or "v2-split256": v2 with
+# matmul K-splits from k = 256 rather than 2048, PCR_SPLIT_MIN_K, the A/B docs/kernels.md asks for).
 bench() {  # kernels variant batch image iters [extra args]
-    local k=$1 v=$2 n=$3 i=$4 it=$5
+    local tag=$1 v=$2 n=$3 i=$4 it=$5 k=$1 split=2048
     shift 5
-    PCR_KERNELS=$k timeout 90 "$bin" bench update --backend gpu --variant "$v" --batch "$n" --image-size "$i" --iters "$it" "$@" \
-        2>>"$out/log.txt" | tail -1 | sed "s/^{/{\"kernels\":\"$k\",/"
+    if [ "$tag" = v2-split256 ]; then k=v2 split=256; fi
+    PCR_SPLIT_MIN_K=$split PCR_KERNELS=$k timeout 90 "$bin" bench update --backend gpu --variant "$v" --batch "$n" --image-size "$i" --iters "$it" "$@" \
+        2>>"$out/log.txt" | tail -1 | sed "s/^{/{\"kernels\":\"$tag\",/"
 }
 for case in "pcr 512 108" "rad 512 108" "pcr 128 84" "rad 128 84"; do
     set -- $case
@@ -54,6 +56,7 @@ for case in "pcr 512 108" "rad 512 108" "pcr 128 84" "rad 128 84"; do
     log "bench update $1 batch $2 image $3, kernels v2 and v1"
     bench v2 "$1" "$2" "$3" 20 >>"$out/bench-update.jsonl"
     [ "$1" = pcr ] && bench v1 "$1" "$2" "$3" 20 >>"$out/bench-update.jsonl"
+    [ "$1 $2" = "pcr 512" ] && bench v2-split256 "$1" "$2" "$3" 20 >>"$out/bench-update.jsonl"
     if [ -f "$pack/benches/torch_reference.py" ] && $py -c 'import torch, sys; sys.exit(0 if torch.cuda.is_available() else 1)' 2>/dev/null; then
         for prec in default strict; do
             timeout 90 $py "$pack/benches/torch_reference.py" --device cuda --precision "$prec" --variant "$1" --batch "$2" --image-size "$3" --iters 20 2>>"$out/log.txt" | tail -1 >>"$out/bench-update.jsonl"

@@ -229,3 +229,174 @@ fn matmul_vec_nn(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation
         store4(wg.z, row0 + i, col0, 1u, acc[i]);
     }
 }
+
+// ---- matmul_gemm: the GPU-shaped GEMM (kernel generation v2) ----
+// A 64 x 64 tile of c per workgroup of 128 invocations; invocation (tx, ty) = (li % 8, li / 8) owns
+// the contiguous 4 x 8 block at rows 4ty.., columns 8tx.. . Each k step (BK) stages both operands
+// into workgroup memory as [k][row or column], vec4-packed, so the inner loop reads one vec4 of a
+// and two of b for 32 FMAs. Staging puts consecutive invocations along whichever of an operand's
+// dimensions is contiguous in memory (k for x and weights read as W^T, rows or columns for dY^T
+// and X in the weight gradient), so a warp's loads coalesce, and reads vec4s where the view and
+// stride are 4-aligned (flags bits 5 and 6, set by the host). Two staging buffers: step s + 1's
+// global loads are in flight while step s computes, one barrier a step. kc (the k of one split)
+// is a multiple of BK, so every split starts 4-aligned.
+var<workgroup> ga: array<vec4<f32>, 2u * BK * TILE / 4u>;   // [buffer][k][row / 4]
+var<workgroup> gb: array<vec4<f32>, 2u * BK * TILE / 4u>;   // [buffer][k][column / 4]
+
+// Element (i, kk) of op(a) and (kk, j) of op(b), zero outside the matrix or past kend.
+fn a_at(i: u32, kk: u32, kend: u32) -> f32 {
+    if (i >= p.m || kk >= kend) { return 0.0; }
+    return a[p.a_off + i * p.rsa + kk * p.csa];
+}
+fn b_at(kk: u32, j: u32, kend: u32) -> f32 {
+    if (j >= p.n || kk >= kend) { return 0.0; }
+    return b[p.b_off + kk * p.rsb + j * p.csb];
+}
+
+// Staging item e (0 or 1) of invocation li for the step at k0: 4 consecutive values along the
+// operand's contiguous dimension. Returns them with their place: (k, vec4 slot) when the four run
+// along rows/columns, or (k of the first, row/column) when they run along k.
+struct Item { v: vec4<f32>, t: u32, q: u32 }
+
+fn a_item(li: u32, e: u32, row_base: u32, k0: u32, kend: u32) -> Item {
+    let v = li + 128u * e;
+    if (p.csa == 1u) {
+        // Along k: 4 values of row q at k0 + 4*(v % 4).
+        let q = v / 4u;
+        let t = 4u * (v % 4u);
+        let i = row_base + q;
+        let kk = k0 + t;
+        if ((p.flags & 32u) != 0u && i < p.m && kk + 3u < kend) {
+            return Item(a4[(p.a_off + i * p.rsa + kk) / 4u], t, q);
+        }
+        return Item(vec4<f32>(a_at(i, kk, kend), a_at(i, kk + 1u, kend), a_at(i, kk + 2u, kend),
+                              a_at(i, kk + 3u, kend)), t, q);
+    }
+    // Along rows: rows 4*(v % 16).. at k0 + v / 16.
+    let t = v / 16u;
+    let q = v % 16u;
+    let i = row_base + 4u * q;
+    let kk = k0 + t;
+    if ((p.flags & 32u) != 0u && i + 3u < p.m && kk < kend) {
+        return Item(a4[(p.a_off + i + kk * p.csa) / 4u], t, q);
+    }
+    return Item(vec4<f32>(a_at(i, kk, kend), a_at(i + 1u, kk, kend), a_at(i + 2u, kk, kend),
+                          a_at(i + 3u, kk, kend)), t, q);
+}
+
+fn b_item(li: u32, e: u32, col_base: u32, k0: u32, kend: u32) -> Item {
+    let v = li + 128u * e;
+    if (p.rsb == 1u) {
+        let q = v / 4u;
+        let t = 4u * (v % 4u);
+        let j = col_base + q;
+        let kk = k0 + t;
+        if ((p.flags & 64u) != 0u && j < p.n && kk + 3u < kend) {
+            return Item(b4[(p.b_off + j * p.csb + kk) / 4u], t, q);
+        }
+        return Item(vec4<f32>(b_at(kk, j, kend), b_at(kk + 1u, j, kend), b_at(kk + 2u, j, kend),
+                              b_at(kk + 3u, j, kend)), t, q);
+    }
+    let t = v / 16u;
+    let q = v % 16u;
+    let j = col_base + 4u * q;
+    let kk = k0 + t;
+    if ((p.flags & 64u) != 0u && j + 3u < p.n && kk < kend) {
+        return Item(b4[(p.b_off + kk * p.rsb + j) / 4u], t, q);
+    }
+    return Item(vec4<f32>(b_at(kk, j, kend), b_at(kk, j + 1u, kend), b_at(kk, j + 2u, kend),
+                          b_at(kk, j + 3u, kend)), t, q);
+}
+
+// Writes an item into staging buffer `buf` ([k][TILE / 4] vec4s): whole when it runs along
+// rows/columns, one component into each of 4 k rows when it runs along k.
+fn put_a(buf: u32, it: Item) {
+    let base = buf * BK * (TILE / 4u);
+    if (p.csa == 1u) {
+        for (var j = 0u; j < 4u; j++) {
+            ga[base + (it.t + j) * (TILE / 4u) + it.q / 4u][it.q % 4u] = it.v[j];
+        }
+    } else {
+        ga[base + it.t * (TILE / 4u) + it.q] = it.v;
+    }
+}
+fn put_b(buf: u32, it: Item) {
+    let base = buf * BK * (TILE / 4u);
+    if (p.rsb == 1u) {
+        for (var j = 0u; j < 4u; j++) {
+            gb[base + (it.t + j) * (TILE / 4u) + it.q / 4u][it.q % 4u] = it.v[j];
+        }
+    } else {
+        gb[base + it.t * (TILE / 4u) + it.q] = it.v;
+    }
+}
+
+@compute @workgroup_size(128)
+fn matmul_gemm(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    let row_base = wg.y * TILE;
+    let col_base = wg.x * TILE;
+    let tx = li % 8u;
+    let ty = li / 8u;
+    let kr = k_range(wg.z);
+    // Rows 4ty..4ty+3 (one vec4 each): columns 8tx..8tx+3 in c?0, 8tx+4.. in c?1.
+    var c00 = vec4<f32>(0.0); var c01 = vec4<f32>(0.0);
+    var c10 = vec4<f32>(0.0); var c11 = vec4<f32>(0.0);
+    var c20 = vec4<f32>(0.0); var c21 = vec4<f32>(0.0);
+    var c30 = vec4<f32>(0.0); var c31 = vec4<f32>(0.0);
+    // Row sums of op(a) (flags bit 4): the first column of workgroups, the lanes with tx = 0.
+    let sums = (p.flags & 16u) != 0u && wg.x == 0u && tx == 0u;
+    var rs = vec4<f32>(0.0);
+    var cur = 0u;
+    if (kr.x < kr.y) {
+        put_a(0u, a_item(li, 0u, row_base, kr.x, kr.y));
+        put_a(0u, a_item(li, 1u, row_base, kr.x, kr.y));
+        put_b(0u, b_item(li, 0u, col_base, kr.x, kr.y));
+        put_b(0u, b_item(li, 1u, col_base, kr.x, kr.y));
+    }
+    workgroupBarrier();
+    for (var k0 = kr.x; k0 < kr.y; k0 += BK) {
+        let next = k0 + BK < kr.y;
+        var na0: Item; var na1: Item; var nb0: Item; var nb1: Item;
+        if (next) {
+            na0 = a_item(li, 0u, row_base, k0 + BK, kr.y);
+            na1 = a_item(li, 1u, row_base, k0 + BK, kr.y);
+            nb0 = b_item(li, 0u, col_base, k0 + BK, kr.y);
+            nb1 = b_item(li, 1u, col_base, k0 + BK, kr.y);
+        }
+        let base = cur * BK * (TILE / 4u);
+        for (var t = 0u; t < BK; t++) {
+            let s = base + t * (TILE / 4u);
+            let av = ga[s + ty];
+            let b0 = gb[s + 2u * tx];
+            let b1 = gb[s + 2u * tx + 1u];
+            c00 = fma(vec4<f32>(av.x), b0, c00); c01 = fma(vec4<f32>(av.x), b1, c01);
+            c10 = fma(vec4<f32>(av.y), b0, c10); c11 = fma(vec4<f32>(av.y), b1, c11);
+            c20 = fma(vec4<f32>(av.z), b0, c20); c21 = fma(vec4<f32>(av.z), b1, c21);
+            c30 = fma(vec4<f32>(av.w), b0, c30); c31 = fma(vec4<f32>(av.w), b1, c31);
+            if (sums) { rs += av; }
+        }
+        if (next) {
+            put_a(1u - cur, na0);
+            put_a(1u - cur, na1);
+            put_b(1u - cur, nb0);
+            put_b(1u - cur, nb1);
+        }
+        workgroupBarrier();
+        cur = 1u - cur;
+    }
+    let row = row_base + 4u * ty;
+    let col = col_base + 8u * tx;
+    store4(wg.z, row, col, 1u, c00); store4(wg.z, row, col + 4u, 1u, c01);
+    store4(wg.z, row + 1u, col, 1u, c10); store4(wg.z, row + 1u, col + 4u, 1u, c11);
+    store4(wg.z, row + 2u, col, 1u, c20); store4(wg.z, row + 2u, col + 4u, 1u, c21);
+    store4(wg.z, row + 3u, col, 1u, c30); store4(wg.z, row + 3u, col + 4u, 1u, c31);
+    if (sums) {
+        for (var j = 0u; j < 4u; j++) {
+            if (row + j < p.m) {
+                var v = rs[j];
+                if ((p.flags & 1u) != 0u) { v += c[p.sums_off + row + j]; }
+                c[p.sums_off + row + j] = v;
+            }
+        }
+    }
+}

@@ -31,6 +31,8 @@ pub enum MatmulKernel {
     Rows,
     VecNN,
     Tiled,
+    /// The GPU-shaped GEMM of kernel generation v2 (docs/kernels.md).
+    Gemm,
 }
 
 impl std::str::FromStr for MatmulKernel {
@@ -42,8 +44,9 @@ impl std::str::FromStr for MatmulKernel {
             "rows" => Ok(MatmulKernel::Rows),
             "vec" => Ok(MatmulKernel::VecNN),
             "tiled" => Ok(MatmulKernel::Tiled),
+            "gemm" => Ok(MatmulKernel::Gemm),
             _ => Err(crate::Error::Config(format!(
-                "PCR_MATMUL={s}: expected reg, rows, vec or tiled (or unset it)"
+                "PCR_MATMUL={s}: expected reg, rows, vec, tiled or gemm (or unset it)"
             ))),
         }
     }
@@ -56,6 +59,7 @@ impl MatmulKernel {
             MatmulKernel::Rows => Kernel::MatmulRows,
             MatmulKernel::VecNN => Kernel::MatmulVecNn,
             MatmulKernel::Tiled => Kernel::MatmulTiled,
+            MatmulKernel::Gemm => Kernel::MatmulGemm,
         }
     }
 
@@ -63,7 +67,9 @@ impl MatmulKernel {
     fn grid(self, s: MatmulShape) -> (usize, usize) {
         match self {
             MatmulKernel::Rows | MatmulKernel::VecNN => (s.n.div_ceil(256), s.m.div_ceil(8)),
-            MatmulKernel::Reg | MatmulKernel::Tiled => (s.n.div_ceil(TILE), s.m.div_ceil(TILE)),
+            MatmulKernel::Reg | MatmulKernel::Tiled | MatmulKernel::Gemm => {
+                (s.n.div_ceil(TILE), s.m.div_ceil(TILE))
+            }
         }
     }
 }
@@ -89,7 +95,9 @@ impl GpuBackend {
             Some(k) => return k,
             None => {}
         }
-        if self.tuning() == Tuning::Gpu {
+        if self.gpu_kernels() {
+            MatmulKernel::Gemm
+        } else if self.tuning() == Tuning::Gpu {
             MatmulKernel::Tiled
         } else if vec_nn_ok(a, b, s) {
             MatmulKernel::VecNN
@@ -121,22 +129,51 @@ impl GpuBackend {
         if s.m == 0 || s.n == 0 {
             return Ok(());
         }
-        let (rsa, csa) = if s.trans_a { (1, s.m) } else { (s.k, 1) };
-        let (rsb, csb) = if s.trans_b { (1, s.k) } else { (s.n, 1) };
+        let (mut rsa, csa) = if s.trans_a { (1, s.m) } else { (s.k, 1) };
+        let (rsb, mut csb) = if s.trans_b { (1, s.k) } else { (s.n, 1) };
         let (gx, gy) = kernel.grid(s);
+        let gemm = kernel == MatmulKernel::Gemm;
         // A ReLU needs the whole sum, so a matmul with one is never split (the Mlp layers that
-        // have one are k <= 1024, below any split).
+        // have one are k <= 1024: the v1 policy never splits them, v2's would).
         let splits = match epilogue {
             Epilogue::Relu | Epilogue::ReluMask(_) => 1,
+            _ if gemm => gemm_k_splits(gx * gy, s.k, self.split_min_k),
             _ => self.k_splits(gx * gy, s.k),
         };
-        let kc = s.k.div_ceil(splits).max(1);
+        // matmul_gemm's splits start on a staging step, so its vec4 reads along k stay aligned.
+        let step = if gemm { BK } else { 1 };
+        let kc = s.k.div_ceil(splits).next_multiple_of(step).max(1);
         let splits = s.k.div_ceil(kc).max(1);
+        let mut flags = 0;
+        if gemm {
+            // A single row (column) is never offset by its stride: zero it, so the stride does not
+            // stop the vec4 reads along k.
+            if s.m == 1 {
+                rsa = 0;
+            }
+            if s.n == 1 {
+                csb = 0;
+            }
+            // Bits 5 and 6: the operand's view and its stride across the contiguous dimension
+            // are 4-aligned (the contiguous one is the kernel's test: k when csa (rsb) is 1).
+            let across = |contig_k: bool, along_mn: usize, along_k: usize| {
+                if contig_k {
+                    along_mn
+                } else {
+                    along_k
+                }
+            };
+            let a_vec = a.off.is_multiple_of(4) && across(csa == 1, rsa, csa).is_multiple_of(4);
+            let b_vec = b.off.is_multiple_of(4) && across(rsb == 1, csb, rsb).is_multiple_of(4);
+            flags |= (a_vec as u32) << 5 | (b_vec as u32) << 6;
+        }
         // The tiled kernel sums the rows of a as it stages them, into c's buffer, when it runs
         // unsplit; otherwise sum_axes does, after.
         let (fused_sums, later_sums) = match epilogue {
             Epilogue::RowSums(v)
-                if kernel == MatmulKernel::Tiled && splits == 1 && v.buf == c.buf =>
+                if matches!(kernel, MatmulKernel::Tiled | MatmulKernel::Gemm)
+                    && splits == 1
+                    && v.buf == c.buf =>
             {
                 (Some(v), None)
             }
@@ -144,11 +181,12 @@ impl GpuBackend {
             _ => (None, None),
         };
         // Split partials go to scratch slabs and are added into c by a tree reduction afterwards.
-        let (out, out_off, flags) = if splits > 1 {
-            let scratch = self.scratch(splits * s.m * s.n)?;
-            (scratch, 0, (bias.is_some() as u32) << 1)
+        let (out, out_off) = if splits > 1 {
+            flags |= (bias.is_some() as u32) << 1;
+            (self.scratch(splits * s.m * s.n)?, 0)
         } else {
-            (c.buf, c.off, acc as u32 | (bias.is_some() as u32) << 1)
+            flags |= acc as u32 | (bias.is_some() as u32) << 1;
+            (c.buf, c.off)
         };
         // The mask takes the bias's binding (a masked matmul has no bias).
         let (flags, bias) = match epilogue {
@@ -215,6 +253,27 @@ impl GpuBackend {
         } else {
             (want / tiles).min(k / 512).clamp(1, 64)
         }
+    }
+}
+
+/// The compute units v2's split policy aims to fill twice over: an H100's 132 SMs (wgpu does not
+/// report a device's count; fewer units only make the splits finer than they need be).
+pub const GEMM_UNITS: usize = 132;
+
+/// The shortest k v2 splits by default. Each split costs a reduction dispatch; below 2048 (the
+/// heads and the first layers' input gradients, k = 1024; the weight gradients, k = batch) the
+/// estimated gain on an H100 is under 1% of an update against about 25 more dispatches a pcr
+/// update, so these wait for a measurement (`PCR_SPLIT_MIN_K=256`, in scripts/device-check.sh).
+pub const GEMM_SPLIT_MIN_K: usize = 2048;
+
+/// v2's K-splits: when k >= `min_k` and the output tiles are fewer than 2 x [`GEMM_UNITS`], as many
+/// splits as keep the tiles x splits within that, each at least 128 deep, at most 64.
+pub fn gemm_k_splits(tiles: usize, k: usize, min_k: usize) -> usize {
+    let want = 2 * GEMM_UNITS;
+    if tiles >= want || k < min_k.max(256) {
+        1
+    } else {
+        (want / tiles).min(k / 128).clamp(1, 64)
     }
 }
 

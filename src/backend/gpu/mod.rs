@@ -26,7 +26,7 @@ pub use adapter::{
     adapters, choose_adapter, report, required_limits, summary, AdapterReport, AdapterSummary,
     KernelSet, LimitUse, LimitsMode, Tuning,
 };
-pub use linear::{vec_nn_ok, MatmulKernel};
+pub use linear::{gemm_k_splits, vec_nn_ok, MatmulKernel};
 pub(crate) use uniform::Uniform;
 
 use super::{Backend, Buf, DType, View};
@@ -85,6 +85,8 @@ pub struct GpuBackend {
     dw_splits: Option<usize>,
     /// `PCR_MATMUL`'s kernel, where it applies.
     matmul_forced: Option<linear::MatmulKernel>,
+    /// The shortest k that matmul_gemm splits (`PCR_SPLIT_MIN_K`, default [`linear::GEMM_SPLIT_MIN_K`]).
+    pub(crate) split_min_k: usize,
     /// sum_axes's split partials (apart from `scratch`, whose slabs sum_axes reduces).
     reduce_scratch: Option<Buf>,
     /// Tests: a fixed number of sum_axes splits.
@@ -148,6 +150,14 @@ impl GpuBackend {
             Ok(v) if !v.is_empty() => Some(v.parse()?),
             _ => None,
         };
+        let split_min_k = match std::env::var("PCR_SPLIT_MIN_K") {
+            Ok(v) if !v.is_empty() => v.parse::<usize>().map_err(|_| {
+                Error::Config(format!(
+                    "PCR_SPLIT_MIN_K={v}: expected the shortest k to split, a whole number (or unset it)"
+                ))
+            })?,
+            _ => linear::GEMM_SPLIT_MIN_K,
+        };
         let dw_splits = match std::env::var("PCR_CONV_DW_SPLITS") {
             Ok(v) if !v.is_empty() => Some(v.parse::<usize>().map_err(|_| {
                 Error::Config(format!(
@@ -207,6 +217,7 @@ impl GpuBackend {
             scratch: None,
             dw_splits,
             matmul_forced,
+            split_min_k,
             reduce_scratch: None,
             reduce_splits: None,
             tuning,

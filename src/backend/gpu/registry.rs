@@ -63,6 +63,7 @@ kernels! {
     MatmulRows = "matmul::matmul_rows",
     MatmulVecNn = "matmul::matmul_vec_nn",
     MatmulTiled = "matmul::matmul_tiled",
+    MatmulGemm = "matmul::matmul_gemm",
     SumAxesSerial = "reduce::sum_axes_serial",
     SumAxes = "reduce::sum_axes",
     Conv2dFwdS1 = "conv2d::conv2d_fwd_s1",
