@@ -31,7 +31,12 @@ fn snapshot(dir: &Path) -> BTreeMap<String, Vec<u8>> {
 
 /// Runs and expects failure with one error line containing every `needles`.
 fn fails(args: &[&str], needles: &[&str]) -> String {
-    let o = bin().args(args).output().unwrap();
+    fails_with(&[], args, needles)
+}
+
+/// As [`fails`], with environment variables set.
+fn fails_with(env: &[(&str, &str)], args: &[&str], needles: &[&str]) -> String {
+    let o = bin().envs(env.iter().copied()).args(args).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr).to_string();
     assert!(!o.status.success(), "{args:?} succeeded:\n{err}");
     let lines: Vec<&str> = err
@@ -119,6 +124,31 @@ fn bad_train_input_is_one_line_and_touches_nothing() {
     for (args, needles) in cases {
         fails(&args, &needles);
         assert!(!dir.exists(), "{args:?} created {out}");
+    }
+}
+
+/// The GPU backend's environment switches, read when it opens: a bad value stops the start with one
+/// line naming the variable and what it takes.
+#[test]
+fn bad_gpu_switches_are_one_line() {
+    let args = [
+        "bench",
+        "update",
+        "--batch",
+        "2",
+        "--image-size",
+        "84",
+        "--iters",
+        "1",
+    ];
+    for (var, val, want) in [
+        ("PCR_KERNELS", "v3", "v1"),
+        ("PCR_MATMUL", "fast", "gemm"),
+        ("PCR_SPLIT_MIN_K", "lots", "whole number"),
+        ("PCR_CONV_DW_SPLITS", "-1", "whole number"),
+        ("PCR_TUNING", "max", "gpu"),
+    ] {
+        fails_with(&[(var, val)], &args, &[&format!("{var}={val}"), want]);
     }
 }
 
