@@ -33,12 +33,18 @@ fn augment(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) 
     let r = min(offsets[p.ofs_off + 2u * s], p.max_ofs);
     let col = min(offsets[p.ofs_off + 2u * s + 1u], p.max_ofs);
     let o = p.out;
-    // The plane's elements, strided over the row's nwg.x workgroups.
-    for (var e = wg.x * WG + lid.x; e < p.plane; e += nwg.x * WG) {
-        let xx = e % o;
-        let r1 = e / o;
-        let yy = r1 % o;
-        let c = r1 / o;
+    // The plane's elements, strided over the row's nwg.x workgroups. The element's (channel, row,
+    // column) is carried from one step to the next by adding the stride's own (channel, row,
+    // column) with carries: one division per lane, none per element.
+    let step = nwg.x * WG;
+    let e0 = wg.x * WG + lid.x;
+    let dx = step % o;
+    let dy = (step / o) % o;
+    let dc = step / (o * o);
+    var xx = e0 % o;
+    var yy = (e0 / o) % o;
+    var c = e0 / (o * o);
+    for (var e = e0; e < p.plane; e += step) {
         var sy = yy + r;
         var sx = xx + col;
         var inside = lf < p.nframes;
@@ -54,5 +60,10 @@ fn augment(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) 
             v = f32((w >> (8u * (b & 3u))) & 255u) / 255.0;
         }
         y[p.out_off + row * p.plane + e] = v;
+        xx += dx;
+        yy += dy;
+        if (xx >= o) { xx -= o; yy += 1u; }
+        c += dc;
+        if (yy >= o) { yy -= o; c += 1u; }
     }
 }
