@@ -201,6 +201,139 @@ fn gemm_splits_follow_the_policy() {
     assert_eq!(gemm_k_splits(1, 1 << 20, 2048), 64);
 }
 
+/// The twin Q heads' layers as `matmul_pair`: each kernel, forward (bias, ReLU), input gradient
+/// (ReLU mask, shared input) and weight gradient (acc, row sums beside it), with both twins in one
+/// buffer at a fixed stride. The GPU runs a pair as one dispatch with the bits of two `matmul`
+/// calls, and the CPU's pair is two calls; a pair whose second reads the first's output, or whose
+/// twins are not at one stride, runs as two, in order.
+#[test]
+fn matmul_pair_is_two_matmuls() {
+    use pcr_gpu::backend::Buf;
+    let mut g = gpu();
+    let (m, n, k) = (9, 20, 36);
+    let s = |ta, tb, m, n, k| MatmulShape {
+        m,
+        n,
+        k,
+        trans_a: ta,
+        trans_b: tb,
+    };
+    // Buffers holding both twins: inputs at stride (len + 4), outputs at stride (len + 8).
+    fn both<B: Ops>(b: &mut B, seed: u64, len: usize, gap: usize) -> (Buf, usize) {
+        let v = to32(&randv(seed, 2 * (len + gap), 1.0));
+        (b.upload(&v).unwrap(), len + gap)
+    }
+    type Case = (MatmulShape, Epilogue, bool, bool);
+    // (shape, epilogue kind (its view filled in below), bias, acc)
+    let cases: [Case; 4] = [
+        (s(false, true, m, n, k), Epilogue::Relu, true, false),
+        (
+            s(false, false, m, n, k),
+            Epilogue::ReluMask(dummy()),
+            false,
+            false,
+        ),
+        (
+            s(true, false, m, n, k),
+            Epilogue::RowSums(dummy()),
+            false,
+            true,
+        ),
+        (s(false, true, m, n, k), Epilogue::None, true, true),
+    ];
+    fn dummy() -> pcr_gpu::backend::View {
+        let mut c = CpuBackend::new();
+        c.alloc_f32(1).unwrap().view()
+    }
+    fn run<B: Ops>(b: &mut B, case: Case, seed: u64, pair: bool) -> (Vec<f32>, Option<u64>) {
+        let (sh, epi, bias, acc) = case;
+        let (a, sa) = both(b, seed, sh.m * sh.k, 4);
+        let (w, sw) = both(b, seed + 1, sh.k * sh.n, 4);
+        let (bi, sbi) = both(b, seed + 2, sh.n, 4);
+        let (mask, smask) = both(b, seed + 3, sh.m * sh.n, 0);
+        // [c | sums] per twin, in one buffer.
+        let (out, so) = both(b, seed + 4, sh.m * sh.n + sh.m, 8);
+        let mm = |t: usize| Matmul {
+            a: a.slice(t * sa, sh.m * sh.k),
+            b: w.slice(t * sw, sh.k * sh.n),
+            bias: bias.then(|| bi.slice(t * sbi, sh.n)),
+            c: out.slice(t * so, sh.m * sh.n),
+            shape: sh,
+            acc,
+            epilogue: match epi {
+                Epilogue::ReluMask(_) => Epilogue::ReluMask(mask.slice(t * smask, sh.m * sh.n)),
+                Epilogue::RowSums(_) => Epilogue::RowSums(out.slice(t * so + sh.m * sh.n, sh.m)),
+                e => e,
+            },
+        };
+        let d0 = b.dispatches();
+        if pair {
+            b.matmul_pair([mm(0), mm(1)]).unwrap();
+        } else {
+            b.matmul(mm(0)).unwrap();
+            b.matmul(mm(1)).unwrap();
+        }
+        let d = b.dispatches().zip(d0).map(|(x, y)| x - y);
+        (b.read(out.view()).unwrap(), d)
+    }
+    for (i, &case) in cases.iter().enumerate() {
+        let seed = 700 + 10 * i as u64;
+        let (want, _) = run(&mut CpuBackend::new(), case, seed, false);
+        let (cpu_pair, _) = run(&mut CpuBackend::new(), case, seed, true);
+        assert_eq!(bits(&cpu_pair), bits(&want), "cpu pair {case:?}");
+        for kernel in kernels_for(case.0) {
+            g.set_matmul(Some(kernel));
+            let (apart, d2) = run(&mut *g, case, seed, false);
+            let (fused, d1) = run(&mut *g, case, seed, true);
+            g.set_matmul(None);
+            let what = format!("{kernel:?} {case:?}");
+            assert_eq!(
+                bits(&fused),
+                bits(&apart),
+                "{what}: fused against two calls"
+            );
+            assert_close32(&what, &fused, &want, GPU_TOL);
+            // Row sums the kernel does not fuse run as sum_axes, beside each twin's matmul.
+            assert!(
+                d1 < d2,
+                "{what}: {d1:?} dispatches as a pair, {d2:?} as two"
+            );
+        }
+    }
+    // The second twin reads the first's output (and writes the first's input buffer): the pair
+    // runs in order, as on the CPU.
+    fn dependent<B: Ops>(b: &mut B) -> Vec<f32> {
+        let sh = MatmulShape {
+            m: 4,
+            n: 4,
+            k: 4,
+            trans_a: false,
+            trans_b: true,
+        };
+        let x = b.upload(&to32(&randv(1, 32, 1.0))).unwrap();
+        let w = b.upload(&to32(&randv(2, 16, 1.0))).unwrap();
+        let y = b.alloc_f32(32).unwrap();
+        let first = Matmul {
+            a: x.slice(0, 16),
+            b: w.view(),
+            bias: None,
+            c: y.slice(0, 16),
+            shape: sh,
+            acc: false,
+            epilogue: Epilogue::None,
+        };
+        let second = Matmul {
+            a: y.slice(0, 16),
+            c: x.slice(16, 16),
+            ..first
+        };
+        b.matmul_pair([first, second]).unwrap();
+        b.read(x.view()).unwrap()
+    }
+    let want = dependent(&mut CpuBackend::new());
+    assert_close32("dependent pair", &dependent(&mut *g), &want, GPU_TOL);
+}
+
 #[test]
 fn vec_kernel_refuses_unaligned_views() {
     let mut g = gpu();

@@ -11,6 +11,7 @@
 //   matmul_vec_nn a transposed (stored [k, m]) and b not: per k, one vec4 of b (4 columns) and two
 //                vec4s of a (8 rows) feed 8 vec4 FMAs. Needs 4-aligned views, m and n.
 //   matmul_tiled the 64x64 tile staged through workgroup memory in K-steps of 16, for real GPUs.
+//   matmul_gemm  v2's GEMM for real GPUs (below, and docs/kernels.md).
 // No workgroup memory or barriers except in matmul_tiled: those are costly on lavapipe. There every
 // storage-buffer load, uniform or not, is a loop over the SIMD lanes with a bounds check per lane,
 // and a vec4 load costs about what a scalar one does, so these kernels maximise FMAs per load.
@@ -21,7 +22,8 @@ struct Params {
     m: u32, n: u32, k: u32, flags: u32,
     a_off: u32, b_off: u32, c_off: u32, bias_off: u32,
     rsa: u32, csa: u32, rsb: u32, csb: u32,    // element (i, kk) of op(a) is a[a_off + i*rsa + kk*csa]
-    kc: u32, sums_off: u32, _p1: u32, _p2: u32,     // k per split
+    kc: u32, sums_off: u32, nsplit: u32, a_tw: u32,  // kc: k per split; nsplit: splits per twin
+    b_tw: u32, c_tw: u32, bias_tw: u32, sums_tw: u32,
 }
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
@@ -38,19 +40,38 @@ struct Params {
 // Stores 4 columns col0 + step*j of one row of slab z.
 fn store4(z: u32, row: u32, col0: u32, step: u32, v: vec4<f32>) {
     if (row >= p.m) { return; }
-    let base = p.c_off + z * p.m * p.n + row * p.n;
+    let base = c_base + z * p.m * p.n + row * p.n;
     for (var j = 0u; j < 4u; j++) {
         let col = col0 + step * j;
         if (col < p.n) {
             var x = v[j];
-            if ((p.flags & 2u) != 0u && z == 0u) { x += bias[p.bias_off + col]; }
+            if ((p.flags & 2u) != 0u && z == 0u) { x += bias[bias_base + col]; }
             if ((p.flags & 1u) != 0u) { x += c[base + col]; }
             // The same selects as relu.wgsl, so fused and separate agree bit for bit.
             if ((p.flags & 4u) != 0u) { x = select(x, 0.0, x < 0.0); }
-            if ((p.flags & 8u) != 0u) { x = select(0.0, x, bias[p.bias_off + row * p.n + col] > 0.0); }
+            if ((p.flags & 8u) != 0u) { x = select(0.0, x, bias[bias_base + row * p.n + col] > 0.0); }
             c[base + col] = x;
         }
     }
+}
+
+// Twins (LinearOps::matmul_pair, the two Q heads): workgroup z = twin * nsplit + split, and twin 1's
+// operands, output, bias (or mask) and row sums lie a fixed stride (a_tw, ...) after twin 0's.
+// These are the current workgroup's bases; `start` sets them and returns the split.
+var<private> a_base: u32;
+var<private> b_base: u32;
+var<private> c_base: u32;
+var<private> bias_base: u32;
+var<private> sums_base: u32;
+
+fn start(wz: u32) -> u32 {
+    let t = wz / p.nsplit;
+    a_base = p.a_off + t * p.a_tw;
+    b_base = p.b_off + t * p.b_tw;
+    c_base = p.c_off + t * p.c_tw;
+    bias_base = p.bias_off + t * p.bias_tw;
+    sums_base = p.sums_off + t * p.sums_tw;
+    return wz - t * p.nsplit;
 }
 
 fn k_range(z: u32) -> vec2<u32> {
@@ -62,17 +83,18 @@ fn k_range(z: u32) -> vec2<u32> {
 fn matmul_reg(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let row0 = wg.y * TILE + lid.y;
     let col0 = wg.x * TILE + lid.x;
-    let kr = k_range(wg.z);
+    let z = start(wg.z);
+    let kr = k_range(z);
     // Rows and columns past the edge read a clamped (valid) address and are never stored, which keeps
     // the inner loop free of branches.
-    let r0 = p.a_off + min(row0, p.m - 1u) * p.rsa;
-    let r1 = p.a_off + min(row0 + 16u, p.m - 1u) * p.rsa;
-    let r2 = p.a_off + min(row0 + 32u, p.m - 1u) * p.rsa;
-    let r3 = p.a_off + min(row0 + 48u, p.m - 1u) * p.rsa;
-    let c0 = p.b_off + min(col0, p.n - 1u) * p.csb;
-    let c1 = p.b_off + min(col0 + 16u, p.n - 1u) * p.csb;
-    let c2 = p.b_off + min(col0 + 32u, p.n - 1u) * p.csb;
-    let c3 = p.b_off + min(col0 + 48u, p.n - 1u) * p.csb;
+    let r0 = a_base + min(row0, p.m - 1u) * p.rsa;
+    let r1 = a_base + min(row0 + 16u, p.m - 1u) * p.rsa;
+    let r2 = a_base + min(row0 + 32u, p.m - 1u) * p.rsa;
+    let r3 = a_base + min(row0 + 48u, p.m - 1u) * p.rsa;
+    let c0 = b_base + min(col0, p.n - 1u) * p.csb;
+    let c1 = b_base + min(col0 + 16u, p.n - 1u) * p.csb;
+    let c2 = b_base + min(col0 + 32u, p.n - 1u) * p.csb;
+    let c3 = b_base + min(col0 + 48u, p.n - 1u) * p.csb;
     var acc0 = vec4<f32>(0.0);
     var acc1 = vec4<f32>(0.0);
     var acc2 = vec4<f32>(0.0);
@@ -88,25 +110,26 @@ fn matmul_reg(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id
         ao += p.csa;
         bo += p.rsb;
     }
-    store4(wg.z, row0, col0, 16u, acc0);
-    store4(wg.z, row0 + 16u, col0, 16u, acc1);
-    store4(wg.z, row0 + 32u, col0, 16u, acc2);
-    store4(wg.z, row0 + 48u, col0, 16u, acc3);
+    store4(z, row0, col0, 16u, acc0);
+    store4(z, row0 + 16u, col0, 16u, acc1);
+    store4(z, row0 + 32u, col0, 16u, acc2);
+    store4(z, row0 + 48u, col0, 16u, acc3);
 }
 
 @compute @workgroup_size(64)
 fn matmul_rows(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let row0 = wg.y * 8u;
     let col0 = wg.x * 256u + lid.x;
-    let kr = k_range(wg.z);
+    let z = start(wg.z);
+    let kr = k_range(z);
     var ra: array<u32, 8>;
     for (var i = 0u; i < 8u; i++) {
-        ra[i] = p.a_off + min(row0 + i, p.m - 1u) * p.rsa;
+        ra[i] = a_base + min(row0 + i, p.m - 1u) * p.rsa;
     }
-    let c0 = p.b_off + min(col0, p.n - 1u) * p.csb;
-    let c1 = p.b_off + min(col0 + 64u, p.n - 1u) * p.csb;
-    let c2 = p.b_off + min(col0 + 128u, p.n - 1u) * p.csb;
-    let c3 = p.b_off + min(col0 + 192u, p.n - 1u) * p.csb;
+    let c0 = b_base + min(col0, p.n - 1u) * p.csb;
+    let c1 = b_base + min(col0 + 64u, p.n - 1u) * p.csb;
+    let c2 = b_base + min(col0 + 128u, p.n - 1u) * p.csb;
+    let c3 = b_base + min(col0 + 192u, p.n - 1u) * p.csb;
     var acc: array<vec4<f32>, 8>;
     for (var i = 0u; i < 8u; i++) { acc[i] = vec4<f32>(0.0); }
     var ao = kr.x * p.csa;
@@ -125,7 +148,7 @@ fn matmul_rows(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
         bo += p.rsb;
     }
     for (var i = 0u; i < 8u; i++) {
-        store4(wg.z, row0 + i, col0, 64u, acc[i]);
+        store4(z, row0 + i, col0, 64u, acc[i]);
     }
 }
 
@@ -137,7 +160,8 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
                 @builtin(local_invocation_index) li: u32) {
     let row_base = wg.y * TILE;
     let col_base = wg.x * TILE;
-    let kr = k_range(wg.z);
+    let z = start(wg.z);
+    let kr = k_range(z);
     var acc0 = vec4<f32>(0.0);
     var acc1 = vec4<f32>(0.0);
     var acc2 = vec4<f32>(0.0);
@@ -155,9 +179,9 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
             let row = row_base + u;
             let col = col_base + u;
             var av = 0.0;
-            if (kk < kr.y && row < p.m) { av = a[p.a_off + row * p.rsa + kk * p.csa]; }
+            if (kk < kr.y && row < p.m) { av = a[a_base + row * p.rsa + kk * p.csa]; }
             var bv = 0.0;
-            if (kk < kr.y && col < p.n) { bv = b[p.b_off + kk * p.rsb + col * p.csb]; }
+            if (kk < kr.y && col < p.n) { bv = b[b_base + kk * p.rsb + col * p.csb]; }
             sa[idx] = av;
             sb[idx] = bv;
         }
@@ -180,17 +204,17 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
     }
     let row0 = row_base + lid.y;
     let col0 = col_base + lid.x;
-    store4(wg.z, row0, col0, 16u, acc0);
-    store4(wg.z, row0 + 16u, col0, 16u, acc1);
-    store4(wg.z, row0 + 32u, col0, 16u, acc2);
-    store4(wg.z, row0 + 48u, col0, 16u, acc3);
+    store4(z, row0, col0, 16u, acc0);
+    store4(z, row0 + 16u, col0, 16u, acc1);
+    store4(z, row0 + 32u, col0, 16u, acc2);
+    store4(z, row0 + 48u, col0, 16u, acc3);
     if (sums) {
         for (var j = 0u; j < 4u; j++) {
             let row = row0 + 16u * j;
             if (row < p.m) {
                 var v = rs[j];
-                if ((p.flags & 1u) != 0u) { v += c[p.sums_off + row]; }
-                c[p.sums_off + row] = v;
+                if ((p.flags & 1u) != 0u) { v += c[sums_base + row]; }
+                c[sums_base + row] = v;
             }
         }
     }
@@ -200,12 +224,13 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
 fn matmul_vec_nn(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let row0 = wg.y * 8u;
     let col0 = wg.x * 256u + lid.x * 4u;
-    let kr = k_range(wg.z);
+    let z = start(wg.z);
+    let kr = k_range(z);
     // m is a multiple of 4, so a clamped block of 4 rows stays inside the row.
-    var ao0 = (p.a_off + min(row0, p.m - 4u) + kr.x * p.csa) / 4u;
-    var ao1 = (p.a_off + min(row0 + 4u, p.m - 4u) + kr.x * p.csa) / 4u;
+    var ao0 = (a_base + min(row0, p.m - 4u) + kr.x * p.csa) / 4u;
+    var ao1 = (a_base + min(row0 + 4u, p.m - 4u) + kr.x * p.csa) / 4u;
     let astep = p.csa / 4u;
-    var bo = (p.b_off + min(col0, p.n - 4u) + kr.x * p.rsb) / 4u;
+    var bo = (b_base + min(col0, p.n - 4u) + kr.x * p.rsb) / 4u;
     let bstep = p.rsb / 4u;
     var acc: array<vec4<f32>, 8>;
     for (var i = 0u; i < 8u; i++) { acc[i] = vec4<f32>(0.0); }
@@ -226,7 +251,7 @@ fn matmul_vec_nn(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation
         bo += bstep;
     }
     for (var i = 0u; i < 8u; i++) {
-        store4(wg.z, row0 + i, col0, 1u, acc[i]);
+        store4(z, row0 + i, col0, 1u, acc[i]);
     }
 }
 
@@ -246,11 +271,11 @@ var<workgroup> gb: array<vec4<f32>, 2u * BK * TILE / 4u>;   // [buffer][k][colum
 // Element (i, kk) of op(a) and (kk, j) of op(b), zero outside the matrix or past kend.
 fn a_at(i: u32, kk: u32, kend: u32) -> f32 {
     if (i >= p.m || kk >= kend) { return 0.0; }
-    return a[p.a_off + i * p.rsa + kk * p.csa];
+    return a[a_base + i * p.rsa + kk * p.csa];
 }
 fn b_at(kk: u32, j: u32, kend: u32) -> f32 {
     if (j >= p.n || kk >= kend) { return 0.0; }
-    return b[p.b_off + kk * p.rsb + j * p.csb];
+    return b[b_base + kk * p.rsb + j * p.csb];
 }
 
 // Staging item e (0 or 1) of invocation li for the step at k0: 4 consecutive values along the
@@ -267,7 +292,7 @@ fn a_item(li: u32, e: u32, row_base: u32, k0: u32, kend: u32) -> Item {
         let i = row_base + q;
         let kk = k0 + t;
         if ((p.flags & 32u) != 0u && i < p.m && kk + 3u < kend) {
-            return Item(a4[(p.a_off + i * p.rsa + kk) / 4u], t, q);
+            return Item(a4[(a_base + i * p.rsa + kk) / 4u], t, q);
         }
         return Item(vec4<f32>(a_at(i, kk, kend), a_at(i, kk + 1u, kend), a_at(i, kk + 2u, kend),
                               a_at(i, kk + 3u, kend)), t, q);
@@ -278,7 +303,7 @@ fn a_item(li: u32, e: u32, row_base: u32, k0: u32, kend: u32) -> Item {
     let i = row_base + 4u * q;
     let kk = k0 + t;
     if ((p.flags & 32u) != 0u && i + 3u < p.m && kk < kend) {
-        return Item(a4[(p.a_off + i + kk * p.csa) / 4u], t, q);
+        return Item(a4[(a_base + i + kk * p.csa) / 4u], t, q);
     }
     return Item(vec4<f32>(a_at(i, kk, kend), a_at(i + 1u, kk, kend), a_at(i + 2u, kk, kend),
                           a_at(i + 3u, kk, kend)), t, q);
@@ -292,7 +317,7 @@ fn b_item(li: u32, e: u32, col_base: u32, k0: u32, kend: u32) -> Item {
         let j = col_base + q;
         let kk = k0 + t;
         if ((p.flags & 64u) != 0u && j < p.n && kk + 3u < kend) {
-            return Item(b4[(p.b_off + j * p.csb + kk) / 4u], t, q);
+            return Item(b4[(b_base + j * p.csb + kk) / 4u], t, q);
         }
         return Item(vec4<f32>(b_at(kk, j, kend), b_at(kk + 1u, j, kend), b_at(kk + 2u, j, kend),
                               b_at(kk + 3u, j, kend)), t, q);
@@ -302,7 +327,7 @@ fn b_item(li: u32, e: u32, col_base: u32, k0: u32, kend: u32) -> Item {
     let j = col_base + 4u * q;
     let kk = k0 + t;
     if ((p.flags & 64u) != 0u && j + 3u < p.n && kk < kend) {
-        return Item(b4[(p.b_off + kk * p.rsb + j) / 4u], t, q);
+        return Item(b4[(b_base + kk * p.rsb + j) / 4u], t, q);
     }
     return Item(vec4<f32>(b_at(kk, j, kend), b_at(kk, j + 1u, kend), b_at(kk, j + 2u, kend),
                           b_at(kk, j + 3u, kend)), t, q);
@@ -337,7 +362,8 @@ fn matmul_gemm(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
     let col_base = wg.x * TILE;
     let tx = li % 8u;
     let ty = li / 8u;
-    let kr = k_range(wg.z);
+    let z = start(wg.z);
+    let kr = k_range(z);
     // Rows 4ty..4ty+3 (one vec4 each): columns 8tx..8tx+3 in c?0, 8tx+4.. in c?1.
     var c00 = vec4<f32>(0.0); var c01 = vec4<f32>(0.0);
     var c10 = vec4<f32>(0.0); var c11 = vec4<f32>(0.0);
@@ -386,16 +412,16 @@ fn matmul_gemm(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
     }
     let row = row_base + 4u * ty;
     let col = col_base + 8u * tx;
-    store4(wg.z, row, col, 1u, c00); store4(wg.z, row, col + 4u, 1u, c01);
-    store4(wg.z, row + 1u, col, 1u, c10); store4(wg.z, row + 1u, col + 4u, 1u, c11);
-    store4(wg.z, row + 2u, col, 1u, c20); store4(wg.z, row + 2u, col + 4u, 1u, c21);
-    store4(wg.z, row + 3u, col, 1u, c30); store4(wg.z, row + 3u, col + 4u, 1u, c31);
+    store4(z, row, col, 1u, c00); store4(z, row, col + 4u, 1u, c01);
+    store4(z, row + 1u, col, 1u, c10); store4(z, row + 1u, col + 4u, 1u, c11);
+    store4(z, row + 2u, col, 1u, c20); store4(z, row + 2u, col + 4u, 1u, c21);
+    store4(z, row + 3u, col, 1u, c30); store4(z, row + 3u, col + 4u, 1u, c31);
     if (sums) {
         for (var j = 0u; j < 4u; j++) {
             if (row + j < p.m) {
                 var v = rs[j];
-                if ((p.flags & 1u) != 0u) { v += c[p.sums_off + row + j]; }
-                c[p.sums_off + row + j] = v;
+                if ((p.flags & 1u) != 0u) { v += c[sums_base + row + j]; }
+                c[sums_base + row + j] = v;
             }
         }
     }

@@ -61,8 +61,8 @@ impl Critic {
     ) -> Result<Self> {
         let (f, a) = (shape.enc.feature_dim, shape.action_dim);
         let enc = PixelEncoder::new(b, &set, "enc", shape.enc, enc_n, grads)?;
-        let q1 = Mlp::new(b, &set, "q1", &shape.q, n, grads)?;
-        let q2 = Mlp::new(b, &set, "q2", &shape.q, n, grads)?;
+        // Side by side, so that each layer of both heads can run as one dispatch.
+        let [q1, q2] = Mlp::new_many(b, &set, ["q1", "q2"], &shape.q, n, grads)?;
         let za = b.alloc_f32(n * (f + a))?.view();
         let grads = if grads {
             Some(Grads {
@@ -108,9 +108,8 @@ impl Critic {
         let (f, a) = (self.f, self.a);
         let za = self.za.slice(0, n * (f + a));
         b.concat(z, act, za, Cols { n, fa: f, fb: a })?;
-        let q1 = self.q1.forward(b, za, n)?;
-        let q2 = self.q2.forward(b, za, n)?;
-        Ok((q1, q2))
+        let q = Mlp::forward_all(b, &mut [&mut self.q1, &mut self.q2], &[za, za], n)?;
+        Ok((q[0], q[1]))
     }
 
     /// `(Q1, Q2)` of `obs` and `act` (RAD's `Critic.forward(obs, action, detach_encoder)`).
@@ -144,10 +143,10 @@ impl Critic {
     pub fn backward<B: Ops + ?Sized>(&mut self, b: &mut B) -> Result<()> {
         let (f, a, n) = (self.f, self.a, self.n);
         let Grads { dq1, dq2, dz } = *self.grads();
-        let d1 = self.q1.backward_dx(b, dq1, false)?;
-        b.split(d1, Some(dz), None, Cols { n, fa: f, fb: a }, false)?;
-        let d2 = self.q2.backward_dx(b, dq2, false)?;
-        b.split(d2, Some(dz), None, Cols { n, fa: f, fb: a }, true)?;
+        let heads = &mut [&mut self.q1, &mut self.q2];
+        let d = Mlp::backward_all(b, heads, &[dq1, dq2], Some(false), true)?;
+        b.split(d[0], Some(dz), None, Cols { n, fa: f, fb: a }, false)?;
+        b.split(d[1], Some(dz), None, Cols { n, fa: f, fb: a }, true)?;
         self.enc.backward(b, dz, false)
     }
 
@@ -155,10 +154,10 @@ impl Critic {
     pub fn backward_action<B: Ops + ?Sized>(&mut self, b: &mut B, da: View) -> Result<()> {
         let (f, a, n) = (self.f, self.a, self.n);
         let (dq1, dq2) = self.dq();
-        let d1 = self.q1.backward_input(b, dq1)?;
-        b.split(d1, None, Some(da), Cols { n, fa: f, fb: a }, false)?;
-        let d2 = self.q2.backward_input(b, dq2)?;
-        b.split(d2, None, Some(da), Cols { n, fa: f, fb: a }, true)
+        let heads = &mut [&mut self.q1, &mut self.q2];
+        let d = Mlp::backward_all(b, heads, &[dq1, dq2], None, true)?;
+        b.split(d[0], None, Some(da), Cols { n, fa: f, fb: a }, false)?;
+        b.split(d[1], None, Some(da), Cols { n, fa: f, fb: a }, true)
     }
 
     /// The encoder's parameter gradients from a feature gradient of another loss.

@@ -132,12 +132,9 @@ pub struct LinearBwd {
     pub acc: bool,
 }
 
-pub trait LinearOps: ReduceOps {
-    /// A matrix product (see [`Matmul`]).
-    fn matmul(&mut self, p: Matmul) -> Result<()>;
-
-    /// The linear layer (see [`LinearFwd`]).
-    fn linear_fwd(&mut self, p: LinearFwd) -> Result<()> {
+impl LinearFwd {
+    /// The matmul that computes it.
+    pub fn matmul(&self) -> Matmul {
         let LinearFwd {
             x,
             w,
@@ -147,27 +144,29 @@ pub trait LinearOps: ReduceOps {
             inp,
             out,
             relu,
-        } = p;
-        let s = MatmulShape {
-            m: n,
-            n: out,
-            k: inp,
-            trans_a: false,
-            trans_b: true,
-        };
-        self.matmul(Matmul {
+        } = *self;
+        Matmul {
             a: x,
             b: w,
             bias: Some(b),
             c: y,
-            shape: s,
+            shape: MatmulShape {
+                m: n,
+                n: out,
+                k: inp,
+                trans_a: false,
+                trans_b: true,
+            },
             acc: false,
             epilogue: if relu { Epilogue::Relu } else { Epilogue::None },
-        })
+        }
     }
+}
 
-    /// Its gradients (see [`LinearBwd`]).
-    fn linear_bwd(&mut self, p: LinearBwd) -> Result<()> {
+impl LinearBwd {
+    /// The matmuls that compute it, in order: the input gradient's (if asked for) and the weight
+    /// gradient's, with the bias gradient as its row sums.
+    pub fn matmuls(&self) -> (Option<Matmul>, Matmul) {
         let LinearBwd {
             x,
             w,
@@ -179,41 +178,65 @@ pub trait LinearOps: ReduceOps {
             inp,
             out,
             acc,
-        } = p;
-        if let Some(dx) = dx {
-            let s = MatmulShape {
+        } = *self;
+        let dx = dx.map(|dx| Matmul {
+            a: dy,
+            b: w,
+            bias: None,
+            c: dx,
+            shape: MatmulShape {
                 m: n,
                 n: inp,
                 k: out,
                 trans_a: false,
                 trans_b: false,
-            };
-            self.matmul(Matmul {
-                a: dy,
-                b: w,
-                bias: None,
-                c: dx,
-                shape: s,
-                acc,
-                epilogue: Epilogue::None,
-            })?;
-        }
-        let s = MatmulShape {
-            m: out,
-            n: inp,
-            k: n,
-            trans_a: true,
-            trans_b: false,
-        };
-        self.matmul(Matmul {
+            },
+            acc,
+            epilogue: Epilogue::None,
+        });
+        let dw = Matmul {
             a: dy,
             b: x,
             bias: None,
             c: dw,
-            shape: s,
+            shape: MatmulShape {
+                m: out,
+                n: inp,
+                k: n,
+                trans_a: true,
+                trans_b: false,
+            },
             acc,
             epilogue: Epilogue::RowSums(db),
-        })
+        };
+        (dx, dw)
+    }
+}
+
+pub trait LinearOps: ReduceOps {
+    /// A matrix product (see [`Matmul`]).
+    fn matmul(&mut self, p: Matmul) -> Result<()>;
+
+    /// Two independent matrix products, as if `p[0]` ran and then `p[1]`: the twin Q heads'
+    /// layers. A backend may run them as one dispatch where they differ only by offsets (the GPU
+    /// does); the CPU runs them in turn, with the bits of two `matmul` calls.
+    fn matmul_pair(&mut self, p: [Matmul; 2]) -> Result<()> {
+        self.matmul(p[0])?;
+        self.matmul(p[1])
+    }
+
+    /// The linear layer (see [`LinearFwd`]).
+    fn linear_fwd(&mut self, p: LinearFwd) -> Result<()> {
+        self.matmul(p.matmul())
+    }
+
+    /// Its gradients (see [`LinearBwd`]).
+    fn linear_bwd(&mut self, p: LinearBwd) -> Result<()> {
+        let (dx, dw) = p.matmuls();
+        if let Some(dx) = dx {
+            self.matmul(dx)?;
+        }
+        self.matmul(dw)
     }
 }
 

@@ -69,6 +69,23 @@ impl Linear {
         n_max: usize,
         need_dx: bool,
     ) -> Result<Self> {
+        let y = alloc(b, n_max * out)?;
+        let dx = if need_dx {
+            Some(alloc(b, n_max * inp)?)
+        } else {
+            None
+        };
+        Self::with_buffers(set, name, (inp, out, n_max), y, dx)
+    }
+
+    /// As [`Linear::new`], with the output (`n_max x out`) and input-gradient buffers given.
+    fn with_buffers(
+        set: &ParamSet,
+        name: &str,
+        (inp, out, n_max): (usize, usize, usize),
+        y: View,
+        dx: Option<View>,
+    ) -> Result<Self> {
         let w = set.get(&format!("{name}.w"), &[out, inp])?;
         let bias = set.get(&format!("{name}.b"), &[out])?;
         Ok(Self {
@@ -77,12 +94,8 @@ impl Linear {
             inp,
             out,
             n_max,
-            y: alloc(b, n_max * out)?,
-            dx: if need_dx {
-                Some(alloc(b, n_max * inp)?)
-            } else {
-                None
-            },
+            y,
+            dx,
             x: None,
             n: 0,
             relu: false,
@@ -90,21 +103,28 @@ impl Linear {
     }
 
     pub fn forward<B: Ops + ?Sized>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
+        let p = self.forward_op(x, n)?;
+        b.matmul(p)?;
+        Ok(p.c)
+    }
+
+    /// The forward's matmul (its output is the layer's), the input saved for backward.
+    fn forward_op(&mut self, x: View, n: usize) -> Result<Matmul> {
         check_batch("Linear::forward", n, self.n_max)?;
-        let y = self.y.slice(0, n * self.out);
-        b.linear_fwd(LinearFwd {
+        let p = LinearFwd {
             x,
             w: self.w.value,
             b: self.b.value,
-            y,
+            y: self.y.slice(0, n * self.out),
             n,
             inp: self.inp,
             out: self.out,
             relu: self.relu,
-        })?;
+        }
+        .matmul();
         self.x = Some(x);
         self.n = n;
-        Ok(y)
+        Ok(p)
     }
 
     /// Parameter gradients (`acc` adds) and, if `want_dx` (and built with `need_dx`), the input
@@ -131,6 +151,22 @@ impl Linear {
         want_dx: bool,
         mask: Option<View>,
     ) -> Result<Option<View>> {
+        let (dx, dw) = self.backward_ops(dy, grads, want_dx, mask)?;
+        for p in [dx, dw].into_iter().flatten() {
+            b.matmul(p)?;
+        }
+        Ok(dx.map(|p| p.c))
+    }
+
+    /// backward_with's matmuls, in order: the input gradient's (its output is dx) and the
+    /// parameter gradients'.
+    fn backward_ops(
+        &self,
+        dy: View,
+        grads: Option<bool>,
+        want_dx: bool,
+        mask: Option<View>,
+    ) -> Result<(Option<Matmul>, Option<Matmul>)> {
         let x = saved("Linear::backward", self.x)?;
         let n = self.n;
         let dx = if want_dx {
@@ -138,41 +174,30 @@ impl Linear {
                 op: "Linear::backward",
                 msg: "input gradient asked of a layer built without one".into(),
             })?;
-            let dx = dx.slice(0, n * self.inp);
-            b.matmul(Matmul {
-                a: dy,
-                b: self.w.value,
-                bias: None,
-                c: dx,
-                shape: crate::backend::MatmulShape {
-                    m: n,
-                    n: self.inp,
-                    k: self.out,
-                    trans_a: false,
-                    trans_b: false,
-                },
-                acc: false,
-                epilogue: mask.map_or(Epilogue::None, Epilogue::ReluMask),
-            })?;
-            Some(dx)
+            Some(dx.slice(0, n * self.inp))
         } else {
             None
         };
-        if let Some(acc) = grads {
-            b.linear_bwd(LinearBwd {
-                x,
-                w: self.w.value,
-                dy,
-                dx: None,
-                dw: self.w.grad,
-                db: self.b.grad,
-                n,
-                inp: self.inp,
-                out: self.out,
-                acc,
-            })?;
-        }
-        Ok(dx)
+        let p = LinearBwd {
+            x,
+            w: self.w.value,
+            dy,
+            dx,
+            dw: self.w.grad,
+            db: self.b.grad,
+            n,
+            inp: self.inp,
+            out: self.out,
+            acc: grads.unwrap_or(false),
+        };
+        let (dx_op, dw_op) = p.matmuls();
+        // dx is overwritten whatever acc is, and leaves through the mask.
+        let dx_op = dx_op.map(|m| Matmul {
+            acc: false,
+            epilogue: mask.map_or(Epilogue::None, Epilogue::ReluMask),
+            ..m
+        });
+        Ok((dx_op, grads.map(|_| dw_op)))
     }
 }
 
@@ -228,79 +253,133 @@ impl Mlp {
         n_max: usize,
         need_dx: bool,
     ) -> Result<Self> {
+        let [net] = Self::new_many(b, set, [name], shape, n_max, need_dx)?;
+        Ok(net)
+    }
+
+    /// Networks of one shape (the twin Q heads) whose layers keep their outputs and input
+    /// gradients side by side in one buffer each, so that a backend can run a layer of all of
+    /// them as one dispatch ([`Mlp::forward_all`]).
+    pub fn new_many<B: Ops + ?Sized, const K: usize>(
+        b: &mut B,
+        set: &ParamSet,
+        names: [&str; K],
+        shape: &MlpShape,
+        n_max: usize,
+        need_dx: bool,
+    ) -> Result<[Self; K]> {
         let dims = shape.dims();
         let last = dims.len() - 2;
-        let mut layers = Vec::new();
+        let mut nets: [Self; K] = std::array::from_fn(|_| Self {
+            layers: Vec::new(),
+            n: 0,
+        });
         for (i, d) in dims.windows(2).enumerate() {
-            let mut l = Linear::new(
-                b,
-                set,
-                &format!("{name}.{i}"),
-                d[0],
-                d[1],
-                n_max,
-                i > 0 || need_dx,
-            )?;
-            l.relu = i < last;
-            layers.push(l);
+            let (inp, out) = (d[0], d[1]);
+            let y = alloc(b, K * n_max * out)?;
+            let dx = if i > 0 || need_dx {
+                Some(alloc(b, K * n_max * inp)?)
+            } else {
+                None
+            };
+            for (j, (net, name)) in nets.iter_mut().zip(names).enumerate() {
+                let mut l = Linear::with_buffers(
+                    set,
+                    &format!("{name}.{i}"),
+                    (inp, out, n_max),
+                    y.slice(j * n_max * out, n_max * out),
+                    dx.map(|v| v.slice(j * n_max * inp, n_max * inp)),
+                )?;
+                l.relu = i < last;
+                net.layers.push(l);
+            }
         }
-        Ok(Self { layers, n: 0 })
+        Ok(nets)
     }
 
     pub fn forward<B: Ops + ?Sized>(&mut self, b: &mut B, x: View, n: usize) -> Result<View> {
-        let mut h = x;
-        for l in &mut self.layers {
-            h = l.forward(b, h, n)?;
+        Ok(Self::forward_all(b, &mut [self], &[x], n)?[0])
+    }
+
+    /// The forward of each of `nets` (one shape) on its input, layer by layer: one
+    /// [`LinearOps::matmul_pair`] a layer for two networks. Returns the outputs.
+    pub fn forward_all<B: Ops + ?Sized>(
+        b: &mut B,
+        nets: &mut [&mut Mlp],
+        x: &[View],
+        n: usize,
+    ) -> Result<Vec<View>> {
+        let mut h = x.to_vec();
+        for i in 0..nets[0].layers.len() {
+            let ops = nets
+                .iter_mut()
+                .zip(&h)
+                .map(|(net, &x)| net.layers[i].forward_op(x, n))
+                .collect::<Result<Vec<_>>>()?;
+            run_all(b, &ops)?;
+            h = ops.iter().map(|p| p.c).collect();
         }
-        self.n = n;
+        for net in nets.iter_mut() {
+            net.n = n;
+        }
         Ok(h)
     }
 
     /// The parameter gradients of the last forward from `dy` (`acc` adds to them).
     pub fn backward<B: Ops + ?Sized>(&mut self, b: &mut B, dy: View, acc: bool) -> Result<()> {
-        self.backward_with(b, dy, Some(acc), false).map(|_| ())
+        Self::backward_all(b, &mut [self], &[dy], Some(acc), false).map(|_| ())
     }
 
     /// As [`Mlp::backward`], and the input gradient it computed (built with `need_dx`).
     pub fn backward_dx<B: Ops + ?Sized>(&mut self, b: &mut B, dy: View, acc: bool) -> Result<View> {
-        self.backward_with(b, dy, Some(acc), true)?
-            .ok_or_else(|| Self::no_dx("Mlp::backward_dx"))
+        Ok(Self::backward_all(b, &mut [self], &[dy], Some(acc), true)?[0])
     }
 
     /// The input gradient alone, parameter gradients untouched (built with `need_dx`).
     pub fn backward_input<B: Ops + ?Sized>(&mut self, b: &mut B, dy: View) -> Result<View> {
-        self.backward_with(b, dy, None, true)?
-            .ok_or_else(|| Self::no_dx("Mlp::backward_input"))
+        Ok(Self::backward_all(b, &mut [self], &[dy], None, true)?[0])
     }
 
-    fn no_dx(op: &'static str) -> crate::Error {
-        crate::Error::Shape {
-            op,
-            msg: "input gradient asked of a network built without one".into(),
-        }
-    }
-
-    fn backward_with<B: Ops + ?Sized>(
-        &mut self,
+    /// The backward of each of `nets` from its output gradient, layer by layer as
+    /// [`Mlp::forward_all`]. `grads`: as [`Linear::backward_with`]; `want_dx`: return each
+    /// network's input gradient (built with `need_dx`), else an empty list.
+    pub fn backward_all<B: Ops + ?Sized>(
         b: &mut B,
-        dy: View,
+        nets: &mut [&mut Mlp],
+        dy: &[View],
         grads: Option<bool>,
         want_dx: bool,
-    ) -> Result<Option<View>> {
-        let mut d = dy;
-        for i in (0..self.layers.len()).rev() {
+    ) -> Result<Vec<View>> {
+        let mut d = dy.to_vec();
+        for i in (0..nets[0].layers.len()).rev() {
             let want = i > 0 || want_dx;
-            // The ReLU before layer i is layer i - 1's output.
-            let mask = (i > 0).then(|| {
-                let prev = &self.layers[i - 1];
-                prev.y.slice(0, self.n * prev.out)
-            });
-            match self.layers[i].backward_with(b, d, grads, want, mask)? {
-                Some(dx) if i > 0 => d = dx,
-                other => return Ok(other),
+            let (mut dxs, mut dws) = (Vec::new(), Vec::new());
+            for (net, &d) in nets.iter().zip(&d) {
+                // The ReLU before layer i is layer i - 1's output.
+                let mask = (i > 0).then(|| {
+                    let prev = &net.layers[i - 1];
+                    prev.y.slice(0, net.n * prev.out)
+                });
+                let (dx, dw) = net.layers[i].backward_ops(d, grads, want, mask)?;
+                dxs.extend(dx);
+                dws.extend(dw);
             }
+            run_all(b, &dxs)?;
+            run_all(b, &dws)?;
+            if !want {
+                return Ok(Vec::new());
+            }
+            d = dxs.iter().map(|p| p.c).collect();
         }
-        unreachable!("the first layer returns")
+        Ok(d)
+    }
+}
+
+/// `ops` in order: a pair as one [`LinearOps::matmul_pair`], anything else one by one.
+fn run_all<B: Ops + ?Sized>(b: &mut B, ops: &[Matmul]) -> Result<()> {
+    match ops {
+        [p, q] => b.matmul_pair([*p, *q]),
+        _ => ops.iter().try_for_each(|p| b.matmul(*p)),
     }
 }
 

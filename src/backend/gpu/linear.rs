@@ -1,7 +1,7 @@
 //! matmul on the GPU (shaders/matmul.wgsl).
 use super::registry::Kernel;
 use super::{GpuBackend, Tuning};
-use crate::backend::{Axes, Epilogue, LinearOps, Matmul, MatmulShape, ReduceOps, View};
+use crate::backend::{Axes, Buf, Epilogue, LinearOps, Matmul, MatmulShape, ReduceOps, View};
 use crate::Result;
 
 uniform! {
@@ -20,8 +20,31 @@ uniform! {
         csb: u32,
         kc: u32,
         sums_off: u32,
-        _pad: [u32; 2],
+        nsplit: u32,
+        a_tw: u32,
+        b_tw: u32,
+        c_tw: u32,
+        bias_tw: u32,
+        sums_tw: u32,
     }
+}
+
+/// A matmul's dispatch, before it runs (see `GpuBackend::plan`).
+struct Plan {
+    params: Params,
+    groups: (u32, u32),
+    splits: usize,
+    bias_buf: Buf,
+    /// What binds as the bias: the bias or the ReLU mask.
+    bias: Option<View>,
+    /// Row sums the kernel writes.
+    sums: Option<View>,
+    later_sums: Option<View>,
+}
+
+/// Whether two views share elements.
+fn overlap(x: View, y: View) -> bool {
+    x.buf == y.buf && x.off < y.off + y.len && y.off < x.off + x.len
 }
 
 /// Which matmul kernel an adapter runs; see shaders/matmul.wgsl.
@@ -110,8 +133,43 @@ impl GpuBackend {
 
     /// `matmul` with an explicit kernel choice (tests run every kernel).
     pub fn matmul_with(&mut self, kernel: MatmulKernel, p: Matmul) -> Result<()> {
+        let Some(mut plan) = self.plan(kernel, p)? else {
+            return Ok(());
+        };
+        let s = p.shape;
+        // Split partials go to scratch slabs and are added into c by a tree reduction afterwards.
+        let out = if plan.splits > 1 {
+            plan.params.c_off = 0;
+            self.scratch(plan.splits * s.m * s.n)?
+        } else {
+            p.c.buf
+        };
+        let groups = [plan.groups.0, plan.groups.1, plan.splits as u32];
+        self.dispatch(
+            kernel.entry(),
+            bytemuck::bytes_of(&plan.params),
+            &[p.a.buf, p.b.buf, plan.bias_buf, out, p.a.buf, p.b.buf],
+            groups,
+        )?;
+        if plan.splits > 1 {
+            let parts = out.slice(0, plan.splits * s.m * s.n);
+            let axes = Axes {
+                outer: plan.splits,
+                mid: s.m * s.n,
+                inner: 1,
+            };
+            self.sum_axes(parts, p.c, axes, 1.0, p.acc)?;
+        }
+        if let Some(sums) = plan.later_sums {
+            self.sum_axes(p.a, sums, p.row_sum_axes(), 1.0, p.acc)?;
+        }
+        Ok(())
+    }
+
+    /// The kernel's parameters for `p` (c_off as unsplit), its grid along n and m, its splits,
+    /// what binds as the bias, and row sums left for `sum_axes`. None: nothing to compute.
+    fn plan(&self, kernel: MatmulKernel, p: Matmul) -> Result<Option<Plan>> {
         p.check()?;
-        let p_axes = p.row_sum_axes();
         let Matmul {
             a,
             b,
@@ -127,7 +185,7 @@ impl GpuBackend {
             || format!("{kernel:?} needs 4-aligned views, m and n for {s:?}"),
         )?;
         if s.m == 0 || s.n == 0 {
-            return Ok(());
+            return Ok(None);
         }
         let (mut rsa, csa) = if s.trans_a { (1, s.m) } else { (s.k, 1) };
         let (rsb, mut csb) = if s.trans_b { (1, s.k) } else { (s.n, 1) };
@@ -167,7 +225,7 @@ impl GpuBackend {
             let b_vec = b.off.is_multiple_of(4) && across(rsb == 1, csb, rsb).is_multiple_of(4);
             flags |= (a_vec as u32) << 5 | (b_vec as u32) << 6;
         }
-        // The tiled kernel sums the rows of a as it stages them, into c's buffer, when it runs
+        // The tiled kernels sum the rows of a as they stage them, into c's buffer, when they run
         // unsplit; otherwise sum_axes does, after.
         let (fused_sums, later_sums) = match epilogue {
             Epilogue::RowSums(v)
@@ -180,14 +238,8 @@ impl GpuBackend {
             Epilogue::RowSums(v) => (None, Some(v)),
             _ => (None, None),
         };
-        // Split partials go to scratch slabs and are added into c by a tree reduction afterwards.
-        let (out, out_off) = if splits > 1 {
-            flags |= (bias.is_some() as u32) << 1;
-            (self.scratch(splits * s.m * s.n)?, 0)
-        } else {
-            flags |= acc as u32 | (bias.is_some() as u32) << 1;
-            (c.buf, c.off)
-        };
+        // Split partials carry no acc: the reduction adds into c.
+        flags |= (splits == 1 && acc) as u32 | (bias.is_some() as u32) << 1;
         // The mask takes the bias's binding (a masked matmul has no bias).
         let (flags, bias) = match epilogue {
             Epilogue::None | Epilogue::RowSums(_) => {
@@ -196,14 +248,14 @@ impl GpuBackend {
             Epilogue::Relu => (flags | 1 << 2, bias),
             Epilogue::ReluMask(mask) => (flags | 1 << 3, Some(mask)),
         };
-        let p = Params {
+        let params = Params {
             m: s.m as u32,
             n: s.n as u32,
             k: s.k as u32,
             flags,
             a_off: a.off as u32,
             b_off: b.off as u32,
-            c_off: out_off as u32,
+            c_off: c.off as u32,
             bias_off: bias.map_or(0, |v| v.off as u32),
             rsa: rsa as u32,
             csa: csa as u32,
@@ -211,34 +263,114 @@ impl GpuBackend {
             csb: csb as u32,
             kc: kc as u32,
             sums_off: fused_sums.map_or(0, |v| v.off as u32),
-            _pad: [0; 2],
+            nsplit: splits as u32,
+            a_tw: 0,
+            b_tw: 0,
+            c_tw: 0,
+            bias_tw: 0,
+            sums_tw: 0,
         };
-        let groups = [gx as u32, gy as u32, splits as u32];
-        let bias_buf = bias.map_or(a.buf, |v| v.buf);
+        Ok(Some(Plan {
+            params,
+            groups: (gx as u32, gy as u32),
+            splits,
+            bias_buf: bias.map_or(a.buf, |v| v.buf),
+            bias,
+            sums: fused_sums,
+            later_sums,
+        }))
+    }
+
+    /// Two matmuls as one dispatch (z = twin) when they are one problem at two offsets: the same
+    /// kernel, shape, flags and buffers, unsplit, with no output of one overlapping anything of the
+    /// other (row sums left to `sum_axes` included). Else false, and nothing ran.
+    fn matmul_twins(&mut self, p: [Matmul; 2]) -> Result<bool> {
+        let kernel = self.matmul_kernel(p[0].a, p[0].b, p[0].shape);
+        if kernel != self.matmul_kernel(p[1].a, p[1].b, p[1].shape) {
+            return Ok(false);
+        }
+        let (Some(x), Some(y)) = (self.plan(kernel, p[0])?, self.plan(kernel, p[1])?) else {
+            return Ok(false);
+        };
+        let (q0, q1) = (p[0], p[1]);
+        let same_bufs = q0.a.buf == q1.a.buf
+            && q0.b.buf == q1.b.buf
+            && q0.c.buf == q1.c.buf
+            && x.bias.map(|v| v.buf) == y.bias.map(|v| v.buf)
+            && x.sums.map(|v| v.buf) == y.sums.map(|v| v.buf);
+        let alike = q0.shape == q1.shape
+            && x.splits == 1
+            && y.splits == 1
+            && x.params.flags == y.params.flags
+            && (
+                x.params.rsa,
+                x.params.csa,
+                x.params.rsb,
+                x.params.csb,
+                x.params.kc,
+            ) == (
+                y.params.rsa,
+                y.params.csa,
+                y.params.rsb,
+                y.params.csb,
+                y.params.kc,
+            );
+        // Twin 1 at or after twin 0 in every buffer, by whole elements.
+        let apart = |a: u32, b: u32| b.checked_sub(a);
+        let strides = (
+            apart(x.params.a_off, y.params.a_off),
+            apart(x.params.b_off, y.params.b_off),
+            apart(x.params.c_off, y.params.c_off),
+            apart(x.params.bias_off, y.params.bias_off),
+            apart(x.params.sums_off, y.params.sums_off),
+        );
+        let (Some(a_tw), Some(b_tw), Some(c_tw), Some(bias_tw), Some(sums_tw)) = strides else {
+            return Ok(false);
+        };
+        // Outputs (c, row sums) against everything of the other twin, and each other.
+        let outs = |q: &Matmul, pl: &Plan| [Some(q.c), pl.sums, pl.later_sums];
+        let all = |q: &Matmul, pl: &Plan| {
+            [
+                Some(q.a),
+                Some(q.b),
+                pl.bias,
+                Some(q.c),
+                pl.sums,
+                pl.later_sums,
+            ]
+        };
+        let clash = |o: &[Option<View>], v: &[Option<View>]| {
+            o.iter()
+                .flatten()
+                .any(|o| v.iter().flatten().any(|v| overlap(*o, *v)))
+        };
+        if !(same_bufs && alike)
+            || clash(&outs(&q0, &x), &all(&q1, &y))
+            || clash(&outs(&q1, &y), &all(&q0, &x))
+        {
+            return Ok(false);
+        }
+        let params = Params {
+            a_tw,
+            b_tw,
+            c_tw,
+            bias_tw,
+            sums_tw,
+            ..x.params
+        };
         self.dispatch(
             kernel.entry(),
-            bytemuck::bytes_of(&p),
-            &[a.buf, b.buf, bias_buf, out, a.buf, b.buf],
-            groups,
+            bytemuck::bytes_of(&params),
+            &[q0.a.buf, q0.b.buf, x.bias_buf, q0.c.buf, q0.a.buf, q0.b.buf],
+            [x.groups.0, x.groups.1, 2],
         )?;
-        if splits > 1 {
-            let parts = out.slice(0, splits * s.m * s.n);
-            self.sum_axes(
-                parts,
-                c,
-                Axes {
-                    outer: splits,
-                    mid: s.m * s.n,
-                    inner: 1,
-                },
-                1.0,
-                acc,
-            )?;
+        // Row sums the kernel does not take (v1's untiled kernels) follow, one per twin.
+        for (q, pl) in [(q0, x), (q1, y)] {
+            if let Some(sums) = pl.later_sums {
+                self.sum_axes(q.a, sums, q.row_sum_axes(), 1.0, q.acc)?;
+            }
         }
-        if let Some(sums) = later_sums {
-            self.sum_axes(a, sums, p_axes, 1.0, acc)?;
-        }
-        Ok(())
+        Ok(true)
     }
 
     /// How many K-slices to cut a matmul into so that `tiles` output tiles still fill the device:
@@ -285,5 +417,13 @@ pub fn vec_nn_ok(a: View, b: View, s: MatmulShape) -> bool {
 impl LinearOps for GpuBackend {
     fn matmul(&mut self, p: Matmul) -> Result<()> {
         self.matmul_with(self.matmul_kernel(p.a, p.b, p.shape), p)
+    }
+
+    fn matmul_pair(&mut self, p: [Matmul; 2]) -> Result<()> {
+        if !self.matmul_twins(p)? {
+            self.matmul(p[0])?;
+            self.matmul(p[1])?;
+        }
+        Ok(())
     }
 }

@@ -115,6 +115,11 @@ impl GpuBackend {
         self.dw_splits = splits;
     }
 
+    /// Forces one matmul kernel (as `PCR_MATMUL`; None: chosen per adapter and shape).
+    pub fn set_matmul(&mut self, k: Option<linear::MatmulKernel>) {
+        self.matmul_forced = k;
+    }
+
     /// Fixes sum_axes's splits of its outer axis (None: chosen per adapter and shape).
     pub fn set_reduce_splits(&mut self, splits: Option<usize>) {
         self.reduce_splits = splits;

@@ -147,6 +147,7 @@ pub struct Reflected {
     pub entries: Vec<String>,
     pub max_invocations: u32,
     pub max_wg_dim: [u32; 3],
+    /// The most workgroup memory one entry point uses.
     pub workgroup_bytes: u32,
 }
 
@@ -164,7 +165,7 @@ pub fn reflect(name: &'static str, file: &'static str) -> Result<Reflected> {
     };
     let module =
         naga::front::wgsl::parse_str(&source).map_err(|e| err(e.emit_to_string(&source)))?;
-    naga::valid::Validator::new(
+    let info = naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
         naga::valid::Capabilities::all(),
     )
@@ -175,10 +176,8 @@ pub fn reflect(name: &'static str, file: &'static str) -> Result<Reflected> {
         .update(module.to_ctx())
         .map_err(|e| err(format!("{e:?}")))?;
     let mut slots: Vec<Option<Slot>> = Vec::new();
-    let mut workgroup_bytes = 0;
     for (_, g) in module.global_variables.iter() {
         match g.space {
-            naga::AddressSpace::WorkGroup => workgroup_bytes += layouter[g.ty].size,
             naga::AddressSpace::Uniform | naga::AddressSpace::Storage { .. } => {
                 let rb = g
                     .binding
@@ -223,7 +222,18 @@ pub fn reflect(name: &'static str, file: &'static str) -> Result<Reflected> {
     let mut max_invocations = 0;
     let mut max_wg_dim = [0u32; 3];
     let mut entries = Vec::new();
-    for ep in &module.entry_points {
+    // An entry point needs the workgroup memory it uses, not the file's (matmul.wgsl's kernels
+    // each stage through arrays of their own).
+    let mut workgroup_bytes = 0;
+    for (i, ep) in module.entry_points.iter().enumerate() {
+        let uses = info.get_entry_point(i);
+        let bytes: u32 = module
+            .global_variables
+            .iter()
+            .filter(|(h, g)| g.space == naga::AddressSpace::WorkGroup && !uses[*h].is_empty())
+            .map(|(_, g)| layouter[g.ty].size)
+            .sum();
+        workgroup_bytes = workgroup_bytes.max(bytes);
         let ws = ep.workgroup_size;
         max_invocations = max_invocations.max(ws[0] * ws[1] * ws[2]);
         for d in 0..3 {
@@ -377,5 +387,26 @@ mod tests {
         shaders.sort();
         kernels.sort();
         assert_eq!(shaders, kernels);
+    }
+
+    /// Workgroup memory is counted per entry point: matmul.wgsl holds v1's tiled staging (8 KiB)
+    /// and v2's double-buffered one (16 KiB), and needs the larger, not their sum. Every shader
+    /// fits WebGPU's default 16 KiB.
+    #[test]
+    fn workgroup_memory_is_what_one_entry_point_uses() {
+        let all = reflect_all().unwrap();
+        let of = |n: &str| all.iter().find(|r| r.name == n).unwrap().workgroup_bytes;
+        let (tile, bk) = (64, 16);
+        assert_eq!(of("matmul"), 2 * 2 * bk * tile * 4);
+        assert_eq!(of("fill"), 0);
+        let default = wgpu::Limits::default().max_compute_workgroup_storage_size;
+        for r in &all {
+            assert!(
+                r.workgroup_bytes <= default,
+                "{}: {}",
+                r.name,
+                r.workgroup_bytes
+            );
+        }
     }
 }
