@@ -268,91 +268,72 @@ fn matmul_vec_nn(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation
 var<workgroup> ga: array<vec4<f32>, 2u * BK * TILE / 4u>;   // [buffer][k][row / 4]
 var<workgroup> gb: array<vec4<f32>, 2u * BK * TILE / 4u>;   // [buffer][k][column / 4]
 
-// Element (i, kk) of op(a) and (kk, j) of op(b), zero outside the matrix or past kend.
-fn a_at(i: u32, kk: u32, kend: u32) -> f32 {
-    if (i >= p.m || kk >= kend) { return 0.0; }
-    return a[a_base + i * p.rsa + kk * p.csa];
-}
-fn b_at(kk: u32, j: u32, kend: u32) -> f32 {
-    if (j >= p.n || kk >= kend) { return 0.0; }
-    return b[b_base + kk * p.rsb + j * p.csb];
+// One operand as staging sees it: element (r, kk), r a row of op(a) or a column of op(b), lies at
+// off + r * s_r + kk * s_k, for r < extent; `vec`: its 4-aligned vec4 reads are allowed.
+struct Operand { which: u32, off: u32, s_r: u32, s_k: u32, extent: u32, vec: bool }
+
+fn operand(which: u32) -> Operand {
+    if (which == 0u) {
+        return Operand(0u, a_base, p.rsa, p.csa, p.m, (p.flags & 32u) != 0u);
+    }
+    return Operand(1u, b_base, p.csb, p.rsb, p.n, (p.flags & 64u) != 0u);
 }
 
-// Staging item e (0 or 1) of invocation li for the step at k0: 4 consecutive values along the
-// operand's contiguous dimension. Returns them with their place: (k, vec4 slot) when the four run
-// along rows/columns, or (k of the first, row/column) when they run along k.
+fn load(o: Operand, r: u32, kk: u32, kend: u32) -> f32 {
+    if (r >= o.extent || kk >= kend) { return 0.0; }
+    let i = o.off + r * o.s_r + kk * o.s_k;
+    if (o.which == 0u) { return a[i]; }
+    return b[i];
+}
+
+fn load4(o: Operand, i: u32) -> vec4<f32> {
+    if (o.which == 0u) { return a4[i / 4u]; }
+    return b4[i / 4u];
+}
+
+// Staging item e (0 or 1) of invocation li for the step at k0 of the tile starting at r0: 4
+// consecutive values along the operand's contiguous dimension. With them, their place: (k of the
+// first, row) when the four run along k, else (k, vec4 slot of 4 rows).
 struct Item { v: vec4<f32>, t: u32, q: u32 }
 
-fn a_item(li: u32, e: u32, row_base: u32, k0: u32, kend: u32) -> Item {
+fn item(o: Operand, li: u32, e: u32, r0: u32, k0: u32, kend: u32) -> Item {
     let v = li + 128u * e;
-    if (p.csa == 1u) {
-        // Along k: 4 values of row q at k0 + 4*(v % 4).
+    if (o.s_k == 1u) {
+        // Along k: 4 values of row q at k0 + 4 * (v % 4).
         let q = v / 4u;
         let t = 4u * (v % 4u);
-        let i = row_base + q;
+        let r = r0 + q;
         let kk = k0 + t;
-        if ((p.flags & 32u) != 0u && i < p.m && kk + 3u < kend) {
-            return Item(a4[(a_base + i * p.rsa + kk) / 4u], t, q);
+        if (o.vec && r < o.extent && kk + 3u < kend) {
+            return Item(load4(o, o.off + r * o.s_r + kk), t, q);
         }
-        return Item(vec4<f32>(a_at(i, kk, kend), a_at(i, kk + 1u, kend), a_at(i, kk + 2u, kend),
-                              a_at(i, kk + 3u, kend)), t, q);
+        return Item(vec4<f32>(load(o, r, kk, kend), load(o, r, kk + 1u, kend),
+                              load(o, r, kk + 2u, kend), load(o, r, kk + 3u, kend)), t, q);
     }
-    // Along rows: rows 4*(v % 16).. at k0 + v / 16.
+    // Along rows: rows 4 * (v % 16).. at k0 + v / 16.
     let t = v / 16u;
     let q = v % 16u;
-    let i = row_base + 4u * q;
+    let r = r0 + 4u * q;
     let kk = k0 + t;
-    if ((p.flags & 32u) != 0u && i + 3u < p.m && kk < kend) {
-        return Item(a4[(a_base + i + kk * p.csa) / 4u], t, q);
+    if (o.vec && r + 3u < o.extent && kk < kend) {
+        return Item(load4(o, o.off + r + kk * o.s_k), t, q);
     }
-    return Item(vec4<f32>(a_at(i, kk, kend), a_at(i + 1u, kk, kend), a_at(i + 2u, kk, kend),
-                          a_at(i + 3u, kk, kend)), t, q);
+    return Item(vec4<f32>(load(o, r, kk, kend), load(o, r + 1u, kk, kend),
+                          load(o, r + 2u, kk, kend), load(o, r + 3u, kk, kend)), t, q);
 }
 
-fn b_item(li: u32, e: u32, col_base: u32, k0: u32, kend: u32) -> Item {
-    let v = li + 128u * e;
-    if (p.rsb == 1u) {
-        let q = v / 4u;
-        let t = 4u * (v % 4u);
-        let j = col_base + q;
-        let kk = k0 + t;
-        if ((p.flags & 64u) != 0u && j < p.n && kk + 3u < kend) {
-            return Item(b4[(b_base + j * p.csb + kk) / 4u], t, q);
-        }
-        return Item(vec4<f32>(b_at(kk, j, kend), b_at(kk + 1u, j, kend), b_at(kk + 2u, j, kend),
-                              b_at(kk + 3u, j, kend)), t, q);
-    }
-    let t = v / 16u;
-    let q = v % 16u;
-    let j = col_base + 4u * q;
-    let kk = k0 + t;
-    if ((p.flags & 64u) != 0u && j + 3u < p.n && kk < kend) {
-        return Item(b4[(b_base + kk * p.rsb + j) / 4u], t, q);
-    }
-    return Item(vec4<f32>(b_at(kk, j, kend), b_at(kk, j + 1u, kend), b_at(kk, j + 2u, kend),
-                          b_at(kk, j + 3u, kend)), t, q);
-}
-
-// Writes an item into staging buffer `buf` ([k][TILE / 4] vec4s): whole when it runs along
-// rows/columns, one component into each of 4 k rows when it runs along k.
-fn put_a(buf: u32, it: Item) {
+// Writes an item into staging buffer `buf` ([k][TILE / 4] vec4s) of its operand: whole when it
+// runs along rows, one component into each of 4 k rows when it runs along k.
+fn put(o: Operand, buf: u32, it: Item) {
     let base = buf * BK * (TILE / 4u);
-    if (p.csa == 1u) {
-        for (var j = 0u; j < 4u; j++) {
-            ga[base + (it.t + j) * (TILE / 4u) + it.q / 4u][it.q % 4u] = it.v[j];
-        }
-    } else {
-        ga[base + it.t * (TILE / 4u) + it.q] = it.v;
+    if (o.s_k != 1u) {
+        let at = base + it.t * (TILE / 4u) + it.q;
+        if (o.which == 0u) { ga[at] = it.v; } else { gb[at] = it.v; }
+        return;
     }
-}
-fn put_b(buf: u32, it: Item) {
-    let base = buf * BK * (TILE / 4u);
-    if (p.rsb == 1u) {
-        for (var j = 0u; j < 4u; j++) {
-            gb[base + (it.t + j) * (TILE / 4u) + it.q / 4u][it.q % 4u] = it.v[j];
-        }
-    } else {
-        gb[base + it.t * (TILE / 4u) + it.q] = it.v;
+    for (var j = 0u; j < 4u; j++) {
+        let at = base + (it.t + j) * (TILE / 4u) + it.q / 4u;
+        if (o.which == 0u) { ga[at][it.q % 4u] = it.v[j]; } else { gb[at][it.q % 4u] = it.v[j]; }
     }
 }
 
@@ -373,21 +354,23 @@ fn matmul_gemm(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
     let sums = (p.flags & 16u) != 0u && wg.x == 0u && tx == 0u;
     var rs = vec4<f32>(0.0);
     var cur = 0u;
+    let oa = operand(0u);
+    let ob = operand(1u);
     if (kr.x < kr.y) {
-        put_a(0u, a_item(li, 0u, row_base, kr.x, kr.y));
-        put_a(0u, a_item(li, 1u, row_base, kr.x, kr.y));
-        put_b(0u, b_item(li, 0u, col_base, kr.x, kr.y));
-        put_b(0u, b_item(li, 1u, col_base, kr.x, kr.y));
+        put(oa, 0u, item(oa, li, 0u, row_base, kr.x, kr.y));
+        put(oa, 0u, item(oa, li, 1u, row_base, kr.x, kr.y));
+        put(ob, 0u, item(ob, li, 0u, col_base, kr.x, kr.y));
+        put(ob, 0u, item(ob, li, 1u, col_base, kr.x, kr.y));
     }
     workgroupBarrier();
     for (var k0 = kr.x; k0 < kr.y; k0 += BK) {
         let next = k0 + BK < kr.y;
         var na0: Item; var na1: Item; var nb0: Item; var nb1: Item;
         if (next) {
-            na0 = a_item(li, 0u, row_base, k0 + BK, kr.y);
-            na1 = a_item(li, 1u, row_base, k0 + BK, kr.y);
-            nb0 = b_item(li, 0u, col_base, k0 + BK, kr.y);
-            nb1 = b_item(li, 1u, col_base, k0 + BK, kr.y);
+            na0 = item(oa, li, 0u, row_base, k0 + BK, kr.y);
+            na1 = item(oa, li, 1u, row_base, k0 + BK, kr.y);
+            nb0 = item(ob, li, 0u, col_base, k0 + BK, kr.y);
+            nb1 = item(ob, li, 1u, col_base, k0 + BK, kr.y);
         }
         let base = cur * BK * (TILE / 4u);
         for (var t = 0u; t < BK; t++) {
@@ -402,10 +385,10 @@ fn matmul_gemm(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
             if (sums) { rs += av; }
         }
         if (next) {
-            put_a(1u - cur, na0);
-            put_a(1u - cur, na1);
-            put_b(1u - cur, nb0);
-            put_b(1u - cur, nb1);
+            put(oa, 1u - cur, na0);
+            put(oa, 1u - cur, na1);
+            put(ob, 1u - cur, nb0);
+            put(ob, 1u - cur, nb1);
         }
         workgroupBarrier();
         cur = 1u - cur;
