@@ -2,7 +2,7 @@
 //! differences.
 use crate::common::*;
 use pcr_gpu::backend::cpu::{linear::matmul, CpuBackend};
-use pcr_gpu::backend::gpu::{gemm_k_splits, vec_nn_ok, MatmulKernel};
+use pcr_gpu::backend::gpu::{gemm_k_splits, vec_nn_ok, MatmulKernel, GEMV_MAX_N};
 use pcr_gpu::backend::{
     Axes, Backend, Epilogue, LinearBwd, LinearFwd, LinearOps, Matmul, MatmulShape, Ops,
 };
@@ -89,6 +89,9 @@ fn kernels_for(s: MatmulShape) -> Vec<MatmulKernel> {
         MatmulKernel::Tiled,
         MatmulKernel::Gemm,
     ];
+    if s.n <= GEMV_MAX_N {
+        v.push(MatmulKernel::Gemv);
+    }
     let mut c = CpuBackend::new();
     let a = c.alloc_f32(s.m * s.k).unwrap().view();
     let b = c.alloc_f32(s.k * s.n).unwrap().view();
@@ -332,6 +335,60 @@ fn matmul_pair_is_two_matmuls() {
     }
     let want = dependent(&mut CpuBackend::new());
     assert_close32("dependent pair", &dependent(&mut *g), &want, GPU_TOL);
+}
+
+/// Under GPU tuning v2 sends outputs at most 64 wide to matmul_gemv, unless the GEMM would split
+/// them (the encoder fc's long k) or takes row sums beside them (weight gradients); v1 never.
+#[test]
+fn v2_takes_gemv_for_narrow_outputs() {
+    use pcr_gpu::backend::gpu::{KernelSet, Tuning};
+    let mut g = gpu();
+    let kernels = g.kernels();
+    g.set_tuning(Some(Tuning::Gpu));
+    let buf = g.alloc_f32(1 << 22).unwrap();
+    let case = |m, n, k, trans_b, sums: bool| {
+        let s = MatmulShape {
+            m,
+            n,
+            k,
+            trans_a: false,
+            trans_b,
+        };
+        Matmul {
+            a: buf.slice(0, m * k),
+            b: buf.slice(0, k * n),
+            bias: None,
+            c: buf.slice(0, m * n),
+            shape: s,
+            acc: false,
+            epilogue: if sums {
+                Epilogue::RowSums(buf.slice(0, m))
+            } else {
+                Epilogue::None
+            },
+        }
+    };
+    let picks = |g: &pcr_gpu::backend::gpu::GpuBackend| {
+        [
+            // A Q head (n = 1), the actor's output (12), a first layer's input gradient (56).
+            g.kernel_for(&case(512, 1, 1024, true, false)),
+            g.kernel_for(&case(512, 12, 1024, true, false)),
+            g.kernel_for(&case(512, 56, 1024, false, false)),
+            // 65 wide, the encoder fc's k = 70688 (split), and row sums beside.
+            g.kernel_for(&case(512, 65, 1024, true, false)),
+            g.kernel_for(&case(8, 50, 70688, true, false)),
+            g.kernel_for(&case(8, 50, 64, true, true)),
+        ]
+    };
+    g.set_kernels(KernelSet::V2);
+    let v2 = picks(&g);
+    g.set_kernels(KernelSet::V1);
+    let v1 = picks(&g);
+    g.set_kernels(kernels);
+    g.set_tuning(None);
+    use MatmulKernel::{Gemm, Gemv, Tiled};
+    assert_eq!(v2, [Gemv, Gemv, Gemv, Gemm, Gemm, Gemm]);
+    assert_eq!(v1, [Tiled; 6]);
 }
 
 #[test]

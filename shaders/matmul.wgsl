@@ -409,3 +409,50 @@ fn matmul_gemm(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
         }
     }
 }
+
+// ---- matmul_gemv: v2's kernel for narrow outputs (n <= 64, unsplit) ----
+// The heads (n = 1, 12, 50) and the first layers' input gradients leave most of a 64 x 64 tile
+// idle and run few workgroups; here a workgroup of 256 owns 4 rows of c by all n columns and
+// spreads k over 16 lanes instead. Lane (g, kl) = (li / 16, li % 16) sums columns 4g..4g+3 of the
+// 4 rows over kk = kl, kl + 16, ...; the 16 partial sums of each (row, column group) are then added
+// in a fixed order through workgroup memory, so the result has the same bits every run.
+var<workgroup> gv: array<vec4<f32>, 1024u>;   // [row][column group][k lane]
+
+@compute @workgroup_size(256)
+fn matmul_gemv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    let z = start(wg.z);
+    let g = li / 16u;
+    let kl = li % 16u;
+    let row0 = wg.y * 4u;
+    let oa = operand(0u);
+    let ob = operand(1u);
+    // Rows and columns past the edge read a clamped (valid) address and are never stored.
+    var ra: array<u32, 4>;
+    for (var i = 0u; i < 4u; i++) { ra[i] = oa.off + min(row0 + i, p.m - 1u) * oa.s_r; }
+    var cb: array<u32, 4>;
+    for (var j = 0u; j < 4u; j++) { cb[j] = ob.off + min(4u * g + j, p.n - 1u) * ob.s_r; }
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
+    for (var kk = kl; kk < p.k; kk += 16u) {
+        let bk = kk * ob.s_k;
+        let bv = vec4<f32>(b[cb[0] + bk], b[cb[1] + bk], b[cb[2] + bk], b[cb[3] + bk]);
+        let ak = kk * oa.s_k;
+        acc0 = fma(vec4<f32>(a[ra[0] + ak]), bv, acc0);
+        acc1 = fma(vec4<f32>(a[ra[1] + ak]), bv, acc1);
+        acc2 = fma(vec4<f32>(a[ra[2] + ak]), bv, acc2);
+        acc3 = fma(vec4<f32>(a[ra[3] + ak]), bv, acc3);
+    }
+    gv[(0u * 16u + g) * 16u + kl] = acc0;
+    gv[(1u * 16u + g) * 16u + kl] = acc1;
+    gv[(2u * 16u + g) * 16u + kl] = acc2;
+    gv[(3u * 16u + g) * 16u + kl] = acc3;
+    workgroupBarrier();
+    // Lane li < 64 adds the 16 partials of row li / 16, column group li % 16.
+    if (li < 64u && 4u * (li % 16u) < p.n) {
+        var v = vec4<f32>(0.0);
+        for (var t = 0u; t < 16u; t++) { v += gv[li * 16u + t]; }
+        store4(z, row0 + li / 16u, 4u * (li % 16u), 1u, v);
+    }
+}

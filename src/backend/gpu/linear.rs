@@ -56,7 +56,12 @@ pub enum MatmulKernel {
     Tiled,
     /// The GPU-shaped GEMM of kernel generation v2 (docs/kernels.md).
     Gemm,
+    /// v2's kernel for outputs at most [`GEMV_MAX_N`] wide, k spread over lanes, never split.
+    Gemv,
 }
+
+/// The widest output matmul_gemv takes.
+pub const GEMV_MAX_N: usize = 64;
 
 impl std::str::FromStr for MatmulKernel {
     type Err = crate::Error;
@@ -68,8 +73,9 @@ impl std::str::FromStr for MatmulKernel {
             "vec" => Ok(MatmulKernel::VecNN),
             "tiled" => Ok(MatmulKernel::Tiled),
             "gemm" => Ok(MatmulKernel::Gemm),
+            "gemv" => Ok(MatmulKernel::Gemv),
             _ => Err(crate::Error::Config(format!(
-                "PCR_MATMUL={s}: expected reg, rows, vec, tiled or gemm (or unset it)"
+                "PCR_MATMUL={s}: expected reg, rows, vec, tiled, gemm or gemv (or unset it)"
             ))),
         }
     }
@@ -83,6 +89,7 @@ impl MatmulKernel {
             MatmulKernel::VecNN => Kernel::MatmulVecNn,
             MatmulKernel::Tiled => Kernel::MatmulTiled,
             MatmulKernel::Gemm => Kernel::MatmulGemm,
+            MatmulKernel::Gemv => Kernel::MatmulGemv,
         }
     }
 
@@ -93,6 +100,7 @@ impl MatmulKernel {
             MatmulKernel::Reg | MatmulKernel::Tiled | MatmulKernel::Gemm => {
                 (s.n.div_ceil(TILE), s.m.div_ceil(TILE))
             }
+            MatmulKernel::Gemv => (1, s.m.div_ceil(4)),
         }
     }
 }
@@ -115,6 +123,7 @@ impl GpuBackend {
     pub fn matmul_kernel(&self, a: View, b: View, s: MatmulShape) -> MatmulKernel {
         match self.matmul_forced {
             Some(MatmulKernel::VecNN) if !vec_nn_ok(a, b, s) => {}
+            Some(MatmulKernel::Gemv) if s.n > GEMV_MAX_N => {}
             Some(k) => return k,
             None => {}
         }
@@ -128,6 +137,23 @@ impl GpuBackend {
             MatmulKernel::Rows
         } else {
             MatmulKernel::Reg
+        }
+    }
+
+    /// The kernel `matmul` runs for `p`: [`GpuBackend::matmul_kernel`]'s, with v2's GEMM giving
+    /// way to matmul_gemv for an output at most 64 wide that it would not split, unless the row
+    /// sums beside it (which the GEMM takes in its pass) would cost a dispatch of their own.
+    pub fn kernel_for(&self, p: &Matmul) -> MatmulKernel {
+        let k = self.matmul_kernel(p.a, p.b, p.shape);
+        let s = p.shape;
+        let tiles = s.n.div_ceil(TILE) * s.m.div_ceil(TILE);
+        let narrow = s.n <= GEMV_MAX_N
+            && gemm_k_splits(tiles, s.k, self.split_min_k) == 1
+            && !matches!(p.epilogue, Epilogue::RowSums(_));
+        if k == MatmulKernel::Gemm && self.matmul_forced.is_none() && narrow {
+            MatmulKernel::Gemv
+        } else {
+            k
         }
     }
 
@@ -184,6 +210,11 @@ impl GpuBackend {
             kernel != MatmulKernel::VecNN || vec_nn_ok(a, b, s),
             || format!("{kernel:?} needs 4-aligned views, m and n for {s:?}"),
         )?;
+        crate::error::ensure(
+            "matmul",
+            kernel != MatmulKernel::Gemv || s.n <= GEMV_MAX_N,
+            || format!("{kernel:?} takes outputs at most {GEMV_MAX_N} wide, not {s:?}"),
+        )?;
         if s.m == 0 || s.n == 0 {
             return Ok(None);
         }
@@ -195,6 +226,7 @@ impl GpuBackend {
         // have one are k <= 1024: the v1 policy never splits them, v2's would).
         let splits = match epilogue {
             Epilogue::Relu | Epilogue::ReluMask(_) => 1,
+            _ if kernel == MatmulKernel::Gemv => 1,
             _ if gemm => gemm_k_splits(gx * gy, s.k, self.split_min_k),
             _ => self.k_splits(gx * gy, s.k),
         };
@@ -285,8 +317,8 @@ impl GpuBackend {
     /// kernel, shape, flags and buffers, unsplit, with no output of one overlapping anything of the
     /// other (row sums left to `sum_axes` included). Else false, and nothing ran.
     fn matmul_twins(&mut self, p: [Matmul; 2]) -> Result<bool> {
-        let kernel = self.matmul_kernel(p[0].a, p[0].b, p[0].shape);
-        if kernel != self.matmul_kernel(p[1].a, p[1].b, p[1].shape) {
+        let kernel = self.kernel_for(&p[0]);
+        if kernel != self.kernel_for(&p[1]) {
             return Ok(false);
         }
         let (Some(x), Some(y)) = (self.plan(kernel, p[0])?, self.plan(kernel, p[1])?) else {
@@ -416,7 +448,7 @@ pub fn vec_nn_ok(a: View, b: View, s: MatmulShape) -> bool {
 
 impl LinearOps for GpuBackend {
     fn matmul(&mut self, p: Matmul) -> Result<()> {
-        self.matmul_with(self.matmul_kernel(p.a, p.b, p.shape), p)
+        self.matmul_with(self.kernel_for(&p), p)
     }
 
     fn matmul_pair(&mut self, p: [Matmul; 2]) -> Result<()> {

@@ -26,7 +26,7 @@ pub use adapter::{
     adapters, choose_adapter, report, required_limits, summary, AdapterReport, AdapterSummary,
     KernelSet, LimitUse, LimitsMode, Tuning,
 };
-pub use linear::{gemm_k_splits, vec_nn_ok, MatmulKernel};
+pub use linear::{gemm_k_splits, vec_nn_ok, MatmulKernel, GEMV_MAX_N};
 pub(crate) use uniform::Uniform;
 
 use super::{Backend, Buf, DType, View};

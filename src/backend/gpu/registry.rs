@@ -64,6 +64,7 @@ kernels! {
     MatmulVecNn = "matmul::matmul_vec_nn",
     MatmulTiled = "matmul::matmul_tiled",
     MatmulGemm = "matmul::matmul_gemm",
+    MatmulGemv = "matmul::matmul_gemv",
     SumAxesSerial = "reduce::sum_axes_serial",
     SumAxes = "reduce::sum_axes",
     Conv2dFwdS1 = "conv2d::conv2d_fwd_s1",
