@@ -89,7 +89,7 @@ fn kernels_for(s: MatmulShape) -> Vec<MatmulKernel> {
         MatmulKernel::Tiled,
         MatmulKernel::Gemm,
     ];
-    if s.n <= GEMV_MAX_N {
+    if s.n.min(s.m) <= GEMV_MAX_N {
         v.push(MatmulKernel::Gemv);
     }
     let mut c = CpuBackend::new();
@@ -337,8 +337,9 @@ fn matmul_pair_is_two_matmuls() {
     assert_close32("dependent pair", &dependent(&mut *g), &want, GPU_TOL);
 }
 
-/// Under GPU tuning v2 sends outputs at most 64 wide to matmul_gemv, unless the GEMM would split
-/// them (the encoder fc's long k) or takes row sums beside them (weight gradients); v1 never.
+/// Under GPU tuning v2 sends outputs at most 64 wide (or tall) to matmul_gemv, unless the GEMM
+/// would split them (the encoder fc's long k) or takes row sums beside them (weight gradients);
+/// v1 never.
 #[test]
 fn v2_takes_gemv_for_narrow_outputs() {
     use pcr_gpu::backend::gpu::{KernelSet, Tuning};
@@ -374,10 +375,13 @@ fn v2_takes_gemv_for_narrow_outputs() {
             g.kernel_for(&case(512, 1, 1024, true, false)),
             g.kernel_for(&case(512, 12, 1024, true, false)),
             g.kernel_for(&case(512, 56, 1024, false, false)),
-            // 65 wide, the encoder fc's k = 70688 (split), and row sums beside.
-            g.kernel_for(&case(512, 65, 1024, true, false)),
+            // Acting at batch 1: 1 tall, transposed.
+            g.kernel_for(&case(1, 1024, 56, true, false)),
+            // 65 by 65, the encoder fc's k = 70688 (split), and row sums beside (wide, tall).
+            g.kernel_for(&case(65, 65, 1024, true, false)),
             g.kernel_for(&case(8, 50, 70688, true, false)),
             g.kernel_for(&case(8, 50, 64, true, true)),
+            g.kernel_for(&case(12, 1024, 64, false, true)),
         ]
     };
     g.set_kernels(KernelSet::V2);
@@ -387,8 +391,8 @@ fn v2_takes_gemv_for_narrow_outputs() {
     g.set_kernels(kernels);
     g.set_tuning(None);
     use MatmulKernel::{Gemm, Gemv, Tiled};
-    assert_eq!(v2, [Gemv, Gemv, Gemv, Gemm, Gemm, Gemm]);
-    assert_eq!(v1, [Tiled; 6]);
+    assert_eq!(v2, [Gemv, Gemv, Gemv, Gemv, Gemm, Gemm, Gemm, Gemm]);
+    assert_eq!(v1, [Tiled; 8]);
 }
 
 #[test]

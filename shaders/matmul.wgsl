@@ -37,20 +37,24 @@ struct Params {
 // TILE (the output tile side of matmul_reg and matmul_tiled) and BK (the k step matmul_tiled
 // stages) are constants the host (gpu/linear.rs) puts before this source.
 
-// Stores 4 columns col0 + step*j of one row of slab z.
+// Stores 4 columns col0 + step*j of one row of slab z. Flags bit 7: the kernel computes the
+// transposed problem (c^T = op(b)^T op(a)^T, for a c at most 64 rows tall), so its (row, col) is
+// c's (col, row), and the bias goes by its row.
 fn store4(z: u32, row: u32, col0: u32, step: u32, v: vec4<f32>) {
     if (row >= p.m) { return; }
-    let base = c_base + z * p.m * p.n + row * p.n;
+    let tr = (p.flags & 128u) != 0u;
+    let base = c_base + z * p.m * p.n;
     for (var j = 0u; j < 4u; j++) {
         let col = col0 + step * j;
         if (col < p.n) {
+            let at = select(row * p.n + col, col * p.m + row, tr);
             var x = v[j];
-            if ((p.flags & 2u) != 0u && z == 0u) { x += bias[bias_base + col]; }
-            if ((p.flags & 1u) != 0u) { x += c[base + col]; }
+            if ((p.flags & 2u) != 0u && z == 0u) { x += bias[bias_base + select(col, row, tr)]; }
+            if ((p.flags & 1u) != 0u) { x += c[base + at]; }
             // The same selects as relu.wgsl, so fused and separate agree bit for bit.
             if ((p.flags & 4u) != 0u) { x = select(x, 0.0, x < 0.0); }
-            if ((p.flags & 8u) != 0u) { x = select(0.0, x, bias[bias_base + row * p.n + col] > 0.0); }
-            c[base + col] = x;
+            if ((p.flags & 8u) != 0u) { x = select(0.0, x, bias[bias_base + at] > 0.0); }
+            c[base + at] = x;
         }
     }
 }
@@ -410,7 +414,7 @@ fn matmul_gemm(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
     }
 }
 
-// ---- matmul_gemv: v2's kernel for narrow outputs (n <= 64, unsplit) ----
+// ---- matmul_gemv: v2's kernel for narrow outputs (n <= 64, or m <= 64 transposed; unsplit) ----
 // The heads (n = 1, 12, 50) and the first layers' input gradients leave most of a 64 x 64 tile
 // idle and run few workgroups; here a workgroup of 256 owns 4 rows of c by all n columns and
 // spreads k over 16 lanes instead. Lane (g, kl) = (li / 16, li % 16) sums columns 4g..4g+3 of the

@@ -32,6 +32,8 @@ uniform! {
 /// A matmul's dispatch, before it runs (see `GpuBackend::plan`).
 struct Plan {
     params: Params,
+    /// What binds as a and b (swapped for a transposed problem).
+    ab: [Buf; 2],
     groups: (u32, u32),
     splits: usize,
     bias_buf: Buf,
@@ -56,12 +58,24 @@ pub enum MatmulKernel {
     Tiled,
     /// The GPU-shaped GEMM of kernel generation v2 (docs/kernels.md).
     Gemm,
-    /// v2's kernel for outputs at most [`GEMV_MAX_N`] wide, k spread over lanes, never split.
+    /// v2's kernel for outputs at most [`GEMV_MAX_N`] wide (or, transposed, tall), k spread over
+    /// lanes, never split.
     Gemv,
 }
 
-/// The widest output matmul_gemv takes.
+/// The widest (tallest) output matmul_gemv takes.
 pub const GEMV_MAX_N: usize = 64;
+
+/// Whether matmul_gemv can take the shape, and then whether as its transpose.
+fn gemv_fits(s: MatmulShape) -> Option<bool> {
+    if s.n <= GEMV_MAX_N {
+        Some(false)
+    } else if s.m <= GEMV_MAX_N {
+        Some(true)
+    } else {
+        None
+    }
+}
 
 impl std::str::FromStr for MatmulKernel {
     type Err = crate::Error;
@@ -100,7 +114,10 @@ impl MatmulKernel {
             MatmulKernel::Reg | MatmulKernel::Tiled | MatmulKernel::Gemm => {
                 (s.n.div_ceil(TILE), s.m.div_ceil(TILE))
             }
-            MatmulKernel::Gemv => (1, s.m.div_ceil(4)),
+            MatmulKernel::Gemv => match gemv_fits(s) {
+                Some(true) => (1, s.n.div_ceil(4)),
+                _ => (1, s.m.div_ceil(4)),
+            },
         }
     }
 }
@@ -123,7 +140,7 @@ impl GpuBackend {
     pub fn matmul_kernel(&self, a: View, b: View, s: MatmulShape) -> MatmulKernel {
         match self.matmul_forced {
             Some(MatmulKernel::VecNN) if !vec_nn_ok(a, b, s) => {}
-            Some(MatmulKernel::Gemv) if s.n > GEMV_MAX_N => {}
+            Some(MatmulKernel::Gemv) if gemv_fits(s).is_none() => {}
             Some(k) => return k,
             None => {}
         }
@@ -141,13 +158,14 @@ impl GpuBackend {
     }
 
     /// The kernel `matmul` runs for `p`: [`GpuBackend::matmul_kernel`]'s, with v2's GEMM giving
-    /// way to matmul_gemv for an output at most 64 wide that it would not split, unless the row
-    /// sums beside it (which the GEMM takes in its pass) would cost a dispatch of their own.
+    /// way to matmul_gemv for an output at most 64 wide (or tall) that it would not split, unless
+    /// the row sums beside it (which the GEMM takes in its pass: the weight gradients) would cost
+    /// a dispatch of their own.
     pub fn kernel_for(&self, p: &Matmul) -> MatmulKernel {
         let k = self.matmul_kernel(p.a, p.b, p.shape);
         let s = p.shape;
         let tiles = s.n.div_ceil(TILE) * s.m.div_ceil(TILE);
-        let narrow = s.n <= GEMV_MAX_N
+        let narrow = gemv_fits(s).is_some()
             && gemm_k_splits(tiles, s.k, self.split_min_k) == 1
             && !matches!(p.epilogue, Epilogue::RowSums(_));
         if k == MatmulKernel::Gemm && self.matmul_forced.is_none() && narrow {
@@ -174,7 +192,14 @@ impl GpuBackend {
         self.dispatch(
             kernel.entry(),
             bytemuck::bytes_of(&plan.params),
-            &[p.a.buf, p.b.buf, plan.bias_buf, out, p.a.buf, p.b.buf],
+            &[
+                plan.ab[0],
+                plan.ab[1],
+                plan.bias_buf,
+                out,
+                plan.ab[0],
+                plan.ab[1],
+            ],
             groups,
         )?;
         if plan.splits > 1 {
@@ -210,10 +235,11 @@ impl GpuBackend {
             kernel != MatmulKernel::VecNN || vec_nn_ok(a, b, s),
             || format!("{kernel:?} needs 4-aligned views, m and n for {s:?}"),
         )?;
+        let transposed = kernel == MatmulKernel::Gemv && gemv_fits(s) == Some(true);
         crate::error::ensure(
             "matmul",
-            kernel != MatmulKernel::Gemv || s.n <= GEMV_MAX_N,
-            || format!("{kernel:?} takes outputs at most {GEMV_MAX_N} wide, not {s:?}"),
+            kernel != MatmulKernel::Gemv || gemv_fits(s).is_some(),
+            || format!("{kernel:?} takes outputs at most {GEMV_MAX_N} wide or tall, not {s:?}"),
         )?;
         if s.m == 0 || s.n == 0 {
             return Ok(None);
@@ -280,13 +306,33 @@ impl GpuBackend {
             Epilogue::Relu => (flags | 1 << 2, bias),
             Epilogue::ReluMask(mask) => (flags | 1 << 3, Some(mask)),
         };
+        // The transposed problem c^T = op(b)^T op(a)^T: b's view as the kernel's a, a's as its b
+        // (bound so too), c stored transposed (bit 7).
+        let ((am, an), (a_off, rsa, csa), (b_off, rsb, csb), ab, flags) = if transposed {
+            let ab = [b.buf, a.buf];
+            (
+                (s.n, s.m),
+                (b.off, csb, rsb),
+                (a.off, csa, rsa),
+                ab,
+                flags | 1 << 7,
+            )
+        } else {
+            (
+                (s.m, s.n),
+                (a.off, rsa, csa),
+                (b.off, rsb, csb),
+                [a.buf, b.buf],
+                flags,
+            )
+        };
         let params = Params {
-            m: s.m as u32,
-            n: s.n as u32,
+            m: am as u32,
+            n: an as u32,
             k: s.k as u32,
             flags,
-            a_off: a.off as u32,
-            b_off: b.off as u32,
+            a_off: a_off as u32,
+            b_off: b_off as u32,
             c_off: c.off as u32,
             bias_off: bias.map_or(0, |v| v.off as u32),
             rsa: rsa as u32,
@@ -304,6 +350,7 @@ impl GpuBackend {
         };
         Ok(Some(Plan {
             params,
+            ab,
             groups: (gx as u32, gy as u32),
             splits,
             bias_buf: bias.map_or(a.buf, |v| v.buf),
@@ -393,7 +440,7 @@ impl GpuBackend {
         self.dispatch(
             kernel.entry(),
             bytemuck::bytes_of(&params),
-            &[q0.a.buf, q0.b.buf, x.bias_buf, q0.c.buf, q0.a.buf, q0.b.buf],
+            &[x.ab[0], x.ab[1], x.bias_buf, q0.c.buf, x.ab[0], x.ab[1]],
             [x.groups.0, x.groups.1, 2],
         )?;
         // Row sums the kernel does not take (v1's untiled kernels) follow, one per twin.
