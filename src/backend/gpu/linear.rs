@@ -188,20 +188,7 @@ impl GpuBackend {
         } else {
             p.c.buf
         };
-        let groups = [plan.groups.0, plan.groups.1, plan.splits as u32];
-        self.dispatch(
-            kernel.entry(),
-            bytemuck::bytes_of(&plan.params),
-            &[
-                plan.ab[0],
-                plan.ab[1],
-                plan.bias_buf,
-                out,
-                plan.ab[0],
-                plan.ab[1],
-            ],
-            groups,
-        )?;
+        self.launch(kernel, &plan, out, plan.splits as u32)?;
         if plan.splits > 1 {
             let parts = out.slice(0, plan.splits * s.m * s.n);
             let axes = Axes {
@@ -211,10 +198,27 @@ impl GpuBackend {
             };
             self.sum_axes(parts, p.c, axes, 1.0, p.acc)?;
         }
-        if let Some(sums) = plan.later_sums {
-            self.sum_axes(p.a, sums, p.row_sum_axes(), 1.0, p.acc)?;
+        self.later_sums(&p, &plan)
+    }
+
+    /// Dispatches `plan`'s kernel with `out` bound as c and `z` workgroups along z (splits, or
+    /// twins).
+    fn launch(&mut self, kernel: MatmulKernel, plan: &Plan, out: Buf, z: u32) -> Result<()> {
+        let [a, b] = plan.ab;
+        self.dispatch(
+            kernel.entry(),
+            bytemuck::bytes_of(&plan.params),
+            &[a, b, plan.bias_buf, out, a, b],
+            [plan.groups.0, plan.groups.1, z],
+        )
+    }
+
+    /// The row sums the kernel did not take (v1's untiled kernels, split matmuls), by `sum_axes`.
+    fn later_sums(&mut self, p: &Matmul, plan: &Plan) -> Result<()> {
+        match plan.later_sums {
+            Some(sums) => self.sum_axes(p.a, sums, p.row_sum_axes(), 1.0, p.acc),
+            None => Ok(()),
         }
-        Ok(())
     }
 
     /// The kernel's parameters for `p` (c_off as unsplit), its grid along n and m, its splits,
@@ -429,26 +433,21 @@ impl GpuBackend {
         {
             return Ok(false);
         }
-        let params = Params {
-            a_tw,
-            b_tw,
-            c_tw,
-            bias_tw,
-            sums_tw,
-            ..x.params
+        let both = Plan {
+            params: Params {
+                a_tw,
+                b_tw,
+                c_tw,
+                bias_tw,
+                sums_tw,
+                ..x.params
+            },
+            ..x
         };
-        self.dispatch(
-            kernel.entry(),
-            bytemuck::bytes_of(&params),
-            &[x.ab[0], x.ab[1], x.bias_buf, q0.c.buf, x.ab[0], x.ab[1]],
-            [x.groups.0, x.groups.1, 2],
-        )?;
-        // Row sums the kernel does not take (v1's untiled kernels) follow, one per twin.
-        for (q, pl) in [(q0, x), (q1, y)] {
-            if let Some(sums) = pl.later_sums {
-                self.sum_axes(q.a, sums, q.row_sum_axes(), 1.0, q.acc)?;
-            }
-        }
+        self.launch(kernel, &both, q0.c.buf, 2)?;
+        // Row sums the kernel does not take follow, one per twin.
+        self.later_sums(&q0, &both)?;
+        self.later_sums(&q1, &y)?;
         Ok(true)
     }
 
