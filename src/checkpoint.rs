@@ -586,6 +586,8 @@ pub struct MetricsLog {
     file: File,
     path: PathBuf,
     len: u64,
+    /// Every line also goes to TensorBoard's event file.
+    tb: Option<crate::tensorboard::TbLog>,
 }
 
 impl MetricsLog {
@@ -596,7 +598,12 @@ impl MetricsLog {
             .metadata()
             .map_err(|e| Error::Train(format!("{}: {e}", path.display())))?
             .len();
-        Ok(Self { file, path, len })
+        Ok(Self {
+            file,
+            path,
+            len,
+            tb: None,
+        })
     }
 
     /// Opens for resume: truncates the file to `len` bytes first (the length recorded in the
@@ -616,7 +623,12 @@ impl MetricsLog {
         }
         file.set_len(len)
             .map_err(|e| Error::Train(format!("{}: cannot truncate: {e}", path.display())))?;
-        Ok(Self { file, path, len })
+        Ok(Self {
+            file,
+            path,
+            len,
+            tb: None,
+        })
     }
 
     fn open_file(run_dir: &Path) -> Result<(File, PathBuf)> {
@@ -651,7 +663,23 @@ impl MetricsLog {
                 ))
             })?;
         self.len += line.len() as u64;
-        Ok(())
+        match &mut self.tb {
+            Some(tb) => tb.write(v),
+            None => Ok(()),
+        }
+    }
+
+    /// Writes every line from now on to `run_dir/tb` as well, after the lines already in the log
+    /// (which replace whatever event files are there: see [`crate::tensorboard`]).
+    pub fn with_tensorboard(mut self, run_dir: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(&self.path)
+            .map_err(|e| Error::Train(format!("{}: {e}", self.path.display())))?;
+        let kept: Vec<serde_json::Value> = text
+            .lines()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect();
+        self.tb = Some(crate::tensorboard::TbLog::open(run_dir, &kept)?);
+        Ok(self)
     }
 
     /// Forces the lines written so far to disk: call before saving a checkpoint that records

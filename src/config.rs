@@ -370,6 +370,12 @@ pub struct Config {
     pub eval_seed: u32,
     /// Checkpoints kept in the run directory (oldest removed first).
     pub checkpoint_keep: usize,
+
+    // --- outputs (no effect on the run's numbers) ---
+    /// TensorBoard event files in DIR/tb, written with metrics.jsonl.
+    pub tensorboard: bool,
+    /// A GIF of the first episode of each evaluation, DIR/videos/eval-ENVSTEP.gif.
+    pub eval_video: bool,
 }
 
 /// What kind of TOML value a key takes; `--set` reads string-like values verbatim.
@@ -553,10 +559,13 @@ config_keys!(
     adam_eps,
     eval_seed,
     checkpoint_keep,
+    tensorboard,
+    eval_video,
 );
 
-/// Keys a run's config.toml may leave out.
-const OPTIONAL_KEYS: &[&str] = &["adapter"];
+/// Keys a run's config.toml may leave out: `adapter`, and the outputs added after runs were
+/// written without them (their defaults apply).
+const OPTIONAL_KEYS: &[&str] = &["adapter", "tensorboard", "eval_video"];
 
 /// Levenshtein distance, for "did you mean".
 fn edit_distance(a: &str, b: &str) -> usize {
@@ -682,6 +691,8 @@ impl Config {
             adam_eps: 1e-8,
             eval_seed: seed.wrapping_add(EVAL_SEED_OFFSET),
             checkpoint_keep: 2,
+            tensorboard: true,
+            eval_video: false,
         })
     }
 

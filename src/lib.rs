@@ -12,6 +12,7 @@ pub mod nn;
 pub mod optim;
 pub mod report;
 pub mod sweep;
+pub mod tensorboard;
 pub mod train;
 
 pub use error::{Error, Result};

@@ -391,6 +391,11 @@ impl<'a, B: Ops> Trainer<'a, B> {
                 }
             }
         };
+        let metrics = if cfg.tensorboard {
+            metrics.with_tensorboard(out)?
+        } else {
+            metrics
+        };
         let bar = Progress::new(opts.progress, cfg.env_steps, c.env_step, cfg.action_repeat);
         Ok(Trainer {
             b,

@@ -2,7 +2,7 @@
 //! renders, evaluations, checkpoint writes), resumed after each kill, ends with the metrics of an
 //! uninterrupted run; a kill mid checkpoint leaves only a temp file, never a checkpoint that loads
 //! half-written.
-use super::run::{metrics, tmp};
+use super::run::{assert_tensorboard_matches, metrics, tmp};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -111,6 +111,7 @@ fn a_run_killed_at_random_moments_and_resumed_ends_as_an_uninterrupted_one() {
     assert!(o.status.success(), "the final attempt: {err}");
     assert!(!err.contains("corrupt"), "{err}");
     assert_eq!(metrics(&cut), want, "metrics after {kills} kills");
+    assert_tensorboard_matches(&cut);
     let _ = std::fs::remove_dir_all(&whole);
     let _ = std::fs::remove_dir_all(&cut);
 }

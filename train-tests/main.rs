@@ -2,5 +2,6 @@
 mod agent;
 mod cli;
 mod kill;
+mod outputs;
 mod replay;
 mod run;

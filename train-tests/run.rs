@@ -51,6 +51,39 @@ pub fn metrics(dir: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// The run's TensorBoard events are one file holding the scalars of every metrics line, in order,
+/// once each (a resume or a kill leaves none twice and loses none); returns how many.
+pub fn assert_tensorboard_matches(dir: &Path) -> usize {
+    use pcr_gpu::tensorboard::{event_files, read_events, scalar_events, scalars, What};
+    let files = event_files(&dir.join("tb")).unwrap();
+    assert_eq!(files.len(), 1, "{}: event files {files:?}", dir.display());
+    let events = read_events(&files[0]).unwrap();
+    assert!(
+        matches!(&events[0].what, Some(What::FileVersion(v)) if v == "brain.Event:2"),
+        "the first event names the file version"
+    );
+    let got = scalar_events(&events);
+    let text = std::fs::read_to_string(dir.join("metrics.jsonl")).unwrap();
+    let want: Vec<_> = text
+        .lines()
+        .flat_map(|l| scalars(&serde_json::from_str(l).unwrap()))
+        .collect();
+    assert_eq!(got.len(), want.len(), "{}: scalar events", dir.display());
+    for (i, ((g, _), w)) in got.iter().zip(&want).enumerate() {
+        assert!(g.same(w), "{}: scalar {i}: {g:?} != {w:?}", dir.display());
+    }
+    let mut seen = std::collections::HashSet::new();
+    for (g, _) in &got {
+        assert!(
+            seen.insert((g.tag.clone(), g.step)),
+            "{} at step {} twice",
+            g.tag,
+            g.step
+        );
+    }
+    got.len()
+}
+
 fn resume_case(variant: Variant, obs: ObsKind, total: u64, stop: u64) {
     resume_case_on(variant, obs, total, stop, &mut || CpuBackend::new());
 }
@@ -92,6 +125,8 @@ fn resume_case_on<B: pcr_gpu::backend::Ops>(
         "no evaluation logged"
     );
     assert_eq!(a.len(), b.len(), "{variant} {obs}: metrics line counts");
+    assert!(assert_tensorboard_matches(&whole) > 0);
+    assert_tensorboard_matches(&cut);
     for (i, (x, y)) in a.iter().zip(&b).enumerate() {
         assert_eq!(x, y, "{variant} {obs}: metrics line {i}");
     }
