@@ -187,6 +187,12 @@ struct SweepArgs {
     /// local: runs at once.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=256))]
     jobs: u64,
+    /// slurm: CPUs per array task (#SBATCH --cpus-per-task; default 8).
+    #[arg(long, value_name = "N")]
+    cpus_per_task: Option<String>,
+    /// slurm: time limit per array task, HH:MM:SS or D-HH:MM:SS (#SBATCH --time; default 48:00:00).
+    #[arg(long, value_name = "HH:MM:SS")]
+    time: Option<String>,
 }
 
 #[derive(clap::Args)]
@@ -782,6 +788,7 @@ fn sweep_cmd(a: &SweepArgs) -> Result<()> {
     let backend = a.backend;
     let emit = a.emit;
     let jobs = a.jobs as usize;
+    let slurm = sweep::SlurmOptions::parse(a.cpus_per_task.as_deref(), a.time.as_deref())?;
     let spec = sweep::Spec::parse(sweep::SpecArgs {
         tasks,
         variants,
@@ -796,12 +803,15 @@ fn sweep_cmd(a: &SweepArgs) -> Result<()> {
     match emit {
         SweepEmit::Slurm => {
             let cwd = std::env::current_dir().context("reading the current directory")?;
-            let path = sweep::write_slurm(&spec, &exe, &cwd)?;
+            let path = sweep::write_slurm(&spec, &exe, &cwd, &slurm)?;
             eprintln!("{} runs -> {}", spec.grid().len(), path.display());
             println!("sbatch {}", path.display());
             Ok(())
         }
         SweepEmit::Local => {
+            if a.cpus_per_task.is_some() || a.time.is_some() {
+                eprintln!("note: --cpus-per-task and --time only matter for --emit slurm");
+            }
             let results = sweep::run_local(&spec, &exe, jobs)?;
             let failed = results.iter().filter(|(_, o)| !o.ok()).count();
             if failed > 0 {

@@ -434,9 +434,98 @@ fn bash_array(name: &str, items: impl Iterator<Item = String>) -> String {
     format!("{name}=({})\n", items.join(" "))
 }
 
-/// The Slurm job-array script: array task i runs `grid()[i]`, resuming it when its folder has a
-/// checkpoint. `exe` is the `pcr-gpu` binary, `workdir` the folder relative paths start from.
-pub fn slurm_script(spec: &Spec, exe: &Path, workdir: &Path) -> String {
+/// What `--emit slurm` asks of Slurm for each array task: `--cpus-per-task` and `--time`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SlurmOptions {
+    pub cpus_per_task: u32,
+    /// `HH:MM:SS` or `D-HH:MM:SS`, as Slurm's `--time` reads it.
+    pub time: String,
+}
+
+/// `sweep --cpus-per-task`'s default.
+pub const DEFAULT_CPUS_PER_TASK: u32 = 8;
+/// `sweep --time`'s default.
+pub const DEFAULT_TIME: &str = "48:00:00";
+
+impl Default for SlurmOptions {
+    fn default() -> Self {
+        SlurmOptions {
+            cpus_per_task: DEFAULT_CPUS_PER_TASK,
+            time: DEFAULT_TIME.to_string(),
+        }
+    }
+}
+
+impl SlurmOptions {
+    /// Validates `--cpus-per-task N` and `--time HH:MM:SS` as typed (None: the default).
+    pub fn parse(cpus_per_task: Option<&str>, time: Option<&str>) -> Result<SlurmOptions> {
+        let mut o = SlurmOptions::default();
+        if let Some(c) = cpus_per_task {
+            o.cpus_per_task = parse_cpus(c)?;
+        }
+        if let Some(t) = time {
+            o.time = parse_time(t)?;
+        }
+        Ok(o)
+    }
+}
+
+/// Parses `--cpus-per-task`: an integer in 1..=4096.
+pub fn parse_cpus(s: &str) -> Result<u32> {
+    match s.trim().parse::<u32>() {
+        Ok(n @ 1..=4096) => Ok(n),
+        _ => Err(Error::Config(format!(
+            "--cpus-per-task {s}: expected a whole number of CPUs from 1 to 4096"
+        ))),
+    }
+}
+
+/// Parses `--time`: `HH:MM:SS` (hours may exceed 24, e.g. 48:00:00) or `D-HH:MM:SS`, minutes and
+/// seconds below 60, not zero. Returns it as given (trimmed), which is what Slurm reads.
+pub fn parse_time(s: &str) -> Result<String> {
+    let t = s.trim();
+    let bad = |why: &str| {
+        Error::Config(format!(
+            "--time {s}: {why} (expected HH:MM:SS, e.g. 48:00:00, or D-HH:MM:SS)"
+        ))
+    };
+    let digits = |x: &str| !x.is_empty() && x.len() <= 6 && x.bytes().all(|b| b.is_ascii_digit());
+    let (days, hms) = match t.split_once('-') {
+        Some((d, rest)) => (Some(d), rest),
+        None => (None, t),
+    };
+    let parts: Vec<&str> = hms.split(':').collect();
+    let [h, m, sec] = parts[..] else {
+        return Err(bad("not three fields H:M:S"));
+    };
+    if !days.is_none_or(digits) || ![h, m, sec].into_iter().all(digits) {
+        return Err(bad("fields must be digits"));
+    }
+    let n = |x: &str| x.parse::<u64>().unwrap_or(u64::MAX);
+    if m.len() != 2 || sec.len() != 2 || n(m) >= 60 || n(sec) >= 60 {
+        return Err(bad("minutes and seconds must be two digits below 60"));
+    }
+    if days.is_some() && n(h) >= 24 {
+        return Err(bad("hours must be below 24 after a day count"));
+    }
+    let total = days.map_or(0, n) * 86_400 + n(h) * 3600 + n(m) * 60 + n(sec);
+    if total == 0 {
+        return Err(bad("a zero time limit"));
+    }
+    Ok(t.to_string())
+}
+
+/// The name an array task gives itself in `squeue`: `pcr-<task>-<variant>-s<seed>`.
+pub fn slurm_job_name(job: &Job) -> String {
+    format!("pcr-{}-{}-s{}", job.task, job.variant.name(), job.seed)
+}
+
+/// The Slurm job-array script: array task i runs `grid()[i]`. It renames itself to
+/// [`slurm_job_name`] (array tasks share the `#SBATCH` name), appends its output to
+/// `DIR/slurm.log` under a header line per attempt, skips a finished run, resumes one with a
+/// checkpoint or a config.toml (`train --resume` starts the latter afresh) and starts the rest.
+/// `exe` is the `pcr-gpu` binary, `workdir` the folder relative paths start from.
+pub fn slurm_script(spec: &Spec, exe: &Path, workdir: &Path, opts: &SlurmOptions) -> String {
     let grid = spec.grid();
     let n = grid.len();
     let gpu = spec.backend != Some(BackendKind::Cpu);
@@ -448,6 +537,9 @@ pub fn slurm_script(spec: &Spec, exe: &Path, workdir: &Path) -> String {
     s.push_str(
         "# Submit with: sbatch <this file>. Add your cluster's --partition/--account below.\n",
     );
+    s.push_str(
+        "# Each task logs to DIR/slurm.log; the --output file below holds what comes before.\n",
+    );
     s.push_str("#SBATCH --job-name=pcr-sweep\n");
     s.push_str(&format!("#SBATCH --array=0-{}\n", n.saturating_sub(1)));
     s.push_str(&format!("#SBATCH --chdir={}\n", workdir.display()));
@@ -455,7 +547,13 @@ pub fn slurm_script(spec: &Spec, exe: &Path, workdir: &Path) -> String {
         "#SBATCH --output={}/slurm-%A_%a.out\n",
         spec.root.display()
     ));
-    s.push_str("#SBATCH --ntasks=1\n#SBATCH --cpus-per-task=8\n#SBATCH --time=48:00:00\n");
+    // A requeued task (preemption, node failure, `scontrol requeue`) resumes from its
+    // checkpoint; append keeps the output of its earlier attempts.
+    s.push_str("#SBATCH --open-mode=append\n#SBATCH --requeue\n");
+    s.push_str(&format!(
+        "#SBATCH --ntasks=1\n#SBATCH --cpus-per-task={}\n#SBATCH --time={}\n",
+        opts.cpus_per_task, opts.time
+    ));
     if gpu {
         s.push_str("#SBATCH --gres=gpu:1\n");
     }
@@ -478,6 +576,7 @@ pub fn slurm_script(spec: &Spec, exe: &Path, workdir: &Path) -> String {
         "DIRS",
         grid.iter().map(|j| j.dir.display().to_string()),
     ));
+    s.push_str(&bash_array("NAMES", grid.iter().map(slurm_job_name)));
     s.push_str(&bash_array("COMMON", spec.common_args().into_iter()));
     let mut sets = Vec::new();
     for kv in &spec.sets {
@@ -500,17 +599,25 @@ TASK=${TASKS[$i]}
 VARIANT=${VARIANTS[$i]}
 SEED=${SEEDS[$i]}
 DIR=${DIRS[$i]}
-echo "array task $i: $TASK $VARIANT seed $SEED -> $DIR"
+NAME=${NAMES[$i]}
+# Array tasks share the #SBATCH job name: give this one its own in squeue (best effort).
+RENAMED=no
+if [[ -n ${SLURM_ARRAY_JOB_ID:-} ]] &&
+  scontrol update "JobId=${SLURM_ARRAY_JOB_ID}_${i}" "JobName=$NAME" > /dev/null 2>&1; then
+  RENAMED=yes
+fi
+mkdir -p "$DIR"
+echo "array task $i: $TASK $VARIANT seed $SEED -> $DIR (log: $DIR/slurm.log)"
+exec >> "$DIR/slurm.log" 2>&1
+echo "=== job ${SLURM_JOB_ID:-none} (array ${SLURM_ARRAY_JOB_ID:-none}_$i, restart ${SLURM_RESTART_COUNT:-0}) on $(hostname) at $(date '+%Y-%m-%d %H:%M:%S %z'): $NAME (renamed: $RENAMED)"
 LAST=$(ls "$DIR/checkpoints" 2>/dev/null | sed -n 's/^step-\([0-9]*\)\.safetensors$/\1/p' | sort | tail -n 1 || true)
 if [[ -n "$LAST" ]] && (( 10#$LAST >= ${TARGET_STEPS[$i]} )); then
   echo "$DIR: finished (checkpoint at env step $((10#$LAST))): nothing to do"
   exit 0
 fi
-if compgen -G "$DIR/checkpoints/step-*.safetensors" > /dev/null; then
+if [[ -n "$LAST" || -e "$DIR/config.toml" ]]; then
+  # With a config.toml but no checkpoint (the task died before its first), this starts afresh.
   exec "$PCR_GPU" train --resume "$DIR" "${COMMON[@]}"
-elif [[ -e "$DIR/config.toml" ]]; then
-  echo "$DIR holds a config.toml but no checkpoint (the run died before its first); remove it to start again" >&2
-  exit 1
 else
   exec "$PCR_GPU" train --task "$TASK" --variant "$VARIANT" --seed "$SEED" --obs "$OBS" --out "$DIR" "${SETS[@]}" "${COMMON[@]}"
 fi
@@ -520,11 +627,17 @@ fi
 }
 
 /// Writes `ROOT/sweep.sbatch`; returns its path.
-pub fn write_slurm(spec: &Spec, exe: &Path, workdir: &Path) -> Result<PathBuf> {
+pub fn write_slurm(
+    spec: &Spec,
+    exe: &Path,
+    workdir: &Path,
+    opts: &SlurmOptions,
+) -> Result<PathBuf> {
     let path = spec.root.join("sweep.sbatch");
     let io = |e: std::io::Error| Error::Report(format!("{}: {e}", path.display()));
     std::fs::create_dir_all(&spec.root).map_err(io)?;
-    checkpoint::write_atomic(&path, slurm_script(spec, exe, workdir).as_bytes()).map_err(io)?;
+    checkpoint::write_atomic(&path, slurm_script(spec, exe, workdir, opts).as_bytes())
+        .map_err(io)?;
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
@@ -631,15 +744,54 @@ mod tests {
         );
     }
 
+    /// Runs array task `id` of the script at `path` as Slurm would, with `echo` for pcr-gpu and,
+    /// where `bin` is given, that folder first on PATH (a stand-in `scontrol`); returns the exit
+    /// code and the script's own stdout (what goes to Slurm's --output file).
+    fn run_task(path: &Path, id: &str, bin: Option<&Path>) -> (Option<i32>, String) {
+        let mut c = Command::new("bash");
+        c.arg(path)
+            .env("SLURM_ARRAY_TASK_ID", id)
+            .env("PCR_GPU", "echo")
+            .env_remove("SLURM_RESTART_COUNT");
+        match bin {
+            Some(b) => {
+                let path = std::env::var("PATH").unwrap_or_default();
+                c.env("PATH", format!("{}:{path}", b.display()))
+                    .env("SLURM_ARRAY_JOB_ID", "777")
+                    .env("SLURM_JOB_ID", "780")
+            }
+            None => c
+                .env_remove("SLURM_ARRAY_JOB_ID")
+                .env_remove("SLURM_JOB_ID"),
+        };
+        let o = c.output().unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stdout).to_string(),
+        )
+    }
+
+    fn slurm_log(j: &Job) -> String {
+        std::fs::read_to_string(j.dir.join("slurm.log")).unwrap_or_default()
+    }
+
     #[test]
     fn the_slurm_script_maps_array_ids_to_runs() {
         let root = tmp("slurm");
         let s = spec(&root, "1,3", None);
-        let path = write_slurm(&s, Path::new("/opt/pcr gpu/pcr-gpu"), &root).unwrap();
+        let opts = SlurmOptions::default();
+        let path = write_slurm(&s, Path::new("/opt/pcr gpu/pcr-gpu"), &root, &opts).unwrap();
         assert_eq!(path, root.join("sweep.sbatch"));
         let text = std::fs::read_to_string(&path).unwrap();
         assert!(text.contains("#SBATCH --array=0-7\n"), "{text}");
         assert!(text.contains("#SBATCH --gres=gpu:1\n"));
+        assert!(text.contains("#SBATCH --cpus-per-task=8\n#SBATCH --time=48:00:00\n"));
+        assert!(text.contains("#SBATCH --requeue\n"));
+        assert!(text.contains("#SBATCH --open-mode=append\n"));
+        assert!(text.contains(&format!(
+            "#SBATCH --output={}/slurm-%A_%a.out\n",
+            root.display()
+        )));
         assert!(text.contains("PCR_GPU=${PCR_GPU:-'/opt/pcr gpu/pcr-gpu'}"));
         let array = |name: &str| -> Vec<String> {
             let line = text
@@ -652,11 +804,12 @@ mod tests {
                 .collect()
         };
         let grid = s.grid();
-        let (tasks, variants, seeds, dirs) = (
+        let (tasks, variants, seeds, dirs, names) = (
             array("TASKS"),
             array("VARIANTS"),
             array("SEEDS"),
             array("DIRS"),
+            array("NAMES"),
         );
         assert_eq!(tasks.len(), 8);
         for (i, j) in grid.iter().enumerate() {
@@ -664,54 +817,157 @@ mod tests {
             assert_eq!(variants[i], j.variant.name());
             assert_eq!(seeds[i], j.seed.to_string());
             assert_eq!(dirs[i], j.dir.display().to_string());
+            assert_eq!(names[i], slurm_job_name(j));
         }
+        assert_eq!(names[5], "pcr-walker-walk-pcr-s3");
         assert_eq!(array("SETS"), vec!["--set", "batch_size=128"]);
 
-        // Run array task 5 with `echo` for pcr-gpu: a new run, then a resume once it has a checkpoint.
-        let run = |id: &str| {
-            let o = Command::new("bash")
-                .arg(&path)
-                .env("SLURM_ARRAY_TASK_ID", id)
-                .env("PCR_GPU", "echo")
-                .output()
-                .unwrap();
-            (
-                o.status.code(),
-                String::from_utf8_lossy(&o.stdout).to_string(),
-            )
-        };
-        let (code, out) = run("5");
+        // Array task 5 with `echo` for pcr-gpu: a new run, then a resume once it has a
+        // checkpoint; the command goes to DIR/slurm.log, and the --output file says where.
+        let j5 = &grid[5];
+        let d5 = j5.dir.display().to_string();
+        let (code, out) = run_task(&path, "5", None);
         assert_eq!(code, Some(0), "{out}");
-        let d5 = grid[5].dir.display().to_string();
+        assert!(out.contains(&format!("log: {d5}/slurm.log")), "{out}");
+        assert!(!out.contains("train"), "{out}");
+        let log = slurm_log(j5);
         assert!(
-            out.contains(&format!(
+            log.contains(&format!(
                 "train --task walker-walk --variant pcr --seed 3 --obs pixels --out {d5} --set batch_size=128\n"
             )),
-            "{out}"
+            "{log}"
         );
-        std::fs::create_dir_all(grid[5].dir.join("checkpoints")).unwrap();
-        std::fs::write(
-            grid[5].dir.join("checkpoints/step-0000050000.safetensors"),
-            b"",
-        )
-        .unwrap();
-        let (_, out) = run("5");
-        assert!(out.contains(&format!("train --resume {d5}\n")), "{out}");
+        std::fs::create_dir_all(j5.dir.join("checkpoints")).unwrap();
+        std::fs::write(j5.dir.join("checkpoints/step-0000050000.safetensors"), b"").unwrap();
+        run_task(&path, "5", None);
+        let log = slurm_log(j5);
+        assert!(log.ends_with(&format!("train --resume {d5}\n")), "{log}");
         // Finished (the preset's 100k env steps): nothing runs.
+        std::fs::write(j5.dir.join("checkpoints/step-0000100000.safetensors"), b"").unwrap();
+        let (code, _) = run_task(&path, "5", None);
+        assert_eq!(code, Some(0));
+        let log = slurm_log(j5);
+        let last = log.lines().last().unwrap();
+        assert!(
+            last.ends_with("finished (checkpoint at env step 100000): nothing to do"),
+            "{log}"
+        );
+        assert_eq!(array("TARGET_STEPS")[5], "100000");
+        assert_eq!(run_task(&path, "8", None).0, Some(2));
+        // Three attempts, three header lines, in one file.
+        assert_eq!(log.lines().filter(|l| l.starts_with("=== job ")).count(), 3);
+    }
+
+    #[test]
+    fn a_slurm_task_renames_itself_logs_each_attempt_and_restarts_a_run_without_checkpoint() {
+        let root = tmp("slurm-stale");
+        let s = Spec::parse(SpecArgs {
+            tasks: "cartpole-swingup",
+            variants: "pcr,rad",
+            seeds: "1",
+            obs: "state",
+            env_steps: Some(2000),
+            root: Some(&root),
+            sets: &[],
+            backend: Some(BackendKind::Cpu),
+        })
+        .unwrap();
+        let opts = SlurmOptions::parse(Some("2"), Some("0:30:00")).unwrap();
+        let path = write_slurm(&s, Path::new("pcr-gpu"), &root, &opts).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("#SBATCH --cpus-per-task=2\n#SBATCH --time=0:30:00\n"));
+        assert!(!text.contains("--gres"), "{text}");
+        // A stand-in scontrol that records its arguments.
+        let bin = root.join("bin");
+        std::fs::create_dir_all(&bin).unwrap();
+        let calls = root.join("scontrol-calls");
+        let fake = bin.join("scontrol");
         std::fs::write(
-            grid[5].dir.join("checkpoints/step-0000100000.safetensors"),
-            b"",
+            &fake,
+            format!("#!/bin/bash\necho \"$*\" >> {}\n", calls.display()),
         )
         .unwrap();
-        let (code, out) = run("5");
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+        }
+        let j = &s.grid()[1];
+        let d = j.dir.display().to_string();
+        // The task died before its first checkpoint: its folder holds only config.toml.
+        std::fs::create_dir_all(&j.dir).unwrap();
+        std::fs::write(j.dir.join(RUN_CONFIG_FILE), "task = \"cartpole-swingup\"\n").unwrap();
+        let (code, _) = run_task(&path, "1", Some(&bin));
         assert_eq!(code, Some(0));
-        assert!(
-            out.contains("finished (checkpoint at env step 100000)"),
-            "{out}"
+        assert_eq!(
+            std::fs::read_to_string(&calls).unwrap(),
+            "update JobId=777_1 JobName=pcr-cartpole-swingup-rad-s1\n"
         );
-        assert!(!out.contains("train"), "{out}");
-        assert_eq!(array("TARGET_STEPS")[5], "100000");
-        assert_eq!(run("8").0, Some(2));
+        let log = slurm_log(j);
+        let lines: Vec<&str> = log.lines().collect();
+        assert_eq!(lines.len(), 2, "{log}");
+        assert!(
+            lines[0].starts_with("=== job 780 (array 777_1, restart 0) on "),
+            "{log}"
+        );
+        assert!(
+            lines[0].ends_with(": pcr-cartpole-swingup-rad-s1 (renamed: yes)"),
+            "{log}"
+        );
+        assert_eq!(
+            lines[1],
+            format!("train --resume {d} --env-steps 2000 --backend cpu")
+        );
+        // A second attempt (a requeue) appends to the same file; without scontrol working the
+        // task still runs.
+        std::fs::write(&fake, "#!/bin/bash\nexit 1\n").unwrap();
+        let (code, _) = run_task(&path, "1", Some(&bin));
+        assert_eq!(code, Some(0));
+        let log = slurm_log(j);
+        let lines: Vec<&str> = log.lines().collect();
+        assert_eq!(lines.len(), 4, "{log}");
+        assert!(lines[2].ends_with("(renamed: no)"), "{log}");
+        assert_eq!(lines[3], lines[1]);
+        // The other task, never started, is a new run whose folder the script creates.
+        assert!(!s.grid()[0].dir.exists());
+        run_task(&path, "0", None);
+        assert!(slurm_log(&s.grid()[0]).contains("train --task cartpole-swingup --variant pcr"));
+    }
+
+    #[test]
+    fn slurm_cpus_and_time_are_checked() {
+        assert_eq!(
+            SlurmOptions::parse(None, None).unwrap(),
+            SlurmOptions::default()
+        );
+        let o = SlurmOptions::parse(Some("16"), Some("2-12:00:00")).unwrap();
+        assert_eq!((o.cpus_per_task, o.time.as_str()), (16, "2-12:00:00"));
+        for t in ["48:00:00", "0:00:01", "100:59:59", "1-00:00:00"] {
+            assert_eq!(parse_time(t).unwrap(), t);
+        }
+        for c in ["0", "-1", "x", "", "1.5", "5000"] {
+            let e = SlurmOptions::parse(Some(c), None).unwrap_err().to_string();
+            assert!(e.starts_with(&format!("--cpus-per-task {c}: ")), "{c}: {e}");
+            assert!(!e.contains('\n'));
+        }
+        for t in [
+            "",
+            "48",
+            "48:00",
+            "48:0:00",
+            "1:60:00",
+            "1:00:60",
+            "00:00:00",
+            "a:00:00",
+            "1-24:00:00",
+            "-1:00:00",
+            "1:00:00:00",
+            "1h",
+        ] {
+            let e = SlurmOptions::parse(None, Some(t)).unwrap_err().to_string();
+            assert!(e.starts_with(&format!("--time {t}: ")), "{t}: {e}");
+            assert!(!e.contains('\n'));
+        }
     }
 
     #[test]
