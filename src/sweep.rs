@@ -380,12 +380,9 @@ fn run_one(spec: &Spec, job: &Job, exe: &Path, log: bool) -> Outcome {
     let (args, resumed) = match state(&job.dir, target) {
         Err(e) => return Outcome::Refused(e.to_string()),
         Ok(State::Finished(s)) => return Outcome::Skipped(s),
-        Ok(State::Stale) => {
-            return Outcome::Refused(format!(
-                "{} holds a {RUN_CONFIG_FILE} but no checkpoint (the run died before its first); remove the folder to start it again",
-                job.dir.display()
-            ))
-        }
+        // A run that died before its first checkpoint has nothing to lose: `train --resume`
+        // starts it afresh.
+        Ok(State::Stale) => (spec.resume_args(job), false),
         Ok(State::Partial(_)) => (spec.resume_args(job), true),
         Ok(State::New) => (spec.new_args(job), false),
     };
@@ -1016,8 +1013,15 @@ mod tests {
                 code: Some(0)
             }
         );
-        assert!(matches!(outcomes[3], Outcome::Refused(w) if w.contains("no checkpoint")));
-        assert!(!outcomes[3].ok() && outcomes[0].ok());
+        // The stale run starts afresh through --resume.
+        assert_eq!(
+            outcomes[3],
+            &Outcome::Ran {
+                resumed: false,
+                code: Some(0)
+            }
+        );
+        assert!(outcomes[3].ok() && outcomes[0].ok());
         assert!(!g[0].dir.join("train.log").exists());
         let log = |j: &Job| std::fs::read_to_string(j.dir.join("train.log")).unwrap();
         assert_eq!(
@@ -1028,6 +1032,7 @@ mod tests {
             )
         );
         assert!(log(&g[2]).starts_with("train --task cheetah-run --variant pcr --seed 3"));
+        assert!(log(&g[3]).starts_with(&format!("train --resume {}", g[3].dir.display())));
         // A failing command is reported as such.
         let r = run_local(&s, Path::new("false"), 1).unwrap();
         assert_eq!(

@@ -10,12 +10,12 @@
 //! checkpoint needs only counters, the parameters, the optimiser state, the replay and the two
 //! task RNGs. Checkpoints are written at episode ends (the environment then holds no state but
 //! its RNG), so a resumed run continues bit for bit on the CPU backend.
-use crate::agent::{Agent, AgentConfig, Frame, FrameKind, ObsSpec, Replay, ReplayShape, Stats};
+use crate::agent::{Agent, AgentConfig, FrameKind, ObsSpec, Replay, ReplayShape, Stats};
 use crate::backend::{draw, stream, Ops};
 use crate::checkpoint::{self, Checkpoint, MetricsLog};
 use crate::config::{Config, ObsKind, TargetView};
 use crate::env::pixels::{FRAME_STACK, IMAGE_SIZE};
-use crate::env::{RandomState, RunEnv, StateEnv};
+use crate::env::{RandomState, RunEnv};
 use crate::error::Error;
 use crate::Result;
 use serde_json::json;
@@ -185,7 +185,7 @@ pub fn evaluate<B: Ops>(
     env: &mut RunEnv,
     seed: u32,
     episodes: usize,
-    mut on_frame: impl FnMut(&RunEnv) -> Result<()>,
+    mut on_frame: impl FnMut(&mut RunEnv) -> Result<()>,
 ) -> Result<Vec<Episode>> {
     env.set_rng(RandomState::new(seed));
     let discount = agent.cfg.discount as f64;
@@ -218,6 +218,77 @@ pub fn evaluate<B: Ops>(
     Ok(out)
 }
 
+/// A GIF of the first episode of an evaluation, camera 0: the frames the agent saw (pixel runs, at
+/// the run's side), or rendered at the paper's side (state runs). Rendering reads the physics and
+/// changes nothing of it, so recording leaves the episodes' numbers as they are.
+pub struct EpisodeGif {
+    gif: crate::env::pixels::Gif,
+    renderer: Option<crate::env::pixels::Renderer>,
+    side: usize,
+    hwc: Vec<u8>,
+    frames: usize,
+    /// The first episode's: its reset and each agent step.
+    max_frames: usize,
+}
+
+impl EpisodeGif {
+    pub fn new(cfg: &Config, env: &RunEnv) -> Result<Self> {
+        let (renderer, side) = match env {
+            RunEnv::State(s) => {
+                let r = crate::env::pixels::Renderer::new(s.env.physics(), IMAGE_SIZE, IMAGE_SIZE)?;
+                (Some(r), IMAGE_SIZE)
+            }
+            RunEnv::Pixels(p) => (None, p.size()),
+        };
+        let e = env.inner();
+        let dt = e.physics().m().opt.timestep * e.n_sub_steps() as f64 * cfg.action_repeat as f64;
+        let delay = ((dt * 100.0).round() as u16).max(2);
+        Ok(Self {
+            gif: crate::env::pixels::Gif::new(side, side, delay)?,
+            renderer,
+            side,
+            hwc: vec![0; 3 * side * side],
+            frames: 0,
+            max_frames: episode_len(cfg) + 1,
+        })
+    }
+
+    /// Adds `env`'s current frame while the first episode lasts.
+    pub fn push(&mut self, env: &mut RunEnv) -> Result<()> {
+        if self.frames >= self.max_frames {
+            return Ok(());
+        }
+        self.frames += 1;
+        match env {
+            RunEnv::Pixels(p) => {
+                let o = p.observation();
+                let chw = &o[o.len() - p.frame_len()..];
+                let plane = self.side * self.side;
+                for (i, px) in self.hwc.chunks_exact_mut(3).enumerate() {
+                    for (c, v) in px.iter_mut().enumerate() {
+                        *v = chw[c * plane + i];
+                    }
+                }
+                self.gif.push_hwc(&self.hwc)
+            }
+            RunEnv::State(s) => {
+                let r = self.renderer.as_mut().expect("state runs render");
+                let hwc = r.render_hwc(s.env.physics_mut())?;
+                self.gif.push_hwc(hwc)
+            }
+        }
+    }
+
+    /// Writes the GIF to `path` atomically (creating its folder).
+    pub fn write(self, path: &Path) -> Result<()> {
+        let io = |e: std::io::Error| Error::Train(format!("{}: {e}", path.display()));
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(io)?;
+        }
+        crate::checkpoint::write_atomic(path, &self.gif.finish()?).map_err(io)
+    }
+}
+
 fn check_finite(s: &Stats, update: u64, env_step: u64, ckpt: &Option<PathBuf>) -> Result<()> {
     if let Some((name, v)) = s.non_finite() {
         let keep = match ckpt {
@@ -239,6 +310,9 @@ fn frame_kind(cfg: &Config, state_dim: usize) -> FrameKind {
         ObsKind::State => FrameKind::State { dim: state_dim },
     }
 }
+
+/// The folder of a run directory that holds the evaluation videos (`eval_video`).
+pub const VIDEOS_DIR: &str = "videos";
 
 /// Episode length in agent steps.
 fn episode_len(cfg: &Config) -> usize {
@@ -510,14 +584,22 @@ impl<'a, B: Ops> Trainer<'a, B> {
     /// `eval_episodes` deterministic episodes on the evaluation env: one `eval` line.
     fn evaluate(&mut self) -> Result<()> {
         let cfg = self.cfg;
+        let mut video = match cfg.eval_video {
+            true => Some(EpisodeGif::new(cfg, &self.eval_env)?),
+            false => None,
+        };
         let eps = evaluate(
             self.b,
             &mut self.agent,
             &mut self.eval_env,
             cfg.eval_seed,
             cfg.eval_episodes,
-            |_| Ok(()),
+            |e| video.as_mut().map_or(Ok(()), |v| v.push(e)),
         )?;
+        if let Some(v) = video {
+            let name = format!("eval-{}.gif", self.c.env_step);
+            v.write(&self.out.join(VIDEOS_DIR).join(name))?;
+        }
         let (mean, fields) = eval_fields(&eps);
         let mut line = json!({"kind": "eval", "env_step": self.c.env_step});
         line.as_object_mut().expect("an object").extend(fields);
@@ -798,63 +880,10 @@ pub fn eval_run<B: Ops>(
     let Some(gif_path) = gif else {
         return evaluate(b, &mut agent, &mut env, cfg.eval_seed, episodes, |_| Ok(()));
     };
-    let mut renderer = match &env {
-        RunEnv::State(s) => Some(crate::env::pixels::Renderer::new(
-            s.env.physics(),
-            IMAGE_SIZE,
-            IMAGE_SIZE,
-        )?),
-        RunEnv::Pixels(_) => None,
-    };
-    let dt = {
-        let e = env.inner();
-        e.physics().m().opt.timestep * e.n_sub_steps() as f64 * cfg.action_repeat as f64
-    };
-    let delay = ((dt * 100.0).round() as u16).max(2);
-    // Pixel runs: the frames the agent saw, at the run's side; state runs render at the paper's.
-    let side = match &env {
-        RunEnv::Pixels(p) => p.size(),
-        RunEnv::State(_) => IMAGE_SIZE,
-    };
-    let mut g = crate::env::pixels::Gif::new(side, side, delay)?;
-    let mut frames = 0usize;
-    let max_frames = episode_len(&cfg) + 1;
-    let mut hwc = vec![0u8; 3 * side * side];
+    let mut video = EpisodeGif::new(&cfg, &env)?;
     let returns = evaluate(b, &mut agent, &mut env, cfg.eval_seed, episodes, |e| {
-        if frames >= max_frames {
-            return Ok(());
-        }
-        frames += 1;
-        match e {
-            RunEnv::Pixels(p) => {
-                let o = p.observation();
-                let chw = &o[o.len() - p.frame_len()..];
-                let plane = side * side;
-                for (i, px) in hwc.chunks_exact_mut(3).enumerate() {
-                    for (c, v) in px.iter_mut().enumerate() {
-                        *v = chw[c * plane + i];
-                    }
-                }
-                g.push_hwc(&hwc)
-            }
-            RunEnv::State(_) => Ok(()),
-        }
+        video.push(e)
     })?;
-    if let Some(r) = renderer.as_mut() {
-        // State runs: replay the first episode's policy with a renderer on a fresh env.
-        let mut env2 = StateEnv::new(&cfg.task, cfg.eval_seed, cfg.action_repeat)?;
-        env2.reset()?;
-        g.push_hwc(r.render_hwc(env2.env.physics_mut())?)?;
-        loop {
-            let a = agent.act(b, Frame::State(&env2.obs), true, 0)?;
-            let (_, done) = env2.step(&a)?;
-            g.push_hwc(r.render_hwc(env2.env.physics_mut())?)?;
-            if done {
-                break;
-            }
-        }
-    }
-    crate::checkpoint::write_atomic(gif_path, &g.finish()?)
-        .map_err(|e| Error::Train(format!("{}: {e}", gif_path.display())))?;
+    video.write(gif_path)?;
     Ok(returns)
 }

@@ -48,19 +48,60 @@ fn tensorboard_reads_what_metrics_jsonl_holds_across_a_resume() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `tensorboard=false` writes no events, and the numbers are those of a run with them.
+/// The frames of a GIF, decoded: (width, height, frame count).
+fn gif_frames(path: &Path) -> (u16, u16, usize) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut d = gif::DecodeOptions::new().read_info(&bytes[..]).unwrap();
+    let (w, h) = (d.width(), d.height());
+    let mut n = 0;
+    while d.read_next_frame().unwrap().is_some() {
+        n += 1;
+    }
+    (w, h, n)
+}
+
+/// `tensorboard=false` writes no events and `eval_video=true` a GIF of each evaluation's first
+/// episode (its reset and 125 agent steps, camera 0), and the numbers are those of a run with
+/// neither: on a state run (a renderer reads the physics) and on a pixel run (the frames the agent
+/// saw).
 #[test]
-fn outputs_off_and_on_give_the_same_metrics() {
-    let on = small(Variant::RAD, ObsKind::State, 2000);
-    let mut off = on.clone();
-    off.apply_set("tensorboard=false").unwrap();
-    let (d_on, d_off) = (tmp("outputs-on"), tmp("outputs-off"));
-    let opts = TrainOptions::default();
-    train(&mut CpuBackend::new(), &on, &d_on, &opts).unwrap();
-    train(&mut CpuBackend::new(), &off, &d_off, &opts).unwrap();
-    assert!(d_on.join("tb").is_dir());
-    assert!(!d_off.join("tb").exists(), "tensorboard=false wrote events");
-    assert_eq!(metrics(&d_on), metrics(&d_off));
-    let _ = std::fs::remove_dir_all(&d_on);
-    let _ = std::fs::remove_dir_all(&d_off);
+fn outputs_change_no_number() {
+    for (obs, steps, side) in [(ObsKind::State, 2000, 100), (ObsKind::Pixels, 1000, 64)] {
+        let mut plain = small(Variant::RAD, obs, steps);
+        if obs == ObsKind::Pixels {
+            for kv in ["image_size=64", "augmentation=crop"] {
+                plain.apply_set(kv).unwrap();
+            }
+        }
+        let mut other = plain.clone();
+        other.apply_set("tensorboard=false").unwrap();
+        other.apply_set("eval_video=true").unwrap();
+        let (d_plain, d_other) = (tmp(&format!("plain-{obs}")), tmp(&format!("other-{obs}")));
+        let opts = TrainOptions::default();
+        train(&mut CpuBackend::new(), &plain, &d_plain, &opts).unwrap();
+        train(&mut CpuBackend::new(), &other, &d_other, &opts).unwrap();
+        assert!(d_plain.join("tb").is_dir() && !d_plain.join("videos").exists());
+        assert!(
+            !d_other.join("tb").exists(),
+            "tensorboard=false wrote events"
+        );
+        assert_eq!(metrics(&d_plain), metrics(&d_other), "{obs}");
+        let evals = metrics(&d_other)
+            .iter()
+            .filter(|m| m["kind"] == "eval")
+            .count();
+        let mut videos: Vec<_> = std::fs::read_dir(d_other.join("videos"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        videos.sort();
+        assert_eq!(videos.len(), evals, "{obs}: {videos:?}");
+        assert_eq!(videos[0], "eval-1000.gif");
+        for v in &videos {
+            let (w, h, n) = gif_frames(&d_other.join("videos").join(v));
+            assert_eq!((w as usize, h as usize, n), (side, side, 126), "{obs} {v}");
+        }
+        let _ = std::fs::remove_dir_all(&d_plain);
+        let _ = std::fs::remove_dir_all(&d_other);
+    }
 }
