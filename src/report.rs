@@ -872,7 +872,12 @@ fn figures(
             .iter()
             .any(|g| g.runs.iter().any(|r| !r.metrics.evals.is_empty()))
         {
-            plot::returns(&ret, &format!("{task} ({obs}): evaluation return"), gs)?;
+            plot::returns(
+                &ret,
+                &format!("{task} ({obs}): evaluation return"),
+                task,
+                gs,
+            )?;
             let _ = writeln!(md, "![{task} returns]({base}-returns.png)\n");
             summary.pngs.push(ret);
         } else {
@@ -997,7 +1002,7 @@ fn runs_table(md: &mut String, groups: &[Group], skipped: &[Skipped]) {
 }
 
 /// The PNG figures (plotters, bitmap backend, an embedded font).
-mod plot {
+pub mod plot {
     use super::{mean_std, out_err, Group, Run};
     use crate::Result;
     use plotters::prelude::*;
@@ -1005,10 +1010,8 @@ mod plot {
 
     const SIZE: (u32, u32) = (900, 540);
 
-    /// (x, mean, std) points of a curve with a band.
-    type Band = Vec<(f64, f64, f64)>;
-    /// (x, y) points.
-    type Line = Vec<(f64, f64)>;
+    /// (x, mean, min, max) points of a curve with its band.
+    pub type Band = Vec<(f64, f64, f64, f64)>;
 
     fn color(variant: &str) -> RGBColor {
         match variant {
@@ -1018,6 +1021,16 @@ mod plot {
             "pcr-contrastive" => RGBColor(148, 103, 189),
             _ => RGBColor(127, 127, 127),
         }
+    }
+
+    /// The band's fill: the variant's colour at this opacity over white.
+    pub const BAND_ALPHA: f64 = 0.2;
+
+    /// The fill of `variant`'s band as it lands on the white background.
+    pub fn band_rgb(variant: &str) -> [u8; 3] {
+        let c = color(variant);
+        let mix = |x: u8| (x as f64 * BAND_ALPHA + 255.0 * (1.0 - BAND_ALPHA)).round() as u8;
+        [mix(c.0), mix(c.1), mix(c.2)]
     }
 
     /// Registers the embedded font for plotters' "sans-serif" family once.
@@ -1045,9 +1058,17 @@ mod plot {
         (2 * s.abs_diff(t) < interval.max(1)).then_some(v)
     }
 
-    /// (label, points (x, mean, std)) of one group: the mean over seeds on the grid, or one
-    /// series per seed for a mixed group.
-    fn return_series(g: &Group) -> Vec<(String, Band)> {
+    /// (mean, min, max) of `xs`, or None for none.
+    fn spread(xs: &[f64]) -> Option<(f64, f64, f64)> {
+        let m = mean_std(xs)?.mean;
+        let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        Some((m, lo, hi))
+    }
+
+    /// (label, points) of one group's returns: the mean over seeds on the evaluation grid with
+    /// the seeds' min-max band, or one line per seed for a mixed group.
+    pub fn return_series(g: &Group) -> Vec<(String, Band)> {
         let v = &g.key.variant;
         if g.is_mixed() || !g.dup_seeds.is_empty() {
             return g
@@ -1058,7 +1079,7 @@ mod plot {
                         .metrics
                         .evals
                         .iter()
-                        .map(|&(s, m)| (s as f64, m, 0.0))
+                        .map(|&(s, m)| (s as f64, m, m, m))
                         .collect();
                     (format!("{v} seed {} (mixed, not averaged)", r.seed), pts)
                 })
@@ -1074,20 +1095,51 @@ mod plot {
             .max()
             .unwrap_or(0);
         let mut pts = Vec::new();
-        for k in 1..=(max + interval / 2) / interval.max(1) {
+        for k in 0..=(max + interval / 2) / interval.max(1) {
             let xs: Vec<f64> = g
                 .runs
                 .iter()
                 .filter_map(|r| on_grid(r, interval, k))
                 .collect();
-            if let Some(s) = mean_std(&xs) {
-                pts.push(((k * interval) as f64, s.mean, s.std.unwrap_or(0.0)));
+            if let Some((m, lo, hi)) = spread(&xs) {
+                pts.push(((k * interval) as f64, m, lo, hi));
             }
         }
-        vec![(format!("{v} (n={})", g.runs.len()), pts)]
+        let label = match g.runs.len() {
+            1 => format!("{v} (1 seed)"),
+            n => format!("{v} (mean of {n} seeds, band min-max)"),
+        };
+        vec![(label, pts)]
     }
 
-    pub fn returns(path: &Path, title: &str, groups: &[&Group]) -> Result<()> {
+    /// A variant's paper values: colour, label, (env step, mean, std) points.
+    type Marker = (RGBColor, String, Vec<(f64, f64, f64)>);
+
+    /// The paper's values for `variant` on `task` as (env step, mean, std): Table 1 for pcr,
+    /// Table 2 (100k, no std) for the ablations.
+    pub fn paper_points(task: &str, variant: &str) -> Vec<(f64, f64, f64)> {
+        if variant == "pcr" {
+            return super::TARGETS
+                .iter()
+                .filter_map(|&t| super::paper_table1(task, t).map(|(m, s)| (t as f64, m, s)))
+                .collect();
+        }
+        super::paper_table2(task, variant)
+            .map(|m| vec![(super::TARGETS[0] as f64, m, 0.0)])
+            .unwrap_or_default()
+    }
+
+    /// A curve's band as one polygon: the upper edge left to right, then the lower back.
+    fn band_polygon(p: &Band) -> Vec<(f64, f64)> {
+        p.iter()
+            .map(|q| (q.0, q.3))
+            .chain(p.iter().rev().map(|q| (q.0, q.2)))
+            .collect()
+    }
+
+    /// The evaluation returns of `groups` (one task): per group the mean over seeds with a
+    /// min-max band, from env step 0, and the paper's values as markers with their std.
+    pub fn returns(path: &Path, title: &str, task: &str, groups: &[&Group]) -> Result<()> {
         fonts();
         let series: Vec<(RGBColor, String, Band)> = groups
             .iter()
@@ -1097,12 +1149,39 @@ mod plot {
             })
             .filter(|s| !s.2.is_empty())
             .collect();
-        let pts = series.iter().flat_map(|s| s.2.iter());
         let (mut x1, mut y0, mut y1) = (1.0f64, f64::INFINITY, f64::NEG_INFINITY);
-        for &(x, m, s) in pts {
+        for &(x, _, lo, hi) in series.iter().flat_map(|s| s.2.iter()) {
             x1 = x1.max(x);
-            y0 = y0.min(m - s);
-            y1 = y1.max(m + s);
+            y0 = y0.min(lo);
+            y1 = y1.max(hi);
+        }
+        // The paper's markers up to the first benchmark step at or past the runs' end.
+        let reach = super::TARGETS
+            .iter()
+            .map(|&t| t as f64)
+            .find(|&t| t >= x1)
+            .unwrap_or(x1);
+        let mut variants: Vec<&str> = groups.iter().map(|g| g.key.variant.as_str()).collect();
+        variants.dedup();
+        let markers: Vec<Marker> = variants
+            .iter()
+            .map(|v| {
+                let pts: Vec<_> = paper_points(task, v)
+                    .into_iter()
+                    .filter(|p| p.0 <= reach)
+                    .collect();
+                let src = match *v {
+                    "pcr" => "Table 1, ± std",
+                    _ => "Table 2",
+                };
+                (color(v), format!("paper {v} ({src})"), pts)
+            })
+            .filter(|m| !m.2.is_empty())
+            .collect();
+        for &(x, m, sd) in markers.iter().flat_map(|m| m.2.iter()) {
+            x1 = x1.max(x);
+            y0 = y0.min(m - sd);
+            y1 = y1.max(m + sd);
         }
         if !y0.is_finite() {
             (y0, y1) = (0.0, 1.0);
@@ -1116,7 +1195,7 @@ mod plot {
             .margin(12)
             .x_label_area_size(45)
             .y_label_area_size(65)
-            .build_cartesian_2d(0f64..x1 * 1.02, (y0 - pad)..(y1 + pad))
+            .build_cartesian_2d(0f64..x1 * 1.04, (y0 - pad)..(y1 + pad))
             .map_err(e)?;
         chart
             .configure_mesh()
@@ -1126,17 +1205,17 @@ mod plot {
             .y_label_formatter(&|y| format!("{y:.0}"))
             .draw()
             .map_err(e)?;
-        for (c, label, p) in &series {
-            if p.iter().any(|q| q.2 > 0.0) {
-                let band: Vec<(f64, f64)> = p
-                    .iter()
-                    .map(|q| (q.0, q.1 + q.2))
-                    .chain(p.iter().rev().map(|q| (q.0, q.1 - q.2)))
-                    .collect();
+        for (c, _, p) in &series {
+            if p.iter().any(|q| q.3 > q.2) {
                 chart
-                    .draw_series(std::iter::once(Polygon::new(band, c.mix(0.2).filled())))
+                    .draw_series(std::iter::once(Polygon::new(
+                        band_polygon(p),
+                        c.mix(BAND_ALPHA).filled(),
+                    )))
                     .map_err(e)?;
             }
+        }
+        for (c, label, p) in &series {
             let c = *c;
             chart
                 .draw_series(LineSeries::new(
@@ -1149,6 +1228,25 @@ mod plot {
                     PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
                 });
         }
+        for (c, label, pts) in &markers {
+            let c = *c;
+            for &(x, m, sd) in pts.iter().filter(|p| p.2 > 0.0) {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(x, m - sd), (x, m + sd)],
+                        c.stroke_width(2),
+                    )))
+                    .map_err(e)?;
+            }
+            chart
+                .draw_series(
+                    pts.iter()
+                        .map(|&(x, m, _)| TriangleMarker::new((x, m), 8, c.filled())),
+                )
+                .map_err(e)?
+                .label(label.clone())
+                .legend(move |(x, y)| TriangleMarker::new((x + 10, y), 6, c.filled()));
+        }
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::LowerRight)
@@ -1160,9 +1258,10 @@ mod plot {
         Ok(())
     }
 
-    /// (label, dashed, points (x, mean over seeds)) of one group's pred and cons losses, averaged
-    /// over seeds and binned into at most 200 bins along the steps; only positive values (log axis).
-    fn aux_series(g: &Group) -> Vec<(String, bool, Line)> {
+    /// (label, dashed, points) of one group's pred and cons losses: each seed's mean in at most
+    /// 200 bins along the steps, then the mean over seeds with their min-max; only positive
+    /// values (log axis).
+    pub fn aux_series(g: &Group) -> Vec<(String, bool, Band)> {
         let max = g
             .runs
             .iter()
@@ -1172,21 +1271,29 @@ mod plot {
         let width = (max / 200).max(1);
         let mut out = Vec::new();
         for (name, dashed) in [("pred_loss", false), ("cons_loss", true)] {
-            let mut bins: std::collections::BTreeMap<u64, (f64, usize)> = Default::default();
+            // bin -> each seed's mean there.
+            let mut bins: std::collections::BTreeMap<u64, Vec<f64>> = Default::default();
             for r in &g.runs {
+                let mut mine: std::collections::BTreeMap<u64, (f64, usize)> = Default::default();
                 for a in &r.metrics.aux {
                     let v = if dashed { a.cons_loss } else { a.pred_loss };
                     if let Some(v) = v.filter(|v| *v > 0.0) {
-                        let b = bins.entry(a.env_step / width).or_insert((0.0, 0));
+                        let b = mine.entry(a.env_step / width).or_insert((0.0, 0));
                         b.0 += v;
                         b.1 += 1;
                     }
+                }
+                for (b, (sum, n)) in mine {
+                    bins.entry(b).or_default().push(sum / n as f64);
                 }
             }
             if !bins.is_empty() {
                 let pts = bins
                     .into_iter()
-                    .map(|(b, (s, n))| (((b * width) + width / 2) as f64, s / n as f64))
+                    .filter_map(|(b, xs)| {
+                        let (m, lo, hi) = spread(&xs)?;
+                        Some((((b * width) + width / 2) as f64, m, lo, hi))
+                    })
                     .collect();
                 out.push((format!("{} {name}", g.key.variant), dashed, pts));
             }
@@ -1194,22 +1301,28 @@ mod plot {
         out
     }
 
+    /// The pred and cons losses of `groups`: the mean over seeds with a min-max band.
     pub fn aux_losses(path: &Path, title: &str, groups: &[&Group]) -> Result<()> {
         fonts();
-        let series: Vec<(RGBColor, String, bool, Line)> = groups
+        let series: Vec<(RGBColor, String, bool, Band)> = groups
             .iter()
             .flat_map(|g| {
                 let c = color(&g.key.variant);
-                aux_series(g).into_iter().map(move |(l, d, p)| (c, l, d, p))
+                let n = g.runs.len();
+                aux_series(g).into_iter().map(move |(l, d, p)| {
+                    let l = match n {
+                        1 => l,
+                        n => format!("{l} (mean of {n}, band min-max)"),
+                    };
+                    (c, l, d, p)
+                })
             })
             .collect();
         let (mut x1, mut y0, mut y1) = (1.0f64, f64::INFINITY, 0.0f64);
-        for (_, _, _, p) in &series {
-            for &(x, y) in p {
-                x1 = x1.max(x);
-                y0 = y0.min(y);
-                y1 = y1.max(y);
-            }
+        for &(x, _, lo, hi) in series.iter().flat_map(|s| s.3.iter()) {
+            x1 = x1.max(x);
+            y0 = y0.min(lo);
+            y1 = y1.max(hi);
         }
         if !y0.is_finite() {
             (y0, y1) = (1e-3, 1.0);
@@ -1233,12 +1346,23 @@ mod plot {
             .y_label_formatter(&|y| format!("{y:.1e}"))
             .draw()
             .map_err(e)?;
+        for (c, _, _, p) in &series {
+            if p.iter().any(|q| q.3 > q.2) {
+                chart
+                    .draw_series(std::iter::once(Polygon::new(
+                        band_polygon(p),
+                        c.mix(BAND_ALPHA / 2.0).filled(),
+                    )))
+                    .map_err(e)?;
+            }
+        }
         for (c, label, dashed, p) in &series {
             let c = *c;
             let style = c.stroke_width(2);
+            let line = p.iter().map(|q| (q.0, q.1));
             if *dashed {
                 chart
-                    .draw_series(DashedLineSeries::new(p.iter().copied(), 8, 5, style))
+                    .draw_series(DashedLineSeries::new(line, 8, 5, style))
                     .map_err(e)?
                     .label(label.clone())
                     .legend(move |(x, y)| {
@@ -1246,7 +1370,7 @@ mod plot {
                     });
             } else {
                 chart
-                    .draw_series(LineSeries::new(p.iter().copied(), style))
+                    .draw_series(LineSeries::new(line, style))
                     .map_err(e)?
                     .label(label.clone())
                     .legend(move |(x, y)| {
@@ -1665,5 +1789,57 @@ mod tests {
             "{md}"
         );
         assert!(s.gifs.is_empty());
+    }
+
+    /// Three seeds that differ: the curve is their mean with a min-max band, drawn in the
+    /// variant's band colour (none when the seeds agree); the aux losses get the same.
+    #[test]
+    fn the_band_spans_the_seeds_and_is_drawn() {
+        let band_pixels = |png: &Path, rgb: [u8; 3]| {
+            let img = image::open(png).unwrap().to_rgb8();
+            img.pixels()
+                .filter(|p| p.0.iter().zip(rgb).all(|(a, b)| a.abs_diff(b) <= 2))
+                .count()
+        };
+        for differ in [true, false] {
+            let root = tmp(&format!("band-{differ}"));
+            for seed in 1..=3 {
+                let k = if differ { seed } else { 1 };
+                let tail = format!(
+                    "{{\"kind\":\"update\",\"env_step\":5000,\"critic_loss\":1.0,\"actor_loss\":0.5,\"alpha\":0.1,\"entropy\":1.0,\"pred_loss\":{},\"cons_loss\":0.5}}\n",
+                    0.1 * k as f64
+                );
+                write_run(&root, "pcr", seed, "", &linear_evals(k), &tail);
+            }
+            let (runs, _) = load_runs(std::slice::from_ref(&root)).unwrap();
+            let groups = group_runs(runs);
+            let g = &groups[0];
+            let series = plot::return_series(g);
+            let (x, m, lo, hi) = series[0].1[0];
+            assert_eq!(x, 10_000.0);
+            let (m_want, lo_want, hi_want) = if differ {
+                (201.0, 101.0, 301.0)
+            } else {
+                (101.0, 101.0, 101.0)
+            };
+            assert!((m - m_want).abs() < 1e-9 && lo == lo_want && hi == hi_want);
+            let aux = plot::aux_series(g);
+            let pred = aux.iter().find(|a| a.0.ends_with("pred_loss")).unwrap();
+            let at = pred
+                .2
+                .iter()
+                .find(|q| q.0 <= 6250.0 && q.0 >= 5000.0)
+                .unwrap();
+            let want = if differ { (0.1, 0.3) } else { (0.1, 0.1) };
+            assert!((at.2 - want.0).abs() < 1e-12 && (at.3 - want.1).abs() < 1e-12);
+            let png = root.join("returns.png");
+            plot::returns(&png, "t", "cheetah-run", &[g]).unwrap();
+            let n = band_pixels(&png, plot::band_rgb("pcr"));
+            if differ {
+                assert!(n > 10_000, "{n} band pixels");
+            } else {
+                assert!(n < 500, "{n} band-coloured pixels where the seeds agree");
+            }
+        }
     }
 }

@@ -323,6 +323,12 @@ fn episode_len(cfg: &Config) -> usize {
 pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -> Result<Summary> {
     let t0 = Instant::now();
     let mut t = Trainer::open(b, cfg, out, opts)?;
+    if t.c.env_step == 0 {
+        // The untrained policy, as RAD evaluates it: curves start at env step 0.
+        t.ts.other_s += t.lap();
+        t.evaluate()?;
+        t.ts.eval_s += t.lap();
+    }
     while t.c.env_step < cfg.env_steps {
         if opts.interrupt_at.is_some_and(|stop| t.c.env_step >= stop) {
             t.bar.finish();

@@ -96,7 +96,8 @@ fn outputs_change_no_number() {
             .collect();
         videos.sort();
         assert_eq!(videos.len(), evals, "{obs}: {videos:?}");
-        assert_eq!(videos[0], "eval-1000.gif");
+        assert_eq!(videos[0], "eval-0.gif");
+        assert_eq!(videos[1], "eval-1000.gif");
         for v in &videos {
             let (w, h, n) = gif_frames(&d_other.join("videos").join(v));
             assert_eq!((w as usize, h as usize, n), (side, side, 126), "{obs} {v}");
