@@ -382,6 +382,8 @@ fn v2_takes_gemv_for_narrow_outputs() {
             g.kernel_for(&case(8, 50, 70688, true, false)),
             g.kernel_for(&case(8, 50, 64, true, true)),
             g.kernel_for(&case(12, 1024, 64, false, true)),
+            // A column of 300,000 rows: 75,000 GEMV workgroups, past the grid's 65,535.
+            g.kernel_for(&case(300_000, 1, 8, true, false)),
         ]
     };
     g.set_kernels(KernelSet::V2);
@@ -391,8 +393,8 @@ fn v2_takes_gemv_for_narrow_outputs() {
     g.set_kernels(kernels);
     g.set_tuning(None);
     use MatmulKernel::{Gemm, Gemv, Tiled};
-    assert_eq!(v2, [Gemv, Gemv, Gemv, Gemv, Gemm, Gemm, Gemm, Gemm]);
-    assert_eq!(v1, [Tiled; 8]);
+    assert_eq!(v2, [Gemv, Gemv, Gemv, Gemv, Gemm, Gemm, Gemm, Gemm, Gemm]);
+    assert_eq!(v1, [Tiled; 9]);
 }
 
 #[test]

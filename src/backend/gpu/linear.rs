@@ -165,7 +165,12 @@ impl GpuBackend {
         let k = self.matmul_kernel(p.a, p.b, p.shape);
         let s = p.shape;
         let tiles = s.n.div_ceil(TILE) * s.m.div_ceil(TILE);
+        // matmul_gemv puts 4 rows a workgroup on one grid axis: past 4 x 65535 rows (or the
+        // adapter's limit) the GEMM, with 64 a workgroup, takes the shape.
+        let (gx, gy) = MatmulKernel::Gemv.grid(s);
+        let grid_ok = gx.max(gy) <= self.limits.max_compute_workgroups_per_dimension as usize;
         let narrow = gemv_fits(s).is_some()
+            && grid_ok
             && gemm_k_splits(tiles, s.k, self.split_min_k) == 1
             && !matches!(p.epilogue, Epilogue::RowSums(_));
         if k == MatmulKernel::Gemm && self.matmul_forced.is_none() && narrow {
