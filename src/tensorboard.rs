@@ -240,6 +240,14 @@ fn scalar_event(s: &Scalar, wall_time: f64) -> Event {
     }
 }
 
+/// An event file (or its folder) that cannot be written.
+fn err(p: &Path, e: std::io::Error) -> Error {
+    Error::Train(format!(
+        "{}: cannot write the TensorBoard events: {e}; check free space, or pass --set tensorboard=false",
+        p.display()
+    ))
+}
+
 /// The event file of a run session, appended to as metrics.jsonl is.
 #[derive(Debug)]
 pub struct TbLog {
@@ -253,12 +261,6 @@ impl TbLog {
     /// wall time from the newest older file while that file agrees with the lines, else now.
     pub fn open(run_dir: &Path, kept: &[serde_json::Value]) -> Result<Self> {
         let dir = run_dir.join(TB_DIR);
-        let err = |p: &Path, e: std::io::Error| {
-            Error::Train(format!(
-                "{}: cannot write the TensorBoard events: {e}; check free space, or pass --set tensorboard=false",
-                p.display()
-            ))
-        };
         std::fs::create_dir_all(&dir).map_err(|e| err(&dir, e))?;
         let older = event_files(&dir).map_err(|e| err(&dir, e))?;
         let old = match older.last() {
@@ -318,12 +320,7 @@ impl TbLog {
         self.file
             .write_all(&bytes)
             .and_then(|()| self.file.flush())
-            .map_err(|e| {
-                Error::Train(format!(
-                    "{}: cannot write the TensorBoard events: {e}; check free space, or pass --set tensorboard=false",
-                    self.path.display()
-                ))
-            })
+            .map_err(|e| err(&self.path, e))
     }
 
     pub fn path(&self) -> &Path {

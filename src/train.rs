@@ -242,7 +242,7 @@ impl EpisodeGif {
         };
         let e = env.inner();
         let dt = e.physics().m().opt.timestep * e.n_sub_steps() as f64 * cfg.action_repeat as f64;
-        let delay = ((dt * 100.0).round() as u16).max(2);
+        let delay = crate::env::pixels::Gif::delay_for(dt);
         Ok(Self {
             gif: crate::env::pixels::Gif::new(side, side, delay)?,
             renderer,

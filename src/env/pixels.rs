@@ -342,6 +342,12 @@ impl Gif {
         })
     }
 
+    /// The delay of a frame `dt` seconds long, in hundredths (at least 2: viewers slow faster
+    /// GIFs down).
+    pub fn delay_for(dt: f64) -> u16 {
+        ((dt * 100.0).round() as u16).max(2)
+    }
+
     /// Appends a height x width x 3 RGB frame.
     pub fn push_hwc(&mut self, hwc: &[u8]) -> Result<()> {
         assert_eq!(hwc.len(), 3 * self.width * self.height, "GIF frame size");
@@ -376,7 +382,7 @@ pub fn render_gif(task: &str, seed: u32, steps: usize, out: &Path) -> Result<usi
     let mut r = Renderer::new(env.physics(), IMAGE_SIZE, IMAGE_SIZE)?;
     let steps = steps.min(env.step_limit() as usize);
     let dt = env.physics().m().opt.timestep * env.n_sub_steps() as f64;
-    let mut gif = Gif::new(IMAGE_SIZE, IMAGE_SIZE, ((dt * 100.0).round() as u16).max(2))?;
+    let mut gif = Gif::new(IMAGE_SIZE, IMAGE_SIZE, Gif::delay_for(dt))?;
     let mut rng = super::RandomState::new(seed);
     let mut a = vec![0.0; env.action_dim()];
     env.reset()?;
