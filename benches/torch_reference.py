@@ -29,6 +29,9 @@ Everything else goes to stderr.
 Usage:
   .venv-torch/bin/python benches/torch_reference.py --variant pcr --batch 64 --image-size 108 \
       --iters 5 --warmup 2 --device cpu --threads 2 [--precision default|strict] [--action-dim 6] [--check]
+  .venv-torch/bin/python benches/torch_reference.py --cases pcr:512:108:default,pcr:512:108:strict --device cuda
+      (several rows in one process, one JSON line each; "default" is PyTorch's own setting, TF32 in
+      cuDNN's convolutions and none in matmuls; "strict" turns TF32 off everywhere)
 """
 import argparse
 import json
@@ -392,11 +395,30 @@ def random_batch(batch, image_size, action_dim, device, gen):
     return obs[0], act, rew, obs[1], obs[2], obs[3]
 
 
+def parse_cases(text, ap):
+    """--cases VARIANT:BATCH:SIZE:PRECISION,... (one process for many rows: on CUDA the import and
+    context start cost seconds each)."""
+    cases = []
+    for item in text.split(","):
+        parts = item.strip().split(":")
+        if len(parts) != 4 or parts[0] not in VARIANTS or parts[3] not in ("default", "strict"):
+            ap.error(f"--cases item {item!r}: want VARIANT:BATCH:SIZE:default|strict, VARIANT one of {VARIANTS}")
+        try:
+            batch, size = int(parts[1]), int(parts[2])
+        except ValueError:
+            ap.error(f"--cases item {item!r}: BATCH and SIZE must be integers")
+        cases.append((parts[0], batch, size, parts[3]))
+    return cases
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--variant", default="pcr", choices=VARIANTS)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--image-size", type=int, default=108, help="encoder input: 84 (crop) or 108 (translate)")
+    ap.add_argument("--cases", default=None,
+                    help="VARIANT:BATCH:SIZE:PRECISION,... : several rows in one process (replaces "
+                         "--variant, --batch, --image-size and --precision); one JSON line each")
     ap.add_argument("--iters", type=int, default=10)
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
@@ -408,25 +430,47 @@ def main():
     ap.add_argument("--check", action="store_true",
                     help="also run 20 updates on one fixed batch: losses finite, critic loss decreasing")
     args = ap.parse_args()
-    if args.image_size < 15 or args.batch < 1 or args.iters < 1 or args.warmup < 0:
-        ap.error("need --image-size >= 15, --batch >= 1, --iters >= 1, --warmup >= 0")
+    cases = (parse_cases(args.cases, ap) if args.cases
+             else [(args.variant, args.batch, args.image_size, args.precision)])
+    for _, batch, size, _ in cases:
+        if size < 15 or batch < 1:
+            ap.error("need an image size >= 15 and a batch >= 1")
+    if args.iters < 1 or args.warmup < 0:
+        ap.error("need --iters >= 1 and --warmup >= 0")
     if args.device == "cuda" and not torch.cuda.is_available():
         print("torch_reference: --device cuda but torch.cuda.is_available() is False", file=sys.stderr)
         sys.exit(2)
     device = torch.device(args.device)
     if args.threads:
         torch.set_num_threads(args.threads)
-    if args.precision == "strict":
+    # The probe is the same for every case (strict fp32), so it runs once.
+    peak = None
+    if not args.no_peak:
+        peak = matmul_peak_gflops(device)
+        print(f"matmul peak (fp32, strict): {peak:.1f} GFLOP/s", file=sys.stderr)
+    for variant, batch_size, image_size, precision in cases:
+        run_case(args, device, peak, variant, batch_size, image_size, precision)
+        sys.stdout.flush()
+
+
+def run_case(args, device, peak, variant, batch_size, image_size, precision):
+    """One timed row: builds the agent and batch afresh, prints one JSON line."""
+    if precision == "strict":
         torch.backends.cuda.matmul.allow_tf32 = False
         torch.backends.cudnn.allow_tf32 = False
+        torch.set_float32_matmul_precision("highest")
+    else:
+        # PyTorch's own defaults: TF32 for convolutions, not for matmuls.
+        torch.backends.cuda.matmul.allow_tf32 = False
+        torch.backends.cudnn.allow_tf32 = True
         torch.set_float32_matmul_precision("highest")
     torch.manual_seed(args.seed)
     gen = torch.Generator().manual_seed(args.seed + 1)
 
-    agent = Agent(args.variant, args.image_size, args.action_dim, device)
-    batch = random_batch(args.batch, args.image_size, args.action_dim, device, gen)
+    agent = Agent(variant, image_size, args.action_dim, device)
+    batch = random_batch(batch_size, image_size, args.action_dim, device, gen)
     print(f"torch {torch.__version__} device={device} threads={torch.get_num_threads()} "
-          f"precision={args.precision} variant={args.variant} batch={args.batch} S={args.image_size}",
+          f"precision={precision} variant={variant} batch={batch_size} S={image_size}",
           file=sys.stderr)
 
     if args.check:
@@ -448,23 +492,22 @@ def main():
           f"(threads {torch.get_num_threads()}; load average {os.getloadavg()[0]:.2f})", file=sys.stderr)
     median_ms = statistics.median(times) * 1e3
     min_ms = min(times) * 1e3
-    gflop = update_gflop(args.variant, args.batch, args.image_size, args.action_dim)
+    gflop = update_gflop(variant, batch_size, image_size, args.action_dim)
     gflops = gflop / (median_ms / 1e3)
-    peak_fraction = None
-    if not args.no_peak:
-        peak = matmul_peak_gflops(device)
-        print(f"matmul peak (fp32, strict): {peak:.1f} GFLOP/s", file=sys.stderr)
-        peak_fraction = round(gflops / peak, 4)
+    peak_fraction = round(gflops / peak, 4) if peak else None
     if device.type == "cuda":
         adapter, backend = torch.cuda.get_device_name(device), "torch-cuda"
     else:
         adapter, backend = cpu_model(), "torch-cpu"
     print(json.dumps({
-        "variant": args.variant, "backend": backend, "adapter": adapter, "batch": args.batch,
-        "image_size": args.image_size, "median_ms": round(median_ms, 3), "min_ms": round(min_ms, 3),
+        "variant": variant, "backend": backend, "adapter": adapter, "batch": batch_size,
+        "image_size": image_size, "median_ms": round(median_ms, 3), "min_ms": round(min_ms, 3),
         "gflop": round(gflop, 4), "gflops": round(gflops, 2), "peak_fraction": peak_fraction,
-        "precision": args.precision,
+        "precision": precision,
     }))
+    del agent, batch
+    if device.type == "cuda":
+        torch.cuda.empty_cache()
 
 
 def check(agent, batch, steps=20):

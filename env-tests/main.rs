@@ -400,21 +400,16 @@ fn a_bad_state_is_a_physics_error() {
 // ---- the env-replay command ----
 
 fn cli(args: &[&std::ffi::OsStr]) -> (bool, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_pcr-gpu"))
-        .args(args)
-        .output()
-        .unwrap();
+    let o = support::cli::bin().args(args).output().unwrap();
     (
         o.status.success(),
         String::from_utf8_lossy(&o.stderr).into_owned(),
     )
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pcr-env-tests-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
-}
+#[path = "../test-support/mod.rs"]
+mod support;
+use support::dirs::tmp_path as tmp;
 
 #[test]
 fn env_replay_cli_matches_dm_control() {
@@ -850,7 +845,7 @@ fn without_egl_rendering_is_a_one_line_error_naming_the_fix() {
     )
     .unwrap();
     let out = tmp("noegl.result.json");
-    let o = Command::new(env!("CARGO_BIN_EXE_pcr-gpu"))
+    let o = support::cli::bin()
         .args([
             "env-replay".as_ref(),
             ep.as_os_str(),

@@ -5,22 +5,13 @@ use pcr_gpu::backend::cpu::CpuBackend;
 use pcr_gpu::backend::gpu::GpuBackend;
 use pcr_gpu::backend::{Backend, Buf, View};
 use rand::{RngExt, SeedableRng};
-use std::sync::{Mutex, MutexGuard, OnceLock};
 
 /// Relative error allowed between the GPU (f32) and the CPU (f32) result.
 pub const GPU_TOL: f64 = 1e-4;
 /// Relative error allowed between the CPU backward (f64) and central finite differences.
 pub const FD_TOL: f64 = 1e-6;
 
-/// The test binary's one device (compiling every pipeline takes a second on lavapipe).
-pub fn gpu() -> MutexGuard<'static, GpuBackend> {
-    static GPU: OnceLock<Mutex<GpuBackend>> = OnceLock::new();
-    GPU.get_or_init(|| {
-        Mutex::new(GpuBackend::new(None).expect("a GPU adapter (run scripts/setup for lavapipe)"))
-    })
-    .lock()
-    .unwrap_or_else(|e| e.into_inner())
-}
+pub use crate::support::gpu::gpu;
 
 pub fn rng(seed: u64) -> rand::rngs::StdRng {
     rand::rngs::StdRng::seed_from_u64(seed)

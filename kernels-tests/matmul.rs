@@ -186,7 +186,7 @@ fn matmul_gemm_at_any_view_offset() {
     }
 }
 
-/// v2's split policy: k at least the minimum (never below 256) and fewer tiles than twice the units
+/// The gemm set's split policy: k at least the minimum (never below 256) and fewer tiles than twice the units
 /// it aims at; as many splits as keep tiles x splits within that, each at least 128 deep, at most 64.
 #[test]
 fn gemm_splits_follow_the_policy() {
@@ -337,11 +337,11 @@ fn matmul_pair_is_two_matmuls() {
     assert_close32("dependent pair", &dependent(&mut *g), &want, GPU_TOL);
 }
 
-/// Under GPU tuning v2 sends outputs at most 64 wide (or tall) to matmul_gemv, unless the GEMM
+/// Under GPU tuning the gemm set sends outputs at most 64 wide (or tall) to matmul_gemv, unless the GEMM
 /// would split them (the encoder fc's long k) or takes row sums beside them (weight gradients);
-/// v1 never.
+/// the direct set never.
 #[test]
-fn v2_takes_gemv_for_narrow_outputs() {
+fn gemm_set_takes_gemv_for_narrow_outputs() {
     use pcr_gpu::backend::gpu::{KernelSet, Tuning};
     let mut g = gpu();
     let kernels = g.kernels();
@@ -386,15 +386,15 @@ fn v2_takes_gemv_for_narrow_outputs() {
             g.kernel_for(&case(300_000, 1, 8, true, false)),
         ]
     };
-    g.set_kernels(KernelSet::V2);
-    let v2 = picks(&g);
-    g.set_kernels(KernelSet::V1);
-    let v1 = picks(&g);
+    g.set_kernels(KernelSet::Gemm);
+    let gemm = picks(&g);
+    g.set_kernels(KernelSet::Direct);
+    let direct = picks(&g);
     g.set_kernels(kernels);
     g.set_tuning(None);
     use MatmulKernel::{Gemm, Gemv, Tiled};
-    assert_eq!(v2, [Gemv, Gemv, Gemv, Gemv, Gemm, Gemm, Gemm, Gemm, Gemm]);
-    assert_eq!(v1, [Tiled; 9]);
+    assert_eq!(gemm, [Gemv, Gemv, Gemv, Gemv, Gemm, Gemm, Gemm, Gemm, Gemm]);
+    assert_eq!(direct, [Tiled; 9]);
 }
 
 #[test]

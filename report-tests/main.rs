@@ -1,18 +1,12 @@
 //! `pcr-gpu report` and `pcr-gpu sweep` at the command line: bad input is one line and a non-zero
 //! exit; synthetic runs give an index.md and PNGs; a sweep's slurm script and local skipping.
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
+use std::process::Output;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_pcr-gpu"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pcr-report-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+#[path = "../test-support/mod.rs"]
+mod support;
+use support::cli::bin;
+use support::dirs::tmp_dir as tmp;
 
 fn run(args: &[&str]) -> Output {
     bin().args(args).output().unwrap()

@@ -11,7 +11,7 @@
 //   matmul_vec_nn a transposed (stored [k, m]) and b not: per k, one vec4 of b (4 columns) and two
 //                vec4s of a (8 rows) feed 8 vec4 FMAs. Needs 4-aligned views, m and n.
 //   matmul_tiled the 64x64 tile staged through workgroup memory in K-steps of 16, for real GPUs.
-//   matmul_gemm  v2's GEMM for real GPUs (below, and docs/kernels.md).
+//   matmul_gemm  the gemm set's GEMM for real GPUs (below, and docs/kernels.md).
 // No workgroup memory or barriers except in matmul_tiled: those are costly on lavapipe. There every
 // storage-buffer load, uniform or not, is a loop over the SIMD lanes with a bounds check per lane,
 // and a vec4 load costs about what a scalar one does, so these kernels maximise FMAs per load.
@@ -259,7 +259,7 @@ fn matmul_vec_nn(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation
     }
 }
 
-// ---- matmul_gemm: the GPU-shaped GEMM (kernel generation v2) ----
+// ---- matmul_gemm: the GPU-shaped GEMM (kernel set gemm) ----
 // A 64 x 64 tile of c per workgroup of 128 invocations; invocation (tx, ty) = (li % 8, li / 8) owns
 // the contiguous 4 x 8 block at rows 4ty.., columns 8tx.. . Each k step (BK) stages both operands
 // into workgroup memory as [k][row or column], vec4-packed, so the inner loop reads one vec4 of a
@@ -414,7 +414,7 @@ fn matmul_gemm(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
     }
 }
 
-// ---- matmul_gemv: v2's kernel for narrow outputs (n <= 64, or m <= 64 transposed; unsplit) ----
+// ---- matmul_gemv: the gemm set's kernel for narrow outputs (n <= 64, or m <= 64 transposed; unsplit) ----
 // The heads (n = 1, 12, 50) and the first layers' input gradients leave most of a 64 x 64 tile
 // idle and run few workgroups; here a workgroup of 256 owns 4 rows of c by all n columns and
 // spreads k over 16 lanes instead. Lane (g, kl) = (li / 16, li % 16) sums columns 4g..4g+3 of the

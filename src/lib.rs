@@ -16,3 +16,7 @@ pub mod tensorboard;
 pub mod train;
 
 pub use error::{Error, Result};
+
+#[cfg(test)]
+#[path = "../test-support/dirs.rs"]
+mod test_dirs;

@@ -206,9 +206,12 @@ struct UpdateArgs {
     /// The encoder's input side: 84 (crop of 100) or 108 (translate of 100).
     #[arg(long, default_value_t = 108, value_parser = clap::value_parser!(u32).range(15..=512))]
     image_size: u32,
-    /// Timed updates (after 2 warm-up updates).
+    /// Timed updates (after the warm-up updates).
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=10000))]
     iters: u32,
+    /// Untimed updates first (pipelines built, memory touched).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(0..=1000))]
+    warmup: u32,
     /// Action dimension (6: cheetah-run and walker-walk).
     #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..=64))]
     action_dim: u32,
@@ -483,7 +486,8 @@ fn bench_update(adapter: Option<&str>, a: &UpdateArgs) -> Result<()> {
     let cfg = bench_config(v.aux(), batch, image_size, action_dim);
     let kind = backend_kind(backend);
     check_profile(kind, profile)?;
-    let (name, ms, peak) = on_backend!(kind, adapter, time_on(&cfg, iters, profile))?;
+    let warmup = a.warmup as usize;
+    let (name, ms, peak) = on_backend!(kind, adapter, time_on(&cfg, iters, warmup, profile))?;
     let r = UpdateResult::new(variant, kind.name(), &name, &cfg, image_size, ms, peak);
     println!("{}", serde_json::to_string(&r)?);
     Ok(())
@@ -494,11 +498,12 @@ fn time_on<B: CliBackend>(
     b: &mut B,
     cfg: &pcr_gpu::agent::AgentConfig,
     iters: usize,
+    warmup: usize,
     profile: bool,
 ) -> Result<(String, pcr_gpu::bench_update::Timing, f64)> {
     use pcr_gpu::bench_update::time_updates;
     let (name, peak) = (b.name(), b.peak()?);
-    let ms = time_updates(b, cfg.clone(), iters, 2)?;
+    let ms = time_updates(b, cfg.clone(), iters, warmup)?;
     if profile {
         if !b.set_profiling(true) {
             anyhow::bail!("{name} has no timestamp queries: run without --profile");

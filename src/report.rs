@@ -1394,12 +1394,7 @@ pub mod plot {
 mod tests {
     use super::*;
 
-    fn tmp(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("pcr-report-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    }
+    use crate::test_dirs::tmp_dir as tmp;
 
     /// A run directory: config.toml (task, variant, seed, obs and `extra` lines), metrics.jsonl of
     /// `evals` plus `tail` appended verbatim.

@@ -647,12 +647,7 @@ pub fn write_slurm(
 mod tests {
     use super::*;
 
-    fn tmp(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("pcr-sweep-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    }
+    use crate::test_dirs::tmp_dir as tmp;
 
     fn spec(root: &Path, seeds: &str, env_steps: Option<u64>) -> Spec {
         Spec::parse(SpecArgs {

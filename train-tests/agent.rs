@@ -11,18 +11,8 @@ use pcr_gpu::backend::cpu::CpuBackend;
 use pcr_gpu::backend::gpu::{GpuBackend, KernelSet, Tuning};
 use pcr_gpu::backend::{AugmentMode, Backend, Conv2dShape, Ops};
 use rand::{RngExt, SeedableRng};
-use std::sync::{Mutex, MutexGuard};
 
-static GPU: Mutex<Option<GpuBackend>> = Mutex::new(None);
-
-/// One lavapipe (or real) device shared by the tests of this binary.
-pub fn gpu() -> MutexGuard<'static, Option<GpuBackend>> {
-    let mut g = GPU.lock().unwrap_or_else(|e| e.into_inner());
-    if g.is_none() {
-        *g = Some(GpuBackend::new(None).expect("a GPU adapter (scripts/setup installs lavapipe)"));
-    }
-    g
-}
+pub use crate::support::gpu::gpu;
 
 /// rad, then every registered auxiliary loss.
 pub fn all_variants() -> impl Iterator<Item = AuxLoss> {
@@ -172,7 +162,7 @@ fn every_variant_learns_a_fixed_batch_on_the_cpu() {
 #[test]
 fn pcr_learns_a_fixed_batch_on_the_gpu() {
     let mut g = gpu();
-    let g = g.as_mut().unwrap();
+    let g = &mut *g;
     for aux in [Some(&PCR), Some(&PCR_CONTRASTIVE)] {
         let st = fixed_batch(g, tiny(tiny_pixels(), aux, 4), NUP);
         check_falls(&format!("gpu {aux:?}"), &st, aux);
@@ -275,7 +265,7 @@ fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, what: 
 #[test]
 fn gpu_and_cpu_give_the_same_update() {
     let mut g = gpu();
-    let g = g.as_mut().unwrap();
+    let g = &mut *g;
     for aux in [Some(&PCR), Some(&PCR_CONTRASTIVE)] {
         check_same_update(g, &tiny(tiny_pixels(), aux, 4), 2, "tiny");
     }
@@ -290,7 +280,7 @@ fn gpu_and_cpu_give_the_same_update() {
 #[test]
 fn gpu_tuned_path_gives_the_cpu_update() {
     let mut guard = gpu();
-    let g = guard.as_mut().unwrap();
+    let g = &mut *guard;
     g.set_tuning(Some(Tuning::Gpu));
     // Frames of 60 translated into 68: convs 68 -> 33 -> 31 -> 29 -> 27, fc from 4 x 27 x 27.
     let obs = ObsSpec::Pixels {
@@ -317,14 +307,14 @@ fn gpu_tuned_path_gives_the_cpu_update() {
     check_gpu_tuned_update(g, &cfg, "gpu-tuned");
 }
 
-/// One update under GPU tuning with each kernel generation (the GPU-shaped convolutions, v2, split
-/// over pixels, and the first), against the CPU; the backend's tuning and kernels restored after.
+/// One update under GPU tuning with each kernel set (gemm, its convolutions split over pixels,
+/// and direct), against the CPU; the backend's tuning and kernels restored after.
 fn check_gpu_tuned_update(g: &mut GpuBackend, cfg: &AgentConfig, what: &str) {
     let kernels = g.kernels();
     let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        for (k, name) in [(KernelSet::V2, "v2"), (KernelSet::V1, "v1")] {
+        for k in [KernelSet::Gemm, KernelSet::Direct] {
             g.set_kernels(k);
-            check_same_update(g, cfg, 1, &format!("{what} {name}"));
+            check_same_update(g, cfg, 1, &format!("{what} {}", k.name()));
         }
     }));
     g.set_tuning(None);
@@ -348,7 +338,7 @@ fn check_gpu_tuned_update(g: &mut GpuBackend, cfg: &AgentConfig, what: &str) {
 #[test]
 fn gpu_tuned_path_gives_the_cpu_update_at_the_paper_layer_shapes() {
     let mut guard = gpu();
-    let g = guard.as_mut().unwrap();
+    let g = &mut *guard;
     g.set_tuning(Some(Tuning::Gpu));
     let obs = ObsSpec::Pixels {
         stack: 3,
@@ -584,6 +574,6 @@ fn q_value_leaves_training_unchanged_and_gpu_equals_cpu() {
     assert!(qs.windows(2).any(|w| w[0] != w[1]), "Q never moved: {qs:?}");
 
     let mut g = gpu();
-    let (gq, _) = q_after_updates(g.as_mut().unwrap(), &cfg, 4, true);
+    let (gq, _) = q_after_updates(&mut *g, &cfg, 4, true);
     assert_close("q_value", &gq, &qs, 1e-4);
 }

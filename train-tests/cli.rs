@@ -3,11 +3,8 @@
 use super::run::{metrics, tmp};
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::Command;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_pcr-gpu"))
-}
+use crate::support::cli::bin;
 
 /// Every file under `dir` with its bytes.
 fn snapshot(dir: &Path) -> BTreeMap<String, Vec<u8>> {
@@ -142,7 +139,8 @@ fn bad_gpu_switches_are_one_line() {
         "1",
     ];
     for (var, val, want) in [
-        ("PCR_KERNELS", "v3", "v1"),
+        ("PCR_KERNELS", "v3", "direct or gemm"),
+        ("PCR_KERNELS", "v1", "use direct (was v1)"),
         ("PCR_MATMUL", "fast", "gemm"),
         ("PCR_SPLIT_MIN_K", "lots", "whole number"),
         ("PCR_CONV_DW_SPLITS", "-1", "whole number"),

@@ -39,7 +39,7 @@ const ARGS: &[&str] = &[
 ];
 
 fn train(dir: &Path, resume: bool) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_pcr-gpu"));
+    let mut c = crate::support::cli::bin();
     c.arg("train");
     if resume {
         c.args(["--resume", &dir.display().to_string()]);

@@ -5,3 +5,5 @@ mod kill;
 mod outputs;
 mod replay;
 mod run;
+#[path = "../test-support/mod.rs"]
+mod support;

@@ -264,7 +264,7 @@ fn draw<B: Backend + RlOps>(
 /// the CPU's equal the frames by direct indexing.
 #[test]
 fn chunked_replay_batches_on_the_gpu_equal_the_cpu_bit_for_bit() {
-    let mut g = pcr_gpu::backend::gpu::GpuBackend::new(None).expect("a GPU adapter");
+    let mut g = crate::support::gpu::gpu();
     let mut c = CpuBackend::new();
     let kind = FrameKind::Pixels { bytes: 30_000 };
     for (cap, len) in [(200, 120), (60, 150)] {
@@ -277,11 +277,11 @@ fn chunked_replay_batches_on_the_gpu_equal_the_cpu_bit_for_bit() {
         };
         let frames = shape.frames_for(len);
         let mut rc = Replay::with_frames(&mut c, shape, frames, Some(1 << 20)).unwrap();
-        let mut rg = Replay::with_frames(&mut g, shape, frames, Some(1 << 20)).unwrap();
+        let mut rg = Replay::with_frames(&mut *g, shape, frames, Some(1 << 20)).unwrap();
         assert_eq!(rc.per_chunk, 34);
         assert!(rc.chunks.len() >= 2, "{} chunks", rc.chunks.len());
         fill_big(&mut c, &mut rc, len, 25);
-        fill_big(&mut g, &mut rg, len, 25);
+        fill_big(&mut *g, &mut rg, len, 25);
         for (s, same) in [
             (
                 AugmentShape {
@@ -307,7 +307,7 @@ fn chunked_replay_batches_on_the_gpu_equal_the_cpu_bit_for_bit() {
             ),
         ] {
             let (ic, vc) = draw(&mut c, &rc, s.n, s, same);
-            let (ig, vg) = draw(&mut g, &rg, s.n, s, same);
+            let (ig, vg) = draw(&mut *g, &rg, s.n, s, same);
             assert_eq!(ic, ig, "cap {cap}: batch frame ids and offsets");
             let straddle = ic[..2 * s.n * 3]
                 .chunks(3)

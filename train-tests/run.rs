@@ -5,13 +5,9 @@ use pcr_gpu::backend::Backend;
 use pcr_gpu::checkpoint;
 use pcr_gpu::config::{Config, ObsKind, Variant};
 use pcr_gpu::train::{train, TrainOptions};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-pub fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pcr-train-tests-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
+pub use crate::support::dirs::tmp_path as tmp;
 
 /// A small run: cartpole (8 agent steps per env step... 125 agent steps an episode).
 pub fn small(variant: Variant, obs: ObsKind, env_steps: u64) -> Config {
@@ -203,8 +199,8 @@ fn pixel_run_on_the_gpu_with_the_default_capacity() {
     cfg.apply_set("replay_capacity=100000").unwrap();
     cfg.validate().unwrap();
     let dir = tmp("gpu-pixels-default-capacity");
-    let mut g = pcr_gpu::backend::gpu::GpuBackend::new(None).expect("a GPU adapter");
-    let s = train(&mut g, &cfg, &dir, &TrainOptions::default()).unwrap();
+    let mut g = crate::support::gpu::gpu();
+    let s = train(&mut *g, &cfg, &dir, &TrainOptions::default()).unwrap();
     assert_eq!(s.env_steps, 1000);
     assert!(s.last_eval.unwrap().is_finite());
     assert!(s.time.updates > 0);

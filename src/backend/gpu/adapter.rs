@@ -25,24 +25,38 @@ impl std::str::FromStr for Tuning {
     }
 }
 
-/// Which generation of kernels a GPU-tuned backend runs where both exist: the first ones (`v1`,
-/// tuned on lavapipe, kept so a GPU can compare) or the GPU-shaped ones (`v2`: the convolutions as
-/// implicit GEMMs through workgroup memory). `PCR_KERNELS=v1|v2`; v2 by default. Under
-/// [`Tuning::Software`] the v1 kernels always run.
+/// Which kernels a GPU-tuned backend runs where both exist: `direct` (direct convolutions, one
+/// thread per output element reading its window from storage, and `matmul_tiled`; tuned on
+/// lavapipe, kept so a GPU can compare) or `gemm` (the convolutions as implicit GEMMs staged through
+/// workgroup memory, and `matmul_gemm` / `matmul_gemv`; docs/kernels.md). `PCR_KERNELS=direct|gemm`;
+/// gemm by default. Under [`Tuning::Software`] the direct kernels always run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum KernelSet {
-    V1,
-    V2,
+    Direct,
+    Gemm,
+}
+
+impl KernelSet {
+    pub fn name(self) -> &'static str {
+        match self {
+            KernelSet::Direct => "direct",
+            KernelSet::Gemm => "gemm",
+        }
+    }
 }
 
 impl std::str::FromStr for KernelSet {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
         match s {
-            "v1" => Ok(KernelSet::V1),
-            "v2" => Ok(KernelSet::V2),
+            "direct" => Ok(KernelSet::Direct),
+            "gemm" => Ok(KernelSet::Gemm),
+            // The names before 2026-12: refused, so an old script cannot silently run the default.
+            "v1" | "v2" => Err(Error::Config(format!(
+                "PCR_KERNELS={s}: renamed; use direct (was v1) or gemm (was v2)"
+            ))),
             _ => Err(Error::Config(format!(
-                "PCR_KERNELS={s}: expected v1 or v2 (or unset it)"
+                "PCR_KERNELS={s}: expected direct or gemm (or unset it)"
             ))),
         }
     }

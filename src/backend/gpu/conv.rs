@@ -1,5 +1,5 @@
-//! conv2d on the GPU: shaders/conv2d.wgsl (v1, and every software adapter; the bias gradient is
-//! `sum_axes`) and shaders/conv2d_gemm.wgsl (v2 under GPU tuning: implicit GEMMs through workgroup
+//! conv2d on the GPU: shaders/conv2d.wgsl (the direct kernels, and every software adapter; the bias gradient is
+//! `sum_axes`) and shaders/conv2d_gemm.wgsl (the gemm kernels under GPU tuning: implicit GEMMs through workgroup
 //! memory, the bias gradient in the weight gradient's pass).
 use super::registry::Kernel;
 use super::{GpuBackend, Tuning};
@@ -311,7 +311,7 @@ impl GpuBackend {
 }
 
 impl GpuBackend {
-    /// v2's dw and db: the pixels cut into splits until there are about 2048 workgroups (at
+    /// The gemm set's dw and db: the pixels cut into splits until there are about 2048 workgroups (at
     /// least 256 pixels each; `PCR_CONV_DW_SPLITS` or `set_dw_splits` overrides), each split's
     /// [dw | db] into a scratch slab, and one tree reduction into dw and db where db follows dw
     /// (a layer's gradients do); elsewhere one split, written in place.

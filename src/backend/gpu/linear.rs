@@ -56,9 +56,9 @@ pub enum MatmulKernel {
     Rows,
     VecNN,
     Tiled,
-    /// The GPU-shaped GEMM of kernel generation v2 (docs/kernels.md).
+    /// The GEMM of the gemm kernel set (docs/kernels.md).
     Gemm,
-    /// v2's kernel for outputs at most [`GEMV_MAX_N`] wide (or, transposed, tall), k spread over
+    /// The gemm set's kernel for outputs at most [`GEMV_MAX_N`] wide (or, transposed, tall), k spread over
     /// lanes, never split.
     Gemv,
 }
@@ -157,7 +157,7 @@ impl GpuBackend {
         }
     }
 
-    /// The kernel `matmul` runs for `p`: [`GpuBackend::matmul_kernel`]'s, with v2's GEMM giving
+    /// The kernel `matmul` runs for `p`: [`GpuBackend::matmul_kernel`]'s, with the gemm set's GEMM giving
     /// way to matmul_gemv for an output at most 64 wide (or tall) that it would not split, unless
     /// the row sums beside it (which the GEMM takes in its pass: the weight gradients) would cost
     /// a dispatch of their own.
@@ -218,7 +218,7 @@ impl GpuBackend {
         )
     }
 
-    /// The row sums the kernel did not take (v1's untiled kernels, split matmuls), by `sum_axes`.
+    /// The row sums the kernel did not take (the direct set's kernels, split matmuls), by `sum_axes`.
     fn later_sums(&mut self, p: &Matmul, plan: &Plan) -> Result<()> {
         match plan.later_sums {
             Some(sums) => self.sum_axes(p.a, sums, p.row_sum_axes(), 1.0, p.acc),
@@ -258,7 +258,7 @@ impl GpuBackend {
         let (gx, gy) = kernel.grid(s);
         let gemm = kernel == MatmulKernel::Gemm;
         // A ReLU needs the whole sum, so a matmul with one is never split (the Mlp layers that
-        // have one are k <= 1024: the v1 policy never splits them, v2's would).
+        // have one are k <= 1024: the direct set never splits them, the gemm set would).
         let splits = match epilogue {
             Epilogue::Relu | Epilogue::ReluMask(_) => 1,
             _ if kernel == MatmulKernel::Gemv => 1,
@@ -471,17 +471,17 @@ impl GpuBackend {
     }
 }
 
-/// The compute units v2's split policy aims to fill twice over: an H100's 132 SMs (wgpu does not
+/// The compute units the gemm set's split policy aims to fill twice over: an H100's 132 SMs (wgpu does not
 /// report a device's count; fewer units only make the splits finer than they need be).
 pub const GEMM_UNITS: usize = 132;
 
-/// The shortest k v2 splits by default. Each split costs a reduction dispatch; below 2048 (the
+/// The shortest k the gemm set splits by default. Each split costs a reduction dispatch; below 2048 (the
 /// heads and the first layers' input gradients, k = 1024; the weight gradients, k = batch) the
 /// estimated gain on an H100 is under 1% of an update against about 25 more dispatches a pcr
 /// update, so these wait for a measurement (`PCR_SPLIT_MIN_K=256`, in scripts/device-check.sh).
 pub const GEMM_SPLIT_MIN_K: usize = 2048;
 
-/// v2's K-splits: when k >= `min_k` and the output tiles are fewer than 2 x [`GEMM_UNITS`], as many
+/// The gemm set's K-splits: when k >= `min_k` and the output tiles are fewer than 2 x [`GEMM_UNITS`], as many
 /// splits as keep the tiles x splits within that, each at least 128 deep, at most 64.
 pub fn gemm_k_splits(tiles: usize, k: usize, min_k: usize) -> usize {
     let want = 2 * GEMM_UNITS;

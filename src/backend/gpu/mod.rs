@@ -149,7 +149,7 @@ impl GpuBackend {
         };
         let kernels = match std::env::var("PCR_KERNELS") {
             Ok(v) if !v.is_empty() => v.parse()?,
-            _ => KernelSet::V2,
+            _ => KernelSet::Gemm,
         };
         let matmul_forced = match std::env::var("PCR_MATMUL") {
             Ok(v) if !v.is_empty() => Some(v.parse()?),
@@ -264,16 +264,16 @@ impl GpuBackend {
         self.tuning
     }
 
-    /// Whether the GPU-shaped (v2) kernels run: GPU tuning, and `PCR_KERNELS` not v1.
+    /// Whether the gemm kernels run: GPU tuning, and `PCR_KERNELS` not direct.
     pub fn gpu_kernels(&self) -> bool {
-        self.tuning == Tuning::Gpu && self.kernels == KernelSet::V2
+        self.tuning == Tuning::Gpu && self.kernels == KernelSet::Gemm
     }
 
     pub fn kernels(&self) -> KernelSet {
         self.kernels
     }
 
-    /// Chooses the kernel generation (see [`KernelSet`]).
+    /// Chooses the kernel set (see [`KernelSet`]).
     pub fn set_kernels(&mut self, k: KernelSet) {
         self.kernels = k;
     }

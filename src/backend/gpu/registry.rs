@@ -390,8 +390,8 @@ mod tests {
         assert_eq!(shaders, kernels);
     }
 
-    /// Workgroup memory is counted per entry point: matmul.wgsl holds v1's tiled staging (8 KiB)
-    /// and v2's double-buffered one (16 KiB), and needs the larger, not their sum. Every shader
+    /// Workgroup memory is counted per entry point: matmul.wgsl holds matmul_tiled's staging (8 KiB)
+    /// and matmul_gemm's double-buffered one (16 KiB), and needs the larger, not their sum. Every shader
     /// fits WebGPU's default 16 KiB.
     #[test]
     fn workgroup_memory_is_what_one_entry_point_uses() {

@@ -1,0 +1,5 @@
+//! Helpers every test crate shares (`#[path = "../test-support/mod.rs"] mod support;`): scratch
+//! folders, the CLI binary, one GPU device per test binary.
+pub mod cli;
+pub mod dirs;
+pub mod gpu;
