@@ -888,7 +888,7 @@ fn decode_gif(b: &[u8]) -> (usize, usize, Vec<Vec<u8>>, Vec<u8>) {
 
 #[test]
 fn gif_frames_decode_to_their_palette_colours() {
-    use pcr_gpu::env::pixels::Gif;
+    use pcr_gpu::media::Gif;
     let (w, h) = (37, 23);
     let frames: Vec<Vec<u8>> = (0..3)
         .map(|f| {
@@ -945,7 +945,7 @@ fn env_render_writes_an_animation_of_the_episode() {
     assert!(!bad.exists());
 }
 
-/// Informal control-step rate (the real benchmark is issue 3's `bench env`):
+/// Informal control-step rate (the real benchmark is `pcr-gpu bench env` and benches/env.rs):
 /// `cargo test --release --test env -- --ignored --nocapture step_rate`.
 #[test]
 #[ignore]

@@ -1,6 +1,7 @@
 //! pcr-gpu: Predictive Consistent Representations on RAD-SAC, with every training op as a WGSL compute
 //! shader (backend::gpu) and a CPU twin (backend::cpu).
 pub mod agent;
+pub mod atomic;
 pub mod backend;
 pub mod bench;
 pub mod bench_update;
@@ -8,6 +9,8 @@ pub mod checkpoint;
 pub mod config;
 pub mod env;
 pub mod error;
+pub mod media;
+pub mod metrics;
 pub mod nn;
 pub mod optim;
 pub mod report;

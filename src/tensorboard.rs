@@ -299,7 +299,7 @@ impl TbLog {
         }));
         let secs = t as u64;
         let path = dir.join(format!("{EVENTS_NAME}{secs:010}.pcr-gpu"));
-        crate::checkpoint::write_atomic(&path, &bytes).map_err(|e| err(&path, e))?;
+        crate::atomic::write_atomic(&path, &bytes).map_err(|e| err(&path, e))?;
         for p in older.iter().filter(|p| **p != path) {
             std::fs::remove_file(p).map_err(|e| err(p, e))?;
         }

@@ -12,11 +12,12 @@
 //! its RNG), so a resumed run continues bit for bit on the CPU backend.
 use crate::agent::{Agent, AgentConfig, FrameKind, ObsSpec, Replay, ReplayShape, Stats};
 use crate::backend::{draw, stream, Ops};
-use crate::checkpoint::{self, Checkpoint, MetricsLog};
+use crate::checkpoint::{self, Checkpoint};
 use crate::config::{Config, ObsKind, TargetView};
 use crate::env::pixels::{FRAME_STACK, IMAGE_SIZE};
 use crate::env::{RandomState, RunEnv};
 use crate::error::Error;
+use crate::metrics::MetricsLog;
 use crate::Result;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -222,7 +223,7 @@ pub fn evaluate<B: Ops>(
 /// the run's side), or rendered at the paper's side (state runs). Rendering reads the physics and
 /// changes nothing of it, so recording leaves the episodes' numbers as they are.
 pub struct EpisodeGif {
-    gif: crate::env::pixels::Gif,
+    gif: crate::media::Gif,
     renderer: Option<crate::env::pixels::Renderer>,
     side: usize,
     hwc: Vec<u8>,
@@ -242,9 +243,9 @@ impl EpisodeGif {
         };
         let e = env.inner();
         let dt = e.physics().m().opt.timestep * e.n_sub_steps() as f64 * cfg.action_repeat as f64;
-        let delay = crate::env::pixels::Gif::delay_for(dt);
+        let delay = crate::media::Gif::delay_for(dt);
         Ok(Self {
-            gif: crate::env::pixels::Gif::new(side, side, delay)?,
+            gif: crate::media::Gif::new(side, side, delay)?,
             renderer,
             side,
             hwc: vec![0; 3 * side * side],
@@ -285,7 +286,7 @@ impl EpisodeGif {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
-        crate::checkpoint::write_atomic(path, &self.gif.finish()?).map_err(io)
+        crate::atomic::write_atomic(path, &self.gif.finish()?).map_err(io)
     }
 }
 
@@ -855,7 +856,7 @@ fn write_views<B: Ops>(
             }
         }
     }
-    crate::env::pixels::write_png(png, &hwc, w, h)
+    crate::media::write_png(png, &hwc, w, h)
 }
 
 /// `pcr-gpu eval`: the last checkpoint of a run, `episodes` deterministic episodes on the

@@ -279,7 +279,7 @@ pub fn write_frames(dir: &Path, frames: &Frames) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::Env(format!("{}: {e}", dir.display())))?;
     let size = super::pixels::IMAGE_SIZE;
     for (k, hwc) in frames {
-        super::pixels::write_png(&dir.join(format!("frame-{k}.png")), hwc, size, size)?;
+        crate::media::write_png(&dir.join(format!("frame-{k}.png")), hwc, size, size)?;
     }
     Ok(())
 }
@@ -292,9 +292,8 @@ pub fn read_episode(path: &Path) -> Result<Episode> {
         .map_err(|e| Error::Env(format!("{}: malformed episode: {e}", path.display())))
 }
 
-/// Writes `bytes` atomically (see [`crate::checkpoint::write_atomic_with`]: temp file beside
-/// `path`, fsync, rename), so a failure never leaves a partial file.
+/// Writes `bytes` atomically ([`crate::atomic`]), so a failure never leaves a partial file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    crate::checkpoint::write_atomic(path, bytes)
+    crate::atomic::write_atomic(path, bytes)
         .map_err(|e| Error::Env(format!("{}: {e}", path.display())))
 }

@@ -134,8 +134,8 @@ pub(super) const SHADER_CONSTS: &[(&str, u32)] = &[("TILE", TILE as u32), ("BK",
 
 impl GpuBackend {
     /// Workgroup memory pays on real GPUs and costs on lavapipe. There, the weight gradient
-    /// (a transposed) takes the vec4 kernel where aligned, and wide outputs the row kernel (measured
-    /// at batch 128 in the foundation issue's note). `PCR_MATMUL=reg|rows|vec|tiled` (read when
+    /// (a transposed) takes the vec4 kernel where aligned, and wide outputs the row kernel (the
+    /// fastest there at batch 128: `pcr-gpu bench ops --filter linear`). `PCR_MATMUL=reg|rows|vec|tiled` (read when
     /// the backend opens) overrides where the kernel applies.
     pub fn matmul_kernel(&self, a: View, b: View, s: MatmulShape) -> MatmulKernel {
         match self.matmul_forced {

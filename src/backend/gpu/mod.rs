@@ -460,106 +460,64 @@ impl Backend for GpuBackend {
     }
 }
 
-#[cfg(test)]
-mod uniform_tests {
-    use super::{conv, linear, loss, nn, optim, peak, reduce, registry, rl, FillParams, Uniform};
-    use std::collections::BTreeSet;
+// The shader table: each file with the constants its op injects. The registry reflects and
+// builds it; the ops own their numbers.
+/// The shader files, by op name. Binding 0 of each is its uniform block; bindings 1.. are storage
+/// buffers, passed to `GpuBackend::dispatch` in binding order. A file may use constants that the
+/// Rust side of its op defines ([`shader_constants`]); they are put before its source.
+pub const SHADERS: &[(&str, &str)] = &[
+    ("fill", include_str!("../../../shaders/fill.wgsl")),
+    ("peak", include_str!("../../../shaders/peak.wgsl")),
+    ("matmul", include_str!("../../../shaders/matmul.wgsl")),
+    ("reduce", include_str!("../../../shaders/reduce.wgsl")),
+    ("conv2d", include_str!("../../../shaders/conv2d.wgsl")),
+    (
+        "conv2d_gemm",
+        include_str!("../../../shaders/conv2d_gemm.wgsl"),
+    ),
+    ("relu", include_str!("../../../shaders/relu.wgsl")),
+    ("tanh", include_str!("../../../shaders/tanh.wgsl")),
+    ("layernorm", include_str!("../../../shaders/layernorm.wgsl")),
+    ("concat", include_str!("../../../shaders/concat.wgsl")),
+    ("mse", include_str!("../../../shaders/mse.wgsl")),
+    ("cosine", include_str!("../../../shaders/cosine.wgsl")),
+    ("infonce", include_str!("../../../shaders/infonce.wgsl")),
+    ("policy", include_str!("../../../shaders/policy.wgsl")),
+    ("qtarget", include_str!("../../../shaders/qtarget.wgsl")),
+    ("adam", include_str!("../../../shaders/adam.wgsl")),
+    ("ema", include_str!("../../../shaders/ema.wgsl")),
+    ("augment", include_str!("../../../shaders/augment.wgsl")),
+    ("gather", include_str!("../../../shaders/gather.wgsl")),
+    ("sample", include_str!("../../../shaders/sample.wgsl")),
+    (
+        "temperature",
+        include_str!("../../../shaders/temperature.wgsl"),
+    ),
+];
 
-    type Layout = (
-        &'static [&'static str],
-        usize,
-        Vec<(&'static str, usize, &'static str)>,
-    );
-
-    fn layout<U: Uniform>() -> Layout {
-        (U::SHADERS, std::mem::size_of::<U>(), U::members())
-    }
-
-    /// Every `uniform!` block against naga's layout of the `Params` struct of each shader it
-    /// names: the same size, every named (non-`_`) member at the same offset with the same scalar
-    /// type, and no shader left without a block.
-    #[test]
-    fn uniform_layouts_match_the_shaders() {
-        let all = [
-            layout::<conv::Params>(),
-            layout::<conv::GemmParams>(),
-            layout::<linear::Params>(),
-            layout::<loss::MseParams>(),
-            layout::<loss::CosParams>(),
-            layout::<loss::NceParams>(),
-            layout::<FillParams>(),
-            layout::<nn::EwParams>(),
-            layout::<nn::GatherParams>(),
-            layout::<nn::LnParams>(),
-            layout::<nn::CatParams>(),
-            layout::<optim::AdamUniform>(),
-            layout::<optim::EmaUniform>(),
-            layout::<peak::Params>(),
-            layout::<reduce::Params>(),
-            layout::<rl::PolicyParams>(),
-            layout::<rl::QParams>(),
-            layout::<rl::AugmentParams>(),
-            layout::<rl::SampleParams>(),
-            layout::<rl::TemperatureParams>(),
-        ];
-        let mut covered = BTreeSet::new();
-        for (shaders, size, rust) in all {
-            for &sh in shaders {
-                covered.insert(sh);
-                let file = registry::SHADERS
-                    .iter()
-                    .find(|(n, _)| *n == sh)
-                    .unwrap_or_else(|| panic!("{sh}: not in registry::SHADERS"))
-                    .1;
-                let module = naga::front::wgsl::parse_str(&registry::source(sh, file)).unwrap();
-                let g = module
-                    .global_variables
-                    .iter()
-                    .find(|(_, g)| g.space == naga::AddressSpace::Uniform)
-                    .unwrap_or_else(|| panic!("{sh}: no uniform"))
-                    .1;
-                let naga::TypeInner::Struct { members, span } = &module.types[g.ty].inner else {
-                    panic!("{sh}: the uniform is not a struct");
-                };
-                assert_eq!(
-                    *span as usize, size,
-                    "{sh}: Params is {span} bytes, Rust {size}"
-                );
-                for m in members {
-                    let name = m.name.as_deref().unwrap_or("");
-                    if name.starts_with('_') {
-                        continue;
-                    }
-                    let Some(&(_, off, ty)) = rust.iter().find(|r| r.0 == name) else {
-                        panic!("{sh}: Params.{name} has no Rust member");
-                    };
-                    assert_eq!(m.offset as usize, off, "{sh}: Params.{name} offset");
-                    if let naga::TypeInner::Scalar(s) = module.types[m.ty].inner {
-                        let want = match s.kind {
-                            naga::ScalarKind::Uint => "u32",
-                            naga::ScalarKind::Sint => "i32",
-                            naga::ScalarKind::Float => "f32",
-                            _ => "?",
-                        };
-                        assert_eq!(ty, want, "{sh}: Params.{name} type");
-                    }
-                }
-                for (name, _, _) in &rust {
-                    assert!(
-                        name.starts_with('_')
-                            || members.iter().any(|m| m.name.as_deref() == Some(name)),
-                        "{sh}: Rust member {name} is not in the shader's Params"
-                    );
-                }
-            }
-        }
-        for (n, src) in registry::SHADERS {
-            if src.contains("var<uniform>") {
-                assert!(
-                    covered.contains(n),
-                    "{n}: no uniform! block names this shader"
-                );
-            }
-        }
+/// The constants (name, value) shader `name` is built with: the op's own numbers, so a tile size is
+/// written once, in Rust, and the shader's array sizes are expressions of it.
+pub fn shader_constants(name: &str) -> &'static [(&'static str, u32)] {
+    match name {
+        "conv2d" => conv::SHADER_CONSTS,
+        "conv2d_gemm" => conv::GEMM_CONSTS,
+        "matmul" => linear::SHADER_CONSTS,
+        "sample" => rl::SHADER_CONSTS,
+        // Every other kernel is 1-D and `WG` wide: its workgroup size, its reduction trees and the
+        // index it rebuilds from a 2-D grid (`groups_1d`, `groups_rows`).
+        _ => &[("WG", WG)],
     }
 }
+
+/// Shader `name`'s source as compiled: its [`shader_constants`], then the file.
+pub fn shader_source(name: &str, file: &str) -> String {
+    let mut s = String::new();
+    for (k, v) in shader_constants(name) {
+        s.push_str(&format!("const {k}: u32 = {v}u;\n"));
+    }
+    s.push_str(file);
+    s
+}
+
+#[cfg(test)]
+mod uniform_tests;

@@ -1,40 +1,7 @@
-//! Every shader in `shaders/`, compiled once at start-up: one explicit bind-group layout per file
+//! Every shader of [`super::SHADERS`], compiled once at start-up: one explicit bind-group layout per file
 //! (reflected with naga, so entry points of one file share it) and one pipeline per entry point.
 use crate::{Error, Result};
 use std::collections::HashMap;
-
-/// The shader files, by op name. Binding 0 of each is its uniform block; bindings 1.. are storage
-/// buffers, passed to `GpuBackend::dispatch` in binding order. A file may use constants that the
-/// Rust side of its op defines ([`constants`]); they are put before its source.
-pub const SHADERS: &[(&str, &str)] = &[
-    ("fill", include_str!("../../../shaders/fill.wgsl")),
-    ("peak", include_str!("../../../shaders/peak.wgsl")),
-    ("matmul", include_str!("../../../shaders/matmul.wgsl")),
-    ("reduce", include_str!("../../../shaders/reduce.wgsl")),
-    ("conv2d", include_str!("../../../shaders/conv2d.wgsl")),
-    (
-        "conv2d_gemm",
-        include_str!("../../../shaders/conv2d_gemm.wgsl"),
-    ),
-    ("relu", include_str!("../../../shaders/relu.wgsl")),
-    ("tanh", include_str!("../../../shaders/tanh.wgsl")),
-    ("layernorm", include_str!("../../../shaders/layernorm.wgsl")),
-    ("concat", include_str!("../../../shaders/concat.wgsl")),
-    ("mse", include_str!("../../../shaders/mse.wgsl")),
-    ("cosine", include_str!("../../../shaders/cosine.wgsl")),
-    ("infonce", include_str!("../../../shaders/infonce.wgsl")),
-    ("policy", include_str!("../../../shaders/policy.wgsl")),
-    ("qtarget", include_str!("../../../shaders/qtarget.wgsl")),
-    ("adam", include_str!("../../../shaders/adam.wgsl")),
-    ("ema", include_str!("../../../shaders/ema.wgsl")),
-    ("augment", include_str!("../../../shaders/augment.wgsl")),
-    ("gather", include_str!("../../../shaders/gather.wgsl")),
-    ("sample", include_str!("../../../shaders/sample.wgsl")),
-    (
-        "temperature",
-        include_str!("../../../shaders/temperature.wgsl"),
-    ),
-];
 
 macro_rules! kernels {
     ($($v:ident = $key:literal,)*) => {
@@ -107,30 +74,6 @@ kernels! {
     Temperature = "temperature::temperature",
 }
 
-/// The constants (name, value) shader `name` is built with: the op's own numbers, so a tile size is
-/// written once, in Rust, and the shader's array sizes are expressions of it.
-pub fn constants(name: &str) -> &'static [(&'static str, u32)] {
-    match name {
-        "conv2d" => super::conv::SHADER_CONSTS,
-        "conv2d_gemm" => super::conv::GEMM_CONSTS,
-        "matmul" => super::linear::SHADER_CONSTS,
-        "sample" => super::rl::SHADER_CONSTS,
-        // Every other kernel is 1-D and `WG` wide: its workgroup size, its reduction trees and the
-        // index it rebuilds from a 2-D grid (`groups_1d`, `groups_rows`).
-        _ => &[("WG", super::WG)],
-    }
-}
-
-/// Shader `name`'s source as compiled: its [`constants`], then the file.
-pub fn source(name: &str, file: &str) -> String {
-    let mut s = String::new();
-    for (k, v) in constants(name) {
-        s.push_str(&format!("const {k}: u32 = {v}u;\n"));
-    }
-    s.push_str(file);
-    s
-}
-
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Slot {
     Uniform,
@@ -155,11 +98,11 @@ pub struct Reflected {
 /// Parses and validates every shader without a device, so the limits they need are known before the
 /// device is requested.
 pub fn reflect_all() -> Result<Vec<Reflected>> {
-    SHADERS.iter().map(|&(n, s)| reflect(n, s)).collect()
+    super::SHADERS.iter().map(|&(n, s)| reflect(n, s)).collect()
 }
 
 pub fn reflect(name: &'static str, file: &'static str) -> Result<Reflected> {
-    let source = self::source(name, file);
+    let source = super::shader_source(name, file);
     let err = |msg: String| Error::Shader {
         name: name.to_string(),
         msg,

@@ -1,0 +1,72 @@
+//! The checkpoints folder of a run directory: names, the latest, and pruning.
+use super::CHECKPOINTS_DIR;
+use crate::{Error, Result};
+use std::io;
+use std::path::{Path, PathBuf};
+
+/// `step-{env_step:010}.safetensors`.
+pub fn file_name(env_step: u64) -> String {
+    format!("step-{env_step:010}.safetensors")
+}
+
+/// The step number of a valid checkpoint file name (`step-<digits>.safetensors`).
+fn parse_step(name: &str) -> Option<u64> {
+    let digits = name.strip_prefix("step-")?.strip_suffix(".safetensors")?;
+    if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    digits.parse().ok()
+}
+
+/// The checkpoint files in `dir` with their steps; a missing folder has none.
+fn list(dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
+    let rd = match std::fs::read_dir(dir) {
+        Ok(rd) => rd,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(Error::Checkpoint(format!("{}: {e}", dir.display()))),
+    };
+    let mut out = Vec::new();
+    for entry in rd {
+        let entry = entry.map_err(|e| Error::Checkpoint(format!("{}: {e}", dir.display())))?;
+        let name = entry.file_name();
+        if let Some(step) = name.to_str().and_then(parse_step) {
+            out.push((step, entry.path()));
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The newest valid-named checkpoint in run_dir/checkpoints (by step number), None if none.
+pub fn latest(run_dir: &Path) -> Result<Option<PathBuf>> {
+    Ok(list(&run_dir.join(CHECKPOINTS_DIR))?.pop().map(|(_, p)| p))
+}
+
+/// Removes all checkpoints but the newest `keep` (never `written`), and stale temp files.
+pub(super) fn prune(dir: &Path, written: &Path, keep: usize) -> Result<()> {
+    let remove = |p: &Path| match std::fs::remove_file(p) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(Error::Checkpoint(format!(
+            "{}: cannot remove an old checkpoint: {e}; check the folder's permissions",
+            p.display()
+        ))),
+    };
+    let files = list(dir)?;
+    let old = files.len().saturating_sub(keep);
+    for (_, p) in &files[..old] {
+        if p != written {
+            remove(p)?;
+        }
+    }
+    let rd =
+        std::fs::read_dir(dir).map_err(|e| Error::Checkpoint(format!("{}: {e}", dir.display())))?;
+    for entry in rd.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with(".step-") && name.contains(".safetensors.tmp-") {
+            remove(&entry.path())?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,89 @@
+//! The presets: Table B.1 per task (docs/algorithm.md#presets) and the shared values.
+use super::*;
+
+/// The values of Table B.1 that differ between tasks.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TaskPreset {
+    pub action_repeat: usize,
+    pub lr: f32,
+    pub augmentation: Augmentation,
+}
+
+/// Table B.1 for one task; unknown task: an error naming the valid tasks.
+pub fn task_preset(task: &str) -> Result<TaskPreset> {
+    use Augmentation::{Crop, Translate};
+    let (action_repeat, lr, augmentation) = match task {
+        "cartpole-swingup" => (8, 1e-3, Translate),
+        "reacher-easy" => (4, 1e-3, Translate),
+        "cheetah-run" => (4, 2e-4, Translate),
+        "walker-walk" => (2, 1e-3, Crop),
+        "ball_in_cup-catch" => (4, 1e-3, Translate),
+        "finger-spin" => (2, 1e-3, Translate),
+        _ => return Err(Error::Config(unknown_task(task))),
+    };
+    Ok(TaskPreset {
+        action_repeat,
+        lr,
+        augmentation,
+    })
+}
+
+pub(super) fn unknown_task(task: &str) -> String {
+    format!(
+        "config key task = \"{task}\" is not a task: must be one of {}",
+        crate::env::TASKS.join(", ")
+    )
+}
+
+impl Config {
+    pub fn preset(task: &str, variant: Variant, obs: ObsKind) -> Result<Config> {
+        let t = task_preset(task)?;
+        let (lambda_pred, lambda_cons) = variant.default_lambdas();
+        let hidden_dim = 1024;
+        let seed = 1; // `train --seed`'s default (README, Command line)
+        Ok(Config {
+            task: task.to_owned(),
+            variant,
+            seed,
+            obs,
+            backend: BackendKind::Gpu,
+            env_steps: 100_000,
+            adapter: None,
+            batch_size: 512,
+            hidden_dim,
+            feature_dim: 50,
+            num_filters: 32,
+            init_steps: 1000,
+            replay_capacity: 100_000,
+            action_repeat: t.action_repeat,
+            frame_stack: 3,
+            augmentation: t.augmentation,
+            lr: t.lr,
+            encoder_lr: t.lr,
+            alpha_lr: 1e-4,
+            init_temperature: 0.1,
+            discount: 0.99,
+            critic_tau: 0.01,
+            encoder_tau: 0.05,
+            actor_update_freq: 2,
+            target_update_freq: 2,
+            lambda_pred,
+            lambda_cons,
+            eval_every: 10_000,
+            eval_episodes: 10,
+            log_every: 100,
+            checkpoint_every: 50_000,
+            image_size: 100,
+            encoder_tanh: false,
+            target_view: TargetView::Center,
+            aux_hidden_dim: hidden_dim,
+            beta1: 0.9,
+            alpha_beta1: 0.5,
+            adam_eps: 1e-8,
+            eval_seed: seed.wrapping_add(EVAL_SEED_OFFSET),
+            checkpoint_keep: 2,
+            tensorboard: true,
+            eval_video: false,
+        })
+    }
+}
