@@ -16,16 +16,15 @@ use crate::nn::{EncoderConfig, Init, Kind, ParamSet, ParamSpec};
 use crate::optim::Adam;
 use crate::Result;
 
-/// Slots of the on-device statistics buffer.
-const S_Q1: usize = 0;
-const S_Q2: usize = 1;
-const S_QMIN: usize = 2;
-const S_ENTROPY: usize = 3;
-const S_PRED: usize = 4;
-const S_CONS: usize = 5;
-/// log alpha as the actor step used it (before the temperature step).
-const S_LOG_ALPHA: usize = 6;
-const N_STATS: usize = 8;
+mod act;
+mod batch;
+mod state;
+mod stats;
+
+use act::*;
+use batch::*;
+pub use stats::Stats;
+use stats::*;
 
 /// Which loss [`Agent::loss_grads`] differentiates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -33,34 +32,6 @@ pub enum Part {
     Critic,
     Actor,
     Aux,
-}
-
-/// What one update measured (read back on request).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Stats {
-    pub critic_loss: f32,
-    /// The last actor step's values (the actor steps every `actor_update_freq` updates).
-    pub actor_loss: f32,
-    pub alpha: f32,
-    pub entropy: f32,
-    pub pred_loss: Option<f32>,
-    pub cons_loss: Option<f32>,
-}
-
-impl Stats {
-    /// The first non-finite loss, by name.
-    pub fn non_finite(&self) -> Option<(&'static str, f32)> {
-        [
-            ("critic_loss", Some(self.critic_loss)),
-            ("actor_loss", Some(self.actor_loss)),
-            ("alpha", Some(self.alpha)),
-            ("entropy", Some(self.entropy)),
-            ("pred_loss", self.pred_loss),
-            ("cons_loss", self.cons_loss),
-        ]
-        .into_iter()
-        .find_map(|(k, v)| v.filter(|v| !v.is_finite()).map(|v| (k, v)))
-    }
 }
 
 /// The agent's Adam optimisers. Their order in [`Optimisers::all_mut`] is that of the bias
@@ -119,30 +90,6 @@ struct AuxStep {
     enc_v: Buf,
 }
 
-/// Batch buffers: the draw and its augmented observations.
-struct Batch {
-    idx_both: Buf,
-    offs_obs: Buf,
-    offs_next: Buf,
-    offs_center: Buf,
-    act: View,
-    rew: View,
-    not_done: View,
-    /// `[augmented obs; augmented next obs]`.
-    aug_both: Buf,
-    /// The same as centre views, when the aux loss's targets see those.
-    center_both: Option<Buf>,
-}
-
-/// Acting buffers (batch 1).
-struct Acting {
-    frames: Buf,
-    idx: Buf,
-    offs: Buf,
-    obs: View,
-    eps: View,
-}
-
 pub struct Agent {
     pub cfg: AgentConfig,
     enc_cfg: EncoderConfig,
@@ -193,60 +140,6 @@ fn zeroed<B: Ops>(b: &mut B, len: usize) -> Result<Buf> {
     let x = b.alloc_f32(len)?;
     b.fill(x.view(), 0.0)?;
     Ok(x)
-}
-
-impl Batch {
-    fn new<B: Ops>(b: &mut B, cfg: &AgentConfig, in_len: usize) -> Result<Self> {
-        let (n, stack) = (cfg.batch, cfg.obs.stack());
-        let c = cfg.obs.center_offset();
-        let not_done = alloc(b, n)?;
-        b.fill(not_done, 1.0)?;
-        let needs_center =
-            cfg.aux.is_some() && cfg.target_center && matches!(cfg.obs, ObsSpec::Pixels { .. });
-        Ok(Self {
-            idx_both: alloc_u32(b, 2 * n * stack)?,
-            offs_obs: alloc_u32(b, 2 * n)?,
-            offs_next: alloc_u32(b, 2 * n)?,
-            offs_center: b.upload_u32(&vec![c; 4 * n])?,
-            act: alloc(b, n * cfg.action_dim)?,
-            rew: alloc(b, n)?,
-            not_done,
-            aug_both: b.alloc_f32(2 * n * in_len)?,
-            center_both: match needs_center {
-                true => Some(b.alloc_f32(2 * n * in_len)?),
-                false => None,
-            },
-        })
-    }
-
-    /// Rows `0..n` (observations) or `n..2n` (next observations) of `aug_both`.
-    fn obs(&self, n: usize, in_len: usize, next: bool) -> View {
-        self.aug_both
-            .slice(if next { n * in_len } else { 0 }, n * in_len)
-    }
-}
-
-impl Acting {
-    fn new<B: Ops>(b: &mut B, cfg: &AgentConfig, in_len: usize) -> Result<Self> {
-        let stack = cfg.obs.stack();
-        let c = cfg.obs.center_offset();
-        Ok(Self {
-            frames: match cfg.obs {
-                ObsSpec::Pixels { image, .. } => {
-                    let words = FrameKind::Pixels {
-                        bytes: 3 * image * image,
-                    }
-                    .words();
-                    alloc_u32(b, stack * words)?
-                }
-                ObsSpec::State { dim } => b.alloc_f32(dim)?,
-            },
-            idx: b.upload_u32(&(0..stack as u32).collect::<Vec<_>>())?,
-            offs: b.upload_u32(&[c, c])?,
-            obs: alloc(b, in_len)?,
-            eps: alloc(b, cfg.action_dim)?,
-        })
-    }
 }
 
 impl Optimisers {
@@ -353,108 +246,6 @@ impl Agent {
         &self.enc_cfg
     }
 
-    /// The update's scalars into `clock` and `clock_f32` (see there).
-    fn write_clock<B: Ops>(&mut self, b: &mut B, replay: &Replay) -> Result<()> {
-        b.write_u32(
-            self.clock.slice(0, 3),
-            &[self.cfg.seed, self.updates as u32, replay.size() as u32],
-        )?;
-        let bias: Vec<f32> = self
-            .opt
-            .all_mut()
-            .into_iter()
-            .flat_map(|o| o.stage())
-            .collect();
-        b.write(self.clock_f32.view(), &bias)
-    }
-
-    /// Draws the batch (indices, offsets, actions, rewards) and builds its observations:
-    /// `aug_both` = [augmented obs; augmented next obs], and the centre views when needed.
-    fn draw_batch<B: Ops>(&mut self, b: &mut B, replay: &Replay) -> Result<()> {
-        let n = self.cfg.batch;
-        let stack = self.cfg.obs.stack();
-        let same = !matches!(
-            self.cfg.obs,
-            ObsSpec::Pixels {
-                mode: crate::backend::AugmentMode::Crop,
-                ..
-            }
-        );
-        let shape = SampleShape {
-            n,
-            stack,
-            a: self.cfg.action_dim,
-            max_off: self.cfg.obs.max_offset(),
-            same_offsets: same,
-        };
-        self.write_clock(b, replay)?;
-        let bt = &self.batch;
-        let idx_obs = bt.idx_both.slice(0, n * stack);
-        let idx_next = bt.idx_both.slice(n * stack, n * stack);
-        b.sample_batch(SampleBatch {
-            key: self.clock.slice(0, 3),
-            table: replay.table.view(),
-            actions: replay.actions.view(),
-            rewards: replay.rewards.view(),
-            idx_obs,
-            idx_next,
-            offs_obs: bt.offs_obs.view(),
-            offs_next: bt.offs_next.view(),
-            act_out: bt.act,
-            rew_out: bt.rew,
-            shape,
-        })?;
-        match self.cfg.obs {
-            ObsSpec::Pixels { image, mode, .. } => {
-                let s = AugmentShape {
-                    n,
-                    stack,
-                    channels: 3,
-                    src: image,
-                    out: self.enc_cfg.size,
-                    mode,
-                };
-                let fr = replay.frames();
-                let in_len = self.enc_cfg.input_len();
-                b.augment(fr, idx_obs, bt.offs_obs.view(), bt.obs(n, in_len, false), s)?;
-                b.augment(
-                    fr,
-                    idx_next,
-                    bt.offs_next.view(),
-                    bt.obs(n, in_len, true),
-                    s,
-                )?;
-                if let Some(c) = bt.center_both {
-                    let s2 = AugmentShape { n: 2 * n, ..s };
-                    b.augment(fr, bt.idx_both.view(), bt.offs_center.view(), c.view(), s2)?;
-                }
-            }
-            ObsSpec::State { dim } => {
-                b.gather_rows(
-                    replay.chunks[0],
-                    bt.idx_both.view(),
-                    bt.aug_both.view(),
-                    dim,
-                )?;
-            }
-        }
-        Ok(())
-    }
-
-    /// The augmented observations and next observations of the batch the next update would draw
-    /// (the same draw: counter-based on the update count), f32 in [0, 1], for looking at them.
-    pub fn draw_views<B: Ops>(
-        &mut self,
-        b: &mut B,
-        replay: &Replay,
-    ) -> Result<(Vec<f32>, Vec<f32>)> {
-        if replay.size() == 0 {
-            return Err(Error::Train("views of an empty replay".into()));
-        }
-        self.draw_batch(b, replay)?;
-        Ok((b.read(self.obs_view())?, b.read(self.next_view())?))
-    }
-
     /// One update on a batch drawn from `replay` at agent step `step` (which decides the actor
     /// and target frequencies, as RAD's `step % freq`).
     pub fn update<B: Ops>(&mut self, b: &mut B, replay: &Replay, step: u64) -> Result<()> {
@@ -483,43 +274,6 @@ impl Agent {
         b.copy(self.stats.view(), self.out.slice(a, N_STATS))?;
         self.pending = Some(self.updates - 1);
         Ok(())
-    }
-
-    /// The statistics of the last update, if an `act` read them back since (and nobody took
-    /// them yet): (update index, stats).
-    pub fn take_stats(&mut self) -> Option<(u64, Stats)> {
-        self.fetched.take()
-    }
-
-    /// Whether the last update's statistics are still on the device only.
-    pub fn stats_pending(&self) -> bool {
-        self.pending.is_some()
-    }
-
-    fn parse_stats(&self, s: &[f32]) -> Stats {
-        let alpha = s[S_LOG_ALPHA].exp();
-        let (pred, cons) = match self.cfg.aux {
-            None => (false, false),
-            Some(v) => (v.lambda_pred.is_some(), v.lambda_cons.is_some()),
-        };
-        Stats {
-            critic_loss: s[S_Q1] + s[S_Q2],
-            actor_loss: -alpha * s[S_ENTROPY] - s[S_QMIN],
-            alpha,
-            entropy: s[S_ENTROPY],
-            pred_loss: pred.then_some(s[S_PRED]),
-            cons_loss: cons.then_some(s[S_CONS]),
-        }
-    }
-
-    fn obs_view(&self) -> View {
-        self.batch
-            .obs(self.cfg.batch, self.enc_cfg.input_len(), false)
-    }
-
-    fn next_view(&self) -> View {
-        self.batch
-            .obs(self.cfg.batch, self.enc_cfg.input_len(), true)
     }
 
     /// Critic loss gradients into the critic's grads (convs included):
@@ -710,188 +464,5 @@ impl Agent {
             },
         ];
         crate::optim::ema(b, &self.critic.set, &self.critic_target.set, &ranges)
-    }
-
-    /// The action for one observation: `deterministic` gives tanh(mu) (evaluation), else a draw
-    /// from the policy with noise from (seed, `counter`). Reads the action back.
-    pub fn act<B: Ops>(
-        &mut self,
-        b: &mut B,
-        obs: super::Frame,
-        deterministic: bool,
-        counter: u64,
-    ) -> Result<Vec<f32>> {
-        let a = self.cfg.action_dim;
-        let ac = &self.acting;
-        match (obs, self.cfg.obs) {
-            (super::Frame::Pixels(px), ObsSpec::Pixels { image, mode, stack }) => {
-                let frame = 3 * image * image;
-                if px.len() != stack * frame {
-                    return Err(Error::Train(format!(
-                        "act: observation of {} bytes, expected {}",
-                        px.len(),
-                        stack * frame
-                    )));
-                }
-                let words: Vec<u32> = px.chunks(frame).flat_map(pack_frame).collect();
-                b.write_u32(ac.frames.view(), &words)?;
-                let s = AugmentShape {
-                    n: 1,
-                    stack,
-                    channels: 3,
-                    src: image,
-                    out: self.enc_cfg.size,
-                    mode,
-                };
-                let frames = ac.frames.view();
-                let frames = FrameChunks::one(&frames);
-                b.augment(frames, ac.idx.view(), ac.offs.view(), ac.obs, s)?;
-            }
-            (super::Frame::State(x), ObsSpec::State { dim }) if x.len() == dim => {
-                b.write(ac.obs, x)?;
-            }
-            _ => {
-                return Err(Error::Train(
-                    "act: the observation does not match the agent's".into(),
-                ))
-            }
-        }
-        let px = self.actor.forward(b, ac.obs, 1, None)?;
-        if deterministic {
-            b.fill(ac.eps, 0.0)?;
-        } else {
-            b.write_u32(self.clock.slice(4, 1), &[counter as u32])?;
-            b.randn(self.clock.slice(3, 2), stream::ACT, ac.eps)?;
-        }
-        // The action goes into `out` beside the last update's statistics: one read for both.
-        let (sampled, mean) = (self.actor.a.slice(0, a), self.actor.mean.slice(0, a));
-        let (sampled, mean) = if deterministic {
-            (sampled, self.out.slice(0, a))
-        } else {
-            (self.out.slice(0, a), mean)
-        };
-        let logp = self.actor.logp.slice(0, 1);
-        b.policy_fwd(PolicyFwd {
-            x: px,
-            eps: ac.eps,
-            action: sampled,
-            logp,
-            mean_action: mean,
-            n: 1,
-            a,
-        })?;
-        let v = b.read(self.out.view())?;
-        if let Some(u) = self.pending.take() {
-            self.fetched = Some((u, self.parse_stats(&v[a..])));
-        }
-        Ok(v[..a].to_vec())
-    }
-
-    /// min(Q1, Q2) of the observation `act` was last given and `action`, from the critic (not its
-    /// target): what it predicts of the discounted return from there, to set beside the return
-    /// obtained. Reads back. Uses the first row of the batch buffers, which the next update
-    /// overwrites before it reads them, so training is unchanged.
-    pub fn q_value<B: Ops>(&mut self, b: &mut B, action: &[f32]) -> Result<f32> {
-        let a = self.cfg.action_dim;
-        if action.len() != a {
-            return Err(Error::Train(format!(
-                "q_value: action of {} values, expected {a}",
-                action.len()
-            )));
-        }
-        let act = self.batch.act.slice(0, a);
-        b.write(act, action)?;
-        let (q1, q2) = self.critic.forward(b, self.acting.obs, act, 1, true)?;
-        Ok(b.read(q1)?[0].min(b.read(q2)?[0]))
-    }
-
-    /// Reads the last update's statistics back (a sync of its own; `act` brings them along).
-    pub fn stats<B: Ops>(&mut self, b: &mut B) -> Result<Stats> {
-        let s = b.read(self.stats.view())?;
-        self.pending = None;
-        Ok(self.parse_stats(&s))
-    }
-
-    /// The last update's statistics if they have not been read yet: from the device when still
-    /// pending, else what `act` fetched.
-    pub fn drain_stats<B: Ops>(&mut self, b: &mut B) -> Result<Option<(u64, Stats)>> {
-        if let Some(u) = self.pending {
-            let s = self.stats(b)?;
-            return Ok(Some((u, s)));
-        }
-        Ok(self.fetched.take())
-    }
-
-    /// Every parameter set with its optimiser state, and the counters, into `ck` under `agent.*`.
-    pub fn save<B: Ops>(&self, b: &mut B, ck: &mut Checkpoint) -> Result<()> {
-        for (name, set) in self.sets() {
-            ck.put_f32(&format!("agent.{name}.params"), b.read(set.params.view())?);
-            if name != "critic_target" {
-                ck.put_f32(&format!("agent.{name}.adam_m"), b.read(set.adam_m.view())?);
-                ck.put_f32(&format!("agent.{name}.adam_v"), b.read(set.adam_v.view())?);
-            }
-        }
-        if let Some(aux) = &self.aux {
-            ck.put_f32("agent.aux.enc_m", b.read(aux.enc_m.view())?);
-            ck.put_f32("agent.aux.enc_v", b.read(aux.enc_v.view())?);
-        }
-        ck.put_u32("agent.steps", self.opt.steps().to_vec());
-        ck.put_u64("agent.updates", vec![self.updates]);
-        Ok(())
-    }
-
-    /// The inverse of [`Agent::save`] into an agent built with the same config.
-    pub fn load<B: Ops>(&mut self, b: &mut B, ck: &Checkpoint) -> Result<()> {
-        let put = |b: &mut B, name: &str, buf: Buf| -> Result<()> {
-            let v = ck.f32(name)?;
-            if v.len() != buf.len() {
-                return Err(Error::Checkpoint(format!(
-                    "checkpoint: {name} has {} values, this run's network has {}; was it written by another configuration?",
-                    v.len(),
-                    buf.len()
-                )));
-            }
-            b.write(buf.view(), v)
-        };
-        let sets: Vec<(&str, Buf, Buf, Buf)> = self
-            .sets()
-            .into_iter()
-            .map(|(n, s)| (n, s.params, s.adam_m, s.adam_v))
-            .collect();
-        for (name, p, m, v) in sets {
-            put(b, &format!("agent.{name}.params"), p)?;
-            if name != "critic_target" {
-                put(b, &format!("agent.{name}.adam_m"), m)?;
-                put(b, &format!("agent.{name}.adam_v"), v)?;
-            }
-        }
-        if let Some(aux) = &self.aux {
-            let (m, v) = (aux.enc_m, aux.enc_v);
-            put(b, "agent.aux.enc_m", m)?;
-            put(b, "agent.aux.enc_v", v)?;
-        }
-        let steps = ck.u32("agent.steps")?;
-        let updates = ck.u64("agent.updates")?;
-        if steps.len() != Optimisers::COUNT || updates.len() != 1 {
-            return Err(Error::Checkpoint("checkpoint: bad agent counters".into()));
-        }
-        for (o, &s) in self.opt.all_mut().into_iter().zip(steps) {
-            o.step = s;
-        }
-        self.updates = updates[0];
-        Ok(())
-    }
-
-    fn sets(&self) -> Vec<(&'static str, &ParamSet)> {
-        let mut v = vec![
-            ("critic", &self.critic.set),
-            ("critic_target", &self.critic_target.set),
-            ("actor", &self.actor.set),
-            ("log_alpha", &self.log_alpha),
-        ];
-        if let Some(aux) = &self.aux {
-            v.push(("aux", aux.loss.params()));
-        }
-        v
     }
 }

@@ -1,0 +1,147 @@
+//! The `pcr-gpu` command line: parses, builds a configuration, calls the library.
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use pcr_gpu::backend::cpu::CpuBackend;
+use pcr_gpu::backend::gpu::{self, GpuBackend};
+use pcr_gpu::bench;
+
+mod args;
+#[macro_use]
+mod backend;
+mod bench_cmds;
+mod env_cmds;
+mod report_cmds;
+mod train_cmds;
+use args::*;
+use backend::*;
+use bench_cmds::*;
+use env_cmds::*;
+use report_cmds::*;
+use train_cmds::*;
+
+#[derive(Parser)]
+#[command(
+    name = "pcr-gpu",
+    version,
+    about = "PCR on RAD-SAC from pixels, on any GPU (wgpu) or the CPU"
+)]
+struct Cli {
+    /// Use the first adapter whose name contains this (case-insensitive); see `pcr-gpu devices`.
+    #[arg(long, global = true, env = "PCR_ADAPTER")]
+    adapter: Option<String>,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// List every GPU adapter: backend, type, driver, the limits pcr-gpu requests, features used.
+    Devices {
+        /// One JSON object per adapter instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Replay an episode file through a DeepMind Control task: rewards, discounts, observations.
+    EnvReplay {
+        /// EPISODE.json: {"task", "seed", "init"?, "actions", "frames_at"?}.
+        episode: std::path::PathBuf,
+        /// RESULT.json, written atomically (no partial file on error).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Write the camera-0 frames of `frames_at` here as frame-K.png.
+        #[arg(long)]
+        frames_dir: Option<std::path::PathBuf>,
+    },
+    /// Render an episode of a DeepMind Control task under random actions as an animated GIF.
+    EnvRender {
+        /// The task, e.g. cheetah-run.
+        #[arg(long)]
+        task: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u32,
+        /// Control steps (at most one episode of 1000).
+        #[arg(long, default_value_t = 200)]
+        steps: usize,
+        /// FILE.gif, written atomically.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
+    /// Train an agent (PCR, its variants, or plain RAD) on a DeepMind Control task.
+    Train(TrainArgs),
+    /// Evaluate the last checkpoint of a run (deterministic policy, the run's evaluation seed).
+    Eval(EvalArgs),
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCmd,
+    },
+    /// Paper-style tables, learning curves and loss plots (PNG) of run directories: DIR/index.md.
+    Report {
+        /// Run directories, or folders searched recursively for them (a folder with config.toml).
+        #[arg(required = true)]
+        runs: Vec<std::path::PathBuf>,
+        /// Output folder (index.md, PNGs, GIFs).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Also write a GIF of the best seed of each task and variant (CPU backend, one episode).
+        #[arg(long)]
+        gifs: bool,
+    },
+    /// A grid of runs: ROOT/<task>/<variant>-<obs>/seed<S>, run here or as a Slurm job array.
+    Sweep(SweepArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let r = match &cli.cmd {
+        Cmd::Devices { json } => devices(*json, cli.adapter.as_deref()),
+        Cmd::EnvReplay {
+            episode,
+            out,
+            frames_dir,
+        } => env_replay(episode, out, frames_dir.as_deref()),
+        Cmd::EnvRender {
+            task,
+            seed,
+            steps,
+            out,
+        } => env_render(task, *seed, *steps, out),
+        Cmd::Train(a) => train_cmd(cli.adapter.as_deref(), a),
+        Cmd::Eval(a) => eval_cmd(cli.adapter.as_deref(), a),
+        Cmd::Bench { what } => match what {
+            BenchCmd::Ops {
+                backend,
+                batch,
+                filter,
+                samples,
+                profile,
+            } => bench_ops(
+                *backend,
+                cli.adapter.as_deref(),
+                *batch as usize,
+                filter.as_deref(),
+                *samples as usize,
+                *profile,
+            ),
+            BenchCmd::Update(a) => bench_update(cli.adapter.as_deref(), a),
+            BenchCmd::Run(a) => bench_run(cli.adapter.as_deref(), a),
+            BenchCmd::Env {
+                task,
+                steps,
+                pixel_steps,
+                repeat,
+            } => bench_env(
+                task.as_deref(),
+                *steps as usize,
+                *pixel_steps as usize,
+                *repeat as usize,
+            ),
+        },
+        Cmd::Report { runs, out, gifs } => report_cmd(runs, out, *gifs),
+        Cmd::Sweep(a) => sweep_cmd(a),
+    };
+    if let Err(e) = r {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,112 @@
+//! `pcr-gpu train` and `pcr-gpu eval`.
+use super::*;
+
+pub(super) fn train_cmd(adapter: Option<&str>, a: &TrainArgs) -> Result<()> {
+    use pcr_gpu::config::{Config, ObsKind, Variant};
+    let task = a.task.as_deref();
+    let variant = a.variant.as_deref();
+    let seed = a.seed;
+    let env_steps = a.env_steps;
+    let out = a.out.as_deref();
+    let backend = a.backend;
+    let obs = a.obs.as_deref();
+    let config = a.config.as_deref();
+    let sets = &a.sets;
+    let resume = a.resume.as_deref();
+    let (mut cfg, dir) = match resume {
+        Some(dir) => (Config::load_run(dir)?, dir.to_path_buf()),
+        None => {
+            let task = task.expect("clap requires --task without --resume");
+            let variant: Variant = variant.unwrap_or("pcr").parse()?;
+            let obs_kind: ObsKind = obs.unwrap_or("pixels").parse()?;
+            let mut cfg = Config::preset(task, variant, obs_kind)?;
+            if let Some(path) = config {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading --config {}", path.display()))?;
+                cfg.apply_toml(&text, &path.display().to_string())?;
+            }
+            for kv in sets {
+                cfg.apply_set(kv)?;
+            }
+            if let Some(s) = seed {
+                cfg.seed = s;
+            }
+            let dir = out.map(|p| p.to_path_buf()).unwrap_or_else(|| {
+                std::path::PathBuf::from(format!(
+                    "runs/{}-{}-{}-seed{}",
+                    cfg.task, cfg.variant, cfg.obs, cfg.seed
+                ))
+            });
+            (cfg, dir)
+        }
+    };
+    if let Some(n) = env_steps {
+        cfg.env_steps = n;
+    }
+    if let Some(b) = backend {
+        cfg.backend = backend_kind(b);
+    }
+    if adapter.is_some() {
+        cfg.adapter = adapter.map(str::to_string);
+    }
+    cfg.validate()?;
+    let opts = pcr_gpu::train::TrainOptions {
+        resume: resume.is_some(),
+        progress: true,
+        interrupt_at: None,
+        replay_chunk_bytes: None,
+    };
+    eprintln!(
+        "{} {} ({} obs) seed {} for {} env steps on {} -> {}",
+        cfg.variant,
+        cfg.task,
+        cfg.obs,
+        cfg.seed,
+        cfg.env_steps,
+        cfg.backend,
+        dir.display()
+    );
+    let adapter = cfg.adapter.clone();
+    let (summary, _) = on_backend!(cfg.backend, adapter.as_deref(), train_on(&cfg, &dir, &opts));
+    let summary = summary?;
+    println!(
+        "{}",
+        serde_json::json!({
+            "run": dir.display().to_string(),
+            "env_steps": summary.env_steps,
+            "last_eval": summary.last_eval,
+            "wall_s": summary.wall_s,
+            "checkpoint": summary.checkpoint.map(|p| p.display().to_string()),
+            "time": summary.time,
+        })
+    );
+    Ok(())
+}
+
+/// A training run on one backend (announced on stderr): its summary, and the backend's name.
+pub(super) fn train_on<B: CliBackend>(
+    b: &mut B,
+    cfg: &pcr_gpu::config::Config,
+    dir: &std::path::Path,
+    opts: &pcr_gpu::train::TrainOptions,
+) -> (pcr_gpu::Result<pcr_gpu::train::Summary>, String) {
+    b.announce();
+    (pcr_gpu::train::train(b, cfg, dir, opts), b.name())
+}
+
+pub(super) fn eval_cmd(adapter: Option<&str>, a: &EvalArgs) -> Result<()> {
+    use pcr_gpu::train::{eval_fields, eval_run};
+    let run = a.run.as_path();
+    let cfg = pcr_gpu::config::Config::load_run(run)?;
+    let kind = a.backend.map(backend_kind).unwrap_or(cfg.backend);
+    let adapter = adapter.or(cfg.adapter.as_deref());
+    let (episodes, gif) = (a.episodes as usize, a.gif.as_deref());
+    let views = a.views.as_deref().map(|p| (p, a.view_samples as usize));
+    let returns = on_backend!(kind, adapter, eval_run(run, episodes, gif, views))?;
+    let mut line = serde_json::json!({"run": run.display().to_string()});
+    line.as_object_mut()
+        .expect("an object")
+        .extend(eval_fields(&returns).1);
+    println!("{line}");
+    Ok(())
+}
