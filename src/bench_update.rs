@@ -1,9 +1,7 @@
 //! `pcr-gpu bench update`: the complete update (critic, actor, temperature, aux, EMA) timed after
 //! warm-up on random data of the real shapes, with an analytic count of its floating-point work.
-use crate::agent::{
-    Agent, AgentConfig, Frame, FrameKind, LossVariant, ObsSpec, Replay, ReplayShape,
-};
-use crate::backend::{AugmentMode, Ops};
+use crate::agent::{Agent, AgentConfig, Frame, FrameKind, ObsSpec, Replay, ReplayShape};
+use crate::backend::Ops;
 use crate::error::Error;
 use crate::Result;
 use rand::{RngExt, SeedableRng};
@@ -77,55 +75,31 @@ pub fn update_flops(cfg: &AgentConfig) -> f64 {
     2.0 * (critic + actor + aux_enc) + aux_loss
 }
 
-/// The agent of docs/algorithm.md#networks at `batch` and encoder input `image_size` (84: crop
-/// of 100; 108: translate of 100; other sizes crop or translate from image_size +- 16 / 8),
-/// action dim `a`.
+/// The task whose preset the update benchmark takes (lr 1e-3, as five of the six tasks).
+pub const BENCH_TASK: &str = "cartpole-swingup";
+
+/// The agent a run of `variant` builds ([`crate::train::agent_config`] of [`BENCH_TASK`]'s preset),
+/// at `batch`, with encoder input `image_size`: a random crop of `image_size + CROP_MARGIN`
+/// renders up to 100 (RAD's 100 -> 84), a translate of `image_size - TRANSLATE_PAD` above (the
+/// paper's 100 -> 108), and `a` action dimensions.
 pub fn bench_config(
-    aux: Option<&'static LossVariant>,
+    variant: crate::config::Variant,
     batch: usize,
     image_size: usize,
     a: usize,
-) -> AgentConfig {
-    let obs = if image_size <= 100 {
-        ObsSpec::Pixels {
-            stack: 3,
-            image: image_size + 16,
-            mode: AugmentMode::Crop,
-        }
+) -> Result<AgentConfig> {
+    use crate::config::{Augmentation, Config, ObsKind};
+    let mut cfg = Config::preset(BENCH_TASK, variant, ObsKind::Pixels)?;
+    cfg.batch_size = batch;
+    (cfg.augmentation, cfg.image_size) = if image_size <= 100 {
+        (Augmentation::Crop, image_size + crate::backend::CROP_MARGIN)
     } else {
-        ObsSpec::Pixels {
-            stack: 3,
-            image: image_size - 8,
-            mode: AugmentMode::Translate,
-        }
+        (
+            Augmentation::Translate,
+            image_size - crate::backend::TRANSLATE_PAD,
+        )
     };
-    AgentConfig {
-        obs,
-        action_dim: a,
-        batch,
-        hidden: 1024,
-        aux_hidden: 1024,
-        feature_dim: 50,
-        filters: 32,
-        encoder_tanh: false,
-        aux,
-        target_center: true,
-        lr: 1e-3,
-        encoder_lr: 1e-3,
-        alpha_lr: 1e-4,
-        beta1: 0.9,
-        alpha_beta1: 0.5,
-        adam_eps: 1e-8,
-        init_temperature: 0.1,
-        discount: 0.99,
-        critic_tau: 0.01,
-        encoder_tau: 0.05,
-        actor_update_freq: 2,
-        target_update_freq: 2,
-        lambda_pred: 1.0,
-        lambda_cons: 1.0,
-        seed: 1,
-    }
+    Ok(crate::train::agent_config(&cfg, a, 0))
 }
 
 /// What [`time_updates`] measured.
@@ -286,23 +260,23 @@ impl UpdateResult {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agent::losses::pcr::PCR;
+    use crate::config::Variant;
 
     /// The same count as benches/torch_reference.py's `update_gflop` (its values for A = 6).
     #[test]
     fn flop_count_matches_the_torch_reference() {
-        for (aux, batch, size, want) in [
-            (Some(&PCR), 64, 108, 119.682),
-            (None, 64, 108, 71.0257),
-            (Some(&PCR), 512, 108, 957.4559),
-            (Some(&PCR), 128, 84, 138.9869),
-            (None, 512, 108, 568.2057),
-            (None, 128, 84, 83.2055),
+        for (v, batch, size, want) in [
+            (Variant::PCR, 64, 108, 119.682),
+            (Variant::RAD, 64, 108, 71.0257),
+            (Variant::PCR, 512, 108, 957.4559),
+            (Variant::PCR, 128, 84, 138.9869),
+            (Variant::RAD, 512, 108, 568.2057),
+            (Variant::RAD, 128, 84, 83.2055),
         ] {
-            let got = update_flops(&bench_config(aux, batch, size, 6)) / 1e9;
+            let got = update_flops(&bench_config(v, batch, size, 6).unwrap()) / 1e9;
             assert!(
                 (got - want).abs() < 1e-3,
-                "{aux:?} {batch}/{size}: {got} GFLOP, the torch reference counts {want}"
+                "{v} {batch}/{size}: {got} GFLOP, the torch reference counts {want}"
             );
         }
     }

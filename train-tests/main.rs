@@ -1,6 +1,7 @@
 //! The agent and the training loop: updates, backends, gradients, runs, resume, bad input.
 mod agent;
 mod cli;
+mod config;
 mod kill;
 mod outputs;
 mod replay;

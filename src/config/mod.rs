@@ -32,6 +32,7 @@ use std::fmt;
 use std::path::Path;
 use std::str::FromStr;
 
+mod build;
 mod keys;
 mod names;
 mod presets;
@@ -39,6 +40,7 @@ mod presets;
 mod tests;
 mod variant;
 
+pub use build::Build;
 pub use keys::*;
 pub use names::*;
 pub use presets::*;

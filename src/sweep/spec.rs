@@ -177,19 +177,16 @@ impl Spec {
 
     /// The configuration `pcr-gpu train` will build for a new run of `job` (validated).
     pub fn config(&self, job: &Job) -> Result<Config> {
-        let mut cfg = Config::preset(&job.task, job.variant, self.obs)?;
-        for kv in &self.sets {
-            cfg.apply_set(kv)?;
-        }
-        cfg.seed = job.seed;
-        if let Some(n) = self.env_steps {
-            cfg.env_steps = n;
-        }
-        if let Some(b) = self.backend {
-            cfg.backend = b;
-        }
-        cfg.validate()?;
-        Ok(cfg)
+        Config::build(&crate::config::Build {
+            task: &job.task,
+            variant: Some(job.variant),
+            obs: Some(self.obs),
+            sets: &self.sets,
+            seed: Some(job.seed),
+            env_steps: self.env_steps,
+            backend: self.backend,
+            ..Default::default()
+        })
     }
 
     /// The options passed both to new runs and to resumed ones.

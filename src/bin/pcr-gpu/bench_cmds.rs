@@ -60,7 +60,7 @@ pub(super) fn bench_update(adapter: Option<&str>, a: &UpdateArgs) -> Result<()> 
     let action_dim = a.action_dim as usize;
     let profile = a.profile;
     let v: pcr_gpu::config::Variant = variant.parse()?;
-    let cfg = bench_config(v.aux(), batch, image_size, action_dim);
+    let cfg = bench_config(v, batch, image_size, action_dim)?;
     let kind = backend_kind(backend);
     check_profile(kind, profile)?;
     let warmup = a.warmup as usize;
@@ -93,21 +93,18 @@ pub(super) fn time_on<B: CliBackend>(
 }
 
 pub(super) fn bench_run(adapter: Option<&str>, a: &RunArgs) -> Result<()> {
-    use pcr_gpu::config::Config;
-    let task = &a.task;
-    let variant = &a.variant;
-    let obs = &a.obs;
-    let backend = a.backend;
-    let env_steps = a.env_steps;
-    let sets = &a.sets;
-    let mut cfg = Config::preset(task, variant.parse()?, obs.parse()?)?;
-    for kv in sets {
-        cfg.apply_set(kv)?;
-    }
-    cfg.env_steps = env_steps;
-    cfg.backend = backend_kind(backend);
-    cfg.adapter = adapter.map(str::to_string);
-    cfg.validate()?;
+    use pcr_gpu::config::{Build, Config};
+    let (task, variant, obs, env_steps) = (&a.task, &a.variant, &a.obs, a.env_steps);
+    let cfg = Config::build(&Build {
+        task,
+        variant: Some(variant.parse()?),
+        obs: Some(obs.parse()?),
+        sets: &a.sets,
+        env_steps: Some(env_steps),
+        backend: Some(backend_kind(a.backend)),
+        adapter,
+        ..Default::default()
+    })?;
     let dir = std::env::temp_dir().join(format!("pcr-bench-run-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let opts = pcr_gpu::train::TrainOptions::default();

@@ -2,36 +2,48 @@
 use super::*;
 
 pub(super) fn train_cmd(adapter: Option<&str>, a: &TrainArgs) -> Result<()> {
-    use pcr_gpu::config::{Config, ObsKind, Variant};
-    let task = a.task.as_deref();
-    let variant = a.variant.as_deref();
-    let seed = a.seed;
-    let env_steps = a.env_steps;
-    let out = a.out.as_deref();
-    let backend = a.backend;
-    let obs = a.obs.as_deref();
-    let config = a.config.as_deref();
-    let sets = &a.sets;
+    use pcr_gpu::config::{Build, Config};
     let resume = a.resume.as_deref();
-    let (mut cfg, dir) = match resume {
-        Some(dir) => (Config::load_run(dir)?, dir.to_path_buf()),
+    let (cfg, dir) = match resume {
+        Some(dir) => {
+            // A resume keeps the run's config.toml; only these three may change.
+            let mut cfg = Config::load_run(dir)?;
+            if let Some(n) = a.env_steps {
+                cfg.env_steps = n;
+            }
+            if let Some(b) = a.backend {
+                cfg.backend = backend_kind(b);
+            }
+            if adapter.is_some() {
+                cfg.adapter = adapter.map(str::to_string);
+            }
+            cfg.validate()?;
+            (cfg, dir.to_path_buf())
+        }
         None => {
-            let task = task.expect("clap requires --task without --resume");
-            let variant: Variant = variant.unwrap_or("pcr").parse()?;
-            let obs_kind: ObsKind = obs.unwrap_or("pixels").parse()?;
-            let mut cfg = Config::preset(task, variant, obs_kind)?;
-            if let Some(path) = config {
-                let text = std::fs::read_to_string(path)
-                    .with_context(|| format!("reading --config {}", path.display()))?;
-                cfg.apply_toml(&text, &path.display().to_string())?;
-            }
-            for kv in sets {
-                cfg.apply_set(kv)?;
-            }
-            if let Some(s) = seed {
-                cfg.seed = s;
-            }
-            let dir = out.map(|p| p.to_path_buf()).unwrap_or_else(|| {
+            let toml = match a.config.as_deref() {
+                Some(path) => Some((
+                    std::fs::read_to_string(path)
+                        .with_context(|| format!("reading --config {}", path.display()))?,
+                    path.display().to_string(),
+                )),
+                None => None,
+            };
+            let cfg = Config::build(&Build {
+                task: a
+                    .task
+                    .as_deref()
+                    .expect("clap requires --task without --resume"),
+                variant: a.variant.as_deref().map(str::parse).transpose()?,
+                obs: a.obs.as_deref().map(str::parse).transpose()?,
+                toml: toml.as_ref().map(|(t, o)| (t.as_str(), o.as_str())),
+                sets: &a.sets,
+                seed: a.seed,
+                env_steps: a.env_steps,
+                backend: a.backend.map(backend_kind),
+                adapter,
+            })?;
+            let dir = a.out.clone().unwrap_or_else(|| {
                 std::path::PathBuf::from(format!(
                     "runs/{}-{}-{}-seed{}",
                     cfg.task, cfg.variant, cfg.obs, cfg.seed
@@ -40,16 +52,6 @@ pub(super) fn train_cmd(adapter: Option<&str>, a: &TrainArgs) -> Result<()> {
             (cfg, dir)
         }
     };
-    if let Some(n) = env_steps {
-        cfg.env_steps = n;
-    }
-    if let Some(b) = backend {
-        cfg.backend = backend_kind(b);
-    }
-    if adapter.is_some() {
-        cfg.adapter = adapter.map(str::to_string);
-    }
-    cfg.validate()?;
     let opts = pcr_gpu::train::TrainOptions {
         resume: resume.is_some(),
         progress: true,
