@@ -1,5 +1,5 @@
 // cosine loss over rows of pred, targ [n, f]: loss = mean_i 2 - 2 cos(pred_i, targ_i), targ a
-// stop-gradient target. Norms are clamped to at least EPS before dividing, as F.normalize does
+// stop-gradient target. Norms are clamped to at least COSINE_EPS (src/backend/loss.rs) before dividing, as F.normalize does
 // (x / max(|x|, 1e-12)); the clamp has no gradient.
 struct Params {
     n: u32, f: u32, p_off: u32, t_off: u32,
@@ -9,8 +9,6 @@ struct Params {
 @group(0) @binding(1) var<storage, read> pred: array<f32>;
 @group(0) @binding(2) var<storage, read> targ: array<f32>;
 @group(0) @binding(3) var<storage, read_write> out: array<f32>;
-
-const EPS: f32 = 1e-12;
 
 var<workgroup> red: array<vec4<f32>, WG>;
 
@@ -39,7 +37,7 @@ fn cosine_fwd(@builtin(local_invocation_index) li: u32) {
             pp += a * a;
             tt += b * b;
         }
-        s += 2.0 - 2.0 * d / (max(sqrt(pp), EPS) * max(sqrt(tt), EPS));
+        s += 2.0 - 2.0 * d / (max(sqrt(pp), COSINE_EPS) * max(sqrt(tt), COSINE_EPS));
     }
     let t = tree(li, vec4<f32>(s, 0.0, 0.0, 0.0));
     if (li == 0u) { out[p.out_off] = t.x / f32(p.n); }
@@ -63,12 +61,12 @@ fn cosine_bwd(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
     let t = tree(li, s);
     if (!live) { return; }
     let pn = sqrt(t.y);
-    let np = max(pn, EPS);
-    let nt = max(sqrt(t.z), EPS);
+    let np = max(pn, COSINE_EPS);
+    let nt = max(sqrt(t.z), COSINE_EPS);
     let k = -2.0 * p.scale / f32(p.n);
     let ct = k / (np * nt);
     var cp = 0.0;
-    if (pn > EPS) { cp = k * t.x / (np * nt) / (np * np); }
+    if (pn > COSINE_EPS) { cp = k * t.x / (np * nt) / (np * np); }
     for (var j = li; j < p.f; j += WG) {
         var g = ct * targ[p.t_off + base + j] - cp * pred[p.p_off + base + j];
         if (p.acc != 0u) { g += out[p.out_off + base + j]; }

@@ -16,9 +16,10 @@
 // storage-buffer load, uniform or not, is a loop over the SIMD lanes with a bounds check per lane,
 // and a vec4 load costs about what a scalar one does, so these kernels maximise FMAs per load.
 struct Params {
-    // flags: bit 0 accumulate into c, bit 1 add bias, bit 2 ReLU the result, bit 3 zero it where
-    // the mask (bound as bias, [m, n] at bias_off) is not > 0; 2 and 3 come without split or acc;
-    // bit 4 (matmul_tiled, unsplit): also c[sums_off + i] (+)= sum over k of op(a)[i, k].
+    // flags, the FLAG_* bits of src/backend/gpu/linear.rs: FLAG_ACC accumulate into c, FLAG_BIAS
+    // add bias, FLAG_RELU ReLU the result, FLAG_RELU_MASK zero it where the mask (bound as bias,
+    // [m, n] at bias_off) is not > 0 (the last two without split or acc); FLAG_ROW_SUMS (tiled
+    // kernels, unsplit): also c[sums_off + i] (+)= sum over k of op(a)[i, k].
     m: u32, n: u32, k: u32, flags: u32,
     a_off: u32, b_off: u32, c_off: u32, bias_off: u32,
     rsa: u32, csa: u32, rsb: u32, csb: u32,    // element (i, kk) of op(a) is a[a_off + i*rsa + kk*csa]
@@ -42,18 +43,18 @@ struct Params {
 // c's (col, row), and the bias goes by its row.
 fn store4(z: u32, row: u32, col0: u32, step: u32, v: vec4<f32>) {
     if (row >= p.m) { return; }
-    let tr = (p.flags & 128u) != 0u;
+    let tr = (p.flags & FLAG_TRANSPOSED) != 0u;
     let base = c_base + z * p.m * p.n;
     for (var j = 0u; j < 4u; j++) {
         let col = col0 + step * j;
         if (col < p.n) {
             let at = select(row * p.n + col, col * p.m + row, tr);
             var x = v[j];
-            if ((p.flags & 2u) != 0u && z == 0u) { x += bias[bias_base + select(col, row, tr)]; }
-            if ((p.flags & 1u) != 0u) { x += c[base + at]; }
+            if ((p.flags & FLAG_BIAS) != 0u && z == 0u) { x += bias[bias_base + select(col, row, tr)]; }
+            if ((p.flags & FLAG_ACC) != 0u) { x += c[base + at]; }
             // The same selects as relu.wgsl, so fused and separate agree bit for bit.
-            if ((p.flags & 4u) != 0u) { x = select(x, 0.0, x < 0.0); }
-            if ((p.flags & 8u) != 0u) { x = select(0.0, x, bias[bias_base + at] > 0.0); }
+            if ((p.flags & FLAG_RELU) != 0u) { x = select(x, 0.0, x < 0.0); }
+            if ((p.flags & FLAG_RELU_MASK) != 0u) { x = select(0.0, x, bias[bias_base + at] > 0.0); }
             c[base + at] = x;
         }
     }
@@ -171,7 +172,7 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
     var acc2 = vec4<f32>(0.0);
     var acc3 = vec4<f32>(0.0);
     // Row sums of op(a): the first column of workgroups, its first lane per row group.
-    let sums = (p.flags & 16u) != 0u && wg.x == 0u && lid.x == 0u;
+    let sums = (p.flags & FLAG_ROW_SUMS) != 0u && wg.x == 0u && lid.x == 0u;
     var rs = vec4<f32>(0.0);
     for (var k0 = kr.x; k0 < kr.y; k0 += BK) {
         // 256 invocations stage 1024 values of each operand: 4 apiece, zero past the edges.
@@ -217,7 +218,7 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
             let row = row0 + 16u * j;
             if (row < p.m) {
                 var v = rs[j];
-                if ((p.flags & 1u) != 0u) { v += c[sums_base + row]; }
+                if ((p.flags & FLAG_ACC) != 0u) { v += c[sums_base + row]; }
                 c[sums_base + row] = v;
             }
         }
@@ -266,7 +267,7 @@ fn matmul_vec_nn(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation
 // and two of b for 32 FMAs. Staging puts consecutive invocations along whichever of an operand's
 // dimensions is contiguous in memory (k for x and weights read as W^T, rows or columns for dY^T
 // and X in the weight gradient), so a warp's loads coalesce, and reads vec4s where the view and
-// stride are 4-aligned (flags bits 5 and 6, set by the host). Two staging buffers: step s + 1's
+// stride are 4-aligned (FLAG_A_VEC4 and FLAG_B_VEC4, set by the host). Two staging buffers: step s + 1's
 // global loads are in flight while step s computes, one barrier a step. kc (the k of one split)
 // is a multiple of BK, so every split starts 4-aligned.
 var<workgroup> ga: array<vec4<f32>, 2u * BK * TILE / 4u>;   // [buffer][k][row / 4]
@@ -278,9 +279,9 @@ struct Operand { which: u32, off: u32, s_r: u32, s_k: u32, extent: u32, vec: boo
 
 fn operand(which: u32) -> Operand {
     if (which == 0u) {
-        return Operand(0u, a_base, p.rsa, p.csa, p.m, (p.flags & 32u) != 0u);
+        return Operand(0u, a_base, p.rsa, p.csa, p.m, (p.flags & FLAG_A_VEC4) != 0u);
     }
-    return Operand(1u, b_base, p.csb, p.rsb, p.n, (p.flags & 64u) != 0u);
+    return Operand(1u, b_base, p.csb, p.rsb, p.n, (p.flags & FLAG_B_VEC4) != 0u);
 }
 
 fn load(o: Operand, r: u32, kk: u32, kend: u32) -> f32 {
@@ -354,8 +355,8 @@ fn matmul_gemm(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
     var c10 = vec4<f32>(0.0); var c11 = vec4<f32>(0.0);
     var c20 = vec4<f32>(0.0); var c21 = vec4<f32>(0.0);
     var c30 = vec4<f32>(0.0); var c31 = vec4<f32>(0.0);
-    // Row sums of op(a) (flags bit 4): the first column of workgroups, the lanes with tx = 0.
-    let sums = (p.flags & 16u) != 0u && wg.x == 0u && tx == 0u;
+    // Row sums of op(a) (FLAG_ROW_SUMS): the first column of workgroups, the lanes with tx = 0.
+    let sums = (p.flags & FLAG_ROW_SUMS) != 0u && wg.x == 0u && tx == 0u;
     var rs = vec4<f32>(0.0);
     var cur = 0u;
     let oa = operand(0u);
@@ -407,7 +408,7 @@ fn matmul_gemm(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
         for (var j = 0u; j < 4u; j++) {
             if (row + j < p.m) {
                 var v = rs[j];
-                if ((p.flags & 1u) != 0u) { v += c[sums_base + row + j]; }
+                if ((p.flags & FLAG_ACC) != 0u) { v += c[sums_base + row + j]; }
                 c[sums_base + row + j] = v;
             }
         }

@@ -1,6 +1,6 @@
 // policy: RAD's squashed-Gaussian head over x[n, 2a] = (mu | log_std_raw) per row.
 //   log_std = MIN + (MAX - MIN)(tanh(raw) + 1) / 2, u = mu + exp(log_std) eps, action = tanh(u),
-//   logp = sum(-eps^2 / 2 - log_std) - a log(2 pi) / 2 - sum log(relu(1 - action^2) + 1e-6).
+//   logp = sum(-eps^2 / 2 - log_std) - a log(2 pi) / 2 - sum log(relu(1 - action^2) + SQUASH_EPS).
 // One invocation per row (a is small: 1..6). Every output goes through the one read_write binding
 // `y` at its own offset, so outputs that are ranges of one buffer take one dispatch; outputs in
 // different buffers take one dispatch each, `mask` saying which this one writes.
@@ -18,8 +18,7 @@ struct Params {
 @group(0) @binding(5) var<storage, read> dlogp: array<f32>;
 @group(0) @binding(6) var<storage, read_write> y: array<f32>;
 
-const LOG_STD_MIN: f32 = -10.0;
-const LOG_STD_MAX: f32 = 2.0;
+// LOG_STD_MIN, LOG_STD_MAX and SQUASH_EPS come from src/backend/rl.rs.
 const HALF_LOG_2PI: f32 = 0.9189385332046727;
 
 // The built-in tanh's precision is the driver's (some overflow to NaN for large |v|). Taylor series
@@ -59,7 +58,7 @@ fn policy_fwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
         let ls = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (tanh_s(x[xr + a + j]) + 1.0);
         let e = eps[p.eps_off + i * a + j];
         let ac = tanh_s(mu + exp(ls) * e);
-        lp = lp - 0.5 * e * e - ls - log(max(1.0 - ac * ac, 0.0) + 1e-6);
+        lp = lp - 0.5 * e * e - ls - log(max(1.0 - ac * ac, 0.0) + SQUASH_EPS);
         if ((p.mask & 1u) != 0u) { y[p.y_act + i * a + j] = ac; }
         if ((p.mask & 4u) != 0u) { y[p.y_mean + i * a + j] = tanh_s(mu); }
     }
@@ -83,7 +82,7 @@ fn policy_bwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
         let q = 1.0 - ac * ac;
         var g_act = dact[p.dact_off + i * a + j];
         // relu's gradient is 0 at and below 0.
-        if (q > 0.0) { g_act += dl * 2.0 * ac / (q + 1e-6); }
+        if (q > 0.0) { g_act += dl * 2.0 * ac / (q + SQUASH_EPS); }
         let g_u = g_act * q;
         let g_ls = g_u * exp(ls) * e - dl;
         let g_raw = g_ls * 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (1.0 - t * t);

@@ -47,10 +47,18 @@ fn train_sweep_and_bench_take_the_one_preset() {
         run.batch_size = 512;
         run.augmentation = Augmentation::Translate;
         run.image_size = 100;
-        assert_eq!(bench_config(v, 512, 108, 6).unwrap(), agent_config(&run, 6, 0), "{v}");
+        assert_eq!(
+            bench_config(v, 512, 108, 6).unwrap(),
+            agent_config(&run, 6, 0),
+            "{v}"
+        );
         run.batch_size = 128;
         run.augmentation = Augmentation::Crop;
-        assert_eq!(bench_config(v, 128, 84, 6).unwrap(), agent_config(&run, 6, 0), "{v}");
+        assert_eq!(
+            bench_config(v, 128, 84, 6).unwrap(),
+            agent_config(&run, 6, 0),
+            "{v}"
+        );
     }
 }
 
@@ -58,7 +66,10 @@ fn train_sweep_and_bench_take_the_one_preset() {
 #[test]
 fn the_benchmark_agent_has_the_papers_settings() {
     let c = bench_config(Variant::PCR, 512, 108, 6).unwrap();
-    assert_eq!((c.hidden, c.aux_hidden, c.feature_dim, c.filters), (1024, 1024, 50, 32));
+    assert_eq!(
+        (c.hidden, c.aux_hidden, c.feature_dim, c.filters),
+        (1024, 1024, 50, 32)
+    );
     assert_eq!((c.lr, c.encoder_lr, c.alpha_lr), (1e-3, 1e-3, 1e-4));
     assert_eq!((c.beta1, c.alpha_beta1, c.adam_eps), (0.9, 0.5, 1e-8));
     assert_eq!((c.init_temperature, c.discount), (0.1, 0.99));

@@ -4,6 +4,10 @@ use super::{check_len, View};
 use crate::error::ensure;
 use crate::Result;
 
+/// F.normalize's eps: norms are clamped to at least this before dividing (both backends; the
+/// shader gets it as `COSINE_EPS`).
+pub const COSINE_EPS: f64 = 1e-12;
+
 /// Scratch the InfoNCE op keeps between forward and backward.
 ///
 /// `dlogits` and `dlk` are written and then read back by later dispatches of the same op, so each

@@ -25,7 +25,7 @@ pub use reduce::{Axes, ReduceOps};
 pub use rl::{
     draw, pcg, randn_value, stream, AugmentMode, AugmentShape, FrameChunks, Min2Bwd, PolicyBwd,
     PolicyFwd, RlOps, SampleBatch, SampleShape, TdTarget, Temperature, CROP_MARGIN, LOG_STD_MAX,
-    LOG_STD_MIN, TRANSLATE_PAD,
+    LOG_STD_MIN, SQUASH_EPS, TRANSLATE_PAD,
 };
 
 use crate::Result;

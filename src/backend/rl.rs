@@ -6,6 +6,8 @@ use crate::Result;
 /// log_std is squashed into `[LOG_STD_MIN, LOG_STD_MAX]` as RAD does.
 pub const LOG_STD_MIN: f32 = -10.0;
 pub const LOG_STD_MAX: f32 = 2.0;
+/// The tanh squash's correction `log(relu(1 - action^2) + SQUASH_EPS)` (RAD's 1e-6).
+pub const SQUASH_EPS: f64 = 1e-6;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AugmentMode {

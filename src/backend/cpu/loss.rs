@@ -5,8 +5,7 @@ use crate::backend::loss::{check_cosine, check_mse_bwd, check_mse_fwd};
 use crate::backend::{CosineBwd, InfoNceBwd, InfoNceFwd, LossOps, MatmulShape, View};
 use crate::Result;
 
-/// F.normalize's eps: norms are clamped to at least this before dividing.
-pub const COSINE_EPS: f64 = 1e-12;
+pub use crate::backend::loss::COSINE_EPS;
 
 pub fn mse_fwd<T: Scalar>(p: &[T], t: &[T]) -> T {
     let s: T = p.iter().zip(t).map(|(&a, &b)| (a - b) * (a - b)).sum();

@@ -5,7 +5,7 @@ use crate::backend::rl::{check_augment, check_min2_fwd, check_randn, check_sampl
 use crate::backend::{
     draw, randn_value, stream, AugmentMode, AugmentShape, FrameChunks, Min2Bwd, PolicyBwd,
     PolicyFwd, RlOps, SampleBatch, SampleShape, TdTarget, Temperature, View, LOG_STD_MAX,
-    LOG_STD_MIN,
+    LOG_STD_MIN, SQUASH_EPS,
 };
 use crate::{Error, Result};
 
@@ -36,7 +36,7 @@ pub fn policy_fwd<T: Scalar>(p: PolicyFwd<&[T], &mut [T]>) {
             let e = eps[i * a + j];
             let act = (mu + ls.exp() * e).tanh();
             let q = (T::one() - act * act).max(T::zero());
-            lp = lp - T::lit(0.5) * e * e - ls - (q + T::lit(1e-6)).ln();
+            lp = lp - T::lit(0.5) * e * e - ls - (q + T::lit(SQUASH_EPS)).ln();
             action[i * a + j] = act;
             mean_action[i * a + j] = mu.tanh();
         }
@@ -67,9 +67,9 @@ pub fn policy_bwd<T: Scalar>(p: PolicyBwd<&[T], &mut [T]>) {
             let act = action[i * a + j];
             let q = T::one() - act * act;
             let mut g_act = daction[i * a + j];
-            // d/d act of -log(relu(1 - act^2) + 1e-6); relu's gradient is 0 at and below 0.
+            // d/d act of -log(relu(1 - act^2) + eps); relu's gradient is 0 at and below 0.
             if q > T::zero() {
-                g_act = g_act + dl * T::lit(2.0) * act / (q + T::lit(1e-6));
+                g_act = g_act + dl * T::lit(2.0) * act / (q + T::lit(SQUASH_EPS));
             }
             let g_u = g_act * q;
             let g_ls = g_u * ls.exp() * e - dl;

@@ -129,8 +129,38 @@ const BK: usize = 16;
 // The kernels unroll over these: a 16 x 16 workgroup of 4 x 4 register tiles, 4 loads apiece.
 const _: () = assert!(TILE == 64 && BK == 16);
 
+/// The bits of matmul.wgsl's `flags`, given to it by these names (`FLAG_ACC`, ...).
+mod flag {
+    /// Accumulate into c.
+    pub const ACC: u32 = 1;
+    /// Add the bias.
+    pub const BIAS: u32 = 1 << 1;
+    /// ReLU the result.
+    pub const RELU: u32 = 1 << 2;
+    /// Zero the result where the mask (bound as the bias) is not > 0.
+    pub const RELU_MASK: u32 = 1 << 3;
+    /// Also write the row sums of op(a) (the tiled kernels, unsplit).
+    pub const ROW_SUMS: u32 = 1 << 4;
+    /// matmul_gemm: operand a (b) and its stride across the contiguous dimension are 4-aligned.
+    pub const A_VEC4: u32 = 1 << 5;
+    pub const B_VEC4: u32 = 1 << 6;
+    /// matmul_gemv: the problem is the transpose, c stored transposed.
+    pub const TRANSPOSED: u32 = 1 << 7;
+}
+
 /// The constants matmul.wgsl is built with.
-pub(super) const SHADER_CONSTS: &[(&str, u32)] = &[("TILE", TILE as u32), ("BK", BK as u32)];
+pub(super) const SHADER_CONSTS: &[(&str, u32)] = &[
+    ("TILE", TILE as u32),
+    ("BK", BK as u32),
+    ("FLAG_ACC", flag::ACC),
+    ("FLAG_BIAS", flag::BIAS),
+    ("FLAG_RELU", flag::RELU),
+    ("FLAG_RELU_MASK", flag::RELU_MASK),
+    ("FLAG_ROW_SUMS", flag::ROW_SUMS),
+    ("FLAG_A_VEC4", flag::A_VEC4),
+    ("FLAG_B_VEC4", flag::B_VEC4),
+    ("FLAG_TRANSPOSED", flag::TRANSPOSED),
+];
 
 impl GpuBackend {
     /// Workgroup memory pays on real GPUs and costs on lavapipe. There, the weight gradient
@@ -279,8 +309,8 @@ impl GpuBackend {
             if s.n == 1 {
                 csb = 0;
             }
-            // Bits 5 and 6: the operand's view and its stride across the contiguous dimension
-            // are 4-aligned (the contiguous one is the kernel's test: k when csa (rsb) is 1).
+            // The operand's view and its stride across the contiguous dimension are 4-aligned
+            // (the contiguous one is the kernel's test: k when csa (rsb) is 1).
             let across = |contig_k: bool, along_mn: usize, along_k: usize| {
                 if contig_k {
                     along_mn
@@ -290,7 +320,12 @@ impl GpuBackend {
             };
             let a_vec = a.off.is_multiple_of(4) && across(csa == 1, rsa, csa).is_multiple_of(4);
             let b_vec = b.off.is_multiple_of(4) && across(rsb == 1, csb, rsb).is_multiple_of(4);
-            flags |= (a_vec as u32) << 5 | (b_vec as u32) << 6;
+            if a_vec {
+                flags |= flag::A_VEC4;
+            }
+            if b_vec {
+                flags |= flag::B_VEC4;
+            }
         }
         // The tiled kernels sum the rows of a as they stage them, into c's buffer, when they run
         // unsplit; otherwise sum_axes does, after.
@@ -306,17 +341,23 @@ impl GpuBackend {
             _ => (None, None),
         };
         // Split partials carry no acc: the reduction adds into c.
-        flags |= (splits == 1 && acc) as u32 | (bias.is_some() as u32) << 1;
+        if splits == 1 && acc {
+            flags |= flag::ACC;
+        }
+        if bias.is_some() {
+            flags |= flag::BIAS;
+        }
         // The mask takes the bias's binding (a masked matmul has no bias).
         let (flags, bias) = match epilogue {
-            Epilogue::None | Epilogue::RowSums(_) => {
-                (flags | (fused_sums.is_some() as u32) << 4, bias)
+            Epilogue::None | Epilogue::RowSums(_) if fused_sums.is_some() => {
+                (flags | flag::ROW_SUMS, bias)
             }
-            Epilogue::Relu => (flags | 1 << 2, bias),
-            Epilogue::ReluMask(mask) => (flags | 1 << 3, Some(mask)),
+            Epilogue::None | Epilogue::RowSums(_) => (flags, bias),
+            Epilogue::Relu => (flags | flag::RELU, bias),
+            Epilogue::ReluMask(mask) => (flags | flag::RELU_MASK, Some(mask)),
         };
         // The transposed problem c^T = op(b)^T op(a)^T: b's view as the kernel's a, a's as its b
-        // (bound so too), c stored transposed (bit 7).
+        // (bound so too), c stored transposed.
         let ((am, an), (a_off, rsa, csa), (b_off, rsb, csb), ab, flags) = if transposed {
             let ab = [b.buf, a.buf];
             (
@@ -324,7 +365,7 @@ impl GpuBackend {
                 (b.off, csb, rsb),
                 (a.off, csa, rsa),
                 ab,
-                flags | 1 << 7,
+                flags | flag::TRANSPOSED,
             )
         } else {
             (

@@ -509,9 +509,29 @@ pub fn shader_constants(name: &str) -> &'static [(&'static str, u32)] {
     }
 }
 
-/// Shader `name`'s source as compiled: its [`shader_constants`], then the file.
+/// The f32 constants shader `name` shares with the CPU twin of its op, written once in Rust.
+pub fn shader_float_constants(name: &str) -> &'static [(&'static str, f64)] {
+    use crate::backend::{loss::COSINE_EPS, LOG_STD_MAX, LOG_STD_MIN, SQUASH_EPS};
+    match name {
+        "policy" => &[
+            ("LOG_STD_MIN", LOG_STD_MIN as f64),
+            ("LOG_STD_MAX", LOG_STD_MAX as f64),
+            ("SQUASH_EPS", SQUASH_EPS),
+        ],
+        "cosine" => &[("COSINE_EPS", COSINE_EPS)],
+        _ => &[],
+    }
+}
+
+/// Shader `name`'s source as compiled: its [`shader_constants`] and [`shader_float_constants`],
+/// then the file.
 pub fn shader_source(name: &str, file: &str) -> String {
     let mut s = String::new();
+    for (k, v) in shader_float_constants(name) {
+        // The f32 the CPU's f32 twin uses, printed exactly (as the f64 it widens to), so WGSL's
+        // abstract-float literal converts to that same f32 with no second rounding.
+        s.push_str(&format!("const {k}: f32 = {:?};\n", (*v as f32) as f64));
+    }
     for (k, v) in shader_constants(name) {
         s.push_str(&format!("const {k}: u32 = {v}u;\n"));
     }
