@@ -13,6 +13,7 @@ mod linear;
 mod loss;
 mod nn;
 mod optim;
+mod random;
 mod reduce;
 mod rl;
 
@@ -21,11 +22,12 @@ pub use linear::{Epilogue, LinearBwd, LinearFwd, LinearOps, Matmul, MatmulShape}
 pub use loss::{CosineBwd, InfoNceBwd, InfoNceFwd, InfoNceScratch, LossOps};
 pub use nn::{Cols, LayerNormBwd, LayerNormFwd, NnOps, LAYERNORM_EPS};
 pub use optim::{AdamParams, AdamViews, OptimOps, Range, MAX_RANGES};
+pub use random::{draw, pcg, randn_value, stream};
 pub use reduce::{Axes, ReduceOps};
 pub use rl::{
-    draw, pcg, randn_value, stream, AugmentMode, AugmentShape, FrameChunks, Min2Bwd, PolicyBwd,
-    PolicyFwd, RlOps, SampleBatch, SampleShape, TdTarget, Temperature, CROP_MARGIN, LOG_STD_MAX,
-    LOG_STD_MIN, SQUASH_EPS, TRANSLATE_PAD,
+    AugmentMode, AugmentShape, FrameChunks, Min2Bwd, PolicyBwd, PolicyFwd, RlOps, SampleBatch,
+    SampleShape, TdTarget, Temperature, CROP_MARGIN, LOG_STD_MAX, LOG_STD_MIN, SQUASH_EPS,
+    TRANSLATE_PAD,
 };
 
 use crate::Result;

@@ -139,6 +139,18 @@ pub struct Checkpoint {
     pub meta: BTreeMap<String, String>,
 }
 
+/// One typed getter per dtype: the tensor `name`, or an error naming it and both dtypes.
+macro_rules! tensor_getters {
+    ($($f:ident $v:ident $d:literal),+) => {$(
+        pub fn $f(&self, name: &str) -> Result<&[$f]> {
+            match self.get(name, $d)? {
+                Tensor::$v(v) => Ok(v),
+                t => Err(Self::wrong(name, $d, t)),
+            }
+        }
+    )+};
+}
+
 impl Checkpoint {
     pub fn new() -> Self {
         Self::default()
@@ -179,33 +191,7 @@ impl Checkpoint {
         ))
     }
 
-    pub fn f32(&self, name: &str) -> Result<&[f32]> {
-        match self.get(name, "F32")? {
-            Tensor::F32(v) => Ok(v),
-            t => Err(Self::wrong(name, "F32", t)),
-        }
-    }
-
-    pub fn u32(&self, name: &str) -> Result<&[u32]> {
-        match self.get(name, "U32")? {
-            Tensor::U32(v) => Ok(v),
-            t => Err(Self::wrong(name, "U32", t)),
-        }
-    }
-
-    pub fn u8(&self, name: &str) -> Result<&[u8]> {
-        match self.get(name, "U8")? {
-            Tensor::U8(v) => Ok(v),
-            t => Err(Self::wrong(name, "U8", t)),
-        }
-    }
-
-    pub fn u64(&self, name: &str) -> Result<&[u64]> {
-        match self.get(name, "U64")? {
-            Tensor::U64(v) => Ok(v),
-            t => Err(Self::wrong(name, "U64", t)),
-        }
-    }
+    tensor_getters!(f32 F32 "F32", u32 U32 "U32", u8 U8 "U8", u64 U64 "U64");
 
     /// Sets a metadata value. Keys starting with `__` are reserved (save refuses them).
     pub fn set_meta(&mut self, k: &str, v: impl ToString) {

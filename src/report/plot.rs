@@ -241,15 +241,7 @@ pub fn returns(path: &Path, title: &str, task: &str, groups: &[&Group]) -> Resul
             .label(label.clone())
             .legend(move |(x, y)| TriangleMarker::new((x + 10, y), 6, c.filled()));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(e)?;
-    root.present().map_err(e)?;
-    Ok(())
+    finish(&mut chart, &root, SeriesLabelPosition::LowerRight, path)
 }
 
 /// (label, dashed, points) of one group's pred and cons losses: each seed's mean in at most
@@ -372,13 +364,23 @@ pub fn aux_losses(path: &Path, title: &str, groups: &[&Group]) -> Result<()> {
                 });
         }
     }
+    finish(&mut chart, &root, SeriesLabelPosition::UpperRight, path)
+}
+
+/// The legend in its corner, then the PNG written.
+fn finish<'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, CT>,
+    root: &DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>,
+    corner: SeriesLabelPosition,
+    path: &Path,
+) -> Result<()> {
+    let e = |e| out_err(path, e);
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
+        .position(corner)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .draw()
         .map_err(e)?;
-    root.present().map_err(e)?;
-    Ok(())
+    root.present().map_err(e)
 }

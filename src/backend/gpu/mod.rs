@@ -465,35 +465,35 @@ impl Backend for GpuBackend {
 /// The shader files, by op name. Binding 0 of each is its uniform block; bindings 1.. are storage
 /// buffers, passed to `GpuBackend::dispatch` in binding order. A file may use constants that the
 /// Rust side of its op defines ([`shader_constants`]); they are put before its source.
-pub const SHADERS: &[(&str, &str)] = &[
-    ("fill", include_str!("../../../shaders/fill.wgsl")),
-    ("peak", include_str!("../../../shaders/peak.wgsl")),
-    ("matmul", include_str!("../../../shaders/matmul.wgsl")),
-    ("reduce", include_str!("../../../shaders/reduce.wgsl")),
-    ("conv2d", include_str!("../../../shaders/conv2d.wgsl")),
-    (
-        "conv2d_gemm",
-        include_str!("../../../shaders/conv2d_gemm.wgsl"),
-    ),
-    ("relu", include_str!("../../../shaders/relu.wgsl")),
-    ("tanh", include_str!("../../../shaders/tanh.wgsl")),
-    ("layernorm", include_str!("../../../shaders/layernorm.wgsl")),
-    ("concat", include_str!("../../../shaders/concat.wgsl")),
-    ("mse", include_str!("../../../shaders/mse.wgsl")),
-    ("cosine", include_str!("../../../shaders/cosine.wgsl")),
-    ("infonce", include_str!("../../../shaders/infonce.wgsl")),
-    ("policy", include_str!("../../../shaders/policy.wgsl")),
-    ("qtarget", include_str!("../../../shaders/qtarget.wgsl")),
-    ("adam", include_str!("../../../shaders/adam.wgsl")),
-    ("ema", include_str!("../../../shaders/ema.wgsl")),
-    ("augment", include_str!("../../../shaders/augment.wgsl")),
-    ("gather", include_str!("../../../shaders/gather.wgsl")),
-    ("sample", include_str!("../../../shaders/sample.wgsl")),
-    (
-        "temperature",
-        include_str!("../../../shaders/temperature.wgsl"),
-    ),
-];
+/// `(name, shaders/name.wgsl)` for each name.
+macro_rules! shader_files {
+    ($($name:ident),+ $(,)?) => {
+        &[$((stringify!($name), include_str!(concat!("../../../shaders/", stringify!($name), ".wgsl")))),+]
+    };
+}
+pub const SHADERS: &[(&str, &str)] = shader_files!(
+    fill,
+    peak,
+    matmul,
+    reduce,
+    conv2d,
+    conv2d_gemm,
+    relu,
+    tanh,
+    layernorm,
+    concat,
+    mse,
+    cosine,
+    infonce,
+    policy,
+    qtarget,
+    adam,
+    ema,
+    augment,
+    gather,
+    sample,
+    temperature,
+);
 
 /// The constants (name, value) shader `name` is built with: the op's own numbers, so a tile size is
 /// written once, in Rust, and the shader's array sizes are expressions of it.
