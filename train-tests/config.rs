@@ -36,8 +36,7 @@ fn train_sweep_and_bench_take_the_one_preset() {
             // The preset itself, under the layers: what the two builders must both have started from.
             let mut preset = Config::preset(task, v, ObsKind::Pixels).unwrap();
             preset.apply_set("batch_size=64").unwrap();
-            preset.seed = 3;
-            preset.eval_seed = train.eval_seed;
+            preset.apply_set("seed=3").unwrap();
             assert_eq!(train, preset, "{task} {v}: the builder is not the preset");
         }
     }
@@ -60,6 +59,26 @@ fn train_sweep_and_bench_take_the_one_preset() {
             "{v}"
         );
     }
+}
+
+/// `--seed S` (train and sweep) moves the evaluation seed with it, to S + EVAL_SEED_OFFSET, as
+/// `--set seed=S` does; an eval_seed set explicitly stays.
+#[test]
+fn a_seed_option_moves_the_evaluation_seed() {
+    use pcr_gpu::config::EVAL_SEED_OFFSET;
+    let build = |sets: &[String]| {
+        Config::build(&Build {
+            task: "cartpole-swingup",
+            sets,
+            seed: Some(7),
+            ..Default::default()
+        })
+        .unwrap()
+    };
+    let c = build(&[]);
+    assert_eq!((c.seed, c.eval_seed), (7, 7 + EVAL_SEED_OFFSET));
+    let c = build(&["eval_seed=42".to_string()]);
+    assert_eq!((c.seed, c.eval_seed), (7, 42));
 }
 
 /// The benchmark keeps the paper's numbers it was written with (docs/algorithm.md#presets).

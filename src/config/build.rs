@@ -33,7 +33,9 @@ impl Config {
             cfg.apply_set(kv)?;
         }
         if let Some(s) = b.seed {
-            cfg.seed = s;
+            // Through the key table, so that eval_seed follows the seed as a `--set seed=` does
+            // (unless a layer above set eval_seed itself).
+            cfg.apply_set(&format!("seed={s}"))?;
         }
         if let Some(n) = b.env_steps {
             cfg.env_steps = n;
