@@ -2,7 +2,7 @@
 //! optimisers, the augmentation.
 use super::*;
 
-/// LayerNorm and the auxiliary losses on [n, feature] rows.
+/// LayerNorm and (through `loss_cases`) the auxiliary losses on [n, feature] rows.
 pub(super) fn feature_cases<B: BenchOps + 'static>(
     b: &mut B,
     cases: &mut Vec<Case<B>>,
@@ -58,6 +58,15 @@ pub(super) fn feature_cases<B: BenchOps + 'static>(
                 })
             },
         ));
+    }
+    loss_cases(b, cases, n)
+}
+
+/// The auxiliary losses (cosine, InfoNCE) on [n, feature] rows.
+fn loss_cases<B: BenchOps + 'static>(b: &mut B, cases: &mut Vec<Case<B>>, n: usize) -> Result<()> {
+    {
+        let x = filled(b, n * F, 14)?;
+        let dx = filled(b, n * F, 21)?;
         let t = filled(b, n * F, 23)?;
         let loss = filled(b, 1, 24)?;
         cases.push(mem_case(

@@ -21,6 +21,8 @@
 //!
 //! Writes go through [`crate::atomic`]; the metrics log is [`crate::metrics`].
 use crate::atomic::write_atomic_with;
+
+type Meta = BTreeMap<String, String>;
 use crate::{Error, Result};
 use safetensors::tensor::{Metadata, TensorInfo};
 use safetensors::Dtype;
@@ -332,12 +334,7 @@ impl Checkpoint {
 
     /// Reads and verifies a checkpoint written by [`Checkpoint::save`].
     pub fn load(path: &Path) -> Result<Checkpoint> {
-        let corrupt = |why: String| {
-            Error::Checkpoint(format!(
-                "{}: corrupt checkpoint ({why}); delete it to resume from the one before",
-                path.display()
-            ))
-        };
+        let corrupt = |why: String| corrupt(path, why);
         let file = File::open(path).map_err(|e| {
             Error::Checkpoint(format!(
                 "{}: cannot open the checkpoint: {e}",
@@ -373,43 +370,7 @@ impl Checkpoint {
                 "the file is {file_len} bytes, its header describes {want}; truncated?"
             )));
         }
-        let mut meta: BTreeMap<String, String> = metadata
-            .metadata()
-            .as_ref()
-            .map(|m| m.iter().map(|(k, v)| (k.clone(), v.clone())).collect())
-            .unwrap_or_default();
-        match meta.remove(FORMAT_KEY).as_deref() {
-            Some(FORMAT) => {}
-            Some(other) => {
-                return Err(Error::Checkpoint(format!(
-                    "{}: checkpoint format '{other}', this build reads '{FORMAT}'; use the \
-                     matching pcr-gpu version or start a new run directory",
-                    path.display()
-                )))
-            }
-            None => {
-                return Err(corrupt(format!(
-                    "no {FORMAT_KEY} key: not a pcr-gpu checkpoint"
-                )))
-            }
-        }
-        let meta_sum = meta
-            .remove(META_CHECKSUM_KEY)
-            .ok_or_else(|| corrupt(format!("no {META_CHECKSUM_KEY} key")))?;
-        let mut sums: BTreeMap<String, String> = BTreeMap::new();
-        meta.retain(|k, v| match k.strip_prefix(CHECKSUM_PREFIX) {
-            Some(name) => {
-                sums.insert(name.to_string(), std::mem::take(v));
-                false
-            }
-            None => true,
-        });
-        if let Some(k) = meta.keys().find(|k| k.starts_with(RESERVED_PREFIX)) {
-            return Err(corrupt(format!("unknown reserved metadata key '{k}'")));
-        }
-        if meta_checksum(&meta) != meta_sum {
-            return Err(corrupt("metadata checksum mismatch".into()));
-        }
+        let (meta, mut sums) = split_meta(path, &metadata)?;
         let mut tensors = BTreeMap::new();
         for name in metadata.offset_keys() {
             let info = metadata
@@ -448,6 +409,58 @@ fn meta_checksum(meta: &BTreeMap<String, String>) -> String {
         }
     }
     format!("crc32:{:08x}", h.finalize())
+}
+
+/// A corrupt checkpoint's error: what is wrong, and the fix.
+fn corrupt(path: &Path, why: String) -> Error {
+    Error::Checkpoint(format!(
+        "{}: corrupt checkpoint ({why}); delete it to resume from the one before",
+        path.display()
+    ))
+}
+
+/// The caller's metadata and the tensors' checksums, from a header whose format key and metadata
+/// checksum are verified.
+fn split_meta(path: &Path, metadata: &Metadata) -> Result<(Meta, Meta)> {
+    let corrupt = |why: String| corrupt(path, why);
+    let mut meta: BTreeMap<String, String> = metadata
+        .metadata()
+        .as_ref()
+        .map(|m| m.iter().map(|(k, v)| (k.clone(), v.clone())).collect())
+        .unwrap_or_default();
+    match meta.remove(FORMAT_KEY).as_deref() {
+        Some(FORMAT) => {}
+        Some(other) => {
+            return Err(Error::Checkpoint(format!(
+                "{}: checkpoint format '{other}', this build reads '{FORMAT}'; use the \
+                 matching pcr-gpu version or start a new run directory",
+                path.display()
+            )))
+        }
+        None => {
+            return Err(corrupt(format!(
+                "no {FORMAT_KEY} key: not a pcr-gpu checkpoint"
+            )))
+        }
+    }
+    let meta_sum = meta
+        .remove(META_CHECKSUM_KEY)
+        .ok_or_else(|| corrupt(format!("no {META_CHECKSUM_KEY} key")))?;
+    let mut sums: BTreeMap<String, String> = BTreeMap::new();
+    meta.retain(|k, v| match k.strip_prefix(CHECKSUM_PREFIX) {
+        Some(name) => {
+            sums.insert(name.to_string(), std::mem::take(v));
+            false
+        }
+        None => true,
+    });
+    if let Some(k) = meta.keys().find(|k| k.starts_with(RESERVED_PREFIX)) {
+        return Err(corrupt(format!("unknown reserved metadata key '{k}'")));
+    }
+    if meta_checksum(&meta) != meta_sum {
+        return Err(corrupt("metadata checksum mismatch".into()));
+    }
+    Ok((meta, sums))
 }
 
 mod dir;

@@ -70,7 +70,16 @@ pub(super) fn score_tables(md: &mut String, obs: &str, in_obs: &[&Group]) {
     let cell = |task: &str, variant: &str, step: u64| {
         find(task, variant).map_or(String::new(), |g| format_cell(&g.cell(step)))
     };
-    // Table 1: pcr and rad at 100k and 500k, the paper's "Ours" beside pcr.
+    table1(md, obs, &tasks, &cell);
+    table2(md, obs, &tasks, in_obs, &cell);
+}
+
+/// A group's cell of the tables: (task, variant, step) -> "mean ± std (n)" or empty.
+type CellFn<'a> = dyn Fn(&str, &str, u64) -> String + 'a;
+
+/// Table 1: pcr and rad at 100k and 500k, the paper's "Ours" beside pcr.
+fn table1(md: &mut String, obs: &str, tasks: &[String], cell: &CellFn) {
+    let pixels = obs == "pixels";
     let _ = writeln!(md, "## Table 1 ({obs} observations)\n");
     if pixels {
         let _ = writeln!(
@@ -90,7 +99,7 @@ pub(super) fn score_tables(md: &mut String, obs: &str, in_obs: &[&Group]) {
         } else {
             let _ = writeln!(md, "| Task | pcr | rad |\n|---|---|---|");
         }
-        for t in &tasks {
+        for t in tasks {
             let paper =
                 paper_table1(t, step).map_or(String::new(), |(m, s)| format!("{m:.0} ± {s:.0}"));
             if pixels {
@@ -111,7 +120,11 @@ pub(super) fn score_tables(md: &mut String, obs: &str, in_obs: &[&Group]) {
         }
         md.push('\n');
     }
-    // Table 2: the variants at 100k, the paper's Table 2 beside each.
+}
+
+/// Table 2: the variants at 100k, the paper's Table 2 beside each.
+fn table2(md: &mut String, obs: &str, tasks: &[String], in_obs: &[&Group], cell: &CellFn) {
+    let pixels = obs == "pixels";
     let mut variants: Vec<String> = Variant::all()
         .iter()
         .map(|v| v.name().to_string())
@@ -140,7 +153,7 @@ pub(super) fn score_tables(md: &mut String, obs: &str, in_obs: &[&Group]) {
         }
     }
     let _ = writeln!(md, "{head}\n{rule}");
-    for t in &tasks {
+    for t in tasks {
         let mut row = format!("| {t} |");
         for v in &variants {
             row.push_str(&format!(" {} |", cell(t, v, TARGETS[0])));

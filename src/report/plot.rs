@@ -157,23 +157,7 @@ pub fn returns(path: &Path, title: &str, task: &str, groups: &[&Group]) -> Resul
         .map(|&t| t as f64)
         .find(|&t| t >= x1)
         .unwrap_or(x1);
-    let mut variants: Vec<&str> = groups.iter().map(|g| g.key.variant.as_str()).collect();
-    variants.dedup();
-    let markers: Vec<Marker> = variants
-        .iter()
-        .map(|v| {
-            let pts: Vec<_> = paper_points(task, v)
-                .into_iter()
-                .filter(|p| p.0 <= reach)
-                .collect();
-            let src = match *v {
-                "pcr" => "Table 1, ± std",
-                _ => "Table 2",
-            };
-            (color(v), format!("paper {v} ({src})"), pts)
-        })
-        .filter(|m| !m.2.is_empty())
-        .collect();
+    let markers = paper_markers(task, groups, reach);
     for &(x, m, sd) in markers.iter().flat_map(|m| m.2.iter()) {
         x1 = x1.max(x);
         y0 = y0.min(m - sd);
@@ -242,6 +226,27 @@ pub fn returns(path: &Path, title: &str, task: &str, groups: &[&Group]) -> Resul
             .legend(move |(x, y)| TriangleMarker::new((x + 10, y), 6, c.filled()));
     }
     finish(&mut chart, &root, SeriesLabelPosition::LowerRight, path)
+}
+
+/// The paper's values for the groups' variants, as markers up to env step `reach`.
+fn paper_markers(task: &str, groups: &[&Group], reach: f64) -> Vec<Marker> {
+    let mut variants: Vec<&str> = groups.iter().map(|g| g.key.variant.as_str()).collect();
+    variants.dedup();
+    variants
+        .iter()
+        .map(|v| {
+            let pts: Vec<_> = paper_points(task, v)
+                .into_iter()
+                .filter(|p| p.0 <= reach)
+                .collect();
+            let src = match *v {
+                "pcr" => "Table 1, ± std",
+                _ => "Table 2",
+            };
+            (color(v), format!("paper {v} ({src})"), pts)
+        })
+        .filter(|m| !m.2.is_empty())
+        .collect()
 }
 
 /// (label, dashed, points) of one group's pred and cons losses: each seed's mean in at most

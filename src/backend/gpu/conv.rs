@@ -198,7 +198,39 @@ impl Conv2dOps for GpuBackend {
             mask,
         } = p;
         let gemm = self.gpu_kernels();
-        if let Some(dx) = dx.filter(|_| gemm && s.stride == 1) {
+        if let Some(dx) = dx {
+            self.conv2d_dx(s, w, dy, dx, mask)?;
+        }
+        // The GEMM weight gradient writes db in the same pass: into dw's buffer.
+        if gemm && db.buf == dw.buf {
+            return self.conv2d_dw_gemm(s, x, dy, dw, db, acc);
+        }
+        self.conv2d_dw_direct(s, x, dy, dw, acc)?;
+        self.sum_axes(
+            dy,
+            db,
+            Axes {
+                outer: s.n,
+                mid: s.c_out,
+                inner: s.ho() * s.wo(),
+            },
+            1.0,
+            acc,
+        )
+    }
+}
+
+impl GpuBackend {
+    /// conv2d's input gradient into `dx` (overwritten), through `mask`'s ReLU if given.
+    fn conv2d_dx(
+        &mut self,
+        s: Conv2dShape,
+        w: View,
+        dy: View,
+        dx: View,
+        mask: Option<View>,
+    ) -> Result<()> {
+        if self.gpu_kernels() && s.stride == 1 {
             let aux = mask.unwrap_or(dy);
             let p = GemmParams {
                 relu: mask.is_some() as u32,
@@ -212,7 +244,7 @@ impl Conv2dOps for GpuBackend {
                 &[dy.buf, w.buf, aux.buf, dx.buf],
                 groups,
             )?;
-        } else if let Some(dx) = dx {
+        } else {
             // The mask takes the aux binding; dx is overwritten.
             let mut p = params(s, dy, w, mask.unwrap_or(dy), dx, false);
             p.relu = mask.is_some() as u32;
@@ -231,10 +263,18 @@ impl Conv2dOps for GpuBackend {
                 groups,
             )?;
         }
-        // The GEMM weight gradient writes db in the same pass: into dw's buffer.
-        if gemm && db.buf == dw.buf {
-            return self.conv2d_dw_gemm(s, x, dy, dw, db, acc);
-        }
+        Ok(())
+    }
+
+    /// The direct kernels' weight gradient (`acc`: add into dw), batch slabs split and summed.
+    fn conv2d_dw_direct(
+        &mut self,
+        s: Conv2dShape,
+        x: View,
+        dy: View,
+        dw: View,
+        acc: bool,
+    ) -> Result<()> {
         let splits = self.dw_splits(s);
         let nb = s.n.div_ceil(splits);
         let splits = s.n.div_ceil(nb);
@@ -278,21 +318,9 @@ impl Conv2dOps for GpuBackend {
                 acc,
             )?;
         }
-        self.sum_axes(
-            dy,
-            db,
-            Axes {
-                outer: s.n,
-                mid: s.c_out,
-                inner: s.ho() * s.wo(),
-            },
-            1.0,
-            acc,
-        )
+        Ok(())
     }
-}
 
-impl GpuBackend {
     /// Batch splits of a conv2d_dw: one workgroup per (input channel, 4 output channels) is a
     /// few hundred for the encoder, too few to fill a GPU at batch 512, so the batch is cut
     /// into slabs until there are about 2048 workgroups (at least 4 samples each). On lavapipe,

@@ -129,6 +129,65 @@ const BK: usize = 16;
 // The kernels unroll over these: a 16 x 16 workgroup of 4 x 4 register tiles, 4 loads apiece.
 const _: () = assert!(TILE == 64 && BK == 16);
 
+/// Whether `kernel` can take the problem: matmul_vec_nn needs 4-aligned views, m and n,
+/// matmul_gemv an output at most [`GEMV_MAX_N`] wide or tall. Ok(true): gemv runs it transposed.
+fn kernel_fits(kernel: MatmulKernel, a: View, b: View, s: MatmulShape) -> Result<bool> {
+    crate::error::ensure(
+        "matmul",
+        kernel != MatmulKernel::VecNN || vec_nn_ok(a, b, s),
+        || format!("{kernel:?} needs 4-aligned views, m and n for {s:?}"),
+    )?;
+    crate::error::ensure(
+        "matmul",
+        kernel != MatmulKernel::Gemv || gemv_fits(s).is_some(),
+        || format!("{kernel:?} takes outputs at most {GEMV_MAX_N} wide or tall, not {s:?}"),
+    )?;
+    Ok(kernel == MatmulKernel::Gemv && gemv_fits(s) == Some(true))
+}
+
+/// matmul_gemm's vec4 bits: an operand whose view and stride across its contiguous dimension
+/// are 4-aligned (the contiguous one is the kernel's test: k when csa (rsb) is 1).
+fn vec4_flags(a: View, b: View, (rsa, csa): (usize, usize), (rsb, csb): (usize, usize)) -> u32 {
+    let across = |contig_k: bool, along_mn: usize, along_k: usize| {
+        if contig_k {
+            along_mn
+        } else {
+            along_k
+        }
+    };
+    let mut flags = 0;
+    if a.off.is_multiple_of(4) && across(csa == 1, rsa, csa).is_multiple_of(4) {
+        flags |= flag::A_VEC4;
+    }
+    if b.off.is_multiple_of(4) && across(rsb == 1, csb, rsb).is_multiple_of(4) {
+        flags |= flag::B_VEC4;
+    }
+    flags
+}
+
+/// The accumulate, bias and epilogue bits, and what binds as the bias: the mask takes the bias's
+/// binding (a masked matmul has no bias).
+fn epilogue_flags(
+    epilogue: Epilogue,
+    bias: Option<View>,
+    acc: bool,
+    fused_sums: bool,
+) -> (u32, Option<View>) {
+    let mut flags = 0;
+    if acc {
+        flags |= flag::ACC;
+    }
+    if bias.is_some() {
+        flags |= flag::BIAS;
+    }
+    match epilogue {
+        Epilogue::None | Epilogue::RowSums(_) if fused_sums => (flags | flag::ROW_SUMS, bias),
+        Epilogue::None | Epilogue::RowSums(_) => (flags, bias),
+        Epilogue::Relu => (flags | flag::RELU, bias),
+        Epilogue::ReluMask(mask) => (flags | flag::RELU_MASK, Some(mask)),
+    }
+}
+
 /// The bits of matmul.wgsl's `flags`, given to it by these names (`FLAG_ACC`, ...).
 mod flag {
     /// Accumulate into c.
@@ -256,6 +315,23 @@ impl GpuBackend {
         }
     }
 
+    /// The K-splits of a matmul over `tiles` output tiles, and the k each split takes.
+    fn k_plan(&self, kernel: MatmulKernel, ep: Epilogue, tiles: usize, k: usize) -> (usize, usize) {
+        let gemm = kernel == MatmulKernel::Gemm;
+        // A ReLU needs the whole sum, so a matmul with one is never split (the Mlp layers that
+        // have one are k <= 1024: the direct set never splits them, the gemm set would).
+        let splits = match ep {
+            Epilogue::Relu | Epilogue::ReluMask(_) => 1,
+            _ if kernel == MatmulKernel::Gemv => 1,
+            _ if gemm => gemm_k_splits(tiles, k, self.split_min_k),
+            _ => self.k_splits(tiles, k),
+        };
+        // matmul_gemm's splits start on a staging step, so its vec4 reads along k stay aligned.
+        let step = if gemm { BK } else { 1 };
+        let kc = k.div_ceil(splits).next_multiple_of(step).max(1);
+        (k.div_ceil(kc).max(1), kc)
+    }
+
     /// The kernel's parameters for `p` (c_off as unsplit), its grid along n and m, its splits,
     /// what binds as the bias, and row sums left for `sum_axes`. None: nothing to compute.
     fn plan(&self, kernel: MatmulKernel, p: Matmul) -> Result<Option<Plan>> {
@@ -269,17 +345,7 @@ impl GpuBackend {
             acc,
             epilogue,
         } = p;
-        crate::error::ensure(
-            "matmul",
-            kernel != MatmulKernel::VecNN || vec_nn_ok(a, b, s),
-            || format!("{kernel:?} needs 4-aligned views, m and n for {s:?}"),
-        )?;
-        let transposed = kernel == MatmulKernel::Gemv && gemv_fits(s) == Some(true);
-        crate::error::ensure(
-            "matmul",
-            kernel != MatmulKernel::Gemv || gemv_fits(s).is_some(),
-            || format!("{kernel:?} takes outputs at most {GEMV_MAX_N} wide or tall, not {s:?}"),
-        )?;
+        let transposed = kernel_fits(kernel, a, b, s)?;
         if s.m == 0 || s.n == 0 {
             return Ok(None);
         }
@@ -287,18 +353,7 @@ impl GpuBackend {
         let (rsb, mut csb) = if s.trans_b { (1, s.k) } else { (s.n, 1) };
         let (gx, gy) = kernel.grid(s);
         let gemm = kernel == MatmulKernel::Gemm;
-        // A ReLU needs the whole sum, so a matmul with one is never split (the Mlp layers that
-        // have one are k <= 1024: the direct set never splits them, the gemm set would).
-        let splits = match epilogue {
-            Epilogue::Relu | Epilogue::ReluMask(_) => 1,
-            _ if kernel == MatmulKernel::Gemv => 1,
-            _ if gemm => gemm_k_splits(gx * gy, s.k, self.split_min_k),
-            _ => self.k_splits(gx * gy, s.k),
-        };
-        // matmul_gemm's splits start on a staging step, so its vec4 reads along k stay aligned.
-        let step = if gemm { BK } else { 1 };
-        let kc = s.k.div_ceil(splits).next_multiple_of(step).max(1);
-        let splits = s.k.div_ceil(kc).max(1);
+        let (splits, kc) = self.k_plan(kernel, epilogue, gx * gy, s.k);
         let mut flags = 0;
         if gemm {
             // A single row (column) is never offset by its stride: zero it, so the stride does not
@@ -309,23 +364,7 @@ impl GpuBackend {
             if s.n == 1 {
                 csb = 0;
             }
-            // The operand's view and its stride across the contiguous dimension are 4-aligned
-            // (the contiguous one is the kernel's test: k when csa (rsb) is 1).
-            let across = |contig_k: bool, along_mn: usize, along_k: usize| {
-                if contig_k {
-                    along_mn
-                } else {
-                    along_k
-                }
-            };
-            let a_vec = a.off.is_multiple_of(4) && across(csa == 1, rsa, csa).is_multiple_of(4);
-            let b_vec = b.off.is_multiple_of(4) && across(rsb == 1, csb, rsb).is_multiple_of(4);
-            if a_vec {
-                flags |= flag::A_VEC4;
-            }
-            if b_vec {
-                flags |= flag::B_VEC4;
-            }
+            flags |= vec4_flags(a, b, (rsa, csa), (rsb, csb));
         }
         // The tiled kernels sum the rows of a as they stage them, into c's buffer, when they run
         // unsplit; otherwise sum_axes does, after.
@@ -341,41 +380,17 @@ impl GpuBackend {
             _ => (None, None),
         };
         // Split partials carry no acc: the reduction adds into c.
-        if splits == 1 && acc {
-            flags |= flag::ACC;
-        }
-        if bias.is_some() {
-            flags |= flag::BIAS;
-        }
-        // The mask takes the bias's binding (a masked matmul has no bias).
-        let (flags, bias) = match epilogue {
-            Epilogue::None | Epilogue::RowSums(_) if fused_sums.is_some() => {
-                (flags | flag::ROW_SUMS, bias)
-            }
-            Epilogue::None | Epilogue::RowSums(_) => (flags, bias),
-            Epilogue::Relu => (flags | flag::RELU, bias),
-            Epilogue::ReluMask(mask) => (flags | flag::RELU_MASK, Some(mask)),
-        };
+        let (ep, bias) = epilogue_flags(epilogue, bias, splits == 1 && acc, fused_sums.is_some());
+        let flags = flags | ep;
         // The transposed problem c^T = op(b)^T op(a)^T: b's view as the kernel's a, a's as its b
         // (bound so too), c stored transposed.
-        let ((am, an), (a_off, rsa, csa), (b_off, rsb, csb), ab, flags) = if transposed {
-            let ab = [b.buf, a.buf];
-            (
-                (s.n, s.m),
-                (b.off, csb, rsb),
-                (a.off, csa, rsa),
-                ab,
-                flags | flag::TRANSPOSED,
-            )
-        } else {
-            (
-                (s.m, s.n),
-                (a.off, rsa, csa),
-                (b.off, rsb, csb),
-                [a.buf, b.buf],
-                flags,
-            )
-        };
+        let ((mut am, mut an), mut ab, mut flags) = ((s.m, s.n), [a.buf, b.buf], flags);
+        let ((mut a_off, mut rsa, mut csa), (mut b_off, mut rsb, mut csb)) =
+            ((a.off, rsa, csa), (b.off, rsb, csb));
+        if transposed {
+            (am, an, ab, flags) = (s.n, s.m, [b.buf, a.buf], flags | flag::TRANSPOSED);
+            ((a_off, rsa, csa), (b_off, rsb, csb)) = ((b.off, csb, rsb), (a.off, csa, rsa));
+        }
         let params = Params {
             m: am as u32,
             n: an as u32,

@@ -105,31 +105,7 @@ impl GpuBackend {
                 }
             };
             offsets.push(slot * UNIFORM_SLOT as u32);
-            let file = self.registry.pipelines[r.pipeline].file;
-            let key = (file, r.bufs.clone());
-            if !self.bind_groups.contains_key(&key) {
-                let layout = &self.registry.files[file].layout;
-                let mut entries = vec![wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                        buffer: &self.uniform,
-                        offset: 0,
-                        size: std::num::NonZeroU64::new(UNIFORM_SLOT as u64),
-                    }),
-                }];
-                for (i, &id) in r.bufs.iter().enumerate() {
-                    entries.push(wgpu::BindGroupEntry {
-                        binding: i as u32 + 1,
-                        resource: self.bufs[id as usize].0.as_entire_binding(),
-                    });
-                }
-                let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: None,
-                    layout,
-                    entries: &entries,
-                });
-                self.bind_groups.insert(key.clone(), bg);
-            }
+            self.ensure_bind_group(r.pipeline, &r.bufs);
         }
         let groups: Vec<&wgpu::BindGroup> = pending
             .iter()
@@ -193,18 +169,55 @@ impl GpuBackend {
         self.queue.submit(Some(enc.finish()));
         self.uniform_bytes.clear();
         if let Some(staging) = resolved {
-            let ticks: Vec<u64> = bytemuck::cast_slice(&self.map_read(&staging)?).to_vec();
-            let period = self.queue.get_timestamp_period() as f64;
-            for (i, r) in pending.iter().enumerate() {
-                let dt = ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * period / 1e6;
-                let e = self
-                    .profile
-                    .entry(self.registry.pipelines[r.pipeline].key.clone())
-                    .or_default();
-                e.calls += 1;
-                e.total_ms += dt;
-            }
+            self.add_profile(&pending, &staging)?;
         }
         self.check_errors()
+    }
+}
+
+impl GpuBackend {
+    /// The bind group of `pipeline`'s file over `bufs` (binding 0 the uniform slot), made once.
+    fn ensure_bind_group(&mut self, pipeline: usize, bufs: &[u32]) {
+        let file = self.registry.pipelines[pipeline].file;
+        let key = (file, bufs.to_vec());
+        if !self.bind_groups.contains_key(&key) {
+            let layout = &self.registry.files[file].layout;
+            let mut entries = vec![wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &self.uniform,
+                    offset: 0,
+                    size: std::num::NonZeroU64::new(UNIFORM_SLOT as u64),
+                }),
+            }];
+            for (i, &id) in bufs.iter().enumerate() {
+                entries.push(wgpu::BindGroupEntry {
+                    binding: i as u32 + 1,
+                    resource: self.bufs[id as usize].0.as_entire_binding(),
+                });
+            }
+            let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: None,
+                layout,
+                entries: &entries,
+            });
+            self.bind_groups.insert(key, bg);
+        }
+    }
+
+    /// Adds the timestamps resolved into `staging` to the per-pipeline profile.
+    fn add_profile(&mut self, pending: &[Recorded], staging: &wgpu::Buffer) -> Result<()> {
+        let ticks: Vec<u64> = bytemuck::cast_slice(&self.map_read(staging)?).to_vec();
+        let period = self.queue.get_timestamp_period() as f64;
+        for (i, r) in pending.iter().enumerate() {
+            let dt = ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * period / 1e6;
+            let e = self
+                .profile
+                .entry(self.registry.pipelines[r.pipeline].key.clone())
+                .or_default();
+            e.calls += 1;
+            e.total_ms += dt;
+        }
+        Ok(())
     }
 }
