@@ -215,10 +215,22 @@ impl ParamSet {
     /// Allocates the buffers, writes the initial parameters (drawn from `seed`) and zeroes the
     /// gradients and moments.
     pub fn new<B: Backend + ?Sized>(b: &mut B, spec: ParamSpec, seed: u64) -> Result<Self> {
+        ensure("ParamSet::new", spec.total() > 0, || {
+            "no tensors registered".into()
+        })?;
+        let values = spec.init_values(seed);
+        Self::with_values(b, spec, &values)
+    }
+
+    /// A set of `spec` holding `values`, with zero gradients and Adam moments.
+    fn with_values<B: Backend + ?Sized>(
+        b: &mut B,
+        spec: ParamSpec,
+        values: &[f32],
+    ) -> Result<Self> {
         let n = spec.total();
-        ensure("ParamSet::new", n > 0, || "no tensors registered".into())?;
         let params = b.alloc_f32(n)?;
-        b.write(params.view(), &spec.init_values(seed))?;
+        b.write(params.view(), values)?;
         let mut zeroed = || -> Result<Buf> {
             let x = b.alloc_f32(n)?;
             b.fill(x.view(), 0.0)?;
@@ -237,23 +249,8 @@ impl ParamSet {
     /// A set with `other`'s table and current parameter values (a target network's start), zero
     /// gradients and moments; copies instead of re-running the init.
     pub fn copy_of<B: Backend + ?Sized>(b: &mut B, other: &ParamSet) -> Result<Self> {
-        let n = other.spec.total();
         let values = b.read(other.params.view())?;
-        let params = b.alloc_f32(n)?;
-        b.write(params.view(), &values)?;
-        let mut zeroed = || -> Result<Buf> {
-            let x = b.alloc_f32(n)?;
-            b.fill(x.view(), 0.0)?;
-            Ok(x)
-        };
-        let (grads, adam_m, adam_v) = (zeroed()?, zeroed()?, zeroed()?);
-        Ok(Self {
-            spec: other.spec.clone(),
-            params,
-            grads,
-            adam_m,
-            adam_v,
-        })
+        Self::with_values(b, other.spec.clone(), &values)
     }
 
     pub fn spec(&self) -> &ParamSpec {

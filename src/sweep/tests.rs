@@ -214,8 +214,8 @@ fn a_slurm_task_renames_itself_logs_each_attempt_and_restarts_a_run_without_chec
         obs: "state",
         env_steps: Some(2000),
         root: Some(&root),
-        sets: &[],
         backend: Some(BackendKind::Cpu),
+        ..Default::default()
     })
     .unwrap();
     let opts = SlurmOptions::parse(Some("2"), Some("0:30:00")).unwrap();
@@ -326,8 +326,8 @@ fn local_mode_skips_finished_runs_and_resumes_partial_ones() {
         obs: "pixels",
         env_steps: Some(100_000),
         root: Some(&root),
-        sets: &[],
         backend: Some(BackendKind::Cpu),
+        ..Default::default()
     })
     .unwrap();
     let g = s.grid();
