@@ -22,7 +22,7 @@ macro_rules! uniform {
 /// What the layout test knows of a [`uniform!`] block.
 #[cfg_attr(not(test), allow(dead_code))]
 pub(crate) trait Uniform: bytemuck::Pod {
-    /// The files of `registry::SHADERS` whose `Params` this block is.
+    /// The files of `gpu::SHADERS` whose `Params` this block is.
     const SHADERS: &'static [&'static str];
     /// (name, byte offset, Rust type) of each member.
     fn members() -> Vec<(&'static str, usize, &'static str)>;
