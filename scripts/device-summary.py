@@ -47,7 +47,7 @@ def update_table(rows, iters, warmup):
     if not ours and not torch:
         return ["No update benchmark has finished yet."]
     out = ["| case | kernels | ms / update | GFLOP/s | of peak | dispatches | host ms "
-           "| PyTorch TF32 ms | ours / TF32 | PyTorch fp32 ms | ours / fp32 |",
+           "| PyTorch default ms | ours / default | PyTorch fp32 ms | ours / fp32 |",
            "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in ours:
         key = (r["variant"], r["batch"], r["image_size"])
@@ -60,13 +60,14 @@ def update_table(rows, iters, warmup):
             f"| {num(tf and tf['median_ms'], '.2f')} | {num(tf and ms / tf['median_ms'], '.2f')} "
             f"| {num(st and st['median_ms'], '.2f')} | {num(st and ms / st['median_ms'], '.2f')} |")
     for (v, n, s, p), r in torch.items():
-        out.append(f"| {v} {n}/{s} | PyTorch {'TF32 (default)' if p == 'default' else 'fp32 (strict)'} "
+        out.append(f"| {v} {n}/{s} | PyTorch {'default' if p == 'default' else 'fp32 (strict)'} "
                    f"| {r['median_ms']:.2f} | {r['gflops']:.3g} | {num(r.get('peak_fraction'), '.3f')} | - | - | | | | |")
     adapters = sorted({r.get("adapter", "?") for r in ours} | {r.get("adapter", "?") for r in torch.values()})
     out.append("")
     out.append(f"ms / update: median of {iters} timed updates after {warmup} warm-up updates. Of peak: against each "
-               "side's own probe (pcr-gpu: an FMA loop; PyTorch: a strict fp32 matmul). Ours / PyTorch "
-               "below 1: pcr-gpu is faster. Devices: " + "; ".join(adapters) + ".")
+               "side's own probe (pcr-gpu: an FMA loop; PyTorch: a strict fp32 matmul). PyTorch default: "
+               "its own settings, TF32 in cuDNN's convolutions and none in matmuls; fp32: TF32 off "
+               "everywhere. Ours / PyTorch below 1: pcr-gpu is faster. Devices: " + "; ".join(adapters) + ".")
     return out
 
 
