@@ -462,37 +462,45 @@ impl Backend for GpuBackend {
 
 // The shader table: each file with the constants its op injects. The registry reflects and
 // builds it; the ops own their numbers.
-/// The shader files, by op name. Binding 0 of each is its uniform block; bindings 1.. are storage
-/// buffers, passed to `GpuBackend::dispatch` in binding order. A file may use constants that the
-/// Rust side of its op defines ([`shader_constants`]); they are put before its source.
-/// `(name, shaders/name.wgsl)` for each name.
+/// `SHADERS` and `SHADER_BINDINGS` from one list: each file's name and its storage bindings.
 macro_rules! shader_files {
-    ($($name:ident),+ $(,)?) => {
-        &[$((stringify!($name), include_str!(concat!("../../../shaders/", stringify!($name), ".wgsl")))),+]
+    ($($name:ident [$($binding:ident),*]),+ $(,)?) => {
+        /// The shader files, by op name. Binding 0 of each is its uniform block; bindings 1.. are
+        /// storage buffers, passed to `GpuBackend::dispatch` in binding order. A file may use
+        /// constants that the Rust side of its op defines ([`shader_constants`]); they are put
+        /// before its source.
+        pub const SHADERS: &[(&str, &str)] = &[$((
+            stringify!($name),
+            include_str!(concat!("../../../shaders/", stringify!($name), ".wgsl")),
+        )),+];
+        /// Each file's storage bindings by name, in binding order (1..): the order its dispatches
+        /// pass their buffers in. The registry refuses a shader whose reflected names differ.
+        pub const SHADER_BINDINGS: &[(&str, &[&str])] =
+            &[$((stringify!($name), &[$(stringify!($binding)),*])),+];
     };
 }
-pub const SHADERS: &[(&str, &str)] = shader_files!(
-    fill,
-    peak,
-    matmul,
-    reduce,
-    conv2d,
-    conv2d_gemm,
-    relu,
-    tanh,
-    layernorm,
-    concat,
-    mse,
-    cosine,
-    infonce,
-    policy,
-    qtarget,
-    adam,
-    ema,
-    augment,
-    gather,
-    sample,
-    temperature,
+shader_files!(
+    fill[dst],
+    peak[out],
+    matmul[a, b, bias, c, a4, b4],
+    reduce[x, out],
+    conv2d[src, wts, aux, dst],
+    conv2d_gemm[src, wts, aux, dst],
+    relu[x, dy, out],
+    tanh[x, dy, out],
+    layernorm[x, gain, bias, mean, rstd, dy, out],
+    concat[a, b, out],
+    mse[pred, targ, out],
+    cosine[pred, targ, out],
+    infonce[src, out],
+    policy[x, eps, act, dact, dlogp, y],
+    qtarget[q1, q2, c, not_done, logp, log_alpha, y],
+    adam[grads, bias, params, m, v],
+    ema[online, target_],
+    augment[frames, idx, offsets, y],
+    gather[src, idx, out],
+    sample[key, table, actions, rewards, y],
+    temperature[logp, log_alpha, y],
 );
 
 /// The constants (name, value) shader `name` is built with: the op's own numbers, so a tile size is

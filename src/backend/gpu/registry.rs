@@ -119,40 +119,7 @@ pub fn reflect(name: &'static str, file: &'static str) -> Result<Reflected> {
     layouter
         .update(module.to_ctx())
         .map_err(|e| err(format!("{e:?}")))?;
-    let mut slots: Vec<Option<Slot>> = Vec::new();
-    for (_, g) in module.global_variables.iter() {
-        match g.space {
-            naga::AddressSpace::Uniform | naga::AddressSpace::Storage { .. } => {
-                let rb = g
-                    .binding
-                    .as_ref()
-                    .ok_or_else(|| err("resource without a binding".into()))?;
-                if rb.group != 0 {
-                    return Err(err(format!(
-                        "binding in group {}, only group 0 is used",
-                        rb.group
-                    )));
-                }
-                let slot = match g.space {
-                    naga::AddressSpace::Uniform => Slot::Uniform,
-                    naga::AddressSpace::Storage { access } => {
-                        if access.contains(naga::StorageAccess::STORE) {
-                            Slot::StorageReadWrite
-                        } else {
-                            Slot::StorageRead
-                        }
-                    }
-                    _ => unreachable!(),
-                };
-                let b = rb.binding as usize;
-                if slots.len() <= b {
-                    slots.resize(b + 1, None);
-                }
-                slots[b] = Some(slot);
-            }
-            _ => {}
-        }
-    }
+    let (slots, mut storage) = resource_bindings(&module).map_err(err)?;
     let slots: Vec<Slot> = slots
         .into_iter()
         .enumerate()
@@ -163,6 +130,9 @@ pub fn reflect(name: &'static str, file: &'static str) -> Result<Reflected> {
     if !slots.is_empty() && slots[0] != Slot::Uniform {
         return Err(err("binding 0 must be the uniform block".into()));
     }
+    storage.sort();
+    let names: Vec<&str> = storage.iter().map(|(_, n)| n.as_str()).collect();
+    check_binding_names(name, &names).map_err(err)?;
     let mut max_invocations = 0;
     let mut max_wg_dim = [0u32; 3];
     let mut entries = Vec::new();
@@ -194,6 +164,67 @@ pub fn reflect(name: &'static str, file: &'static str) -> Result<Reflected> {
         max_wg_dim,
         workgroup_bytes,
     })
+}
+
+/// Each binding's slot (by binding number), and the storage bindings' (number, name).
+type Bindings = (Vec<Option<Slot>>, Vec<(u32, String)>);
+
+fn resource_bindings(module: &naga::Module) -> std::result::Result<Bindings, String> {
+    let mut slots: Vec<Option<Slot>> = Vec::new();
+    let mut storage: Vec<(u32, String)> = Vec::new();
+    for (_, g) in module.global_variables.iter() {
+        match g.space {
+            naga::AddressSpace::Uniform | naga::AddressSpace::Storage { .. } => {
+                let rb = g
+                    .binding
+                    .as_ref()
+                    .ok_or_else(|| "resource without a binding".to_string())?;
+                if rb.group != 0 {
+                    return Err(format!(
+                        "binding in group {}, only group 0 is used",
+                        rb.group
+                    ));
+                }
+                let slot = match g.space {
+                    naga::AddressSpace::Uniform => Slot::Uniform,
+                    naga::AddressSpace::Storage { access } => {
+                        if access.contains(naga::StorageAccess::STORE) {
+                            Slot::StorageReadWrite
+                        } else {
+                            Slot::StorageRead
+                        }
+                    }
+                    _ => unreachable!(),
+                };
+                if slot != Slot::Uniform {
+                    storage.push((rb.binding, g.name.clone().unwrap_or_default()));
+                }
+                let b = rb.binding as usize;
+                if slots.len() <= b {
+                    slots.resize(b + 1, None);
+                }
+                slots[b] = Some(slot);
+            }
+            _ => {}
+        }
+    }
+    Ok((slots, storage))
+}
+
+/// The storage bindings a shader declares (by binding number) against `SHADER_BINDINGS`.
+pub fn check_binding_names(name: &str, reflected: &[&str]) -> std::result::Result<(), String> {
+    let declared = super::SHADER_BINDINGS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, b)| *b)
+        .ok_or_else(|| "not in SHADER_BINDINGS (src/backend/gpu/mod.rs)".to_string())?;
+    if declared != reflected {
+        return Err(format!(
+            "storage bindings are {reflected:?} in the shader but {declared:?} in \
+             SHADER_BINDINGS (src/backend/gpu/mod.rs): the dispatches pass buffers in that order"
+        ));
+    }
+    Ok(())
 }
 
 pub struct ShaderFile {
@@ -317,7 +348,20 @@ impl Registry {
 
 #[cfg(test)]
 mod tests {
-    use super::{reflect_all, Kernel};
+    use super::{check_binding_names, reflect_all, Kernel};
+
+    /// A shader whose storage bindings are renamed or reordered is refused, naming both lists.
+    #[test]
+    fn storage_bindings_are_checked_by_name() {
+        assert!(check_binding_names("mse", &["pred", "targ", "out"]).is_ok());
+        let e = check_binding_names("mse", &["targ", "pred", "out"]).unwrap_err();
+        assert!(
+            e.contains("[\"targ\", \"pred\", \"out\"]") && e.contains("SHADER_BINDINGS"),
+            "{e}"
+        );
+        assert!(check_binding_names("mse", &["pred", "targ"]).is_err());
+        assert!(check_binding_names("no_such_shader", &[]).is_err());
+    }
 
     /// The shaders' entry points are exactly [`Kernel::ALL`].
     #[test]
