@@ -196,18 +196,21 @@ tests() {  # NAME BINARY [args]
     PCR_SHADER_CHECKS=1 "$exe" "$@" >>"$out/tests.txt" 2>&1
 }
 # cartpole-swingup pcr from pixels; stderr in train.txt, metrics.jsonl copied out at the end.
-train() {
-    local run t0
+train() {  # SECONDS: the run's own limit, so its metrics are copied out after a stop at the limit
+    local limit=$1 run t0
+    [ "$limit" -ge 5 ] || limit=5
     run=$(mktemp -d)/run
     t0=$(date +%s)
     # The dry run trains under lavapipe's own tuning (acting is several times faster there).
     [ "$dry" = 1 ] && unset PCR_TUNING
     # Each stderr line with the seconds since the start, so the summary has wall times.
     # shellcheck disable=SC2086
-    "$bin" train --task cartpole-swingup --variant pcr --backend gpu $train_args \
+    timeout -k 5 "$limit" "$bin" train --task cartpole-swingup --variant pcr --backend gpu $train_args \
         --set checkpoint_every=1000000 --out "$run" 2>&1 >/dev/null |
         while IFS= read -r l; do echo "$(($(date +%s) - t0)) $l"; done >>"$out/train.txt"
     local rc=${PIPESTATUS[0]}
+    # Stopped at its limit (124) is the expected end on a GPU: 100k env steps take longer.
+    [ "$rc" = 124 ] && echo "$(($(date +%s) - t0)) device-check: stopped at the step's limit of $limit s" >>"$out/train.txt" && rc=0
     cp "$run/metrics.jsonl" "$out/metrics.jsonl" 2>/dev/null
     rm -rf "$(dirname "$run")"
     return "$rc"
@@ -241,7 +244,8 @@ step "agent tests" 90 tests agent "$pack/bin/train-tests" --test-threads 2 $agen
 
 # 7. Training for what is left (a run too short to reach its first evaluation teaches nothing).
 if [ "$(left)" -ge 40 ] || [ "$dry" = 1 ]; then
-    step "train cartpole-swingup pcr pixels" $(($(left) - 5)) train
+    # The step's cap leaves the run's own limit 15 s to end and copy its metrics.
+    step "train cartpole-swingup pcr pixels" $(($(left) - 5)) train $(($(left) - 20))
 else
     log "train: skipped ($(left) s left)"
     echo "{\"step\":\"train cartpole-swingup pcr pixels\",\"status\":\"skipped\",\"seconds\":0}" >>"$out/steps.jsonl"
