@@ -199,8 +199,9 @@ fn pixel_run_on_the_gpu_with_the_default_capacity() {
     cfg.apply_set("replay_capacity=100000").unwrap();
     cfg.validate().unwrap();
     let dir = tmp("gpu-pixels-default-capacity");
-    let mut g = crate::support::gpu::gpu();
-    let s = train(&mut *g, &cfg, &dir, &TrainOptions::default()).unwrap();
+    // A device of its own: the test measures what this run allocates.
+    let mut g = pcr_gpu::backend::gpu::GpuBackend::new(None).expect("a GPU adapter");
+    let s = train(&mut g, &cfg, &dir, &TrainOptions::default()).unwrap();
     assert_eq!(s.env_steps, 1000);
     assert!(s.last_eval.unwrap().is_finite());
     assert!(s.time.updates > 0);
