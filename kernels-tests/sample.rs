@@ -1,6 +1,7 @@
 //! Replay sampling and noise from the counter-based RNG: sample_batch GPU against CPU bit for bit
 //! and against the formula through the host `draw`, coverage of the transitions, the offset modes,
-//! bad sizes; randn GPU against CPU, its moments, and independence across counters, streams, seeds.
+//! bad sizes; randn GPU against CPU, its moments, and independence across counters, streams, seeds;
+//! randint GPU against CPU and the formula.
 use crate::common::*;
 use pcr_gpu::backend::cpu::CpuBackend;
 use pcr_gpu::backend::gpu::GpuBackend;
@@ -510,4 +511,56 @@ fn randn_sees_the_key_written_before_it() {
             );
         }
     }
+}
+
+/// randint on one backend: `n` values at an offset inside a u32 buffer poisoned with u32::MAX,
+/// the key at an offset inside its own; returns (the values, whether the gap kept its poison).
+fn randint_on<B: Backend + RlOps>(
+    b: &mut B,
+    (seed, counter, stream): (u32, u32, u32),
+    n: usize,
+    range: u32,
+) -> (Vec<u32>, bool) {
+    let key = b.upload_u32(&[9, seed, counter]).unwrap().slice(1, 2);
+    let out = b.upload_u32(&vec![u32::MAX; n + 3]).unwrap();
+    b.randint(key, stream, out.slice(2, n), range).unwrap();
+    let all = b.read_u32(out.view()).unwrap();
+    let kept = all[..2].iter().chain(&all[n + 2..]).all(|&v| v == u32::MAX);
+    (all[2..n + 2].to_vec(), kept)
+}
+
+/// randint: the host formula on the CPU, the GPU equal to it bit for bit, every value of a small
+/// range drawn, and bad outputs and ranges refused.
+#[test]
+fn randint_gpu_matches_cpu_and_the_formula() {
+    let mut g = gpu();
+    let mut c = CpuBackend::new();
+    for &(key, n, range) in &[
+        ((1u32, 0u32, 32u32), 1000usize, 9u32),
+        ((77, 123_456, 41), 257, 1),
+        ((0, 0, 56), 3, u32::MAX),
+    ] {
+        let (vc, kc) = randint_on(&mut c, key, n, range);
+        let (vg, kg) = randint_on(&mut *g, key, n, range);
+        assert!(kc && kg, "randint wrote outside its output");
+        for (j, &v) in vc.iter().enumerate() {
+            assert_eq!(v, draw(key.0, key.1, key.2, j as u32) % range, "cpu [{j}]");
+        }
+        assert_eq!(vg, vc, "gpu against cpu, {key:?} range {range}");
+        if range == 9 {
+            assert!(
+                (0..9).all(|x| vc.contains(&x)),
+                "a value of 0..9 never drawn"
+            );
+        }
+    }
+    let key = c.upload_u32(&[1, 2]).unwrap().view();
+    let f = c.alloc_f32(4).unwrap().view();
+    let e = c.randint(key, 0, f, 3).unwrap_err().to_string();
+    assert!(e.contains("randint") && e.contains("U32"), "{e}");
+    let u = c.alloc(4, DType::U32).unwrap().view();
+    let e = c.randint(key, 0, u, 0).unwrap_err().to_string();
+    assert!(e.contains("range"), "{e}");
+    let e = c.randint(key.slice(0, 1), 0, u, 3).unwrap_err().to_string();
+    assert!(e.contains("key"), "{e}");
 }

@@ -35,8 +35,9 @@ struct Params {
 @group(0) @binding(5) var<storage, read> a4: array<vec4<f32>>;
 @group(0) @binding(6) var<storage, read> b4: array<vec4<f32>>;
 
-// TILE (the output tile side of matmul_reg and matmul_tiled) and BK (the k step matmul_tiled
-// stages) are constants the host (gpu/linear.rs) puts before this source.
+// TILE (the output tile side of matmul_reg and matmul_tiled), BK (the k step matmul_tiled
+// stages) and TILE_WG (their workgroup side, TILE / 4: each invocation owns rows and columns
+// TILE_WG apart, 4 of each) are constants the host (gpu/linear.rs) puts before this source.
 
 // Stores 4 columns col0 + step*j of one row of slab z. Flags bit 7: the kernel computes the
 // transposed problem (c^T = op(b)^T op(a)^T, for a c at most 64 rows tall), so its (row, col) is
@@ -84,7 +85,7 @@ fn k_range(z: u32) -> vec2<u32> {
     return vec2<u32>(k0, min(p.k, k0 + p.kc));
 }
 
-@compute @workgroup_size(16, 16)
+@compute @workgroup_size(TILE_WG, TILE_WG)
 fn matmul_reg(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let row0 = wg.y * TILE + lid.y;
     let col0 = wg.x * TILE + lid.x;
@@ -93,13 +94,13 @@ fn matmul_reg(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id
     // Rows and columns past the edge read a clamped (valid) address and are never stored, which keeps
     // the inner loop free of branches.
     let r0 = a_base + min(row0, p.m - 1u) * p.rsa;
-    let r1 = a_base + min(row0 + 16u, p.m - 1u) * p.rsa;
-    let r2 = a_base + min(row0 + 32u, p.m - 1u) * p.rsa;
-    let r3 = a_base + min(row0 + 48u, p.m - 1u) * p.rsa;
+    let r1 = a_base + min(row0 + TILE_WG, p.m - 1u) * p.rsa;
+    let r2 = a_base + min(row0 + 2u * TILE_WG, p.m - 1u) * p.rsa;
+    let r3 = a_base + min(row0 + 3u * TILE_WG, p.m - 1u) * p.rsa;
     let c0 = b_base + min(col0, p.n - 1u) * p.csb;
-    let c1 = b_base + min(col0 + 16u, p.n - 1u) * p.csb;
-    let c2 = b_base + min(col0 + 32u, p.n - 1u) * p.csb;
-    let c3 = b_base + min(col0 + 48u, p.n - 1u) * p.csb;
+    let c1 = b_base + min(col0 + TILE_WG, p.n - 1u) * p.csb;
+    let c2 = b_base + min(col0 + 2u * TILE_WG, p.n - 1u) * p.csb;
+    let c3 = b_base + min(col0 + 3u * TILE_WG, p.n - 1u) * p.csb;
     var acc0 = vec4<f32>(0.0);
     var acc1 = vec4<f32>(0.0);
     var acc2 = vec4<f32>(0.0);
@@ -115,10 +116,10 @@ fn matmul_reg(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id
         ao += p.csa;
         bo += p.rsb;
     }
-    store4(z, row0, col0, 16u, acc0);
-    store4(z, row0 + 16u, col0, 16u, acc1);
-    store4(z, row0 + 32u, col0, 16u, acc2);
-    store4(z, row0 + 48u, col0, 16u, acc3);
+    store4(z, row0, col0, TILE_WG, acc0);
+    store4(z, row0 + TILE_WG, col0, TILE_WG, acc1);
+    store4(z, row0 + 2u * TILE_WG, col0, TILE_WG, acc2);
+    store4(z, row0 + 3u * TILE_WG, col0, TILE_WG, acc3);
 }
 
 @compute @workgroup_size(64)
@@ -160,7 +161,7 @@ fn matmul_rows(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
 var<workgroup> sa: array<f32, BK * TILE>;   // [BK][TILE], k-major
 var<workgroup> sb: array<f32, BK * TILE>;   // [BK][TILE]
 
-@compute @workgroup_size(16, 16)
+@compute @workgroup_size(TILE_WG, TILE_WG)
 fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>,
                 @builtin(local_invocation_index) li: u32) {
     let row_base = wg.y * TILE;
@@ -175,9 +176,10 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
     let sums = (p.flags & FLAG_ROW_SUMS) != 0u && wg.x == 0u && lid.x == 0u;
     var rs = vec4<f32>(0.0);
     for (var k0 = kr.x; k0 < kr.y; k0 += BK) {
-        // 256 invocations stage 1024 values of each operand: 4 apiece, zero past the edges.
-        for (var e = 0u; e < 4u; e++) {
-            let idx = li + 256u * e;
+        // The TILE_WG^2 invocations stage the BK x TILE values of each operand, an equal share
+        // apiece (4 at 64 x 16), zero past the edges.
+        for (var e = 0u; e < BK * TILE / (TILE_WG * TILE_WG); e++) {
+            let idx = li + TILE_WG * TILE_WG * e;
             let t = idx / TILE;     // k within the step
             let u = idx % TILE;     // row (for a) or column (for b) within the tile
             let kk = k0 + t;
@@ -193,29 +195,31 @@ fn matmul_tiled(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
         workgroupBarrier();
         if (sums) {
             for (var t = 0u; t < BK; t++) {
-                rs += vec4<f32>(sa[t * TILE + lid.y], sa[t * TILE + lid.y + 16u],
-                                sa[t * TILE + lid.y + 32u], sa[t * TILE + lid.y + 48u]);
+                rs += vec4<f32>(sa[t * TILE + lid.y], sa[t * TILE + lid.y + TILE_WG],
+                                sa[t * TILE + lid.y + 2u * TILE_WG],
+                                sa[t * TILE + lid.y + 3u * TILE_WG]);
             }
         }
         for (var t = 0u; t < BK; t++) {
-            let bv = vec4<f32>(sb[t * TILE + lid.x], sb[t * TILE + lid.x + 16u],
-                               sb[t * TILE + lid.x + 32u], sb[t * TILE + lid.x + 48u]);
+            let bv = vec4<f32>(sb[t * TILE + lid.x], sb[t * TILE + lid.x + TILE_WG],
+                               sb[t * TILE + lid.x + 2u * TILE_WG],
+                               sb[t * TILE + lid.x + 3u * TILE_WG]);
             acc0 = fma(vec4<f32>(sa[t * TILE + lid.y]), bv, acc0);
-            acc1 = fma(vec4<f32>(sa[t * TILE + lid.y + 16u]), bv, acc1);
-            acc2 = fma(vec4<f32>(sa[t * TILE + lid.y + 32u]), bv, acc2);
-            acc3 = fma(vec4<f32>(sa[t * TILE + lid.y + 48u]), bv, acc3);
+            acc1 = fma(vec4<f32>(sa[t * TILE + lid.y + TILE_WG]), bv, acc1);
+            acc2 = fma(vec4<f32>(sa[t * TILE + lid.y + 2u * TILE_WG]), bv, acc2);
+            acc3 = fma(vec4<f32>(sa[t * TILE + lid.y + 3u * TILE_WG]), bv, acc3);
         }
         workgroupBarrier();
     }
     let row0 = row_base + lid.y;
     let col0 = col_base + lid.x;
-    store4(z, row0, col0, 16u, acc0);
-    store4(z, row0 + 16u, col0, 16u, acc1);
-    store4(z, row0 + 32u, col0, 16u, acc2);
-    store4(z, row0 + 48u, col0, 16u, acc3);
+    store4(z, row0, col0, TILE_WG, acc0);
+    store4(z, row0 + TILE_WG, col0, TILE_WG, acc1);
+    store4(z, row0 + 2u * TILE_WG, col0, TILE_WG, acc2);
+    store4(z, row0 + 3u * TILE_WG, col0, TILE_WG, acc3);
     if (sums) {
         for (var j = 0u; j < 4u; j++) {
-            let row = row0 + 16u * j;
+            let row = row0 + TILE_WG * j;
             if (row < p.m) {
                 var v = rs[j];
                 if ((p.flags & FLAG_ACC) != 0u) { v += c[sums_base + row]; }

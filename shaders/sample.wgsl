@@ -3,7 +3,8 @@
 // t = draw(seed, counter, 0, i) % size (seed, counter and size read from `key`, so the uniform block
 // stays the same from one update to the next; size clamped into 1..=cap), its frame ids (obs: table row [0, S), next obs: [1, S]), its
 // action and reward, and augmentation offsets draw(.., 1, 2i + k) % (max_off + 1) (next obs: the same
-// ones if `same`, else stream 2). randn writes Box-Muller normals, one invocation per element.
+// ones if `same`, else stream 2). randn writes Box-Muller normals, randint draw(.., stream, j) %
+// (max_off + 1), one invocation per element.
 // Every output, u32 or f32, goes through the one read_write binding `y` (f32 as bitcast bits, so the
 // gather is exact) at its own offset; outputs in different buffers take one dispatch each, `mask`
 // saying which this one writes. Five storage bindings in all.
@@ -12,7 +13,7 @@ struct Params {
     stack: u32, a: u32, max_off: u32, same: u32,
     mask: u32, table_off: u32, act_off: u32, rew_off: u32,   // mask: 1 idx_obs, 2 idx_next,
     y_io: u32, y_in: u32, y_oo: u32, y_on: u32,              // 4 offs_obs, 8 offs_next, 16 act, 32 rew
-    y_act: u32, y_rew: u32, stream: u32, len: u32,           // stream, len, y_out: randn
+    y_act: u32, y_rew: u32, stream: u32, len: u32,           // stream, len, y_out: randn, randint
     y_out: u32, _p0: u32, _p1: u32, _p2: u32,
 }
 @group(0) @binding(0) var<uniform> p: Params;
@@ -95,4 +96,14 @@ fn randn(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     let u2 = f32(h2 >> 8u) * INV_2_24;
     let c = -cos(TWO_PI * (u2 - 0.5));
     y[p.y_out + j] = bitcast<u32>(sqrt(-2.0 * ln_u1) * c);
+}
+
+// Uniform integers in [0, max_off] (max_off < u32::MAX; range = max_off + 1 as for the offsets).
+@compute @workgroup_size(WG)
+fn randint(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let j = elem(gid, nwg);
+    if (j >= p.len) { return; }
+    let seed = key[p.key_off];
+    let counter = key[p.key_off + 1u];
+    y[p.y_out + j] = draw(seed, counter, p.stream, j) % (p.max_off + 1u);
 }

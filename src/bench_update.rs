@@ -17,7 +17,7 @@ use std::time::Instant;
 ///   t_fwd = F H + H H + 2 A H;  t_bwd = 2 t_fwd
 /// critic = B (enc_fwd + t_fwd + enc_fwd + 2 q_fwd + enc_fwd + 2 q_fwd + 2 q_bwd + enc_bwd_full)
 /// actor = B (enc_fwd + t_fwd + enc_fwd + 2 q_fwd + 2 q_bwd_input + t_bwd + enc_bwd_head)
-/// aux = B (2 enc_fwd + enc_fwd + enc_bwd_full) + the loss's own products ([`LossVariant::flops`];
+/// aux = B (2 enc_fwd + enc_fwd + enc_bwd_full) + the loss's own products ([`Algorithm::flops`](crate::agent::Algorithm);
 ///       PCR's: B (2 d_fwd + p_fwd + p_bwd + d_bwd) + [cons head] B (p_fwd + p_bwd) + [InfoNCE]
 ///       3 (B F F + B B F), with d_fwd = (F+A) G + G F, d_bwd = 2 d_fwd, p_fwd = 2 F G, p_bwd = 2 p_fwd)
 /// (benches/torch_reference.py counts the same way.) The count is of the update as specified;
@@ -68,10 +68,11 @@ pub fn update_flops(cfg: &AgentConfig) -> f64 {
         b * (enc_fwd + t_fwd + enc_fwd + 2.0 * q_fwd + 2.0 * q_bwd_input + t_bwd + enc_bwd_head);
     // The aux step's encoder passes (targets of obs and next obs, the online features, their
     // backward); the loss's own products come from its variant.
-    let (aux_enc, aux_loss) = match cfg.aux {
-        None => (0.0, 0.0),
-        Some(v) => (b * (3.0 * enc_fwd + enc_bwd_full), (v.flops)(cfg)),
+    let aux_enc = match cfg.algo.aux {
+        None => 0.0,
+        Some(_) => b * (3.0 * enc_fwd + enc_bwd_full),
     };
+    let aux_loss = (cfg.algo.flops)(cfg);
     2.0 * (critic + actor + aux_enc) + aux_loss
 }
 

@@ -1,12 +1,12 @@
 //! The agent's update: every variant learns a fixed batch, the GPU and CPU backends agree, and the
 //! gradients of each loss match finite differences.
-use pcr_gpu::agent::losses::pcr::{PCR, PCR_CONTRASTIVE};
+use pcr_gpu::agent::algos::pcr::{PCR, PCR_CONTRASTIVE};
 use pcr_gpu::agent::{
-    Agent, AgentConfig, Frame, FrameKind, LossVariant, ObsSpec, Part, Replay, ReplayShape, LOSSES,
+    Agent, AgentConfig, Algorithm, Frame, FrameKind, ObsSpec, Part, Replay, ReplayShape, ALGORITHMS,
 };
 
-/// An agent's auxiliary loss (`None`: rad).
-pub type AuxLoss = Option<&'static LossVariant>;
+/// An agent's algorithm (the variant).
+pub type AuxLoss = &'static Algorithm;
 use pcr_gpu::backend::cpu::CpuBackend;
 use pcr_gpu::backend::gpu::{GpuBackend, KernelSet, Tuning};
 use pcr_gpu::backend::{AugmentMode, Backend, Conv2dShape, Ops};
@@ -14,9 +14,9 @@ use rand::{RngExt, SeedableRng};
 
 pub use crate::support::gpu::gpu;
 
-/// rad, then every registered auxiliary loss.
+/// Every registered variant.
 pub fn all_variants() -> impl Iterator<Item = AuxLoss> {
-    std::iter::once(None).chain(LOSSES.iter().map(|&v| Some(v)))
+    ALGORITHMS.iter().copied()
 }
 
 /// Tiny pixels: 3 frames of 3 x 9 x 9 translated into 17 x 17 (convs 17 -> 8 -> 6 -> 4 -> 2).
@@ -38,7 +38,7 @@ pub fn tiny(obs: ObsSpec, aux: AuxLoss, batch: usize) -> AgentConfig {
         feature_dim: 6,
         filters: 4,
         encoder_tanh: false,
-        aux,
+        algo: aux,
         target_center: true,
         lr: 1e-3,
         encoder_lr: 1e-3,
@@ -52,8 +52,7 @@ pub fn tiny(obs: ObsSpec, aux: AuxLoss, batch: usize) -> AgentConfig {
         encoder_tau: 0.05,
         actor_update_freq: 1,
         target_update_freq: 1,
-        lambda_pred: 1.0,
-        lambda_cons: 1.0,
+        weights: aux.terms.iter().map(|t| t.weight).collect(),
         seed: 3,
     }
 }
@@ -131,18 +130,12 @@ fn check_falls(what: &str, st: &[pcr_gpu::agent::Stats], aux: AuxLoss) {
         a.critic_loss,
         z.critic_loss
     );
-    if aux.is_some_and(|v| v.lambda_pred.is_some()) {
-        let (p0, p1) = (a.pred_loss.unwrap(), z.pred_loss.unwrap());
-        assert!(p1 < 0.8 * p0, "{what}: pred loss {p0} -> {p1}");
-    } else if aux.is_none() {
-        assert!(
-            a.pred_loss.is_none() && a.cons_loss.is_none(),
-            "{what}: rad has no aux loss"
-        );
-    }
-    if aux.is_some_and(|v| v.lambda_cons.is_some()) {
-        let (c0, c1) = (a.cons_loss.unwrap(), z.cons_loss.unwrap());
-        assert!(c1 < 0.8 * c0, "{what}: cons loss {c0} -> {c1}");
+    let names: Vec<&str> = a.terms().map(|t| t.0).collect();
+    let want: Vec<&str> = aux.terms.iter().map(|t| t.name).collect();
+    assert_eq!(names, want, "{what}: the logged terms are the variant's");
+    for t in aux.terms {
+        let (x0, x1) = (a.term(t.name).unwrap(), z.term(t.name).unwrap());
+        assert!(x1 < 0.8 * x0, "{what}: {} {x0} -> {x1}", t.name);
     }
 }
 
@@ -163,7 +156,7 @@ fn every_variant_learns_a_fixed_batch_on_the_cpu() {
 fn pcr_learns_a_fixed_batch_on_the_gpu() {
     let mut g = gpu();
     let g = &mut *g;
-    for aux in [Some(&PCR), Some(&PCR_CONTRASTIVE)] {
+    for aux in [&PCR, &PCR_CONTRASTIVE] {
         let st = fixed_batch(g, tiny(tiny_pixels(), aux, 4), NUP);
         check_falls(&format!("gpu {aux:?}"), &st, aux);
     }
@@ -186,7 +179,7 @@ fn assert_close(what: &str, got: &[f32], want: &[f32], tol: f32) {
 
 /// `updates` updates from the same start on both backends: losses, gradients and parameters agree.
 fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, what: &str) {
-    let aux = cfg.aux;
+    let aux = cfg.algo;
     let len = cfg.batch.max(8);
     let mut c = CpuBackend::new();
     let rc = filled(&mut c, cfg, len, 5);
@@ -207,14 +200,11 @@ fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, what: 
         rel(sg.actor_loss, sc.actor_loss) < 1e-3,
         "{what}: {sg:?} vs {sc:?}"
     );
-    if aux.is_some() {
+    for t in aux.terms {
         assert!(
-            rel(sg.pred_loss.unwrap(), sc.pred_loss.unwrap()) < 1e-3,
-            "{what}: {sg:?} vs {sc:?}"
-        );
-        assert!(
-            rel(sg.cons_loss.unwrap(), sc.cons_loss.unwrap()) < 1e-3,
-            "{what}: {sg:?} vs {sc:?}"
+            rel(sg.term(t.name).unwrap(), sc.term(t.name).unwrap()) < 1e-3,
+            "{what} {}: {sg:?} vs {sc:?}",
+            t.name
         );
     }
     let mut pairs = vec![
@@ -266,7 +256,7 @@ fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, what: 
 fn gpu_and_cpu_give_the_same_update() {
     let mut g = gpu();
     let g = &mut *g;
-    for aux in [Some(&PCR), Some(&PCR_CONTRASTIVE)] {
+    for aux in [&PCR, &PCR_CONTRASTIVE] {
         check_same_update(g, &tiny(tiny_pixels(), aux, 4), 2, "tiny");
     }
 }
@@ -288,7 +278,7 @@ fn gpu_tuned_path_gives_the_cpu_update() {
         image: 60,
         mode: AugmentMode::Translate,
     };
-    let cfg = tiny(obs, Some(&PCR), 32);
+    let cfg = tiny(obs, &PCR, 32);
     let conv1 = Conv2dShape {
         n: 32,
         c_in: 9,
@@ -354,7 +344,7 @@ fn gpu_tuned_path_gives_the_cpu_update_at_the_paper_layer_shapes() {
         lr: 0.0,
         encoder_lr: 0.0,
         alpha_lr: 0.0,
-        ..tiny(obs, Some(&PCR), 4)
+        ..tiny(obs, &PCR, 4)
     };
     check_gpu_tuned_update(g, &cfg, "paper shapes");
 }
@@ -410,7 +400,7 @@ fn fd_check(
 
 #[test]
 fn agent_gradients_match_finite_differences() {
-    for aux in [Some(&PCR), Some(&PCR_CONTRASTIVE)] {
+    for aux in [&PCR, &PCR_CONTRASTIVE] {
         let mut b = CpuBackend::new();
         // Big enough that the LayerNorms see features with some spread (with 16 mostly-zero
         // features a LayerNorm's 1/std is ~300 and central differences do not converge), and
@@ -423,7 +413,7 @@ fn agent_gradients_match_finite_differences() {
         };
         let mut cfg = tiny(obs, aux, 3);
         cfg.filters = 8;
-        cfg.lambda_cons = 0.7;
+        cfg.weights[1] = 0.7; // lambda_cons
         let replay = filled(&mut b, &cfg, 6, 9);
         let mut agent = Agent::new(&mut b, cfg).unwrap();
         // A generic point: the init's zero biases sit on ReLU kinks wherever a patch is all
@@ -513,7 +503,7 @@ fn agent_gradients_match_finite_differences() {
 /// for bit, as recomputing them.
 #[test]
 fn reusing_the_actor_steps_features_changes_nothing() {
-    for aux in [Some(&PCR), Some(&PCR_CONTRASTIVE)] {
+    for aux in [&PCR, &PCR_CONTRASTIVE] {
         let cfg = tiny(tiny_pixels(), aux, 4);
         let mut out = Vec::new();
         for no_reuse in [false, true] {
@@ -565,7 +555,7 @@ fn q_after_updates<B: Ops>(
 /// gives the CPU's Q.
 #[test]
 fn q_value_leaves_training_unchanged_and_gpu_equals_cpu() {
-    let cfg = tiny(tiny_pixels(), Some(&PCR), 4);
+    let cfg = tiny(tiny_pixels(), &PCR, 4);
     let mut b = CpuBackend::new();
     let (qs, with_q) = q_after_updates(&mut b, &cfg, 4, true);
     let (_, without) = q_after_updates(&mut b, &cfg, 4, false);

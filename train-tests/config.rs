@@ -25,10 +25,8 @@ fn train_sweep_and_bench_take_the_one_preset() {
                 variants: v.name(),
                 seeds: "3",
                 obs: "pixels",
-                env_steps: None,
-                root: None,
                 sets: &sets,
-                backend: None,
+                ..Default::default()
             })
             .unwrap();
             let sweep = spec.config(&spec.grid()[0]).unwrap();
@@ -94,6 +92,6 @@ fn the_benchmark_agent_has_the_papers_settings() {
     assert_eq!((c.init_temperature, c.discount), (0.1, 0.99));
     assert_eq!((c.critic_tau, c.encoder_tau), (0.01, 0.05));
     assert_eq!((c.actor_update_freq, c.target_update_freq), (2, 2));
-    assert_eq!((c.lambda_pred, c.lambda_cons, c.seed), (1.0, 1.0, 1));
-    assert!(c.target_center && !c.encoder_tanh && c.aux.is_some());
+    assert_eq!((c.weights.as_slice(), c.seed), (&[1.0, 1.0][..], 1));
+    assert!(c.target_center && !c.encoder_tanh && c.algo.aux.is_some());
 }

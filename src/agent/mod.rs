@@ -1,17 +1,17 @@
 //! The agent: RAD-SAC (critic with two Q heads, actor with tied convs, temperature, critic
-//! target) and PCR's dynamics model and predictors, as one fixed sequence of backend ops per
-//! update (docs/algorithm.md#update-order). Written once against [`Ops`]: the same code runs on
-//! the GPU and on the CPU. Everything a batch needs is drawn on the device from (seed, update
-//! counter).
+//! target) and the auxiliary loss of its algorithm (`algos/`: PCR's dynamics model and
+//! predictors), as one fixed sequence of backend ops per update (docs/algorithm.md#update-order).
+//! Written once against [`Ops`]: the same code runs on the GPU and on the CPU. Everything a batch
+//! needs is drawn on the device from (seed, update counter).
 mod actor;
+pub mod algos;
 mod critic;
-pub mod losses;
 pub mod replay;
 mod sac;
 
 pub use actor::{Actor, ActorShape};
+pub use algos::{Algorithm, AuxBatch, AuxiliaryLoss, Term, Views, ALGORITHMS};
 pub use critic::{Critic, CriticShape};
-pub use losses::{AuxBatch, AuxiliaryLoss, LossVariant, LOSSES};
 pub use replay::{Frame, FrameKind, Replay, ReplayShape};
 pub use sac::{Agent, Optimisers, Part, Stats, Testing};
 
@@ -67,8 +67,8 @@ pub struct AgentConfig {
     pub feature_dim: usize,
     pub filters: usize,
     pub encoder_tanh: bool,
-    /// The auxiliary loss (docs/algorithm.md#variants); `None` for `rad`.
-    pub aux: Option<&'static LossVariant>,
+    /// The variant (docs/algorithm.md#variants).
+    pub algo: &'static Algorithm,
     /// Target encoder on the centre views (true) or on the augmented ones.
     pub target_center: bool,
     pub lr: f32,
@@ -83,13 +83,19 @@ pub struct AgentConfig {
     pub encoder_tau: f32,
     pub actor_update_freq: u64,
     pub target_update_freq: u64,
-    pub lambda_pred: f32,
-    pub lambda_cons: f32,
+    /// The weights of the variant's terms, in [`Algorithm::terms`]' order.
+    pub weights: Vec<f32>,
     pub seed: u32,
 }
 
 impl AgentConfig {
     pub fn target_entropy(&self) -> f32 {
         -(self.action_dim as f32)
+    }
+
+    /// The weight of the term named `name` (a key of `update` lines), if the variant has it.
+    pub fn weight(&self, name: &str) -> Option<f32> {
+        let i = self.algo.terms.iter().position(|t| t.name == name)?;
+        self.weights.get(i).copied()
     }
 }

@@ -221,6 +221,11 @@ pub trait RlOps {
     /// `sample_batch`). CPU and GPU agree to float rounding.
     fn randn(&mut self, key: View, stream: u32, out: View) -> Result<()>;
 
+    /// Uniform integers: `out[j] = draw(seed, counter, stream, j) % range` (see `draw`), `key`
+    /// being u32 `[seed, counter]` in device memory and `out` u32; `range` in `1..=u32::MAX`. The
+    /// augmentation offsets of a batch's extra views. CPU and GPU agree exactly.
+    fn randint(&mut self, key: View, stream: u32, out: View, range: u32) -> Result<()>;
+
     /// SAC's temperature pieces (see [`Temperature`]).
     fn temperature(&mut self, p: Temperature) -> Result<()>;
 }
@@ -438,6 +443,13 @@ impl SampleBatch {
         check_f32(op, &f32s)?;
         check_io(op, &ins, &outs)
     }
+}
+
+pub(crate) fn check_randint(key: View, out: View, range: u32) -> Result<()> {
+    check_key("randint", key, 2)?;
+    check_dtype("randint", "out", out, DType::U32)?;
+    crate::error::ensure("randint", range >= 1, || "range is 0".into())?;
+    check_io("randint", &[("key", key)], &[("out", out)])
 }
 
 pub(crate) fn check_randn(key: View, out: View) -> Result<()> {

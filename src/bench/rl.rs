@@ -58,15 +58,20 @@ pub(super) fn feature_cases<B: BenchOps + 'static>(
                 })
             },
         ));
+        loss_cases(b, cases, n, x, dx)
     }
-    loss_cases(b, cases, n)
 }
 
-/// The auxiliary losses (cosine, InfoNCE) on [n, feature] rows.
-fn loss_cases<B: BenchOps + 'static>(b: &mut B, cases: &mut Vec<Case<B>>, n: usize) -> Result<()> {
+/// The auxiliary losses (cosine, InfoNCE) on [n, feature] rows, on LayerNorm's x and dx: the
+/// losses only read x and write all of dx (acc off), so the shared buffers change no case.
+fn loss_cases<B: BenchOps + 'static>(
+    b: &mut B,
+    cases: &mut Vec<Case<B>>,
+    n: usize,
+    x: View,
+    dx: View,
+) -> Result<()> {
     {
-        let x = filled(b, n * F, 14)?;
-        let dx = filled(b, n * F, 21)?;
         let t = filled(b, n * F, 23)?;
         let loss = filled(b, 1, 24)?;
         cases.push(mem_case(

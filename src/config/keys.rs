@@ -360,7 +360,7 @@ impl Config {
                 self.augmentation = t.augmentation;
             }
             "variant" if self.variant != before.variant => {
-                (self.lambda_pred, self.lambda_cons) = self.variant.default_lambdas();
+                self.reset_weights();
             }
             "seed" if before.eval_seed == before.seed.wrapping_add(EVAL_SEED_OFFSET) => {
                 self.eval_seed = self.seed.wrapping_add(EVAL_SEED_OFFSET);

@@ -25,7 +25,7 @@
 //!
 //! Units: `env_steps`, `eval_every` and `checkpoint_every` count environment (simulator control)
 //! steps, `init_steps` counts agent steps (RAD's convention), `log_every` counts updates.
-use crate::agent::{LossVariant, LOSSES};
+use crate::agent::{Algorithm, ALGORITHMS};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -56,6 +56,11 @@ pub const EVAL_SEED_OFFSET: u32 = 1_000_000;
 pub const MIN_ENCODER_INPUT: usize = 15;
 
 pub use crate::backend::{CROP_MARGIN, TRANSLATE_PAD};
+
+/// The keys an algorithm's terms may be weighed by (`agent::Term::weight_key`), in [`Config`]'s
+/// order: each variant's preset sets them, and a non-zero value for one its terms do not name is
+/// refused.
+pub const WEIGHT_KEYS: [&str; 2] = ["lambda_pred", "lambda_cons"];
 
 /// The file of a run directory holding its resolved configuration.
 pub const RUN_CONFIG_FILE: &str = "config.toml";
@@ -173,23 +178,50 @@ impl Config {
                 self.image_size, self.augmentation
             )));
         }
-        for (key, value, has) in [
-            ("lambda_pred", self.lambda_pred, self.variant.has_pred()),
-            ("lambda_cons", self.lambda_cons, self.variant.has_cons()),
-        ] {
-            if !has && value != 0.0 {
-                let term = if key == "lambda_pred" {
-                    "prediction"
-                } else {
-                    "consistency"
-                };
+        for (key, value) in WEIGHT_KEYS.into_iter().zip(self.weights()) {
+            if !self.variant.has_weight(key) && value != 0.0 {
+                let with: Vec<&str> = Variant::all()
+                    .iter()
+                    .filter(|v| v.has_weight(key))
+                    .map(|v| v.name())
+                    .collect();
                 return Err(Error::Config(format!(
-                    "config key {key} = {value} is not allowed with variant {}: must be 0 ({} has no {term} term; choose variant pcr for it)",
-                    self.variant, self.variant
+                    "config key {key} = {value} is not allowed with variant {}: must be 0 ({} has no term it weighs; variants that have one: {})",
+                    self.variant,
+                    self.variant,
+                    with.join(", ")
                 )));
             }
         }
         Ok(())
+    }
+
+    /// The values of [`WEIGHT_KEYS`].
+    pub fn weights(&self) -> [f32; WEIGHT_KEYS.len()] {
+        [self.lambda_pred, self.lambda_cons]
+    }
+
+    /// Sets every key of [`WEIGHT_KEYS`] to the variant's preset.
+    pub(super) fn reset_weights(&mut self) {
+        [self.lambda_pred, self.lambda_cons] = self.variant.default_weights();
+    }
+
+    /// The weight of each of the variant's terms, in their order: its weight key's value, or
+    /// the term's fixed weight.
+    pub fn term_weights(&self) -> Vec<f32> {
+        let w = self.weights();
+        self.variant
+            .algo()
+            .terms
+            .iter()
+            .map(|t| match t.weight_key {
+                Some(k) => WEIGHT_KEYS
+                    .iter()
+                    .position(|&x| x == k)
+                    .map_or(0.0, |i| w[i]),
+                None => t.weight,
+            })
+            .collect()
     }
 
     /// The smallest `image_size` the augmentation and the conv stack allow.

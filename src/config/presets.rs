@@ -38,7 +38,7 @@ pub(super) fn unknown_task(task: &str) -> String {
 impl Config {
     pub fn preset(task: &str, variant: Variant, obs: ObsKind) -> Result<Config> {
         let t = task_preset(task)?;
-        let (lambda_pred, lambda_cons) = variant.default_lambdas();
+        let [lambda_pred, lambda_cons] = variant.default_weights();
         let hidden_dim = 1024;
         let seed = 1; // `train --seed`'s default (README, Command line)
         Ok(Config {

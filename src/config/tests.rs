@@ -93,8 +93,8 @@ fn enum_names_roundtrip_and_errors_list_names() {
         assert_eq!(v.to_string().parse::<TargetView>().unwrap(), *v);
     }
     assert_eq!(
-        "pcr-no-cons".parse::<Variant>().unwrap().aux(),
-        Some(&crate::agent::losses::pcr::PCR_NO_CONS)
+        "pcr-no-cons".parse::<Variant>().unwrap().algo(),
+        &crate::agent::algos::pcr::PCR_NO_CONS
     );
     let m = err("sac".parse::<Variant>());
     assert!(m.contains("pcr, pcr-no-cons, pcr-contrastive, rad"), "{m}");

@@ -1,50 +1,41 @@
-//! The variant: `rad` or one of the registered auxiliary losses.
+//! The variant: one of the registered algorithms (`agent::ALGORITHMS`).
 use super::*;
 
-/// The algorithm (docs/algorithm.md#variants): `rad` (no auxiliary loss) or one of the
-/// auxiliary losses of `agent::LOSSES` (a new loss registered there is a variant here).
+/// The algorithm (docs/algorithm.md#variants): one of `agent::ALGORITHMS` (an algorithm
+/// registered there is a variant here).
 #[derive(Clone, Copy)]
-pub struct Variant(Option<&'static LossVariant>);
+pub struct Variant(&'static Algorithm);
 
 impl Variant {
-    pub const RAD: Variant = Variant(None);
-    pub const PCR: Variant = Variant(Some(&crate::agent::losses::pcr::PCR));
+    pub const RAD: Variant = Variant(&crate::agent::algos::rad::RAD);
+    pub const PCR: Variant = Variant(&crate::agent::algos::pcr::PCR);
 
-    /// Every variant: the auxiliary losses in their registry's order, then `rad`.
+    /// Every variant, in the registry's order.
     pub fn all() -> &'static [Variant] {
-        static ALL: std::sync::LazyLock<Vec<Variant>> = std::sync::LazyLock::new(|| {
-            let mut v: Vec<Variant> = LOSSES.iter().map(|&l| Variant(Some(l))).collect();
-            v.push(Variant::RAD);
-            v
-        });
+        static ALL: std::sync::LazyLock<Vec<Variant>> =
+            std::sync::LazyLock::new(|| ALGORITHMS.iter().map(|&a| Variant(a)).collect());
         &ALL
     }
 
     /// The name used in TOML, `--set` and the CLI.
     pub fn name(self) -> &'static str {
-        self.0.map_or("rad", |l| l.name)
+        self.0.name
     }
 
-    /// Its auxiliary loss; `None` for `rad`.
-    pub fn aux(self) -> Option<&'static LossVariant> {
+    /// Its algorithm: views, terms, auxiliary loss, report style.
+    pub fn algo(self) -> &'static Algorithm {
         self.0
     }
 
-    /// (lambda_pred, lambda_cons) of the variant's preset.
-    pub fn default_lambdas(self) -> (f32, f32) {
-        self.0.map_or((0.0, 0.0), |l| {
-            (l.lambda_pred.unwrap_or(0.0), l.lambda_cons.unwrap_or(0.0))
-        })
+    /// The preset value of each of the config's weight keys ([`WEIGHT_KEYS`]): the variant's own,
+    /// 0 for a key none of its terms is weighed by.
+    pub fn default_weights(self) -> [f32; WEIGHT_KEYS.len()] {
+        WEIGHT_KEYS.map(|k| self.0.weight_of(k).unwrap_or(0.0))
     }
 
-    /// Whether the variant has the prediction term L_pred.
-    pub fn has_pred(self) -> bool {
-        self.0.is_some_and(|l| l.lambda_pred.is_some())
-    }
-
-    /// Whether the variant has a consistency term (cosine L_cons or InfoNCE).
-    pub fn has_cons(self) -> bool {
-        self.0.is_some_and(|l| l.lambda_cons.is_some())
+    /// Whether one of the variant's terms is weighed by config key `key`.
+    pub fn has_weight(self, key: &str) -> bool {
+        self.0.weight_of(key).is_some()
     }
 }
 

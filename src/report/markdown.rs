@@ -77,7 +77,8 @@ pub(super) fn score_tables(md: &mut String, obs: &str, in_obs: &[&Group]) {
 /// A group's cell of the tables: (task, variant, step) -> "mean ± std (n)" or empty.
 type CellFn<'a> = dyn Fn(&str, &str, u64) -> String + 'a;
 
-/// Table 1: pcr and rad at 100k and 500k, the paper's "Ours" beside pcr.
+/// Table 1: the variants that have a column there (`Style::table1`) at 100k and 500k, each
+/// followed by the paper's column for it where it has one.
 fn table1(md: &mut String, obs: &str, tasks: &[String], cell: &CellFn) {
     let pixels = obs == "pixels";
     let _ = writeln!(md, "## Table 1 ({obs} observations)\n");
@@ -92,31 +93,40 @@ fn table1(md: &mut String, obs: &str, tasks: &[String], cell: &CellFn) {
             "The paper reports pixel runs only: no reference values.\n"
         );
     }
+    // (variant, its paper column's name where the table shows one).
+    let cols: Vec<(&str, Option<&str>)> = table1_variants()
+        .into_iter()
+        .map(|v| {
+            let paper = paper_table1_name(v.name()).filter(|_| pixels);
+            (v.name(), paper)
+        })
+        .collect();
+    let mut head = String::from("| Task |");
+    for (v, paper) in &cols {
+        head.push_str(&format!(" {v} |"));
+        if let Some(p) = paper {
+            head.push_str(&format!(" paper ({p}) |"));
+        }
+    }
+    let width = cols
+        .iter()
+        .map(|c| 1 + c.1.is_some() as usize)
+        .sum::<usize>();
+    let rule = format!("|---|{}", "---|".repeat(width));
     for step in TARGETS {
         let _ = writeln!(md, "### {}k step scores\n", step / 1000);
-        if pixels {
-            let _ = writeln!(md, "| Task | pcr | paper (Ours) | rad |\n|---|---|---|---|");
-        } else {
-            let _ = writeln!(md, "| Task | pcr | rad |\n|---|---|---|");
-        }
+        let _ = writeln!(md, "{head}\n{rule}");
         for t in tasks {
-            let paper =
-                paper_table1(t, step).map_or(String::new(), |(m, s)| format!("{m:.0} ± {s:.0}"));
-            if pixels {
-                let _ = writeln!(
-                    md,
-                    "| {t} | {} | {paper} | {} |",
-                    cell(t, "pcr", step),
-                    cell(t, "rad", step)
-                );
-            } else {
-                let _ = writeln!(
-                    md,
-                    "| {t} | {} | {} |",
-                    cell(t, "pcr", step),
-                    cell(t, "rad", step)
-                );
+            let mut row = format!("| {t} |");
+            for (v, paper) in &cols {
+                row.push_str(&format!(" {} |", cell(t, v, step)));
+                if paper.is_some() {
+                    let p = paper_table1(v, t, step)
+                        .map_or(String::new(), |(m, s)| format!("{m:.0} ± {s:.0}"));
+                    row.push_str(&format!(" {p} |"));
+                }
             }
+            let _ = writeln!(md, "{row}");
         }
         md.push('\n');
     }
@@ -147,7 +157,7 @@ fn table2(md: &mut String, obs: &str, tasks: &[String], in_obs: &[&Group], cell:
     for v in &variants {
         head.push_str(&format!(" {v} |"));
         rule.push_str("---|");
-        if pixels && paper_table2("finger-spin", v).is_some() {
+        if pixels && in_paper_table2(v) {
             head.push_str(" paper |");
             rule.push_str("---|");
         }
@@ -157,7 +167,7 @@ fn table2(md: &mut String, obs: &str, tasks: &[String], in_obs: &[&Group], cell:
         let mut row = format!("| {t} |");
         for v in &variants {
             row.push_str(&format!(" {} |", cell(t, v, TARGETS[0])));
-            if pixels && paper_table2("finger-spin", v).is_some() {
+            if pixels && in_paper_table2(v) {
                 let p = paper_table2(t, v).map_or(String::new(), |p| format!("{p:.1}"));
                 row.push_str(&format!(" {p} |"));
             }

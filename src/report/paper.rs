@@ -1,28 +1,9 @@
-//! The paper's numbers: Table 1 and Table 2, and the steps they are reported at.
-/// (mean, standard deviation) as the paper prints them.
-pub type MeanStd = (f64, f64);
+//! The paper's numbers as the variants' own files declare them (`agent::algos`, [`Style`]), and
+//! the steps they are reported at.
+use crate::agent::algos::Style;
+use crate::config::Variant;
 
-/// The paper's Table 1, column "Ours" (PCR from pixels): (task, 100k (mean, std), 500k (mean, std)).
-pub const PAPER_TABLE1: &[(&str, MeanStd, MeanStd)] = &[
-    ("finger-spin", (933.0, 60.0), (985.0, 3.0)),
-    ("cartpole-swingup", (839.0, 20.0), (875.0, 4.0)),
-    ("reacher-easy", (443.0, 96.0), (842.0, 94.0)),
-    ("cheetah-run", (507.0, 52.0), (750.0, 35.0)),
-    ("walker-walk", (540.0, 59.0), (878.0, 18.0)),
-    ("ball_in_cup-catch", (936.0, 14.0), (968.0, 3.0)),
-];
-
-/// The paper's Table 2 (DMControl100k, means only as printed): (task, pcr, pcr-no-cons,
-/// pcr-contrastive). Its PCR row differs from Table 1's "Ours" at 100k (e.g. finger-spin 980.3
-/// against 933): both are shown as the paper prints them.
-pub const PAPER_TABLE2: &[(&str, f64, f64, f64)] = &[
-    ("finger-spin", 980.3, 751.5, 971.5),
-    ("cartpole-swingup", 839.3, 817.3, 772.4),
-    ("reacher-easy", 455.0, 688.1, 578.8),
-    ("cheetah-run", 503.6, 489.4, 469.5),
-    ("walker-walk", 524.5, 506.7, 425.4),
-    ("ball_in_cup-catch", 936.0, 914.5, 931.1),
-];
+pub use crate::agent::algos::MeanStd;
 
 /// The steps of the two benchmarks (DMControl100k and DMControl500k).
 pub const TARGETS: [u64; 2] = [100_000, 500_000];
@@ -30,9 +11,30 @@ pub const TARGETS: [u64; 2] = [100_000, 500_000];
 /// Keys that may differ between the seeds of one group without making it mixed.
 pub const IGNORED_KEYS: &[&str] = &["seed", "eval_seed", "adapter", "backend"];
 
-/// The paper's Table 1 "Ours" value of `task` at `step` (100k or 500k).
-pub fn paper_table1(task: &str, step: u64) -> Option<(f64, f64)> {
-    let row = PAPER_TABLE1.iter().find(|r| r.0 == task)?;
+/// The report style of the variant called `variant`, if it is one.
+pub fn style(variant: &str) -> Option<&'static Style> {
+    let v: Variant = variant.parse().ok()?;
+    Some(&v.algo().style)
+}
+
+/// The variants with a column in Table 1, in the registry's order.
+pub fn table1_variants() -> Vec<Variant> {
+    Variant::all()
+        .iter()
+        .copied()
+        .filter(|v| v.algo().style.table1)
+        .collect()
+}
+
+/// The name of `variant`'s column in the paper's Table 1 ("Ours" for pcr), if it has one.
+pub fn paper_table1_name(variant: &str) -> Option<&'static str> {
+    style(variant)?.paper_table1.map(|p| p.0)
+}
+
+/// The paper's Table 1 value of `variant` on `task` at `step` (100k or 500k).
+pub fn paper_table1(variant: &str, task: &str, step: u64) -> Option<MeanStd> {
+    let (_, rows) = style(variant)?.paper_table1?;
+    let row = rows.iter().find(|r| r.0 == task)?;
     match step {
         100_000 => Some(row.1),
         500_000 => Some(row.2),
@@ -40,13 +42,13 @@ pub fn paper_table1(task: &str, step: u64) -> Option<(f64, f64)> {
     }
 }
 
+/// Whether the paper's Table 2 has a column for `variant`.
+pub fn in_paper_table2(variant: &str) -> bool {
+    style(variant).is_some_and(|s| !s.paper_table2.is_empty())
+}
+
 /// The paper's Table 2 value of `variant` on `task` (100k).
 pub fn paper_table2(task: &str, variant: &str) -> Option<f64> {
-    let row = PAPER_TABLE2.iter().find(|r| r.0 == task)?;
-    match variant {
-        "pcr" => Some(row.1),
-        "pcr-no-cons" => Some(row.2),
-        "pcr-contrastive" => Some(row.3),
-        _ => None,
-    }
+    let rows = style(variant)?.paper_table2;
+    rows.iter().find(|r| r.0 == task).map(|r| r.1)
 }

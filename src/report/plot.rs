@@ -10,13 +10,8 @@ const SIZE: (u32, u32) = (900, 540);
 pub type Band = Vec<(f64, f64, f64, f64)>;
 
 fn color(variant: &str) -> RGBColor {
-    match variant {
-        "pcr" => RGBColor(214, 39, 40),
-        "rad" => RGBColor(31, 119, 180),
-        "pcr-no-cons" => RGBColor(44, 160, 44),
-        "pcr-contrastive" => RGBColor(148, 103, 189),
-        _ => RGBColor(127, 127, 127),
-    }
+    let [r, g, b] = super::style(variant).map_or([127, 127, 127], |s| s.colour);
+    RGBColor(r, g, b)
 }
 
 /// The band's fill: the variant's colour at this opacity over white.
@@ -111,13 +106,13 @@ pub fn return_series(g: &Group) -> Vec<(String, Band)> {
 /// A variant's paper values: colour, label, (env step, mean, std) points.
 type Marker = (RGBColor, String, Vec<(f64, f64, f64)>);
 
-/// The paper's values for `variant` on `task` as (env step, mean, std): Table 1 for pcr,
-/// Table 2 (100k, no std) for the ablations.
+/// The paper's values for `variant` on `task` as (env step, mean, std): its Table 1 column where
+/// it has one, else Table 2 (100k, no std).
 pub fn paper_points(task: &str, variant: &str) -> Vec<(f64, f64, f64)> {
-    if variant == "pcr" {
+    if super::paper_table1_name(variant).is_some() {
         return super::TARGETS
             .iter()
-            .filter_map(|&t| super::paper_table1(task, t).map(|(m, s)| (t as f64, m, s)))
+            .filter_map(|&t| super::paper_table1(variant, task, t).map(|(m, s)| (t as f64, m, s)))
             .collect();
     }
     super::paper_table2(task, variant)
@@ -239,9 +234,9 @@ fn paper_markers(task: &str, groups: &[&Group], reach: f64) -> Vec<Marker> {
                 .into_iter()
                 .filter(|p| p.0 <= reach)
                 .collect();
-            let src = match *v {
-                "pcr" => "Table 1, ± std",
-                _ => "Table 2",
+            let src = match super::paper_table1_name(v) {
+                Some(_) => "Table 1, ± std",
+                None => "Table 2",
             };
             (color(v), format!("paper {v} ({src})"), pts)
         })
@@ -249,9 +244,9 @@ fn paper_markers(task: &str, groups: &[&Group], reach: f64) -> Vec<Marker> {
         .collect()
 }
 
-/// (label, dashed, points) of one group's pred and cons losses: each seed's mean in at most
-/// 200 bins along the steps, then the mean over seeds with their min-max; only positive
-/// values (log axis).
+/// (label, dashed, points) of one group's auxiliary terms (its variant's, in their order; the
+/// first solid, the others dashed): each seed's mean in at most 200 bins along the steps, then
+/// the mean over seeds with their min-max; only positive values (log axis).
 pub fn aux_series(g: &Group) -> Vec<(String, bool, Band)> {
     let max = g
         .runs
@@ -261,14 +256,18 @@ pub fn aux_series(g: &Group) -> Vec<(String, bool, Band)> {
         .unwrap_or(0);
     let width = (max / 200).max(1);
     let mut out = Vec::new();
-    for (name, dashed) in [("pred_loss", false), ("cons_loss", true)] {
+    let names: Vec<&str> = match g.key.variant.parse::<crate::config::Variant>() {
+        Ok(v) => v.algo().terms.iter().map(|t| t.name).collect(),
+        Err(_) => super::term_names(),
+    };
+    for (k, name) in names.into_iter().enumerate() {
+        let dashed = k > 0;
         // bin -> each seed's mean there.
         let mut bins: std::collections::BTreeMap<u64, Vec<f64>> = Default::default();
         for r in &g.runs {
             let mut mine: std::collections::BTreeMap<u64, (f64, usize)> = Default::default();
             for a in &r.metrics.aux {
-                let v = if dashed { a.cons_loss } else { a.pred_loss };
-                if let Some(v) = v.filter(|v| *v > 0.0) {
+                if let Some(v) = a.get(name).filter(|v| *v > 0.0) {
                     let b = mine.entry(a.env_step / width).or_insert((0.0, 0));
                     b.0 += v;
                     b.1 += 1;
@@ -292,7 +291,7 @@ pub fn aux_series(g: &Group) -> Vec<(String, bool, Band)> {
     out
 }
 
-/// The pred and cons losses of `groups`: the mean over seeds with a min-max band.
+/// The auxiliary terms of `groups`: the mean over seeds with a min-max band.
 pub fn aux_losses(path: &Path, title: &str, groups: &[&Group]) -> Result<()> {
     fonts();
     let series: Vec<(RGBColor, String, bool, Band)> = groups

@@ -5,8 +5,26 @@ use super::*;
 #[derive(Clone, Debug, PartialEq)]
 pub struct AuxPoint {
     pub env_step: u64,
-    pub pred_loss: Option<f64>,
-    pub cons_loss: Option<f64>,
+    /// The finite values of the registered variants' terms the line holds, by name.
+    pub terms: Vec<(&'static str, f64)>,
+}
+
+impl AuxPoint {
+    /// The value of the term `name`, if the line has it.
+    pub fn get(&self, name: &str) -> Option<f64> {
+        self.terms.iter().find(|t| t.0 == name).map(|t| t.1)
+    }
+}
+
+/// The names of every registered variant's auxiliary terms, each once, in the registry's order.
+pub fn term_names() -> Vec<&'static str> {
+    let mut names: Vec<&'static str> = Vec::new();
+    for t in crate::agent::ALGORITHMS.iter().flat_map(|a| a.terms) {
+        if !names.contains(&t.name) {
+            names.push(t.name);
+        }
+    }
+    names
 }
 
 /// What a metrics.jsonl holds.
@@ -59,12 +77,14 @@ pub fn parse_metrics(text: &str) -> Metrics {
             },
             (Some("update"), Some(step)) => {
                 let get = |k: &str| v.get(k).and_then(|x| x.as_f64()).filter(|x| x.is_finite());
-                let (pred_loss, cons_loss) = (get("pred_loss"), get("cons_loss"));
-                if pred_loss.is_some() || cons_loss.is_some() {
+                let terms: Vec<(&'static str, f64)> = term_names()
+                    .into_iter()
+                    .filter_map(|k| get(k).map(|x| (k, x)))
+                    .collect();
+                if !terms.is_empty() {
                     m.aux.push(AuxPoint {
                         env_step: step,
-                        pred_loss,
-                        cons_loss,
+                        terms,
                     });
                 }
             }

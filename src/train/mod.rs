@@ -484,11 +484,8 @@ fn log_update(
         "alpha": s.alpha,
         "entropy": s.entropy,
     });
-    if let Some(p) = s.pred_loss {
-        m["pred_loss"] = json!(p);
-    }
-    if let Some(p) = s.cons_loss {
-        m["cons_loss"] = json!(p);
+    for (name, v) in s.terms() {
+        m[name] = json!(v);
     }
     m["steps_per_s"] = json!(sps);
     metrics.write(&m)

@@ -21,7 +21,7 @@ pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentC
         feature_dim: cfg.feature_dim,
         filters: cfg.num_filters,
         encoder_tanh: cfg.encoder_tanh,
-        aux: cfg.variant.aux(),
+        algo: cfg.variant.algo(),
         target_center: cfg.target_view == TargetView::Center,
         lr: cfg.lr,
         encoder_lr: cfg.encoder_lr,
@@ -35,8 +35,7 @@ pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentC
         encoder_tau: cfg.encoder_tau,
         actor_update_freq: cfg.actor_update_freq,
         target_update_freq: cfg.target_update_freq,
-        lambda_pred: cfg.lambda_pred,
-        lambda_cons: cfg.lambda_cons,
+        weights: cfg.term_weights(),
         seed: cfg.seed,
     }
 }

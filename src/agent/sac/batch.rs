@@ -22,8 +22,9 @@ impl Batch {
         let c = cfg.obs.center_offset();
         let not_done = alloc(b, n)?;
         b.fill(not_done, 1.0)?;
-        let needs_center =
-            cfg.aux.is_some() && cfg.target_center && matches!(cfg.obs, ObsSpec::Pixels { .. });
+        let needs_center = cfg.algo.aux.is_some()
+            && cfg.target_center
+            && matches!(cfg.obs, ObsSpec::Pixels { .. });
         Ok(Self {
             idx_both: alloc_u32(b, 2 * n * stack)?,
             offs_obs: alloc_u32(b, 2 * n)?,

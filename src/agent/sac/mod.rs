@@ -2,8 +2,8 @@
 //! and the update of docs/algorithm.md#update-order in its order: critic, (actor, temperature),
 //! aux, (target EMA).
 use super::actor::{Actor, ActorShape};
+use super::algos::{AuxBatch, AuxiliaryLoss, Views};
 use super::critic::{Critic, CriticShape};
-use super::losses::{AuxBatch, AuxiliaryLoss};
 use super::replay::pack_frame;
 use super::{AgentConfig, FrameKind, ObsSpec, Replay};
 use crate::backend::{
@@ -142,6 +142,28 @@ fn zeroed<B: Ops>(b: &mut B, len: usize) -> Result<Buf> {
     Ok(x)
 }
 
+/// What this agent can build: one augmented view of each observation and next observation, and
+/// a weight for each of the variant's terms.
+fn check_config(cfg: &AgentConfig) -> Result<()> {
+    let algo = cfg.algo;
+    if algo.views != Views::ONE {
+        return Err(Error::Config(format!(
+            "variant {} asks for {:?}; the agent draws one augmented view of each observation and \
+             next observation (docs/design.md#adding-an-algorithm)",
+            algo.name, algo.views
+        )));
+    }
+    if algo.terms.len() > MAX_TERMS || cfg.weights.len() != algo.terms.len() {
+        return Err(Error::Config(format!(
+            "variant {}: {} weights for {} terms (at most {MAX_TERMS})",
+            algo.name,
+            cfg.weights.len(),
+            algo.terms.len()
+        )));
+    }
+    Ok(())
+}
+
 impl Optimisers {
     /// The five optimisers of `cfg`, their bias corrections in `clock_f32`'s slots.
     fn new(cfg: &AgentConfig, clock_f32: Buf) -> Self {
@@ -159,7 +181,9 @@ impl Optimisers {
 
 impl Agent {
     pub fn new<B: Ops>(b: &mut B, cfg: AgentConfig) -> Result<Self> {
+        check_config(&cfg)?;
         let (n, a) = (cfg.batch, cfg.action_dim);
+        let n_stats = S_TERMS + cfg.algo.terms.len();
         let enc_cfg = match cfg.obs {
             ObsSpec::Pixels { stack, .. } => EncoderConfig::pixels(
                 3 * stack,
@@ -198,9 +222,9 @@ impl Agent {
             return Err(Error::Train("the critic encoder is not one range".into()));
         }
         let enc_range = enc_ranges[0];
-        let aux = match cfg.aux {
-            Some(v) => Some(AuxStep {
-                loss: (v.build)(b, &cfg, seed + 3)?,
+        let aux = match cfg.algo.aux {
+            Some(build) => Some(AuxStep {
+                loss: build(b, &cfg, seed + 3)?,
                 enc_m: zeroed(b, enc_range.len)?,
                 enc_v: zeroed(b, enc_range.len)?,
             }),
@@ -215,7 +239,7 @@ impl Agent {
             dqmin: alloc(b, n)?,
             dlogp: alloc(b, n)?,
             da: alloc(b, n * a)?,
-            stats: zeroed(b, N_STATS)?,
+            stats: zeroed(b, n_stats)?,
             enc_cfg,
             critic,
             critic_target,
@@ -229,7 +253,7 @@ impl Agent {
             updates: 0,
             reuse_critic_features: false,
             testing: Testing::default(),
-            out: b.alloc_f32(a + N_STATS)?,
+            out: b.alloc_f32(a + n_stats)?,
             pending: None,
             fetched: None,
             cfg,
@@ -271,7 +295,7 @@ impl Agent {
         self.updates += 1;
         // The statistics ride back with the next action read (see `act`).
         let a = self.cfg.action_dim;
-        b.copy(self.stats.view(), self.out.slice(a, N_STATS))?;
+        b.copy(self.stats.view(), self.out.slice(a, self.n_stats()))?;
         self.pending = Some(self.updates - 1);
         Ok(())
     }
@@ -402,7 +426,7 @@ impl Agent {
             zbar_t: zbar.slice(0, n * f),
             zbar_next: zbar.slice(n * f, n * f),
             act: self.batch.act,
-            stats: [self.stats.slice(S_PRED, 1), self.stats.slice(S_CONS, 1)],
+            stats: self.stats.slice(S_TERMS, self.cfg.algo.terms.len()),
             frozen_targets: frozen,
         };
         let aux = self.aux.as_mut().expect("aux step without an aux loss");
@@ -436,10 +460,11 @@ impl Agent {
         Ok(match part {
             Part::Critic => st.critic_loss,
             Part::Actor => st.actor_loss,
-            Part::Aux => {
-                self.cfg.lambda_pred * st.pred_loss.unwrap_or(0.0)
-                    + self.cfg.lambda_cons * st.cons_loss.unwrap_or(0.0)
-            }
+            Part::Aux => st
+                .terms()
+                .zip(&self.cfg.weights)
+                .map(|((_, v), w)| w * v)
+                .sum(),
         })
     }
 

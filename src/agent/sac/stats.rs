@@ -1,16 +1,19 @@
 //! The statistics of an update: the slots of the device buffer, their read-back and parsing.
 use super::*;
+use crate::agent::Term;
 
-/// Slots of the on-device statistics buffer.
+/// Slots of the on-device statistics buffer: the SAC core's, then one per term of the variant's
+/// auxiliary loss from [`S_TERMS`] on.
 pub(super) const S_Q1: usize = 0;
 pub(super) const S_Q2: usize = 1;
 pub(super) const S_QMIN: usize = 2;
 pub(super) const S_ENTROPY: usize = 3;
-pub(super) const S_PRED: usize = 4;
-pub(super) const S_CONS: usize = 5;
 /// log alpha as the actor step used it (before the temperature step).
-pub(super) const S_LOG_ALPHA: usize = 6;
-pub(super) const N_STATS: usize = 8;
+pub(super) const S_LOG_ALPHA: usize = 4;
+pub(super) const S_TERMS: usize = 5;
+
+/// The most terms a variant's auxiliary loss may log.
+pub const MAX_TERMS: usize = 4;
 
 /// What one update measured (read back on request).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -20,23 +23,33 @@ pub struct Stats {
     pub actor_loss: f32,
     pub alpha: f32,
     pub entropy: f32,
-    pub pred_loss: Option<f32>,
-    pub cons_loss: Option<f32>,
+    /// The variant's auxiliary terms, and their values in the same order.
+    terms: &'static [Term],
+    values: [f32; MAX_TERMS],
 }
 
 impl Stats {
-    /// The first non-finite loss, by name.
+    /// The auxiliary terms as (name, value), in the variant's order.
+    pub fn terms(&self) -> impl Iterator<Item = (&'static str, f32)> + '_ {
+        self.terms.iter().zip(self.values).map(|(t, v)| (t.name, v))
+    }
+
+    /// The value of the auxiliary term `name`, if the variant has it.
+    pub fn term(&self, name: &str) -> Option<f32> {
+        self.terms().find(|t| t.0 == name).map(|t| t.1)
+    }
+
+    /// The first non-finite value, by name.
     pub fn non_finite(&self) -> Option<(&'static str, f32)> {
         [
-            ("critic_loss", Some(self.critic_loss)),
-            ("actor_loss", Some(self.actor_loss)),
-            ("alpha", Some(self.alpha)),
-            ("entropy", Some(self.entropy)),
-            ("pred_loss", self.pred_loss),
-            ("cons_loss", self.cons_loss),
+            ("critic_loss", self.critic_loss),
+            ("actor_loss", self.actor_loss),
+            ("alpha", self.alpha),
+            ("entropy", self.entropy),
         ]
         .into_iter()
-        .find_map(|(k, v)| v.filter(|v| !v.is_finite()).map(|v| (k, v)))
+        .chain(self.terms())
+        .find(|(_, v)| !v.is_finite())
     }
 }
 
@@ -52,19 +65,23 @@ impl Agent {
         self.pending.is_some()
     }
 
+    /// The statistics buffer's length for this agent's variant.
+    pub(super) fn n_stats(&self) -> usize {
+        S_TERMS + self.cfg.algo.terms.len()
+    }
+
     pub(super) fn parse_stats(&self, s: &[f32]) -> Stats {
         let alpha = s[S_LOG_ALPHA].exp();
-        let (pred, cons) = match self.cfg.aux {
-            None => (false, false),
-            Some(v) => (v.lambda_pred.is_some(), v.lambda_cons.is_some()),
-        };
+        let terms = self.cfg.algo.terms;
+        let mut values = [0.0; MAX_TERMS];
+        values[..terms.len()].copy_from_slice(&s[S_TERMS..S_TERMS + terms.len()]);
         Stats {
             critic_loss: s[S_Q1] + s[S_Q2],
             actor_loss: -alpha * s[S_ENTROPY] - s[S_QMIN],
             alpha,
             entropy: s[S_ENTROPY],
-            pred_loss: pred.then_some(s[S_PRED]),
-            cons_loss: cons.then_some(s[S_CONS]),
+            terms,
+            values,
         }
     }
 

@@ -1,7 +1,9 @@
 //! SAC's ops on the CPU: the squashed-Gaussian policy head, min2 and the TD target, augmentation,
 //! replay sampling, noise and the temperature gradients.
 use super::{store, CpuBackend, Scalar};
-use crate::backend::rl::{check_augment, check_min2_fwd, check_randn, check_sample_size};
+use crate::backend::rl::{
+    check_augment, check_min2_fwd, check_randint, check_randn, check_sample_size,
+};
 use crate::backend::{
     draw, randn_value, stream, AugmentMode, AugmentShape, FrameChunks, Min2Bwd, PolicyBwd,
     PolicyFwd, RlOps, SampleBatch, SampleShape, TdTarget, Temperature, View, LOG_STD_MAX,
@@ -254,6 +256,13 @@ pub fn randn(seed: u32, counter: u32, stream: u32, out: &mut [f32]) {
     }
 }
 
+/// `out[j] = draw(seed, counter, stream, j) % range`.
+pub fn randint(seed: u32, counter: u32, stream: u32, out: &mut [u32], range: u32) {
+    for (j, o) in out.iter_mut().enumerate() {
+        *o = draw(seed, counter, stream, j as u32) % range;
+    }
+}
+
 /// `dlogp[i] = alpha / n`, `entropy = -mean(logp)`, `dlog_alpha = alpha (entropy - target_entropy)`
 /// with `alpha = exp(log_alpha)`.
 pub fn temperature<T: Scalar>(
@@ -420,6 +429,17 @@ impl RlOps for CpuBackend {
             randn(seed, counter, stream, o);
             Ok(())
         })
+    }
+
+    fn randint(&mut self, key: View, stream: u32, out: View, range: u32) -> Result<()> {
+        check_randint(key, out, range)?;
+        let (seed, counter) = match *self.u(key)? {
+            [seed, counter] => (seed, counter),
+            _ => unreachable!("check_key: 2 words"),
+        };
+        let mut o = vec![0; out.len];
+        randint(seed, counter, stream, &mut o, range);
+        self.store_u32(out, &o)
     }
 
     fn temperature(&mut self, p: Temperature) -> Result<()> {

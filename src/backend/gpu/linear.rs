@@ -122,11 +122,17 @@ impl MatmulKernel {
     }
 }
 
-/// Output tile side of the reg and tiled kernels, and the k step the tiled kernel stages per
-/// round: given to matmul.wgsl as the constants TILE and BK.
+/// Output tile side of the reg, tiled and gemm kernels, the k step the tiled ones stage per
+/// round, and the reg and tiled kernels' workgroup side: given to matmul.wgsl as the constants
+/// TILE, BK and TILE_WG.
 const TILE: usize = 64;
 const BK: usize = 16;
-// The kernels unroll over these: a 16 x 16 workgroup of 4 x 4 register tiles, 4 loads apiece.
+/// Each invocation of matmul_reg and matmul_tiled owns 4 x 4 of the tile (4 vec4 accumulators,
+/// unrolled), its rows and columns TILE_WG apart.
+const TILE_WG: usize = TILE / 4;
+// What the unrolled code still assumes: reg and tiled, the 4 x 4 per invocation and equal
+// staging shares; matmul_gemm, its 128 lanes of 4 x 8 and its staging items, 64 x 16 exactly.
+const _: () = assert!(TILE == 4 * TILE_WG && (BK * TILE).is_multiple_of(TILE_WG * TILE_WG));
 const _: () = assert!(TILE == 64 && BK == 16);
 
 /// Whether `kernel` can take the problem: matmul_vec_nn needs 4-aligned views, m and n,
@@ -211,6 +217,7 @@ mod flag {
 pub(super) const SHADER_CONSTS: &[(&str, u32)] = &[
     ("TILE", TILE as u32),
     ("BK", BK as u32),
+    ("TILE_WG", TILE_WG as u32),
     ("FLAG_ACC", flag::ACC),
     ("FLAG_BIAS", flag::BIAS),
     ("FLAG_RELU", flag::RELU),

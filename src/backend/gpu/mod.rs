@@ -503,44 +503,60 @@ shader_files!(
     temperature[logp, log_alpha, y],
 );
 
-/// The constants (name, value) shader `name` is built with: the op's own numbers, so a tile size is
-/// written once, in Rust, and the shader's array sizes are expressions of it.
-pub fn shader_constants(name: &str) -> &'static [(&'static str, u32)] {
-    match name {
-        "conv2d" => conv::SHADER_CONSTS,
-        "conv2d_gemm" => conv::GEMM_CONSTS,
-        "matmul" => linear::SHADER_CONSTS,
-        "sample" => rl::SHADER_CONSTS,
-        // Every other kernel is 1-D and `WG` wide: its workgroup size, its reduction trees and the
-        // index it rebuilds from a 2-D grid (`groups_1d`, `groups_rows`).
-        _ => &[("WG", WG)],
+/// The constants (name, value) a shader is built with, written once in Rust: the op's own u32
+/// numbers, so a tile size lives in one place and the shader's array sizes are expressions of it,
+/// and the f32s it shares with the CPU twin of its op.
+pub struct ShaderConsts {
+    pub u32s: &'static [(&'static str, u32)],
+    pub f32s: &'static [(&'static str, f64)],
+}
+
+impl ShaderConsts {
+    /// A shader with no f32 to share.
+    const fn only_u32s(u32s: &'static [(&'static str, u32)]) -> Self {
+        ShaderConsts { u32s, f32s: &[] }
     }
 }
 
-/// The f32 constants shader `name` shares with the CPU twin of its op, written once in Rust.
-pub fn shader_float_constants(name: &str) -> &'static [(&'static str, f64)] {
+/// The 1-D kernels (every shader with no arm of its own below) are `WG` wide: their workgroup
+/// size, their reduction trees and the index they rebuild from a 2-D grid (`groups_1d`,
+/// `groups_rows`).
+const ONE_D: ShaderConsts = ShaderConsts::only_u32s(&[("WG", WG)]);
+
+/// Shader `name`'s constants, all of them in its one arm.
+pub fn shader_constants(name: &str) -> ShaderConsts {
     use crate::backend::{loss::COSINE_EPS, LOG_STD_MAX, LOG_STD_MIN, SQUASH_EPS};
     match name {
-        "policy" => &[
-            ("LOG_STD_MIN", LOG_STD_MIN as f64),
-            ("LOG_STD_MAX", LOG_STD_MAX as f64),
-            ("SQUASH_EPS", SQUASH_EPS),
-        ],
-        "cosine" => &[("COSINE_EPS", COSINE_EPS)],
-        _ => &[],
+        "conv2d" => ShaderConsts::only_u32s(conv::SHADER_CONSTS),
+        "conv2d_gemm" => ShaderConsts::only_u32s(conv::GEMM_CONSTS),
+        "matmul" => ShaderConsts::only_u32s(linear::SHADER_CONSTS),
+        "sample" => ShaderConsts::only_u32s(rl::SHADER_CONSTS),
+        "policy" => ShaderConsts {
+            f32s: &[
+                ("LOG_STD_MIN", LOG_STD_MIN as f64),
+                ("LOG_STD_MAX", LOG_STD_MAX as f64),
+                ("SQUASH_EPS", SQUASH_EPS),
+            ],
+            ..ONE_D
+        },
+        "cosine" => ShaderConsts {
+            f32s: &[("COSINE_EPS", COSINE_EPS)],
+            ..ONE_D
+        },
+        _ => ONE_D,
     }
 }
 
-/// Shader `name`'s source as compiled: its [`shader_constants`] and [`shader_float_constants`],
-/// then the file.
+/// Shader `name`'s source as compiled: its [`shader_constants`], f32s then u32s, then the file.
 pub fn shader_source(name: &str, file: &str) -> String {
+    let consts = shader_constants(name);
     let mut s = String::new();
-    for (k, v) in shader_float_constants(name) {
+    for (k, v) in consts.f32s {
         // The f32 the CPU's f32 twin uses, printed exactly (as the f64 it widens to), so WGSL's
         // abstract-float literal converts to that same f32 with no second rounding.
         s.push_str(&format!("const {k}: f32 = {:?};\n", (*v as f32) as f64));
     }
-    for (k, v) in shader_constants(name) {
+    for (k, v) in consts.u32s {
         s.push_str(&format!("const {k}: u32 = {v}u;\n"));
     }
     s.push_str(file);

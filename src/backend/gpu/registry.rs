@@ -71,6 +71,7 @@ kernels! {
     GatherRows = "gather::gather_rows",
     SampleBatch = "sample::sample_batch",
     Randn = "sample::randn",
+    Randint = "sample::randint",
     Temperature = "temperature::temperature",
 }
 

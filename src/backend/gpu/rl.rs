@@ -2,7 +2,7 @@
 //! shaders/sample.wgsl, shaders/temperature.wgsl).
 use super::registry::Kernel;
 use super::{outputs_by_buffer, GpuBackend, Tuning, WG};
-use crate::backend::rl::{check_augment, check_min2_fwd, check_randn};
+use crate::backend::rl::{check_augment, check_min2_fwd, check_randint, check_randn};
 use crate::backend::{
     stream, AugmentMode, AugmentShape, FrameChunks, Min2Bwd, PolicyBwd, PolicyFwd, RlOps,
     SampleBatch, TdTarget, Temperature, View,
@@ -437,6 +437,28 @@ impl RlOps for GpuBackend {
         let g = self.groups_1d(out.len);
         self.dispatch(
             Kernel::Randn,
+            bytemuck::bytes_of(&p),
+            &[key.buf, dummy, dummy, dummy, out.buf],
+            g,
+        )
+    }
+
+    fn randint(&mut self, key: View, stream: u32, out: View, range: u32) -> Result<()> {
+        check_randint(key, out, range)?;
+        fits_u32("randint", "elements", out.len)?;
+        let p = SampleParams {
+            key_off: key.off as u32,
+            stream,
+            len: out.len as u32,
+            y_out: out.off as u32,
+            // The shader takes max_off = range - 1, as the batch's offsets do.
+            max_off: range - 1,
+            ..Default::default()
+        };
+        let dummy = self.scratch(1)?;
+        let g = self.groups_1d(out.len);
+        self.dispatch(
+            Kernel::Randint,
             bytemuck::bytes_of(&p),
             &[key.buf, dummy, dummy, dummy, out.buf],
             g,

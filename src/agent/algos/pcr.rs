@@ -1,43 +1,110 @@
-//! PCR's auxiliary loss (docs/algorithm.md#losses): a dynamics model h (MLP + LayerNorm) on
-//! `[z_t | a_t]`, the prediction term `L_pred = cos(q_alpha(h(z_t, a_t)), zbar_{t+1})` and the
-//! consistency term against `zhat_{t+1} = h(zbar_t, a_t)`: cosine through q_beta (`pcr`), InfoNCE
-//! through q_beta and a bilinear W (`pcr-contrastive`), or none (`pcr-no-cons`).
-use super::{AuxBatch, AuxiliaryLoss, LossVariant};
+//! PCR (docs/algorithm.md#losses): RAD's SAC with an auxiliary loss on the critic encoder's
+//! features. A dynamics model h (MLP + LayerNorm) on `[z_t | a_t]`, the prediction term
+//! `L_pred = cos(q_alpha(h(z_t, a_t)), zbar_{t+1})` and the consistency term against
+//! `zhat_{t+1} = h(zbar_t, a_t)`: cosine through q_beta (`pcr`), InfoNCE through q_beta and a
+//! bilinear W (`pcr-contrastive`), or none (`pcr-no-cons`).
+use super::{Algorithm, AuxBatch, AuxiliaryLoss, MeanStd, Style, Term, Views};
 use crate::agent::AgentConfig;
 use crate::backend::{Cols, CosineBwd, InfoNceBwd, InfoNceFwd, InfoNceScratch, Ops, View};
 use crate::nn::{Init, Kind, LayerNorm, Mlp, MlpShape, ParamSet, ParamSpec};
 use crate::Result;
 
+/// L_pred, weighed by `lambda_pred`.
+const PRED: Term = Term {
+    name: "pred_loss",
+    weight_key: Some("lambda_pred"),
+    weight: 1.0,
+};
+
+/// The consistency term (cosine or InfoNCE), weighed by `lambda_cons`.
+const CONS: Term = Term {
+    name: "cons_loss",
+    weight_key: Some("lambda_cons"),
+    weight: 1.0,
+};
+
 /// `pcr`: L_pred and the cosine consistency term.
-pub const PCR: LossVariant = LossVariant {
+pub const PCR: Algorithm = Algorithm {
     name: "pcr",
-    lambda_pred: Some(1.0),
-    lambda_cons: Some(1.0),
-    build: |b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, Term::Cosine)?)),
-    flops: |cfg| flops(cfg, Term::Cosine),
+    views: Views::ONE,
+    terms: &[PRED, CONS],
+    aux: Some(|b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, ConsKind::Cosine)?))),
+    flops: |cfg| flops(cfg, ConsKind::Cosine),
+    style: Style {
+        colour: [214, 39, 40],
+        table1: true,
+        paper_table1: Some(("Ours", PAPER_TABLE1)),
+        paper_table2: &table2(0),
+    },
 };
 
 /// `pcr-no-cons`: L_pred alone.
-pub const PCR_NO_CONS: LossVariant = LossVariant {
+pub const PCR_NO_CONS: Algorithm = Algorithm {
     name: "pcr-no-cons",
-    lambda_pred: Some(1.0),
-    lambda_cons: None,
-    build: |b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, Term::None)?)),
-    flops: |cfg| flops(cfg, Term::None),
+    views: Views::ONE,
+    terms: &[PRED],
+    aux: Some(|b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, ConsKind::None)?))),
+    flops: |cfg| flops(cfg, ConsKind::None),
+    style: Style {
+        colour: [44, 160, 44],
+        table1: false,
+        paper_table1: None,
+        paper_table2: &table2(1),
+    },
 };
 
 /// `pcr-contrastive`: L_pred and InfoNCE in place of the cosine consistency term.
-pub const PCR_CONTRASTIVE: LossVariant = LossVariant {
+pub const PCR_CONTRASTIVE: Algorithm = Algorithm {
     name: "pcr-contrastive",
-    lambda_pred: Some(1.0),
-    lambda_cons: Some(1.0),
-    build: |b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, Term::InfoNce)?)),
-    flops: |cfg| flops(cfg, Term::InfoNce),
+    aux: Some(|b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, ConsKind::InfoNce)?))),
+    flops: |cfg| flops(cfg, ConsKind::InfoNce),
+    style: Style {
+        colour: [148, 103, 189],
+        table1: false,
+        paper_table1: None,
+        paper_table2: &table2(2),
+    },
+    ..PCR
 };
+
+/// The paper's Table 1, column "Ours" (PCR from pixels, five seeds): (task, 100k, 500k).
+const PAPER_TABLE1: &[(&str, MeanStd, MeanStd)] = &[
+    ("finger-spin", (933.0, 60.0), (985.0, 3.0)),
+    ("cartpole-swingup", (839.0, 20.0), (875.0, 4.0)),
+    ("reacher-easy", (443.0, 96.0), (842.0, 94.0)),
+    ("cheetah-run", (507.0, 52.0), (750.0, 35.0)),
+    ("walker-walk", (540.0, 59.0), (878.0, 18.0)),
+    ("ball_in_cup-catch", (936.0, 14.0), (968.0, 3.0)),
+];
+
+/// The paper's Table 2 (DMControl100k, means only as printed): (task, [pcr, pcr-no-cons,
+/// pcr-contrastive]). Its PCR row differs from Table 1's "Ours" at 100k (e.g. finger-spin 980.3
+/// against 933): reports show both as the paper prints them.
+const PAPER_TABLE2: [(&str, [f64; 3]); 6] = [
+    ("finger-spin", [980.3, 751.5, 971.5]),
+    ("cartpole-swingup", [839.3, 817.3, 772.4]),
+    ("reacher-easy", [455.0, 688.1, 578.8]),
+    ("cheetah-run", [503.6, 489.4, 469.5]),
+    ("walker-walk", [524.5, 506.7, 425.4]),
+    ("ball_in_cup-catch", [936.0, 914.5, 931.1]),
+];
+
+/// Column `k` of [`PAPER_TABLE2`].
+const fn table2(k: usize) -> [(&'static str, f64); 6] {
+    let t = &PAPER_TABLE2;
+    [
+        (t[0].0, t[0].1[k]),
+        (t[1].0, t[1].1[k]),
+        (t[2].0, t[2].1[k]),
+        (t[3].0, t[3].1[k]),
+        (t[4].0, t[4].1[k]),
+        (t[5].0, t[5].1[k]),
+    ]
+}
 
 /// Which consistency term.
 #[derive(Clone, Copy, PartialEq, Eq)]
-enum Term {
+enum ConsKind {
     None,
     Cosine,
     InfoNce,
@@ -46,7 +113,7 @@ enum Term {
 /// Per update, with G the aux hidden size: h forward twice (target and online) and backward
 /// once, q_alpha forward and backward; q_beta forward and backward where there is a consistency
 /// term; InfoNCE's three products of B x F x F and B x B x F.
-fn flops(cfg: &AgentConfig, term: Term) -> f64 {
+fn flops(cfg: &AgentConfig, term: ConsKind) -> f64 {
     let (b, a, f, g) = (
         cfg.batch as f64,
         cfg.action_dim as f64,
@@ -56,10 +123,10 @@ fn flops(cfg: &AgentConfig, term: Term) -> f64 {
     let d_fwd = (f + a) * g + g * f;
     let p_fwd = 2.0 * f * g;
     let mut x = b * (d_fwd + d_fwd + p_fwd + 2.0 * p_fwd + 2.0 * d_fwd);
-    if term != Term::None {
+    if term != ConsKind::None {
         x += b * (p_fwd + 2.0 * p_fwd);
     }
-    if term == Term::InfoNce {
+    if term == ConsKind::InfoNce {
         x += 3.0 * (b * f * f + b * b * f);
     }
     2.0 * x
@@ -106,7 +173,12 @@ pub struct Pcr {
 }
 
 impl Pcr {
-    fn new<B: Ops + ?Sized>(b: &mut B, cfg: &AgentConfig, seed: u64, term: Term) -> Result<Self> {
+    fn new<B: Ops + ?Sized>(
+        b: &mut B,
+        cfg: &AgentConfig,
+        seed: u64,
+        term: ConsKind,
+    ) -> Result<Self> {
         let (n, a, f, h) = (cfg.batch, cfg.action_dim, cfg.feature_dim, cfg.aux_hidden);
         let dynamics = MlpShape::new(f + a, &[h], f);
         let head = MlpShape::new(f, &[h], f);
@@ -114,10 +186,10 @@ impl Pcr {
         Mlp::register(&mut s, "dyn", &dynamics)?;
         LayerNorm::register(&mut s, "dyn_ln", f)?;
         Mlp::register(&mut s, "pred", &head)?;
-        if term != Term::None {
+        if term != ConsKind::None {
             Mlp::register(&mut s, "cons", &head)?;
         }
-        if term == Term::InfoNce {
+        if term == ConsKind::InfoNce {
             s.add("w", &[f, f], Kind::Weight, Init::Orthogonal { gain: 1.0 })?;
         }
         let set = ParamSet::new(b, s, seed)?;
@@ -128,12 +200,12 @@ impl Pcr {
         let ln_tg = LayerNorm::new(b, &set, "dyn_ln", f, n)?;
         let pred = Mlp::new(b, &set, "pred", &head, n, true)?;
         let cons = match term {
-            Term::None => Consistency::None,
-            Term::Cosine => Consistency::Cosine {
+            ConsKind::None => Consistency::None,
+            ConsKind::Cosine => Consistency::Cosine {
                 head: Mlp::new(b, &set, "cons", &head, n, true)?,
                 dc: alloc(b, n * f)?,
             },
-            Term::InfoNce => {
+            ConsKind::InfoNce => {
                 let p = set.get("w", &[f, f])?;
                 Consistency::InfoNce {
                     head: Mlp::new(b, &set, "cons", &head, n, true)?,
@@ -161,8 +233,8 @@ impl Pcr {
             ln_tg,
             pred,
             cons,
-            lambda_pred: cfg.lambda_pred,
-            lambda_cons: cfg.lambda_cons,
+            lambda_pred: cfg.weights[0],
+            lambda_cons: cfg.weights.get(1).copied().unwrap_or(0.0),
             set,
             n,
             f,
@@ -190,7 +262,7 @@ impl AuxiliaryLoss for Pcr {
         let ho = self.dyn_on.forward(b, self.in_on, n)?;
         let hz = self.ln_on.forward(b, ho, n)?;
         let p = self.pred.forward(b, hz, n)?;
-        b.cosine_fwd(p, x.zbar_next, x.stats[0], n, f)?;
+        b.cosine_fwd(p, x.zbar_next, x.stats.slice(0, 1), n, f)?;
         b.cosine_bwd(CosineBwd {
             p,
             t: x.zbar_next,
@@ -207,7 +279,7 @@ impl AuxiliaryLoss for Pcr {
             Consistency::None => None,
             Consistency::Cosine { head, dc } => {
                 let c = head.forward(b, hz, n)?;
-                b.cosine_fwd(c, zhat, x.stats[1], n, f)?;
+                b.cosine_fwd(c, zhat, x.stats.slice(1, 1), n, f)?;
                 b.cosine_bwd(CosineBwd {
                     p: c,
                     t: zhat,
@@ -231,7 +303,7 @@ impl AuxiliaryLoss for Pcr {
                     q: c,
                     k: zhat,
                     w: *w,
-                    loss: x.stats[1],
+                    loss: x.stats.slice(1, 1),
                     scratch: *scratch,
                     n,
                     f,
