@@ -108,7 +108,11 @@ pub fn filled<B: Ops>(b: &mut B, cfg: &AgentConfig, len: usize, seed: u64) -> Re
 }
 
 /// `updates` updates on the batch of counter 0 every time: the losses at the first and last.
-fn fixed_batch<B: Ops>(b: &mut B, cfg: AgentConfig, updates: usize) -> Vec<pcr_gpu::agent::Stats> {
+pub fn fixed_batch<B: Ops>(
+    b: &mut B,
+    cfg: AgentConfig,
+    updates: usize,
+) -> Vec<pcr_gpu::agent::Stats> {
     let replay = filled(b, &cfg, 8, 11);
     let mut agent = Agent::new(b, cfg).unwrap();
     let mut out = Vec::new();
@@ -122,7 +126,7 @@ fn fixed_batch<B: Ops>(b: &mut B, cfg: AgentConfig, updates: usize) -> Vec<pcr_g
     out
 }
 
-fn check_falls(what: &str, st: &[pcr_gpu::agent::Stats], aux: AuxLoss) {
+pub fn check_falls(what: &str, st: &[pcr_gpu::agent::Stats], aux: AuxLoss) {
     let (a, z) = (st[0], st[st.len() - 1]);
     assert!(
         z.critic_loss < 0.5 * a.critic_loss,
@@ -178,7 +182,7 @@ fn assert_close(what: &str, got: &[f32], want: &[f32], tol: f32) {
 }
 
 /// `updates` updates from the same start on both backends: losses, gradients and parameters agree.
-fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, what: &str) {
+pub fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, what: &str) {
     let aux = cfg.algo;
     let len = cfg.batch.max(8);
     let mut c = CpuBackend::new();
@@ -401,6 +405,14 @@ fn fd_check(
 #[test]
 fn agent_gradients_match_finite_differences() {
     for aux in [&PCR, &PCR_CONTRASTIVE] {
+        check_fd(aux);
+    }
+}
+
+/// Each loss of `aux`'s agent (critic, actor, and its auxiliary loss if it has one) against central
+/// differences, on a small crop agent at a generic point.
+pub fn check_fd(aux: AuxLoss) {
+    {
         let mut b = CpuBackend::new();
         // Big enough that the LayerNorms see features with some spread (with 16 mostly-zero
         // features a LayerNorm's 1/std is ~300 and central differences do not converge), and
@@ -413,7 +425,9 @@ fn agent_gradients_match_finite_differences() {
         };
         let mut cfg = tiny(obs, aux, 3);
         cfg.filters = 8;
-        cfg.weights[1] = 0.7; // lambda_cons
+        if let Some(w) = cfg.weights.get_mut(1) {
+            *w = 0.7; // lambda_cons
+        }
         let replay = filled(&mut b, &cfg, 6, 9);
         let mut agent = Agent::new(&mut b, cfg).unwrap();
         // A generic point: the init's zero biases sit on ReLU kinks wherever a patch is all
@@ -424,7 +438,7 @@ fn agent_gradients_match_finite_differences() {
             agent.critic_target.set.params,
             agent.actor.set.params,
         ];
-        sets.push(agent.aux_set().unwrap().params);
+        sets.extend(agent.aux_set().map(|s| s.params));
         for p in sets {
             let v: Vec<f32> = b
                 .read(p.view())
@@ -434,11 +448,12 @@ fn agent_gradients_match_finite_differences() {
                 .collect();
             b.write(p.view(), &v).unwrap();
         }
-        for (part, name) in [
+        let parts = [
             (Part::Critic, "critic"),
             (Part::Actor, "actor"),
             (Part::Aux, "aux"),
-        ] {
+        ];
+        for (part, name) in parts.into_iter().take(2 + aux.aux.is_some() as usize) {
             agent.testing().freeze_targets = false;
             agent.loss_grads(&mut b, &replay, part).unwrap();
             agent.testing().freeze_targets = true;

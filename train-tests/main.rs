@@ -8,3 +8,4 @@ mod replay;
 mod run;
 #[path = "../test-support/mod.rs"]
 mod support;
+mod views;

@@ -139,15 +139,16 @@ impl Critic {
     }
 
     /// The parameter gradients of the last forward (at the full batch) from `dq()`, through both
-    /// heads and the encoder (down to the convs unless it ran detached).
-    pub fn backward<B: Ops + ?Sized>(&mut self, b: &mut B) -> Result<()> {
+    /// heads and the encoder (down to the convs unless it ran detached); `acc` adds them to the
+    /// gradients already there.
+    pub fn backward<B: Ops + ?Sized>(&mut self, b: &mut B, acc: bool) -> Result<()> {
         let (f, a, n) = (self.f, self.a, self.n);
         let Grads { dq1, dq2, dz } = *self.grads();
         let heads = &mut [&mut self.q1, &mut self.q2];
-        let d = Mlp::backward_all(b, heads, &[dq1, dq2], Some(false), true)?;
+        let d = Mlp::backward_all(b, heads, &[dq1, dq2], Some(acc), true)?;
         b.split(d[0], Some(dz), None, Cols { n, fa: f, fb: a }, false)?;
         b.split(d[1], Some(dz), None, Cols { n, fa: f, fb: a }, true)?;
-        self.enc.backward(b, dz, false)
+        self.enc.backward(b, dz, acc)
     }
 
     /// dL/da into `da` from `dq()`, parameter gradients untouched (the actor loss's path).

@@ -147,6 +147,12 @@ pub trait Backend {
     fn alloc_f32(&mut self, len: usize) -> Result<Buf> {
         self.alloc(len, DType::F32)
     }
+    /// An f32 buffer of zeros (gradients, moments, accumulators).
+    fn zeros(&mut self, len: usize) -> Result<Buf> {
+        let x = self.alloc_f32(len)?;
+        self.fill(x.view(), 0.0)?;
+        Ok(x)
+    }
     /// Allocates and uploads.
     fn upload(&mut self, data: &[f32]) -> Result<Buf> {
         let b = self.alloc(data.len(), DType::F32)?;

@@ -18,6 +18,17 @@ pub mod stream {
     pub const ACT: u32 = 18;
     /// The uniform warm-up actions.
     pub const RANDOM_ACTION: u32 = 20;
+    /// The offsets of a batch's extra views: view `v` (1 <= v < MAX_VIEWS) of the observations
+    /// takes stream `VIEW_OBS + v`, of the next observations `VIEW_NEXT + v`; the positive view
+    /// (an independent augmentation of each observation) takes `POSITIVE`.
+    pub const VIEW_OBS: u32 = 32;
+    pub const VIEW_NEXT: u32 = 40;
+    pub const POSITIVE: u32 = 48;
+    /// The policy's noise on next-observation view `v >= 1` of the TD target: `VIEW_NEXT_POLICY + v`
+    /// (view 0 takes `NEXT_POLICY`).
+    pub const VIEW_NEXT_POLICY: u32 = 56;
+    /// The most views of the observations or of the next observations a batch may draw.
+    pub const MAX_VIEWS: usize = 8;
 }
 
 /// The PCG output hash (the RXS-M-XS permutation of one LCG step), wrapping u32 arithmetic:

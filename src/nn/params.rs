@@ -231,12 +231,7 @@ impl ParamSet {
         let n = spec.total();
         let params = b.alloc_f32(n)?;
         b.write(params.view(), values)?;
-        let mut zeroed = || -> Result<Buf> {
-            let x = b.alloc_f32(n)?;
-            b.fill(x.view(), 0.0)?;
-            Ok(x)
-        };
-        let (grads, adam_m, adam_v) = (zeroed()?, zeroed()?, zeroed()?);
+        let (grads, adam_m, adam_v) = (b.zeros(n)?, b.zeros(n)?, b.zeros(n)?);
         Ok(Self {
             spec,
             params,

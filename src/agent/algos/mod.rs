@@ -134,6 +134,10 @@ pub struct AuxBatch {
     /// observations (centre views or augmented, as the config says), no gradient.
     pub zbar_t: View,
     pub zbar_next: View,
+    /// The target encoder's features of the positive view (an augmentation of each observation
+    /// independent of the one `z` sees), no gradient; `Some` when the variant declares
+    /// `views.positive`.
+    pub zbar_pos: Option<View>,
     /// The batch's actions `a_t`.
     pub act: View,
     /// One slot per term of the variant, in [`Algorithm::terms`]' order: where the loss writes

@@ -1,19 +1,32 @@
-//! The batch an update draws: indices and augmented views on the device, from the counter-based streams.
+//! The batch an update draws: indices and augmented views on the device, from the counter-based
+//! streams, as many views as the variant declares ([`Views`]).
 use super::*;
 
 /// Batch buffers: the draw and its augmented observations.
 pub(super) struct Batch {
+    /// The views drawn: the variant's, or one of each for state observations (which are not
+    /// augmented, so further views would be copies).
+    pub(super) views: Views,
     pub(super) idx_both: Buf,
     pub(super) offs_obs: Buf,
     pub(super) offs_next: Buf,
     pub(super) offs_center: Buf,
+    /// The offsets of the views after the first: observation views 1..M, next-observation views
+    /// 1..K, then the positive view, 2n words each.
+    offs_extra: Option<Buf>,
     pub(super) act: View,
     pub(super) rew: View,
     pub(super) not_done: View,
-    /// `[augmented obs; augmented next obs]`.
-    pub(super) aug_both: Buf,
+    /// `[obs views 0..M; next obs views 0..K]`, n rows each (M = K = 1: `[obs; next obs]`).
+    pub(super) aug: Buf,
     /// The same as centre views, when the aux loss's targets see those.
     pub(super) center_both: Option<Buf>,
+    /// The positive view, when the variant declares one.
+    pub(super) positive: Option<Buf>,
+    /// The TD target of each next view, when there are K > 1 (their mean is the target).
+    pub(super) ys: Option<View>,
+    /// The two squared errors of one further observation view, when there are M > 1.
+    pub(super) mse: Option<View>,
 }
 
 impl Batch {
@@ -22,29 +35,62 @@ impl Batch {
         let c = cfg.obs.center_offset();
         let not_done = alloc(b, n)?;
         b.fill(not_done, 1.0)?;
-        let needs_center = cfg.algo.aux.is_some()
-            && cfg.target_center
-            && matches!(cfg.obs, ObsSpec::Pixels { .. });
+        let pixels = matches!(cfg.obs, ObsSpec::Pixels { .. });
+        let needs_center = cfg.algo.aux.is_some() && cfg.target_center && pixels;
+        let views = match pixels {
+            true => cfg.algo.views,
+            false => Views {
+                obs: 1,
+                next: 1,
+                positive: cfg.algo.views.positive,
+            },
+        };
+        let extra = views.obs - 1 + views.next - 1 + views.positive as usize;
+        let rows = |b: &mut B, k: usize| b.alloc_f32(k * n * in_len);
         Ok(Self {
             idx_both: alloc_u32(b, 2 * n * stack)?,
             offs_obs: alloc_u32(b, 2 * n)?,
             offs_next: alloc_u32(b, 2 * n)?,
             offs_center: b.upload_u32(&vec![c; 4 * n])?,
+            offs_extra: match extra {
+                0 => None,
+                k => Some(alloc_u32(b, 2 * n * k)?),
+            },
             act: alloc(b, n * cfg.action_dim)?,
             rew: alloc(b, n)?,
             not_done,
-            aug_both: b.alloc_f32(2 * n * in_len)?,
+            aug: rows(b, views.obs + views.next)?,
             center_both: match needs_center {
-                true => Some(b.alloc_f32(2 * n * in_len)?),
+                true => Some(rows(b, 2)?),
                 false => None,
             },
+            positive: match views.positive {
+                true => Some(rows(b, 1)?),
+                false => None,
+            },
+            ys: match views.next {
+                1 => None,
+                k => Some(alloc(b, k * n)?),
+            },
+            mse: match views.obs {
+                1 => None,
+                _ => Some(alloc(b, 2)?),
+            },
+            views,
         })
     }
 
-    /// Rows `0..n` (observations) or `n..2n` (next observations) of `aug_both`.
-    pub(super) fn obs(&self, n: usize, in_len: usize, next: bool) -> View {
-        self.aug_both
-            .slice(if next { n * in_len } else { 0 }, n * in_len)
+    /// Observation view `v` (`next`: next-observation view `v`) of `aug`, n rows.
+    pub(super) fn view(&self, n: usize, in_len: usize, next: bool, v: usize) -> View {
+        let row = if next { self.views.obs + v } else { v };
+        self.aug.slice(row * n * in_len, n * in_len)
+    }
+
+    /// The offsets of extra view `k` (0-based over observation views 1..M, next views 1..K,
+    /// positive).
+    fn extra_offsets(&self, n: usize, k: usize) -> View {
+        let offs = self.offs_extra.expect("no extra views");
+        offs.slice(2 * n * k, 2 * n)
     }
 }
 
@@ -64,8 +110,8 @@ impl Agent {
         b.write(self.clock_f32.view(), &bias)
     }
 
-    /// Draws the batch (indices, offsets, actions, rewards) and builds its observations:
-    /// `aug_both` = [augmented obs; augmented next obs], and the centre views when needed.
+    /// Draws the batch (indices, offsets, actions, rewards) and builds its observations: the
+    /// views of `aug`, the centre views and the positive view when needed.
     pub(super) fn draw_batch<B: Ops>(&mut self, b: &mut B, replay: &Replay) -> Result<()> {
         let n = self.cfg.batch;
         let stack = self.cfg.obs.stack();
@@ -112,27 +158,62 @@ impl Agent {
                 };
                 let fr = replay.frames();
                 let in_len = self.enc_cfg.input_len();
-                b.augment(fr, idx_obs, bt.offs_obs.view(), bt.obs(n, in_len, false), s)?;
-                b.augment(
-                    fr,
-                    idx_next,
-                    bt.offs_next.view(),
-                    bt.obs(n, in_len, true),
-                    s,
-                )?;
+                let view = |next, v| bt.view(n, in_len, next, v);
+                b.augment(fr, idx_obs, bt.offs_obs.view(), view(false, 0), s)?;
+                b.augment(fr, idx_next, bt.offs_next.view(), view(true, 0), s)?;
+                self.draw_extra_views(b, fr, (idx_obs, idx_next), s, same)?;
+                let bt = &self.batch;
                 if let Some(c) = bt.center_both {
                     let s2 = AugmentShape { n: 2 * n, ..s };
                     b.augment(fr, bt.idx_both.view(), bt.offs_center.view(), c.view(), s2)?;
                 }
             }
             ObsSpec::State { dim } => {
-                b.gather_rows(
-                    replay.chunks[0],
-                    bt.idx_both.view(),
-                    bt.aug_both.view(),
-                    dim,
-                )?;
+                let both = bt.aug.slice(0, 2 * n * dim);
+                b.gather_rows(replay.chunks[0], bt.idx_both.view(), both, dim)?;
+                if let Some(p) = bt.positive {
+                    b.copy(both.slice(0, n * dim), p.view())?;
+                }
             }
+        }
+        Ok(())
+    }
+
+    /// The pixel views after the first of each kind: each with offsets of its own stream (a next
+    /// view under translate takes the observation view's of the same index, as view 0 does), and
+    /// the positive view.
+    fn draw_extra_views<B: Ops>(
+        &self,
+        b: &mut B,
+        fr: FrameChunks,
+        (idx_obs, idx_next): (View, View),
+        s: AugmentShape,
+        same: bool,
+    ) -> Result<()> {
+        let bt = &self.batch;
+        let (n, in_len) = (self.cfg.batch, self.enc_cfg.input_len());
+        let views = bt.views;
+        let key = self.clock.slice(0, 2);
+        let range = self.cfg.obs.max_offset() + 1;
+        let obs_offs = |v: usize| bt.extra_offsets(n, v - 1);
+        for v in 1..views.obs {
+            b.randint(key, stream::VIEW_OBS + v as u32, obs_offs(v), range)?;
+            b.augment(fr, idx_obs, obs_offs(v), bt.view(n, in_len, false, v), s)?;
+        }
+        for v in 1..views.next {
+            let offs = if same && v < views.obs {
+                obs_offs(v)
+            } else {
+                let o = bt.extra_offsets(n, views.obs - 1 + v - 1);
+                b.randint(key, stream::VIEW_NEXT + v as u32, o, range)?;
+                o
+            };
+            b.augment(fr, idx_next, offs, bt.view(n, in_len, true, v), s)?;
+        }
+        if let Some(p) = bt.positive {
+            let o = bt.extra_offsets(n, views.obs - 1 + views.next - 1);
+            b.randint(key, stream::POSITIVE, o, range)?;
+            b.augment(fr, idx_obs, o, p.view(), s)?;
         }
         Ok(())
     }
@@ -151,13 +232,22 @@ impl Agent {
         Ok((b.read(self.obs_view())?, b.read(self.next_view())?))
     }
 
+    /// Observation view 0: the one the actor, the aux loss and the first critic term see.
     pub(super) fn obs_view(&self) -> View {
-        self.batch
-            .obs(self.cfg.batch, self.enc_cfg.input_len(), false)
+        self.obs_views(0)
+    }
+
+    pub(super) fn obs_views(&self, v: usize) -> View {
+        let (n, in_len) = (self.cfg.batch, self.enc_cfg.input_len());
+        self.batch.view(n, in_len, false, v)
     }
 
     pub(super) fn next_view(&self) -> View {
-        self.batch
-            .obs(self.cfg.batch, self.enc_cfg.input_len(), true)
+        self.next_views(0)
+    }
+
+    pub(super) fn next_views(&self, v: usize) -> View {
+        let (n, in_len) = (self.cfg.batch, self.enc_cfg.input_len());
+        self.batch.view(n, in_len, true, v)
     }
 }

@@ -18,6 +18,7 @@ use crate::Result;
 
 mod act;
 mod batch;
+mod critic_step;
 mod state;
 mod stats;
 
@@ -88,6 +89,8 @@ struct AuxStep {
     loss: Box<dyn AuxiliaryLoss>,
     enc_m: Buf,
     enc_v: Buf,
+    /// The target encoder's features of the positive view, when the variant draws one.
+    zbar_pos: Option<View>,
 }
 
 pub struct Agent {
@@ -136,21 +139,24 @@ fn alloc_u32<B: Ops>(b: &mut B, len: usize) -> Result<Buf> {
     b.alloc(len, DType::U32)
 }
 
-fn zeroed<B: Ops>(b: &mut B, len: usize) -> Result<Buf> {
-    let x = b.alloc_f32(len)?;
-    b.fill(x.view(), 0.0)?;
-    Ok(x)
-}
-
 /// What this agent can build: one augmented view of each observation and next observation, and
 /// a weight for each of the variant's terms.
 fn check_config(cfg: &AgentConfig) -> Result<()> {
     let algo = cfg.algo;
-    if algo.views != Views::ONE {
+    let v = algo.views;
+    let most = stream::MAX_VIEWS;
+    if !(1..=most).contains(&v.obs) || !(1..=most).contains(&v.next) {
         return Err(Error::Config(format!(
-            "variant {} asks for {:?}; the agent draws one augmented view of each observation and \
-             next observation (docs/design.md#adding-an-algorithm)",
-            algo.name, algo.views
+            "variant {}: {} observation and {} next-observation views; each must be in 1..={most}",
+            algo.name, v.obs, v.next
+        )));
+    }
+    let pixels = matches!(cfg.obs, ObsSpec::Pixels { .. });
+    if v.obs > 1 && algo.aux.is_some() && !cfg.target_center && pixels {
+        return Err(Error::Config(format!(
+            "variant {}: an auxiliary loss on augmented targets with {} observation views; use \
+             target_view = center",
+            algo.name, v.obs
         )));
     }
     if algo.terms.len() > MAX_TERMS || cfg.weights.len() != algo.terms.len() {
@@ -225,8 +231,12 @@ impl Agent {
         let aux = match cfg.algo.aux {
             Some(build) => Some(AuxStep {
                 loss: build(b, &cfg, seed + 3)?,
-                enc_m: zeroed(b, enc_range.len)?,
-                enc_v: zeroed(b, enc_range.len)?,
+                enc_m: b.zeros(enc_range.len)?,
+                enc_v: b.zeros(enc_range.len)?,
+                zbar_pos: match cfg.algo.views.positive {
+                    true => Some(alloc(b, n * cfg.feature_dim)?),
+                    false => None,
+                },
             }),
             None => None,
         };
@@ -239,7 +249,7 @@ impl Agent {
             dqmin: alloc(b, n)?,
             dlogp: alloc(b, n)?,
             da: alloc(b, n * a)?,
-            stats: zeroed(b, n_stats)?,
+            stats: b.zeros(n_stats)?,
             enc_cfg,
             critic,
             critic_target,
@@ -298,43 +308,6 @@ impl Agent {
         b.copy(self.stats.view(), self.out.slice(a, self.n_stats()))?;
         self.pending = Some(self.updates - 1);
         Ok(())
-    }
-
-    /// Critic loss gradients into the critic's grads (convs included):
-    /// `(Q1(s, a) - y)^2 + (Q2(s, a) - y)^2`, `y = r + gamma (min Q'(s', a') - alpha log pi(a'|s'))`
-    /// with `a' ~ pi(s')`.
-    fn critic_grads<B: Ops>(&mut self, b: &mut B) -> Result<()> {
-        let n = self.cfg.batch;
-        let (obs, next) = (self.obs_view(), self.next_view());
-        let bt = &self.batch;
-        if !self.testing.freeze_targets {
-            let key = (self.clock.slice(0, 2), stream::NEXT_POLICY);
-            self.actor.sample(b, next, key, None)?;
-            let (t1, t2) = self.critic_target.forward(b, next, self.actor.a, n, true)?;
-            b.td_target(TdTarget {
-                r: bt.rew,
-                not_done: bt.not_done,
-                q1: t1,
-                q2: t2,
-                logp: self.actor.logp,
-                log_alpha: self.log_alpha.params.view(),
-                y: self.y,
-                discount: self.cfg.discount,
-            })?;
-        }
-        let (q1, q2) = self.critic.forward(b, obs, bt.act, n, false)?;
-        let (dq1, dq2) = self.critic.dq();
-        let st = self.stats;
-        b.mse_fwd(q1, self.y, st.slice(S_Q1, 1))?;
-        b.mse_fwd(q2, self.y, st.slice(S_Q2, 1))?;
-        b.mse_bwd(q1, self.y, 1.0, dq1, false)?;
-        b.mse_bwd(q2, self.y, 1.0, dq2, false)?;
-        self.critic.backward(b)
-    }
-
-    fn critic_step<B: Ops>(&mut self, b: &mut B) -> Result<()> {
-        self.critic_grads(b)?;
-        self.opt.critic.step(b, &self.critic.set)
     }
 
     /// Actor loss gradients into the actor's grads (fc, LayerNorm, trunk) and the temperature
@@ -403,11 +376,26 @@ impl Agent {
     fn aux_grads<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         let (n, f) = (self.cfg.batch, self.cfg.feature_dim);
         let obs = self.obs_view();
+        let in_len = self.enc_cfg.input_len();
         let both = match self.batch.center_both {
             Some(c) => c.view(),
-            None => self.batch.aug_both.view(),
+            // Observation and next-observation view 0, adjacent when M = 1 (`check_config`).
+            None => self.batch.aug.slice(0, 2 * n * in_len),
         };
         let frozen = self.testing.freeze_targets;
+        let aux = self.aux.as_ref().expect("aux step without an aux loss");
+        let zbar_pos = match (self.batch.positive, aux.zbar_pos) {
+            (Some(p), Some(out)) => {
+                if !frozen {
+                    // Encoded first and copied out: the targets' forward below reuses the
+                    // encoder's output buffer.
+                    let zp = self.critic_target.encode(b, p.view(), n, true)?;
+                    b.copy(zp, out)?;
+                }
+                Some(out)
+            }
+            _ => None,
+        };
         // Targets: zbar_t, zbar_{t+1} from the target encoder, no gradient; they stay in the
         // target encoder's output until its next forward.
         let zbar = if frozen {
@@ -425,6 +413,7 @@ impl Agent {
             z,
             zbar_t: zbar.slice(0, n * f),
             zbar_next: zbar.slice(n * f, n * f),
+            zbar_pos,
             act: self.batch.act,
             stats: self.stats.slice(S_TERMS, self.cfg.algo.terms.len()),
             frozen_targets: frozen,

@@ -421,10 +421,7 @@ impl RlOps for CpuBackend {
 
     fn randn(&mut self, key: View, stream: u32, out: View) -> Result<()> {
         check_randn(key, out)?;
-        let (seed, counter) = match *self.u(key)? {
-            [seed, counter] => (seed, counter),
-            _ => unreachable!("check_key: 2 words"),
-        };
+        let (seed, counter) = self.key2(key)?;
         self.with_out(out, |_, o| {
             randn(seed, counter, stream, o);
             Ok(())
@@ -433,10 +430,7 @@ impl RlOps for CpuBackend {
 
     fn randint(&mut self, key: View, stream: u32, out: View, range: u32) -> Result<()> {
         check_randint(key, out, range)?;
-        let (seed, counter) = match *self.u(key)? {
-            [seed, counter] => (seed, counter),
-            _ => unreachable!("check_key: 2 words"),
-        };
+        let (seed, counter) = self.key2(key)?;
         let mut o = vec![0; out.len];
         randint(seed, counter, stream, &mut o, range);
         self.store_u32(out, &o)
@@ -463,5 +457,15 @@ impl RlOps for CpuBackend {
             );
             Ok(())
         })
+    }
+}
+
+impl CpuBackend {
+    /// A checked two-word draw key (`[seed, counter]`).
+    fn key2(&self, key: View) -> Result<(u32, u32)> {
+        match *self.u(key)? {
+            [seed, counter] => Ok((seed, counter)),
+            _ => unreachable!("check_key: 2 words"),
+        }
     }
 }

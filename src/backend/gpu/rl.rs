@@ -425,44 +425,14 @@ impl RlOps for GpuBackend {
         check_randn(key, out)?;
         // Draws 2j and 2j + 1 are u32.
         fits_u32("randn", "2 x elements", 2 * out.len)?;
-        let p = SampleParams {
-            key_off: key.off as u32,
-            stream,
-            len: out.len as u32,
-            y_out: out.off as u32,
-            ..Default::default()
-        };
-        // randn reads nothing; sample.wgsl's input slots take the backend's scratch buffer.
-        let dummy = self.scratch(1)?;
-        let g = self.groups_1d(out.len);
-        self.dispatch(
-            Kernel::Randn,
-            bytemuck::bytes_of(&p),
-            &[key.buf, dummy, dummy, dummy, out.buf],
-            g,
-        )
+        self.elementwise_draw(Kernel::Randn, key, stream, out, 0)
     }
 
     fn randint(&mut self, key: View, stream: u32, out: View, range: u32) -> Result<()> {
         check_randint(key, out, range)?;
         fits_u32("randint", "elements", out.len)?;
-        let p = SampleParams {
-            key_off: key.off as u32,
-            stream,
-            len: out.len as u32,
-            y_out: out.off as u32,
-            // The shader takes max_off = range - 1, as the batch's offsets do.
-            max_off: range - 1,
-            ..Default::default()
-        };
-        let dummy = self.scratch(1)?;
-        let g = self.groups_1d(out.len);
-        self.dispatch(
-            Kernel::Randint,
-            bytemuck::bytes_of(&p),
-            &[key.buf, dummy, dummy, dummy, out.buf],
-            g,
-        )
+        // The shader takes max_off = range - 1, as the batch's offsets do.
+        self.elementwise_draw(Kernel::Randint, key, stream, out, range - 1)
     }
 
     fn temperature(&mut self, p: Temperature) -> Result<()> {
@@ -496,5 +466,35 @@ impl RlOps for GpuBackend {
             )?;
         }
         Ok(())
+    }
+}
+
+impl GpuBackend {
+    /// One of sample.wgsl's per-element draws (randn, randint) into `out`, one invocation each.
+    fn elementwise_draw(
+        &mut self,
+        kernel: Kernel,
+        key: View,
+        stream: u32,
+        out: View,
+        max_off: u32,
+    ) -> Result<()> {
+        let p = SampleParams {
+            key_off: key.off as u32,
+            stream,
+            len: out.len as u32,
+            y_out: out.off as u32,
+            max_off,
+            ..Default::default()
+        };
+        // These read nothing; sample.wgsl's input slots take the backend's scratch buffer.
+        let dummy = self.scratch(1)?;
+        let g = self.groups_1d(out.len);
+        self.dispatch(
+            kernel,
+            bytemuck::bytes_of(&p),
+            &[key.buf, dummy, dummy, dummy, out.buf],
+            g,
+        )
     }
 }
