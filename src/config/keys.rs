@@ -358,9 +358,11 @@ impl Config {
                 self.lr = t.lr;
                 self.encoder_lr = t.lr;
                 self.augmentation = t.augmentation;
+                self.rederive_variant_preset(&before)?;
             }
             "variant" if self.variant != before.variant => {
                 self.reset_weights();
+                self.rederive_variant_preset(&before)?;
             }
             "seed" if before.eval_seed == before.seed.wrapping_add(EVAL_SEED_OFFSET) => {
                 self.eval_seed = self.seed.wrapping_add(EVAL_SEED_OFFSET);

@@ -11,7 +11,9 @@
 //!   identity keys come first, and a key comes before the keys derived from it.
 //! - Setting `task` to a different task re-applies that task's preset keys (`action_repeat`, `lr`,
 //!   `encoder_lr`, `augmentation`); setting `variant` to a different variant re-applies its lambdas
-//!   (`lambda_pred`, `lambda_cons`). Later keys of the same layer, and later layers, override them.
+//!   (`lambda_pred`, `lambda_cons`). Either change also re-derives every key the variant's own
+//!   preset (`Algorithm::preset`) names, for the old pair or the new. Later keys of the same
+//!   layer, and later layers, override them.
 //! - Derived defaults follow their source while they still equal the value derived from it:
 //!   `encoder_lr` follows `lr`, `aux_hidden_dim` follows `hidden_dim`, `eval_seed` follows `seed`
 //!   (`seed + EVAL_SEED_OFFSET`). Set the derived key explicitly to decouple it.

@@ -41,7 +41,7 @@ impl Config {
         let [lambda_pred, lambda_cons] = variant.default_weights();
         let hidden_dim = 1024;
         let seed = 1; // `train --seed`'s default (README, Command line)
-        Ok(Config {
+        let mut c = Config {
             task: task.to_owned(),
             variant,
             seed,
@@ -84,6 +84,50 @@ impl Config {
             checkpoint_keep: 2,
             tensorboard: true,
             eval_video: false,
-        })
+        };
+        c.apply_variant_preset().map_err(Error::Config)?;
+        Ok(c)
     }
+
+    /// The variant's own preset values for the task ([`crate::agent::algos::Preset`]).
+    fn apply_variant_preset(&mut self) -> std::result::Result<(), String> {
+        let variant = self.variant;
+        for &(key, text) in (variant.algo().preset)(&self.task) {
+            let v = toml_value(text).map_err(|e| format!("variant {variant}'s preset: {e}"))?;
+            self.set_key(key, &v)
+                .map_err(|e| format!("variant {variant}'s preset: {e}"))?;
+        }
+        Ok(())
+    }
+
+    /// After the task or the variant changed in a layer: every key the variant's preset set
+    /// before or sets now gets the value a fresh preset of (task, variant) gives it.
+    pub(super) fn rederive_variant_preset(
+        &mut self,
+        before: &Config,
+    ) -> std::result::Result<(), String> {
+        let old = (before.variant.algo().preset)(&before.task);
+        let new = (self.variant.algo().preset)(&self.task);
+        if old.is_empty() && new.is_empty() {
+            return Ok(());
+        }
+        let fresh =
+            Config::preset(&self.task, self.variant, self.obs).map_err(|e| e.to_string())?;
+        let table = toml::Table::try_from(&fresh).map_err(|e| e.to_string())?;
+        // Through the setter, so keys derived from these follow them as in the fresh preset.
+        for (key, _) in old.iter().chain(new) {
+            if let Some(v) = table.get(*key) {
+                self.set_key(key, v)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One TOML value written as text (`1e-3`, `"crop"`, `true`).
+fn toml_value(text: &str) -> std::result::Result<toml::Value, String> {
+    let t: toml::Table = format!("v = {text}")
+        .parse()
+        .map_err(|e| format!("{text:?} is not a TOML value: {e}"))?;
+    Ok(t["v"].clone())
 }

@@ -413,3 +413,50 @@ fn load_run_missing_key_is_named() {
         "{gone}"
     );
 }
+
+/// A variant's own preset: applied over the task's (derived keys follow), and re-derived when a
+/// layer changes the task, so a key it sets for one task only goes back to the task's value.
+#[test]
+fn a_variant_preset_applies_over_the_task_and_follows_a_task_change() {
+    const WITH_PRESET: Algorithm = Algorithm {
+        name: "preset-test",
+        preset: |task| match task {
+            "cheetah-run" => &[("lr", "5e-4"), ("batch_size", "128")],
+            _ => &[("batch_size", "128"), ("augmentation", "\"crop\"")],
+        },
+        ..crate::agent::algos::rad::RAD
+    };
+    let v = Variant::of(&WITH_PRESET);
+    let c = Config::preset("cartpole-swingup", v, ObsKind::Pixels).unwrap();
+    let task = pcr("cartpole-swingup");
+    assert_eq!(
+        (c.batch_size, c.lr, c.action_repeat),
+        (128, task.lr, task.action_repeat)
+    );
+    assert_eq!(c.augmentation, Augmentation::Crop);
+    let c = Config::preset("cheetah-run", v, ObsKind::Pixels).unwrap();
+    assert_eq!((c.batch_size, c.lr, c.encoder_lr), (128, 5e-4, 5e-4));
+    assert_eq!(c.augmentation, pcr("cheetah-run").augmentation);
+    let mut c = Config::preset("walker-walk", v, ObsKind::Pixels).unwrap();
+    c.apply_set("task=cheetah-run").unwrap();
+    assert_eq!((c.lr, c.encoder_lr, c.batch_size), (5e-4, 5e-4, 128));
+    c.apply_set("task=cartpole-swingup").unwrap();
+    assert_eq!((c.lr, c.batch_size), (task.lr, 128));
+    assert_eq!(c.augmentation, Augmentation::Crop);
+    // A layer's own value wins over the preset's, whatever the order of its lines.
+    c.apply_toml("batch_size = 64\ntask = \"cheetah-run\"\n", "t.toml")
+        .unwrap();
+    assert_eq!((c.lr, c.batch_size), (5e-4, 64));
+    // A preset with a bad value names the variant.
+    const BAD: Algorithm = Algorithm {
+        name: "bad-preset",
+        preset: |_| &[("batch_size", "0")],
+        ..crate::agent::algos::rad::RAD
+    };
+    let m = err(Config::preset(
+        "cartpole-swingup",
+        Variant::of(&BAD),
+        ObsKind::Pixels,
+    ));
+    assert!(m.contains("bad-preset") && m.contains("batch_size"), "{m}");
+}

@@ -22,6 +22,12 @@ impl Variant {
         self.0.name
     }
 
+    /// The variant of an algorithm outside the registry (a test's, or one being written): it
+    /// builds and trains, but a config file cannot name it.
+    pub const fn of(algo: &'static Algorithm) -> Variant {
+        Variant(algo)
+    }
+
     /// Its algorithm: views, terms, auxiliary loss, report style.
     pub fn algo(self) -> &'static Algorithm {
         self.0

@@ -27,6 +27,11 @@ pub const ALGORITHMS: &[&Algorithm] = &[
 /// the seed.
 pub type BuildLoss = fn(&mut dyn Ops, &AgentConfig, u64) -> Result<Box<dyn AuxiliaryLoss>>;
 
+/// The keys a variant's preset sets on top of the task's, for `task`, each as a TOML value
+/// (`("lr", "1e-3")`). The config applies them through the setter its layers use (so derived keys
+/// follow, and the range checks run), after the task's preset and before any layer.
+pub type Preset = fn(task: &str) -> &'static [(&'static str, &'static str)];
+
 /// (mean, standard deviation) as a paper prints them.
 pub type MeanStd = (f64, f64);
 
@@ -39,6 +44,8 @@ pub struct Algorithm {
     pub name: &'static str,
     /// What each update's batch holds.
     pub views: Views,
+    /// Its own preset values (beyond its terms' weights), per task.
+    pub preset: Preset,
     /// The auxiliary loss's terms, in the order its statistics slots, logs and reports list them.
     pub terms: &'static [Term],
     /// The auxiliary loss, stepped after the critic and the actor (docs/algorithm.md#update-order);

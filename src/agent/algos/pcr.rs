@@ -27,6 +27,7 @@ const CONS: Term = Term {
 pub const PCR: Algorithm = Algorithm {
     name: "pcr",
     views: Views::ONE,
+    preset: |_| &[],
     terms: &[PRED, CONS],
     aux: Some(|b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, ConsKind::Cosine)?))),
     flops: |cfg| flops(cfg, ConsKind::Cosine),
@@ -42,6 +43,7 @@ pub const PCR: Algorithm = Algorithm {
 pub const PCR_NO_CONS: Algorithm = Algorithm {
     name: "pcr-no-cons",
     views: Views::ONE,
+    preset: |_| &[],
     terms: &[PRED],
     aux: Some(|b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, ConsKind::None)?))),
     flops: |cfg| flops(cfg, ConsKind::None),

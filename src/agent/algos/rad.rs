@@ -6,6 +6,7 @@ use super::{Algorithm, Style, Views};
 pub const RAD: Algorithm = Algorithm {
     name: "rad",
     views: Views::ONE,
+    preset: |_| &[],
     terms: &[],
     aux: None,
     flops: |_| 0.0,
