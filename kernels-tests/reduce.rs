@@ -40,30 +40,13 @@ fn sum_axes_cases(cases: &[(usize, usize, usize)], splits: Option<usize>) {
             } else {
                 out2(&mut c, &mut g, m)
             };
-            c.sum_axes(
-                xc.view(),
-                yc.view(),
-                Axes {
-                    outer: o,
-                    mid: m,
-                    inner: inn,
-                },
-                0.5,
-                acc,
-            )
-            .unwrap();
-            g.sum_axes(
-                xg.view(),
-                yg.view(),
-                Axes {
-                    outer: o,
-                    mid: m,
-                    inner: inn,
-                },
-                0.5,
-                acc,
-            )
-            .unwrap();
+            let axes = Axes {
+                outer: o,
+                mid: m,
+                inner: inn,
+            };
+            c.sum_axes(xc.view(), yc.view(), axes, 0.5, acc).unwrap();
+            g.sum_axes(xg.view(), yg.view(), axes, 0.5, acc).unwrap();
             let want = read(&mut c, yc);
             let got = read(&mut *g, yg);
             g.set_reduce_splits(None);

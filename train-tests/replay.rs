@@ -3,7 +3,7 @@
 use pcr_gpu::agent::{Frame, FrameKind, Replay, ReplayShape};
 use pcr_gpu::backend::cpu::CpuBackend;
 use pcr_gpu::backend::{
-    AugmentMode, AugmentShape, Backend, DType, RlOps, SampleBatch, SampleShape,
+    AugmentMode, AugmentShape, Backend, Buf, DType, RlOps, SampleBatch, SampleShape,
 };
 
 const SIDE: usize = 4;
@@ -108,14 +108,6 @@ fn a_drawn_batch_is_the_stacks_of_the_drawn_transitions() {
             .unwrap();
         serial += 1;
     }
-    let u = |b: &mut CpuBackend, len| b.alloc(len, DType::U32).unwrap();
-    let (io, inx, oo, on) = (
-        u(&mut b, n * stack),
-        u(&mut b, n * stack),
-        u(&mut b, 2 * n),
-        u(&mut b, 2 * n),
-    );
-    let (ao, ro) = (b.alloc_f32(n * a).unwrap(), b.alloc_f32(n).unwrap());
     let s = SampleShape {
         n,
         stack,
@@ -123,21 +115,7 @@ fn a_drawn_batch_is_the_stacks_of_the_drawn_transitions() {
         max_off: 0,
         same_offsets: true,
     };
-    let key = b.upload_u32(&[5, 3, r.size() as u32]).unwrap();
-    b.sample_batch(SampleBatch {
-        key: key.view(),
-        table: r.table.view(),
-        actions: r.actions.view(),
-        rewards: r.rewards.view(),
-        idx_obs: io.view(),
-        idx_next: inx.view(),
-        offs_obs: oo.view(),
-        offs_next: on.view(),
-        act_out: ao.view(),
-        rew_out: ro.view(),
-        shape: s,
-    })
-    .unwrap();
+    let [io, inx, oo, on, ao, ro] = sample(&mut b, &r, [5, 3], s);
     let shape = AugmentShape {
         n,
         stack,
@@ -205,29 +183,14 @@ fn fill_big<B: Backend>(b: &mut B, r: &mut Replay, len: usize, ep: usize) {
     }
 }
 
-/// A drawn batch (frame ids, offsets, actions, rewards) and its augmented obs and next obs.
-fn draw<B: Backend + RlOps>(
-    b: &mut B,
-    r: &Replay,
-    n: usize,
-    s: AugmentShape,
-    same: bool,
-) -> (Vec<u32>, Vec<f32>) {
-    let stack = r.stack;
+/// `sample_batch` from `r` with key `[seed, counter, r.size()]` into fresh buffers:
+/// `[idx_obs, idx_next, offs_obs, offs_next, actions, rewards]`.
+fn sample<B: Backend + RlOps>(b: &mut B, r: &Replay, key: [u32; 2], s: SampleShape) -> [Buf; 6] {
     let u = |b: &mut B, len| b.alloc(len, DType::U32).unwrap();
+    let (n, stack) = (s.n, s.stack);
     let (io, inx, oo, on) = (u(b, n * stack), u(b, n * stack), u(b, 2 * n), u(b, 2 * n));
-    let (ao, ro) = (
-        b.alloc_f32(n * r.action_dim).unwrap(),
-        b.alloc_f32(n).unwrap(),
-    );
-    let key = b.upload_u32(&[11, 7, r.size() as u32]).unwrap();
-    let shape = SampleShape {
-        n,
-        stack,
-        a: r.action_dim,
-        max_off: s.max_offset() as u32,
-        same_offsets: same,
-    };
+    let (ao, ro) = (b.alloc_f32(n * s.a).unwrap(), b.alloc_f32(n).unwrap());
+    let key = b.upload_u32(&[key[0], key[1], r.size() as u32]).unwrap();
     b.sample_batch(SampleBatch {
         key: key.view(),
         table: r.table.view(),
@@ -239,9 +202,29 @@ fn draw<B: Backend + RlOps>(
         offs_next: on.view(),
         act_out: ao.view(),
         rew_out: ro.view(),
-        shape,
+        shape: s,
     })
     .unwrap();
+    [io, inx, oo, on, ao, ro]
+}
+
+/// A drawn batch (frame ids, offsets, actions, rewards) and its augmented obs and next obs.
+fn draw<B: Backend + RlOps>(
+    b: &mut B,
+    r: &Replay,
+    n: usize,
+    s: AugmentShape,
+    same: bool,
+) -> (Vec<u32>, Vec<f32>) {
+    let stack = r.stack;
+    let shape = SampleShape {
+        n,
+        stack,
+        a: r.action_dim,
+        max_off: s.max_offset() as u32,
+        same_offsets: same,
+    };
+    let [io, inx, oo, on, ao, ro] = sample(b, r, [11, 7], shape);
     let obs = b.alloc_f32(s.out_len()).unwrap();
     let next = b.alloc_f32(s.out_len()).unwrap();
     b.augment(r.frames(), io.view(), oo.view(), obs.view(), s)

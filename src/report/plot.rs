@@ -14,6 +14,27 @@ fn color(variant: &str) -> RGBColor {
     RGBColor(r, g, b)
 }
 
+/// A white PNG canvas of [`SIZE`] at `path`.
+fn canvas(path: &Path) -> Result<DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>> {
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| out_err(path, e))?;
+    Ok(root)
+}
+
+/// A chart's title, margin and label areas (`y_area` wide on the left) on `root`.
+fn frame<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    title: &str,
+    y_area: u32,
+) -> ChartBuilder<'a, 'b, BitMapBackend<'b>> {
+    let mut c = ChartBuilder::on(root);
+    c.caption(title, ("sans-serif", 24))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(y_area);
+    c
+}
+
 /// The band's fill: the variant's colour at this opacity over white.
 pub const BAND_ALPHA: f64 = 0.2;
 
@@ -163,13 +184,8 @@ pub fn returns(path: &Path, title: &str, task: &str, groups: &[&Group]) -> Resul
     }
     let pad = ((y1 - y0) * 0.05).max(1.0);
     let e = |e| out_err(path, e);
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE).map_err(e)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 24))
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(65)
+    let root = canvas(path)?;
+    let mut chart = frame(&root, title, 65)
         .build_cartesian_2d(0f64..x1 * 1.04, (y0 - pad)..(y1 + pad))
         .map_err(e)?;
     chart
@@ -319,13 +335,8 @@ pub fn aux_losses(path: &Path, title: &str, groups: &[&Group]) -> Result<()> {
     }
     let (y0, y1) = (y0 / 1.5, (y1 * 1.5).max(y0 * 10.0));
     let e = |e| out_err(path, e);
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE).map_err(e)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 24))
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(75)
+    let root = canvas(path)?;
+    let mut chart = frame(&root, title, 75)
         .build_cartesian_2d(0f64..x1 * 1.02, (y0..y1).log_scale())
         .map_err(e)?;
     chart
