@@ -15,9 +15,10 @@ use std::time::Instant;
 ///   (fc dw and dx, conv0 dw only, the others dw and dx);   enc_bwd_head = flat F (the detached actor head)
 ///   q_fwd = (F+A) H + H H + H;  q_bwd = 2 q_fwd;  q_bwd_input = q_fwd
 ///   t_fwd = F H + H H + 2 A H;  t_bwd = 2 t_fwd
-/// critic = B (enc_fwd + t_fwd + enc_fwd + 2 q_fwd + enc_fwd + 2 q_fwd + 2 q_bwd + enc_bwd_full)
+/// critic = B (K (enc_fwd + t_fwd + enc_fwd + 2 q_fwd) + M (enc_fwd + 2 q_fwd + 2 q_bwd + enc_bwd_full))
+///   (K next-observation and M observation views; 1 and 1 for RAD's batch)
 /// actor = B (enc_fwd + t_fwd + enc_fwd + 2 q_fwd + 2 q_bwd_input + t_bwd + enc_bwd_head)
-/// aux = B (2 enc_fwd + enc_fwd + enc_bwd_full) + the loss's own products ([`Algorithm::flops`](crate::agent::Algorithm);
+/// aux = B (2 enc_fwd + enc_fwd [+ enc_fwd of a positive view] + enc_bwd_full) + the loss's own products ([`Algorithm::flops`](crate::agent::Algorithm);
 ///       PCR's: B (2 d_fwd + p_fwd + p_bwd + d_bwd) + [cons head] B (p_fwd + p_bwd) + [InfoNCE]
 ///       3 (B F F + B B F), with d_fwd = (F+A) G + G F, d_bwd = 2 d_fwd, p_fwd = 2 F G, p_bwd = 2 p_fwd)
 /// (benches/torch_reference.py counts the same way.) The count is of the update as specified;
@@ -55,22 +56,19 @@ pub fn update_flops(cfg: &AgentConfig) -> f64 {
     let (q_bwd, q_bwd_input) = (2.0 * q_fwd, q_fwd);
     let t_fwd = f * h + h * h + 2.0 * a * h;
     let t_bwd = 2.0 * t_fwd;
-    let critic = b
-        * (enc_fwd
-            + t_fwd
-            + enc_fwd
-            + 2.0 * q_fwd
-            + enc_fwd
-            + 2.0 * q_fwd
-            + 2.0 * q_bwd
-            + enc_bwd_full);
+    // Per next-observation view the target's policy and target critic; per observation view the
+    // critic's forward and backward.
+    let views = cfg.algo.views;
+    let target = enc_fwd + t_fwd + enc_fwd + 2.0 * q_fwd;
+    let online = enc_fwd + 2.0 * q_fwd + 2.0 * q_bwd + enc_bwd_full;
+    let critic = b * (views.next as f64 * target + views.obs as f64 * online);
     let actor =
         b * (enc_fwd + t_fwd + enc_fwd + 2.0 * q_fwd + 2.0 * q_bwd_input + t_bwd + enc_bwd_head);
     // The aux step's encoder passes (targets of obs and next obs, the online features, their
     // backward); the loss's own products come from its variant.
     let aux_enc = match cfg.algo.aux {
         None => 0.0,
-        Some(_) => b * (3.0 * enc_fwd + enc_bwd_full),
+        Some(_) => b * ((3.0 + f64::from(u8::from(views.positive))) * enc_fwd + enc_bwd_full),
     };
     let aux_loss = (cfg.algo.flops)(cfg);
     2.0 * (critic + actor + aux_enc) + aux_loss
@@ -280,5 +278,34 @@ mod tests {
                 "{v} {batch}/{size}: {got} GFLOP, the torch reference counts {want}"
             );
         }
+    }
+
+    /// Each further view adds its pass: a second observation view the critic's forward and
+    /// backward, a second next view the target's forward.
+    #[test]
+    fn flop_count_follows_the_views() {
+        use crate::agent::{algos::rad::RAD, Algorithm, Views};
+        const OBS2: Algorithm = Algorithm {
+            name: "obs2",
+            views: Views {
+                obs: 2,
+                ..Views::ONE
+            },
+            ..RAD
+        };
+        const NEXT2: Algorithm = Algorithm {
+            name: "next2",
+            views: Views {
+                next: 2,
+                ..Views::ONE
+            },
+            ..RAD
+        };
+        let count = |a: &'static Algorithm| {
+            update_flops(&bench_config(Variant::of(a), 64, 108, 6).unwrap())
+        };
+        let (rad, obs2, next2) = (count(&RAD), count(&OBS2), count(&NEXT2));
+        // The online pass (with its backward) costs more than the target's forward.
+        assert!(obs2 > next2 && next2 > rad, "{rad} {obs2} {next2}");
     }
 }
