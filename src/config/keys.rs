@@ -185,11 +185,13 @@ config_keys!(
     checkpoint_keep,
     tensorboard,
     eval_video,
+    progress_every_s,
 );
 
 /// Keys a run's config.toml may leave out: `adapter`, and the outputs added after runs were
 /// written without them (their defaults apply).
-pub(super) const OPTIONAL_KEYS: &[&str] = &["adapter", "tensorboard", "eval_video"];
+pub(super) const OPTIONAL_KEYS: &[&str] =
+    &["adapter", "tensorboard", "eval_video", "progress_every_s"];
 
 /// Levenshtein distance, for "did you mean".
 pub(super) fn edit_distance(a: &str, b: &str) -> usize {
@@ -420,6 +422,7 @@ impl Config {
             "eval_episodes" => at_least(key, self.eval_episodes, 1),
             "log_every" => at_least(key, self.log_every, 1),
             "checkpoint_every" => at_least(key, self.checkpoint_every, 1),
+            "progress_every_s" => at_least(key, self.progress_every_s, 1),
             "checkpoint_keep" => at_least(key, self.checkpoint_keep, 1),
             "image_size" => at_least(key, self.image_size, 1),
             _ => Ok(()),

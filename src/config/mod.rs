@@ -152,6 +152,8 @@ pub struct Config {
     pub tensorboard: bool,
     /// A GIF of the first episode of each evaluation, DIR/videos/eval-ENVSTEP.gif.
     pub eval_video: bool,
+    /// Seconds between progress lines when stderr is not a terminal (a log, Slurm, nohup).
+    pub progress_every_s: u64,
 }
 
 impl Config {

@@ -84,6 +84,7 @@ impl Config {
             checkpoint_keep: 2,
             tensorboard: true,
             eval_video: false,
+            progress_every_s: 60,
         };
         c.apply_variant_preset().map_err(Error::Config)?;
         Ok(c)

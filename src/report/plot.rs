@@ -125,7 +125,7 @@ pub fn return_series(g: &Group) -> Vec<(String, Band)> {
 }
 
 /// A variant's paper values: colour, label, (env step, mean, std) points.
-type Marker = (RGBColor, String, Vec<(f64, f64, f64)>);
+pub type Marker = (RGBColor, String, Vec<(f64, f64, f64)>);
 
 /// The paper's values for `variant` on `task` as (env step, mean, std): its Table 1 column where
 /// it has one, else Table 2 (100k, no std).
@@ -167,17 +167,18 @@ pub fn returns(path: &Path, title: &str, task: &str, groups: &[&Group]) -> Resul
         y0 = y0.min(lo);
         y1 = y1.max(hi);
     }
-    // The paper's markers up to the first benchmark step at or past the runs' end.
-    let reach = super::TARGETS
-        .iter()
-        .map(|&t| t as f64)
-        .find(|&t| t >= x1)
-        .unwrap_or(x1);
-    let markers = paper_markers(task, groups, reach);
-    for &(x, m, sd) in markers.iter().flat_map(|m| m.2.iter()) {
-        x1 = x1.max(x);
+    // The axis ends at the runs' last step; each variant's next paper value past it is an arrow
+    // at the right edge.
+    let all = paper_markers(task, groups);
+    let runs_end = (!series.is_empty()).then_some(x1);
+    x1 = axis_end(runs_end, all.iter().flat_map(|m| m.2.iter().map(|p| p.0)));
+    let (markers, beyond) = split_markers(all, x1);
+    for &(_, m, sd) in markers.iter().flat_map(|m| m.2.iter()) {
         y0 = y0.min(m - sd);
         y1 = y1.max(m + sd);
+    }
+    for &(_, _, m) in &beyond {
+        (y0, y1) = (y0.min(m), y1.max(m));
     }
     if !y0.is_finite() {
         (y0, y1) = (0.0, 1.0);
@@ -236,20 +237,54 @@ pub fn returns(path: &Path, title: &str, task: &str, groups: &[&Group]) -> Resul
             .label(label.clone())
             .legend(move |(x, y)| TriangleMarker::new((x + 10, y), 6, c.filled()));
     }
+    let edge = x1 * 1.04;
+    for &(c, step, m) in &beyond {
+        let arrow = EmptyElement::at((edge, m))
+            + Polygon::new(vec![(-12, -7), (0, 0), (-12, 7)], c.filled())
+            + Text::new(
+                format!("{:.0}k", step / 1000.0),
+                (-46, -6),
+                ("sans-serif", 14).into_font().color(&c),
+            );
+        chart.plotting_area().draw(&arrow).map_err(e)?;
+    }
     finish(&mut chart, &root, SeriesLabelPosition::LowerRight, path)
 }
 
-/// The paper's values for the groups' variants, as markers up to env step `reach`.
-fn paper_markers(task: &str, groups: &[&Group], reach: f64) -> Vec<Marker> {
+/// Where the returns' x axis ends: at the runs' last step, or with no runs at the last paper
+/// value (so a run just past 100k is not drawn on a 500k axis).
+pub fn axis_end(runs_end: Option<f64>, markers: impl Iterator<Item = f64>) -> f64 {
+    runs_end
+        .unwrap_or_else(|| markers.fold(1.0, f64::max))
+        .max(1.0)
+}
+
+/// The markers at or before `x_end`, and for each variant its first value past it, as
+/// (colour, env step, mean) for an arrow at the edge.
+pub fn split_markers(all: Vec<Marker>, x_end: f64) -> (Vec<Marker>, Vec<(RGBColor, f64, f64)>) {
+    let mut beyond = Vec::new();
+    let inside = all
+        .into_iter()
+        .map(|(c, label, pts)| {
+            let (ins, outs): (Vec<_>, Vec<_>) = pts.into_iter().partition(|p| p.0 <= x_end);
+            if let Some(p) = outs.iter().min_by(|a, b| a.0.total_cmp(&b.0)) {
+                beyond.push((c, p.0, p.1));
+            }
+            // Kept when empty: its legend entry names the arrows' variant.
+            (c, label, ins)
+        })
+        .collect();
+    (inside, beyond)
+}
+
+/// The paper's values for the groups' variants, as markers.
+fn paper_markers(task: &str, groups: &[&Group]) -> Vec<Marker> {
     let mut variants: Vec<&str> = groups.iter().map(|g| g.key.variant.as_str()).collect();
     variants.dedup();
     variants
         .iter()
         .map(|v| {
-            let pts: Vec<_> = paper_points(task, v)
-                .into_iter()
-                .filter(|p| p.0 <= reach)
-                .collect();
+            let pts = paper_points(task, v);
             let src = match super::paper_table1_name(v) {
                 Some(_) => "Table 1, ± std",
                 None => "Table 2",

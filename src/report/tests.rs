@@ -444,3 +444,36 @@ fn the_band_spans_the_seeds_and_is_drawn() {
         }
     }
 }
+
+/// The returns' axis ends at the runs' last step: a run just past 100k is not drawn on a 500k axis;
+/// the 500k value becomes an arrow at the edge, the 100k one stays a marker.
+#[test]
+fn the_returns_axis_ends_at_the_runs() {
+    let markers = || {
+        vec![(
+            plotters::style::RGBColor(1, 2, 3),
+            "paper pcr".to_string(),
+            vec![(100_000.0, 839.0, 20.0), (500_000.0, 875.0, 4.0)],
+        )]
+    };
+    let steps = |m: &Vec<(plotters::style::RGBColor, String, Vec<(f64, f64, f64)>)>| {
+        m.iter()
+            .flat_map(|x| x.2.iter().map(|p| p.0))
+            .collect::<Vec<_>>()
+    };
+    let end = plot::axis_end(Some(120_000.0), steps(&markers()).into_iter());
+    assert_eq!(end, 120_000.0);
+    let (inside, beyond) = plot::split_markers(markers(), end);
+    assert_eq!(steps(&inside), vec![100_000.0]);
+    assert_eq!(beyond.len(), 1);
+    assert_eq!((beyond[0].1, beyond[0].2), (500_000.0, 875.0));
+    // Before 100k only the next value of each variant is an arrow.
+    let (inside, beyond) = plot::split_markers(markers(), 50_000.0);
+    assert!(inside[0].2.is_empty());
+    assert_eq!(beyond[0].1, 100_000.0);
+    // No runs: the axis reaches the last paper value.
+    assert_eq!(
+        plot::axis_end(None, steps(&markers()).into_iter()),
+        500_000.0
+    );
+}

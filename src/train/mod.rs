@@ -246,7 +246,7 @@ impl<'a, B: Ops> Trainer<'a, B> {
         } else {
             metrics
         };
-        let bar = Progress::new(opts.progress, cfg.env_steps, c.env_step, cfg.action_repeat);
+        let bar = Progress::new(opts.progress, cfg, &c);
         Ok(Trainer {
             b,
             cfg,
@@ -320,7 +320,7 @@ impl<'a, B: Ops> Trainer<'a, B> {
         self.ts.store_s += self.lap();
         self.c.agent_step += 1;
         self.c.env_step += cfg.action_repeat as u64;
-        self.bar.set(self.c.env_step, self.c.last_eval);
+        self.bar.step(&self.c, updating);
         let last = self.c.env_step >= cfg.env_steps;
         if done || last {
             self.episode_end(done, last)?;
@@ -359,7 +359,7 @@ impl<'a, B: Ops> Trainer<'a, B> {
 
     /// `eval_episodes` deterministic episodes on the evaluation env: one `eval` line.
     fn evaluate(&mut self) -> Result<()> {
-        let cfg = self.cfg;
+        let (cfg, t0) = (self.cfg, Instant::now());
         let mut video = match cfg.eval_video {
             true => Some(EpisodeGif::new(cfg, &self.eval_env)?),
             false => None,
@@ -381,16 +381,17 @@ impl<'a, B: Ops> Trainer<'a, B> {
         line.as_object_mut().expect("an object").extend(fields);
         self.metrics.write(&line)?;
         self.c.last_eval = Some(mean);
-        self.bar.eval(self.c.env_step, mean);
         while self.c.next_eval <= self.c.env_step {
             self.c.next_eval += cfg.eval_every;
         }
+        self.bar.eval(&self.c, mean, t0.elapsed().as_secs_f64());
         Ok(())
     }
 
     /// Everything a resume needs, written atomically; the log on disk first holds at least what
     /// the checkpoint says it does.
     fn checkpoint(&mut self) -> Result<()> {
+        let t0 = Instant::now();
         let (cfg, c) = (self.cfg, &mut self.c);
         while c.next_ckpt <= c.env_step {
             c.next_ckpt += cfg.checkpoint_every;
@@ -415,6 +416,7 @@ impl<'a, B: Ops> Trainer<'a, B> {
         ck.set_meta("open_episode", self.in_episode);
         ck.set_meta("metrics_len", self.metrics.len());
         self.last_ckpt = Some(ck.save(self.out, c.env_step, cfg.checkpoint_keep)?);
+        self.bar.checkpoint(&self.c, t0.elapsed().as_secs_f64());
         Ok(())
     }
 

@@ -1,81 +1,332 @@
-//! The progress a run shows: a live bar on a terminal, a line every tenth of the run otherwise.
+//! The progress a run shows: a live bar on a terminal, else a line at the first step (of the run
+//! or of a resume), then every `progress_every_s` seconds, and one at each evaluation; both with
+//! an ETA from the measured cost of each phase.
 use super::*;
 
+/// What one run's phases cost so far, and so what the rest will: agent steps before
+/// `init_steps` (random actions, no update), agent steps with an update, evaluations and
+/// checkpoints, each at its own measured mean.
+#[derive(Clone, Debug, Default)]
+pub struct Eta {
+    /// (count, seconds) of warm-up steps, update steps, evaluations, checkpoints.
+    warm: (u64, f64),
+    update: (u64, f64),
+    eval: (u64, f64),
+    ckpt: (u64, f64),
+}
+
+/// Where a run stands, for [`Eta::remaining`].
+#[derive(Clone, Copy, Debug)]
+pub struct RunPoint {
+    pub env_step: u64,
+    pub env_steps: u64,
+    pub repeat: u64,
+    /// Agent steps of random actions before the updates start.
+    pub init_steps: u64,
+    /// The env steps of the next evaluation and checkpoint, and their intervals.
+    pub next_eval: u64,
+    pub eval_every: u64,
+    pub next_ckpt: u64,
+    pub ckpt_every: u64,
+}
+
+impl RunPoint {
+    /// How many more times an event due at env step `next`, then every `every`, happens: each
+    /// regular one up to the end, and the one the run's last step always has unless a regular one
+    /// falls on it.
+    fn due(&self, next: u64, every: u64) -> u64 {
+        let end = self.env_steps;
+        if self.env_step >= end {
+            return 0;
+        }
+        let every = every.max(1);
+        let regular = match next <= end {
+            true => (end - next) / every + 1,
+            false => 0,
+        };
+        let at_end = regular > 0 && next + (regular - 1) * every == end;
+        regular + u64::from(!at_end)
+    }
+}
+
+impl Eta {
+    /// One agent step that took `secs` (evaluations and checkpoints not included).
+    pub fn step(&mut self, updating: bool, secs: f64) {
+        let p = if updating {
+            &mut self.update
+        } else {
+            &mut self.warm
+        };
+        *p = (p.0 + 1, p.1 + secs);
+    }
+
+    pub fn eval(&mut self, secs: f64) {
+        self.eval = (self.eval.0 + 1, self.eval.1 + secs);
+    }
+
+    pub fn checkpoint(&mut self, secs: f64) {
+        self.ckpt = (self.ckpt.0 + 1, self.ckpt.1 + secs);
+    }
+
+    /// The seconds left from `p`, and whether that is still a guess: update steps to come but
+    /// none measured yet (they count at the warm-up's rate until then). A phase not measured yet
+    /// (the first checkpoint) counts as free.
+    pub fn remaining(&self, p: &RunPoint) -> (f64, bool) {
+        let mean = |(n, s): (u64, f64)| (n > 0).then(|| s / n as f64);
+        let agent_at = p.env_step / p.repeat;
+        let agent_end = p.env_steps.div_ceil(p.repeat);
+        let left = agent_end.saturating_sub(agent_at);
+        let warm_left = p.init_steps.saturating_sub(agent_at).min(left);
+        let warm = mean(self.warm).unwrap_or(0.0);
+        let update = mean(self.update);
+        let evals = p.due(p.next_eval, p.eval_every);
+        let ckpts = p.due(p.next_ckpt, p.ckpt_every);
+        let secs = warm_left as f64 * warm
+            + (left - warm_left) as f64 * update.unwrap_or(warm)
+            + evals as f64 * mean(self.eval).unwrap_or(0.0)
+            + ckpts as f64 * mean(self.ckpt).unwrap_or(0.0);
+        (secs, update.is_none() && left > warm_left)
+    }
+}
+
+/// `secs` as `1h 02m`, `12m 30s` or `45s`.
+pub fn show_secs(secs: f64) -> String {
+    let s = secs.max(0.0).round() as u64;
+    match (s / 3600, s / 60 % 60, s % 60) {
+        (0, 0, s) => format!("{s}s"),
+        (0, m, s) => format!("{m}m {s:02}s"),
+        (h, m, _) => format!("{h}h {m:02}m"),
+    }
+}
+
 /// Progress: an indicatif bar on a terminal (env steps, agent steps/s, last evaluation, ETA), else
-/// a plain line at each evaluation and every 10%.
+/// a plain line at the first step, every `every_s` seconds after, and at each evaluation.
 pub(super) struct Progress {
-    pub(super) bar: Option<indicatif::ProgressBar>,
-    pub(super) plain: bool,
-    pub(super) total: u64,
-    pub(super) next_line: std::cell::Cell<u64>,
-    pub(super) t0: Instant,
-    pub(super) start: u64,
-    pub(super) repeat: u64,
-    pub(super) last_eval: std::cell::Cell<Option<f64>>,
+    bar: Option<indicatif::ProgressBar>,
+    plain: bool,
+    every_s: f64,
+    /// When the last plain line was printed (`None`: none yet, so the first step prints one).
+    last_line: std::cell::Cell<Option<Instant>>,
+    t0: Instant,
+    start: u64,
+    point: std::cell::Cell<RunPoint>,
+    last_eval: std::cell::Cell<Option<f64>>,
+    pub(super) eta: Eta,
+    /// When the last step ended, and the seconds of evaluations and checkpoints since.
+    mark: Instant,
+    aside: f64,
 }
 
 impl Progress {
-    pub(super) fn new(on: bool, total: u64, at: u64, repeat: usize) -> Self {
+    pub(super) fn new(on: bool, cfg: &Config, c: &Counters) -> Self {
         use std::io::IsTerminal;
         let tty = std::io::stderr().is_terminal();
         let bar = (on && tty).then(|| {
-            let b = indicatif::ProgressBar::new(total);
+            let b = indicatif::ProgressBar::new(cfg.env_steps);
             b.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{bar:30} {pos}/{len} env steps  {msg}  eta {eta}",
-                )
-                .expect("template"),
+                indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} env steps  {msg}")
+                    .expect("template"),
             );
-            b.set_position(at);
+            b.set_position(c.env_step);
             b
         });
+        let point = RunPoint {
+            env_step: c.env_step,
+            env_steps: cfg.env_steps,
+            repeat: cfg.action_repeat as u64,
+            init_steps: cfg.init_steps,
+            next_eval: c.next_eval,
+            eval_every: cfg.eval_every,
+            next_ckpt: c.next_ckpt,
+            ckpt_every: cfg.checkpoint_every,
+        };
         Self {
             bar,
             plain: on && !tty,
-            total,
-            next_line: std::cell::Cell::new(at + total / 10),
+            every_s: cfg.progress_every_s as f64,
+            last_line: std::cell::Cell::new(None),
             t0: Instant::now(),
-            start: at,
-            repeat: repeat as u64,
+            start: c.env_step,
+            point: std::cell::Cell::new(point),
             last_eval: std::cell::Cell::new(None),
+            eta: Eta::default(),
+            mark: Instant::now(),
+            aside: 0.0,
         }
     }
-    /// Agent steps per second since the start (or the resume) and the last evaluation.
-    pub(super) fn status(&self, at: u64) -> String {
-        let agent = (at - self.start.min(at)) / self.repeat;
+
+    /// Agent steps per second since the start (or the resume), the last evaluation, the ETA.
+    pub(super) fn status(&self) -> String {
+        let p = self.point.get();
+        let agent = (p.env_step - self.start.min(p.env_step)) / p.repeat;
         let rate = agent as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
+        let (left, guess) = self.eta.remaining(&p);
+        let eta = format!(
+            "eta {}{}",
+            show_secs(left),
+            if guess {
+                " (a guess until measured)"
+            } else {
+                ""
+            }
+        );
         match self.last_eval.get() {
-            Some(e) => format!("{rate:.1} agent steps/s  last eval {e:.1}"),
-            None => format!("{rate:.1} agent steps/s"),
+            Some(e) => format!("{rate:.1} agent steps/s  last eval {e:.1}  {eta}"),
+            None => format!("{rate:.1} agent steps/s  {eta}"),
         }
     }
-    pub(super) fn set(&self, at: u64, last_eval: Option<f64>) {
-        self.last_eval.set(last_eval);
+
+    /// After an agent step (`updating`: it ran an update), at `c`.
+    pub(super) fn step(&mut self, c: &Counters, updating: bool) {
+        let now = Instant::now();
+        let secs = (now - self.mark).as_secs_f64() - self.aside;
+        self.eta.step(updating, secs.max(0.0));
+        (self.mark, self.aside) = (now, 0.0);
+        self.moved(c);
         if let Some(b) = &self.bar {
-            b.set_position(at);
-            b.set_message(self.status(at));
-        } else if self.plain && at >= self.next_line.get() {
-            self.next_line.set(at + (self.total / 10).max(1));
-            let rate = (at - self.start.min(at)) as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
-            let eta = (self.total - at.min(self.total)) as f64 / rate.max(1e-9);
-            eprintln!(
-                "env step {at}/{}  {}  eta {eta:.0} s",
-                self.total,
-                self.status(at)
-            );
+            b.set_position(c.env_step);
+            b.set_message(self.status());
+        } else if self.plain
+            && self
+                .last_line
+                .get()
+                .is_none_or(|t| t.elapsed().as_secs_f64() >= self.every_s)
+        {
+            self.last_line.set(Some(now));
+            self.line();
         }
     }
-    pub(super) fn eval(&self, at: u64, mean: f64) {
-        self.last_eval.set(Some(mean));
+
+    fn moved(&self, c: &Counters) {
+        let p = self.point.get();
+        self.point.set(RunPoint {
+            env_step: c.env_step,
+            next_eval: c.next_eval,
+            next_ckpt: c.next_ckpt,
+            ..p
+        });
+        self.last_eval.set(c.last_eval);
+    }
+
+    fn line(&self) {
+        let p = self.point.get();
+        eprintln!("env step {}/{}  {}", p.env_step, p.env_steps, self.status());
+    }
+
+    /// An evaluation of `secs` at `c` with mean return `mean`.
+    pub(super) fn eval(&mut self, c: &Counters, mean: f64, secs: f64) {
+        self.eta.eval(secs);
+        self.aside += secs;
+        self.moved(c);
         if let Some(b) = &self.bar {
-            b.set_message(self.status(at));
+            b.set_message(self.status());
         } else if self.plain {
-            eprintln!("env step {at}: evaluation mean return {mean:.1}");
+            eprintln!("env step {}: evaluation mean return {mean:.1}", c.env_step);
         }
     }
+
+    /// A checkpoint of `secs`, after which the counters are `c`.
+    pub(super) fn checkpoint(&mut self, c: &Counters, secs: f64) {
+        self.eta.checkpoint(secs);
+        self.aside += secs;
+        self.moved(c);
+    }
+
     pub(super) fn finish(&self) {
         if let Some(b) = &self.bar {
             b.finish();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A newcomer's CPU run (cartpole-swingup, 100k env steps at repeat 8, 1,000 warm-up agent
+    /// steps, evaluations every 10k, checkpoints every 50k) with phase costs like those measured
+    /// on a 2-core VM: 0.03 s a warm-up step, 0.69 s an update step (+-20%), 60 s an evaluation,
+    /// 20 s a checkpoint. At 10% of the run the ETA is within 20% of the time really left, and
+    /// the rate of env steps so far (the earlier estimate) is not.
+    #[test]
+    fn the_eta_at_a_tenth_of_a_run_holds() {
+        let mut p = RunPoint {
+            env_step: 0,
+            env_steps: 100_000,
+            repeat: 8,
+            init_steps: 1000,
+            next_eval: 10_000,
+            eval_every: 10_000,
+            next_ckpt: 50_000,
+            ckpt_every: 50_000,
+        };
+        let (steps, init) = (p.env_steps / p.repeat, p.init_steps);
+        let cost = |i: u64| match i < init {
+            true => 0.03,
+            false => 0.69 * (1.0 + 0.2 * ((i as f64) * 0.37).sin()),
+        };
+        // Seconds of step i and of whatever follows it (an evaluation, a checkpoint).
+        let mut events = Vec::new();
+        let (mut next_eval, mut next_ckpt) = (p.next_eval, p.next_ckpt);
+        for i in 0..steps {
+            let at = (i + 1) * p.repeat;
+            let (mut ev, mut ck) = (0.0, 0.0);
+            if at >= next_eval || at == p.env_steps {
+                ev = 60.0;
+                next_eval += p.eval_every;
+            }
+            if at >= next_ckpt || at == p.env_steps {
+                ck = 20.0;
+                next_ckpt += p.ckpt_every;
+            }
+            events.push((cost(i), ev, ck, next_eval, next_ckpt));
+        }
+        let total: f64 = events.iter().map(|e| e.0 + e.1 + e.2).sum();
+        let mut eta = Eta::default();
+        eta.eval(60.0); // the evaluation at env step 0
+        let mut spent = 60.0;
+        for (i, &(step, ev, ck, ne, nc)) in events.iter().enumerate() {
+            eta.step(i as u64 >= init, step);
+            if ev > 0.0 {
+                eta.eval(ev);
+            }
+            if ck > 0.0 {
+                eta.checkpoint(ck);
+            }
+            spent += step + ev + ck;
+            p.env_step = (i as u64 + 1) * p.repeat;
+            (p.next_eval, p.next_ckpt) = (ne, nc);
+            let (left, guess) = eta.remaining(&p);
+            assert_eq!(guess, (i as u64) < init, "step {i}");
+            if p.env_step == p.env_steps / 10 {
+                let truth = total + 60.0 - spent;
+                let err = (left - truth).abs() / truth;
+                assert!(err < 0.2, "eta {left:.0} s, truly {truth:.0} s left");
+                let naive = (p.env_steps - p.env_step) as f64 / (p.env_step as f64 / spent);
+                let naive_err = (naive - truth).abs() / truth;
+                assert!(naive_err > 0.2, "the env-step rate was {naive:.0} s");
+            }
+        }
+        assert_eq!(eta.remaining(&p).0, 0.0);
+    }
+
+    #[test]
+    fn due_counts_the_last_steps_event_once() {
+        let p = RunPoint {
+            env_step: 0,
+            env_steps: 100,
+            repeat: 1,
+            init_steps: 0,
+            next_eval: 10,
+            eval_every: 10,
+            next_ckpt: 60,
+            ckpt_every: 50,
+        };
+        // 10, 20, ..., 100 (the last is the end's own); 60, then the end's.
+        assert_eq!((p.due(10, 10), p.due(60, 50)), (10, 2));
+        assert_eq!(p.due(200, 50), 1);
+        assert_eq!(show_secs(7265.0), "2h 01m");
+        assert_eq!(show_secs(750.0), "12m 30s");
+        assert_eq!(show_secs(45.4), "45s");
     }
 }
