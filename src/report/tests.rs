@@ -456,7 +456,7 @@ fn the_returns_axis_ends_at_the_runs() {
             vec![(100_000.0, 839.0, 20.0), (500_000.0, 875.0, 4.0)],
         )]
     };
-    let steps = |m: &Vec<(plotters::style::RGBColor, String, Vec<(f64, f64, f64)>)>| {
+    let steps = |m: &Vec<plot::Marker>| {
         m.iter()
             .flat_map(|x| x.2.iter().map(|p| p.0))
             .collect::<Vec<_>>()
