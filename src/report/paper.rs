@@ -8,8 +8,21 @@ pub use crate::agent::algos::MeanStd;
 /// The steps of the two benchmarks (DMControl100k and DMControl500k).
 pub const TARGETS: [u64; 2] = [100_000, 500_000];
 
-/// Keys that may differ between the seeds of one group without making it mixed.
-pub const IGNORED_KEYS: &[&str] = &["seed", "eval_seed", "adapter", "backend"];
+/// Keys that may differ between the seeds of one group without making it mixed: the seeds, where
+/// it ran, and settings that change no number of a run (its outputs, and the checkpoint cadence:
+/// a resume is bitwise the uninterrupted run). A run file written before one of them existed
+/// leaves it out, which does not count as a difference either.
+pub const IGNORED_KEYS: &[&str] = &[
+    "seed",
+    "eval_seed",
+    "adapter",
+    "backend",
+    "tensorboard",
+    "eval_video",
+    "progress_every_s",
+    "checkpoint_every",
+    "checkpoint_keep",
+];
 
 /// The report style of the variant called `variant`, if it is one.
 pub fn style(variant: &str) -> Option<&'static Style> {

@@ -250,9 +250,24 @@ fn mixed_configs_are_flagged_not_averaged() {
         &linear_evals(3),
         "",
     );
-    // Different seeds, eval seeds and backends alone do not make a group mixed.
-    write_run(&root, "rad", 1, "backend = \"gpu\"\n", &linear_evals(1), "");
-    write_run(&root, "rad", 2, "backend = \"cpu\"\n", &linear_evals(2), "");
+    // Different seeds, eval seeds and backends alone do not make a group mixed, nor do settings
+    // that change no number of a run (outputs, checkpoint cadence), set or left out.
+    write_run(
+        &root,
+        "rad",
+        1,
+        "backend = \"gpu\"\nprogress_every_s = 5\n",
+        &linear_evals(1),
+        "",
+    );
+    write_run(
+        &root,
+        "rad",
+        2,
+        "backend = \"cpu\"\ncheckpoint_every = 10000\ntensorboard = false\n",
+        &linear_evals(2),
+        "",
+    );
     let (runs, _) = load_runs(std::slice::from_ref(&root)).unwrap();
     let groups = group_runs(runs);
     let pcr = groups.iter().find(|g| g.key.variant == "pcr").unwrap();
