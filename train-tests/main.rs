@@ -6,6 +6,7 @@ mod kill;
 mod outputs;
 mod replay;
 mod run;
+mod segments;
 #[path = "../test-support/mod.rs"]
 mod support;
 mod views;

@@ -259,13 +259,20 @@ fn resume_across_a_chunk_allocation_and_a_chunk_size_change() {
     assert_eq!(a, b, "metrics of the resumed run");
     let ca = checkpoint::Checkpoint::load(&checkpoint::latest(&whole).unwrap().unwrap()).unwrap();
     let cb = checkpoint::Checkpoint::load(&checkpoint::latest(&cut).unwrap().unwrap()).unwrap();
-    for name in ["agent.critic.params", "replay.frames", "replay.table"] {
-        if name == "replay.frames" || name == "replay.table" {
-            assert_eq!(ca.u32(name).unwrap(), cb.u32(name).unwrap(), "{name}");
-        } else {
-            assert_eq!(ca.f32(name).unwrap(), cb.f32(name).unwrap(), "{name}");
-        }
-    }
+    assert_eq!(
+        ca.f32("agent.critic.params").unwrap(),
+        cb.f32("agent.critic.params").unwrap()
+    );
+    assert_eq!(
+        ca.u32("replay.table").unwrap(),
+        cb.u32("replay.table").unwrap()
+    );
+    // Both runs' frames are in two segments (a checkpoint every 1000 env steps; for the cut run
+    // one before the resume, one after): the same frames.
+    let (fa, sa) = segment_frames(&whole, &ca);
+    let (fb, sb) = segment_frames(&cut, &cb);
+    assert_eq!((sa, sb), (2, 2), "segments");
+    assert_eq!(fa, fb, "the replay's frames");
     let _ = std::fs::remove_dir_all(&whole);
     let _ = std::fs::remove_dir_all(&cut);
 }
@@ -357,4 +364,22 @@ fn a_pixel_run_renders_at_the_configured_image_size() {
     // 75 transitions, one episode begun: 76 frames of 3 x 52 x 52.
     assert_eq!(frames, 76);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The frames of the segments checkpoint `ck` of run `dir` lists, in order, and their number.
+fn segment_frames(dir: &std::path::Path, ck: &checkpoint::Checkpoint) -> (Vec<u32>, usize) {
+    let list = checkpoint::parse_segments(ck.meta(checkpoint::SEGMENTS_META).unwrap()).unwrap();
+    let mut out = Vec::new();
+    for &(a, z) in &list {
+        let p = dir
+            .join(checkpoint::CHECKPOINTS_DIR)
+            .join(checkpoint::segment_name(a, z));
+        out.extend(
+            checkpoint::Checkpoint::load(&p)
+                .unwrap()
+                .u32("frames")
+                .unwrap(),
+        );
+    }
+    (out, list.len())
 }

@@ -301,6 +301,14 @@ impl Checkpoint {
                 run_dir.display()
             )));
         }
+        let path = self.save_as(run_dir, &file_name(env_step))?;
+        prune(&run_dir.join(CHECKPOINTS_DIR), &path, keep)?;
+        Ok(path)
+    }
+
+    /// Writes `run_dir/checkpoints/name` atomically, as [`Checkpoint::save`] does, without
+    /// pruning: a replay frame segment. Returns the path.
+    pub fn save_as(&self, run_dir: &Path, name: &str) -> Result<PathBuf> {
         let dir = run_dir.join(CHECKPOINTS_DIR);
         match std::fs::create_dir(&dir) {
             Ok(()) => {}
@@ -313,7 +321,7 @@ impl Checkpoint {
                 )))
             }
         }
-        let path = dir.join(file_name(env_step));
+        let path = dir.join(name);
         let header = self.header()?;
         write_atomic_with(&path, |w| {
             w.write_all(&header)?;
@@ -328,48 +336,18 @@ impl Checkpoint {
                 path.display()
             ))
         })?;
-        prune(&dir, &path, keep)?;
         Ok(path)
+    }
+
+    /// Whether it holds a tensor called `name`.
+    pub fn has(&self, name: &str) -> bool {
+        self.tensors.contains_key(name)
     }
 
     /// Reads and verifies a checkpoint written by [`Checkpoint::save`].
     pub fn load(path: &Path) -> Result<Checkpoint> {
         let corrupt = |why: String| corrupt(path, why);
-        let file = File::open(path).map_err(|e| {
-            Error::Checkpoint(format!(
-                "{}: cannot open the checkpoint: {e}",
-                path.display()
-            ))
-        })?;
-        let file_len = file
-            .metadata()
-            .map_err(|e| Error::Checkpoint(format!("{}: {e}", path.display())))?
-            .len();
-        let mut r = BufReader::with_capacity(1 << 20, file);
-        let mut n = [0u8; 8];
-        r.read_exact(&mut n).map_err(|_| {
-            corrupt(format!(
-                "{file_len} bytes, shorter than the 8-byte header length"
-            ))
-        })?;
-        let n = u64::from_le_bytes(n);
-        if n > MAX_HEADER || 8 + n > file_len {
-            return Err(corrupt(format!(
-                "header length {n} does not fit the file's {file_len} bytes"
-            )));
-        }
-        let mut json = vec![0u8; n as usize];
-        r.read_exact(&mut json)
-            .map_err(|e| corrupt(format!("reading the header: {e}")))?;
-        let json = std::str::from_utf8(&json).map_err(|e| corrupt(format!("header: {e}")))?;
-        let metadata: Metadata =
-            serde_json::from_str(json).map_err(|e| corrupt(format!("header: {e}")))?;
-        let want = 8 + n + metadata.data_len() as u64;
-        if want != file_len {
-            return Err(corrupt(format!(
-                "the file is {file_len} bytes, its header describes {want}; truncated?"
-            )));
-        }
+        let (mut r, metadata) = open_header(path)?;
         let (meta, mut sums) = split_meta(path, &metadata)?;
         let mut tensors = BTreeMap::new();
         for name in metadata.offset_keys() {
@@ -400,6 +378,55 @@ impl Checkpoint {
 }
 
 /// `crc32:<hex>` over the caller's metadata: each key and value preceded by its u64 LE length.
+/// A checkpoint file opened past its verified-length header: the reader at the first tensor, and
+/// the header.
+fn open_header(path: &Path) -> Result<(BufReader<File>, Metadata)> {
+    let corrupt = |why: String| corrupt(path, why);
+    let file = File::open(path).map_err(|e| {
+        Error::Checkpoint(format!(
+            "{}: cannot open the checkpoint: {e}",
+            path.display()
+        ))
+    })?;
+    let file_len = file
+        .metadata()
+        .map_err(|e| Error::Checkpoint(format!("{}: {e}", path.display())))?
+        .len();
+    let mut r = BufReader::with_capacity(1 << 20, file);
+    let mut n = [0u8; 8];
+    r.read_exact(&mut n).map_err(|_| {
+        corrupt(format!(
+            "{file_len} bytes, shorter than the 8-byte header length"
+        ))
+    })?;
+    let n = u64::from_le_bytes(n);
+    if n > MAX_HEADER || 8 + n > file_len {
+        return Err(corrupt(format!(
+            "header length {n} does not fit the file's {file_len} bytes"
+        )));
+    }
+    let mut json = vec![0u8; n as usize];
+    r.read_exact(&mut json)
+        .map_err(|e| corrupt(format!("reading the header: {e}")))?;
+    let json = std::str::from_utf8(&json).map_err(|e| corrupt(format!("header: {e}")))?;
+    let metadata: Metadata =
+        serde_json::from_str(json).map_err(|e| corrupt(format!("header: {e}")))?;
+    let want = 8 + n + metadata.data_len() as u64;
+    if want != file_len {
+        return Err(corrupt(format!(
+            "the file is {file_len} bytes, its header describes {want}; truncated?"
+        )));
+    }
+    Ok((r, metadata))
+}
+
+/// The caller's metadata of a checkpoint file, its checksum verified, without reading the
+/// tensors (pruning reads which frame segments each kept checkpoint lists).
+pub(crate) fn read_meta(path: &Path) -> Result<Meta> {
+    let (_, metadata) = open_header(path)?;
+    Ok(split_meta(path, &metadata)?.0)
+}
+
 fn meta_checksum(meta: &BTreeMap<String, String>) -> String {
     let mut h = crc32fast::Hasher::new();
     for (k, v) in meta {
@@ -465,7 +492,7 @@ fn split_meta(path: &Path, metadata: &Metadata) -> Result<(Meta, Meta)> {
 
 mod dir;
 use dir::prune;
-pub use dir::{file_name, latest};
+pub use dir::{file_name, latest, parse_segments, segment_name, SEGMENTS_META};
 
 #[cfg(test)]
 mod tests;

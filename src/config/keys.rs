@@ -370,6 +370,9 @@ impl Config {
                 self.eval_seed = self.seed.wrapping_add(EVAL_SEED_OFFSET);
             }
             "lr" if before.encoder_lr == before.lr => self.encoder_lr = self.lr,
+            "eval_every" if before.checkpoint_every == before.eval_every => {
+                self.checkpoint_every = self.eval_every
+            }
             "hidden_dim" if before.aux_hidden_dim == before.hidden_dim => {
                 self.aux_hidden_dim = self.hidden_dim
             }

@@ -15,7 +15,8 @@
 //!   preset (`Algorithm::preset`) names, for the old pair or the new. Later keys of the same
 //!   layer, and later layers, override them.
 //! - Derived defaults follow their source while they still equal the value derived from it:
-//!   `encoder_lr` follows `lr`, `aux_hidden_dim` follows `hidden_dim`, `eval_seed` follows `seed`
+//!   `encoder_lr` follows `lr`, `aux_hidden_dim` follows `hidden_dim`, `checkpoint_every` follows
+//!   `eval_every` (a checkpoint at every evaluation), `eval_seed` follows `seed`
 //!   (`seed + EVAL_SEED_OFFSET`). Set the derived key explicitly to decouple it.
 //! - Variant rule: `pcr-no-cons` has no consistency term and `rad` no auxiliary loss, so their presets
 //!   set `lambda_cons = 0` (and `lambda_pred = 0` for `rad`); a non-zero value for a term the variant

@@ -72,7 +72,8 @@ impl Config {
             eval_every: 10_000,
             eval_episodes: 10,
             log_every: 100,
-            checkpoint_every: 50_000,
+            // A checkpoint at every evaluation: only the frames since the last one are written.
+            checkpoint_every: 10_000,
             image_size: 100,
             encoder_tanh: false,
             target_view: TargetView::Center,

@@ -87,7 +87,7 @@ pub(super) fn last_checkpoint(run: &Path) -> Result<(Config, Checkpoint)> {
 /// observation, oldest first.
 pub(super) fn write_views<B: Ops>(
     b: &mut B,
-    (cfg, ck): (&Config, &Checkpoint),
+    (cfg, ck, run): (&Config, &Checkpoint, &Path),
     agent: &mut Agent,
     n: usize,
     png: &Path,
@@ -98,7 +98,7 @@ pub(super) fn write_views<B: Ops>(
     let frames = Replay::checkpoint_frames(ck, kind)?;
     let shape = replay_shape(cfg, kind, stack, agent.cfg.action_dim);
     let mut replay = Replay::with_frames(b, shape, frames, None)?;
-    replay.load(b, ck)?;
+    replay.load(b, ck, run)?;
     let (obs, next) = agent.draw_views(b, &replay)?;
     let n = n.clamp(1, cfg.batch_size);
     let side = agent.encoder_config().size;
@@ -147,7 +147,7 @@ pub fn eval_run<B: Ops>(
     agent.load(b, &ck)?;
     if let Some((png, n)) = views {
         // The draw leaves what the episodes read (weights, the acting buffers) as it was.
-        write_views(b, (&cfg, &ck), &mut agent, n, png)?;
+        write_views(b, (&cfg, &ck, run), &mut agent, n, png)?;
     }
     let Some(gif_path) = gif else {
         return evaluate(b, &mut agent, &mut env, cfg.eval_seed, episodes, |_| Ok(()));

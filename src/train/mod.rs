@@ -208,7 +208,7 @@ impl<'a, B: Ops> Trainer<'a, B> {
         let metrics = match &ck_in {
             Some((ck, p)) => {
                 agent.load(b, ck)?;
-                replay.load(b, ck)?;
+                replay.load(b, ck, out)?;
                 let words = ck.u32("env.rng")?;
                 let rng = RandomState::from_words(words).ok_or_else(|| {
                     Error::Checkpoint(format!("{}: corrupt env.rng", p.display()))
@@ -399,7 +399,8 @@ impl<'a, B: Ops> Trainer<'a, B> {
         self.metrics.sync()?;
         let mut ck = Checkpoint::new();
         self.agent.save(self.b, &mut ck)?;
-        self.replay.save(self.b, &mut ck)?;
+        // The frames since the last checkpoint go to a segment file of their own first.
+        self.replay.save_segments(self.b, &mut ck, self.out)?;
         ck.put_u32("env.rng", self.env.rng_words());
         ck.set_meta("task", &cfg.task);
         ck.set_meta("variant", cfg.variant);

@@ -8,6 +8,10 @@ use crate::backend::{Backend, Buf, DType, FrameChunks, View};
 use crate::checkpoint::Checkpoint;
 use crate::error::Error;
 use crate::Result;
+use std::path::Path;
+
+mod segments;
+use segments::FrameData;
 
 /// A uint8 frame as the device stores it: four bytes to a little-endian u32, the last word
 /// zero-padded, so every frame starts on a whole word (as `augment` reads them).
@@ -88,6 +92,11 @@ pub struct Replay {
     size: usize,
     /// Frames written at least once (ids `0..filled`): what a checkpoint holds.
     filled: usize,
+    /// Frames stored since the run began (serial `s` lives in slot `s % frame_cap`).
+    written: u64,
+    /// The frame segments on disk that cover the ring, and the serial the last one ends at.
+    segments: Vec<(u64, u64)>,
+    saved_upto: u64,
     /// Frame ids of the current observation's stack, oldest first.
     stack_ids: Vec<u32>,
     words: Vec<u32>,
@@ -129,6 +138,12 @@ impl Replay {
 
     /// The frames a checkpoint's replay holds (what `load` needs allocated).
     pub fn checkpoint_frames(ck: &Checkpoint, kind: FrameKind) -> Result<usize> {
+        if ck.has("replay.written") {
+            return match ck.u64("replay.written")? {
+                [_, filled] => Ok(*filled as usize),
+                _ => Err(Error::Checkpoint("checkpoint: bad replay.written".into())),
+            };
+        }
         let len = match kind {
             FrameKind::Pixels { .. } => ck.u32("replay.frames")?.len(),
             FrameKind::State { .. } => ck.f32("replay.frames")?.len(),
@@ -215,6 +230,9 @@ impl Replay {
             next_t: 0,
             size: 0,
             filled: 0,
+            written: 0,
+            segments: Vec::new(),
+            saved_upto: 0,
             stack_ids: Vec::new(),
             words: Vec::new(),
         })
@@ -267,6 +285,7 @@ impl Replay {
         }
         self.next_frame = (self.next_frame + 1) % self.frame_cap;
         self.filled = self.filled.max(id + 1);
+        self.written += 1;
         Ok(id as u32)
     }
 
@@ -351,6 +370,11 @@ impl Replay {
                 ck.put_f32("replay.frames", self.read_frames(|v| b.read(v))?)
             }
         }
+        self.save_rest(b, ck)
+    }
+
+    /// Everything but the frames: the table, actions, rewards and ring positions.
+    fn save_rest<B: Backend>(&self, b: &mut B, ck: &mut Checkpoint) -> Result<()> {
         ck.put_u32("replay.table", b.read_u32(self.table.view())?);
         ck.put_f32("replay.actions", b.read(self.actions.view())?);
         ck.put_f32("replay.rewards", b.read(self.rewards.view())?);
@@ -362,23 +386,21 @@ impl Replay {
         Ok(())
     }
 
-    /// The inverse of [`Replay::save`], into a replay built with the same shape whose chunks hold
+    /// The inverse of [`Replay::save`] or [`Replay::save_segments`] (whose segments lie in
+    /// `run_dir`'s checkpoints folder), into a replay built with the same shape whose chunks hold
     /// at least the checkpoint's frames ([`Replay::checkpoint_frames`]).
-    pub fn load<B: Backend>(&mut self, b: &mut B, ck: &Checkpoint) -> Result<()> {
+    pub fn load<B: Backend>(&mut self, b: &mut B, ck: &Checkpoint, run_dir: &Path) -> Result<()> {
         let bad = |what: &str| {
             Error::Checkpoint(format!(
                 "checkpoint: replay {what} does not match this run's shape"
             ))
         };
         let w = self.kind.words();
-        let frames = match self.kind {
-            FrameKind::Pixels { .. } => FrameWords::U32(ck.u32("replay.frames")?),
-            FrameKind::State { .. } => FrameWords::F32(ck.f32("replay.frames")?),
+        let frames = match ck.has("replay.frames") {
+            true => FrameData::take(ck, "replay.frames", self.kind)?,
+            false => self.load_segments(ck, run_dir)?.0,
         };
-        let len = match frames {
-            FrameWords::U32(f) => f.len(),
-            FrameWords::F32(f) => f.len(),
-        };
+        let len = frames.len();
         if len % w != 0 || len / w > self.frame_cap {
             return Err(bad("frames"));
         }
@@ -404,10 +426,7 @@ impl Replay {
             return Err(bad("table"));
         }
         for (v, at) in self.spans(len) {
-            match frames {
-                FrameWords::U32(f) => b.write_u32(v, &f[at..at + v.len])?,
-                FrameWords::F32(f) => b.write(v, &f[at..at + v.len])?,
-            }
+            frames.write_to(b, v, at)?;
         }
         b.write_u32(self.table.view(), t)?;
         b.write(self.actions.view(), a)?;
@@ -417,13 +436,15 @@ impl Replay {
         self.next_t = pos[1] as usize % self.capacity;
         self.size = (pos[2] as usize).min(self.capacity);
         self.filled = filled;
+        if ck.has("replay.frames") {
+            // The format before segments kept no serial count: one consistent with the ring
+            // (serial s in slot s % frame_cap); the next save writes a segment of the whole ring.
+            self.written = match filled < self.frame_cap {
+                true => self.next_frame as u64,
+                false => (self.frame_cap + self.next_frame) as u64,
+            };
+            (self.segments, self.saved_upto) = (Vec::new(), 0);
+        }
         Ok(())
     }
-}
-
-/// A checkpoint's frames in their stored type.
-#[derive(Clone, Copy)]
-enum FrameWords<'a> {
-    U32(&'a [u32]),
-    F32(&'a [f32]),
 }
