@@ -230,16 +230,14 @@ fn checkpoint_cost() {
         let s_new = t0.elapsed().as_secs_f64();
         let seg = segments(&new).pop().unwrap();
         let seg_mb = size(&new.join(CHECKPOINTS_DIR).join(seg));
-        if [10_000, 50_000, 100_000].contains(&env) {
-            println!(
-                "| {env} | {} | {s_old:.2} | {:.0} | {s_new:.2} | {:.0} ({seg_mb:.0}) | {:.0} / {:.0} |",
-                Replay::checkpoint_frames(&Checkpoint::load(&p_new).unwrap(), shape.kind).unwrap(),
-                size(&p_old),
-                size(&p_new) + seg_mb,
-                dir_size(&old),
-                dir_size(&new),
-            );
-        }
+        println!(
+            "| {env} | {} | {s_old:.2} | {:.0} | {s_new:.2} | {:.0} ({seg_mb:.0}) | {:.0} / {:.0} |",
+            Replay::checkpoint_frames(&Checkpoint::load(&p_new).unwrap(), shape.kind).unwrap(),
+            size(&p_old),
+            size(&p_new) + seg_mb,
+            dir_size(&old),
+            dir_size(&new),
+        );
     }
     let _ = std::fs::remove_dir_all(&old);
     let _ = std::fs::remove_dir_all(&new);
