@@ -196,6 +196,12 @@ fn apply_set_each_type() {
     c.apply_set("aux_hidden_dim=128").unwrap();
     c.apply_set("hidden_dim=512").unwrap();
     assert_eq!(c.aux_hidden_dim, 128);
+    // A checkpoint at every evaluation: checkpoint_every follows eval_every until set itself.
+    c.apply_set("eval_every=5000").unwrap();
+    assert_eq!(c.checkpoint_every, 5000);
+    c.apply_set("checkpoint_every=20000").unwrap();
+    c.apply_set("eval_every=2000").unwrap();
+    assert_eq!((c.eval_every, c.checkpoint_every), (2000, 20000));
     // Changing the task re-applies its Table B.1 keys.
     c.apply_set("task=cartpole-swingup").unwrap();
     assert_eq!((c.action_repeat, c.lr, c.encoder_lr), (8, 1e-3, 1e-3));
