@@ -63,6 +63,13 @@ fn loaded(b: &mut CpuBackend, ck: &Checkpoint, dir: &Path) -> Replay {
     r
 }
 
+/// A scratch run directory, a CPU backend and an empty replay of [`shape`].
+fn start(name: &str) -> (std::path::PathBuf, CpuBackend, Replay) {
+    let mut b = CpuBackend::new();
+    let r = Replay::new(&mut b, shape()).unwrap();
+    (tmp_dir(name), b, r)
+}
+
 fn segments(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir.join(CHECKPOINTS_DIR))
         .unwrap()
@@ -75,9 +82,7 @@ fn segments(dir: &Path) -> Vec<String> {
 
 #[test]
 fn a_replay_saved_in_segments_loads_the_same_across_wraps() {
-    let dir = tmp_dir("segments");
-    let mut b = CpuBackend::new();
-    let mut r = Replay::new(&mut b, shape()).unwrap();
+    let (dir, mut b, mut r) = start("segments");
     let ring = shape().ring_frames();
     let (mut serial, mut t) = (0, 0);
     // Two checkpoints within the ring, then more frames than the ring between two.
@@ -109,9 +114,7 @@ fn a_replay_saved_in_segments_loads_the_same_across_wraps() {
 
 #[test]
 fn a_checkpoint_of_the_format_before_segments_loads_and_continues() {
-    let dir = tmp_dir("segments-old");
-    let mut b = CpuBackend::new();
-    let mut r = Replay::new(&mut b, shape()).unwrap();
+    let (dir, mut b, mut r) = start("segments-old");
     let mut serial = 0;
     push(&mut b, &mut r, 30, &mut serial, 0);
     let old = content(&mut b, &r);
@@ -128,9 +131,7 @@ fn a_checkpoint_of_the_format_before_segments_loads_and_continues() {
 
 #[test]
 fn a_corrupt_or_missing_segment_is_an_error_naming_it_and_pruning_keeps_the_listed() {
-    let dir = tmp_dir("segments-bad");
-    let mut b = CpuBackend::new();
-    let mut r = Replay::new(&mut b, shape()).unwrap();
+    let (dir, mut b, mut r) = start("segments-bad");
     let (mut serial, mut cks) = (0, Vec::new());
     for step in 1..=4 {
         push(&mut b, &mut r, 2, &mut serial, 2 * (step - 1));
