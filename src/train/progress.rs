@@ -106,11 +106,11 @@ pub(super) struct Progress {
     plain: bool,
     every_s: f64,
     /// When the last plain line was printed (`None`: none yet, so the first step prints one).
-    last_line: std::cell::Cell<Option<Instant>>,
+    last_line: Option<Instant>,
     t0: Instant,
     start: u64,
-    point: std::cell::Cell<RunPoint>,
-    last_eval: std::cell::Cell<Option<f64>>,
+    point: RunPoint,
+    last_eval: Option<f64>,
     pub(super) eta: Eta,
     /// When the last step ended, and the seconds of evaluations and checkpoints since.
     mark: Instant,
@@ -144,11 +144,11 @@ impl Progress {
             bar,
             plain: on && !tty,
             every_s: cfg.progress_every_s as f64,
-            last_line: std::cell::Cell::new(None),
+            last_line: None,
             t0: Instant::now(),
             start: c.env_step,
-            point: std::cell::Cell::new(point),
-            last_eval: std::cell::Cell::new(None),
+            point,
+            last_eval: None,
             eta: Eta::default(),
             mark: Instant::now(),
             aside: 0.0,
@@ -157,7 +157,7 @@ impl Progress {
 
     /// Agent steps per second since the start (or the resume), the last evaluation, the ETA.
     pub(super) fn status(&self) -> String {
-        let p = self.point.get();
+        let p = self.point;
         let agent = (p.env_step - self.start.min(p.env_step)) / p.repeat;
         let rate = agent as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
         let (left, guess) = self.eta.remaining(&p);
@@ -170,7 +170,7 @@ impl Progress {
                 ""
             }
         );
-        match self.last_eval.get() {
+        match self.last_eval {
             Some(e) => format!("{rate:.1} agent steps/s  last eval {e:.1}  {eta}"),
             None => format!("{rate:.1} agent steps/s  {eta}"),
         }
@@ -189,27 +189,25 @@ impl Progress {
         } else if self.plain
             && self
                 .last_line
-                .get()
                 .is_none_or(|t| t.elapsed().as_secs_f64() >= self.every_s)
         {
-            self.last_line.set(Some(now));
+            self.last_line = Some(now);
             self.line();
         }
     }
 
-    fn moved(&self, c: &Counters) {
-        let p = self.point.get();
-        self.point.set(RunPoint {
+    fn moved(&mut self, c: &Counters) {
+        self.point = RunPoint {
             env_step: c.env_step,
             next_eval: c.next_eval,
             next_ckpt: c.next_ckpt,
-            ..p
-        });
-        self.last_eval.set(c.last_eval);
+            ..self.point
+        };
+        self.last_eval = c.last_eval;
     }
 
     fn line(&self) {
-        let p = self.point.get();
+        let p = self.point;
         eprintln!("env step {}/{}  {}", p.env_step, p.env_steps, self.status());
     }
 

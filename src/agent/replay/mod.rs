@@ -398,7 +398,7 @@ impl Replay {
         let w = self.kind.words();
         let frames = match ck.has("replay.frames") {
             true => FrameData::take(ck, "replay.frames", self.kind)?,
-            false => self.load_segments(ck, run_dir)?.0,
+            false => self.load_segments(ck, run_dir)?,
         };
         let len = frames.len();
         if len % w != 0 || len / w > self.frame_cap {

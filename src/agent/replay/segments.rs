@@ -84,11 +84,7 @@ impl Replay {
 
     /// The ring's frames from the segments `ck` lists, in `run_dir`'s checkpoints folder, as one
     /// run of words in slot order (`0..filled`).
-    pub(super) fn load_segments(
-        &mut self,
-        ck: &Checkpoint,
-        run_dir: &Path,
-    ) -> Result<(FrameData, usize)> {
+    pub(super) fn load_segments(&mut self, ck: &Checkpoint, run_dir: &Path) -> Result<FrameData> {
         let bad = |why: String| Error::Checkpoint(format!("checkpoint: replay segments: {why}"));
         let counts = ck.u64("replay.written")?;
         let (written, filled) = match *counts {
@@ -138,7 +134,7 @@ impl Replay {
         self.written = written;
         self.segments = list;
         self.saved_upto = covered;
-        Ok((slots, filled))
+        Ok(slots)
     }
 }
 
