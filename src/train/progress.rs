@@ -3,16 +3,73 @@
 //! an ETA from the measured cost of each phase.
 use super::*;
 
-/// What one run's phases cost so far, and so what the rest will: agent steps before
+/// What one run's phases cost lately, and so what the rest will: agent steps before
 /// `init_steps` (random actions, no update), agent steps with an update, evaluations and
-/// checkpoints, each at its own measured mean.
-#[derive(Clone, Debug, Default)]
+/// checkpoints, each at the mean of its own recent events. Recent, not since the start: an
+/// update's cost moves during a run (a second job on the cores, a GPU clocking down, a replay
+/// outgrowing a cache), and the time left follows the cost the run pays now.
+#[derive(Clone, Debug)]
 pub struct Eta {
-    /// (count, seconds) of warm-up steps, update steps, evaluations, checkpoints.
-    warm: (u64, f64),
-    update: (u64, f64),
-    eval: (u64, f64),
-    ckpt: (u64, f64),
+    warm: Phase,
+    update: Phase,
+    eval: Phase,
+    ckpt: Phase,
+}
+
+/// The last `cap` costs of one phase, and their sum.
+#[derive(Clone, Debug)]
+struct Phase {
+    cap: usize,
+    recent: std::collections::VecDeque<f64>,
+    sum: f64,
+}
+
+impl Phase {
+    fn new(cap: usize) -> Self {
+        Self {
+            cap,
+            recent: std::collections::VecDeque::with_capacity(cap),
+            sum: 0.0,
+        }
+    }
+
+    fn add(&mut self, secs: f64) {
+        if self.recent.len() == self.cap {
+            self.sum -= self.recent.pop_front().unwrap_or(0.0);
+        }
+        self.recent.push_back(secs);
+        self.sum += secs;
+    }
+
+    fn mean(&self) -> Option<f64> {
+        let n = self.recent.len();
+        // Re-summed when the window is full, so the running sum's rounding never accumulates.
+        let sum = match n == self.cap {
+            true => self.recent.iter().sum(),
+            false => self.sum,
+        };
+        (n > 0).then(|| sum / n as f64)
+    }
+}
+
+/// Agent steps the ETA averages over: a few minutes of updates on a CPU, and enough that
+/// evaluation-to-evaluation noise does not move it much.
+pub const ETA_STEPS: usize = 256;
+/// Evaluations and checkpoints it averages over.
+pub const ETA_EVENTS: usize = 4;
+
+/// The seconds the shown rate spans.
+const RATE_WINDOW_S: f64 = 120.0;
+
+impl Default for Eta {
+    fn default() -> Self {
+        Self {
+            warm: Phase::new(ETA_STEPS),
+            update: Phase::new(ETA_STEPS),
+            eval: Phase::new(ETA_EVENTS),
+            ckpt: Phase::new(ETA_EVENTS),
+        }
+    }
 }
 
 /// Where a run stands, for [`Eta::remaining`].
@@ -52,39 +109,36 @@ impl RunPoint {
 impl Eta {
     /// One agent step that took `secs` (evaluations and checkpoints not included).
     pub fn step(&mut self, updating: bool, secs: f64) {
-        let p = if updating {
-            &mut self.update
-        } else {
-            &mut self.warm
-        };
-        *p = (p.0 + 1, p.1 + secs);
+        match updating {
+            true => self.update.add(secs),
+            false => self.warm.add(secs),
+        }
     }
 
     pub fn eval(&mut self, secs: f64) {
-        self.eval = (self.eval.0 + 1, self.eval.1 + secs);
+        self.eval.add(secs);
     }
 
     pub fn checkpoint(&mut self, secs: f64) {
-        self.ckpt = (self.ckpt.0 + 1, self.ckpt.1 + secs);
+        self.ckpt.add(secs);
     }
 
     /// The seconds left from `p`, and whether that is still a guess: update steps to come but
     /// none measured yet (they count at the warm-up's rate until then). A phase not measured yet
     /// (the first checkpoint) counts as free.
     pub fn remaining(&self, p: &RunPoint) -> (f64, bool) {
-        let mean = |(n, s): (u64, f64)| (n > 0).then(|| s / n as f64);
         let agent_at = p.env_step / p.repeat;
         let agent_end = p.env_steps.div_ceil(p.repeat);
         let left = agent_end.saturating_sub(agent_at);
         let warm_left = p.init_steps.saturating_sub(agent_at).min(left);
-        let warm = mean(self.warm).unwrap_or(0.0);
-        let update = mean(self.update);
+        let warm = self.warm.mean().unwrap_or(0.0);
+        let update = self.update.mean();
         let evals = p.due(p.next_eval, p.eval_every);
         let ckpts = p.due(p.next_ckpt, p.ckpt_every);
         let secs = warm_left as f64 * warm
             + (left - warm_left) as f64 * update.unwrap_or(warm)
-            + evals as f64 * mean(self.eval).unwrap_or(0.0)
-            + ckpts as f64 * mean(self.ckpt).unwrap_or(0.0);
+            + evals as f64 * self.eval.mean().unwrap_or(0.0)
+            + ckpts as f64 * self.ckpt.mean().unwrap_or(0.0);
         (secs, update.is_none() && left > warm_left)
     }
 }
@@ -107,8 +161,10 @@ pub(super) struct Progress {
     every_s: f64,
     /// When the last plain line was printed (`None`: none yet, so the first step prints one).
     last_line: Option<Instant>,
-    t0: Instant,
-    start: u64,
+    /// (when, env step) about once a second over the last [`RATE_WINDOW_S`] and a little more:
+    /// the rate shown is the recent one, not the run's since its start (warm-up steps are ~20x
+    /// faster than updates).
+    marks: std::collections::VecDeque<(Instant, u64)>,
     point: RunPoint,
     last_eval: Option<f64>,
     pub(super) eta: Eta,
@@ -145,8 +201,7 @@ impl Progress {
             plain: on && !tty,
             every_s: cfg.progress_every_s as f64,
             last_line: None,
-            t0: Instant::now(),
-            start: c.env_step,
+            marks: [(Instant::now(), c.env_step)].into(),
             point,
             last_eval: None,
             eta: Eta::default(),
@@ -155,11 +210,16 @@ impl Progress {
         }
     }
 
-    /// Agent steps per second since the start (or the resume), the last evaluation, the ETA.
+    /// Agent steps per second over the last two minutes or so, the last evaluation, the ETA.
     pub(super) fn status(&self) -> String {
         let p = self.point;
-        let agent = (p.env_step - self.start.min(p.env_step)) / p.repeat;
-        let rate = agent as f64 / self.t0.elapsed().as_secs_f64().max(1e-9);
+        let (t, at) = self
+            .marks
+            .front()
+            .copied()
+            .unwrap_or((Instant::now(), p.env_step));
+        let agent = (p.env_step - at.min(p.env_step)) / p.repeat;
+        let rate = agent as f64 / t.elapsed().as_secs_f64().max(1e-9);
         let (left, guess) = self.eta.remaining(&p);
         let eta = format!(
             "eta {}{}",
@@ -197,6 +257,21 @@ impl Progress {
     }
 
     fn moved(&mut self, c: &Counters) {
+        let now = Instant::now();
+        if self
+            .marks
+            .back()
+            .is_none_or(|m| (now - m.0).as_secs_f64() >= 1.0)
+        {
+            self.marks.push_back((now, c.env_step));
+        }
+        while self
+            .marks
+            .get(1)
+            .is_some_and(|m| (now - m.0).as_secs_f64() > RATE_WINDOW_S)
+        {
+            self.marks.pop_front();
+        }
         self.point = RunPoint {
             env_step: c.env_step,
             next_eval: c.next_eval,
@@ -303,6 +378,51 @@ mod tests {
                 let naive = (p.env_steps - p.env_step) as f64 / (p.env_step as f64 / spent);
                 let naive_err = (naive - truth).abs() / truth;
                 assert!(naive_err > 0.2, "the env-step rate was {naive:.0} s");
+            }
+        }
+        assert_eq!(eta.remaining(&p).0, 0.0);
+    }
+
+    /// The run above whose updates double in cost at agent step 2,000 (a second job takes half
+    /// the cores): once a window of updates at the new cost is measured, the ETA is within 5% of
+    /// the time really left, where the mean since the first update is over 20% short.
+    #[test]
+    fn the_eta_follows_a_change_of_update_cost() {
+        let mut p = RunPoint {
+            env_step: 0,
+            env_steps: 100_000,
+            repeat: 8,
+            init_steps: 1000,
+            next_eval: 200_000,
+            eval_every: 200_000,
+            next_ckpt: 200_000,
+            ckpt_every: 200_000,
+        };
+        let (steps, change) = (p.env_steps / p.repeat, 2000);
+        let cost = |i: u64| match i {
+            i if i < p.init_steps => 0.03,
+            i if i < change => 0.5,
+            _ => 1.0,
+        };
+        let mut eta = Eta::default();
+        let mut since_first = (0u64, 0.0);
+        for i in 0..steps {
+            eta.step(i >= p.init_steps, cost(i));
+            if i >= p.init_steps {
+                since_first = (since_first.0 + 1, since_first.1 + cost(i));
+            }
+            p.env_step = (i + 1) * p.repeat;
+            if i + 1 == change + ETA_STEPS as u64 {
+                let truth: f64 = (i + 1..steps).map(cost).sum();
+                let (left, guess) = eta.remaining(&p);
+                assert!(!guess);
+                let err = (left - truth).abs() / truth;
+                assert!(err < 0.05, "eta {left:.0} s, truly {truth:.0} s left");
+                let naive = (steps - i - 1) as f64 * since_first.1 / since_first.0 as f64;
+                assert!(
+                    (truth - naive) / truth > 0.2,
+                    "the mean since the start: {naive:.0} s"
+                );
             }
         }
         assert_eq!(eta.remaining(&p).0, 0.0);
