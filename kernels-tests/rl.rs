@@ -577,9 +577,12 @@ fn augment_reference(bytes: &[u8], idx: &[u32], offsets: &[u32], s: AugmentShape
             for c in 0..ch {
                 for y in 0..o as i64 {
                     for x in 0..o as i64 {
+                        // Shift: the frame padded by 4 copies of its edge pixels on each side.
+                        let edge = |v: i64| v.clamp(0, src as i64 - 1);
                         let (sy, sx) = match s.mode {
                             AugmentMode::Crop => (y + row, x + col),
                             AugmentMode::Translate => (y - row, x - col),
+                            AugmentMode::Shift => (edge(y + row - 4), edge(x + col - 4)),
                         };
                         let inside = (0..src as i64).contains(&sy) && (0..src as i64).contains(&sx);
                         out.push(if inside {
@@ -684,6 +687,75 @@ fn shape(n: usize, stack: usize, channels: usize, src: usize, out: usize) -> Aug
 fn augment_real_shapes_gpu_and_cpu_match_direct_indexing() {
     augment_case(90, shape(4, 3, 3, 100, 84), 7);
     augment_case(91, shape(4, 3, 3, 100, 108), 7);
+    augment_case(96, shift(4, 3, 84), 7);
+}
+
+fn shift(n: usize, stack: usize, side: usize) -> AugmentShape {
+    AugmentShape {
+        mode: AugmentMode::Shift,
+        ..shape(n, stack, 3, side, side)
+    }
+}
+
+/// Shift's window at offset 4 is the frame itself, and at the extremes the edge rows and columns
+/// repeat: on a 5-pixel frame (smaller than the padding) every offset stays inside it.
+#[test]
+fn shift_repeats_the_edges_and_is_the_frame_at_the_centre() {
+    augment_case(97, shift(3, 2, 13), 4);
+    augment_case(98, shift(2, 1, 5), 2);
+    let s = shift(1, 1, 6);
+    let (bytes, words) = frame_bytes(99, s, 1);
+    let mut c = CpuBackend::new();
+    let f = c.upload_u32(&words).unwrap();
+    let idx = c.upload_u32(&[0]).unwrap();
+    let y = c.alloc_f32(s.out_len()).unwrap();
+    let frame: Vec<f32> = bytes.iter().map(|&b| b as f32 / 255.0).collect();
+    for (offs, check) in [([4u32, 4], 0), ([0, 0], 1), ([8, 8], 2)] {
+        let o = c.upload_u32(&offs).unwrap();
+        c.augment(
+            FrameChunks::one(&f.view()),
+            idx.view(),
+            o.view(),
+            y.view(),
+            s,
+        )
+        .unwrap();
+        let got = read(&mut c, y.view());
+        let px = |v: &[f32], ch: usize, r: usize, k: usize| v[(ch * 6 + r) * 6 + k];
+        for ch in 0..3 {
+            for r in 0..6 {
+                for k in 0..6 {
+                    let want = match check {
+                        0 => px(&frame, ch, r, k),
+                        // Offset 0: the window starts 4 rows and columns before the frame.
+                        1 => px(&frame, ch, r.saturating_sub(4), k.saturating_sub(4)),
+                        _ => px(&frame, ch, (r + 4).min(5), (k + 4).min(5)),
+                    };
+                    assert_eq!(px(&got, ch, r, k), want, "offsets {offs:?} at {ch},{r},{k}");
+                }
+            }
+        }
+    }
+    let bad = c.upload_u32(&[9, 0]).unwrap();
+    let e = c.augment(
+        FrameChunks::one(&f.view()),
+        idx.view(),
+        bad.view(),
+        y.view(),
+        s,
+    );
+    assert!(e.is_err(), "offset 9 is past shift's range");
+    let wrong = AugmentShape { out: 5, ..s };
+    let y5 = c.alloc_f32(wrong.out_len()).unwrap();
+    let o = c.upload_u32(&[4, 4]).unwrap();
+    let e = c.augment(
+        FrameChunks::one(&f.view()),
+        idx.view(),
+        o.view(),
+        y5.view(),
+        wrong,
+    );
+    assert!(e.is_err(), "shift keeps the frame's side");
 }
 
 /// 3 x 13 x 13 = 507-byte frames, 5 of them: each frame's last word is partly used.

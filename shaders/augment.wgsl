@@ -1,6 +1,7 @@
 // augment: uint8 frames (4 per u32, little-endian, each from a whole word on) gathered per sample
-// into out[n, stack * channels, out, out] as f32 / 255, cropped (an out x out window at the offset) or translated (the frame pasted
-// into a zero out x out canvas at the offset). The frames come in chunks (buffers of their own, as no
+// into out[n, stack * channels, out, out] as f32 / 255, cropped (an out x out window at the offset), translated (the frame pasted
+// into a zero out x out canvas at the offset) or shifted (an out x out window at the offset of the
+// frame padded by max_ofs / 2 with its edge pixels repeated; out = src). The frames come in chunks (buffers of their own, as no
 // device binds the whole store): one dispatch per chunk, which writes the planes whose frame id lies
 // in [first, first + span] and leaves the others to the other chunks' dispatches. A workgroup row is
 // one (sample, stack slot), so that test is uniform across the workgroup and a plane of another
@@ -11,7 +12,7 @@
 // relative to the chunk, so no frame id overflows them.
 struct Params {
     n: u32, stack: u32, channels: u32, src: u32,
-    out: u32, mode: u32, first: u32, span: u32,          // mode: 0 crop, 1 translate; span: ids - 1
+    out: u32, mode: u32, first: u32, span: u32,          // mode: 0 crop, 1 translate, 2 shift; span: ids - 1
     nframes: u32, plane: u32, fr_off: u32, idx_off: u32,
     ofs_off: u32, out_off: u32, max_ofs: u32, stride: u32,  // stride: bytes from frame to frame
 }
@@ -52,6 +53,10 @@ fn augment(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) 
             inside = inside && yy >= r && xx >= col && yy - r < p.src && xx - col < p.src;
             sy = yy - r;
             sx = xx - col;
+        } else if (p.mode == 2u) {
+            let pad = p.max_ofs / 2u;
+            sy = min(max(sy, pad) - pad, p.src - 1u);
+            sx = min(max(sx, pad) - pad, p.src - 1u);
         }
         var v = 0.0;
         if (inside) {

@@ -26,8 +26,8 @@ pub use random::{draw, pcg, randn_value, stream};
 pub use reduce::{Axes, ReduceOps};
 pub use rl::{
     AugmentMode, AugmentShape, FrameChunks, Min2Bwd, PolicyBwd, PolicyFwd, RlOps, SampleBatch,
-    SampleShape, TdTarget, Temperature, CROP_MARGIN, LOG_STD_MAX, LOG_STD_MIN, SQUASH_EPS,
-    TRANSLATE_PAD,
+    SampleShape, TdTarget, Temperature, CROP_MARGIN, LOG_STD_MAX, LOG_STD_MIN, SHIFT_PAD,
+    SQUASH_EPS, TRANSLATE_PAD,
 };
 
 use crate::Result;

@@ -16,30 +16,44 @@ pub enum AugmentMode {
     Crop,
     /// The `src x src` frame pasted into a zero `out x out` canvas at the offset.
     Translate,
+    /// DrQ's random shift: the frame padded by [`SHIFT_PAD`] on each side by repeating its edge
+    /// pixels, and an `src x src` window of that at the offset (`out = src`).
+    Shift,
 }
 
 /// Pixels a crop removes from the rendered side (offsets uniform in `0..=16`).
 pub const CROP_MARGIN: usize = 16;
 /// Pixels translate adds to the rendered side (offsets uniform in `0..=8`).
 pub const TRANSLATE_PAD: usize = 8;
+/// Pixels shift pads each side with (offsets uniform in `0..=8`; 4 is the frame itself).
+pub const SHIFT_PAD: usize = 4;
 
 impl AugmentMode {
-    /// The augmented side (the encoder's input) of a rendered side `image`: `image - 16` (crop)
-    /// or `image + 8` (translate). The one place this geometry is written.
+    /// The augmented side (the encoder's input) of a rendered side `image`: `image - 16` (crop),
+    /// `image + 8` (translate) or `image` (shift). The one place this geometry is written.
     pub fn out_size(self, image: usize) -> usize {
         match self {
             AugmentMode::Crop => image.saturating_sub(CROP_MARGIN),
             AugmentMode::Translate => image + TRANSLATE_PAD,
+            AugmentMode::Shift => image,
         }
     }
 
     /// The offset of the centre view (acting, evaluation, the aux loss's centre targets): half
-    /// the offset range, 8 for crop (at most half the image) and 4 for translate.
+    /// the offset range, 8 for crop (at most half the image), 4 for translate and for shift (the
+    /// frame itself).
     pub fn center_offset(self, image: usize) -> u32 {
         match self {
             AugmentMode::Crop => (CROP_MARGIN / 2).min(image / 2) as u32,
             AugmentMode::Translate => (TRANSLATE_PAD / 2) as u32,
+            AugmentMode::Shift => SHIFT_PAD as u32,
         }
+    }
+
+    /// Whether a next observation reuses its observation's offsets (translate, as RAD does); crop
+    /// and shift draw them independently (RAD's crop, DrQ's shift).
+    pub fn shares_offsets(self) -> bool {
+        self == AugmentMode::Translate
     }
 }
 
@@ -72,8 +86,9 @@ impl<'a> FrameChunks<'a> {
 /// stacks frames `idx[i * stack ..][..stack]` (oldest first) into `out[i, stack * channels, out, out]`,
 /// offset `(offsets[2i], offsets[2i + 1])` = (row, column). `frames`, `idx` and `offsets` are u32
 /// buffers; frame `f` starts at byte `4 f ceil(channels src src / 4)` of its chunk, byte `b` being
-/// `(frames[b / 4] >> 8 (b % 4)) & 255`. Offsets run `0..=src - out` (crop) or `0..=out - src`
-/// (translate).
+/// `(frames[b / 4] >> 8 (b % 4)) & 255`. Offsets run `0..=src - out` (crop), `0..=out - src`
+/// (translate) or `0..=2 SHIFT_PAD` (shift, whose source row of output row `y` is
+/// `clamp(y + offset - SHIFT_PAD, 0, src - 1)`, and likewise for columns).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct AugmentShape {
     pub n: usize,
@@ -369,6 +384,7 @@ impl AugmentShape {
         match self.mode {
             AugmentMode::Crop => self.src.saturating_sub(self.out),
             AugmentMode::Translate => self.out.saturating_sub(self.src),
+            AugmentMode::Shift => 2 * SHIFT_PAD,
         }
     }
     /// Elements of the output.
@@ -509,6 +525,7 @@ pub(crate) fn check_augment(
         match s.mode {
             AugmentMode::Crop => s.out <= s.src,
             AugmentMode::Translate => s.out >= s.src,
+            AugmentMode::Shift => s.out == s.src,
         },
         || format!("{:?} from {} to {}", s.mode, s.src, s.out),
     )?;

@@ -337,15 +337,16 @@ pub(super) fn augment_cases<B: BenchOps + 'static>(
     cases: &mut Vec<Case<B>>,
     n: usize,
 ) -> Result<()> {
-    for (mode, out, label) in [
-        (AugmentMode::Crop, 84, "crop 100->84"),
-        (AugmentMode::Translate, 108, "translate 100->108"),
+    for (mode, src, out, label) in [
+        (AugmentMode::Crop, 100, 84, "crop 100->84"),
+        (AugmentMode::Translate, 100, 108, "translate 100->108"),
+        (AugmentMode::Shift, 84, 84, "shift 84->84"),
     ] {
         let s = AugmentShape {
             n,
             stack: 3,
             channels: 3,
-            src: 100,
+            src,
             out,
             mode,
         };

@@ -177,6 +177,7 @@ impl Config {
                 Augmentation::Translate => {
                     format!("translate pads to image_size + {TRANSLATE_PAD}")
                 }
+                Augmentation::Shift => "shift keeps image_size".to_string(),
             };
             return Err(Error::Config(format!(
                 "config key image_size = {} is too small for augmentation {}: the encoder needs an input of >= {MIN_ENCODER_INPUT} pixels and {how}, so image_size must be >= {min_image}",
@@ -234,6 +235,7 @@ impl Config {
         match self.augmentation {
             Augmentation::Crop => MIN_ENCODER_INPUT + CROP_MARGIN,
             Augmentation::Translate => MIN_ENCODER_INPUT.saturating_sub(TRANSLATE_PAD).max(1),
+            Augmentation::Shift => MIN_ENCODER_INPUT,
         }
     }
 
@@ -247,6 +249,7 @@ impl Config {
         match self.augmentation {
             Augmentation::Crop => crate::backend::AugmentMode::Crop,
             Augmentation::Translate => crate::backend::AugmentMode::Translate,
+            Augmentation::Shift => crate::backend::AugmentMode::Shift,
         }
     }
 

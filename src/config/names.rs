@@ -98,6 +98,8 @@ named_enum!(
     Crop = "crop",
     /// The rendered frame pasted into a zero (image_size + 8)-square canvas.
     Translate = "translate",
+    /// DrQ's random shift: the frame padded by 4 repeated edge pixels, a random image_size window.
+    Shift = "shift",
 );
 
 named_enum!(

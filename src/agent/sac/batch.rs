@@ -115,13 +115,11 @@ impl Agent {
     pub(super) fn draw_batch<B: Ops>(&mut self, b: &mut B, replay: &Replay) -> Result<()> {
         let n = self.cfg.batch;
         let stack = self.cfg.obs.stack();
-        let same = !matches!(
-            self.cfg.obs,
-            ObsSpec::Pixels {
-                mode: crate::backend::AugmentMode::Crop,
-                ..
-            }
-        );
+        // State observations have no offsets: either way draws the same batch.
+        let same = match self.cfg.obs {
+            ObsSpec::Pixels { mode, .. } => mode.shares_offsets(),
+            ObsSpec::State { .. } => true,
+        };
         let shape = SampleShape {
             n,
             stack,

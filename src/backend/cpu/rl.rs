@@ -7,7 +7,7 @@ use crate::backend::rl::{
 use crate::backend::{
     draw, randn_value, stream, AugmentMode, AugmentShape, FrameChunks, Min2Bwd, PolicyBwd,
     PolicyFwd, RlOps, SampleBatch, SampleShape, TdTarget, Temperature, View, LOG_STD_MAX,
-    LOG_STD_MIN, SQUASH_EPS,
+    LOG_STD_MIN, SHIFT_PAD, SQUASH_EPS,
 };
 use crate::{Error, Result};
 
@@ -193,6 +193,12 @@ pub fn augment<T: Scalar>(
                                 let inside =
                                     (row..row + src).contains(&y) && (col..col + src).contains(&x);
                                 inside.then(|| byte_at(frames, chan + (y - row) * src + x - col))
+                            }
+                            AugmentMode::Shift => {
+                                let at = |v: usize, o: usize| {
+                                    (v + o).saturating_sub(SHIFT_PAD).min(src - 1)
+                                };
+                                Some(byte_at(frames, chan + at(y, row) * src + at(x, col)))
                             }
                         };
                         dst[y * o + x] = v.map_or(T::zero(), |b| T::lit(b as f64) / full);

@@ -336,6 +336,7 @@ impl RlOps for GpuBackend {
                 mode: match s.mode {
                     AugmentMode::Crop => 0,
                     AugmentMode::Translate => 1,
+                    AugmentMode::Shift => 2,
                 },
                 first: first as u32,
                 span,
