@@ -40,9 +40,18 @@ fn init_is_orthogonal_and_deterministic() {
     let mut spec = ParamSpec::new();
     Mlp::register(&mut spec, "m", &MlpShape::new(64, &[16, 16], 64)).unwrap(); // wide, square, tall
     pcr_gpu::nn::Linear::register(&mut spec, "fc", 32 * 35 * 35, 50).unwrap(); // the encoder's fc
-    pcr_gpu::nn::Conv2d::register(&mut spec, "c0", 9, 32).unwrap(); // tall centre
-    pcr_gpu::nn::Conv2d::register(&mut spec, "c1", 32, 32).unwrap(); // square centre
-    pcr_gpu::nn::Conv2d::register(&mut spec, "c2", 32, 8).unwrap(); // wide centre
+    let delta = EncoderConfig::RAD_CONV_INIT;
+    let conv = pcr_gpu::nn::Conv2d::register;
+    conv(&mut spec, "c0", 9, 32, delta).unwrap(); // tall centre
+    conv(&mut spec, "c1", 32, 32, delta).unwrap(); // square centre
+    conv(&mut spec, "c2", 32, 8, delta).unwrap(); // wide centre
+                                                  // DrQ's: the [32, 9 x 9] matrix orthogonal (rows orthonormal), times the ReLU gain.
+    let drq = Init::Orthogonal { gain: RELU_GAIN };
+    conv(&mut spec, "c3", 9, 32, drq).unwrap();
+    // CURL's W.
+    let w = Init::Uniform { lo: 0.0, hi: 1.0 };
+    spec.add("w", &[50, 50], pcr_gpu::nn::Kind::Weight, w)
+        .unwrap();
     pcr_gpu::nn::LayerNorm::register(&mut spec, "ln", 50).unwrap();
     let p = spec.init_values(11);
     let p64 = to64(&p);
@@ -50,10 +59,22 @@ fn init_is_orthogonal_and_deterministic() {
         let v = &p64[e.off..e.off + e.len];
         match e.init {
             Init::Const(c) => assert!(v.iter().all(|&x| x == c as f64), "{}", e.name),
+            Init::Uniform { lo, hi } => {
+                let (lo, hi) = (lo as f64, hi as f64);
+                assert!(v.iter().all(|&x| (lo..hi).contains(&x)), "{}", e.name);
+                let mean = v.iter().sum::<f64>() / v.len() as f64;
+                let want = (lo + hi) / 2.0;
+                assert!(
+                    (mean - want).abs() < 0.05 * (hi - lo),
+                    "{}: mean {mean}",
+                    e.name
+                );
+            }
             Init::Orthogonal { gain } => {
-                assert_eq!(gain, 1.0);
+                let want = if e.name == "c3.w" { RELU_GAIN } else { 1.0 };
+                assert_eq!(gain, want, "{}", e.name);
                 let (rows, cols) = (e.shape[0], e.len / e.shape[0]);
-                let err = gram_err(v, rows, cols, 1.0);
+                let err = gram_err(v, rows, cols, gain as f64);
                 assert!(
                     err <= 1e-5,
                     "{} [{rows}, {cols}]: gram error {err:e}",

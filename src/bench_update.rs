@@ -18,7 +18,7 @@ use std::time::Instant;
 /// critic = B (K (enc_fwd + t_fwd + enc_fwd + 2 q_fwd) + M (enc_fwd + 2 q_fwd + 2 q_bwd + enc_bwd_full))
 ///   (K next-observation and M observation views; 1 and 1 for RAD's batch)
 /// actor = B (enc_fwd + t_fwd + enc_fwd + 2 q_fwd + 2 q_bwd_input + t_bwd + enc_bwd_head)
-/// aux = B (2 enc_fwd + enc_fwd [+ enc_fwd of a positive view] + enc_bwd_full) + the loss's own products ([`Algorithm::flops`](crate::agent::Algorithm);
+/// aux = B ([2 enc_fwd of the targets] + enc_fwd [+ enc_fwd of a positive view] + enc_bwd_full) + the loss's own products ([`Algorithm::flops`](crate::agent::Algorithm);
 ///       PCR's: B (2 d_fwd + p_fwd + p_bwd + d_bwd) + [cons head] B (p_fwd + p_bwd) + [InfoNCE]
 ///       3 (B F F + B B F), with d_fwd = (F+A) G + G F, d_bwd = 2 d_fwd, p_fwd = 2 F G, p_bwd = 2 p_fwd)
 /// (benches/torch_reference.py counts the same way.) The count is of the update as specified;
@@ -58,7 +58,7 @@ pub fn update_flops(cfg: &AgentConfig) -> f64 {
     let t_bwd = 2.0 * t_fwd;
     // Per next-observation view the target's policy and target critic; per observation view the
     // critic's forward and backward.
-    let views = cfg.algo.views;
+    let views = cfg.views;
     let target = enc_fwd + t_fwd + enc_fwd + 2.0 * q_fwd;
     let online = enc_fwd + 2.0 * q_fwd + 2.0 * q_bwd + enc_bwd_full;
     let critic = b * (views.next as f64 * target + views.obs as f64 * online);
@@ -68,7 +68,10 @@ pub fn update_flops(cfg: &AgentConfig) -> f64 {
     // backward); the loss's own products come from its variant.
     let aux_enc = match cfg.algo.aux {
         None => 0.0,
-        Some(_) => b * ((3.0 + f64::from(u8::from(views.positive))) * enc_fwd + enc_bwd_full),
+        Some(aux) => {
+            let passes = 1 + 2 * u8::from(aux.targets) + u8::from(views.positive);
+            b * (f64::from(passes) * enc_fwd + enc_bwd_full)
+        }
     };
     let aux_loss = (cfg.algo.flops)(cfg);
     2.0 * (critic + actor + aux_enc) + aux_loss

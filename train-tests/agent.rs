@@ -1,5 +1,7 @@
 //! The agent's update: every variant learns a fixed batch, the GPU and CPU backends agree, and the
 //! gradients of each loss match finite differences.
+use pcr_gpu::agent::algos::curl::CURL;
+use pcr_gpu::agent::algos::drq::DRQ;
 use pcr_gpu::agent::algos::pcr::{PCR, PCR_CONTRASTIVE};
 use pcr_gpu::agent::{
     Agent, AgentConfig, Algorithm, Frame, FrameKind, ObsSpec, Part, Replay, ReplayShape, ALGORITHMS,
@@ -28,7 +30,35 @@ pub fn tiny_pixels() -> ObsSpec {
     }
 }
 
+/// Tiny pixels shifted (DrQ's augmentation): 3 frames of 3 x 17 x 17.
+pub fn shift_pixels() -> ObsSpec {
+    ObsSpec::Pixels {
+        stack: 3,
+        image: 17,
+        mode: AugmentMode::Shift,
+    }
+}
+
+/// Tiny pixels under the variant's own augmentation: translate (PCR's and RAD's on five of the
+/// six tasks), DrQ's shift, CURL's crop (3 frames of 3 x 33 x 33 cropped to 17). Under translate
+/// CURL's loss on this 4-filter encoder falls for 15 updates, then its features collapse and it
+/// sits at ln 4 (chance over a batch of 4); under its own crop it learns.
+pub fn own_pixels(aux: AuxLoss) -> ObsSpec {
+    match aux.name {
+        "drq" => shift_pixels(),
+        "curl" => ObsSpec::Pixels {
+            stack: 3,
+            image: 33,
+            mode: AugmentMode::Crop,
+        },
+        _ => tiny_pixels(),
+    }
+}
+
+/// A tiny agent of `aux` with the encoder its preset gives it (DrQ's: tanh after the LayerNorm,
+/// orthogonal convs).
 pub fn tiny(obs: ObsSpec, aux: AuxLoss, batch: usize) -> AgentConfig {
+    let drq = std::ptr::eq(aux, &DRQ);
     AgentConfig {
         obs,
         action_dim: 2,
@@ -37,8 +67,15 @@ pub fn tiny(obs: ObsSpec, aux: AuxLoss, batch: usize) -> AgentConfig {
         aux_hidden: 12,
         feature_dim: 6,
         filters: 4,
-        encoder_tanh: false,
+        encoder_tanh: drq,
+        conv_init: match drq {
+            true => pcr_gpu::nn::Init::Orthogonal {
+                gain: pcr_gpu::nn::RELU_GAIN,
+            },
+            false => pcr_gpu::nn::EncoderConfig::RAD_CONV_INIT,
+        },
         algo: aux,
+        views: aux.views,
         target_center: true,
         lr: 1e-3,
         encoder_lr: 1e-3,
@@ -149,7 +186,7 @@ const NUP: usize = 100;
 #[test]
 fn every_variant_learns_a_fixed_batch_on_the_cpu() {
     for aux in all_variants() {
-        for obs in [tiny_pixels(), ObsSpec::State { dim: 5 }] {
+        for obs in [own_pixels(aux), ObsSpec::State { dim: 5 }] {
             let st = fixed_batch(&mut CpuBackend::new(), tiny(obs, aux, 4), NUP);
             check_falls(&format!("{aux:?} {obs:?}"), &st, aux);
         }
@@ -157,11 +194,11 @@ fn every_variant_learns_a_fixed_batch_on_the_cpu() {
 }
 
 #[test]
-fn pcr_learns_a_fixed_batch_on_the_gpu() {
+fn the_aux_variants_and_drq_learn_a_fixed_batch_on_the_gpu() {
     let mut g = gpu();
     let g = &mut *g;
-    for aux in [&PCR, &PCR_CONTRASTIVE] {
-        let st = fixed_batch(g, tiny(tiny_pixels(), aux, 4), NUP);
+    for aux in [&PCR, &PCR_CONTRASTIVE, &DRQ, &CURL] {
+        let st = fixed_batch(g, tiny(own_pixels(aux), aux, 4), NUP);
         check_falls(&format!("gpu {aux:?}"), &st, aux);
     }
 }
@@ -260,9 +297,10 @@ pub fn check_same_update(g: &mut GpuBackend, cfg: &AgentConfig, updates: u64, wh
 fn gpu_and_cpu_give_the_same_update() {
     let mut g = gpu();
     let g = &mut *g;
-    for aux in [&PCR, &PCR_CONTRASTIVE] {
+    for aux in [&PCR, &PCR_CONTRASTIVE, &DRQ, &CURL] {
         check_same_update(g, &tiny(tiny_pixels(), aux, 4), 2, "tiny");
     }
+    check_same_update(g, &tiny(shift_pixels(), &DRQ, 4), 2, "tiny shift");
 }
 
 /// The path a real GPU takes (tiled matmuls, split-K encoder fc, batch-split conv weight gradients,
@@ -404,7 +442,7 @@ fn fd_check(
 
 #[test]
 fn agent_gradients_match_finite_differences() {
-    for aux in [&PCR, &PCR_CONTRASTIVE] {
+    for aux in [&PCR, &PCR_CONTRASTIVE, &DRQ, &CURL] {
         check_fd(aux);
     }
 }

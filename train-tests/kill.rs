@@ -10,8 +10,6 @@ use std::time::{Duration, Instant};
 const ARGS: &[&str] = &[
     "--task",
     "cartpole-swingup",
-    "--variant",
-    "pcr",
     "--backend",
     "cpu",
     "--env-steps",
@@ -38,13 +36,14 @@ const ARGS: &[&str] = &[
     "log_every=10",
 ];
 
-fn train(dir: &Path, resume: bool) -> Command {
+fn train(dir: &Path, variant: &str, resume: bool) -> Command {
     let mut c = crate::support::cli::bin();
     c.arg("train");
     if resume {
         c.args(["--resume", &dir.display().to_string()]);
     } else {
-        c.args(ARGS).args(["--out", &dir.display().to_string()]);
+        c.args(ARGS).args(["--variant", variant]);
+        c.args(["--out", &dir.display().to_string()]);
     }
     c.stdout(Stdio::null()).stderr(Stdio::piped());
     c
@@ -52,9 +51,22 @@ fn train(dir: &Path, resume: bool) -> Command {
 
 #[test]
 fn a_run_killed_at_random_moments_and_resumed_ends_as_an_uninterrupted_one() {
-    let whole = tmp("kill-whole");
+    kill_case("pcr", 10, 4);
+}
+
+/// The baselines' own state (DrQ's views, CURL's W and encoder moments) through fewer kills.
+#[test]
+fn drq_and_curl_runs_killed_and_resumed_end_as_uninterrupted_ones() {
+    kill_case("drq", 4, 2);
+    kill_case("curl", 4, 2);
+}
+
+/// `attempts` attempts killed at spread moments (at least `min_kills` of them before the run
+/// ends), then one left to finish.
+fn kill_case(variant: &str, attempts: usize, min_kills: usize) {
+    let whole = tmp(&format!("kill-whole-{variant}"));
     let t0 = Instant::now();
-    let o = train(&whole, false).output().unwrap();
+    let o = train(&whole, variant, false).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let span = t0.elapsed();
     let want = metrics(&whole);
@@ -63,10 +75,10 @@ fn a_run_killed_at_random_moments_and_resumed_ends_as_an_uninterrupted_one() {
     // sequence, each into a fresh attempt that resumes where the last checkpoint left off (a
     // checkpoint falls every third of the run, so an attempt killed before 0.35 of it may or may
     // not have written one: both cases come up).
-    let cut = tmp("kill-cut");
+    let cut = tmp(&format!("kill-cut-{variant}"));
     let mut fracs = vec![0.01];
     let mut x = 0.37f64;
-    for _ in 0..9 {
+    for _ in 1..attempts {
         x = (x * 7.31 + 0.113).fract();
         fracs.push(0.02 + 0.33 * x);
     }
@@ -74,7 +86,7 @@ fn a_run_killed_at_random_moments_and_resumed_ends_as_an_uninterrupted_one() {
     for (k, f) in fracs.iter().enumerate() {
         // Resume once a run directory exists (config.toml is written atomically at start).
         let resume = cut.join("config.toml").exists();
-        let mut child = train(&cut, resume).spawn().unwrap();
+        let mut child = train(&cut, variant, resume).spawn().unwrap();
         let at = span.mul_f64(*f);
         let t = Instant::now();
         let mut done = false;
@@ -103,14 +115,21 @@ fn a_run_killed_at_random_moments_and_resumed_ends_as_an_uninterrupted_one() {
         );
         kills += 1;
     }
-    assert!(kills >= 4, "only {kills} attempts were killed");
+    assert!(
+        kills >= min_kills,
+        "{variant}: only {kills} attempts were killed"
+    );
     // The last attempt, left to finish.
     let resume = cut.join("config.toml").exists();
-    let o = train(&cut, resume).output().unwrap();
+    let o = train(&cut, variant, resume).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "the final attempt: {err}");
     assert!(!err.contains("corrupt"), "{err}");
-    assert_eq!(metrics(&cut), want, "metrics after {kills} kills");
+    assert_eq!(
+        metrics(&cut),
+        want,
+        "{variant}: metrics after {kills} kills"
+    );
     assert_tensorboard_matches(&cut);
     let _ = std::fs::remove_dir_all(&whole);
     let _ = std::fs::remove_dir_all(&cut);

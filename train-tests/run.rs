@@ -162,6 +162,15 @@ fn resumed_pixel_run_equals_uninterrupted() {
     );
 }
 
+/// The baselines' own state (DrQ's extra views, CURL's W, its positive view and its encoder
+/// moments) survives a resume bit for bit.
+#[test]
+fn resumed_drq_and_curl_runs_equal_uninterrupted() {
+    for v in ["drq", "curl"] {
+        resume_case(v.parse::<Variant>().unwrap(), ObsKind::Pixels, 2000, 1500);
+    }
+}
+
 #[test]
 fn a_non_finite_loss_stops_the_run_and_keeps_the_checkpoint() {
     let mut cfg = small(Variant::RAD, ObsKind::State, 6000);

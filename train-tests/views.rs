@@ -5,7 +5,7 @@ use crate::agent::{
     check_falls, check_fd, check_same_update, filled, fixed_batch, tiny, tiny_pixels,
 };
 use pcr_gpu::agent::algos::rad::RAD;
-use pcr_gpu::agent::{Agent, AgentConfig, Algorithm, AuxBatch, AuxiliaryLoss, Term, Views};
+use pcr_gpu::agent::{Agent, AgentConfig, Algorithm, Aux, AuxBatch, AuxiliaryLoss, Term, Views};
 use pcr_gpu::backend::cpu::CpuBackend;
 use pcr_gpu::backend::{AugmentMode, Ops, View};
 use pcr_gpu::nn::{Mlp, MlpShape, ParamSet, ParamSpec};
@@ -36,7 +36,9 @@ const PROBE: Algorithm = Algorithm {
         weight_key: None,
         weight: 1.0,
     }],
-    aux: Some(|b, cfg, seed| Ok(Box::new(Probe::new(b, cfg, seed)?))),
+    aux: Some(Aux::before_target(|b, cfg, seed| {
+        Ok(Box::new(Probe::new(b, cfg, seed)?))
+    })),
     ..RAD
 };
 
@@ -78,7 +80,7 @@ impl AuxiliaryLoss for Probe {
     fn grads(&mut self, b: &mut dyn Ops, x: &AuxBatch) -> Result<View> {
         let pos = x.zbar_pos.expect("the probe declares a positive view");
         if !x.frozen_targets {
-            let seen = (b.read(pos)?, b.read(x.zbar_t)?);
+            let seen = (b.read(pos)?, b.read(x.zbar_t.expect("targets"))?);
             SEEN.with(|s| s.borrow_mut().push(seen));
         }
         let p = self.w.forward(b, pos, self.n)?;

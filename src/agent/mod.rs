@@ -10,7 +10,7 @@ pub mod replay;
 mod sac;
 
 pub use actor::{Actor, ActorShape};
-pub use algos::{Algorithm, AuxBatch, AuxiliaryLoss, Term, Views, ALGORITHMS};
+pub use algos::{Algorithm, Aux, AuxBatch, AuxiliaryLoss, Term, Views, ALGORITHMS};
 pub use critic::{Critic, CriticShape};
 pub use replay::{Frame, FrameKind, Replay, ReplayShape};
 pub use sac::{Agent, Optimisers, Part, Stats, Testing};
@@ -67,8 +67,13 @@ pub struct AgentConfig {
     pub feature_dim: usize,
     pub filters: usize,
     pub encoder_tanh: bool,
+    /// The conv weights' initialisation.
+    pub conv_init: crate::nn::Init,
     /// The variant (docs/algorithm.md#variants).
     pub algo: &'static Algorithm,
+    /// The views each batch draws: the config's counts (the variant's unless set) and the
+    /// variant's positive view.
+    pub views: Views,
     /// Target encoder on the centre views (true) or on the augmented ones.
     pub target_center: bool,
     pub lr: f32,

@@ -99,7 +99,8 @@ enum_from_value!(
     ObsKind => "an observation kind",
     BackendKind => "a backend name",
     Augmentation => "an augmentation name",
-    TargetView => "a target view name"
+    TargetView => "a target view name",
+    ConvInit => "a conv init name"
 );
 
 pub(super) fn kind_of<T: FromValue>(_: &T) -> Kind {
@@ -174,8 +175,11 @@ config_keys!(
     eval_episodes,
     log_every,
     checkpoint_every,
+    critic_views,
+    target_views,
     image_size,
     encoder_tanh,
+    conv_init,
     target_view,
     aux_hidden_dim,
     beta1,
@@ -190,8 +194,15 @@ config_keys!(
 
 /// Keys a run's config.toml may leave out: `adapter`, and the outputs added after runs were
 /// written without them (their defaults apply).
-pub(super) const OPTIONAL_KEYS: &[&str] =
-    &["adapter", "tensorboard", "eval_video", "progress_every_s"];
+pub(super) const OPTIONAL_KEYS: &[&str] = &[
+    "adapter",
+    "tensorboard",
+    "eval_video",
+    "progress_every_s",
+    "critic_views",
+    "target_views",
+    "conv_init",
+];
 
 /// Levenshtein distance, for "did you mean".
 pub(super) fn edit_distance(a: &str, b: &str) -> usize {
@@ -363,7 +374,7 @@ impl Config {
                 self.rederive_variant_preset(&before)?;
             }
             "variant" if self.variant != before.variant => {
-                self.reset_weights();
+                self.reset_variant_keys();
                 self.rederive_variant_preset(&before)?;
             }
             "seed" if before.eval_seed == before.seed.wrapping_add(EVAL_SEED_OFFSET) => {
@@ -397,6 +408,17 @@ impl Config {
             "replay_capacity" => at_least(key, self.replay_capacity, 1),
             "action_repeat" => at_least(key, self.action_repeat, 1),
             "frame_stack" => at_least(key, self.frame_stack, 1),
+            "critic_views" | "target_views" => {
+                let v = match key {
+                    "critic_views" => self.critic_views,
+                    _ => self.target_views,
+                };
+                let most = crate::backend::stream::MAX_VIEWS;
+                match (1..=most).contains(&v) {
+                    true => Ok(()),
+                    false => Err(range_error(key, v, &format!("in 1..={most}"))),
+                }
+            }
             "lr" => positive(key, self.lr),
             "encoder_lr" => positive(key, self.encoder_lr),
             "alpha_lr" => positive(key, self.alpha_lr),

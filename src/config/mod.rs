@@ -11,7 +11,7 @@
 //!   identity keys come first, and a key comes before the keys derived from it.
 //! - Setting `task` to a different task re-applies that task's preset keys (`action_repeat`, `lr`,
 //!   `encoder_lr`, `augmentation`); setting `variant` to a different variant re-applies its lambdas
-//!   (`lambda_pred`, `lambda_cons`). Either change also re-derives every key the variant's own
+//!   (`lambda_pred`, `lambda_cons`) and view counts (`critic_views`, `target_views`). Either change also re-derives every key the variant's own
 //!   preset (`Algorithm::preset`) names, for the old pair or the new. Later keys of the same
 //!   layer, and later layers, override them.
 //! - Derived defaults follow their source while they still equal the value derived from it:
@@ -129,12 +129,18 @@ pub struct Config {
     pub log_every: u64,
     /// Environment steps between checkpoints (and one at the end).
     pub checkpoint_every: u64,
+    /// M: augmented views of each observation the critic loss sums over (DrQ's M; 1 elsewhere).
+    pub critic_views: usize,
+    /// K: augmented views of each next observation the TD target averages over (DrQ's K).
+    pub target_views: usize,
 
     // --- options (docs/algorithm.md#open-choices) ---
     /// Side of the rendered square frame.
     pub image_size: usize,
     /// tanh after the encoder's LayerNorm.
     pub encoder_tanh: bool,
+    /// The conv weights' initialisation.
+    pub conv_init: ConvInit,
     pub target_view: TargetView,
     /// Hidden width of the dynamics model and the predictors.
     pub aux_hidden_dim: usize,
@@ -207,9 +213,11 @@ impl Config {
         [self.lambda_pred, self.lambda_cons]
     }
 
-    /// Sets every key of [`WEIGHT_KEYS`] to the variant's preset.
-    pub(super) fn reset_weights(&mut self) {
+    /// Sets every key of [`WEIGHT_KEYS`], and the view counts, to the variant's preset.
+    pub(super) fn reset_variant_keys(&mut self) {
         [self.lambda_pred, self.lambda_cons] = self.variant.default_weights();
+        let v = self.variant.algo().views;
+        (self.critic_views, self.target_views) = (v.obs, v.next);
     }
 
     /// The weight of each of the variant's terms, in their order: its weight key's value, or

@@ -103,6 +103,15 @@ named_enum!(
 );
 
 named_enum!(
+    /// How the conv weights start (docs/algorithm.md#initialisation).
+    ConvInit, "conv init",
+    /// RAD's: zero but the centre tap, an orthogonal [c_out, c_in] matrix times sqrt(2).
+    DeltaOrthogonal = "delta_orthogonal",
+    /// DrQ's: the whole [c_out, c_in x 3 x 3] matrix orthogonal, times sqrt(2).
+    Orthogonal = "orthogonal",
+);
+
+named_enum!(
     /// Which view of o_t, o_{t+1} the target encoder sees in the auxiliary losses.
     TargetView, "target view",
     /// The original view: centre crop / centre translate.

@@ -39,6 +39,7 @@ impl Config {
     pub fn preset(task: &str, variant: Variant, obs: ObsKind) -> Result<Config> {
         let t = task_preset(task)?;
         let [lambda_pred, lambda_cons] = variant.default_weights();
+        let views = variant.algo().views;
         let hidden_dim = 1024;
         let seed = 1; // `train --seed`'s default (README, Command line)
         let mut c = Config {
@@ -74,8 +75,11 @@ impl Config {
             log_every: 100,
             // A checkpoint at every evaluation: only the frames since the last one are written.
             checkpoint_every: 10_000,
+            critic_views: views.obs,
+            target_views: views.next,
             image_size: 100,
             encoder_tanh: false,
+            conv_init: ConvInit::DeltaOrthogonal,
             target_view: TargetView::Center,
             aux_hidden_dim: hidden_dim,
             beta1: 0.9,

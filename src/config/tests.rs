@@ -272,8 +272,17 @@ fn bad_values_name_the_key() {
     let m = err(d.clone().apply_set("augmentation=flip"));
     assert_eq!(
         m,
-        "--set: config key augmentation = \"flip\" is not allowed: must be one of crop, translate"
+        "--set: config key augmentation = \"flip\" is not allowed: must be one of crop, translate, shift"
     );
+    let m = err(d.clone().apply_set("critic_views=0"));
+    assert_eq!(
+        m,
+        "--set: config key critic_views = 0 is out of range: must be in 1..=8"
+    );
+    let m = err(d.clone().apply_set("target_views=9"));
+    assert!(m.contains("target_views = 9") && m.contains("1..=8"), "{m}");
+    let m = err(d.clone().apply_set("conv_init=xavier"));
+    assert!(m.contains("delta_orthogonal, orthogonal"), "{m}");
     assert_eq!(d, c, "a failed layer leaves the config unchanged");
     let mut e = c.clone();
     let m = err(e.apply_toml("batch_size = 64\ndiscount = 2", "f.toml"));
@@ -465,4 +474,53 @@ fn a_variant_preset_applies_over_the_task_and_follows_a_task_change() {
         ObsKind::Pixels,
     ));
     assert!(m.contains("bad-preset") && m.contains("batch_size"), "{m}");
+}
+
+/// DrQ's and CURL's presets hold their papers' settings over the task's (docs/algorithm.md#drq,
+/// #curl), and a change of variant takes them away again.
+#[test]
+fn the_baselines_presets_follow_their_papers() {
+    let v = |name: &str| name.parse::<Variant>().unwrap();
+    let d = Config::preset("cheetah-run", v("drq"), ObsKind::Pixels).unwrap();
+    assert_eq!(d.augmentation, Augmentation::Shift);
+    assert_eq!((d.image_size, d.crop_size()), (84, 84));
+    assert!(d.encoder_tanh);
+    assert_eq!(d.conv_init, ConvInit::Orthogonal);
+    // One rate on every task: not cheetah's 2e-4.
+    assert_eq!(
+        (d.lr, d.encoder_lr, d.alpha_lr, d.alpha_beta1),
+        (1e-3, 1e-3, 1e-3, 0.9)
+    );
+    assert_eq!((d.critic_tau, d.encoder_tau), (0.01, 0.01));
+    assert_eq!((d.critic_views, d.target_views), (2, 2));
+    assert_eq!(
+        (d.action_repeat, d.batch_size, d.init_temperature),
+        (4, 512, 0.1)
+    );
+    assert_eq!((d.actor_update_freq, d.target_update_freq), (2, 2));
+    d.validate().unwrap();
+
+    let c = Config::preset("cheetah-run", v("curl"), ObsKind::Pixels).unwrap();
+    assert_eq!(
+        (c.augmentation, c.image_size, c.crop_size()),
+        (Augmentation::Crop, 100, 84)
+    );
+    assert_eq!((c.lr, c.encoder_lr), (2e-4, 2e-4));
+    assert_eq!((c.critic_tau, c.encoder_tau), (0.01, 0.05));
+    assert_eq!((c.alpha_lr, c.alpha_beta1), (1e-4, 0.5));
+    assert_eq!((c.critic_views, c.target_views), (1, 1));
+    assert_eq!(c.term_weights(), vec![1.0]);
+    c.validate().unwrap();
+    let c = Config::preset("cartpole-swingup", v("curl"), ObsKind::Pixels).unwrap();
+    assert_eq!((c.augmentation, c.lr), (Augmentation::Crop, 1e-3));
+
+    // drq, then pcr: the task's and the shared presets come back.
+    let mut p = Config::preset("cartpole-swingup", v("drq"), ObsKind::Pixels).unwrap();
+    p.apply_set("variant=pcr").unwrap();
+    assert_eq!(p, pcr("cartpole-swingup"));
+    // A layer's view counts win over the variant's.
+    let mut d = Config::preset("cartpole-swingup", v("drq"), ObsKind::Pixels).unwrap();
+    d.apply_toml("critic_views = 1\ntarget_views = 3\n", "t.toml")
+        .unwrap();
+    assert_eq!((d.critic_views, d.target_views), (1, 3));
 }

@@ -18,13 +18,19 @@ pub struct Conv2d {
 }
 
 impl Conv2d {
-    /// `name.w` (delta-orthogonal, ReLU gain) and `name.b` (zero).
-    pub fn register(spec: &mut ParamSpec, name: &str, c_in: usize, c_out: usize) -> Result<()> {
+    /// `name.w` (drawn by `init`) and `name.b` (zero).
+    pub fn register(
+        spec: &mut ParamSpec,
+        name: &str,
+        c_in: usize,
+        c_out: usize,
+        init: Init,
+    ) -> Result<()> {
         spec.add(
             &format!("{name}.w"),
             &[c_out, c_in, 3, 3],
             Kind::Weight,
-            Init::DeltaOrthogonal { gain: RELU_GAIN },
+            init,
         )?;
         spec.add(&format!("{name}.b"), &[c_out], Kind::Bias, Init::Const(0.0))
     }

@@ -4,7 +4,7 @@ use super::*;
 /// The encoder's configuration. Pixels: `convs = 4` over `c_in x size x size`. State vectors:
 /// `convs = 0`, `c_in` = the state size and `size = 1`, so the encoder is the fc + LayerNorm head
 /// alone (the same tensors, losses and tying rules as the pixel path, minus the convs).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EncoderConfig {
     /// Input channels (3 stacked RGB frames: 9; or the state size).
     pub c_in: usize,
@@ -16,10 +16,14 @@ pub struct EncoderConfig {
     pub tanh: bool,
     /// Conv layers: 4 (pixels) or 0 (state).
     pub convs: usize,
+    /// The conv weights' initialisation: [`EncoderConfig::RAD_CONV_INIT`] unless set.
+    pub conv_init: Init,
 }
 
 impl EncoderConfig {
     pub const STRIDES: [usize; 4] = [2, 1, 1, 1];
+    /// RAD's conv init: delta-orthogonal at the ReLU gain.
+    pub const RAD_CONV_INIT: Init = Init::DeltaOrthogonal { gain: RELU_GAIN };
 
     /// The pixel encoder of RAD/PCR: 4 convs over `c_in x size x size`.
     pub fn pixels(
@@ -36,6 +40,7 @@ impl EncoderConfig {
             feature_dim,
             tanh,
             convs: 4,
+            conv_init: Self::RAD_CONV_INIT,
         }
     }
 
@@ -48,6 +53,7 @@ impl EncoderConfig {
             feature_dim,
             tanh,
             convs: 0,
+            conv_init: Self::RAD_CONV_INIT,
         }
     }
 
@@ -104,7 +110,8 @@ impl PixelEncoder {
     /// Registers the convs only (a network that owns them).
     pub fn register_convs(spec: &mut ParamSpec, name: &str, cfg: &EncoderConfig) -> Result<()> {
         for (i, s) in cfg.conv_shapes(1).iter().enumerate() {
-            Conv2d::register(spec, &format!("{name}.conv{i}"), s.c_in, s.c_out)?;
+            let name = format!("{name}.conv{i}");
+            Conv2d::register(spec, &name, s.c_in, s.c_out, cfg.conv_init)?;
         }
         Ok(())
     }

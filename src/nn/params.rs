@@ -27,6 +27,8 @@ pub enum Init {
     /// A `[c_out, c_in, k, k]` conv weight: zero except the centre tap, which is an orthogonal
     /// `[c_out, c_in]` matrix times `gain`.
     DeltaOrthogonal { gain: f32 },
+    /// Each element uniform in `[lo, hi)` (CURL's W: `torch.rand`, [0, 1)).
+    Uniform { lo: f32, hi: f32 },
 }
 
 /// One named range of a network's flat buffers.
@@ -96,6 +98,11 @@ impl ParamSpec {
             let dst = &mut out[e.off..e.off + e.len];
             match e.init {
                 Init::Const(c) => dst.fill(c),
+                Init::Uniform { lo, hi } => {
+                    for d in dst.iter_mut() {
+                        *d = rng.random_range(lo..hi);
+                    }
+                }
                 Init::Orthogonal { gain } => {
                     let rows = e.shape[0];
                     let cols = e.len / rows;

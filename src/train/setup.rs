@@ -1,6 +1,9 @@
 //! What a run is built from: the agent's and the replay's configuration, the environments, where a
 //! resume starts.
 use super::*;
+use crate::agent::Views;
+use crate::config::ConvInit;
+use crate::nn::{EncoderConfig, Init, RELU_GAIN};
 
 /// The agent's configuration for a run's config and action/state sizes.
 pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentConfig {
@@ -21,7 +24,16 @@ pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentC
         feature_dim: cfg.feature_dim,
         filters: cfg.num_filters,
         encoder_tanh: cfg.encoder_tanh,
+        conv_init: match cfg.conv_init {
+            ConvInit::DeltaOrthogonal => EncoderConfig::RAD_CONV_INIT,
+            ConvInit::Orthogonal => Init::Orthogonal { gain: RELU_GAIN },
+        },
         algo: cfg.variant.algo(),
+        views: Views {
+            obs: cfg.critic_views,
+            next: cfg.target_views,
+            positive: cfg.variant.algo().views.positive,
+        },
         target_center: cfg.target_view == TargetView::Center,
         lr: cfg.lr,
         encoder_lr: cfg.encoder_lr,

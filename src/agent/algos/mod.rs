@@ -12,6 +12,8 @@ use crate::nn::ParamSet;
 use crate::Result;
 use std::fmt;
 
+pub mod curl;
+pub mod drq;
 pub mod pcr;
 pub mod rad;
 
@@ -21,6 +23,8 @@ pub const ALGORITHMS: &[&Algorithm] = &[
     &pcr::PCR_NO_CONS,
     &pcr::PCR_CONTRASTIVE,
     &rad::RAD,
+    &drq::DRQ,
+    &curl::CURL,
 ];
 
 /// Builds an algorithm's auxiliary loss for an agent of `AgentConfig`, its parameters drawn from
@@ -48,15 +52,42 @@ pub struct Algorithm {
     pub preset: Preset,
     /// The auxiliary loss's terms, in the order its statistics slots, logs and reports list them.
     pub terms: &'static [Term],
-    /// The auxiliary loss, stepped after the critic and the actor (docs/algorithm.md#update-order);
-    /// `None`: no auxiliary step.
-    pub aux: Option<BuildLoss>,
+    /// The auxiliary step (docs/algorithm.md#update-order); `None`: none.
+    pub aux: Option<Aux>,
     /// 2 x the multiply-adds of the auxiliary loss's own matrix products in one update, forward
     /// and backward (the encoder passes of its step are the agent's and counted there); for
     /// `bench update`.
     pub flops: fn(&AgentConfig) -> f64,
     /// How reports draw it and the published numbers they set beside it.
     pub style: Style,
+}
+
+/// An algorithm's auxiliary step: its loss and where and on what it runs.
+#[derive(Clone, Copy)]
+pub struct Aux {
+    pub build: BuildLoss,
+    /// Whether the loss reads `zbar_t` and `zbar_{t+1}` (the target encoder on the observations
+    /// and next observations); without them those encoder passes are skipped.
+    pub targets: bool,
+    /// Whether the step runs after the target EMA (CURL's order), not before it (PCR's); either
+    /// way after the critic and the actor.
+    pub after_target: bool,
+    /// Optimisers over the critic encoder the step has, each with moments of its own and the
+    /// same rate (1; CURL's code has 2). Seeing the same gradients, their moments are equal and so
+    /// are their steps: they run as one at this many times the rate.
+    pub encoder_optimisers: u32,
+}
+
+impl Aux {
+    /// PCR's: the targets, before the EMA, one encoder optimiser.
+    pub const fn before_target(build: BuildLoss) -> Aux {
+        Aux {
+            build,
+            targets: true,
+            after_target: false,
+            encoder_optimisers: 1,
+        }
+    }
 }
 
 /// The observations an update's batch draws, each view augmented on the device with offsets of
@@ -138,9 +169,10 @@ pub struct AuxBatch {
     /// loss's dL/dz goes back through the encoder).
     pub z: View,
     /// `zbar_t`, `zbar_{t+1}`: the target encoder's features of the observations and next
-    /// observations (centre views or augmented, as the config says), no gradient.
-    pub zbar_t: View,
-    pub zbar_next: View,
+    /// observations (centre views or augmented, as the config says), no gradient; `Some` when the
+    /// variant's [`Aux::targets`] says so.
+    pub zbar_t: Option<View>,
+    pub zbar_next: Option<View>,
     /// The target encoder's features of the positive view (an augmentation of each observation
     /// independent of the one `z` sees), no gradient; `Some` when the variant declares
     /// `views.positive`.

@@ -3,7 +3,7 @@
 //! `L_pred = cos(q_alpha(h(z_t, a_t)), zbar_{t+1})` and the consistency term against
 //! `zhat_{t+1} = h(zbar_t, a_t)`: cosine through q_beta (`pcr`), InfoNCE through q_beta and a
 //! bilinear W (`pcr-contrastive`), or none (`pcr-no-cons`).
-use super::{Algorithm, AuxBatch, AuxiliaryLoss, MeanStd, Style, Term, Views};
+use super::{Algorithm, Aux, AuxBatch, AuxiliaryLoss, MeanStd, Style, Term, Views};
 use crate::agent::AgentConfig;
 use crate::backend::{Cols, CosineBwd, InfoNceBwd, InfoNceFwd, InfoNceScratch, Ops, View};
 use crate::nn::{Init, Kind, LayerNorm, Mlp, MlpShape, ParamSet, ParamSpec};
@@ -29,7 +29,9 @@ pub const PCR: Algorithm = Algorithm {
     views: Views::ONE,
     preset: |_| &[],
     terms: &[PRED, CONS],
-    aux: Some(|b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, ConsKind::Cosine)?))),
+    aux: Some(Aux::before_target(|b, cfg, seed| {
+        Ok(Box::new(Pcr::new(b, cfg, seed, ConsKind::Cosine)?))
+    })),
     flops: |cfg| flops(cfg, ConsKind::Cosine),
     style: Style {
         colour: [214, 39, 40],
@@ -45,7 +47,9 @@ pub const PCR_NO_CONS: Algorithm = Algorithm {
     views: Views::ONE,
     preset: |_| &[],
     terms: &[PRED],
-    aux: Some(|b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, ConsKind::None)?))),
+    aux: Some(Aux::before_target(|b, cfg, seed| {
+        Ok(Box::new(Pcr::new(b, cfg, seed, ConsKind::None)?))
+    })),
     flops: |cfg| flops(cfg, ConsKind::None),
     style: Style {
         colour: [44, 160, 44],
@@ -58,7 +62,9 @@ pub const PCR_NO_CONS: Algorithm = Algorithm {
 /// `pcr-contrastive`: L_pred and InfoNCE in place of the cosine consistency term.
 pub const PCR_CONTRASTIVE: Algorithm = Algorithm {
     name: "pcr-contrastive",
-    aux: Some(|b, cfg, seed| Ok(Box::new(Pcr::new(b, cfg, seed, ConsKind::InfoNce)?))),
+    aux: Some(Aux::before_target(|b, cfg, seed| {
+        Ok(Box::new(Pcr::new(b, cfg, seed, ConsKind::InfoNce)?))
+    })),
     flops: |cfg| flops(cfg, ConsKind::InfoNce),
     style: Style {
         colour: [148, 103, 189],
@@ -252,11 +258,15 @@ impl AuxiliaryLoss for Pcr {
 
     fn grads(&mut self, b: &mut dyn Ops, x: &AuxBatch) -> Result<View> {
         let (n, f, a) = (self.n, self.f, self.a);
+        let (zbar_t, zbar_next) = match (x.zbar_t, x.zbar_next) {
+            (Some(t), Some(next)) => (t, next),
+            _ => return Err(crate::Error::Train("PCR's loss without its targets".into())),
+        };
         // zhat_{t+1} = h(zbar_t, a_t) with the current h, no gradient.
         let zhat = if x.frozen_targets {
             self.ln_tg.output(n)
         } else {
-            b.concat(x.zbar_t, x.act, self.in_tg, Cols { n, fa: f, fb: a })?;
+            b.concat(zbar_t, x.act, self.in_tg, Cols { n, fa: f, fb: a })?;
             let ht = self.dyn_tg.forward(b, self.in_tg, n)?;
             self.ln_tg.forward(b, ht, n)?
         };
@@ -264,10 +274,10 @@ impl AuxiliaryLoss for Pcr {
         let ho = self.dyn_on.forward(b, self.in_on, n)?;
         let hz = self.ln_on.forward(b, ho, n)?;
         let p = self.pred.forward(b, hz, n)?;
-        b.cosine_fwd(p, x.zbar_next, x.stats.slice(0, 1), n, f)?;
+        b.cosine_fwd(p, zbar_next, x.stats.slice(0, 1), n, f)?;
         b.cosine_bwd(CosineBwd {
             p,
-            t: x.zbar_next,
+            t: zbar_next,
             scale: self.lambda_pred,
             dp: self.dp,
             n,

@@ -36,13 +36,13 @@ impl Batch {
         let not_done = alloc(b, n)?;
         b.fill(not_done, 1.0)?;
         let pixels = matches!(cfg.obs, ObsSpec::Pixels { .. });
-        let needs_center = cfg.algo.aux.is_some() && cfg.target_center && pixels;
+        let needs_center = cfg.algo.aux.is_some_and(|a| a.targets) && cfg.target_center && pixels;
         let views = match pixels {
-            true => cfg.algo.views,
+            true => cfg.views,
             false => Views {
                 obs: 1,
                 next: 1,
-                positive: cfg.algo.views.positive,
+                positive: cfg.views.positive,
             },
         };
         let extra = views.obs - 1 + views.next - 1 + views.positive as usize;

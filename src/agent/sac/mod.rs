@@ -143,7 +143,7 @@ fn alloc_u32<B: Ops>(b: &mut B, len: usize) -> Result<Buf> {
 /// a weight for each of the variant's terms.
 fn check_config(cfg: &AgentConfig) -> Result<()> {
     let algo = cfg.algo;
-    let v = algo.views;
+    let v = cfg.views;
     let most = stream::MAX_VIEWS;
     if !(1..=most).contains(&v.obs) || !(1..=most).contains(&v.next) {
         return Err(Error::Config(format!(
@@ -152,7 +152,8 @@ fn check_config(cfg: &AgentConfig) -> Result<()> {
         )));
     }
     let pixels = matches!(cfg.obs, ObsSpec::Pixels { .. });
-    if v.obs > 1 && algo.aux.is_some() && !cfg.target_center && pixels {
+    let targets = algo.aux.is_some_and(|a| a.targets);
+    if v.obs > 1 && targets && !cfg.target_center && pixels {
         return Err(Error::Config(format!(
             "variant {}: an auxiliary loss on augmented targets with {} observation views; use \
              target_view = center",
@@ -175,12 +176,13 @@ impl Optimisers {
     fn new(cfg: &AgentConfig, clock_f32: Buf) -> Self {
         let adam =
             |lr, beta1, k: usize| Adam::new(lr, beta1, cfg.adam_eps, clock_f32.slice(2 * k, 2));
+        let encoder_optimisers = cfg.algo.aux.map_or(1, |a| a.encoder_optimisers);
         Optimisers {
             critic: adam(cfg.lr, cfg.beta1, 0),
             actor: adam(cfg.lr, cfg.beta1, 1),
             alpha: adam(cfg.alpha_lr, cfg.alpha_beta1, 2),
             aux: adam(cfg.encoder_lr, cfg.beta1, 3),
-            aux_encoder: adam(cfg.encoder_lr, cfg.beta1, 4),
+            aux_encoder: adam(cfg.encoder_lr * encoder_optimisers as f32, cfg.beta1, 4),
         }
     }
 }
@@ -191,13 +193,16 @@ impl Agent {
         let (n, a) = (cfg.batch, cfg.action_dim);
         let n_stats = S_TERMS + cfg.algo.terms.len();
         let enc_cfg = match cfg.obs {
-            ObsSpec::Pixels { stack, .. } => EncoderConfig::pixels(
-                3 * stack,
-                cfg.obs.input_size(),
-                cfg.filters,
-                cfg.feature_dim,
-                cfg.encoder_tanh,
-            ),
+            ObsSpec::Pixels { stack, .. } => EncoderConfig {
+                conv_init: cfg.conv_init,
+                ..EncoderConfig::pixels(
+                    3 * stack,
+                    cfg.obs.input_size(),
+                    cfg.filters,
+                    cfg.feature_dim,
+                    cfg.encoder_tanh,
+                )
+            },
             ObsSpec::State { dim } => EncoderConfig::state(dim, cfg.feature_dim, cfg.encoder_tanh),
         };
         // Each set draws its init from its own seed (critic, actor, log alpha, aux).
@@ -229,11 +234,11 @@ impl Agent {
         }
         let enc_range = enc_ranges[0];
         let aux = match cfg.algo.aux {
-            Some(build) => Some(AuxStep {
-                loss: build(b, &cfg, seed + 3)?,
+            Some(spec) => Some(AuxStep {
+                loss: (spec.build)(b, &cfg, seed + 3)?,
                 enc_m: b.zeros(enc_range.len)?,
                 enc_v: b.zeros(enc_range.len)?,
-                zbar_pos: match cfg.algo.views.positive {
+                zbar_pos: match cfg.views.positive {
                     true => Some(alloc(b, n * cfg.feature_dim)?),
                     false => None,
                 },
@@ -292,15 +297,15 @@ impl Agent {
         if actor {
             self.actor_step(b)?;
         }
-        if self.aux.is_some() {
-            // The actor step ran the critic encoder on this batch's obs with the weights the aux
-            // step sees (it changes no critic tensor): its activations serve the aux step too.
-            self.reuse_critic_features = actor && !self.testing.no_reuse;
-            self.aux_step(b)?;
-            self.reuse_critic_features = false;
+        let after_target = self.cfg.algo.aux.is_some_and(|a| a.after_target);
+        if !after_target {
+            self.aux_step_reusing(b, actor)?;
         }
         if step.is_multiple_of(self.cfg.target_update_freq) {
             self.target_step(b)?;
+        }
+        if after_target {
+            self.aux_step_reusing(b, actor)?;
         }
         self.updates += 1;
         // The statistics ride back with the next action read (see `act`).
@@ -372,6 +377,19 @@ impl Agent {
         self.opt.alpha.step(b, &self.log_alpha)
     }
 
+    /// The aux step, if the variant has one. When the actor step ran (`actor`), it ran the critic
+    /// encoder on this batch's obs with the weights the aux step sees (neither it nor the EMA
+    /// changes a critic tensor): its activations serve the aux step too.
+    fn aux_step_reusing<B: Ops>(&mut self, b: &mut B, actor: bool) -> Result<()> {
+        if self.aux.is_none() {
+            return Ok(());
+        }
+        self.reuse_critic_features = actor && !self.testing.no_reuse;
+        let r = self.aux_step(b);
+        self.reuse_critic_features = false;
+        r
+    }
+
     /// Aux loss gradients into the aux networks' grads and the critic encoder's.
     fn aux_grads<B: Ops>(&mut self, b: &mut B) -> Result<()> {
         let (n, f) = (self.cfg.batch, self.cfg.feature_dim);
@@ -398,10 +416,10 @@ impl Agent {
         };
         // Targets: zbar_t, zbar_{t+1} from the target encoder, no gradient; they stay in the
         // target encoder's output until its next forward.
-        let zbar = if frozen {
-            self.critic_target.enc.output(2 * n)
-        } else {
-            self.critic_target.encode(b, both, 2 * n, true)?
+        let zbar = match self.cfg.algo.aux.is_some_and(|a| a.targets) {
+            false => None,
+            true if frozen => Some(self.critic_target.enc.output(2 * n)),
+            true => Some(self.critic_target.encode(b, both, 2 * n, true)?),
         };
         // Online: z_t with gradients into the convs.
         let z = if self.reuse_critic_features {
@@ -411,8 +429,8 @@ impl Agent {
         };
         let x = AuxBatch {
             z,
-            zbar_t: zbar.slice(0, n * f),
-            zbar_next: zbar.slice(n * f, n * f),
+            zbar_t: zbar.map(|z| z.slice(0, n * f)),
+            zbar_next: zbar.map(|z| z.slice(n * f, n * f)),
             zbar_pos,
             act: self.batch.act,
             stats: self.stats.slice(S_TERMS, self.cfg.algo.terms.len()),
