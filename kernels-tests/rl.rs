@@ -5,7 +5,7 @@ use pcr_gpu::backend::cpu::{rl as cpu_rl, CpuBackend};
 use pcr_gpu::backend::gpu::GpuBackend;
 use pcr_gpu::backend::{
     AugmentMode, AugmentShape, Backend, Buf, DType, FrameChunks, Min2Bwd, PolicyBwd, PolicyFwd,
-    RlOps, TdTarget, View,
+    RlOps, Squash, TdTarget, View,
 };
 use rand::RngExt;
 
@@ -16,7 +16,7 @@ fn policy_inputs(seed: u64, n: usize, a: usize, scale: f64) -> (Vec<f64>, Vec<f6
 
 /// Both backends' forward, each into its own three buffers (poisoned), returned as
 /// (cpu, gpu) x (action, logp, mean_action).
-fn policy_fwd_both(seed: u64, n: usize, a: usize) {
+fn policy_fwd_both(seed: u64, n: usize, a: usize, squash: Squash) {
     let mut g = gpu();
     let mut c = CpuBackend::new();
     let (x, eps) = policy_inputs(seed, n, a, 1.0);
@@ -26,6 +26,7 @@ fn policy_fwd_both(seed: u64, n: usize, a: usize) {
     let (lc, lg) = out2(&mut c, &mut g, n);
     let (mc, mg) = out2(&mut c, &mut g, n * a);
     c.policy_fwd(PolicyFwd {
+        squash,
         x: xc.view(),
         eps: ec.view(),
         action: ac.view(),
@@ -36,6 +37,7 @@ fn policy_fwd_both(seed: u64, n: usize, a: usize) {
     })
     .unwrap();
     g.policy_fwd(PolicyFwd {
+        squash,
         x: xg.view(),
         eps: eg.view(),
         action: ag.view(),
@@ -45,7 +47,7 @@ fn policy_fwd_both(seed: u64, n: usize, a: usize) {
         a,
     })
     .unwrap();
-    let what = format!("policy_fwd n={n} a={a}");
+    let what = format!("policy_fwd n={n} a={a} {squash:?}");
     assert_close32(
         &format!("{what} action"),
         &read(&mut *g, ag),
@@ -73,7 +75,8 @@ fn policy_fwd_gpu_matches_cpu() {
         .iter()
         .enumerate()
     {
-        policy_fwd_both(10 * i as u64, n, a);
+        policy_fwd_both(10 * i as u64, n, a, Squash::Rad);
+        policy_fwd_both(10 * i as u64 + 5, n, a, Squash::Exact);
     }
 }
 
@@ -92,6 +95,7 @@ fn policy_fwd_outputs_sharing_a_buffer() {
     let lc = c.alloc_f32(n).unwrap();
     let mc = c.alloc_f32(n * a).unwrap();
     c.policy_fwd(PolicyFwd {
+        squash: Squash::Rad,
         x: xc.view(),
         eps: ec.view(),
         action: ac.view(),
@@ -107,6 +111,7 @@ fn policy_fwd_outputs_sharing_a_buffer() {
     let len = ao + n * a + 1;
     let (fc, fg) = out2(&mut c, &mut g, len);
     c.policy_fwd(PolicyFwd {
+        squash: Squash::Rad,
         x: xc.view(),
         eps: ec.view(),
         action: fc.slice(ao, n * a),
@@ -117,6 +122,7 @@ fn policy_fwd_outputs_sharing_a_buffer() {
     })
     .unwrap();
     g.policy_fwd(PolicyFwd {
+        squash: Squash::Rad,
         x: xg.view(),
         eps: eg.view(),
         action: fg.slice(ao, n * a),
@@ -156,6 +162,7 @@ fn policy_fwd_outputs_sharing_a_buffer() {
     let (pc, pg) = out2(&mut c, &mut g, 2 * n * a);
     let (lc2, lg2) = out2(&mut c, &mut g, n);
     g.policy_fwd(PolicyFwd {
+        squash: Squash::Rad,
         x: xg.view(),
         eps: eg.view(),
         action: pg.slice(n * a, n * a),
@@ -166,6 +173,7 @@ fn policy_fwd_outputs_sharing_a_buffer() {
     })
     .unwrap();
     c.policy_fwd(PolicyFwd {
+        squash: Squash::Rad,
         x: xc.view(),
         eps: ec.view(),
         action: pc.slice(n * a, n * a),
@@ -203,6 +211,7 @@ fn policy_tanh_is_accurate_per_element() {
     let (lc, lg) = out2(&mut c, &mut g, n);
     let (mc, mg) = out2(&mut c, &mut g, n);
     c.policy_fwd(PolicyFwd {
+        squash: Squash::Rad,
         x: xc.view(),
         eps: ec.view(),
         action: ac.view(),
@@ -213,6 +222,7 @@ fn policy_tanh_is_accurate_per_element() {
     })
     .unwrap();
     g.policy_fwd(PolicyFwd {
+        squash: Squash::Rad,
         x: xg.view(),
         eps: eg.view(),
         action: ag.view(),
@@ -234,7 +244,7 @@ fn policy_tanh_is_accurate_per_element() {
     }
 }
 
-fn policy_bwd_case(seed: u64, n: usize, a: usize, acc: bool) {
+fn policy_bwd_case(seed: u64, n: usize, a: usize, acc: bool, squash: Squash) {
     let mut g = gpu();
     let mut c = CpuBackend::new();
     let (x, eps) = policy_inputs(seed, n, a, 1.0);
@@ -242,6 +252,7 @@ fn policy_bwd_case(seed: u64, n: usize, a: usize, acc: bool) {
     // Forward on the CPU once, so both backward passes see the same action.
     let (mut act, mut lp, mut mean) = (vec![0.0; n * a], vec![0.0; n], vec![0.0; n * a]);
     cpu_rl::policy_fwd(PolicyFwd {
+        squash,
         x: &x,
         eps: &eps,
         action: &mut act,
@@ -263,6 +274,7 @@ fn policy_bwd_case(seed: u64, n: usize, a: usize, acc: bool) {
         out2(&mut c, &mut g, n * 2 * a)
     };
     c.policy_bwd(PolicyBwd {
+        squash,
         x: xc.view(),
         eps: ec.view(),
         action: acc_c.view(),
@@ -275,6 +287,7 @@ fn policy_bwd_case(seed: u64, n: usize, a: usize, acc: bool) {
     })
     .unwrap();
     g.policy_bwd(PolicyBwd {
+        squash,
         x: xg.view(),
         eps: eg.view(),
         action: acc_g.view(),
@@ -287,7 +300,7 @@ fn policy_bwd_case(seed: u64, n: usize, a: usize, acc: bool) {
     })
     .unwrap();
     assert_close32(
-        &format!("policy_bwd n={n} a={a} acc={acc}"),
+        &format!("policy_bwd n={n} a={a} acc={acc} {squash:?}"),
         &read(&mut *g, dxg),
         &read(&mut c, dxc),
         GPU_TOL,
@@ -297,8 +310,10 @@ fn policy_bwd_case(seed: u64, n: usize, a: usize, acc: bool) {
 #[test]
 fn policy_bwd_gpu_matches_cpu() {
     for (i, &(n, a)) in [(8, 6), (8, 1), (300, 3), (1, 1)].iter().enumerate() {
-        policy_bwd_case(20 + 10 * i as u64, n, a, false);
-        policy_bwd_case(25 + 10 * i as u64, n, a, true);
+        for squash in [Squash::Rad, Squash::Exact] {
+            policy_bwd_case(20 + 10 * i as u64, n, a, false, squash);
+            policy_bwd_case(25 + 10 * i as u64, n, a, true, squash);
+        }
     }
 }
 
@@ -306,13 +321,17 @@ fn policy_bwd_gpu_matches_cpu() {
 /// |action| < 0.99 (away from relu's kink at 1 - action^2 = 0).
 #[test]
 fn policy_bwd_cpu_matches_finite_differences() {
-    for &(n, a) in &[(3, 6), (4, 1)] {
+    for (&(n, a), squash) in [(3, 6), (4, 1)]
+        .iter()
+        .flat_map(|c| [(c, Squash::Rad), (c, Squash::Exact)])
+    {
         let (x, eps) = (randv(40, n * 2 * a, 0.8), randv(41, n * a, 1.0));
         let da = randv(42, n * a, 1.0);
         let dl = randv(43, n, 1.0);
         let fwd = |x: &[f64]| {
             let (mut act, mut lp, mut mean) = (vec![0.0; n * a], vec![0.0; n], vec![0.0; n * a]);
             cpu_rl::policy_fwd(PolicyFwd {
+                squash,
                 x,
                 eps: &eps,
                 action: &mut act,
@@ -330,6 +349,7 @@ fn policy_bwd_cpu_matches_finite_differences() {
         );
         let mut dx = vec![0.0; n * 2 * a];
         cpu_rl::policy_bwd(PolicyBwd {
+            squash,
             x: &x,
             eps: &eps,
             action: &act,
@@ -344,10 +364,16 @@ fn policy_bwd_cpu_matches_finite_differences() {
             let (act, lp) = fwd(x);
             dot(&act, &da) + dot(&lp, &dl)
         });
-        assert_close(&format!("policy dx n={n} a={a}"), &dx, &fd, FD_TOL);
+        assert_close(
+            &format!("policy dx n={n} a={a} {squash:?}"),
+            &dx,
+            &fd,
+            FD_TOL,
+        );
         // acc adds the same gradient on top.
         let mut dx2 = vec![1.0; n * 2 * a];
         cpu_rl::policy_bwd(PolicyBwd {
+            squash,
             x: &x,
             eps: &eps,
             action: &act,
@@ -360,6 +386,72 @@ fn policy_bwd_cpu_matches_finite_differences() {
         });
         let want: Vec<f64> = dx.iter().map(|v| v + 1.0).collect();
         assert_close("policy dx acc", &dx2, &want, 1e-12);
+    }
+}
+
+/// Where the action saturates (|u| up to 30, tanh(u) = +-1 in f32) the exact correction is
+/// -2 log cosh(u) on both backends (to 1e-5 of its size), and RAD's stops at log(1e-6) per
+/// dimension.
+#[test]
+fn exact_squash_holds_where_the_action_saturates() {
+    let mut g = gpu();
+    let mut c = CpuBackend::new();
+    let mus = [0.3f64, -4.0, 9.0, -15.0, 30.0];
+    let n = mus.len();
+    // log_std_raw = -30 makes log_std -10 (std 4.5e-5): u is mu.
+    let x: Vec<f64> = mus.iter().flat_map(|&m| [m, -30.0]).collect();
+    let eps = vec![0.0; n];
+    let log_std = -10.0f64;
+    let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
+    for squash in [Squash::Rad, Squash::Exact] {
+        let (xc, xg) = up2(&mut c, &mut g, &to32(&x));
+        let (ec, eg) = up2(&mut c, &mut g, &to32(&eps));
+        let (ac, ag) = out2(&mut c, &mut g, n);
+        let (lc, lg) = out2(&mut c, &mut g, n);
+        let (mc, mg) = out2(&mut c, &mut g, n);
+        for (b, x, e, a, l, m) in [
+            (&mut c as &mut dyn RlOps, xc, ec, ac, lc, mc),
+            (&mut *g as &mut dyn RlOps, xg, eg, ag, lg, mg),
+        ] {
+            b.policy_fwd(PolicyFwd {
+                x: x.view(),
+                eps: e.view(),
+                action: a.view(),
+                logp: l.view(),
+                mean_action: m.view(),
+                n,
+                a: 1,
+                squash,
+            })
+            .unwrap();
+        }
+        for (who, got) in [("cpu", read(&mut c, lc)), ("gpu", read(&mut *g, lg))] {
+            for (i, &u) in mus.iter().enumerate() {
+                let got_det = -log_std - half_log_2pi - got[i] as f64;
+                match squash {
+                    Squash::Exact => {
+                        // -2 log cosh(u), written through exp to stay finite in f64.
+                        let au = u.abs();
+                        let want = -2.0 * (au + (-2.0 * au).exp().ln_1p() - std::f64::consts::LN_2);
+                        let err = (got_det - want).abs() / want.abs().max(1.0);
+                        assert!(err < 1e-5, "{who} exact u = {u}: {got_det} vs {want}");
+                    }
+                    // Where 1 - tanh(u)^2 is below f32's resolution only the bound is defined.
+                    Squash::Rad if u.abs() > 5.0 => {
+                        let floor = 1e-6f64.ln();
+                        assert!(
+                            (floor - 1e-3..floor + 0.2).contains(&got_det),
+                            "{who} rad u = {u}: {got_det}"
+                        );
+                    }
+                    Squash::Rad => {
+                        let want = ((1.0 - u.tanh().powi(2)) + 1e-6).ln();
+                        let err = (got_det - want).abs() / want.abs().max(1.0);
+                        assert!(err < 1e-5, "{who} rad u = {u}: {got_det} vs {want}");
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -919,6 +1011,7 @@ fn bad_shapes<B: Backend + RlOps>(b: &mut B) {
     let short = b.alloc_f32(5).unwrap();
     let e = b
         .policy_fwd(PolicyFwd {
+            squash: Squash::Rad,
             x: x.view(),
             eps: short.view(),
             action: act.view(),
@@ -934,6 +1027,7 @@ fn bad_shapes<B: Backend + RlOps>(b: &mut B) {
     let flat = b.alloc_f32(20).unwrap();
     assert!(b
         .policy_fwd(PolicyFwd {
+            squash: Squash::Rad,
             x: x.view(),
             eps: eps.view(),
             action: flat.slice(0, 6),
@@ -945,6 +1039,7 @@ fn bad_shapes<B: Backend + RlOps>(b: &mut B) {
         .is_err());
     assert!(b
         .policy_fwd(PolicyFwd {
+            squash: Squash::Rad,
             x: x.view(),
             eps: eps.view(),
             action: act.view(),
@@ -957,6 +1052,7 @@ fn bad_shapes<B: Backend + RlOps>(b: &mut B) {
     let dx = b.alloc_f32(12).unwrap();
     let e = b
         .policy_bwd(PolicyBwd {
+            squash: Squash::Rad,
             x: x.view(),
             eps: eps.view(),
             action: act.view(),

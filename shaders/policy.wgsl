@@ -1,6 +1,7 @@
 // policy: RAD's squashed-Gaussian head over x[n, 2a] = (mu | log_std_raw) per row.
 //   log_std = MIN + (MAX - MIN)(tanh(raw) + 1) / 2, u = mu + exp(log_std) eps, action = tanh(u),
-//   logp = sum(-eps^2 / 2 - log_std) - a log(2 pi) / 2 - sum log(relu(1 - action^2) + SQUASH_EPS).
+//   logp = sum(-eps^2 / 2 - log_std) - a log(2 pi) / 2 - sum log(relu(1 - action^2) + SQUASH_EPS),
+//   or with exact = 1 the last sum exact: log(1 - tanh(u)^2) = 2 (log 2 - |u| - log(1 + exp(-2 |u|))).
 // One invocation per row (a is small: 1..6). Every output goes through the one read_write binding
 // `y` at its own offset, so outputs that are ranges of one buffer take one dispatch; outputs in
 // different buffers take one dispatch each, `mask` saying which this one writes.
@@ -8,7 +9,7 @@ struct Params {
     n: u32, a: u32, mask: u32, acc: u32,          // mask: 1 action, 2 logp, 4 mean_action
     x_off: u32, eps_off: u32, act_off: u32, dact_off: u32,
     dlogp_off: u32, y_act: u32, y_logp: u32, y_mean: u32,
-    y_dx: u32, _p0: u32, _p1: u32, _p2: u32,
+    y_dx: u32, exact: u32, _p1: u32, _p2: u32,
 }
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
@@ -20,6 +21,7 @@ struct Params {
 
 // LOG_STD_MIN, LOG_STD_MAX and SQUASH_EPS come from src/backend/rl.rs.
 const HALF_LOG_2PI: f32 = 0.9189385332046727;
+const LN_2: f32 = 0.6931471805599453;
 
 // The built-in tanh's precision is the driver's (some overflow to NaN for large |v|). Taylor series
 // to v^13 below 0.5 (relative error ~1e-7), exp of a non-positive argument above (exactly +-1 once
@@ -57,8 +59,14 @@ fn policy_fwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
         let mu = x[xr + j];
         let ls = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (tanh_s(x[xr + a + j]) + 1.0);
         let e = eps[p.eps_off + i * a + j];
-        let ac = tanh_s(mu + exp(ls) * e);
-        lp = lp - 0.5 * e * e - ls - log(max(1.0 - ac * ac, 0.0) + SQUASH_EPS);
+        let u = mu + exp(ls) * e;
+        let ac = tanh_s(u);
+        var log_det = log(max(1.0 - ac * ac, 0.0) + SQUASH_EPS);
+        if (p.exact != 0u) {
+            let au = abs(u);
+            log_det = 2.0 * (LN_2 - au - log(1.0 + exp(-2.0 * au)));
+        }
+        lp = lp - 0.5 * e * e - ls - log_det;
         if ((p.mask & 1u) != 0u) { y[p.y_act + i * a + j] = ac; }
         if ((p.mask & 4u) != 0u) { y[p.y_mean + i * a + j] = tanh_s(mu); }
     }
@@ -83,7 +91,9 @@ fn policy_bwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
         var g_act = dact[p.dact_off + i * a + j];
         // relu's gradient is 0 at and below 0.
         if (q > 0.0) { g_act += dl * 2.0 * ac / (q + SQUASH_EPS); }
-        let g_u = g_act * q;
+        var g_u = g_act * q;
+        // exact: d/du of -log(1 - tanh(u)^2) is 2 tanh(u).
+        if (p.exact != 0u) { g_u = dact[p.dact_off + i * a + j] * q + dl * 2.0 * ac; }
         let g_ls = g_u * exp(ls) * e - dl;
         let g_raw = g_ls * 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (1.0 - t * t);
         var g_mu_out = g_u;

@@ -55,8 +55,8 @@ pub fn own_pixels(aux: AuxLoss) -> ObsSpec {
     }
 }
 
-/// A tiny agent of `aux` with the encoder its preset gives it (DrQ's: tanh after the LayerNorm,
-/// orthogonal convs).
+/// A tiny agent of `aux` with the encoder and policy its preset gives it (DrQ's: tanh after the
+/// LayerNorm, orthogonal convs, the exact squash correction).
 pub fn tiny(obs: ObsSpec, aux: AuxLoss, batch: usize) -> AgentConfig {
     let drq = std::ptr::eq(aux, &DRQ);
     AgentConfig {
@@ -73,6 +73,10 @@ pub fn tiny(obs: ObsSpec, aux: AuxLoss, batch: usize) -> AgentConfig {
                 gain: pcr_gpu::nn::RELU_GAIN,
             },
             false => pcr_gpu::nn::EncoderConfig::RAD_CONV_INIT,
+        },
+        squash: match drq {
+            true => pcr_gpu::backend::Squash::Exact,
+            false => pcr_gpu::backend::Squash::Rad,
         },
         algo: aux,
         views: aux.views,

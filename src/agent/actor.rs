@@ -1,7 +1,7 @@
 //! The actor (RAD's `Actor`): an encoder head (fc, LayerNorm) over the critic's convs (tied: views
 //! into the critic's set), a trunk giving `mu | log_std`, and the tanh-Gaussian policy.
 use super::critic::Critic;
-use crate::backend::{Ops, PolicyBwd, PolicyFwd, View};
+use crate::backend::{Ops, PolicyBwd, PolicyFwd, Squash, View};
 use crate::nn::{EncoderConfig, Mlp, MlpShape, ParamSet, ParamSpec, PixelEncoder};
 use crate::Result;
 
@@ -12,6 +12,8 @@ pub struct ActorShape {
     /// z -> hidden -> `mu | log_std`.
     pub trunk: MlpShape,
     pub action_dim: usize,
+    /// The tanh squash's log-determinant in log pi.
+    pub squash: Squash,
 }
 
 impl ActorShape {
@@ -21,6 +23,7 @@ impl ActorShape {
             enc,
             trunk,
             action_dim,
+            squash: Squash::Rad,
         }
     }
 }
@@ -40,6 +43,7 @@ pub struct Actor {
     dx: View,
     n: usize,
     action_dim: usize,
+    pub(crate) squash: Squash,
 }
 
 impl Actor {
@@ -74,6 +78,7 @@ impl Actor {
             trunk,
             n,
             action_dim: a,
+            squash: shape.squash,
         })
     }
 
@@ -114,6 +119,7 @@ impl Actor {
             mean_action: self.mean,
             n,
             a,
+            squash: self.squash,
         })
     }
 
@@ -130,6 +136,7 @@ impl Actor {
             n,
             a,
             acc: false,
+            squash: self.squash,
         })?;
         let dz = self.trunk.backward_dx(b, self.dx, false)?;
         self.enc.backward(b, dz, false)

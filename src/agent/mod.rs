@@ -69,6 +69,8 @@ pub struct AgentConfig {
     pub encoder_tanh: bool,
     /// The conv weights' initialisation.
     pub conv_init: crate::nn::Init,
+    /// The tanh squash's log-determinant in log pi.
+    pub squash: crate::backend::Squash,
     /// The variant (docs/algorithm.md#variants).
     pub algo: &'static Algorithm,
     /// The views each batch draws: the config's counts (the variant's unless set) and the

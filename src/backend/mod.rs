@@ -26,7 +26,7 @@ pub use random::{draw, pcg, randn_value, stream};
 pub use reduce::{Axes, ReduceOps};
 pub use rl::{
     AugmentMode, AugmentShape, FrameChunks, Min2Bwd, PolicyBwd, PolicyFwd, RlOps, SampleBatch,
-    SampleShape, TdTarget, Temperature, CROP_MARGIN, LOG_STD_MAX, LOG_STD_MIN, SHIFT_PAD,
+    SampleShape, Squash, TdTarget, Temperature, CROP_MARGIN, LOG_STD_MAX, LOG_STD_MIN, SHIFT_PAD,
     SQUASH_EPS, TRANSLATE_PAD,
 };
 

@@ -10,6 +10,17 @@ pub const LOG_STD_MAX: f32 = 2.0;
 /// The tanh squash's correction `log(relu(1 - action^2) + SQUASH_EPS)` (RAD's 1e-6).
 pub const SQUASH_EPS: f64 = 1e-6;
 
+/// How `policy_fwd` writes the tanh squash's log-determinant `log(1 - tanh(u)^2)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Squash {
+    /// RAD's and CURL's `log(relu(1 - action^2) + SQUASH_EPS)`: bounded below by
+    /// `log(SQUASH_EPS)` per dimension once the action saturates.
+    #[default]
+    Rad,
+    /// DrQ's (PyTorch's `TanhTransform`): `2 (log 2 - |u| - log(1 + exp(-2 |u|)))`, exact for every u.
+    Exact,
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AugmentMode {
     /// An `out x out` window of the `src x src` frame at the offset.
@@ -102,7 +113,8 @@ pub struct AugmentShape {
 /// `policy_fwd`: `x[n, 2a]` holds `(mu, log_std_raw)` per row.
 /// `log_std = MIN + (MAX - MIN)(tanh(raw) + 1) / 2`, `u = mu + exp(log_std) eps`,
 /// `action = tanh(u)`, `mean_action = tanh(mu)`,
-/// `logp = sum(-eps^2 / 2 - log_std) - a log(2 pi) / 2 - sum log(relu(1 - action^2) + 1e-6)`.
+/// `logp = sum(-eps^2 / 2 - log_std) - a log(2 pi) / 2 - sum log(relu(1 - action^2) + 1e-6)`
+/// (the last sum as `squash` says).
 /// `I` / `O` are the input and output tensors: views for the trait, slices for the CPU kernel.
 #[derive(Clone, Copy, Debug)]
 pub struct PolicyFwd<I = View, O = View> {
@@ -113,6 +125,7 @@ pub struct PolicyFwd<I = View, O = View> {
     pub mean_action: O,
     pub n: usize,
     pub a: usize,
+    pub squash: Squash,
 }
 
 /// `policy_bwd`: `dx (+)=` the gradient of `sum(daction * action) + sum(dlogp * logp)` with
@@ -127,6 +140,7 @@ pub struct PolicyBwd<I = View, O = View> {
     pub dx: O,
     pub n: usize,
     pub a: usize,
+    pub squash: Squash,
     pub acc: bool,
 }
 

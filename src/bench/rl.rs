@@ -1,6 +1,7 @@
 //! The RL ops at the agent's shapes: features and aux losses, critic targets, the policy, the
 //! optimisers, the augmentation.
 use super::*;
+use crate::backend::Squash;
 
 /// LayerNorm and (through `loss_cases`) the auxiliary losses on [n, feature] rows.
 pub(super) fn feature_cases<B: BenchOps + 'static>(
@@ -233,6 +234,7 @@ pub(super) fn policy_cases<B: BenchOps + 'static>(
             4.0 * (5 * n * A) as f64,
             move |b: &mut B| {
                 b.policy_fwd(PolicyFwd {
+                    squash: Squash::Rad,
                     x,
                     eps,
                     action: act,
@@ -250,6 +252,7 @@ pub(super) fn policy_cases<B: BenchOps + 'static>(
             4.0 * (6 * n * A) as f64,
             move |b: &mut B| {
                 b.policy_bwd(PolicyBwd {
+                    squash: Squash::Rad,
                     x,
                     eps,
                     action: act,

@@ -100,7 +100,8 @@ enum_from_value!(
     BackendKind => "a backend name",
     Augmentation => "an augmentation name",
     TargetView => "a target view name",
-    ConvInit => "a conv init name"
+    ConvInit => "a conv init name",
+    SquashCorrection => "a squash correction name"
 );
 
 pub(super) fn kind_of<T: FromValue>(_: &T) -> Kind {
@@ -180,6 +181,7 @@ config_keys!(
     image_size,
     encoder_tanh,
     conv_init,
+    squash,
     target_view,
     aux_hidden_dim,
     beta1,
@@ -202,6 +204,7 @@ pub(super) const OPTIONAL_KEYS: &[&str] = &[
     "critic_views",
     "target_views",
     "conv_init",
+    "squash",
 ];
 
 /// Levenshtein distance, for "did you mean".

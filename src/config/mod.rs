@@ -141,6 +141,8 @@ pub struct Config {
     pub encoder_tanh: bool,
     /// The conv weights' initialisation.
     pub conv_init: ConvInit,
+    /// The tanh squash's log-determinant in log pi.
+    pub squash: SquashCorrection,
     pub target_view: TargetView,
     /// Hidden width of the dynamics model and the predictors.
     pub aux_hidden_dim: usize,

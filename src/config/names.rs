@@ -103,6 +103,15 @@ named_enum!(
 );
 
 named_enum!(
+    /// The tanh squash's log-determinant in log pi (docs/algorithm.md#critic-actor-temperature).
+    SquashCorrection, "squash correction",
+    /// RAD's and CURL's log(relu(1 - a^2) + 1e-6), bounded once the action saturates.
+    Rad = "rad",
+    /// DrQ's (PyTorch's TanhTransform): log(1 - tanh(u)^2) exactly.
+    Exact = "exact",
+);
+
+named_enum!(
     /// How the conv weights start (docs/algorithm.md#initialisation).
     ConvInit, "conv init",
     /// RAD's: zero but the centre tap, an orthogonal [c_out, c_in] matrix times sqrt(2).

@@ -80,6 +80,7 @@ impl Config {
             image_size: 100,
             encoder_tanh: false,
             conv_init: ConvInit::DeltaOrthogonal,
+            squash: SquashCorrection::Rad,
             target_view: TargetView::Center,
             aux_hidden_dim: hidden_dim,
             beta1: 0.9,

@@ -2,7 +2,8 @@
 //! resume starts.
 use super::*;
 use crate::agent::Views;
-use crate::config::ConvInit;
+use crate::backend::Squash;
+use crate::config::{ConvInit, SquashCorrection};
 use crate::nn::{EncoderConfig, Init, RELU_GAIN};
 
 /// The agent's configuration for a run's config and action/state sizes.
@@ -27,6 +28,10 @@ pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentC
         conv_init: match cfg.conv_init {
             ConvInit::DeltaOrthogonal => EncoderConfig::RAD_CONV_INIT,
             ConvInit::Orthogonal => Init::Orthogonal { gain: RELU_GAIN },
+        },
+        squash: match cfg.squash {
+            SquashCorrection::Rad => Squash::Rad,
+            SquashCorrection::Exact => Squash::Exact,
         },
         algo: cfg.variant.algo(),
         views: Views {

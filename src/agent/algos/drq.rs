@@ -25,7 +25,8 @@ pub const DRQ: Algorithm = Algorithm {
 
 /// DrQ's settings where they differ from the shared presets (its `config.yaml` and `drq.py`):
 /// 84-pixel renders shifted by up to 4, tanh after the encoder's LayerNorm, convs initialised
-/// orthogonal over all their taps, one rate of 1e-3 for every network and task, the temperature's
+/// orthogonal over all their taps, the policy's exact tanh log-determinant (its `SquashedNormal`),
+/// one rate of 1e-3 for every network and task, the temperature's
 /// Adam at that rate with PyTorch's default betas, and the whole critic (encoder included) tracked
 /// at tau 0.01. Its action repeats are the PlaNet benchmark's, which the task presets already are.
 const PRESET: &[(&str, &str)] = &[
@@ -33,6 +34,7 @@ const PRESET: &[(&str, &str)] = &[
     ("image_size", "84"),
     ("encoder_tanh", "true"),
     ("conv_init", "\"orthogonal\""),
+    ("squash", "\"exact\""),
     ("lr", "1e-3"),
     ("alpha_lr", "1e-3"),
     ("alpha_beta1", "0.9"),

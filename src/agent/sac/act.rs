@@ -101,6 +101,7 @@ impl Agent {
             mean_action: mean,
             n: 1,
             a,
+            squash: self.actor.squash,
         })?;
         let v = b.read(self.out.view())?;
         if let Some(u) = self.pending.take() {

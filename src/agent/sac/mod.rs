@@ -217,7 +217,10 @@ impl Agent {
         // The target encoder also gives the aux loss's targets of obs and next obs: batch 2n.
         let critic_target = Critic::new(b, target_set, &critic_shape, (2 * n, n), false)?;
 
-        let actor_shape = ActorShape::new(enc_cfg, a, cfg.hidden);
+        let actor_shape = ActorShape {
+            squash: cfg.squash,
+            ..ActorShape::new(enc_cfg, a, cfg.hidden)
+        };
         let mut acs = ParamSpec::new();
         Actor::register(&mut acs, &actor_shape)?;
         let actor_set = ParamSet::new(b, acs, seed + 1)?;

@@ -1,6 +1,7 @@
 //! SAC's ops on the CPU: the squashed-Gaussian policy head, min2 and the TD target, augmentation,
 //! replay sampling, noise and the temperature gradients.
 use super::{store, CpuBackend, Scalar};
+use crate::backend::rl::Squash;
 use crate::backend::rl::{
     check_augment, check_min2_fwd, check_randint, check_randn, check_sample_size,
 };
@@ -27,8 +28,10 @@ pub fn policy_fwd<T: Scalar>(p: PolicyFwd<&[T], &mut [T]>) {
         mean_action,
         n,
         a,
+        squash,
     } = p;
     let half_log_2pi = T::lit(0.5 * (2.0 * std::f64::consts::PI).ln());
+    let ln2 = T::lit(std::f64::consts::LN_2);
     for i in 0..n {
         let xr = &x[i * 2 * a..(i + 1) * 2 * a];
         let mut lp = -T::lit(a as f64) * half_log_2pi;
@@ -36,9 +39,16 @@ pub fn policy_fwd<T: Scalar>(p: PolicyFwd<&[T], &mut [T]>) {
             let mu = xr[j];
             let (ls, _) = squash_log_std(xr[a + j]);
             let e = eps[i * a + j];
-            let act = (mu + ls.exp() * e).tanh();
-            let q = (T::one() - act * act).max(T::zero());
-            lp = lp - T::lit(0.5) * e * e - ls - (q + T::lit(SQUASH_EPS)).ln();
+            let u = mu + ls.exp() * e;
+            let act = u.tanh();
+            let log_det = match squash {
+                Squash::Rad => ((T::one() - act * act).max(T::zero()) + T::lit(SQUASH_EPS)).ln(),
+                Squash::Exact => {
+                    let au = u.abs();
+                    T::lit(2.0) * (ln2 - au - (T::lit(-2.0) * au).exp().ln_1p())
+                }
+            };
+            lp = lp - T::lit(0.5) * e * e - ls - log_det;
             action[i * a + j] = act;
             mean_action[i * a + j] = mu.tanh();
         }
@@ -59,6 +69,7 @@ pub fn policy_bwd<T: Scalar>(p: PolicyBwd<&[T], &mut [T]>) {
         n,
         a,
         acc,
+        squash,
     } = p;
     let half_range = T::lit(0.5 * (LOG_STD_MAX - LOG_STD_MIN) as f64);
     for i in 0..n {
@@ -68,12 +79,18 @@ pub fn policy_bwd<T: Scalar>(p: PolicyBwd<&[T], &mut [T]>) {
             let e = eps[i * a + j];
             let act = action[i * a + j];
             let q = T::one() - act * act;
-            let mut g_act = daction[i * a + j];
-            // d/d act of -log(relu(1 - act^2) + eps); relu's gradient is 0 at and below 0.
-            if q > T::zero() {
-                g_act = g_act + dl * T::lit(2.0) * act / (q + T::lit(SQUASH_EPS));
-            }
-            let g_u = g_act * q;
+            let g_u = match squash {
+                Squash::Rad => {
+                    let mut g_act = daction[i * a + j];
+                    // d/d act of -log(relu(1 - act^2) + eps); relu's gradient is 0 at and below 0.
+                    if q > T::zero() {
+                        g_act = g_act + dl * T::lit(2.0) * act / (q + T::lit(SQUASH_EPS));
+                    }
+                    g_act * q
+                }
+                // d/du of -log(1 - tanh(u)^2) is 2 tanh(u).
+                Squash::Exact => daction[i * a + j] * q + dl * T::lit(2.0) * act,
+            };
             let g_ls = g_u * ls.exp() * e - dl;
             let g_raw = g_ls * half_range * (T::one() - t * t);
             store(&mut dx[i * 2 * a + j], g_u, acc);
@@ -303,6 +320,7 @@ impl RlOps for CpuBackend {
                     mean_action,
                     n,
                     a,
+                    squash: p.squash,
                 });
                 Ok(())
             },
@@ -322,6 +340,7 @@ impl RlOps for CpuBackend {
                 n: p.n,
                 a: p.a,
                 acc: p.acc,
+                squash: p.squash,
             });
             Ok(())
         })

@@ -5,7 +5,7 @@ use super::{outputs_by_buffer, GpuBackend, Tuning, WG};
 use crate::backend::rl::{check_augment, check_min2_fwd, check_randint, check_randn};
 use crate::backend::{
     stream, AugmentMode, AugmentShape, FrameChunks, Min2Bwd, PolicyBwd, PolicyFwd, RlOps,
-    SampleBatch, TdTarget, Temperature, View,
+    SampleBatch, Squash, TdTarget, Temperature, View,
 };
 use crate::{Error, Result};
 
@@ -32,7 +32,8 @@ uniform! {
         y_logp: u32,
         y_mean: u32,
         y_dx: u32,
-        _pad: [u32; 3],
+        exact: u32,
+        _pad: [u32; 2],
     }
 }
 
@@ -141,6 +142,7 @@ impl RlOps for GpuBackend {
             mean_action,
             n,
             a,
+            squash,
         } = p;
         let base = PolicyParams {
             n: n as u32,
@@ -150,6 +152,7 @@ impl RlOps for GpuBackend {
             y_act: action.off as u32,
             y_logp: logp.off as u32,
             y_mean: mean_action.off as u32,
+            exact: (squash == Squash::Exact) as u32,
             ..Default::default()
         };
         let g = self.groups_1d(n);
@@ -177,6 +180,7 @@ impl RlOps for GpuBackend {
             n,
             a,
             acc,
+            squash,
         } = p;
         let p = PolicyParams {
             n: n as u32,
@@ -188,6 +192,7 @@ impl RlOps for GpuBackend {
             dact_off: daction.off as u32,
             dlogp_off: dlogp.off as u32,
             y_dx: dx.off as u32,
+            exact: (squash == Squash::Exact) as u32,
             ..Default::default()
         };
         let g = self.groups_1d(n);
