@@ -85,7 +85,9 @@ fn table1(md: &mut String, obs: &str, tasks: &[String], cell: &CellFn) {
     if pixels {
         let _ = writeln!(
             md,
-            "`paper` is the paper's Table 1 column \"Ours\" (PCR, five seeds, from pixels).\n"
+            "`paper (X)` is the paper's Table 1 column X, from pixels: \"Ours\" is PCR (five \
+             seeds); DrQ's and CURL's columns are their own papers' numbers as the paper copies \
+             them.\n"
         );
     } else {
         let _ = writeln!(
