@@ -39,8 +39,11 @@ fn tanh_s(v: f32) -> f32 {
         q = q * v2 + 1.0;
         return v * q;
     }
+    // 1 - 2e / (1 + e), not (1 - e) / (1 + e): near saturation the small term is exact to an ulp
+    // and one rounding to 1 - it gives the nearest f32, where the quotient's three roundings reach
+    // 1 a few ulps early (and RAD's correction 1 - a^2 then turns 0 where the CPU's is not).
     let e = exp(-2.0 * av);
-    let t = (1.0 - e) / (1.0 + e);
+    let t = 1.0 - 2.0 * e / (1.0 + e);
     return select(-t, t, v >= 0.0);
 }
 

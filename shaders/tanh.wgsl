@@ -17,8 +17,9 @@ fn tanh_safe(v: f32) -> f32 {
         let a2 = a * a;
         return v * (1.0 - a2 * (1.0 / 3.0 - a2 * (2.0 / 15.0 - a2 * (17.0 / 315.0))));
     }
+    // 1 - 2t / (1 + t): correctly rounded near saturation (see policy.wgsl's tanh_s).
     let t = exp(-2.0 * a);
-    return sign(v) * (1.0 - t) / (1.0 + t);
+    return sign(v) * (1.0 - 2.0 * t / (1.0 + t));
 }
 
 @compute @workgroup_size(WG)

@@ -93,7 +93,9 @@ pub fn bench_config(
     use crate::config::{Augmentation, Config, ObsKind};
     let mut cfg = Config::preset(BENCH_TASK, variant, ObsKind::Pixels)?;
     cfg.batch_size = batch;
-    (cfg.augmentation, cfg.image_size) = if image_size <= 100 {
+    (cfg.augmentation, cfg.image_size) = if cfg.augmentation == Augmentation::Shift {
+        (Augmentation::Shift, image_size)
+    } else if image_size <= 100 {
         (Augmentation::Crop, image_size + crate::backend::CROP_MARGIN)
     } else {
         (
@@ -120,21 +122,22 @@ pub struct Timing {
     pub dispatches_per_update: Option<f64>,
 }
 
-/// `iters` complete updates after `warmup`, each followed by a sync, on a replay of `2 * batch`
-/// random transitions.
-pub fn time_updates<B: Ops>(
+/// A pixel replay of `cap` transitions of random frames, actions and rewards for an agent of
+/// `cfg`, in episodes of 125 steps, drawn from `seed`.
+pub fn random_replay<B: Ops>(
     b: &mut B,
-    cfg: AgentConfig,
-    iters: usize,
-    warmup: usize,
-) -> Result<Timing> {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    cfg: &AgentConfig,
+    cap: usize,
+    seed: u64,
+) -> Result<Replay> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let (image, stack) = match cfg.obs {
         ObsSpec::Pixels { image, stack, .. } => (image, stack),
-        ObsSpec::State { .. } => unreachable!("pixel benchmark"),
+        ObsSpec::State { .. } => {
+            return Err(Error::Config("a pixel replay of a state agent".into()))
+        }
     };
     let bytes = 3 * image * image;
-    let cap = 2 * cfg.batch;
     let shape = ReplayShape {
         kind: FrameKind::Pixels { bytes },
         capacity: cap,
@@ -155,6 +158,18 @@ pub fn time_updates<B: Ops>(
             .collect();
         replay.push(b, &act, rng.random_range(0.0..1.0), Frame::Pixels(&frame))?;
     }
+    Ok(replay)
+}
+
+/// `iters` complete updates after `warmup`, each followed by a sync, on a replay of `2 * batch`
+/// random transitions.
+pub fn time_updates<B: Ops>(
+    b: &mut B,
+    cfg: AgentConfig,
+    iters: usize,
+    warmup: usize,
+) -> Result<Timing> {
+    let replay = random_replay(b, &cfg, 2 * cfg.batch, 7)?;
     let batch = cfg.batch;
     let before_agent = b.allocated_bytes();
     let mut agent = Agent::new(b, cfg).map_err(|e| match e {

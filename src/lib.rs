@@ -13,6 +13,7 @@ pub mod media;
 pub mod metrics;
 pub mod nn;
 pub mod optim;
+pub mod parity;
 pub mod report;
 pub mod sweep;
 pub mod tensorboard;

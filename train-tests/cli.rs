@@ -283,3 +283,41 @@ fn eval_views_writes_the_augmented_batch_as_a_png() {
     assert_eq!((dim(16), dim(20)), (6 * 24, 3 * 24));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `parity-export`: an unknown variant is one line naming the variants and writes nothing; a
+/// known one writes the file it prints, with the batch, both states and the update's metadata.
+#[test]
+fn parity_export_writes_one_file_and_refuses_an_unknown_variant() {
+    let dir = tmp("cli-parity");
+    let out = dir.display().to_string();
+    let args = ["parity-export", "--variant", "drqq", "--out", &out];
+    fails(&args, &["drqq", "drq, curl"]);
+    assert!(!dir.exists(), "a refused export wrote {out}");
+    let o = bin()
+        .args(["parity-export", "--variant", "curl", "--out", &out])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let path = String::from_utf8_lossy(&o.stdout).trim().to_string();
+    let ck = pcr_gpu::checkpoint::Checkpoint::load(Path::new(&path)).unwrap();
+    for name in [
+        "batch.obs.0",
+        "batch.positive",
+        "batch.eps.actor",
+        "before.agent.aux.params",
+        "after.agent.aux.enc_m",
+        "after.agent.critic_target.params",
+    ] {
+        assert!(ck.has(name), "{name} missing from {path}");
+    }
+    let meta: serde_json::Value = serde_json::from_str(ck.meta("parity").unwrap()).unwrap();
+    assert_eq!(meta["variant"], "curl");
+    assert!(meta["stats"]["terms"]["curl_loss"]
+        .as_f64()
+        .unwrap()
+        .is_finite());
+    let before = ck.f32("before.agent.critic.params").unwrap();
+    let after = ck.f32("after.agent.critic.params").unwrap();
+    assert_ne!(before, after, "the update moved the critic");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -230,6 +230,53 @@ impl Agent {
         Ok((b.read(self.obs_view())?, b.read(self.next_view())?))
     }
 
+    /// The batch the next update draws and the noise its policy samples take, each tensor by
+    /// name, for `parity-export`: `obs.V` and `next.V` (views V = 0..M, 0..K), `positive`,
+    /// `center` (centre views of the observations, then of the next observations), `act`, `rew`,
+    /// `eps.actor` (the actor step's) and `eps.next.V` (the TD target's of next view V).
+    pub fn batch_tensors<B: Ops>(
+        &mut self,
+        b: &mut B,
+        replay: &Replay,
+    ) -> Result<Vec<(String, Vec<f32>)>> {
+        if replay.size() == 0 {
+            return Err(Error::Train("a batch of an empty replay".into()));
+        }
+        self.draw_batch(b, replay)?;
+        let (n, a) = (self.cfg.batch, self.cfg.action_dim);
+        let bt = &self.batch;
+        let mut out = Vec::new();
+        for v in 0..bt.views.obs {
+            out.push((format!("obs.{v}"), b.read(self.obs_views(v))?));
+        }
+        for v in 0..bt.views.next {
+            out.push((format!("next.{v}"), b.read(self.next_views(v))?));
+        }
+        if let Some(p) = bt.positive {
+            out.push(("positive".into(), b.read(p.view())?));
+        }
+        if let Some(c) = bt.center_both {
+            out.push(("center".into(), b.read(c.view())?));
+        }
+        out.push(("act".into(), b.read(bt.act)?));
+        out.push(("rew".into(), b.read(bt.rew)?));
+        let eps = b.alloc_f32(n * a)?.view();
+        let key = self.clock.slice(0, 2);
+        let mut streams = vec![("eps.actor".to_string(), stream::ACTOR)];
+        for v in 0..bt.views.next {
+            let s = match v {
+                0 => stream::NEXT_POLICY,
+                v => stream::VIEW_NEXT_POLICY + v as u32,
+            };
+            streams.push((format!("eps.next.{v}"), s));
+        }
+        for (name, s) in streams {
+            b.randn(key, s, eps)?;
+            out.push((name, b.read(eps)?));
+        }
+        Ok(out)
+    }
+
     /// Observation view 0: the one the actor, the aux loss and the first critic term see.
     pub(super) fn obs_view(&self) -> View {
         self.obs_views(0)

@@ -62,6 +62,12 @@ impl Agent {
         Ok(())
     }
 
+    /// Each network's parameter set by its checkpoint name (`critic`, `critic_target`, `actor`,
+    /// `log_alpha`, and `aux` for a variant with an auxiliary loss).
+    pub fn param_sets(&self) -> Vec<(&'static str, &ParamSet)> {
+        self.sets()
+    }
+
     pub(super) fn sets(&self) -> Vec<(&'static str, &ParamSet)> {
         let mut v = vec![
             ("critic", &self.critic.set),

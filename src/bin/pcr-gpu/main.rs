@@ -89,6 +89,17 @@ enum Cmd {
     },
     /// A grid of runs: ROOT/<task>/<variant>-<obs>/seed<S>, run here or as a Slurm job array.
     Sweep(SweepArgs),
+    /// One update of a small agent of a variant, with its batch, noise and state before and after,
+    /// for an independent implementation to repeat (scripts/torch-parity):
+    /// OUT/checkpoints/parity.safetensors.
+    ParityExport {
+        #[arg(long, help = variant_help(""))]
+        variant: String,
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: BackendKind,
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
 }
 
 fn main() {
@@ -139,9 +150,34 @@ fn main() {
         },
         Cmd::Report { runs, out, gifs } => report_cmd(runs, out, *gifs),
         Cmd::Sweep(a) => sweep_cmd(a),
+        Cmd::ParityExport {
+            variant,
+            backend,
+            out,
+        } => parity_export(cli.adapter.as_deref(), variant, *backend, out),
     };
     if let Err(e) = r {
         eprintln!("error: {e:#}");
         std::process::exit(1);
     }
+}
+
+/// `parity-export`: the file's path on stdout.
+fn parity_export(
+    adapter: Option<&str>,
+    variant: &str,
+    backend: BackendKind,
+    out: &std::path::Path,
+) -> Result<()> {
+    fn on<B: pcr_gpu::backend::Ops>(
+        b: &mut B,
+        v: pcr_gpu::config::Variant,
+        out: &std::path::Path,
+    ) -> Result<std::path::PathBuf> {
+        Ok(pcr_gpu::parity::export(b, v, out)?)
+    }
+    let v: pcr_gpu::config::Variant = variant.parse()?;
+    let path = on_backend!(backend_kind(backend), adapter, on(v, out))?;
+    println!("{}", path.display());
+    Ok(())
 }
