@@ -88,8 +88,8 @@ fn bad_train_input_is_one_line_and_touches_nothing() {
             vec!["hopper-hop", "cartpole-swingup"],
         ),
         (
-            small_args(&out, &["--variant", "curl"]),
-            vec!["curl", "pcr-no-cons"],
+            small_args(&out, &["--variant", "spr"]),
+            vec!["spr", "pcr-no-cons", "drq, curl"],
         ),
         (
             vec![

@@ -41,6 +41,15 @@ fn train_sweep_and_bench_take_the_one_preset() {
     // The benchmark's agent is a run's agent at the benchmark's shape.
     for &v in Variant::all() {
         let mut run = Config::preset(BENCH_TASK, v, ObsKind::Pixels).unwrap();
+        if run.augmentation == Augmentation::Shift {
+            // Shift keeps the frame's side: the benchmark's input side is the render's.
+            for (batch, side) in [(512, 108), (128, 84)] {
+                (run.batch_size, run.image_size) = (batch, side);
+                let want = agent_config(&run, 6, 0);
+                assert_eq!(bench_config(v, batch, side, 6).unwrap(), want, "{v}");
+            }
+            continue;
+        }
         run.batch_size = 512;
         run.augmentation = Augmentation::Translate;
         run.image_size = 100;
