@@ -317,19 +317,21 @@ def run(path):
         got["agent.aux.enc_m"] = critic.flat("m", aux_opts["enc"])[lo:hi]
         got["agent.aux.enc_v"] = critic.flat("v", aux_opts["enc"])[lo:hi]
     rows = []
+
+    def compare(label, ours, want):
+        scale = float(np.abs(want).max()) if want.size else 0.0
+        diff = float(np.abs(ours - want).max()) if want.size else 0.0
+        rows.append((diff / scale if scale > 0 else diff, label, diff, scale))
+
     for name, want in got.items():
         ours = t[f"after.{name}"]
-        for e in tables[name.split(".")[1]] if name.endswith("params") or "adam" in name else [None]:
-            if e is None or name.startswith("agent.aux.enc_"):
-                a_, b_ = ours, want
-                label = name
-            else:
-                a_ = ours[e["off"] : e["off"] + e["len"]]
-                b_ = want[e["off"] : e["off"] + e["len"]]
-                label = f"{name}[{e['name']}]"
-            scale = float(np.abs(b_).max()) if b_.size else 0.0
-            diff = float(np.abs(a_ - b_).max()) if b_.size else 0.0
-            rows.append((diff / scale if scale > 0 else diff, label, diff, scale))
+        if name.startswith("agent.aux.enc_"):
+            # The aux step's encoder moments: one range of the critic's set, compared whole.
+            compare(name, ours, want)
+            continue
+        for e in tables[name.split(".")[1]]:
+            part = slice(e["off"], e["off"] + e["len"])
+            compare(f"{name}[{e['name']}]", ours[part], want[part])
     ours_stats = info["stats"]
     flat_stats = {k: ours_stats[k] for k in ("critic_loss", "actor_loss", "alpha", "entropy")}
     flat_stats.update(ours_stats["terms"])

@@ -1,7 +1,8 @@
 //! `pcr-gpu parity-export`: one complete update of a small agent of each variant, with everything
 //! an independent implementation needs to repeat it and compare (`scripts/torch-parity`): the
 //! parameters and optimiser state before and after, the batch and the policy noise the update
-//! used, its losses, each network's tensor table and each optimiser's settings.
+//! used, its losses and each network's tensor table. Not the optimisers' settings: the other
+//! implementation takes each algorithm's from its paper, so that a wrong preset shows.
 use crate::agent::{Agent, AgentConfig};
 use crate::backend::Ops;
 use crate::checkpoint::Checkpoint;
@@ -41,7 +42,7 @@ pub fn parity_config(variant: Variant) -> Result<(Config, AgentConfig)> {
 /// Writes `dir/checkpoints/parity.safetensors` for `variant` on backend `b`: tensors `before.*`
 /// and `after.*` (the agent's checkpoint tensors, [`Agent::save`]), `batch.*`
 /// ([`Agent::batch_tensors`]), and metadata `parity` (JSON: the config, the update's statistics,
-/// the tensor tables, the optimisers). Returns the path.
+/// the tensor tables). Returns the path.
 pub fn export<B: Ops>(b: &mut B, variant: Variant, dir: &Path) -> Result<PathBuf> {
     let (cfg, acfg) = parity_config(variant)?;
     let replay = crate::bench_update::random_replay(b, &acfg, 32, 5)?;
@@ -76,12 +77,6 @@ pub fn export<B: Ops>(b: &mut B, variant: Variant, dir: &Path) -> Result<PathBuf
             (name.to_string(), json!(rows))
         })
         .collect();
-    let optim: Vec<_> = agent
-        .opt
-        .all_mut()
-        .into_iter()
-        .map(|o| json!({"lr": o.lr, "beta1": o.beta1, "beta2": o.beta2, "eps": o.eps}))
-        .collect();
     let terms: serde_json::Map<String, serde_json::Value> =
         st.terms().map(|(k, v)| (k.to_string(), json!(v))).collect();
     let meta = json!({
@@ -96,7 +91,6 @@ pub fn export<B: Ops>(b: &mut B, variant: Variant, dir: &Path) -> Result<PathBuf
             "terms": terms,
         },
         "tables": tables,
-        "optimisers": optim,
     });
     ck.set_meta("parity", meta);
     std::fs::create_dir_all(dir).map_err(|e| {
@@ -121,16 +115,17 @@ fn generic_point<B: Ops>(b: &mut B, agent: &Agent) -> Result<()> {
             *x += rng.random_range(-0.05..0.05);
         }
         if name == "actor" {
-            // The mu half of the last layer: rows 0..|A| of its weight, entries 0..|A| of its bias.
-            let a = agent.cfg.action_dim;
+            // The mu half of the last layer (`mu | log_std`): the first half of its weight's rows
+            // and of its bias.
             for e in set
                 .spec()
                 .entries()
                 .iter()
                 .filter(|e| e.name.starts_with("trunk.2."))
             {
-                let mu = a * e.len / (2 * a);
-                v[e.off..e.off + mu].iter_mut().for_each(|x| *x *= 1000.0);
+                v[e.off..e.off + e.len / 2]
+                    .iter_mut()
+                    .for_each(|x| *x *= 1000.0);
             }
         }
         b.write(set.params.view(), &v)?;

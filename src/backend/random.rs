@@ -27,6 +27,14 @@ pub mod stream {
     /// The policy's noise on next-observation view `v >= 1` of the TD target: `VIEW_NEXT_POLICY + v`
     /// (view 0 takes `NEXT_POLICY`).
     pub const VIEW_NEXT_POLICY: u32 = 56;
+
+    /// The policy-noise stream of next-observation view `v` of the TD target.
+    pub fn next_policy(v: usize) -> u32 {
+        match v {
+            0 => NEXT_POLICY,
+            v => VIEW_NEXT_POLICY + v as u32,
+        }
+    }
     /// The most views of the observations or of the next observations a batch may draw.
     pub const MAX_VIEWS: usize = 8;
 }

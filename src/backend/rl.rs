@@ -11,11 +11,10 @@ pub const LOG_STD_MAX: f32 = 2.0;
 pub const SQUASH_EPS: f64 = 1e-6;
 
 /// How `policy_fwd` writes the tanh squash's log-determinant `log(1 - tanh(u)^2)`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Squash {
     /// RAD's and CURL's `log(relu(1 - action^2) + SQUASH_EPS)`: bounded below by
     /// `log(SQUASH_EPS)` per dimension once the action saturates.
-    #[default]
     Rad,
     /// DrQ's (PyTorch's `TanhTransform`): `2 (log 2 - |u| - log(1 + exp(-2 |u|)))`, exact for every u.
     Exact,

@@ -16,12 +16,11 @@ pub struct Eta {
     ckpt: Phase,
 }
 
-/// The last `cap` costs of one phase, and their sum.
+/// The last `cap` costs of one phase.
 #[derive(Clone, Debug)]
 struct Phase {
     cap: usize,
     recent: std::collections::VecDeque<f64>,
-    sum: f64,
 }
 
 impl Phase {
@@ -29,26 +28,19 @@ impl Phase {
         Self {
             cap,
             recent: std::collections::VecDeque::with_capacity(cap),
-            sum: 0.0,
         }
     }
 
     fn add(&mut self, secs: f64) {
         if self.recent.len() == self.cap {
-            self.sum -= self.recent.pop_front().unwrap_or(0.0);
+            self.recent.pop_front();
         }
         self.recent.push_back(secs);
-        self.sum += secs;
     }
 
     fn mean(&self) -> Option<f64> {
         let n = self.recent.len();
-        // Re-summed when the window is full, so the running sum's rounding never accumulates.
-        let sum = match n == self.cap {
-            true => self.recent.iter().sum(),
-            false => self.sum,
-        };
-        (n > 0).then(|| sum / n as f64)
+        (n > 0).then(|| self.recent.iter().sum::<f64>() / n as f64)
     }
 }
 

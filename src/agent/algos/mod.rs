@@ -141,6 +141,11 @@ impl Algorithm {
         ALGORITHMS.iter().copied().find(|v| v.name == name)
     }
 
+    /// Whether it has an auxiliary step that reads `zbar_t` and `zbar_{t+1}` ([`Aux::targets`]).
+    pub fn aux_targets(&self) -> bool {
+        self.aux.is_some_and(|a| a.targets)
+    }
+
     /// The preset weight of `key`, if one of its terms is weighed by it.
     pub fn weight_of(&self, key: &str) -> Option<f32> {
         self.terms

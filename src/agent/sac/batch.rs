@@ -36,7 +36,7 @@ impl Batch {
         let not_done = alloc(b, n)?;
         b.fill(not_done, 1.0)?;
         let pixels = matches!(cfg.obs, ObsSpec::Pixels { .. });
-        let needs_center = cfg.algo.aux.is_some_and(|a| a.targets) && cfg.target_center && pixels;
+        let needs_center = cfg.algo.aux_targets() && cfg.target_center && pixels;
         let views = match pixels {
             true => cfg.views,
             false => Views {
@@ -264,11 +264,7 @@ impl Agent {
         let key = self.clock.slice(0, 2);
         let mut streams = vec![("eps.actor".to_string(), stream::ACTOR)];
         for v in 0..bt.views.next {
-            let s = match v {
-                0 => stream::NEXT_POLICY,
-                v => stream::VIEW_NEXT_POLICY + v as u32,
-            };
-            streams.push((format!("eps.next.{v}"), s));
+            streams.push((format!("eps.next.{v}"), stream::next_policy(v)));
         }
         for (name, s) in streams {
             b.randn(key, s, eps)?;

@@ -14,10 +14,7 @@ impl Agent {
         if !self.testing.freeze_targets {
             for k in 0..views.next {
                 let next = self.next_views(k);
-                let s = match k {
-                    0 => stream::NEXT_POLICY,
-                    k => stream::VIEW_NEXT_POLICY + k as u32,
-                };
+                let s = stream::next_policy(k);
                 self.actor
                     .sample(b, next, (self.clock.slice(0, 2), s), None)?;
                 let (t1, t2) = self.critic_target.forward(b, next, self.actor.a, n, true)?;

@@ -152,8 +152,7 @@ fn check_config(cfg: &AgentConfig) -> Result<()> {
         )));
     }
     let pixels = matches!(cfg.obs, ObsSpec::Pixels { .. });
-    let targets = algo.aux.is_some_and(|a| a.targets);
-    if v.obs > 1 && targets && !cfg.target_center && pixels {
+    if v.obs > 1 && algo.aux_targets() && !cfg.target_center && pixels {
         return Err(Error::Config(format!(
             "variant {}: an auxiliary loss on augmented targets with {} observation views; use \
              target_view = center",
@@ -419,7 +418,7 @@ impl Agent {
         };
         // Targets: zbar_t, zbar_{t+1} from the target encoder, no gradient; they stay in the
         // target encoder's output until its next forward.
-        let zbar = match self.cfg.algo.aux.is_some_and(|a| a.targets) {
+        let zbar = match self.cfg.algo.aux_targets() {
             false => None,
             true if frozen => Some(self.critic_target.enc.output(2 * n)),
             true => Some(self.critic_target.encode(b, both, 2 * n, true)?),

@@ -4,7 +4,7 @@ use super::*;
 impl Agent {
     /// Every parameter set with its optimiser state, and the counters, into `ck` under `agent.*`.
     pub fn save<B: Ops>(&self, b: &mut B, ck: &mut Checkpoint) -> Result<()> {
-        for (name, set) in self.sets() {
+        for (name, set) in self.param_sets() {
             ck.put_f32(&format!("agent.{name}.params"), b.read(set.params.view())?);
             if name != "critic_target" {
                 ck.put_f32(&format!("agent.{name}.adam_m"), b.read(set.adam_m.view())?);
@@ -34,7 +34,7 @@ impl Agent {
             b.write(buf.view(), v)
         };
         let sets: Vec<(&str, Buf, Buf, Buf)> = self
-            .sets()
+            .param_sets()
             .into_iter()
             .map(|(n, s)| (n, s.params, s.adam_m, s.adam_v))
             .collect();
@@ -65,10 +65,6 @@ impl Agent {
     /// Each network's parameter set by its checkpoint name (`critic`, `critic_target`, `actor`,
     /// `log_alpha`, and `aux` for a variant with an auxiliary loss).
     pub fn param_sets(&self) -> Vec<(&'static str, &ParamSet)> {
-        self.sets()
-    }
-
-    pub(super) fn sets(&self) -> Vec<(&'static str, &ParamSet)> {
         let mut v = vec![
             ("critic", &self.critic.set),
             ("critic_target", &self.critic_target.set),
