@@ -1,7 +1,7 @@
 """dm_control's own control-step rates, measured like `pcr-gpu bench env`: per task, physics only
 (env.step under uniform random float32 actions, resets included) and with pixels
-(env.step then physics.render(100, 100, camera_id=0) after every control step, as dmc2gym with
-frame_skip=1). One JSON line per task and mode.
+(env.step then physics.render(100, 100, camera_id=C) after every control step, C the task's
+camera, as dmc2gym with frame_skip=1). One JSON line per task and mode.
 
 Usage (in the venv of scripts/dmc-venv):
   MUJOCO_GL=egl .venv/bin/python benches/dmc_reference.py [--steps 5000] [--pixel-steps 200] [--task T]
@@ -17,7 +17,9 @@ TASKS = ["cartpole-swingup", "reacher-easy", "cheetah-run", "walker-walk", "ball
          "cartpole-balance", "cartpole-balance_sparse", "cartpole-swingup_sparse", "reacher-hard",
          "finger-turn_easy", "finger-turn_hard", "walker-stand", "walker-run",
          "acrobot-swingup", "acrobot-swingup_sparse", "pendulum-swingup", "hopper-stand", "hopper-hop",
-         "humanoid-stand", "humanoid-walk", "humanoid-run", "point_mass-easy"]
+         "humanoid-stand", "humanoid-walk", "humanoid-run", "point_mass-easy", "quadruped-walk", "quadruped-run"]
+# The camera each task renders (pcr-gpu tasks): 0, but 2 for quadruped as DrQ and DrQ-v2 render it.
+CAMERA = {"quadruped-walk": 2, "quadruped-run": 2}
 
 
 def rate(task, steps, pixels):
@@ -25,14 +27,15 @@ def rate(task, steps, pixels):
     env = suite.load(domain, name, task_kwargs={"random": 0})
     nu = env.action_spec().shape[0]
     acts = np.random.RandomState(7).uniform(-1, 1, size=(1000, nu)).astype(np.float32)
+    cam = CAMERA.get(task, 0)
     env.reset()
     if pixels:
-        env.physics.render(height=100, width=100, camera_id=0)  # the GL context, as at reset
+        env.physics.render(height=100, width=100, camera_id=cam)  # the GL context, as at reset
     t = time.perf_counter()
     for k in range(steps):
         ts = env.step(acts[k % 1000])
         if pixels:
-            env.physics.render(height=100, width=100, camera_id=0)
+            env.physics.render(height=100, width=100, camera_id=cam)
         if ts.last():
             env.reset()
     s = time.perf_counter() - t

@@ -268,6 +268,22 @@ fn stepping_does_not_allocate() {
     }
 }
 
+/// dm_control's norms and dot products go through numpy and OpenBLAS, which fuse multiply and
+/// add on some CPUs and not on others (src/env/blas.rs): pcr-gpu must pick what numpy does here.
+#[test]
+fn numpy_dot_products_fuse_as_this_machines_numpy() {
+    let want = load("blas.json");
+    let fused = pcr_gpu::env::blas::numpy_dot_fused();
+    assert_eq!(
+        Some(fused),
+        want["fused"].as_bool(),
+        "numpy's dot products here {} multiply and add (OpenBLAS kernels {}), but \
+         src/env/blas.rs detects the opposite for this CPU: its rule needs this CPU's case",
+        if fused { "do not fuse" } else { "fuse" },
+        want["openblas_core"]
+    );
+}
+
 /// The regression vectors of docs/environments.md#regression-vectors (seed 0, zero actions): needs
 /// no Python.
 #[test]
@@ -636,12 +652,30 @@ fn check_frames(task: &str, kind: &str) {
         "pixels" => load_px(&format!("{task}.pixels.json")),
         _ => load_px(&format!("{task}.{kind}.pixels.json")),
     };
-    let frame = |k: usize| match kind {
-        "pixels" => rgb(&format!("{task}.frame-{k}.rgb")),
-        _ => rgb(&format!("{task}.{kind}-frame-{k}.rgb")),
+    // Camera 0, and the task's own where it is another (quadruped's 2).
+    let cameras: Vec<usize> = kin["cameras"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_u64().unwrap() as usize)
+        .collect();
+    assert!(cameras.contains(&0) && cameras.contains(&pcr_gpu::env::spec(task).unwrap().camera));
+    let frame = |c: usize, k: usize| {
+        let cam = if c == 0 {
+            String::new()
+        } else {
+            format!("cam{c}-")
+        };
+        match kind {
+            "pixels" => rgb(&format!("{task}.{cam}frame-{k}.rgb")),
+            _ => rgb(&format!("{task}.{cam}{kind}-frame-{k}.rgb")),
+        }
     };
     let mut env = Env::new(task, ep.seed).unwrap();
-    let mut r = Renderer::new(env.physics(), PX, PX).unwrap();
+    let mut rs: Vec<Renderer> = cameras
+        .iter()
+        .map(|&c| Renderer::with_camera(env.physics(), PX, PX, c).unwrap())
+        .collect();
     let mut r84 = Renderer::new(env.physics(), 84, 84).unwrap();
     env.reset().unwrap();
     if let Some(init) = &ep.init {
@@ -672,13 +706,16 @@ fn check_frames(task: &str, kind: &str) {
             nums(&want["geom_xpos"]),
             "{task} {kind} {k} geom_xpos"
         );
-        let got = r.render_hwc(env.physics_mut()).unwrap().to_vec();
-        let db = psnr(&got, &frame(k));
-        assert!(
-            db >= 45.0,
-            "{task} {kind} after {k} actions: PSNR {db:.1} dB"
-        );
-        worst = worst.min(db);
+        let mut got = Vec::new();
+        for (r, &c) in rs.iter_mut().zip(&cameras) {
+            got = r.render_hwc(env.physics_mut()).unwrap().to_vec();
+            let db = psnr(&got, &frame(c, k));
+            assert!(
+                db >= 45.0,
+                "{task} {kind} camera {c} after {k} actions: PSNR {db:.1} dB"
+            );
+            worst = worst.min(db);
+        }
         if kind == "pixels" {
             // dm_control renders directly at the size asked for; so does the renderer.
             let got = r84.render_hwc(env.physics_mut()).unwrap().to_vec();
@@ -692,7 +729,7 @@ fn check_frames(task: &str, kind: &str) {
         }
         if k == 60 {
             // The comparison discriminates: the reset frame is not the frame after 60 actions.
-            let other = psnr(&got, &frame(0));
+            let other = psnr(&got, &frame(*cameras.last().unwrap(), 0));
             assert!(
                 other < 45.0,
                 "{task}: frames 0 and 60 alike ({other:.1} dB)"
@@ -700,7 +737,7 @@ fn check_frames(task: &str, kind: &str) {
         }
     }
     eprintln!(
-        "{task} {kind}: frames {:?}: worst PSNR {worst} dB against dm_control (EGL)",
+        "{task} {kind}: frames {:?} of cameras {cameras:?}: worst PSNR {worst} dB against dm_control (EGL)",
         ep.frames_at
     );
 }
@@ -711,6 +748,8 @@ fn check_wrapper(task: &str) {
     let w = load_px(&format!("{task}.wrapper.json"));
     let repeat = w["repeat"].as_u64().unwrap() as usize;
     let mut env = PixelEnv::new(task, w["seed"].as_u64().unwrap() as u32, repeat, PX).unwrap();
+    // PixelEnv renders the task's own camera, as the reference did.
+    assert_eq!(env.env().camera() as u64, w["camera"].as_u64().unwrap());
     let f = env.frame_len();
     let frame = |j: usize| rgb(&format!("{task}.wrapper-{j}.rgb"));
     let obs = env.reset().unwrap().to_vec();
@@ -797,6 +836,8 @@ every_task! {
     humanoid_walk => "humanoid-walk",
     humanoid_run => "humanoid-run",
     point_mass_easy => "point_mass-easy",
+    quadruped_walk => "quadruped-walk",
+    quadruped_run => "quadruped-run",
 }
 
 #[test]

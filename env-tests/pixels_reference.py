@@ -4,13 +4,15 @@ pixel parity tests. Run with MUJOCO_GL=egl (env-tests/main.rs sets it).
 Usage: pixels_reference.py OUT_DIR. Writes, per task T (e.g. cheetah-run):
   T.pixels.episode.json   an EPISODE.json (pcr-gpu env-replay format) with "frames_at"
   T.frame-K.rgb           physics.render(100, 100, camera_id=0) after K actions: 100*100*3 bytes, HWC, row 0 on top
+  T.camC-frame-K.rgb      the same of camera C, for each other camera of CAMERAS (quadruped's 2)
   T.frame84-K.rgb         physics.render(84, 84, camera_id=0) after K actions (K in FRAMES_AT)
-  T.pixels.json           {"K": {"cam_xpos", "cam_xmat", "geom_xpos"}} at each render
+  T.pixels.json           {"K": {"cam_xpos", "cam_xmat", "geom_xpos"}} at each render, and "cameras" rendered
   T.init.episode.json     an EPISODE.json with "init" (a state of another seed, edited model rows) and "frames_at"
-  T.init-frame-K.rgb      the frames after K actions from that injected state
+  T.init-frame-K.rgb      the frames after K actions from that injected state (T.camC-init-frame-K.rgb of camera C)
   T.init.pixels.json      the kinematics at those renders
-  T.wrapper.json          dmc2gym semantics (action repeat, summed rewards, done) for float32 actions in [-1, 1]
-  T.wrapper-J.rgb         the frame rendered after agent step J (J = 0: the reset)
+  T.wrapper.json          dmc2gym semantics (action conversion onto the spec's bounds, action repeat, summed
+                          rewards, done) for float32 actions in [-1, 1]
+  T.wrapper-J.rgb         the frame of the task's camera (CAMERA) rendered after agent step J (J = 0: the reset)
 and OUT_DIR/.complete last.
 """
 import json
@@ -25,13 +27,17 @@ TASKS = ["cartpole-swingup", "reacher-easy", "cheetah-run", "walker-walk", "ball
          "finger-turn_easy", "finger-turn_hard", "walker-stand", "walker-run",
          "acrobot-swingup", "acrobot-swingup_sparse", "pendulum-swingup",
          "hopper-stand", "hopper-hop",
-         "humanoid-stand", "humanoid-walk", "humanoid-run", "point_mass-easy"]
+         "humanoid-stand", "humanoid-walk", "humanoid-run", "point_mass-easy",
+         "quadruped-walk", "quadruped-run"]
 SEED, STEPS, FRAMES_AT = 3, 60, [0, 1, 20, 60]
 # RAD's action repeats for the paper's six; 2 (DrQ-v2's) for the others.
 REPEAT = {"cartpole-swingup": 8, "reacher-easy": 4, "cheetah-run": 4, "walker-walk": 2,
           "ball_in_cup-catch": 4, "finger-spin": 2}
 WRAPPER_SEED, WRAPPER_STEPS = 4, 10
 SIZE = 100
+# The camera each task's pixels come from (DrQ's and Dreamer's choice: 2 for quadruped, else 0), and the
+# cameras whose frames are checked: 0 for every task, and the task's own.
+CAMERA = {"quadruped-walk": 2, "quadruped-run": 2}
 INIT_SOURCE_SEED, INIT_AFTER, INIT_SEED, INIT_STEPS, INIT_FRAMES_AT = 5, 30, 6, 10, [0, 10]
 # Model rows each task edits at reset (as in reference.py); they travel with "init".
 EDITED = {
@@ -48,8 +54,16 @@ def load(task, seed):
     return suite.load(domain, name, task_kwargs={"random": seed})
 
 
-def render(env, size=SIZE):
-    return np.ascontiguousarray(env.physics.render(height=size, width=size, camera_id=0), dtype=np.uint8)
+def cameras(task):
+    return sorted({0, CAMERA.get(task, 0)})
+
+
+def render(env, size=SIZE, camera=0):
+    return np.ascontiguousarray(env.physics.render(height=size, width=size, camera_id=camera), dtype=np.uint8)
+
+
+def prefix(camera):
+    return "" if camera == 0 else f"cam{camera}-"
 
 
 def kinematics(env):
@@ -70,13 +84,15 @@ def main(out):
             if k > 0:
                 env.step(acts[k - 1])
             if k in FRAMES_AT:
-                with open(os.path.join(out, f"{task}.frame-{k}.rgb"), "wb") as f:
-                    f.write(render(env).tobytes())
+                for c in cameras(task):
+                    with open(os.path.join(out, f"{task}.{prefix(c)}frame-{k}.rgb"), "wb") as f:
+                        f.write(render(env, camera=c).tobytes())
                 with open(os.path.join(out, f"{task}.frame84-{k}.rgb"), "wb") as f:
                     f.write(render(env, 84).tobytes())
                 kin[str(k)] = kinematics(env)
         with open(os.path.join(out, f"{task}.pixels.episode.json"), "w") as f:
             json.dump({"task": task, "seed": SEED, "actions": acts.tolist(), "frames_at": FRAMES_AT}, f)
+        kin["cameras"] = cameras(task)
         with open(os.path.join(out, f"{task}.pixels.json"), "w") as f:
             json.dump(kin, f)
 
@@ -109,9 +125,11 @@ def main(out):
             if k > 0:
                 env.step(acts[k - 1])
             if k in INIT_FRAMES_AT:
-                with open(os.path.join(out, f"{task}.init-frame-{k}.rgb"), "wb") as f:
-                    f.write(render(env).tobytes())
+                for c in cameras(task):
+                    with open(os.path.join(out, f"{task}.{prefix(c)}init-frame-{k}.rgb"), "wb") as f:
+                        f.write(render(env, camera=c).tobytes())
                 kin[str(k)] = kinematics(env)
+        kin["cameras"] = cameras(task)
         with open(os.path.join(out, f"{task}.init.episode.json"), "w") as f:
             json.dump({"task": task, "seed": INIT_SEED, "init": init, "actions": acts.tolist(),
                        "frames_at": INIT_FRAMES_AT}, f)
@@ -123,11 +141,16 @@ def main(out):
         k = REPEAT.get(task, 2)
         agent = np.random.RandomState(13).uniform(-1, 1, size=(WRAPPER_STEPS, nu)).astype(np.float32)
         env.reset()
-        frames = [render(env)]
+        camera = CAMERA.get(task, 0)
+        frames = [render(env, camera=camera)]
         rewards, dones = [], []
+        # dmc2gym's Box spaces hold float32 bounds: the agent's [-1, 1] and the spec's.
+        lo = env.action_spec().minimum.astype(np.float32)
+        hi = env.action_spec().maximum.astype(np.float32)
+        one = np.ones(nu, dtype=np.float32)
         for a in agent:
             a64 = a.astype(np.float64)
-            ctrl = (((a64 - (-1.0)) / 2.0) * 2.0 + (-1.0)).astype(np.float32)
+            ctrl = (((a64 - (-one)) / (one - (-one))) * (hi - lo) + lo).astype(np.float32)
             reward = 0.0
             for _ in range(k):
                 ts = env.step(ctrl)
@@ -136,12 +159,12 @@ def main(out):
                     break
             rewards.append(reward)
             dones.append(bool(ts.last()))
-            frames.append(render(env))
+            frames.append(render(env, camera=camera))
         for j, fr in enumerate(frames):
             with open(os.path.join(out, f"{task}.wrapper-{j}.rgb"), "wb") as f:
                 f.write(fr.tobytes())
         with open(os.path.join(out, f"{task}.wrapper.json"), "w") as f:
-            json.dump({"task": task, "seed": WRAPPER_SEED, "repeat": k, "actions": agent.astype(np.float64).tolist(),
+            json.dump({"task": task, "seed": WRAPPER_SEED, "repeat": k, "camera": camera, "actions": agent.astype(np.float64).tolist(),
                        "rewards": rewards, "dones": dones}, f)
     open(os.path.join(out, ".complete"), "w").close()
 

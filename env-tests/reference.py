@@ -24,7 +24,8 @@ TASKS = ["cartpole-swingup", "reacher-easy", "cheetah-run", "walker-walk", "ball
          "finger-turn_easy", "finger-turn_hard", "walker-stand", "walker-run",
          "acrobot-swingup", "acrobot-swingup_sparse", "pendulum-swingup",
          "hopper-stand", "hopper-hop",
-         "humanoid-stand", "humanoid-walk", "humanoid-run", "point_mass-easy"]
+         "humanoid-stand", "humanoid-walk", "humanoid-run", "point_mass-easy",
+         "quadruped-walk", "quadruped-run"]
 RESET_SEEDS, N_RESETS = [5, 0, 2**32 - 1], 6
 EPISODE_SEED, EPISODE_STEPS = 0, 1000
 INIT_SOURCE_SEED, INIT_AFTER, INIT_SEED, INIT_STEPS = 3, 57, 11, 300
@@ -127,8 +128,26 @@ def inject_and_run(task, seed, init, acts):
     return run(env, acts, first)
 
 
+def blas_kind():
+    """Whether numpy's short dot products fuse multiply and add here (src/env/blas.rs), and the
+    OpenBLAS kernel set numpy runs, for the test's message."""
+    e = 2.0 ** -30
+    fused = float(np.dot([-1.0, 1.0 + e], [1.0, 1.0 + e])) == 2 * e + e * e
+    core = "unknown"
+    try:
+        import ctypes, glob
+        libs = glob.glob(os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs", "*openblas*"))
+        f = ctypes.CDLL(libs[0]).scipy_openblas_get_corename64_
+        f.restype = ctypes.c_char_p
+        core = f().decode()
+    except (IndexError, OSError, AttributeError):
+        pass
+    return {"fused": fused, "openblas_core": core}
+
+
 def main(out):
     os.makedirs(out, exist_ok=True)
+    dump(os.path.join(out, "blas.json"), blas_kind())
     for task in TASKS:
         env = load(task, RESET_SEEDS[0])
         m = env.physics.model.ptr

@@ -348,7 +348,9 @@ fn tasks_lists_every_task_with_its_sizes_and_marks_the_papers_six() {
         let repeat = pcr_gpu::config::task_preset(t).unwrap().action_repeat;
         assert_eq!(r["action_repeat"].as_u64().unwrap(), repeat as u64, "{t}");
         assert!(r["action_dim"].as_u64().unwrap() >= 1, "{t}");
-        assert_eq!(r["camera"].as_u64(), Some(0), "{t}");
+        // Camera 0 but for quadruped's 2, the camera DrQ, DrQ-v2 and Dreamer render.
+        let camera = if t.starts_with("quadruped-") { 2 } else { 0 };
+        assert_eq!(r["camera"].as_u64(), Some(camera), "{t}");
     }
     // Sizes from the models themselves: spot checks against dm_control's specs.
     let by = |t: &str| rows.iter().find(|r| r["task"] == t).unwrap().clone();
@@ -367,6 +369,13 @@ fn tasks_lists_every_task_with_its_sizes_and_marks_the_papers_six() {
         (Some(4), Some(15))
     );
     assert_eq!(by("finger-turn_hard")["obs_dim"].as_u64(), Some(12));
+    assert_eq!(
+        (
+            by("quadruped-run")["action_dim"].as_u64(),
+            by("quadruped-run")["obs_dim"].as_u64()
+        ),
+        (Some(12), Some(78))
+    );
     let o = bin().arg("tasks").output().unwrap();
     let text = String::from_utf8(o.stdout).unwrap();
     assert_eq!(text.lines().count(), TASKS.len() + 1, "{text}");

@@ -71,6 +71,11 @@ fn the_camera_is_the_tasks_own_and_follows_a_task_change() {
         let spec = crate::env::spec(task).unwrap();
         assert_eq!(pcr(task).camera, spec.camera, "{task}");
     }
+    // DrQ, DrQ-v2 and Dreamer render quadruped from camera 2, every other task from camera 0.
+    assert_eq!(
+        (pcr("quadruped-walk").camera, pcr("walker-run").camera),
+        (2, 0)
+    );
     let mut c = pcr("cartpole-swingup");
     c.apply_set("camera=1").unwrap();
     assert_eq!(c.camera, 1);
@@ -104,6 +109,8 @@ fn tasks_beyond_the_paper_take_drqv2s_action_repeat() {
         };
         assert_eq!(c.augmentation, aug, "{task}");
         assert_eq!(c.batch_size, 512, "{task}");
+        // DrQ-v2's quadruped_run sets replay_buffer_size 100000: every preset's already.
+        assert_eq!(c.replay_capacity, 100_000, "{task}");
     }
 }
 

@@ -50,7 +50,7 @@ impl Task for Balance {
     fn reward(&self, p: &Physics) -> f64 {
         let (t, tip) = (p.site_xpos(self.target), p.site_xpos(self.tip));
         let d = [t[0] - tip[0], t[1] - tip[1], t[2] - tip[2]];
-        let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let dist = super::blas::norm(&d);
         let radius = p.site_size(self.target)[0];
         let margin = if self.sparse { 0.0 } else { 1.0 };
         tol(dist, (0.0, radius), margin, Sigmoid::Gaussian, 0.1)

@@ -70,7 +70,7 @@ impl Parts {
     fn dist_to_target(&self, p: &Physics) -> f64 {
         let (t, tip) = (self.target(p), self.tip(p));
         let (dx, dz) = (t[0] - tip[0], t[1] - tip[1]);
-        (dx * dx + dz * dz).sqrt() - p.site_size(self.target_site)[0]
+        super::blas::norm(&[dx, dz]) - p.site_size(self.target_site)[0]
     }
 
     /// The observation both tasks start with: position, velocity, touch.

@@ -68,7 +68,7 @@ impl Task for Humanoid {
             let dont_move = (still(v[0]) + still(v[1])) / 2.0;
             return small_control * stand * dont_move;
         }
-        let speed = (v[0] * v[0] + v[1] * v[1]).sqrt();
+        let speed = super::blas::norm(&v[..2]);
         let m = tol(
             speed,
             (self.move_speed, f64::INFINITY),
@@ -93,7 +93,7 @@ impl Task for Humanoid {
             let d = [x[0] - torso[0], x[1] - torso[1], x[2] - torso[2]];
             // `torso_to_limb.dot(torso_frame)`: the row vector times the 3 x 3 frame.
             for j in 0..3 {
-                out[k + j] = d[0] * frame[j] + d[1] * frame[3 + j] + d[2] * frame[6 + j];
+                out[k + j] = super::blas::dot(d, [frame[j], frame[3 + j], frame[6 + j]]);
             }
             k += 3;
         }

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 mod acrobot;
 mod ball_in_cup;
 pub mod bench;
+pub mod blas;
 mod cartpole;
 mod cheetah;
 mod finger;
@@ -16,6 +17,7 @@ mod pendulum;
 pub mod physics;
 pub mod pixels;
 mod point_mass;
+mod quadruped;
 mod randomizers;
 mod reacher;
 pub mod replay;
@@ -49,25 +51,32 @@ pub struct TaskSpec {
     pub paper: bool,
     /// The camera its pixels come from: what DrQ, DrQ-v2 and Dreamer render for the task.
     pub camera: usize,
+    /// Loads the task's model: the domain's XML, or for quadruped an edited one.
+    model: fn(&str) -> Result<Physics>,
     build: fn(&Physics) -> Result<Box<dyn Task + Send>>,
 }
 
 macro_rules! spec {
     ($name:literal, $domain:literal, $dt:expr, $limit:expr, $paper:expr, |$p:ident| $make:expr) => {
+        spec!($name, $domain, $dt, $limit, $paper, camera 0, model Physics::load, |$p| $make)
+    };
+    ($name:literal, $domain:literal, $dt:expr, $limit:expr, $paper:expr, camera $camera:expr,
+     model $model:expr, |$p:ident| $make:expr) => {
         TaskSpec {
             name: $name,
             domain: $domain,
             control_dt: $dt,
             time_limit: $limit,
             paper: $paper,
-            camera: 0,
+            camera: $camera,
+            model: $model,
             build: |$p| Ok(Box::new($make?)),
         }
     };
 }
 
 /// Every task, the paper's six first, then by domain (docs/environments.md#tasks).
-pub const SPECS: [TaskSpec; 23] = [
+pub const SPECS: [TaskSpec; 25] = [
     spec!("cartpole-swingup", "cartpole", None, 10.0, true, |p| {
         cartpole::Balance::new(p, true, false)
     }),
@@ -162,6 +171,26 @@ pub const SPECS: [TaskSpec; 23] = [
     spec!("point_mass-easy", "point_mass", None, 20.0, false, |p| {
         point_mass::Easy::new(p)
     }),
+    spec!(
+        "quadruped-walk",
+        "quadruped",
+        Some(0.02),
+        quadruped::TIME_LIMIT,
+        false,
+        camera 2,
+        model |_| quadruped::model(quadruped::TIME_LIMIT * quadruped::WALK_SPEED),
+        |p| quadruped::Move::new(p, quadruped::WALK_SPEED)
+    ),
+    spec!(
+        "quadruped-run",
+        "quadruped",
+        Some(0.02),
+        quadruped::TIME_LIMIT,
+        false,
+        camera 2,
+        model |_| quadruped::model(quadruped::TIME_LIMIT * quadruped::RUN_SPEED),
+        |p| quadruped::Move::new(p, quadruped::RUN_SPEED)
+    ),
 ];
 
 /// The tasks' names, in [`SPECS`]'s order.
@@ -202,7 +231,7 @@ pub fn camera_count(task: &str) -> Result<usize> {
     if let Some(&n) = counts.lock().expect("camera counts").get(spec.domain) {
         return Ok(n);
     }
-    let n = Physics::load(spec.domain)?.m().ncam as usize;
+    let n = (spec.model)(spec.domain)?.m().ncam as usize;
     counts.lock().expect("camera counts").insert(spec.domain, n);
     Ok(n)
 }
@@ -253,6 +282,8 @@ pub struct Env {
     step_count: u64,
     reset_next: bool,
     obs: Vec<f64>,
+    action_low: Vec<f64>,
+    action_high: Vec<f64>,
 }
 
 impl std::fmt::Debug for Env {
@@ -269,7 +300,7 @@ impl Env {
     pub fn new(task: &str, seed: u32) -> Result<Env> {
         let spec = spec(task).ok_or_else(|| Error::Env(unknown_task(task)))?;
         let (name, control_dt, time_limit) = (spec.name, spec.control_dt, spec.time_limit);
-        let physics = Physics::load(spec.domain)?;
+        let physics = (spec.model)(spec.domain)?;
         let task = (spec.build)(&physics)?;
         let dt = physics.m().opt.timestep;
         let n_sub_steps = match control_dt {
@@ -285,6 +316,7 @@ impl Env {
             None => 1,
         };
         let obs = vec![0.0; task.obs_dim()];
+        let (action_low, action_high) = physics.action_bounds();
         Ok(Env {
             name,
             camera: spec.camera,
@@ -296,6 +328,8 @@ impl Env {
             step_count: 0,
             reset_next: true,
             obs,
+            action_low,
+            action_high,
         })
     }
 
@@ -312,9 +346,9 @@ impl Env {
     pub fn obs_dim(&self) -> usize {
         self.obs.len()
     }
-    /// The action spec: every actuator of these tasks has ctrlrange [-1, 1].
-    pub fn action_bounds(&self) -> (f64, f64) {
-        (-1.0, 1.0)
+    /// The action spec's bounds, per actuator: its ctrlrange ([-1, 1] but for quadruped's).
+    pub fn action_bounds(&self) -> (&[f64], &[f64]) {
+        (&self.action_low, &self.action_high)
     }
     pub fn n_sub_steps(&self) -> usize {
         self.n_sub_steps
@@ -375,7 +409,7 @@ impl Env {
     }
 
     /// One control step: `ctrl = action` (f64, unclipped), `n_sub_steps` physics steps, then reward
-    /// and observation of the new state. The action space is [-1, 1] ([`Env::action_bounds`]), but
+    /// and observation of the new state. The action space is ctrlrange ([`Env::action_bounds`]), but
     /// like dm_control a finite value outside it is applied as given: MuJoCo clamps it to
     /// ctrlrange, and cartpole's control cost sees the raw value. Wrong length or a non-finite
     /// value is an error. After the last step (or before the first) it resets

@@ -2,7 +2,7 @@
 //! (docs/environments.md#physics-wrapper): forward with actuation disabled, the legacy step
 //! sequence, and MuJoCo warnings turned into errors.
 use crate::{Error, Result};
-use mujoco_rs::mujoco_c::{self as c, mjData, mjModel, mjtObj};
+use mujoco_rs::mujoco_c::{self as c, mjData, mjModel, mjtObj, mjtSensor};
 use mujoco_rs::prelude::*;
 use std::ffi::CString;
 
@@ -80,6 +80,26 @@ impl Physics {
         let path = super::domain_xml(domain)?;
         let model =
             MjModel::from_xml(&path).map_err(|e| Error::Env(format!("{}: {e}", path.display())))?;
+        let mut p = Physics {
+            data: MjData::new(Box::new(model)),
+        };
+        p.forward()?;
+        Ok(p)
+    }
+
+    /// Loads `suite/<domain>.xml` into an `MjSpec`, applies `edit` and compiles: dm_control's edits
+    /// of a model's XML text (quadruped's floor size, its removed walls, ball and sensors), made on
+    /// the parsed model instead, compile to the same MJB (docs/environments.md#quadruped).
+    pub fn load_edited(
+        domain: &str,
+        edit: impl FnOnce(&mut MjSpec) -> Result<()>,
+    ) -> Result<Physics> {
+        quiet_warnings();
+        let path = super::domain_xml(domain)?;
+        let err = |e: MjEditError| Error::Env(format!("{}: {e}", path.display()));
+        let mut spec = MjSpec::from_xml(&path).map_err(err)?;
+        edit(&mut spec)?;
+        let model = spec.compile().map_err(err)?;
         let mut p = Physics {
             data: MjData::new(Box::new(model)),
         };
@@ -247,6 +267,39 @@ impl Physics {
         let id = self.id(mjtObj::mjOBJ_SENSOR, name)?;
         let m = self.m();
         Ok(self.model_row(m.sensor_adr, m.nsensor, 1, id)[0] as usize)
+    }
+
+    /// Every sensor whose type is one of `types`, in id order: (first address in `sensordata`,
+    /// dimension). dm_control's `np.isin(model.sensor_type, types)` selection.
+    pub fn sensors_of_type(&self, types: &[mjtSensor]) -> Vec<(usize, usize)> {
+        let m = self.m();
+        (0..m.nsensor as usize)
+            .filter(|&s| {
+                let ty = self.model_row(m.sensor_type, m.nsensor, 1, s)[0];
+                types.iter().any(|&t| t as i32 == ty)
+            })
+            .map(|s| {
+                let adr = self.model_row(m.sensor_adr, m.nsensor, 1, s)[0] as usize;
+                let dim = self.model_row(m.sensor_dim, m.nsensor, 1, s)[0] as usize;
+                (adr, dim)
+            })
+            .collect()
+    }
+
+    /// dm_control's action spec: each actuator's ctrlrange, (-inf, inf) where it is not limited.
+    pub fn action_bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        let m = self.m();
+        (0..self.nu())
+            .map(|a| {
+                let limited = self.model_row(m.actuator_ctrllimited, m.nu, 1, a)[0];
+                let r = self.model_row(m.actuator_ctrlrange, m.nu, 2, a);
+                if limited {
+                    (r[0], r[1])
+                } else {
+                    (f64::NEG_INFINITY, f64::INFINITY)
+                }
+            })
+            .unzip()
     }
 
     /// Row `id` (`width` values) of a model array of `rows` rows; panics past the last row.

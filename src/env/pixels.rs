@@ -1,7 +1,8 @@
 //! Pixels as RAD/CURL see them (docs/environments.md#pixel-wrapper and #rendering): 100 x 100
-//! RGB renders of fixed camera 0 through MuJoCo's offscreen renderer on EGL, uint8, channels
-//! first; and [`PixelEnv`], dmc2gym's `from_pixels` wrapper with a frame stack of 3 (oldest
-//! first) and action repeat.
+//! RGB renders of a fixed camera (the task's, or the run's `camera`) through MuJoCo's offscreen
+//! renderer on EGL, uint8, channels first; and [`PixelEnv`], dmc2gym's `from_pixels` wrapper
+//! with a frame stack of 3 (oldest first) and action repeat.
+use super::wrappers::dmc2gym_action;
 use super::{Env, Physics};
 use crate::{Error, Result};
 use mujoco_rs::prelude::*;
@@ -253,28 +254,7 @@ impl PixelEnv {
                 self.env.name()
             )));
         }
-        let nu = self.ctrl.len();
-        if action.len() != nu {
-            return Err(Error::Env(format!(
-                "{}: action has {} values, expected {nu}",
-                self.env.name(),
-                action.len()
-            )));
-        }
-        let (lo, hi) = self.env.action_bounds();
-        for (i, &a) in action.iter().enumerate() {
-            // gym's Box.contains on float32 (NaN fails it too).
-            if !(a >= lo as f32 && a <= hi as f32) {
-                return Err(Error::Env(format!(
-                    "{}: action[{i}] = {a} is outside the action space [{lo}, {hi}]",
-                    self.env.name()
-                )));
-            }
-            // dmc2gym's _convert_action: in f64, then cast to float32.
-            let (tl, th) = (lo as f32 as f64, hi as f32 as f64);
-            let v = ((a as f64 - lo) / (hi - lo)) * (th - tl) + tl;
-            self.ctrl[i] = v as f32 as f64;
-        }
+        dmc2gym_action(&self.env, action, &mut self.ctrl)?;
         let mut reward = 0.0;
         let mut ts = None;
         for _ in 0..self.repeat {

@@ -34,7 +34,7 @@ impl Task for Easy {
     fn reward(&self, p: &Physics) -> f64 {
         let (t, m) = (p.geom_xpos(self.target), p.geom_xpos(self.mass));
         let d = [t[0] - m[0], t[1] - m[1], t[2] - m[2]];
-        let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let dist = super::blas::norm(&d);
         let size = p.geom_size(self.target)[0];
         let near = tol(dist, (0.0, size), size, Sigmoid::Gaussian, 0.1);
         near * ((small_control(p.ctrl()) + 4.0) / 5.0)

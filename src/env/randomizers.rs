@@ -7,8 +7,9 @@ use mujoco_rs::mujoco_c::mjtJoint;
 /// Numpy's pi, so an unlimited hinge is drawn from `uniform(-pi, pi)` exactly.
 const PI: f64 = std::f64::consts::PI;
 
-fn normalize(v: &mut [f64]) {
-    let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+/// `v /= np.linalg.norm(v)`.
+pub(crate) fn normalize(v: &mut [f64]) {
+    let n = super::blas::norm(v);
     v.iter_mut().for_each(|x| *x /= n);
 }
 

@@ -53,7 +53,7 @@ impl Task for Reacher {
     fn reward(&self, p: &Physics) -> f64 {
         let radii = p.geom_size(self.target)[0] + p.geom_size(self.finger)[0];
         let [dx, dy] = self.to_target(p);
-        let dist = (dx * dx + dy * dy).sqrt();
+        let dist = super::blas::norm(&[dx, dy]);
         if (0.0..=radii).contains(&dist) {
             1.0
         } else {

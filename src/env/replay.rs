@@ -222,8 +222,8 @@ pub fn replay(ep: &Episode) -> Result<Outcome> {
     replay_frames(ep, false).map(|(o, _)| o)
 }
 
-/// The 100 x 100 camera-0 renders (height x width x 3 RGB) of the states after `k` actions, for
-/// each `k` of `frames_at`, in that order.
+/// The 100 x 100 renders from the task's camera (height x width x 3 RGB) of the states after
+/// `k` actions, for each `k` of `frames_at`, in that order.
 pub type Frames = Vec<(u64, Vec<u8>)>;
 
 /// [`replay`], and with `render` the frames of `frames_at` (each must be at most the number of

@@ -1,7 +1,35 @@
 //! What an agent steps: dmc2gym's state-vector wrapper ([`StateEnv`]; its pixel twin is
 //! [`PixelEnv`]) and [`RunEnv`], either of them, as a run's training or evaluation environment.
 use super::{Env, Frame, PixelEnv, RandomState};
-use crate::Result;
+use crate::{Error, Result};
+
+/// dmc2gym's `_convert_action`, checked first as its `Box.contains` assert does: an agent action
+/// in [-1, 1] (float32) onto the spec's bounds `[lo, hi]`, which dmc2gym holds as float32. It
+/// computes in float64, but the bounds' width `hi - lo` in float32, and casts the result to
+/// float32; for [-1, 1] that is the identity, for quadruped's [-1, 1.1] not quite.
+pub(crate) fn dmc2gym_action(env: &Env, action: &[f32], ctrl: &mut [f64]) -> Result<()> {
+    let name = env.name();
+    if action.len() != ctrl.len() {
+        return Err(Error::Env(format!(
+            "{name}: action has {} values, expected {}",
+            action.len(),
+            ctrl.len()
+        )));
+    }
+    let (low, high) = env.action_bounds();
+    for (i, &a) in action.iter().enumerate() {
+        // NaN fails this too.
+        if !(-1.0..=1.0).contains(&a) {
+            return Err(Error::Env(format!(
+                "{name}: action[{i}] = {a} is outside the action space [-1, 1]"
+            )));
+        }
+        let (lo, hi) = (low[i] as f32, high[i] as f32);
+        let unit = (a as f64 + 1.0) / 2.0;
+        ctrl[i] = (unit * (hi - lo) as f64 + lo as f64) as f32 as f64;
+    }
+    Ok(())
+}
 
 /// A state-vector environment with dmc2gym's action repeat.
 pub struct StateEnv {
@@ -36,10 +64,7 @@ impl StateEnv {
     }
     /// (reward summed over the repeat, done).
     pub fn step(&mut self, action: &[f32]) -> Result<(f64, bool)> {
-        for (c, &a) in self.ctrl.iter_mut().zip(action) {
-            // dmc2gym maps [-1, 1] onto the spec's bounds (also [-1, 1]) in f64, then to f32.
-            *c = (((a as f64 + 1.0) / 2.0) * 2.0 - 1.0) as f32 as f64;
-        }
+        dmc2gym_action(&self.env, action, &mut self.ctrl)?;
         let mut reward = 0.0;
         for _ in 0..self.repeat {
             let t = self.env.step(&self.ctrl)?;

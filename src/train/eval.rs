@@ -125,7 +125,7 @@ pub(super) fn write_views<B: Ops>(
 }
 
 /// `pcr-gpu eval`: the last checkpoint of a run, `episodes` deterministic episodes on the
-/// evaluation seed; optionally a GIF of the first (camera 0 frames) and, before the episodes,
+/// evaluation seed; optionally a GIF of the first (the run's camera) and, before the episodes,
 /// the augmented views of the checkpoint's replay (`views`: the PNG and its samples; pixel runs).
 pub fn eval_run<B: Ops>(
     b: &mut B,

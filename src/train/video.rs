@@ -4,7 +4,7 @@ use super::*;
 /// The folder of a run directory that holds the evaluation videos (`eval_video`).
 pub const VIDEOS_DIR: &str = "videos";
 
-/// A GIF of the first episode of an evaluation, camera 0: the frames the agent saw (pixel runs, at
+/// A GIF of the first episode of an evaluation, from the run's camera: the frames the agent saw (pixel runs, at
 /// the run's side), or rendered at the paper's side (state runs). Rendering reads the physics and
 /// changes nothing of it, so recording leaves the episodes' numbers as they are.
 pub struct EpisodeGif {

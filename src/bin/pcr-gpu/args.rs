@@ -7,7 +7,7 @@ pub(super) struct EvalArgs {
     pub(super) run: std::path::PathBuf,
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=10000))]
     pub(super) episodes: u64,
-    /// Also write the first episode as an animated GIF (camera 0).
+    /// Also write the first episode as an animated GIF (the run's camera).
     #[arg(long)]
     pub(super) gif: Option<std::path::PathBuf>,
     /// Also write FILE.png: the augmented views (observation, then next observation, each frame

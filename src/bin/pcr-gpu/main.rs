@@ -54,7 +54,7 @@ enum Cmd {
         /// RESULT.json, written atomically (no partial file on error).
         #[arg(long)]
         out: std::path::PathBuf,
-        /// Write the camera-0 frames of `frames_at` here as frame-K.png.
+        /// Write the frames of `frames_at` (the task's camera) here as frame-K.png.
         #[arg(long)]
         frames_dir: Option<std::path::PathBuf>,
     },
