@@ -1,5 +1,6 @@
 //! Control steps per second of each DeepMind Control task, physics only and with a 100 x 100
-//! camera-0 render after every control step (criterion's throughput in elements = control steps).
+//! render from the task's camera after every control step (criterion's throughput in elements =
+//! control steps).
 //! benches/dmc_reference.py measures dm_control's own rates on the same machine.
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use pcr_gpu::env::pixels::IMAGE_SIZE;

@@ -1,6 +1,6 @@
 //! `pcr-gpu bench env`: control steps per second of each task, physics only (state observations)
-//! and with pixels (a 100 x 100 camera-0 render after every `repeat` control steps, as
-//! [`PixelEnv`] does), under uniform random actions. benches/dmc_reference.py measures
+//! and with pixels (a 100 x 100 render from the task's camera after every `repeat` control steps,
+//! as [`PixelEnv`] does), under uniform random actions. benches/dmc_reference.py measures
 //! dm_control the same way.
 use super::{Env, PixelEnv, RandomState};
 use crate::Result;

@@ -187,7 +187,7 @@ pub(super) enum BenchCmd {
     /// Control steps per second of each DeepMind Control task, physics only and with pixels: one
     /// JSON line per task and mode (compare with benches/dmc_reference.py on the same machine).
     Env {
-        /// Only this task (default: all six).
+        /// Only this task (default: every task of `pcr-gpu tasks`).
         #[arg(long)]
         task: Option<String>,
         /// Control steps timed per task, physics only.
