@@ -1,10 +1,11 @@
 """dm_control's own control-step rates, measured like `pcr-gpu bench env`: per task, physics only
 (env.step under uniform random float32 actions, resets included) and with pixels
 (env.step then physics.render(100, 100, camera_id=C) after every control step, C the task's
-camera, as dmc2gym with frame_skip=1). One JSON line per task and mode.
+camera, as dmc2gym with frame_skip=1). One JSON line per task and mode: with --trials R, the median
+rate of R trials (state and pixels in turn) and each trial's rate in "trial_rates".
 
 Usage (in the venv of scripts/dmc-venv):
-  MUJOCO_GL=egl .venv/bin/python benches/dmc_reference.py [--steps 5000] [--pixel-steps 200] [--task T]
+  MUJOCO_GL=egl .venv/bin/python benches/dmc_reference.py [--steps 5000] [--pixel-steps 200] [--trials 1] [--task T]
 """
 import argparse
 import json
@@ -43,15 +44,29 @@ def rate(task, steps, pixels):
             "control_steps": steps, "seconds": s, "control_steps_per_s": steps / s}
 
 
+def median(trials):
+    rates = [t["control_steps_per_s"] for t in trials]
+    m = float(np.median(rates))
+    return dict(trials[0], seconds=trials[0]["control_steps"] / m, control_steps_per_s=m,
+                trials=len(rates), trial_rates=rates)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=5000)
     ap.add_argument("--pixel-steps", type=int, default=200)
+    ap.add_argument("--trials", type=int, default=1)
     ap.add_argument("--task", choices=TASKS)
     a = ap.parse_args()
+    if a.trials < 1:
+        ap.error("--trials must be at least 1")
     for task in [a.task] if a.task else TASKS:
-        print(json.dumps(rate(task, a.steps, False)), flush=True)
-        print(json.dumps(rate(task, a.pixel_steps, True)), flush=True)
+        state, pixels = [], []
+        for _ in range(a.trials):
+            state.append(rate(task, a.steps, False))
+            pixels.append(rate(task, a.pixel_steps, True))
+        print(json.dumps(median(state)), flush=True)
+        print(json.dumps(median(pixels)), flush=True)
 
 
 if __name__ == "__main__":

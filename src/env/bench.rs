@@ -1,7 +1,8 @@
 //! `pcr-gpu bench env`: control steps per second of each task, physics only (state observations)
 //! and with pixels (a 100 x 100 render from the task's camera after every `repeat` control steps,
 //! as [`PixelEnv`] does), under uniform random actions. benches/dmc_reference.py measures
-//! dm_control the same way.
+//! dm_control the same way. With several trials a line gives their median rate: a pixel rate on a
+//! shared VM moves by 10-20% from one measurement to the next.
 use super::{Env, PixelEnv, RandomState};
 use crate::Result;
 use serde::Serialize;
@@ -15,9 +16,37 @@ pub struct EnvRate {
     pub mode: &'static str,
     /// Control steps per render in pixel mode (1: a render after every control step).
     pub repeat: usize,
+    /// Control steps of one trial.
     pub control_steps: usize,
+    /// Seconds of the median trial.
     pub seconds: f64,
+    /// The median of the trials' rates.
     pub control_steps_per_s: f64,
+    pub trials: usize,
+    /// Each trial's rate, in the order measured.
+    pub trial_rates: Vec<f64>,
+}
+
+impl EnvRate {
+    /// The trials of one task and mode, as one line: their median rate (the mean of the middle
+    /// two for an even count).
+    pub fn median(trials: &[EnvRate]) -> EnvRate {
+        assert!(!trials.is_empty(), "no trials");
+        let rates: Vec<f64> = trials.iter().map(|t| t.control_steps_per_s).collect();
+        let mut sorted = rates.clone();
+        sorted.sort_by(f64::total_cmp);
+        let n = sorted.len();
+        let median = (sorted[(n - 1) / 2] + sorted[n / 2]) / 2.0;
+        let first = &trials[0];
+        EnvRate {
+            seconds: first.control_steps as f64 / median,
+            control_steps_per_s: median,
+            trials: n,
+            trial_rates: rates,
+            task: first.task.clone(),
+            ..*first
+        }
+    }
 }
 
 /// `n` actions of `nu` values, uniform in [-1, 1] as float32 (numpy MT19937, seed 7).
@@ -77,5 +106,24 @@ fn rate(mode: &'static str, task: &str, repeat: usize, steps: usize, s: f64) -> 
         control_steps: steps,
         seconds: s,
         control_steps_per_s: steps as f64 / s,
+        trials: 1,
+        trial_rates: vec![steps as f64 / s],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_median_of_trials_is_the_middle_rate() {
+        let t = |s: f64| rate("pixels", "cartpole-swingup", 1, 300, s);
+        // 300 steps in 10, 2 and 5 s: 30, 150 and 60 a second; the median is 60, not the mean 80.
+        let m = EnvRate::median(&[t(10.0), t(2.0), t(5.0)]);
+        assert_eq!((m.control_steps_per_s, m.seconds, m.trials), (60.0, 5.0, 3));
+        assert_eq!(m.trial_rates, vec![30.0, 150.0, 60.0]);
+        assert_eq!((m.mode, m.control_steps), ("pixels", 300));
+        let even = EnvRate::median(&[t(10.0), t(2.0), t(5.0), t(3.0)]);
+        assert_eq!(even.control_steps_per_s, 80.0);
     }
 }

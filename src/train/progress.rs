@@ -38,9 +38,19 @@ impl Phase {
         self.recent.push_back(secs);
     }
 
+    /// The mean of the recent costs, each capped at [`OUTLIER`] times their median: a step that
+    /// spanned a pause (SIGSTOP, a laptop's sleep) is not a cost the rest of the run will pay, and
+    /// uncapped it would hold the ETA hours high until it left the window. A real change of cost
+    /// (a second job on the cores) is far inside the cap, and the window follows it.
     fn mean(&self) -> Option<f64> {
         let n = self.recent.len();
-        (n > 0).then(|| self.recent.iter().sum::<f64>() / n as f64)
+        if n == 0 {
+            return None;
+        }
+        let mut sorted: Vec<f64> = self.recent.iter().copied().collect();
+        sorted.sort_by(f64::total_cmp);
+        let cap = OUTLIER * sorted[n / 2];
+        Some(self.recent.iter().map(|&s| s.min(cap)).sum::<f64>() / n as f64)
     }
 }
 
@@ -49,6 +59,8 @@ impl Phase {
 pub const ETA_STEPS: usize = 256;
 /// Evaluations and checkpoints it averages over.
 pub const ETA_EVENTS: usize = 4;
+/// How many times its phase's median cost one event may count for in the ETA.
+const OUTLIER: f64 = 10.0;
 
 /// The seconds the shown rate spans.
 const RATE_WINDOW_S: f64 = 120.0;
@@ -418,6 +430,36 @@ mod tests {
             }
         }
         assert_eq!(eta.remaining(&p).0, 0.0);
+    }
+
+    /// A run paused for half an hour in one update step (SIGSTOP, then SIGCONT), whose steps cost
+    /// 1 s otherwise: right after the pause the ETA is within 5% of the time really left, where the
+    /// plain mean of the window would be over an hour high.
+    #[test]
+    fn a_pause_does_not_hold_the_eta_high() {
+        let p = RunPoint {
+            env_step: 40_000,
+            env_steps: 100_000,
+            repeat: 8,
+            init_steps: 1000,
+            next_eval: 200_000,
+            eval_every: 200_000,
+            next_ckpt: 200_000,
+            ckpt_every: 200_000,
+        };
+        let mut eta = Eta::default();
+        for _ in 0..ETA_STEPS - 1 {
+            eta.step(true, 1.0);
+        }
+        eta.step(true, 1800.0);
+        let truth = ((p.env_steps - p.env_step) / p.repeat) as f64;
+        let (left, _) = eta.remaining(&p);
+        assert!(
+            (left - truth).abs() / truth < 0.05,
+            "eta {left:.0} s, truly {truth:.0} s left"
+        );
+        let plain = truth * (ETA_STEPS as f64 - 1.0 + 1800.0) / ETA_STEPS as f64;
+        assert!(plain - truth > 3600.0, "the plain mean: {plain:.0} s");
     }
 
     #[test]

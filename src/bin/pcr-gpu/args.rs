@@ -200,5 +200,8 @@ pub(super) enum BenchCmd {
         /// Control steps per render in pixel mode (1: render after every control step).
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
         repeat: u64,
+        /// Times each measurement is taken; a line gives the median rate and every trial's.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=100))]
+        trials: u64,
     },
 }

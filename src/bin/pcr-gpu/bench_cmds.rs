@@ -150,6 +150,7 @@ pub(super) fn bench_env(
     steps: usize,
     pixel_steps: usize,
     repeat: usize,
+    trials: usize,
 ) -> Result<()> {
     use pcr_gpu::env::{bench, TASKS};
     let tasks: Vec<&str> = match task {
@@ -157,9 +158,15 @@ pub(super) fn bench_env(
         None => TASKS.to_vec(),
     };
     for t in tasks {
+        // State and pixels in turn, so that a slow drift of the machine's speed falls on both.
+        let (mut state, mut pixels) = (Vec::new(), Vec::new());
+        for _ in 0..trials {
+            state.push(bench::state_rate(t, steps)?);
+            pixels.push(bench::pixel_rate(t, pixel_steps, repeat)?);
+        }
         for r in [
-            bench::state_rate(t, steps)?,
-            bench::pixel_rate(t, pixel_steps, repeat)?,
+            bench::EnvRate::median(&state),
+            bench::EnvRate::median(&pixels),
         ] {
             println!("{}", serde_json::to_string(&r)?);
         }

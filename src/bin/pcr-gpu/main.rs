@@ -148,11 +148,13 @@ fn main() {
                 steps,
                 pixel_steps,
                 repeat,
+                trials,
             } => bench_env(
                 task.as_deref(),
                 *steps as usize,
                 *pixel_steps as usize,
                 *repeat as usize,
+                *trials as usize,
             ),
         },
         Cmd::Report { runs, out, gifs } => report_cmd(runs, out, *gifs),
