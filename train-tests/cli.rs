@@ -385,3 +385,45 @@ fn tasks_lists_every_task_with_its_sizes_and_marks_the_papers_six() {
         .count();
     assert_eq!(marked, PAPER_TASKS.len(), "{text}");
 }
+
+/// `bench env --trials 3`: one line per mode, each with the three trials' rates and their median.
+#[test]
+fn bench_env_gives_the_median_of_its_trials() {
+    let o = bin()
+        .args([
+            "bench",
+            "env",
+            "--task",
+            "cartpole-swingup",
+            "--steps",
+            "50",
+            "--pixel-steps",
+            "2",
+            "--trials",
+            "3",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Vec<serde_json::Value> = String::from_utf8(o.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let modes: Vec<&str> = rows.iter().map(|r| r["mode"].as_str().unwrap()).collect();
+    assert_eq!(modes, ["state", "pixels"]);
+    for r in &rows {
+        assert_eq!(r["trials"].as_u64(), Some(3));
+        let mut rates: Vec<f64> = r["trial_rates"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        rates.sort_by(f64::total_cmp);
+        assert_eq!(rates.len(), 3);
+        assert!(rates[0] > 0.0);
+        assert_eq!(r["control_steps_per_s"].as_f64(), Some(rates[1]));
+    }
+    fails(&["bench", "env", "--trials", "0"], &["--trials"]);
+}
