@@ -2,7 +2,7 @@
 //! and with pixels (a 100 x 100 render from the task's camera after every `repeat` control steps,
 //! as [`PixelEnv`] does), under uniform random actions. benches/dmc_reference.py measures
 //! dm_control the same way. With several trials a line gives their median rate: a pixel rate on a
-//! shared VM moves by 10-20% from one measurement to the next.
+//! shared VM moves by up to 40% from one measurement to the next.
 use super::{Env, PixelEnv, RandomState};
 use crate::Result;
 use serde::Serialize;
@@ -18,7 +18,7 @@ pub struct EnvRate {
     pub repeat: usize,
     /// Control steps of one trial.
     pub control_steps: usize,
-    /// Seconds of the median trial.
+    /// `control_steps` at the median rate (the median trial's seconds for an odd count).
     pub seconds: f64,
     /// The median of the trials' rates.
     pub control_steps_per_s: f64,
