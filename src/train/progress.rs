@@ -387,13 +387,11 @@ mod tests {
         assert_eq!(eta.remaining(&p).0, 0.0);
     }
 
-    /// The run above whose updates double in cost at agent step 2,000 (a second job takes half
-    /// the cores): once a window of updates at the new cost is measured, the ETA is within 5% of
-    /// the time really left, where the mean since the first update is over 20% short.
-    #[test]
-    fn the_eta_follows_a_change_of_update_cost() {
-        let mut p = RunPoint {
-            env_step: 0,
+    /// A cartpole run at repeat 8 with 1,000 warm-up agent steps and no evaluation or checkpoint
+    /// before its end, at `env_step`.
+    fn uneventful(env_step: u64) -> RunPoint {
+        RunPoint {
+            env_step,
             env_steps: 100_000,
             repeat: 8,
             init_steps: 1000,
@@ -401,7 +399,15 @@ mod tests {
             eval_every: 200_000,
             next_ckpt: 200_000,
             ckpt_every: 200_000,
-        };
+        }
+    }
+
+    /// The run above whose updates double in cost at agent step 2,000 (a second job takes half
+    /// the cores): once a window of updates at the new cost is measured, the ETA is within 5% of
+    /// the time really left, where the mean since the first update is over 20% short.
+    #[test]
+    fn the_eta_follows_a_change_of_update_cost() {
+        let mut p = uneventful(0);
         let (steps, change) = (p.env_steps / p.repeat, 2000);
         let cost = |i: u64| match i {
             i if i < p.init_steps => 0.03,
@@ -437,16 +443,7 @@ mod tests {
     /// plain mean of the window would be over an hour high.
     #[test]
     fn a_pause_does_not_hold_the_eta_high() {
-        let p = RunPoint {
-            env_step: 40_000,
-            env_steps: 100_000,
-            repeat: 8,
-            init_steps: 1000,
-            next_eval: 200_000,
-            eval_every: 200_000,
-            next_ckpt: 200_000,
-            ckpt_every: 200_000,
-        };
+        let p = uneventful(40_000);
         let mut eta = Eta::default();
         for _ in 0..ETA_STEPS - 1 {
             eta.step(true, 1.0);
