@@ -52,6 +52,15 @@ fn fails_with(env: &[(&str, &str)], args: &[&str], needles: &[&str]) -> String {
     errors[0].to_string()
 }
 
+/// A command's stdout as one JSON value per line.
+fn json_lines(o: &std::process::Output) -> Vec<serde_json::Value> {
+    std::str::from_utf8(&o.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
 const SMALL: &[&str] = &[
     "--backend",
     "cpu",
@@ -331,11 +340,7 @@ fn tasks_lists_every_task_with_its_sizes_and_marks_the_papers_six() {
     use pcr_gpu::env::{PAPER_TASKS, TASKS};
     let o = bin().args(["tasks", "--json"]).output().unwrap();
     assert!(o.status.success());
-    let rows: Vec<serde_json::Value> = String::from_utf8(o.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let rows = json_lines(&o);
     let names: Vec<&str> = rows.iter().map(|r| r["task"].as_str().unwrap()).collect();
     assert_eq!(names, TASKS);
     for r in &rows {
@@ -405,11 +410,7 @@ fn bench_env_gives_the_median_of_its_trials() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let rows: Vec<serde_json::Value> = String::from_utf8(o.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let rows = json_lines(&o);
     let modes: Vec<&str> = rows.iter().map(|r| r["mode"].as_str().unwrap()).collect();
     assert_eq!(modes, ["state", "pixels"]);
     for r in &rows {
