@@ -179,3 +179,84 @@ fn sweep_validates_emits_slurm_and_skips_finished_runs() {
         text(&o.stdout)
     );
 }
+
+/// Synthetic runs for the statistics: two tasks; pcr with 5 seeds, rad with 4, drq with 3; 5
+/// evaluation episodes each, scores in 0-1000 from a fixed generator (halves, so ties occur).
+fn write_scored_runs(root: &Path) {
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((state >> 33) % 2001) as f64 / 2.0
+    };
+    for task in ["cheetah-run", "walker-walk"] {
+        for (variant, seeds) in [("pcr", 5), ("rad", 4), ("drq", 3)] {
+            for seed in 1..=seeds {
+                let dir = root.join(format!("{task}/{variant}-pixels/seed{seed}"));
+                std::fs::create_dir_all(&dir).unwrap();
+                std::fs::write(
+                    dir.join("config.toml"),
+                    format!("task = \"{task}\"\nvariant = \"{variant}\"\nseed = {seed}\neval_every = 50000\n"),
+                )
+                .unwrap();
+                let mut m = String::new();
+                for step in [50_000u64, 100_000] {
+                    let eps: Vec<f64> = (0..5).map(|_| next()).collect();
+                    let mean = eps.iter().sum::<f64>() / 5.0;
+                    m.push_str(&format!(
+                        "{{\"kind\":\"eval\",\"env_step\":{step},\"mean_return\":{mean},\"returns\":{eps:?}}}\n"
+                    ));
+                }
+                std::fs::write(dir.join("metrics.jsonl"), m).unwrap();
+            }
+        }
+    }
+}
+
+/// The report's IQMs, probabilities of improvement and their intervals, recomputed by rliable
+/// itself (scripts/rliable-venv) from the scores stats.json lists.
+#[test]
+fn report_statistics_agree_with_rliable() {
+    let d = tmp("rliable");
+    let runs = d.join("runs");
+    write_scored_runs(&runs);
+    let out = d.join("out");
+    let o = run(&[
+        "report",
+        &runs.display().to_string(),
+        "--out",
+        &out.display().to_string(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let md = std::fs::read_to_string(out.join("index.md")).unwrap();
+    assert!(md.contains("## Statistics"), "{md}");
+    assert!(
+        md.contains("| pcr | rad | cheetah-run, walker-walk | "),
+        "{md}"
+    );
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stats.json")).unwrap()).unwrap();
+    let step = &stats["steps"][0];
+    assert_eq!(step["target"], 100_000);
+    assert_eq!(step["groups"].as_array().unwrap().len(), 6);
+    assert_eq!(step["improvement"].as_array().unwrap().len(), 3);
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let venv = std::process::Command::new(root.join("scripts/rliable-venv"))
+        .output()
+        .unwrap();
+    assert!(
+        venv.status.success(),
+        "scripts/rliable-venv: {}",
+        text(&venv.stderr)
+    );
+    let python = Path::new(text(&venv.stdout).trim()).join("bin/python");
+    let o = std::process::Command::new(python)
+        .arg(root.join("report-tests/rliable_check.py"))
+        .arg(out.join("stats.json"))
+        .output()
+        .unwrap();
+    let (so, se) = (text(&o.stdout), text(&o.stderr));
+    assert!(o.status.success(), "rliable_check.py: {so}{se}");
+    assert!(so.contains("rliable_check: 0 disagreement(s)"), "{so}");
+}

@@ -6,7 +6,9 @@
 //! A run is a directory with a `config.toml` holding at least `task`, `variant` and `seed`
 //! (`obs` defaults to pixels); every other key only feeds the mixed-configuration check. The
 //! statistics are the mean and the sample standard deviation (n - 1) over seeds of the evaluation
-//! `mean_return` nearest the target step, within one evaluation interval of it.
+//! `mean_return` nearest the target step, within one evaluation interval of it, and beside them
+//! the interquartile mean and the probability of improvement with stratified-bootstrap
+//! intervals ([`stats`]; index.md's Statistics section and `stats.json`).
 use crate::checkpoint;
 use crate::config::{Variant, RUN_CONFIG_FILE};
 use crate::error::Error;
@@ -16,14 +18,19 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+mod aggregate;
 mod groups;
 mod markdown;
 mod paper;
 pub mod plot;
 mod runs;
+pub mod stats;
+#[cfg(test)]
+mod stats_tests;
 #[cfg(test)]
 mod tests;
 
+pub use aggregate::STATS_FILE;
 pub use groups::*;
 use markdown::*;
 pub use paper::*;
@@ -101,6 +108,7 @@ pub fn report(roots: &[PathBuf], out: &Path, opts: &ReportOptions) -> Result<Rep
         let in_obs: Vec<&Group> = groups.iter().filter(|g| &g.key.obs == obs).collect();
         score_tables(&mut md, obs, &in_obs);
     }
+    aggregate::statistics(&mut md, &groups, out)?;
     config_differences(&mut md, &groups);
     figures(&mut md, &groups, out, &mut summary)?;
     if opts.gifs {

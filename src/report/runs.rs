@@ -32,6 +32,9 @@ pub fn term_names() -> Vec<&'static str> {
 pub struct Metrics {
     /// (env step, mean_return), sorted by step, one per step (the last line for a step wins).
     pub evals: Vec<(u64, f64)>,
+    /// Each evaluation's episode returns (its `returns`), by step, where the line has them all
+    /// finite.
+    pub episodes: BTreeMap<u64, Vec<f64>>,
     pub aux: Vec<AuxPoint>,
     /// Anything unusual: a truncated last line, malformed lines, repeated steps.
     pub notes: Vec<String>,
@@ -72,6 +75,16 @@ pub fn parse_metrics(text: &str) -> Metrics {
                     if evals.insert(step, r).is_some() {
                         repeated += 1;
                     }
+                    let returns: Option<Vec<f64>> = v.get("returns").and_then(|a| {
+                        let a = a.as_array()?;
+                        let xs: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).collect();
+                        (xs.len() == a.len() && !xs.is_empty() && xs.iter().all(|x| x.is_finite()))
+                            .then_some(xs)
+                    });
+                    match returns {
+                        Some(xs) => m.episodes.insert(step, xs),
+                        None => m.episodes.remove(&step),
+                    };
                 }
                 _ => bad.push(i + 1),
             },
@@ -234,6 +247,12 @@ impl Run {
             .iter()
             .min_by_key(|(s, _)| (s.abs_diff(target), *s))?;
         (step.abs_diff(target) <= interval).then_some((step, r))
+    }
+
+    /// The episode returns of the evaluation [`Run::eval_near`] picks, where its line has them.
+    pub fn episodes_near(&self, target: u64) -> Option<&[f64]> {
+        let (step, _) = self.eval_near(target)?;
+        self.metrics.episodes.get(&step).map(Vec::as_slice)
     }
 
     /// The last evaluation's mean return.

@@ -161,11 +161,7 @@ pub fn slurm_script(spec: &Spec, exe: &Path, workdir: &Path, opts: &SlurmOptions
     ));
     s.push_str(&bash_array("NAMES", grid.iter().map(slurm_job_name)));
     s.push_str(&bash_array("COMMON", spec.common_args().into_iter()));
-    let mut sets = Vec::new();
-    for kv in &spec.sets {
-        sets.extend(["--set".to_string(), kv.clone()]);
-    }
-    s.push_str(&bash_array("SETS", sets.into_iter()));
+    s.push_str(&set_layers(spec));
     let targets = grid.iter().map(|j| {
         spec.config(j)
             .map_or_else(|_| "0".to_string(), |c| c.env_steps.to_string())
@@ -180,6 +176,8 @@ if (( i < 0 || i >= N )); then
 fi
 TASK=${TASKS[$i]}
 VARIANT=${VARIANTS[$i]}
+SETS=()
+set_layers "$VARIANT"
 SEED=${SEEDS[$i]}
 DIR=${DIRS[$i]}
 NAME=${NAMES[$i]}
@@ -206,6 +204,21 @@ else
 fi
 "#,
     );
+    s
+}
+
+/// A bash function `set_layers VARIANT` that sets SETS to that variant's `--set` layers (the
+/// shared ones, then its own).
+fn set_layers(spec: &Spec) -> String {
+    let mut s = String::from("set_layers() {\n  case $1 in\n");
+    for &v in &spec.variants {
+        let sets = spec
+            .sets_for(v)
+            .into_iter()
+            .flat_map(|kv| ["--set".to_string(), kv]);
+        s.push_str(&format!("    {v}) {}      ;;\n", bash_array("SETS", sets)));
+    }
+    s.push_str("  esac\n}\n");
     s
 }
 

@@ -47,6 +47,14 @@ pub fn parse_list(s: &str) -> Vec<String> {
     out
 }
 
+/// `drq:image_size=64` as (`drq`, `image_size=64`); None for an unqualified `key=value` (a
+/// config key has no colon, so one before the `=` names a variant).
+fn split_variant(kv: &str) -> Option<(&str, &str)> {
+    let key = kv.split_once('=').map_or(kv, |(k, _)| k);
+    let (v, _) = key.split_once(':')?;
+    Some((v.trim(), kv[v.len() + 1..].trim_start()))
+}
+
 /// What to sweep.
 #[derive(Clone, Debug)]
 pub struct Spec {
@@ -57,7 +65,8 @@ pub struct Spec {
     /// None: the preset's (or a `--set env_steps=`).
     pub env_steps: Option<u64>,
     pub root: PathBuf,
-    /// `--set key=value`, passed to every new run.
+    /// `--set [VARIANT:]key=value` as typed: an unqualified one goes to every new run, a
+    /// qualified one only to that variant's runs, after the unqualified ones ([`Spec::sets_for`]).
     pub sets: Vec<String>,
     /// None: the preset's.
     pub backend: Option<BackendKind>,
@@ -75,7 +84,7 @@ pub struct SpecArgs<'a> {
     pub obs: &'a str,
     pub env_steps: Option<u64>,
     pub root: Option<&'a Path>,
-    /// `--set key=value` layers for every run.
+    /// `--set [VARIANT:]key=value` layers (a qualified one for that variant's runs only).
     pub sets: &'a [String],
     pub backend: Option<BackendKind>,
 }
@@ -121,6 +130,20 @@ impl Spec {
             .map_err(|e| Error::Config(format!("--obs: {e}")))?;
         for kv in sets {
             let key = kv.split_once('=').map_or(kv.as_str(), |(k, _)| k).trim();
+            let key = match split_variant(kv) {
+                Some((v, _)) => {
+                    let v: Variant = v
+                        .parse()
+                        .map_err(|e| Error::Config(format!("--set {kv}: {e}")))?;
+                    if !variants.contains(&v) {
+                        return Err(Error::Config(format!(
+                            "--set {kv}: {v} is not among --variants; add it there or drop the {v}: prefix"
+                        )));
+                    }
+                    key.split_once(':').map_or(key, |(_, k)| k).trim()
+                }
+                None => key,
+            };
             if ["task", "variant", "seed", "obs", "env_steps", "backend"].contains(&key) {
                 return Err(Error::Config(format!(
                     "--set {kv}: the sweep sets {key} itself; use --{} instead",
@@ -175,13 +198,28 @@ impl Spec {
         out
     }
 
+    /// The `--set key=value` layers of a new run of `variant`: the unqualified ones in the order
+    /// typed, then that variant's own (`drq:image_size=64`), so a variant's own value wins.
+    pub fn sets_for(&self, variant: Variant) -> Vec<String> {
+        let own = |kv: &String| {
+            split_variant(kv).and_then(|(v, rest)| {
+                (v.parse::<Variant>().ok() == Some(variant)).then(|| rest.to_string())
+            })
+        };
+        let shared = self.sets.iter().filter(|kv| split_variant(kv).is_none());
+        shared
+            .cloned()
+            .chain(self.sets.iter().filter_map(own))
+            .collect()
+    }
+
     /// The configuration `pcr-gpu train` will build for a new run of `job` (validated).
     pub fn config(&self, job: &Job) -> Result<Config> {
         Config::build(&crate::config::Build {
             task: &job.task,
             variant: Some(job.variant),
             obs: Some(self.obs),
-            sets: &self.sets,
+            sets: &self.sets_for(job.variant),
             seed: Some(job.seed),
             env_steps: self.env_steps,
             backend: self.backend,
@@ -219,8 +257,8 @@ impl Spec {
         .iter()
         .map(|s| s.to_string())
         .collect();
-        for kv in &self.sets {
-            a.extend(["--set".to_string(), kv.clone()]);
+        for kv in self.sets_for(job.variant) {
+            a.extend(["--set".to_string(), kv]);
         }
         a.extend(self.common_args());
         a

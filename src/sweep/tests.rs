@@ -90,6 +90,78 @@ fn the_grid_and_up_front_validation() {
     );
 }
 
+#[test]
+fn a_variant_qualified_set_reaches_only_that_variants_runs() {
+    let root = tmp("qualified-sets");
+    let sets: Vec<String> = [
+        "image_size=80",
+        "drq:image_size=64",
+        "augmentation=crop",
+        "drq: augmentation=shift",
+    ]
+    .map(str::to_string)
+    .to_vec();
+    let s = Spec::parse(SpecArgs {
+        tasks: "cartpole-swingup",
+        variants: "pcr,drq",
+        seeds: "1",
+        obs: "pixels",
+        root: Some(&root),
+        sets: &sets,
+        ..Default::default()
+    })
+    .unwrap();
+    let g = s.grid();
+    let (pcr, drq) = (s.config(&g[0]).unwrap(), s.config(&g[1]).unwrap());
+    assert_eq!(
+        (pcr.image_size, pcr.augmentation.to_string()),
+        (80, "crop".into())
+    );
+    assert_eq!(
+        (drq.image_size, drq.augmentation.to_string()),
+        (64, "shift".into())
+    );
+    // The variant's own layers come after the shared ones, whatever the order typed.
+    assert!(s.new_args(&g[1]).join(" ").ends_with(
+        "--set image_size=80 --set augmentation=crop --set image_size=64 --set augmentation=shift"
+    ));
+    assert!(s
+        .new_args(&g[0])
+        .join(" ")
+        .ends_with("--set image_size=80 --set augmentation=crop"));
+    // The Slurm script gives each array task its variant's layers.
+    let path = write_slurm(&s, Path::new("pcr-gpu"), &root, &SlurmOptions::default()).unwrap();
+    for (id, j, tail) in [
+        ("0", &g[0], "--set image_size=80 --set augmentation=crop\n"),
+        (
+            "1",
+            &g[1],
+            "--set image_size=80 --set augmentation=crop --set image_size=64 --set augmentation=shift\n",
+        ),
+    ] {
+        let (code, out) = run_task(&path, id, None);
+        assert_eq!(code, Some(0), "{out}");
+        let log = slurm_log(j);
+        assert!(log.ends_with(tail), "{log}");
+    }
+    let err = |kv: &str| {
+        Spec::parse(SpecArgs {
+            tasks: "cartpole-swingup",
+            variants: "pcr,drq",
+            seeds: "1",
+            obs: "pixels",
+            sets: &[kv.to_string()],
+            ..Default::default()
+        })
+        .unwrap_err()
+        .to_string()
+    };
+    assert!(err("rad:batch_size=64").contains("rad is not among --variants"));
+    assert!(err("pcrr:batch_size=64").contains("unknown variant 'pcrr'"));
+    assert!(err("drq:seed=3").contains("use --seeds instead"));
+    assert!(err("drq:bach_size=3").contains("bach_size"));
+}
+
 /// Runs array task `id` of the script at `path` as Slurm would, with `echo` for pcr-gpu and,
 /// where `bin` is given, that folder first on PATH (a stand-in `scontrol`); returns the exit
 /// code and the script's own stdout (what goes to Slurm's --output file).
@@ -166,7 +238,6 @@ fn the_slurm_script_maps_array_ids_to_runs() {
         assert_eq!(names[i], slurm_job_name(j));
     }
     assert_eq!(names[5], "pcr-walker-walk-pcr-s3");
-    assert_eq!(array("SETS"), vec!["--set", "batch_size=128"]);
 
     // Array task 5 with `echo` for pcr-gpu: a new run, then a resume once it has a
     // checkpoint; the command goes to DIR/slurm.log, and the --output file says where.

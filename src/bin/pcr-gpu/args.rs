@@ -83,8 +83,9 @@ pub(super) struct SweepArgs {
     /// pixels | state.
     #[arg(long, default_value = "pixels")]
     pub(super) obs: String,
-    /// key=value overrides for every new run (see `train --set`).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    /// key=value overrides for every new run (see `train --set`); VARIANT:key=value for that
+    /// variant's runs only, applied after the shared ones (e.g. --set drq:image_size=64).
+    #[arg(long = "set", value_name = "[VARIANT:]KEY=VALUE")]
     pub(super) sets: Vec<String>,
     #[arg(long, value_enum)]
     pub(super) backend: Option<BackendKind>,

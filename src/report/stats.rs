@@ -1,0 +1,147 @@
+//! The aggregate statistics of Agarwal et al. 2021 ("Deep RL at the edge of the statistical
+//! precipice", NeurIPS; its `rliable` library): the interquartile mean (IQM) and the probability of
+//! improvement, each with a 95% percentile interval from a bootstrap stratified by task
+//! (docs/statistics.md).
+//!
+//! Scores are given per task: `scores[t]` holds one task's samples (one per run, or one per run
+//! and evaluation episode when pooled). A stratified resample draws, for each task on its own,
+//! as many samples as it has, with replacement, from that task's samples only.
+use rand::rngs::Xoshiro256PlusPlus;
+use rand::{RngExt, SeedableRng};
+
+/// The bootstrap's resample count: rliable's default.
+pub const BOOTSTRAP_REPS: usize = 50_000;
+/// The bootstrap's fixed seed, so a report is the same each time it is made.
+pub const BOOTSTRAP_SEED: u64 = 20211206;
+/// The interval's coverage.
+pub const CONFIDENCE: f64 = 0.95;
+
+/// A point estimate and its percentile interval.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Interval {
+    pub point: f64,
+    pub lo: f64,
+    pub hi: f64,
+}
+
+/// How the intervals are drawn.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bootstrap {
+    pub reps: usize,
+    pub seed: u64,
+    pub confidence: f64,
+}
+
+impl Default for Bootstrap {
+    fn default() -> Self {
+        Bootstrap {
+            reps: BOOTSTRAP_REPS,
+            seed: BOOTSTRAP_SEED,
+            confidence: CONFIDENCE,
+        }
+    }
+}
+
+/// The 25%-trimmed mean of all samples pooled: sorted, `floor(n / 4)` dropped from each end, the
+/// rest averaged (SciPy's `trim_mean(x, 0.25)`, which rliable's IQM is). With fewer than four
+/// samples nothing is dropped: the IQM of three seeds is their mean.
+pub fn iqm(samples: &[f64]) -> f64 {
+    let mut s = samples.to_vec();
+    s.sort_by(f64::total_cmp);
+    let cut = s.len() / 4;
+    let kept = &s[cut..s.len() - cut];
+    kept.iter().sum::<f64>() / kept.len() as f64
+}
+
+/// The IQM over every task's samples pooled (rliable's `aggregate_iqm` over a runs x tasks
+/// matrix).
+pub fn iqm_tasks(scores: &[Vec<f64>]) -> f64 {
+    let all: Vec<f64> = scores.iter().flatten().copied().collect();
+    iqm(&all)
+}
+
+/// P(X > Y) on one task: over every pair (x, y), 1 when x > y, 1/2 when equal, 0 otherwise,
+/// averaged (the Mann-Whitney U statistic over n_x n_y).
+pub fn improvement_one(x: &[f64], y: &[f64]) -> f64 {
+    let mut u = 0.0;
+    for a in x {
+        for b in y {
+            u += if a > b {
+                1.0
+            } else if a == b {
+                0.5
+            } else {
+                0.0
+            };
+        }
+    }
+    u / (x.len() * y.len()) as f64
+}
+
+/// P(X > Y) averaged over the tasks both were run on (`x[t]` and `y[t]` are task t's runs).
+pub fn improvement(x: &[Vec<f64>], y: &[Vec<f64>]) -> f64 {
+    assert_eq!(x.len(), y.len(), "the same tasks for X and Y");
+    let per: f64 = x.iter().zip(y).map(|(a, b)| improvement_one(a, b)).sum();
+    per / x.len() as f64
+}
+
+/// The `q`-th quantile (0..=1) of sorted `s`, interpolated linearly between the two nearest
+/// ranks (NumPy's default `percentile`).
+pub fn quantile_sorted(s: &[f64], q: f64) -> f64 {
+    let h = q * (s.len() - 1) as f64;
+    let (i, frac) = (h.floor() as usize, h - h.floor());
+    match s.get(i + 1) {
+        Some(&next) if frac > 0.0 => s[i] + frac * (next - s[i]),
+        _ => s[i],
+    }
+}
+
+/// One stratified resample of `scores` into `out` (same shape): each task's samples drawn with
+/// replacement from that task's own.
+fn resample(rng: &mut Xoshiro256PlusPlus, scores: &[Vec<f64>], out: &mut [Vec<f64>]) {
+    for (task, o) in scores.iter().zip(out.iter_mut()) {
+        for v in o.iter_mut() {
+            *v = task[rng.random_range(0..task.len())];
+        }
+    }
+}
+
+impl Bootstrap {
+    /// The percentile interval of `stat` over `reps` resamples of the given score sets, each
+    /// resampled on its own and stratified by task (rliable's `StratifiedBootstrap` for one
+    /// set, `StratifiedIndependentBootstrap` for several).
+    pub fn interval(
+        &self,
+        sets: &[&[Vec<f64>]],
+        stat: impl Fn(&[Vec<Vec<f64>>]) -> f64,
+    ) -> Interval {
+        let owned: Vec<Vec<Vec<f64>>> = sets.iter().map(|s| s.to_vec()).collect();
+        let point = stat(&owned);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(self.seed);
+        let mut work = owned.clone();
+        let mut draws = Vec::with_capacity(self.reps);
+        for _ in 0..self.reps {
+            for (src, dst) in owned.iter().zip(work.iter_mut()) {
+                resample(&mut rng, src, dst);
+            }
+            draws.push(stat(&work));
+        }
+        draws.sort_by(f64::total_cmp);
+        let tail = (1.0 - self.confidence) / 2.0;
+        Interval {
+            point,
+            lo: quantile_sorted(&draws, tail),
+            hi: quantile_sorted(&draws, 1.0 - tail),
+        }
+    }
+
+    /// The IQM of `scores` (per task) with its interval.
+    pub fn iqm(&self, scores: &[Vec<f64>]) -> Interval {
+        self.interval(&[scores], |s| iqm_tasks(&s[0]))
+    }
+
+    /// P(X > Y) with its interval, X's and Y's runs resampled independently.
+    pub fn improvement(&self, x: &[Vec<f64>], y: &[Vec<f64>]) -> Interval {
+        self.interval(&[x, y], |s| improvement(&s[0], &s[1]))
+    }
+}
