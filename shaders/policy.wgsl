@@ -23,37 +23,9 @@ struct Params {
 const HALF_LOG_2PI: f32 = 0.9189385332046727;
 const LN_2: f32 = 0.6931471805599453;
 
-// The built-in tanh's precision is the driver's (some overflow to NaN for large |v|). Taylor series
-// to v^13 below 0.5 (relative error ~1e-7), exp of a non-positive argument above (exactly +-1 once
-// it underflows).
-fn tanh_s(v: f32) -> f32 {
-    let av = abs(v);
-    if (av < 0.5) {
-        let v2 = v * v;
-        var q = 21844.0 / 6081075.0;
-        q = q * v2 - 1382.0 / 155925.0;
-        q = q * v2 + 62.0 / 2835.0;
-        q = q * v2 - 17.0 / 315.0;
-        q = q * v2 + 2.0 / 15.0;
-        q = q * v2 - 1.0 / 3.0;
-        q = q * v2 + 1.0;
-        return v * q;
-    }
-    // 1 - 2e / (1 + e), not (1 - e) / (1 + e): near saturation the small term is exact to an ulp
-    // and one rounding to 1 - it gives the nearest f32, where the quotient's three roundings reach
-    // 1 a few ulps early (and RAD's correction 1 - a^2 then turns 0 where the CPU's is not).
-    let e = exp(-2.0 * av);
-    let t = 1.0 - 2.0 * e / (1.0 + e);
-    return select(-t, t, v >= 0.0);
-}
-
-fn row_index(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return gid.x + gid.y * nwg.x * WG;
-}
-
 @compute @workgroup_size(WG)
 fn policy_fwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = row_index(gid, nwg);
+    let i = elem(gid, nwg);
     if (i >= p.n) { return; }
     let a = p.a;
     let xr = p.x_off + i * 2u * a;
@@ -79,7 +51,7 @@ fn policy_fwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
 // dx (+)= d/dx [sum(daction * action) + sum(dlogp * logp)], eps fixed, action from the forward.
 @compute @workgroup_size(WG)
 fn policy_bwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = row_index(gid, nwg);
+    let i = elem(gid, nwg);
     if (i >= p.n) { return; }
     let a = p.a;
     let xr = p.x_off + i * 2u * a;

@@ -18,10 +18,6 @@ struct Params {
 @group(0) @binding(6) var<storage, read> log_alpha: array<f32>;
 @group(0) @binding(7) var<storage, read_write> y: array<f32>;
 
-fn elem(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return gid.x + gid.y * nwg.x * WG;
-}
-
 @compute @workgroup_size(WG)
 fn min2_fwd(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = elem(gid, nwg);

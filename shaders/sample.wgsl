@@ -23,21 +23,6 @@ struct Params {
 @group(0) @binding(4) var<storage, read> rewards: array<f32>;
 @group(0) @binding(5) var<storage, read_write> y: array<u32>;
 
-// PCG's RXS-M-XS output permutation of one LCG step; u32 arithmetic wraps in WGSL.
-fn pcg(x: u32) -> u32 {
-    let s = x * 747796405u + 2891336453u;
-    let w = ((s >> ((s >> 28u) + 4u)) ^ s) * 277803737u;
-    return (w >> 22u) ^ w;
-}
-
-fn draw(seed: u32, counter: u32, stream: u32, j: u32) -> u32 {
-    return pcg(pcg(pcg(pcg(j) ^ stream) ^ counter) ^ seed);
-}
-
-fn elem(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return gid.x + gid.y * nwg.x * WG;
-}
-
 @compute @workgroup_size(WG)
 fn sample_batch(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = elem(gid, nwg);

@@ -98,11 +98,77 @@ pub struct AdapterSummary {
     pub driver_info: String,
 }
 
-fn instance() -> wgpu::Instance {
+/// Gives this process a private, empty `XDG_RUNTIME_DIR` (`TMP/pcr-gpu-xdg-UID`, mode 0700) when
+/// the environment has none that is a directory. Without one, Mesa's Wayland WSI prints
+/// "error: XDG_RUNTIME_DIR is invalid or not set in the environment." on every Vulkan start, though
+/// nothing is wrong for a compute-only program. Call it first in `main`, before any thread starts
+/// (it sets an environment variable). Linux only; elsewhere it does nothing.
+pub fn private_runtime_dir() {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+        let set = std::env::var_os("XDG_RUNTIME_DIR").map(std::path::PathBuf::from);
+        if set.is_some_and(|d| d.is_dir()) {
+            return;
+        }
+        let Ok(me) = std::fs::metadata("/proc/self").map(|m| m.uid()) else {
+            return;
+        };
+        let dir = std::env::temp_dir().join(format!("pcr-gpu-xdg-{me}"));
+        let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
+        // Only a folder of our own that no one else can enter: never one planted by another user.
+        let ours = std::fs::symlink_metadata(&dir)
+            .is_ok_and(|m| m.is_dir() && m.uid() == me && m.permissions().mode() & 0o077 == 0);
+        if ours {
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
+    }
+}
+
+/// An instance of `backends`, with wgpu's validation flags for the build (on in debug builds:
+/// the Khronos layer is loaded where it is installed) as `WGPU_VALIDATION=0|1` and `WGPU_DEBUG`
+/// override them.
+fn instance(backends: wgpu::Backends) -> wgpu::Instance {
     wgpu::Instance::new(wgpu::InstanceDescriptor {
-        backends: wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY),
+        backends,
+        flags: wgpu::InstanceFlags::default().with_env(),
         ..wgpu::InstanceDescriptor::new_without_display_handle()
     })
+}
+
+/// The wgpu backends this build has (Vulkan and GL on Linux; Metal on macOS; DX12, Vulkan and GL
+/// on Windows), by name.
+pub fn compiled_backends() -> Vec<&'static str> {
+    backend_names(wgpu::Instance::enabled_backend_features())
+}
+
+/// The names of the backends in `b`, in wgpu's order.
+pub fn backend_names(b: wgpu::Backends) -> Vec<&'static str> {
+    [
+        (wgpu::Backends::VULKAN, "vulkan"),
+        (wgpu::Backends::METAL, "metal"),
+        (wgpu::Backends::DX12, "dx12"),
+        (wgpu::Backends::GL, "gl"),
+        (wgpu::Backends::BROWSER_WEBGPU, "webgpu"),
+    ]
+    .into_iter()
+    .filter(|(f, _)| b.contains(*f))
+    .map(|(_, n)| n)
+    .collect()
+}
+
+/// The backends searched for adapters: `WGPU_BACKEND` (e.g. `gl`, `vulkan,gl`) where set, else
+/// Vulkan, Metal and DX12 first and GL only where those find none ([`adapters`]).
+fn searched_backends() -> (wgpu::Backends, bool) {
+    match wgpu::Backends::from_env() {
+        Some(b) => (b, true),
+        None => (wgpu::Backends::PRIMARY, false),
+    }
+}
+
+/// Every adapter of `backends`, unsorted.
+fn enumerate(backends: wgpu::Backends) -> Vec<wgpu::Adapter> {
+    pollster::block_on(instance(backends).enumerate_adapters(backends))
 }
 
 /// One limit: what the adapter offers and what pcr-gpu requests of it.
@@ -207,11 +273,42 @@ fn type_rank(t: wgpu::DeviceType) -> u8 {
     }
 }
 
-/// Every adapter, in the order they are preferred: discrete, integrated, virtual, CPU.
+/// Every adapter, in the order they are preferred: discrete, integrated, virtual, CPU. Without
+/// `WGPU_BACKEND`, GL's adapters only where Vulkan, Metal and DX12 have none, so a machine
+/// with a native API never runs through GL unasked; with `all`, every compiled backend's, the
+/// native APIs' first within a device type.
 pub fn adapters() -> Vec<wgpu::Adapter> {
-    let mut v = pollster::block_on(instance().enumerate_adapters(wgpu::Backends::all()));
-    v.sort_by_key(|a| type_rank(a.get_info().device_type));
+    let (backends, asked) = searched_backends();
+    let mut v = enumerate(backends);
+    if v.is_empty() && !asked {
+        v = enumerate(wgpu::Backends::GL);
+    }
+    v.sort_by_key(|a| {
+        let i = a.get_info();
+        (type_rank(i.device_type), i.backend == wgpu::Backend::Gl)
+    });
     v
+}
+
+/// Which backends [`adapters`] searches, in words: `vulkan, then gl where it finds none`, or
+/// `WGPU_BACKEND`'s, those this build lacks marked.
+pub fn searched_backends_text() -> String {
+    let have = wgpu::Instance::enabled_backend_features();
+    let (b, asked) = searched_backends();
+    if !asked {
+        let native = backend_names(b & have).join(", ");
+        return format!("{native}, then gl where none is found");
+    }
+    let mut names: Vec<String> = backend_names(b & have)
+        .into_iter()
+        .map(str::to_string)
+        .collect();
+    names.extend(
+        backend_names(b - have)
+            .into_iter()
+            .map(|n| format!("{n} (not in this build)")),
+    );
+    format!("{} (WGPU_BACKEND)", names.join(", "))
 }
 
 /// The preferred adapter, or the first whose name contains `wanted` (case-insensitive). `None` falls
@@ -228,7 +325,7 @@ pub fn choose_adapter(wanted: Option<&str>) -> Result<wgpu::Adapter> {
         })
         .collect();
     let available = if names.is_empty() {
-        "none found".to_string()
+        format!("none found (searched: {})", searched_backends_text())
     } else {
         format!("available: {}", names.join("; "))
     };
@@ -256,6 +353,16 @@ pub fn required_limits(
     shaders: &[Reflected],
     mode: LimitsMode,
 ) -> Result<wgpu::Limits> {
+    // A GL context below 4.3 (GLES below 3.1) has no compute shaders: nothing here could run.
+    let flags = adapter.get_downlevel_capabilities().flags;
+    if !flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS) {
+        return Err(Error::Device {
+            adapter: adapter.get_info().name,
+            reason: "no compute shaders (GL needs 4.3 or GLES 3.1); choose another adapter \
+                     (--adapter NAME, WGPU_BACKEND=vulkan) or --backend cpu"
+                .into(),
+        });
+    }
     let have = match mode {
         LimitsMode::Adapter => adapter.limits(),
         LimitsMode::WebGpu => wgpu::Limits::default(),

@@ -378,6 +378,44 @@ mod tests {
         assert_eq!(shaders, kernels);
     }
 
+    /// The names of the functions `text` defines (`fn NAME(` at the start of a line).
+    fn defined(text: &str) -> Vec<&str> {
+        text.lines()
+            .filter_map(|l| l.strip_prefix("fn "))
+            .filter_map(|l| l.split('(').next())
+            .collect()
+    }
+
+    /// A snippet's helpers are defined there only: no shader file writes one again, every
+    /// snippet is used, and each final source defines each function once.
+    #[test]
+    fn snippets_are_the_one_definition_of_their_helpers() {
+        use super::super::{shader_constants, SHADERS, SNIPPETS};
+        for (snippet, text) in SNIPPETS {
+            let users: Vec<&str> = SHADERS
+                .iter()
+                .filter(|(n, _)| shader_constants(n).snippets.contains(snippet))
+                .map(|(n, _)| *n)
+                .collect();
+            assert!(!users.is_empty(), "snippet {snippet} is injected nowhere");
+            for helper in defined(text) {
+                for (n, file) in SHADERS {
+                    assert!(
+                        !defined(file).contains(&helper),
+                        "shaders/{n}.wgsl defines {helper} again: it is snippet {snippet}'s"
+                    );
+                }
+            }
+        }
+        for r in reflect_all().unwrap() {
+            let mut names = defined(&r.source);
+            names.sort();
+            let before = names.len();
+            names.dedup();
+            assert_eq!(names.len(), before, "{}: a function defined twice", r.name);
+        }
+    }
+
     /// Workgroup memory is counted per entry point: matmul.wgsl holds matmul_tiled's staging (8 KiB)
     /// and matmul_gemm's double-buffered one (16 KiB), and needs the larger, not their sum. Every shader
     /// fits WebGPU's default 16 KiB.

@@ -5,7 +5,16 @@ pub(super) fn devices(json: bool, wanted: Option<&str>) -> Result<()> {
     let all = gpu::adapters();
     if all.is_empty() {
         anyhow::bail!(
-            "no GPU adapter found: install a Vulkan driver (scripts/setup installs lavapipe), or use --backend cpu"
+            "no GPU adapter found (searched: {}; this build has {}): install a Vulkan driver (scripts/setup installs lavapipe), or use --backend cpu",
+            gpu::searched_backends_text(),
+            gpu::compiled_backends().join(", ")
+        );
+    }
+    if !json {
+        println!(
+            "wgpu backends in this build: {}; searched: {} (choose with WGPU_BACKEND=vulkan|gl|...)",
+            gpu::compiled_backends().join(", "),
+            gpu::searched_backends_text()
         );
     }
     let chosen = gpu::choose_adapter(wanted).ok().map(|a| a.get_info().name);
@@ -117,4 +126,31 @@ pub(super) fn tasks(json: bool) -> Result<()> {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
         r => Ok(r?),
     }
+}
+
+/// `pcr-gpu shaders --out DIR`: every module's final source and its entry points. The sources do
+/// not depend on the adapter, the tuning or the kernel set (those choose among the entry points),
+/// so one file per module covers every pipeline the registry builds.
+pub(super) fn shaders(out: &std::path::Path) -> Result<()> {
+    let all = gpu::registry::reflect_all()?;
+    std::fs::create_dir_all(out).with_context(|| format!("{}", out.display()))?;
+    let mut index = Vec::new();
+    for r in &all {
+        let file = format!("{}.wgsl", r.name);
+        let path = out.join(&file);
+        pcr_gpu::atomic::write_atomic(&path, r.source.as_bytes())
+            .with_context(|| format!("{}", path.display()))?;
+        index.push(serde_json::json!({"file": file, "entries": r.entries}));
+    }
+    let path = out.join("shaders.json");
+    let text = serde_json::to_string_pretty(&index)? + "\n";
+    pcr_gpu::atomic::write_atomic(&path, text.as_bytes())
+        .with_context(|| format!("{}", path.display()))?;
+    let entries: usize = all.iter().map(|r| r.entries.len()).sum();
+    println!(
+        "{} shader modules, {entries} compute entry points -> {}",
+        all.len(),
+        out.display()
+    );
+    Ok(())
 }

@@ -95,6 +95,14 @@ enum Cmd {
     },
     /// A grid of runs: ROOT/<task>/<variant>-<obs>/seed<S>, run here or as a Slurm job array.
     Sweep(SweepArgs),
+    /// Write the final WGSL of every shader module the kernels are built from (its constants
+    /// prepended, as compiled), one OUT/NAME.wgsl each, and OUT/shaders.json listing each file's
+    /// compute entry points: for another WGSL compiler to check (docs/portability.md).
+    Shaders {
+        /// Output folder.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
     /// One update of a small agent of a variant, with its batch, noise and state before and after,
     /// for an independent implementation to repeat (scripts/torch-parity):
     /// OUT/checkpoints/parity.safetensors.
@@ -109,9 +117,11 @@ enum Cmd {
 }
 
 fn main() {
+    pcr_gpu::backend::gpu::private_runtime_dir();
     let cli = Cli::parse();
     let r = match &cli.cmd {
         Cmd::Devices { json } => devices(*json, cli.adapter.as_deref()),
+        Cmd::Shaders { out } => shaders(out),
         Cmd::Tasks { json } => tasks(*json),
         Cmd::EnvReplay {
             episode,
