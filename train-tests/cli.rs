@@ -36,11 +36,7 @@ fn fails_with(env: &[(&str, &str)], args: &[&str], needles: &[&str]) -> String {
     let o = bin().envs(env.iter().copied()).args(args).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr).to_string();
     assert!(!o.status.success(), "{args:?} succeeded:\n{err}");
-    let lines: Vec<&str> = err
-        .lines()
-        .filter(|l| !l.contains("XDG_RUNTIME_DIR"))
-        .collect();
-    let errors: Vec<&&str> = lines.iter().filter(|l| l.starts_with("error")).collect();
+    let errors: Vec<&str> = err.lines().filter(|l| l.starts_with("error")).collect();
     assert_eq!(errors.len(), 1, "{args:?}: stderr:\n{err}");
     for n in needles {
         assert!(
@@ -139,6 +135,48 @@ fn bad_train_input_is_one_line_and_touches_nothing() {
 
 /// The GPU backend's environment switches, read when it opens: a bad value stops the start with one
 /// line naming the variable and what it takes.
+/// `devices` names the build's backends; WGPU_BACKEND=gl finds llvmpipe through EGL, headless;
+/// a backend the build lacks is one line; Mesa's XDG_RUNTIME_DIR complaint never reaches stderr.
+#[test]
+fn devices_names_the_backends_and_gl_finds_llvmpipe() {
+    let run = |backend: Option<&str>| {
+        let mut c = bin();
+        c.arg("devices")
+            .env_remove("XDG_RUNTIME_DIR")
+            .env_remove("WGPU_BACKEND");
+        if let Some(b) = backend {
+            c.env("WGPU_BACKEND", b);
+        }
+        c.output().unwrap()
+    };
+    let o = run(None);
+    let (out, err) = (
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+    );
+    assert!(o.status.success(), "{err}");
+    assert!(out.contains("wgpu backends in this build: vulkan, gl; searched: vulkan, then gl where none is found"), "{out}");
+    assert!(!err.contains("XDG_RUNTIME_DIR"), "{err}");
+    let o = run(Some("gl"));
+    let (out, err) = (
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+    );
+    assert!(o.status.success(), "{err}");
+    assert!(out.contains("searched: gl (WGPU_BACKEND)"), "{out}");
+    assert!(
+        out.lines()
+            .any(|l| l.starts_with("* llvmpipe") && l.contains("[Gl Cpu]")),
+        "{out}"
+    );
+    assert!(err.trim().is_empty(), "{err}");
+    fails_with(
+        &[("WGPU_BACKEND", "dx12")],
+        &["devices"],
+        &["no GPU adapter found", "dx12 (not in this build)"],
+    );
+}
+
 #[test]
 fn bad_gpu_switches_are_one_line() {
     let args = [
