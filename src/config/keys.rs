@@ -195,6 +195,14 @@ config_keys!(
     progress_every_s,
 );
 
+/// The keys derived from another while no layer sets them (the module docs' rule).
+const DERIVED_KEYS: &[&str] = &[
+    "eval_seed",
+    "encoder_lr",
+    "aux_hidden_dim",
+    "checkpoint_every",
+];
+
 /// Keys a run's config.toml may leave out: `adapter`, and the outputs added after runs were
 /// written without them (their defaults apply).
 pub(super) const OPTIONAL_KEYS: &[&str] = &[
@@ -334,6 +342,9 @@ impl Config {
             if let Some(v) = table.get(*key) {
                 next.set_key(key, v)
                     .map_err(|e| Error::Config(format!("{origin}: {e}")))?;
+                if DERIVED_KEYS.contains(key) {
+                    next.explicit.insert(key);
+                }
             }
         }
         *self = next;
@@ -369,14 +380,25 @@ impl Config {
                 self.reset_variant_keys();
                 self.rederive_variant_preset(&before)?;
             }
-            "seed" if before.eval_seed == before.seed.wrapping_add(EVAL_SEED_OFFSET) => {
+            "seed"
+                if !before.explicit.has("eval_seed")
+                    && before.eval_seed == before.seed.wrapping_add(EVAL_SEED_OFFSET) =>
+            {
                 self.eval_seed = self.seed.wrapping_add(EVAL_SEED_OFFSET);
             }
-            "lr" if before.encoder_lr == before.lr => self.encoder_lr = self.lr,
-            "eval_every" if before.checkpoint_every == before.eval_every => {
+            "lr" if !before.explicit.has("encoder_lr") && before.encoder_lr == before.lr => {
+                self.encoder_lr = self.lr
+            }
+            "eval_every"
+                if !before.explicit.has("checkpoint_every")
+                    && before.checkpoint_every == before.eval_every =>
+            {
                 self.checkpoint_every = self.eval_every
             }
-            "hidden_dim" if before.aux_hidden_dim == before.hidden_dim => {
+            "hidden_dim"
+                if !before.explicit.has("aux_hidden_dim")
+                    && before.aux_hidden_dim == before.hidden_dim =>
+            {
                 self.aux_hidden_dim = self.hidden_dim
             }
             _ => {}

@@ -14,10 +14,11 @@
 //!   (`lambda_pred`, `lambda_cons`) and view counts (`critic_views`, `target_views`). Either change also re-derives every key the variant's own
 //!   preset (`Algorithm::preset`) names, for the old pair or the new. Later keys of the same
 //!   layer, and later layers, override them.
-//! - Derived defaults follow their source while they still equal the value derived from it:
-//!   `encoder_lr` follows `lr`, `aux_hidden_dim` follows `hidden_dim`, `checkpoint_every` follows
-//!   `eval_every` (a checkpoint at every evaluation), `eval_seed` follows `seed`
-//!   (`seed + EVAL_SEED_OFFSET`). Set the derived key explicitly to decouple it.
+//! - Derived defaults follow their source while no layer set them and they still equal the value
+//!   derived from it: `encoder_lr` follows `lr`, `aux_hidden_dim` follows `hidden_dim`,
+//!   `checkpoint_every` follows `eval_every` (a checkpoint at every evaluation), `eval_seed` follows
+//!   `seed` (`seed + EVAL_SEED_OFFSET`). A layer that sets the derived key decouples it, whatever
+//!   the value (so `--seed 11 --set eval_seed=1000001` keeps 1000001).
 //! - Variant rule: `pcr-no-cons` has no consistency term and `rad` no auxiliary loss, so their presets
 //!   set `lambda_cons = 0` (and `lambda_pred = 0` for `rad`); a non-zero value for a term the variant
 //!   does not have is an error naming the key and the variant (not silently ignored). For
@@ -165,6 +166,32 @@ pub struct Config {
     pub eval_video: bool,
     /// Seconds between progress lines when stderr is not a terminal (a log, Slurm, nohup).
     pub progress_every_s: u64,
+
+    /// Which derived keys a layer set (never written, never compared).
+    #[serde(skip)]
+    pub(crate) explicit: Explicit,
+}
+
+/// The derived keys (`eval_seed`, `encoder_lr`, `aux_hidden_dim`, `checkpoint_every`) a layer set
+/// itself: such a key keeps its value when its source changes, even a value equal to the derived
+/// one. How the configuration was built, not part of its value: equal for any two configurations.
+#[derive(Clone, Debug, Default)]
+pub struct Explicit(std::collections::BTreeSet<&'static str>);
+
+impl Explicit {
+    pub(crate) fn has(&self, key: &str) -> bool {
+        self.0.contains(key)
+    }
+
+    pub(crate) fn insert(&mut self, key: &'static str) {
+        self.0.insert(key);
+    }
+}
+
+impl PartialEq for Explicit {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 impl Config {

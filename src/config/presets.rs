@@ -107,6 +107,7 @@ impl Config {
             tensorboard: true,
             eval_video: false,
             progress_every_s: 60,
+            explicit: Explicit::default(),
         };
         c.apply_variant_preset().map_err(Error::Config)?;
         Ok(c)
