@@ -101,7 +101,7 @@ enum_from_value!(
     Augmentation => "an augmentation name",
     TargetView => "a target view name",
     ConvInit => "a conv init name",
-    SquashCorrection => "a squash correction name"
+    Squash => "a squash correction name"
 );
 
 pub(super) fn kind_of<T: FromValue>(_: &T) -> Kind {

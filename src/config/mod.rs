@@ -59,7 +59,7 @@ pub const EVAL_SEED_OFFSET: u32 = 1_000_000;
 /// no padding, must leave at least 1 x 1 (15 -> 7 -> 5 -> 3 -> 1).
 pub const MIN_ENCODER_INPUT: usize = 15;
 
-pub use crate::backend::{CROP_MARGIN, TRANSLATE_PAD};
+pub use crate::backend::{Squash, CROP_MARGIN, TRANSLATE_PAD};
 
 /// The keys an algorithm's terms may be weighed by (`agent::Term::weight_key`), in [`Config`]'s
 /// order: each variant's preset sets them, and a non-zero value for one its terms do not name is
@@ -145,7 +145,7 @@ pub struct Config {
     /// The conv weights' initialisation.
     pub conv_init: ConvInit,
     /// The tanh squash's log-determinant in log pi.
-    pub squash: SquashCorrection,
+    pub squash: Squash,
     pub target_view: TargetView,
     /// Hidden width of the dynamics model and the predictors.
     pub aux_hidden_dim: usize,
@@ -169,7 +169,7 @@ pub struct Config {
 
     /// Which derived keys a layer set (never written, never compared).
     #[serde(skip)]
-    pub(crate) explicit: Explicit,
+    pub explicit: Explicit,
 }
 
 /// The derived keys (`eval_seed`, `encoder_lr`, `aux_hidden_dim`, `checkpoint_every`) a layer set

@@ -38,7 +38,33 @@ macro_rules! named_enum {
         pub enum $ty {
             $($(#[$vmeta])* #[serde(rename = $name)] $var),+
         }
+        named_impls!($ty, $what, $($var = $name),+);
+    };
+}
 
+/// The configuration's names for an enum defined elsewhere (one enum a choice: the op's own),
+/// serialized as its name.
+macro_rules! named_foreign {
+    ($ty:ident, $what:literal, $($var:ident = $name:literal),+ $(,)?) => {
+        named_impls!($ty, $what, $($var = $name),+);
+
+        impl Serialize for $ty {
+            fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+                s.serialize_str(Named::name(*self))
+            }
+        }
+
+        impl<'de> Deserialize<'de> for $ty {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+                let s = String::deserialize(d)?;
+                <$ty as Named>::parse_name(&s).map_err(serde::de::Error::custom)
+            }
+        }
+    };
+}
+
+macro_rules! named_impls {
+    ($ty:ident, $what:literal, $($var:ident = $name:literal),+) => {
         impl Named for $ty {
             const WHAT: &'static str = $what;
             fn all() -> &'static [Self] {
@@ -102,14 +128,9 @@ named_enum!(
     Shift = "shift",
 );
 
-named_enum!(
-    /// The tanh squash's log-determinant in log pi (docs/algorithm.md#critic-actor-temperature).
-    SquashCorrection, "squash correction",
-    /// RAD's and CURL's log(relu(1 - a^2) + 1e-6), bounded once the action saturates.
-    Rad = "rad",
-    /// DrQ's (PyTorch's TanhTransform): log(1 - tanh(u)^2) exactly.
-    Exact = "exact",
-);
+// The tanh squash's log-determinant in log pi (docs/algorithm.md#critic-actor-temperature): the
+// policy op's own enum, `squash = "rad" | "exact"`.
+named_foreign!(Squash, "squash correction", Rad = "rad", Exact = "exact");
 
 named_enum!(
     /// How the conv weights start (docs/algorithm.md#initialisation).

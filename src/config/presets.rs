@@ -96,7 +96,7 @@ impl Config {
             camera: t.camera,
             encoder_tanh: false,
             conv_init: ConvInit::DeltaOrthogonal,
-            squash: SquashCorrection::Rad,
+            squash: Squash::Rad,
             target_view: TargetView::Center,
             aux_hidden_dim: hidden_dim,
             beta1: 0.9,

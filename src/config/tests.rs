@@ -534,7 +534,7 @@ fn the_baselines_presets_follow_their_papers() {
     assert_eq!((d.image_size, d.crop_size()), (84, 84));
     assert!(d.encoder_tanh);
     assert_eq!(d.conv_init, ConvInit::Orthogonal);
-    assert_eq!(d.squash, SquashCorrection::Exact);
+    assert_eq!(d.squash, Squash::Exact);
     // One rate on every task: not cheetah's 2e-4.
     assert_eq!(
         (d.lr, d.encoder_lr, d.alpha_lr, d.alpha_beta1),
@@ -561,7 +561,7 @@ fn the_baselines_presets_follow_their_papers() {
     assert_eq!(c.term_weights(), vec![1.0]);
     assert_eq!(
         (c.squash, c.conv_init),
-        (SquashCorrection::Rad, ConvInit::DeltaOrthogonal)
+        (Squash::Rad, ConvInit::DeltaOrthogonal)
     );
     c.validate().unwrap();
     let c = Config::preset("cartpole-swingup", v("curl"), ObsKind::Pixels).unwrap();

@@ -2,8 +2,7 @@
 //! resume starts.
 use super::*;
 use crate::agent::Views;
-use crate::backend::Squash;
-use crate::config::{ConvInit, SquashCorrection};
+use crate::config::ConvInit;
 use crate::nn::{EncoderConfig, Init, RELU_GAIN};
 
 /// The agent's configuration for a run's config and action/state sizes.
@@ -29,10 +28,7 @@ pub fn agent_config(cfg: &Config, action_dim: usize, state_dim: usize) -> AgentC
             ConvInit::DeltaOrthogonal => EncoderConfig::RAD_CONV_INIT,
             ConvInit::Orthogonal => Init::Orthogonal { gain: RELU_GAIN },
         },
-        squash: match cfg.squash {
-            SquashCorrection::Rad => Squash::Rad,
-            SquashCorrection::Exact => Squash::Exact,
-        },
+        squash: cfg.squash,
         algo: cfg.variant.algo(),
         views: Views {
             obs: cfg.critic_views,

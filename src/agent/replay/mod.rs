@@ -210,10 +210,8 @@ impl Replay {
         }
         let table = b.alloc(capacity * (stack + 1), DType::U32)?;
         b.write_u32(table.view(), &vec![0; capacity * (stack + 1)])?;
-        let actions = b.alloc_f32(capacity * action_dim)?;
-        b.fill(actions.view(), 0.0)?;
-        let rewards = b.alloc_f32(capacity)?;
-        b.fill(rewards.view(), 0.0)?;
+        let actions = b.zeros(capacity * action_dim)?;
+        let rewards = b.zeros(capacity)?;
         Ok(Self {
             kind,
             capacity,
@@ -333,18 +331,19 @@ impl Replay {
         Ok(())
     }
 
-    /// The first `words` words of the frame store, chunk by chunk: (the chunk's view of them,
-    /// their offset in the store's run of words).
-    fn spans(&self, words: usize) -> Vec<(View, usize)> {
-        let mut at = 0;
+    /// Frame slots `first..first + n` (no wrap: `first + n <= frame_cap`), chunk by chunk: (the
+    /// chunk's view of them, their offset in words from slot `first`). The one walk over the
+    /// chunks, for saving, loading and the segments alike.
+    pub(super) fn slot_views(&self, first: usize, n: usize) -> Vec<(View, usize)> {
+        let w = self.kind.words();
         let mut out = Vec::new();
-        for v in &self.chunks {
-            if at == words {
-                break;
-            }
-            let v = v.slice(0, (words - at).min(v.len));
-            out.push((v, at));
-            at += v.len;
+        let mut k = 0;
+        while k < n {
+            let at = first + k;
+            let (c, off) = (at / self.per_chunk, at % self.per_chunk);
+            let m = (n - k).min(self.per_chunk - off);
+            out.push((self.chunks[c].slice(off * w, m * w), k * w));
+            k += m;
         }
         out
     }
@@ -352,7 +351,7 @@ impl Replay {
     /// The frames written so far (ids `0..filled`), across chunks, as one run of words.
     fn read_frames<T>(&self, mut read: impl FnMut(View) -> Result<Vec<T>>) -> Result<Vec<T>> {
         let mut all = Vec::new();
-        for (v, _) in self.spans(self.filled * self.kind.words()) {
+        for (v, _) in self.slot_views(0, self.filled) {
             all.extend(read(v)?);
         }
         Ok(all)
@@ -425,7 +424,7 @@ impl Replay {
         {
             return Err(bad("table"));
         }
-        for (v, at) in self.spans(len) {
+        for (v, at) in self.slot_views(0, filled) {
             frames.write_to(b, v, at)?;
         }
         b.write_u32(self.table.view(), t)?;

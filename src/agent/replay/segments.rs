@@ -25,7 +25,6 @@ impl Replay {
 
     /// The frames of serials `a..b` (all in the ring), read back in serial order.
     fn read_serials<B: Backend>(&self, b: &mut B, (a, z): (u64, u64)) -> Result<FrameData> {
-        let w = self.kind.words();
         let mut ids = Vec::new();
         // Runs of consecutive ring slots (a wrap splits the range in two).
         let mut s = a;
@@ -37,15 +36,8 @@ impl Replay {
         }
         let mut out = FrameData::new(self.kind);
         for (id, n) in ids {
-            // Within the slots, chunk by chunk.
-            let mut k = 0;
-            while k < n {
-                let at = id + k;
-                let (c, off) = (at / self.per_chunk, at % self.per_chunk);
-                let m = (n - k).min(self.per_chunk - off);
-                let v = self.chunks[c].slice(off * w, m * w);
+            for (v, _) in self.slot_views(id, n) {
                 out.read(b, v)?;
-                k += m;
             }
         }
         Ok(out)
