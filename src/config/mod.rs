@@ -37,6 +37,8 @@ use std::path::Path;
 use std::str::FromStr;
 
 mod build;
+#[cfg(test)]
+mod derived_tests;
 mod keys;
 mod names;
 mod presets;
