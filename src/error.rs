@@ -34,9 +34,13 @@ pub enum Error {
     /// A bad configuration key or value (TOML file, `--set`, preset): names the key.
     #[error("{0}")]
     Config(String),
-    /// A missing, corrupt or mismatched checkpoint or run directory.
+    /// A missing or mismatched checkpoint or run directory.
     #[error("{0}")]
     Checkpoint(String),
+    /// A checkpoint file whose bytes do not check out (truncated, a flipped bit, a bad header):
+    /// `--resume` passes over it to the newest good one.
+    #[error("{0}")]
+    CorruptCheckpoint(String),
     /// Training stopped: a non-finite loss, an I/O failure in the run directory.
     #[error("{0}")]
     Train(String),

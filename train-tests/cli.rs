@@ -286,6 +286,56 @@ fn resume_and_eval_refuse_missing_or_corrupt_checkpoints() {
     let _ = std::fs::remove_dir_all(&empty);
 }
 
+/// `--resume` of a run whose newest checkpoint is corrupt resumes by itself from the newest good
+/// one, with one warning line naming both, the bad one set aside as NAME.corrupt; the run then
+/// ends with the uninterrupted run's metrics (a requeued Slurm task cannot be asked to delete it).
+#[test]
+fn resume_passes_over_a_corrupt_newest_checkpoint() {
+    let dir = tmp("cli-fallback");
+    let out = dir.display().to_string();
+    let ok = bin()
+        .args(small_args(&out, &["--env-steps", "2000"]))
+        .output()
+        .unwrap();
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let whole = metrics(&dir);
+    let all = pcr_gpu::checkpoint::newest_first(&dir).unwrap();
+    assert_eq!(all.len(), 2, "checkpoints at 1000 and 2000: {all:?}");
+    let (newest, older) = (&all[0], &all[1]);
+    let mut bytes = std::fs::read(newest).unwrap();
+    let k = bytes.len() - 10;
+    bytes[k] ^= 0x40;
+    std::fs::write(newest, &bytes).unwrap();
+    let again = bin().args(["train", "--resume", &out]).output().unwrap();
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(again.status.success(), "{err}");
+    let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning")).collect();
+    assert_eq!(warnings.len(), 1, "{err}");
+    let w = warnings[0];
+    assert!(
+        w.contains("corrupt checkpoint") && !w.contains("delete it"),
+        "{w}"
+    );
+    assert!(w.contains(&newest.display().to_string()), "{w}");
+    assert!(
+        w.contains(&format!("resuming from {}", older.display())),
+        "{w}"
+    );
+    let mut aside = newest.as_os_str().to_owned();
+    aside.push(".corrupt");
+    assert_eq!(
+        std::fs::read(&aside).unwrap(),
+        bytes,
+        "the bad one is kept aside"
+    );
+    assert_eq!(metrics(&dir), whole, "resumed from 1000, the same run");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `eval --views` on a pixel run: a PNG of the batch the next update would draw, a row per sample
 /// and a tile per stacked frame of the observation and of the next observation.
 #[test]

@@ -60,6 +60,13 @@ fn list(dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
     Ok(out)
 }
 
+/// Every valid-named checkpoint in run_dir/checkpoints, newest (highest step) first.
+pub fn newest_first(run_dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut all = list(&run_dir.join(CHECKPOINTS_DIR))?;
+    all.reverse();
+    Ok(all.into_iter().map(|(_, p)| p).collect())
+}
+
 /// The newest valid-named checkpoint in run_dir/checkpoints (by step number), None if none.
 pub fn latest(run_dir: &Path) -> Result<Option<PathBuf>> {
     Ok(list(&run_dir.join(CHECKPOINTS_DIR))?.pop().map(|(_, p)| p))

@@ -440,7 +440,7 @@ fn meta_checksum(meta: &BTreeMap<String, String>) -> String {
 
 /// A corrupt checkpoint's error: what is wrong, and the fix.
 fn corrupt(path: &Path, why: String) -> Error {
-    Error::Checkpoint(format!(
+    Error::CorruptCheckpoint(format!(
         "{}: corrupt checkpoint ({why}); delete it to resume from the one before",
         path.display()
     ))
@@ -492,7 +492,7 @@ fn split_meta(path: &Path, metadata: &Metadata) -> Result<(Meta, Meta)> {
 
 mod dir;
 use dir::prune;
-pub use dir::{file_name, latest, parse_segments, segment_name, SEGMENTS_META};
+pub use dir::{file_name, latest, newest_first, parse_segments, segment_name, SEGMENTS_META};
 
 #[cfg(test)]
 mod tests;

@@ -31,7 +31,7 @@ fn sample() -> Checkpoint {
 
 fn assert_corrupt(r: Result<Checkpoint>, what: &str) {
     match r {
-        Err(Error::Checkpoint(m)) => {
+        Err(Error::CorruptCheckpoint(m)) => {
             assert!(m.contains("corrupt checkpoint"), "{what}: {m}");
             assert!(m.contains("delete it"), "{what}: {m}");
             assert!(!m.contains('\n'), "{what}: {m}");

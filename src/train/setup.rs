@@ -105,18 +105,59 @@ pub(super) fn resume_point(
         }
         return Ok((None, false));
     }
-    match checkpoint::latest(out)? {
-        Some(p) => Ok((Some((Checkpoint::load(&p)?, p)), false)),
-        None if out.join(crate::config::RUN_CONFIG_FILE).exists() => {
-            eprintln!(
-                "{}: no checkpoint yet (the run stopped before its first): starting it afresh",
-                out.display()
-            );
-            Ok((None, true))
-        }
-        None => Err(Error::Checkpoint(format!(
-            "{}: no run to resume (no config.toml, no checkpoint); start a new run without --resume",
-            out.display()
-        ))),
+    let all = checkpoint::newest_first(out)?;
+    if !all.is_empty() {
+        return newest_good(&all).map(|found| (Some(found), false));
     }
+    if out.join(crate::config::RUN_CONFIG_FILE).exists() {
+        eprintln!(
+            "{}: no checkpoint yet (the run stopped before its first): starting it afresh",
+            out.display()
+        );
+        return Ok((None, true));
+    }
+    Err(Error::Checkpoint(format!(
+        "{}: no run to resume (no config.toml, no checkpoint); start a new run without --resume",
+        out.display()
+    )))
+}
+
+/// The newest of `all` (newest first) that loads. Corrupt ones before it are renamed
+/// `NAME.corrupt` (kept for a look, no longer listed) with one warning line each, since a
+/// requeued Slurm task cannot be asked; when none loads, the newest one's error and nothing moved.
+fn newest_good(all: &[PathBuf]) -> Result<(Checkpoint, PathBuf)> {
+    let mut corrupt: Vec<(&PathBuf, String)> = Vec::new();
+    for p in all {
+        match Checkpoint::load(p) {
+            Ok(ck) => {
+                for (bad, why) in corrupt {
+                    set_aside(bad, &why, p)?;
+                }
+                return Ok((ck, p.clone()));
+            }
+            Err(Error::CorruptCheckpoint(why)) => corrupt.push((p, why)),
+            Err(e) => return Err(e),
+        }
+    }
+    let (_, why) = corrupt.swap_remove(0);
+    Err(Error::CorruptCheckpoint(why))
+}
+
+fn set_aside(bad: &Path, why: &str, good: &Path) -> Result<()> {
+    let mut aside = bad.as_os_str().to_owned();
+    aside.push(".corrupt");
+    std::fs::rename(bad, &aside).map_err(|e| {
+        Error::Checkpoint(format!(
+            "{}: cannot set the corrupt checkpoint aside: {e}; delete it and resume again",
+            bad.display()
+        ))
+    })?;
+    // The error's own fix ("delete it ...") is done here.
+    let why = why.split("; delete it").next().unwrap_or(why);
+    eprintln!(
+        "warning: {why}: set aside as {}; resuming from {}",
+        Path::new(&aside).display(),
+        good.display()
+    );
+    Ok(())
 }
