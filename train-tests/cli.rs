@@ -336,6 +336,68 @@ fn resume_passes_over_a_corrupt_newest_checkpoint() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A checkpoint write that fails (a full disk, through PCR_FAULT_CHECKPOINT_AT) stops the run
+/// with one line naming the file and the OS error; the checkpoint before it and metrics.jsonl
+/// stay readable, and `--resume` continues from it to the uninterrupted run's metrics.
+#[test]
+fn a_failed_checkpoint_write_loses_nothing() {
+    let whole_dir = tmp("cli-fault-whole");
+    let whole = whole_dir.display().to_string();
+    let ok = bin()
+        .args(small_args(&whole, &["--env-steps", "3000"]))
+        .output()
+        .unwrap();
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let dir = tmp("cli-fault");
+    let out = dir.display().to_string();
+    let err = fails_with(
+        &[("PCR_FAULT_CHECKPOINT_AT", "2000")],
+        &small_args(&out, &["--env-steps", "3000"]),
+        &[
+            "step-0000002000.safetensors",
+            "cannot write the checkpoint",
+            "os error 28",
+        ],
+    );
+    assert!(err.contains("No space left on device"), "{err}");
+    let left = pcr_gpu::checkpoint::newest_first(&dir).unwrap();
+    assert_eq!(
+        left.len(),
+        1,
+        "only the checkpoint before the failed one: {left:?}"
+    );
+    assert!(left[0].ends_with("step-0000001000.safetensors"));
+    pcr_gpu::checkpoint::Checkpoint::load(&left[0]).expect("the last good checkpoint loads");
+    let stray: Vec<_> = std::fs::read_dir(dir.join("checkpoints"))
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(stray.is_empty(), "no temp file left: {stray:?}");
+    let before = metrics(&dir);
+    assert!(
+        before.iter().any(|m| m["env_step"] == 2000),
+        "metrics kept to the fault"
+    );
+    let again = bin().args(["train", "--resume", &out]).output().unwrap();
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    assert_eq!(
+        metrics(&dir),
+        metrics(&whole_dir),
+        "resumed to the uninterrupted run"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&whole_dir);
+}
+
 /// `eval --views` on a pixel run: a PNG of the batch the next update would draw, a row per sample
 /// and a tile per stacked frame of the observation and of the next observation.
 #[test]

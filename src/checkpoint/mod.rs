@@ -323,8 +323,12 @@ impl Checkpoint {
         }
         let path = dir.join(name);
         let header = self.header()?;
+        let fault = injected_fault(name);
         write_atomic_with(&path, |w| {
             w.write_all(&header)?;
+            if let Some(e) = fault {
+                return Err(e);
+            }
             for (_, t) in self.ordered() {
                 w.write_all(t.bytes())?;
             }
@@ -436,6 +440,18 @@ fn meta_checksum(meta: &BTreeMap<String, String>) -> String {
         }
     }
     format!("crc32:{:08x}", h.finalize())
+}
+
+/// Tests only: `PCR_FAULT_CHECKPOINT_AT=ENV_STEP` makes the write of that step's checkpoint fail
+/// half-way as a full disk would (ENOSPC), so a test can show a failed write loses nothing
+/// (docs/design.md#environment-variables).
+fn injected_fault(name: &str) -> Option<io::Error> {
+    let step: u64 = std::env::var("PCR_FAULT_CHECKPOINT_AT")
+        .ok()?
+        .parse()
+        .ok()?;
+    const ENOSPC: i32 = 28;
+    (name == file_name(step)).then(|| io::Error::from_raw_os_error(ENOSPC))
 }
 
 /// A corrupt checkpoint's error: what is wrong, and the fix.
