@@ -31,14 +31,29 @@ fn fails(args: &[&str], needles: &[&str]) -> String {
     err
 }
 
-fn write_run(root: &Path, variant: &str, seed: u32, truncated: bool) {
-    let dir = root.join(format!("cheetah-run/{variant}-pixels/seed{seed}"));
+/// `pcr-gpu report RUNS --out OUT`, which must succeed; its index.md.
+fn report_ok(runs: &Path, out: &Path) -> String {
+    let o = run(&[
+        "report",
+        &runs.display().to_string(),
+        "--out",
+        &out.display().to_string(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    std::fs::read_to_string(out.join("index.md")).unwrap()
+}
+
+/// ROOT/TASK/VARIANT-pixels/seedS with a config.toml of those three keys and `extra` lines.
+fn run_dir(root: &Path, task: &str, variant: &str, seed: u32, extra: &str) -> std::path::PathBuf {
+    let dir = root.join(format!("{task}/{variant}-pixels/seed{seed}"));
     std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(
-        dir.join("config.toml"),
-        format!("task = \"cheetah-run\"\nvariant = \"{variant}\"\nseed = {seed}\n"),
-    )
-    .unwrap();
+    let config = format!("task = \"{task}\"\nvariant = \"{variant}\"\nseed = {seed}\n{extra}");
+    std::fs::write(dir.join("config.toml"), config).unwrap();
+    dir
+}
+
+fn write_run(root: &Path, variant: &str, seed: u32, truncated: bool) {
+    let dir = run_dir(root, "cheetah-run", variant, seed, "");
     let mut m = String::new();
     for k in 1..=10u64 {
         let r = 100.0 * seed as f64 + k as f64;
@@ -78,14 +93,7 @@ fn report_writes_the_tables_and_pngs() {
         write_run(&runs, "pcr", seed, seed == 2);
     }
     let out = d.join("out");
-    let o = run(&[
-        "report",
-        &runs.display().to_string(),
-        "--out",
-        &out.display().to_string(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
-    let md = std::fs::read_to_string(out.join("index.md")).unwrap();
+    let md = report_ok(&runs, &out);
     // 100k: 110, 210, 310.
     assert!(
         md.contains("| cheetah-run | 210.0 ± 100.0 (n=3) | 507 ± 52 |  |"),
@@ -193,13 +201,7 @@ fn write_scored_runs(root: &Path) {
     for task in ["cheetah-run", "walker-walk"] {
         for (variant, seeds) in [("pcr", 5), ("rad", 4), ("drq", 3)] {
             for seed in 1..=seeds {
-                let dir = root.join(format!("{task}/{variant}-pixels/seed{seed}"));
-                std::fs::create_dir_all(&dir).unwrap();
-                std::fs::write(
-                    dir.join("config.toml"),
-                    format!("task = \"{task}\"\nvariant = \"{variant}\"\nseed = {seed}\neval_every = 50000\n"),
-                )
-                .unwrap();
+                let dir = run_dir(root, task, variant, seed, "eval_every = 50000\n");
                 let mut m = String::new();
                 for step in [50_000u64, 100_000] {
                     let eps: Vec<f64> = (0..5).map(|_| next()).collect();
@@ -222,14 +224,7 @@ fn report_statistics_agree_with_rliable() {
     let runs = d.join("runs");
     write_scored_runs(&runs);
     let out = d.join("out");
-    let o = run(&[
-        "report",
-        &runs.display().to_string(),
-        "--out",
-        &out.display().to_string(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
-    let md = std::fs::read_to_string(out.join("index.md")).unwrap();
+    let md = report_ok(&runs, &out);
     assert!(md.contains("## Statistics"), "{md}");
     assert!(
         md.contains("| pcr | rad | cheetah-run, walker-walk | "),

@@ -292,12 +292,13 @@ fn tint_dir(root: &Path) -> PathBuf {
     let o = Command::new(root.join("scripts/tint-setup"))
         .output()
         .unwrap();
+    let said = |b: &[u8]| String::from_utf8_lossy(b).trim().to_string();
     assert!(
         o.status.success(),
         "scripts/tint-setup: {}",
-        String::from_utf8_lossy(&o.stderr)
+        said(&o.stderr)
     );
-    PathBuf::from(String::from_utf8_lossy(&o.stdout).trim())
+    PathBuf::from(said(&o.stdout))
 }
 
 #[test]

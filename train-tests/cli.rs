@@ -76,6 +76,27 @@ const SMALL: &[&str] = &[
     "checkpoint_every=1000",
 ];
 
+/// A finished small run of `env_steps` in a fresh scratch folder `name`: (the folder, as text).
+fn small_run_in(name: &str, env_steps: &str) -> (std::path::PathBuf, String) {
+    let dir = tmp(name);
+    let out = dir.display().to_string();
+    small_run(&out, env_steps);
+    (dir, out)
+}
+
+/// A finished small run of `env_steps` into `out`.
+fn small_run(out: &str, env_steps: &str) {
+    let ok = bin()
+        .args(small_args(out, &["--env-steps", env_steps]))
+        .output()
+        .unwrap();
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+}
+
 fn small_args<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     let mut v = vec!["train", "--task", "cartpole-swingup", "--out", out];
     v.extend_from_slice(SMALL);
@@ -206,15 +227,7 @@ fn resume_and_eval_refuse_missing_or_corrupt_checkpoints() {
     let dir = tmp("cli-resume");
     let out = dir.display().to_string();
     // A finished run of 1000 env steps (8 agent steps an env... 125 per episode, one episode).
-    let ok = bin()
-        .args(small_args(&out, &["--env-steps", "1000"]))
-        .output()
-        .unwrap();
-    assert!(
-        ok.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ok.stderr)
-    );
+    small_run(&out, "1000");
     // The same directory again without --resume.
     let snap = snapshot(&dir);
     fails(
@@ -291,17 +304,7 @@ fn resume_and_eval_refuse_missing_or_corrupt_checkpoints() {
 /// ends with the uninterrupted run's metrics (a requeued Slurm task cannot be asked to delete it).
 #[test]
 fn resume_passes_over_a_corrupt_newest_checkpoint() {
-    let dir = tmp("cli-fallback");
-    let out = dir.display().to_string();
-    let ok = bin()
-        .args(small_args(&out, &["--env-steps", "2000"]))
-        .output()
-        .unwrap();
-    assert!(
-        ok.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ok.stderr)
-    );
+    let (dir, out) = small_run_in("cli-fallback", "2000");
     let whole = metrics(&dir);
     let all = pcr_gpu::checkpoint::newest_first(&dir).unwrap();
     assert_eq!(all.len(), 2, "checkpoints at 1000 and 2000: {all:?}");
@@ -341,17 +344,7 @@ fn resume_passes_over_a_corrupt_newest_checkpoint() {
 /// stay readable, and `--resume` continues from it to the uninterrupted run's metrics.
 #[test]
 fn a_failed_checkpoint_write_loses_nothing() {
-    let whole_dir = tmp("cli-fault-whole");
-    let whole = whole_dir.display().to_string();
-    let ok = bin()
-        .args(small_args(&whole, &["--env-steps", "3000"]))
-        .output()
-        .unwrap();
-    assert!(
-        ok.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ok.stderr)
-    );
+    let (whole_dir, _) = small_run_in("cli-fault-whole", "3000");
     let dir = tmp("cli-fault");
     let out = dir.display().to_string();
     let err = fails_with(

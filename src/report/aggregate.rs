@@ -67,18 +67,13 @@ pub(super) fn statistics(md: &mut String, groups: &[Group], out: &Path) -> Resul
     let bs = Bootstrap::default();
     let mut steps_json = Vec::new();
     let mut section = String::new();
-    let obs_kinds: BTreeSet<(usize, String)> = groups
-        .iter()
-        .map(|g| (obs_rank(&g.key.obs), g.key.obs.clone()))
-        .collect();
-    for (_, obs) in &obs_kinds {
-        let in_obs: Vec<&Group> = groups.iter().filter(|g| &g.key.obs == obs).collect();
+    for (obs, in_obs) in by_obs(groups) {
         for step in TARGETS {
             let scores = scores_at(&in_obs, step);
             if scores.is_empty() {
                 continue;
             }
-            steps_json.push(step_section(&mut section, &bs, obs, step, &scores));
+            steps_json.push(step_section(&mut section, &bs, &obs, step, &scores));
         }
     }
     if steps_json.is_empty() {

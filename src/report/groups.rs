@@ -128,6 +128,21 @@ pub(super) fn obs_rank(o: &str) -> usize {
     }
 }
 
+/// The groups by observation kind, pixels first: (the kind, its groups).
+pub fn by_obs(groups: &[Group]) -> Vec<(String, Vec<&Group>)> {
+    let kinds: BTreeSet<(usize, String)> = groups
+        .iter()
+        .map(|g| (obs_rank(&g.key.obs), g.key.obs.clone()))
+        .collect();
+    kinds
+        .into_iter()
+        .map(|(_, obs)| {
+            let in_obs = groups.iter().filter(|g| g.key.obs == obs).collect();
+            (obs, in_obs)
+        })
+        .collect()
+}
+
 /// Groups runs by (task, obs, variant), in the tasks' order, pixels first, variants' order.
 pub fn group_runs(runs: Vec<Run>) -> Vec<Group> {
     let mut map: BTreeMap<GroupKey, Vec<Run>> = BTreeMap::new();

@@ -100,13 +100,8 @@ pub fn report(roots: &[PathBuf], out: &Path, opts: &ReportOptions) -> Result<Rep
 
     let mut md = String::new();
     intro(&mut md, &groups, &roots_s, &skipped, n_runs);
-    let obs_kinds: BTreeSet<(usize, String)> = groups
-        .iter()
-        .map(|g| (obs_rank(&g.key.obs), g.key.obs.clone()))
-        .collect();
-    for (_, obs) in &obs_kinds {
-        let in_obs: Vec<&Group> = groups.iter().filter(|g| &g.key.obs == obs).collect();
-        score_tables(&mut md, obs, &in_obs);
+    for (obs, in_obs) in by_obs(&groups) {
+        score_tables(&mut md, &obs, &in_obs);
     }
     aggregate::statistics(&mut md, &groups, out)?;
     config_differences(&mut md, &groups);
