@@ -255,3 +255,77 @@ fn report_statistics_agree_with_rliable() {
     assert!(o.status.success(), "rliable_check.py: {so}{se}");
     assert!(so.contains("rliable_check: 0 disagreement(s)"), "{so}");
 }
+
+/// SIGTERM to a local sweep stops its run under way cleanly (train's exit 75, its checkpoint
+/// written) and starts no other; the sweep says both and exits 75; run again, it resumes the
+/// stopped run and finishes the grid.
+#[test]
+fn a_stopped_sweep_stops_its_run_and_goes_on_when_rerun() {
+    let d = tmp("sweep-stop");
+    let root = d.join("root");
+    let r = root.display().to_string();
+    let mut args = vec![
+        "sweep",
+        "--tasks",
+        "cartpole-swingup",
+        "--variants",
+        "rad",
+        "--seeds",
+        "1-2",
+        "--obs",
+        "state",
+        "--backend",
+        "cpu",
+        "--env-steps",
+        "30000",
+        "--set",
+        "eval_every=5000",
+        "--out",
+        &r,
+        "--emit",
+        "local",
+    ];
+    args.extend_from_slice(support::cli::TINY_SETS);
+    let mut child = bin()
+        .args(&args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let seed1 = root.join("cartpole-swingup/rad-state/seed1");
+    while support::cli::logged_step(&seed1) < 6000 {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the sweep ended before the signal"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    support::cli::signal(child.id(), "TERM");
+    let o = child.wait_with_output().unwrap();
+    let (out, err) = (text(&o.stdout), text(&o.stderr));
+    assert_eq!(o.status.code(), Some(75), "{out}{err}");
+    assert!(
+        out.contains("[1/2] cartpole-swingup rad seed 1: stopped (exit 75), resumable"),
+        "{out}"
+    );
+    assert!(
+        out.contains("[2/2] cartpole-swingup rad seed 2: not run: the sweep was stopped"),
+        "{out}"
+    );
+    assert!(
+        err.contains("sweep stopped: 2 of 2 runs stopped or not started"),
+        "{err}"
+    );
+    assert!(err.contains("stopped at env step"), "{err}");
+    let o = run(&args);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let out = text(&o.stdout);
+    assert!(
+        out.contains("[1/2] cartpole-swingup rad seed 1: resumed, exit 0"),
+        "{out}"
+    );
+    assert!(
+        out.contains("[2/2] cartpole-swingup rad seed 2: exit 0"),
+        "{out}"
+    );
+}

@@ -63,14 +63,6 @@ const SMALL: &[&str] = &[
     "--obs",
     "state",
     "--set",
-    "batch_size=8",
-    "--set",
-    "hidden_dim=16",
-    "--set",
-    "init_steps=100",
-    "--set",
-    "eval_episodes=1",
-    "--set",
     "eval_every=1000",
     "--set",
     "checkpoint_every=1000",
@@ -100,6 +92,7 @@ fn small_run(out: &str, env_steps: &str) {
 fn small_args<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     let mut v = vec!["train", "--task", "cartpole-swingup", "--out", out];
     v.extend_from_slice(SMALL);
+    v.extend_from_slice(crate::support::cli::TINY_SETS);
     v.extend_from_slice(extra);
     v
 }
@@ -400,6 +393,7 @@ fn eval_views_writes_the_augmented_batch_as_a_png() {
     let mut args = vec!["train", "--task", "cartpole-swingup", "--out", &out];
     args.extend_from_slice(&SMALL[..2]);
     args.extend_from_slice(&SMALL[4..]);
+    args.extend_from_slice(crate::support::cli::TINY_SETS);
     args.extend_from_slice(&[
         "--env-steps",
         "1000",

@@ -3,6 +3,7 @@
 //! uninterrupted run; a kill mid checkpoint leaves only a temp file, never a checkpoint that loads
 //! half-written.
 use super::run::{assert_tensorboard_matches, metrics, tmp};
+use crate::support::cli::{logged_step, signal};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -130,6 +131,80 @@ fn kill_case(variant: &str, attempts: usize, min_kills: usize) {
         want,
         "{variant}: metrics after {kills} kills"
     );
+    assert_tensorboard_matches(&cut);
+    let _ = std::fs::remove_dir_all(&whole);
+    let _ = std::fs::remove_dir_all(&cut);
+}
+
+/// SIGINT twice ends a run at once (128 + 2), as before; SIGTERM and SIGINT once each stop it
+/// after the agent step under way, mid-episode: a checkpoint at that step, one line saying how
+/// to go on, exit 75 (stopped, resumable). Resumed, it ends with the uninterrupted run's metrics,
+/// so nothing past the step under way was lost.
+#[test]
+fn a_run_stopped_by_sigterm_or_sigint_resumes_as_an_uninterrupted_one() {
+    let whole = tmp("stop-whole");
+    let o = train(&whole, "pcr", false).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let want = metrics(&whole);
+    let cut = tmp("stop-cut");
+    let mut mid_episode = 0;
+    // Each signal once the log has passed a step that no episode ends at (episodes are 1000 env
+    // steps), so the stop falls inside one whatever the machine's speed.
+    let attempts = [
+        ("INT", true, 600),
+        ("TERM", false, 1300),
+        ("INT", false, 2200),
+    ];
+    for (k, (sig, twice, past)) in attempts.into_iter().enumerate() {
+        let resume = cut.join("config.toml").exists();
+        let mut child = train(&cut, "pcr", resume).spawn().unwrap();
+        while logged_step(&cut) < past {
+            let ended = child.try_wait().unwrap().is_some();
+            assert!(!ended, "attempt {k} ended before env step {past}");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let before = logged_step(&cut);
+        signal(child.id(), sig);
+        if twice {
+            // Apart, so the two are not merged into one pending signal.
+            std::thread::sleep(Duration::from_millis(10));
+            signal(child.id(), sig);
+        }
+        let o = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        if twice {
+            assert_eq!(o.status.code(), Some(130), "attempt {k}: {err}");
+            continue;
+        }
+        assert_eq!(o.status.code(), Some(75), "attempt {k}: {err}");
+        let line = err
+            .lines()
+            .find(|l| l.starts_with("stopped at env step "))
+            .unwrap_or_else(|| panic!("attempt {k}: no stop line: {err}"));
+        let n: u64 = line["stopped at env step ".len()..]
+            .split(':')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert!(
+            n >= before,
+            "attempt {k}: stopped at {n}, the log had reached {before}"
+        );
+        let ck = cut.join(format!("checkpoints/step-{n:010}.safetensors"));
+        assert!(
+            line.contains(&format!("checkpoint {}", ck.display())),
+            "{line}"
+        );
+        let go_on = format!("continue with: pcr-gpu train --resume {}", cut.display());
+        assert!(line.ends_with(&go_on), "{line}");
+        assert!(ck.exists(), "attempt {k}: {line}");
+        mid_episode += !n.is_multiple_of(1000) as usize;
+    }
+    assert_eq!(mid_episode, 2, "both stops fell inside an episode");
+    let o = train(&cut, "pcr", true).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(metrics(&cut), want, "metrics after the stops");
     assert_tensorboard_matches(&cut);
     let _ = std::fs::remove_dir_all(&whole);
     let _ = std::fs::remove_dir_all(&cut);

@@ -55,12 +55,65 @@ impl Outcome {
             Outcome::Skipped(_) | Outcome::Ran { code: Some(0), .. }
         )
     }
+
+    /// Stopped on a signal with its checkpoint written (`train`'s exit 75), or not started
+    /// because the sweep was stopped: rerunning the sweep goes on, so neither is a failure.
+    pub fn stopped(&self) -> bool {
+        match self {
+            Outcome::Ran { code, .. } => *code == Some(crate::train::STOPPED_EXIT),
+            Outcome::Refused(why) => why == NOT_STARTED,
+            Outcome::Skipped(_) => false,
+        }
+    }
+}
+
+/// Why a run was not started: the sweep had been stopped.
+const NOT_STARTED: &str = "the sweep was stopped before it started";
+
+/// A local sweep's stop: SIGINT, SIGTERM or SIGUSR1 reach the sweep alone (each run is in a
+/// process group of its own, so a terminal's Ctrl-C does not reach the runs twice); the sweep
+/// passes one SIGTERM to every run under way (each stops cleanly after its agent step) and starts
+/// no more. A second signal passes a second SIGTERM: the runs then end at once, as train does.
+#[derive(Default)]
+pub struct StopSweep {
+    signals: AtomicUsize,
+    running: Mutex<Vec<u32>>,
+}
+
+impl StopSweep {
+    /// Listens for the signals on a thread of its own.
+    pub fn on_signals() -> Result<Arc<StopSweep>> {
+        use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};
+        let stop = Arc::new(StopSweep::default());
+        let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGUSR1])
+            .map_err(|e| Error::Report(format!("cannot listen for signals: {e}")))?;
+        let s = Arc::clone(&stop);
+        std::thread::spawn(move || {
+            for _ in signals.forever() {
+                s.signals.fetch_add(1, Ordering::SeqCst);
+                for &pid in s.running.lock().expect("running runs").iter() {
+                    // SAFETY: kill(2) on a child's pid; a run that just ended makes it fail, harmlessly.
+                    unsafe { libc::kill(pid as libc::pid_t, libc::SIGTERM) };
+                }
+            }
+        });
+        Ok(stop)
+    }
+
+    fn stopped(&self) -> bool {
+        self.signals.load(Ordering::SeqCst) > 0
+    }
 }
 
 /// Runs the grid with `exe` (the `pcr-gpu` binary), at most `jobs` at once. Prints one line per
 /// run as it ends; returns each job's outcome in grid order. With `jobs > 1` each run's output
 /// goes to `DIR/train.log` (appended); with one, to this process's terminal.
-pub fn run_local(spec: &Spec, exe: &Path, jobs: usize) -> Result<Vec<(Job, Outcome)>> {
+pub fn run_local(
+    spec: &Spec,
+    exe: &Path,
+    jobs: usize,
+    stop: Option<&StopSweep>,
+) -> Result<Vec<(Job, Outcome)>> {
     let grid = spec.grid();
     let total = grid.len();
     let next = AtomicUsize::new(0);
@@ -69,9 +122,17 @@ pub fn run_local(spec: &Spec, exe: &Path, jobs: usize) -> Result<Vec<(Job, Outco
     let work = || loop {
         let i = next.fetch_add(1, Ordering::SeqCst);
         let Some(job) = grid.get(i) else { break };
-        let outcome = run_one(spec, job, exe, jobs > 1);
+        let outcome = match stop {
+            Some(s) if s.stopped() => Outcome::Refused(NOT_STARTED.into()),
+            _ => run_one(spec, job, exe, jobs > 1, stop),
+        };
         let line = match &outcome {
             Outcome::Skipped(s) => format!("skipped: finished (checkpoint at env step {s})"),
+            Outcome::Ran { resumed, code } if outcome.stopped() => format!(
+                "{}stopped (exit {}), resumable: rerun the sweep to go on",
+                if *resumed { "resumed, " } else { "" },
+                code.unwrap_or_default()
+            ),
             Outcome::Ran { resumed, code } => format!(
                 "{}exit {}",
                 if *resumed { "resumed, " } else { "" },
@@ -103,7 +164,13 @@ pub fn run_local(spec: &Spec, exe: &Path, jobs: usize) -> Result<Vec<(Job, Outco
         .collect())
 }
 
-pub(super) fn run_one(spec: &Spec, job: &Job, exe: &Path, log: bool) -> Outcome {
+pub(super) fn run_one(
+    spec: &Spec,
+    job: &Job,
+    exe: &Path,
+    log: bool,
+    stop: Option<&StopSweep>,
+) -> Outcome {
     let target = match spec.config(job) {
         Ok(c) => c.env_steps,
         Err(e) => return Outcome::Refused(e.to_string()),
@@ -119,6 +186,12 @@ pub(super) fn run_one(spec: &Spec, job: &Job, exe: &Path, log: bool) -> Outcome 
     };
     let mut cmd = Command::new(exe);
     cmd.args(&args).stdin(Stdio::null());
+    #[cfg(unix)]
+    if stop.is_some() {
+        use std::os::unix::process::CommandExt;
+        // Its own process group: the terminal's Ctrl-C reaches the sweep only, which passes it on.
+        cmd.process_group(0);
+    }
     if log {
         let path = job.dir.join("train.log");
         let file = std::fs::create_dir_all(&job.dir).and_then(|()| {
@@ -137,11 +210,26 @@ pub(super) fn run_one(spec: &Spec, job: &Job, exe: &Path, log: bool) -> Outcome 
         };
         cmd.stdout(file).stderr(err);
     }
-    match cmd.status() {
+    let mut child = match cmd.spawn() {
+        Ok(c) => c,
+        Err(e) => return Outcome::Refused(format!("cannot start {}: {e}", exe.display())),
+    };
+    let pid = child.id();
+    if let Some(s) = stop {
+        s.running.lock().expect("running runs").push(pid);
+    }
+    let st = child.wait();
+    if let Some(s) = stop {
+        s.running
+            .lock()
+            .expect("running runs")
+            .retain(|&p| p != pid);
+    }
+    match st {
         Ok(st) => Outcome::Ran {
             resumed,
             code: st.code(),
         },
-        Err(e) => Outcome::Refused(format!("cannot start {}: {e}", exe.display())),
+        Err(e) => Outcome::Refused(format!("{}: {e}", exe.display())),
     }
 }

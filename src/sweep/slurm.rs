@@ -25,6 +25,10 @@ pub struct SlurmOptions {
     pub time: String,
 }
 
+/// Seconds before an array task's time limit that Slurm sends the batch shell SIGUSR1 (passed
+/// to train as SIGTERM: a clean stop, then a requeue).
+pub const STOP_WARNING_S: u32 = 180;
+
 /// `sweep --cpus-per-task`'s default.
 pub const DEFAULT_CPUS_PER_TASK: u32 = 8;
 /// `sweep --time`'s default.
@@ -133,6 +137,8 @@ pub fn slurm_script(spec: &Spec, exe: &Path, workdir: &Path, opts: &SlurmOptions
     // A requeued task (preemption, node failure, `scontrol requeue`) resumes from its
     // checkpoint; append keeps the output of its earlier attempts.
     s.push_str("#SBATCH --open-mode=append\n#SBATCH --requeue\n");
+    // Time to stop cleanly before the limit: the agent step under way and a checkpoint.
+    s.push_str(&format!("#SBATCH --signal=B:USR1@{STOP_WARNING_S}\n"));
     s.push_str(&format!(
         "#SBATCH --ntasks=1\n#SBATCH --cpus-per-task={}\n#SBATCH --time={}\n",
         opts.cpus_per_task, opts.time
@@ -196,16 +202,40 @@ if [[ -n "$LAST" ]] && (( 10#$LAST >= ${TARGET_STEPS[$i]} )); then
   echo "$DIR: finished (checkpoint at env step $((10#$LAST))): nothing to do"
   exit 0
 fi
-if [[ -n "$LAST" || -e "$DIR/config.toml" ]]; then
-  # With a config.toml but no checkpoint (the task died before its first), this starts afresh.
-  exec "$PCR_GPU" train --resume "$DIR" "${COMMON[@]}"
-else
-  exec "$PCR_GPU" train --task "$TASK" --variant "$VARIANT" --seed "$SEED" --obs "$OBS" --out "$DIR" "${SETS[@]}" "${COMMON[@]}"
-fi
 "#,
     );
+    s.push_str(RUN_TRAIN);
     s
 }
+
+/// The end of the array task's script: train, new or resumed; a signal passed on; a requeue
+/// after a clean stop.
+const RUN_TRAIN: &str = r#"if [[ -n "$LAST" || -e "$DIR/config.toml" ]]; then
+  # With a config.toml but no checkpoint (the task died before its first), this starts afresh.
+  ARGS=(train --resume "$DIR" "${COMMON[@]}")
+else
+  ARGS=(train --task "$TASK" --variant "$VARIANT" --seed "$SEED" --obs "$OBS" --out "$DIR" "${SETS[@]}" "${COMMON[@]}")
+fi
+# Slurm's warning before the time limit (--signal=B:USR1) or a preemption's SIGTERM reaches this
+# shell, which passes one SIGTERM to train: it stops after its agent step with a checkpoint and
+# exits 75 (stopped, resumable), and the task is requeued to resume from that checkpoint.
+"$PCR_GPU" "${ARGS[@]}" &
+PID=$!
+trap 'kill -TERM "$PID" 2> /dev/null || true' USR1 TERM
+RC=0
+wait "$PID" || RC=$?
+# A trapped signal ends `wait` early: wait again for train's own status.
+while kill -0 "$PID" 2> /dev/null; do
+  RC=0
+  wait "$PID" || RC=$?
+done
+if (( RC == 75 )); then
+  echo "stopped (exit 75) at $(date '+%Y-%m-%d %H:%M:%S %z'): requeueing ${SLURM_ARRAY_JOB_ID:-none}_$i to resume"
+  scontrol requeue "${SLURM_ARRAY_JOB_ID:-}_$i" ||
+    echo "scontrol requeue failed: submit the sweep's script again to resume"
+fi
+exit "$RC"
+"#;
 
 /// A bash function `set_layers VARIANT` that sets SETS to that variant's `--set` layers (the
 /// shared ones, then its own).

@@ -204,7 +204,7 @@ fn the_slurm_script_maps_array_ids_to_runs() {
     assert!(text.contains("#SBATCH --array=0-7\n"), "{text}");
     assert!(text.contains("#SBATCH --gres=gpu:1\n"));
     assert!(text.contains("#SBATCH --cpus-per-task=8\n#SBATCH --time=48:00:00\n"));
-    assert!(text.contains("#SBATCH --requeue\n"));
+    assert!(text.contains("#SBATCH --requeue\n#SBATCH --signal=B:USR1@180\n"));
     assert!(text.contains("#SBATCH --open-mode=append\n"));
     assert!(text.contains(&format!(
         "#SBATCH --output={}/slurm-%A_%a.out\n",
@@ -416,7 +416,7 @@ fn local_mode_skips_finished_runs_and_resumes_partial_ones() {
     assert_eq!(state(&g[2].dir, 100_000).unwrap(), State::New);
     assert_eq!(state(&g[3].dir, 100_000).unwrap(), State::Stale);
     // `echo` stands in for pcr-gpu; with 2 jobs each run's output goes to DIR/train.log.
-    let r = run_local(&s, Path::new("echo"), 2).unwrap();
+    let r = run_local(&s, Path::new("echo"), 2, None).unwrap();
     let outcomes: Vec<&Outcome> = r.iter().map(|x| &x.1).collect();
     assert_eq!(outcomes[0], &Outcome::Skipped(100_000));
     assert_eq!(
@@ -454,7 +454,7 @@ fn local_mode_skips_finished_runs_and_resumes_partial_ones() {
     assert!(log(&g[2]).starts_with("train --task cheetah-run --variant pcr --seed 3"));
     assert!(log(&g[3]).starts_with(&format!("train --resume {}", g[3].dir.display())));
     // A failing command is reported as such.
-    let r = run_local(&s, Path::new("false"), 1).unwrap();
+    let r = run_local(&s, Path::new("false"), 1, None).unwrap();
     assert_eq!(
         r[1].1,
         Outcome::Ran {
@@ -462,4 +462,67 @@ fn local_mode_skips_finished_runs_and_resumes_partial_ones() {
             code: Some(1)
         }
     );
+}
+
+/// An array task whose train stops cleanly (exit 75: Slurm's USR1 before the time limit, or a
+/// preemption) is requeued to resume; a signal to the batch shell reaches train as SIGTERM.
+#[test]
+fn a_stopped_array_task_requeues_itself() {
+    let root = tmp("slurm-stop");
+    let s = spec(&root, "1", None);
+    let path = write_slurm(&s, Path::new("pcr-gpu"), &root, &SlurmOptions::default()).unwrap();
+    let bin = root.join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    let calls = root.join("scontrol-calls");
+    let script = |name: &str, body: &str| {
+        let p = bin.join(name);
+        std::fs::write(&p, format!("#!/bin/bash\n{body}\n")).unwrap();
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+        }
+        p
+    };
+    script("scontrol", &format!("echo \"$*\" >> {}", calls.display()));
+    // A stand-in train that stops cleanly on SIGTERM, as train does, after its step.
+    let train = script(
+        "train",
+        "trap 'echo got TERM; exit 75' TERM\nwhile true; do sleep 0.05; done",
+    );
+    let path_env = format!(
+        "{}:{}",
+        bin.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let mut task = Command::new("bash")
+        .arg(&path)
+        .env("SLURM_ARRAY_TASK_ID", "0")
+        .env("SLURM_ARRAY_JOB_ID", "777")
+        .env("SLURM_JOB_ID", "778")
+        .env("PCR_GPU", &train)
+        .env("PATH", path_env)
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let j = &s.grid()[0];
+    // The batch shell is up once its log names the job.
+    while !slurm_log(j).contains("=== job 778") {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let pid = task.id().to_string();
+    assert!(Command::new("kill")
+        .args(["-USR1", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let status = task.wait().unwrap();
+    let log = slurm_log(j);
+    assert_eq!(status.code(), Some(75), "{log}");
+    assert!(log.contains("got TERM"), "{log}");
+    assert!(log.contains("stopped (exit 75) at "), "{log}");
+    assert!(log.contains("requeueing 777_0 to resume"), "{log}");
+    let calls = std::fs::read_to_string(&calls).unwrap();
+    assert!(calls.lines().any(|l| l == "requeue 777_0"), "{calls}");
 }

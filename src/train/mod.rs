@@ -9,7 +9,10 @@
 //! Every random draw but the environments' is counter-based (seed, counter, stream), so a
 //! checkpoint needs only counters, the parameters, the optimiser state, the replay and the two
 //! task RNGs. Checkpoints are written at episode ends (the environment then holds no state but
-//! its RNG), so a resumed run continues bit for bit on the CPU backend.
+//! its RNG) and, on a clean stop (`TrainOptions::stop`: the CLI's SIGINT, SIGTERM, SIGUSR1) or at
+//! the run's last step, mid-episode with the episode's journal (the RNG before its reset and its
+//! actions), which replays the environment to that very step on resume ([`resume`]). Either way a
+//! resumed run continues bit for bit on the CPU backend.
 use crate::agent::{Agent, AgentConfig, FrameKind, ObsSpec, Replay, ReplayShape, Stats};
 use crate::backend::{draw, stream, Ops};
 use crate::checkpoint::{self, Checkpoint};
@@ -25,12 +28,18 @@ use std::time::Instant;
 
 mod eval;
 mod progress;
+mod resume;
 mod setup;
 mod video;
 pub use eval::*;
 use progress::*;
+use resume::*;
 pub use setup::*;
 pub use video::*;
+
+/// The exit status of `pcr-gpu train` stopped cleanly (SIGINT, SIGTERM, SIGUSR1): resumable.
+/// EX_TEMPFAIL of sysexits.h; README, "Stop and resume".
+pub const STOPPED_EXIT: i32 = 75;
 
 /// How `train` runs.
 #[derive(Clone, Debug, Default)]
@@ -44,6 +53,10 @@ pub struct TrainOptions {
     /// Tests: the replay's frame chunks in bytes (else `PCR_REPLAY_CHUNK_MIB`, else the device's
     /// largest binding).
     pub replay_chunk_bytes: Option<u64>,
+    /// A clean stop, asked by setting it (the CLI's SIGINT, SIGTERM and SIGUSR1): after the agent
+    /// step under way, the run writes a checkpoint (mid-episode if need be), flushes its logs and
+    /// returns with [`Summary::stopped`].
+    pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 /// What a finished run reports.
@@ -55,6 +68,8 @@ pub struct Summary {
     pub checkpoint: Option<PathBuf>,
     /// Where this session's wall time went.
     pub time: TimeSplit,
+    /// Stopped on request before `env_steps`, its state in `checkpoint`: resume to go on.
+    pub stopped: bool,
 }
 
 /// A run's wall time by phase (seconds), and the host-device traffic per update: what
@@ -137,9 +152,19 @@ pub fn train<B: Ops>(b: &mut B, cfg: &Config, out: &Path, opts: &TrainOptions) -
                 wall_s: t0.elapsed().as_secs_f64(),
                 checkpoint: t.last_ckpt,
                 time: t.ts,
+                stopped: false,
             });
         }
         t.step()?;
+        let asked = opts.stop.as_ref();
+        if asked.is_some_and(|f| f.load(std::sync::atomic::Ordering::SeqCst))
+            && t.c.env_step < cfg.env_steps
+        {
+            t.stop()?;
+            let mut s = t.finish(t0);
+            s.stopped = true;
+            return Ok(s);
+        }
     }
     Ok(t.finish(t0))
 }
@@ -160,6 +185,10 @@ struct Trainer<'a, B: Ops> {
     bar: Progress,
     episode_return: f64,
     in_episode: bool,
+    /// The open episode's journal: the training env's RNG before its reset and every action since,
+    /// which replay it exactly (a checkpoint mid-episode holds them; see [`replay_episode`]).
+    episode_rng: Vec<u32>,
+    episode_actions: Vec<f32>,
     /// (when, agent step) of the last `update` line, for its steps per second.
     interval: (Instant, u64),
     ts: TimeSplit,
@@ -205,21 +234,13 @@ impl<'a, B: Ops> Trainer<'a, B> {
             ..Default::default()
         };
         let mut last_ckpt = None;
+        let mut open_episode = (0.0, false, Vec::new(), Vec::new());
         let metrics = match &ck_in {
             Some((ck, p)) => {
                 agent.load(b, ck)?;
                 replay.load(b, ck, out)?;
-                let words = ck.u32("env.rng")?;
-                let rng = RandomState::from_words(words).ok_or_else(|| {
-                    Error::Checkpoint(format!("{}: corrupt env.rng", p.display()))
-                })?;
-                env.set_rng(rng);
-                c.agent_step = ck.meta_parse("agent_step")?;
-                c.env_step = ck.meta_parse("env_step")?;
-                c.episodes = ck.meta_parse("episodes")?;
-                c.next_eval = ck.meta_parse("next_eval")?;
-                c.next_ckpt = ck.meta_parse("next_ckpt")?;
-                c.last_eval = ck.meta("last_eval").ok().and_then(|s| s.parse().ok());
+                open_episode = restore_env(&mut env, ck, p)?;
+                c = Counters::load(ck)?;
                 last_ckpt = Some(p.clone());
                 // What a resume may change (env steps, backend, adapter) is recorded.
                 cfg.save_run(out)?;
@@ -260,8 +281,10 @@ impl<'a, B: Ops> Trainer<'a, B> {
             metrics,
             last_ckpt,
             bar,
-            episode_return: 0.0,
-            in_episode: false,
+            episode_return: open_episode.0,
+            in_episode: open_episode.1,
+            episode_rng: open_episode.2,
+            episode_actions: open_episode.3,
             ts: TimeSplit::default(),
             update_traffic: (0, 0),
             clock: Instant::now(),
@@ -281,6 +304,8 @@ impl<'a, B: Ops> Trainer<'a, B> {
     fn step(&mut self) -> Result<()> {
         let cfg = self.cfg;
         if !self.in_episode {
+            self.episode_rng = self.env.rng_words();
+            self.episode_actions.clear();
             self.env.reset()?;
             self.replay.start_episode(self.b, self.env.newest())?;
             self.episode_return = 0.0;
@@ -315,6 +340,7 @@ impl<'a, B: Ops> Trainer<'a, B> {
         self.ts.render_s += render;
         self.ts.env_step_s += self.lap() - render;
         self.episode_return += r;
+        self.episode_actions.extend_from_slice(&action);
         self.replay
             .push(self.b, &action, r as f32, self.env.newest())?;
         self.ts.store_s += self.lap();
@@ -413,8 +439,17 @@ impl<'a, B: Ops> Trainer<'a, B> {
         if let Some(e) = c.last_eval {
             ck.set_meta("last_eval", e);
         }
-        // A run cut mid-episode (its last step) resumes with a fresh episode.
         ck.set_meta("open_episode", self.in_episode);
+        if self.in_episode {
+            // Mid-episode (a stop, or the run's last step): the journal that replays the episode
+            // to this step on resume. Checkpoints without it resume with a fresh episode.
+            ck.put_u32("env.episode_rng", self.episode_rng.clone());
+            ck.put_f32("env.episode_actions", self.episode_actions.clone());
+            ck.set_meta(
+                "episode_return",
+                format!("{:016x}", self.episode_return.to_bits()),
+            );
+        }
         ck.set_meta("metrics_len", self.metrics.len());
         self.last_ckpt = Some(ck.save(self.out, c.env_step, cfg.checkpoint_keep)?);
         self.bar.checkpoint(&self.c, t0.elapsed().as_secs_f64());
@@ -458,7 +493,21 @@ impl<'a, B: Ops> Trainer<'a, B> {
             wall_s,
             checkpoint: self.last_ckpt,
             time: self.ts,
+            stopped: false,
         }
+    }
+
+    /// A clean stop between two agent steps: the last update's statistics read and logged (as
+    /// the next step would have), then a checkpoint at this step unless one was just written.
+    fn stop(&mut self) -> Result<()> {
+        if let Some((u, s)) = self.agent.drain_stats(self.b)? {
+            self.log_update(&s, u)?;
+        }
+        let here = checkpoint::file_name(self.c.env_step);
+        if self.last_ckpt.as_ref().and_then(|p| p.file_name()) != Some(here.as_ref()) {
+            self.checkpoint()?;
+        }
+        self.metrics.sync()
     }
 }
 

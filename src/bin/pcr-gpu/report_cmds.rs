@@ -56,10 +56,22 @@ pub(super) fn sweep_cmd(a: &SweepArgs) -> Result<()> {
             if a.cpus_per_task.is_some() || a.time.is_some() {
                 eprintln!("note: --cpus-per-task and --time only matter for --emit slurm");
             }
-            let results = sweep::run_local(&spec, &exe, jobs)?;
-            let failed = results.iter().filter(|(_, o)| !o.ok()).count();
+            let stop = sweep::StopSweep::on_signals()?;
+            let results = sweep::run_local(&spec, &exe, jobs, Some(&stop))?;
+            let failed = results
+                .iter()
+                .filter(|(_, o)| !o.ok() && !o.stopped())
+                .count();
             if failed > 0 {
                 anyhow::bail!("{failed} of {} runs failed", results.len());
+            }
+            let stopped = results.iter().filter(|(_, o)| o.stopped()).count();
+            if stopped > 0 {
+                eprintln!(
+                    "sweep stopped: {stopped} of {} runs stopped or not started; rerun the same command to go on",
+                    results.len()
+                );
+                std::process::exit(pcr_gpu::train::STOPPED_EXIT);
             }
             Ok(())
         }

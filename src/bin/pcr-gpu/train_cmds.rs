@@ -57,6 +57,7 @@ pub(super) fn train_cmd(adapter: Option<&str>, a: &TrainArgs) -> Result<()> {
         progress: true,
         interrupt_at: None,
         replay_chunk_bytes: None,
+        stop: Some(stop_on_signals()?),
     };
     eprintln!(
         "{} {} ({} obs) seed {} for {} env steps on {} -> {}",
@@ -78,11 +79,43 @@ pub(super) fn train_cmd(adapter: Option<&str>, a: &TrainArgs) -> Result<()> {
             "env_steps": summary.env_steps,
             "last_eval": summary.last_eval,
             "wall_s": summary.wall_s,
-            "checkpoint": summary.checkpoint.map(|p| p.display().to_string()),
+            "checkpoint": summary.checkpoint.as_ref().map(|p| p.display().to_string()),
             "time": summary.time,
+            "stopped": summary.stopped,
         })
     );
+    if summary.stopped {
+        let ck = summary
+            .checkpoint
+            .as_ref()
+            .map_or(String::new(), |p| p.display().to_string());
+        eprintln!(
+            "stopped at env step {}: checkpoint {ck}; continue with: pcr-gpu train --resume {}",
+            summary.env_steps,
+            dir.display()
+        );
+        use std::io::Write as _;
+        let _ = std::io::stdout().flush();
+        std::process::exit(STOPPED_EXIT);
+    }
     Ok(())
+}
+
+/// `pcr-gpu train`'s exit status after a clean stop: stopped, resumable (EX_TEMPFAIL, "try
+/// again"), distinct from 0 (finished) and 1 (failed); `sweep` and the Slurm script read it.
+pub(super) const STOPPED_EXIT: i32 = pcr_gpu::train::STOPPED_EXIT;
+
+/// SIGINT, SIGTERM and SIGUSR1 ask for a clean stop (the flag); the same signal a second time
+/// ends the process at once, with 128 + the signal's number, as an unhandled one would.
+fn stop_on_signals() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [SIGINT, SIGTERM, SIGUSR1] {
+        // Registered first, so it sees the flag as the earlier signal left it.
+        signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, stop.clone())?;
+        signal_hook::flag::register(sig, stop.clone())?;
+    }
+    Ok(stop)
 }
 
 /// A training run on one backend (announced on stderr): its summary, and the backend's name.
