@@ -216,12 +216,16 @@ const RUN_TRAIN: &str = r#"if [[ -n "$LAST" || -e "$DIR/config.toml" ]]; then
 else
   ARGS=(train --task "$TASK" --variant "$VARIANT" --seed "$SEED" --obs "$OBS" --out "$DIR" "${SETS[@]}" "${COMMON[@]}")
 fi
-# Slurm's warning before the time limit (--signal=B:USR1) or a preemption's SIGTERM reaches this
-# shell, which passes one SIGTERM to train: it stops after its agent step with a checkpoint and
-# exits 75 (stopped, resumable), and the task is requeued to resume from that checkpoint.
+# Slurm's warning before the time limit (--signal=B:USR1) reaches this shell alone, which passes it
+# to train as SIGTERM and requeues the task after train's clean stop (a checkpoint at its agent
+# step, exit 75), so it resumes from there. scancel's and a preemption's SIGTERM reach train
+# itself (the whole job gets it): train stops the same way, and Slurm requeues a preempted task
+# by itself (--requeue); the shell only waits.
 "$PCR_GPU" "${ARGS[@]}" &
 PID=$!
-trap 'kill -TERM "$PID" 2> /dev/null || true' USR1 TERM
+REQUEUE=0
+trap 'REQUEUE=1; kill -TERM "$PID" 2> /dev/null || true' USR1
+trap ':' TERM
 RC=0
 wait "$PID" || RC=$?
 # A trapped signal ends `wait` early: wait again for train's own status.
@@ -229,7 +233,7 @@ while kill -0 "$PID" 2> /dev/null; do
   RC=0
   wait "$PID" || RC=$?
 done
-if (( RC == 75 )); then
+if (( RC == 75 && REQUEUE )); then
   echo "stopped (exit 75) at $(date '+%Y-%m-%d %H:%M:%S %z'): requeueing ${SLURM_ARRAY_JOB_ID:-none}_$i to resume"
   scontrol requeue "${SLURM_ARRAY_JOB_ID:-}_$i" ||
     echo "scontrol requeue failed: submit the sweep's script again to resume"

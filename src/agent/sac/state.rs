@@ -17,6 +17,9 @@ impl Agent {
         }
         ck.put_u32("agent.steps", self.opt.steps().to_vec());
         ck.put_u64("agent.updates", vec![self.updates]);
+        // The statistics slots keep the last actor step's values between actor steps, so the
+        // update lines after a resume at any step read what the uninterrupted run's do.
+        ck.put_f32("agent.stats", b.read(self.stats.view())?);
         Ok(())
     }
 
@@ -59,6 +62,10 @@ impl Agent {
             o.step = s;
         }
         self.updates = updates[0];
+        // Checkpoints before it start from zeroed slots, as they always did.
+        if ck.has("agent.stats") {
+            put(b, "agent.stats", self.stats)?;
+        }
         Ok(())
     }
 
