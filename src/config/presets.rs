@@ -56,7 +56,7 @@ impl Config {
         let [lambda_pred, lambda_cons] = variant.default_weights();
         let views = variant.algo().views;
         let hidden_dim = 1024;
-        let seed = 1; // `train --seed`'s default (README, Command line)
+        let seed = 1; // `train --seed`'s default (docs/cli.md#command-line)
         let mut c = Config {
             task: task.to_owned(),
             variant,

@@ -46,6 +46,8 @@ pub enum Outcome {
     },
     /// Not started: the reason.
     Refused(String),
+    /// Not started because the sweep had been stopped.
+    NotStarted,
 }
 
 impl Outcome {
@@ -61,14 +63,11 @@ impl Outcome {
     pub fn stopped(&self) -> bool {
         match self {
             Outcome::Ran { code, .. } => *code == Some(crate::train::STOPPED_EXIT),
-            Outcome::Refused(why) => why == NOT_STARTED,
-            Outcome::Skipped(_) => false,
+            Outcome::NotStarted => true,
+            Outcome::Refused(_) | Outcome::Skipped(_) => false,
         }
     }
 }
-
-/// Why a run was not started: the sweep had been stopped.
-const NOT_STARTED: &str = "the sweep was stopped before it started";
 
 /// A local sweep's stop: SIGINT, SIGTERM or SIGUSR1 reach the sweep alone (each run is in a
 /// process group of its own, so a terminal's Ctrl-C does not reach the runs twice); the sweep
@@ -123,7 +122,7 @@ pub fn run_local(
         let i = next.fetch_add(1, Ordering::SeqCst);
         let Some(job) = grid.get(i) else { break };
         let outcome = match stop {
-            Some(s) if s.stopped() => Outcome::Refused(NOT_STARTED.into()),
+            Some(s) if s.stopped() => Outcome::NotStarted,
             _ => run_one(spec, job, exe, jobs > 1, stop),
         };
         let line = match &outcome {
@@ -139,6 +138,7 @@ pub fn run_local(
                 code.map_or("by signal".to_string(), |c| c.to_string())
             ),
             Outcome::Refused(why) => format!("not run: {why}"),
+            Outcome::NotStarted => "not run: the sweep was stopped before it started".into(),
         };
         println!(
             "[{}/{total}] {}: {line} ({})",

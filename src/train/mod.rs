@@ -38,7 +38,7 @@ pub use setup::*;
 pub use video::*;
 
 /// The exit status of `pcr-gpu train` stopped cleanly (SIGINT, SIGTERM, SIGUSR1): resumable.
-/// EX_TEMPFAIL of sysexits.h; README, "Stop and resume".
+/// EX_TEMPFAIL of sysexits.h; README, "Stop and resume", and docs/cli.md.
 pub const STOPPED_EXIT: i32 = 75;
 
 /// How `train` runs.
@@ -183,12 +183,8 @@ struct Trainer<'a, B: Ops> {
     metrics: MetricsLog,
     last_ckpt: Option<PathBuf>,
     bar: Progress,
-    episode_return: f64,
-    in_episode: bool,
-    /// The open episode's journal: the training env's RNG before its reset and every action since,
-    /// which replay it exactly (a checkpoint mid-episode holds them; see [`replay_episode`]).
-    episode_rng: Vec<u32>,
-    episode_actions: Vec<f32>,
+    /// The open episode, if one is: its journal and return so far.
+    episode: Option<Journal>,
     /// (when, agent step) of the last `update` line, for its steps per second.
     interval: (Instant, u64),
     ts: TimeSplit,
@@ -234,12 +230,12 @@ impl<'a, B: Ops> Trainer<'a, B> {
             ..Default::default()
         };
         let mut last_ckpt = None;
-        let mut open_episode = (0.0, false, Vec::new(), Vec::new());
+        let mut episode = None;
         let metrics = match &ck_in {
             Some((ck, p)) => {
                 agent.load(b, ck)?;
                 replay.load(b, ck, out)?;
-                open_episode = restore_env(&mut env, ck, p)?;
+                episode = restore_env(&mut env, ck, p)?;
                 c = Counters::load(ck)?;
                 last_ckpt = Some(p.clone());
                 // What a resume may change (env steps, backend, adapter) is recorded.
@@ -281,10 +277,7 @@ impl<'a, B: Ops> Trainer<'a, B> {
             metrics,
             last_ckpt,
             bar,
-            episode_return: open_episode.0,
-            in_episode: open_episode.1,
-            episode_rng: open_episode.2,
-            episode_actions: open_episode.3,
+            episode,
             ts: TimeSplit::default(),
             update_traffic: (0, 0),
             clock: Instant::now(),
@@ -303,13 +296,11 @@ impl<'a, B: Ops> Trainer<'a, B> {
     /// checkpoint when due.
     fn step(&mut self) -> Result<()> {
         let cfg = self.cfg;
-        if !self.in_episode {
-            self.episode_rng = self.env.rng_words();
-            self.episode_actions.clear();
+        if self.episode.is_none() {
+            let rng = self.env.rng_words();
             self.env.reset()?;
             self.replay.start_episode(self.b, self.env.newest())?;
-            self.episode_return = 0.0;
-            self.in_episode = true;
+            self.episode = Some(Journal::new(rng));
         }
         self.ts.other_s += self.lap();
         let action = if self.c.agent_step < cfg.init_steps {
@@ -339,8 +330,9 @@ impl<'a, B: Ops> Trainer<'a, B> {
         let render = self.env.render_s() - render0;
         self.ts.render_s += render;
         self.ts.env_step_s += self.lap() - render;
-        self.episode_return += r;
-        self.episode_actions.extend_from_slice(&action);
+        let episode = self.episode.as_mut().expect("an episode is open");
+        episode.ret += r;
+        episode.actions.extend_from_slice(&action);
         self.replay
             .push(self.b, &action, r as f32, self.env.newest())?;
         self.ts.store_s += self.lap();
@@ -367,9 +359,8 @@ impl<'a, B: Ops> Trainer<'a, B> {
             self.metrics.write(&json!({
                 "kind": "train",
                 "env_step": self.c.env_step,
-                "episode_return": self.episode_return,
+                "episode_return": self.episode.take().map_or(0.0, |e| e.ret),
             }))?;
-            self.in_episode = false;
         }
         self.ts.other_s += self.lap();
         if self.c.env_step >= self.c.next_eval || last {
@@ -439,16 +430,11 @@ impl<'a, B: Ops> Trainer<'a, B> {
         if let Some(e) = c.last_eval {
             ck.set_meta("last_eval", e);
         }
-        ck.set_meta("open_episode", self.in_episode);
-        if self.in_episode {
+        ck.set_meta("open_episode", self.episode.is_some());
+        if let Some(e) = &self.episode {
             // Mid-episode (a stop, or the run's last step): the journal that replays the episode
             // to this step on resume. Checkpoints without it resume with a fresh episode.
-            ck.put_u32("env.episode_rng", self.episode_rng.clone());
-            ck.put_f32("env.episode_actions", self.episode_actions.clone());
-            ck.set_meta(
-                "episode_return",
-                format!("{:016x}", self.episode_return.to_bits()),
-            );
+            e.save(&mut ck);
         }
         ck.set_meta("metrics_len", self.metrics.len());
         self.last_ckpt = Some(ck.save(self.out, c.env_step, cfg.checkpoint_keep)?);

@@ -17,26 +17,49 @@ impl Counters {
 
 /// The training env as the checkpoint left it: its RNG, and an open episode replayed from its
 /// journal where the checkpoint has one (else the next step starts a fresh episode).
-pub(super) fn restore_env(env: &mut RunEnv, ck: &Checkpoint, p: &Path) -> Result<OpenEpisode> {
+pub(super) fn restore_env(env: &mut RunEnv, ck: &Checkpoint, p: &Path) -> Result<Option<Journal>> {
     let words = ck.u32("env.rng")?;
     let rng = RandomState::from_words(words)
         .ok_or_else(|| Error::Checkpoint(format!("{}: corrupt env.rng", p.display())))?;
     env.set_rng(rng);
     if ck.has("env.episode_rng") {
-        return replay_episode(env, ck, p);
+        return replay_episode(env, ck, p).map(Some);
     }
-    Ok((0.0, false, Vec::new(), Vec::new()))
+    Ok(None)
 }
 
-/// (return so far, open, the RNG before its reset, its actions).
-pub(super) type OpenEpisode = (f64, bool, Vec<u32>, Vec<f32>);
+/// An open episode's journal: the training env's RNG before its reset and every action since,
+/// which replay it exactly (a checkpoint mid-episode holds them; see [`replay_episode`]), and
+/// its return so far.
+pub(super) struct Journal {
+    pub rng: Vec<u32>,
+    pub actions: Vec<f32>,
+    pub ret: f64,
+}
+
+impl Journal {
+    pub fn new(rng: Vec<u32>) -> Journal {
+        Journal {
+            rng,
+            actions: Vec::new(),
+            ret: 0.0,
+        }
+    }
+
+    pub fn save(&self, ck: &mut Checkpoint) {
+        ck.put_u32("env.episode_rng", self.rng.clone());
+        ck.put_f32("env.episode_actions", self.actions.clone());
+        // Hex bits: the replayed return must equal it exactly.
+        ck.set_meta("episode_return", format!("{:016x}", self.ret.to_bits()));
+    }
+}
 
 /// The open episode of a checkpoint taken mid-episode, replayed on `env`: its RNG set to the
 /// journal's (before the episode's reset), the reset, then every action of the journal, renders
 /// and all. The environment is deterministic, so this reaches the very state the run stopped in
 /// (physics, the task's model changes at reset, the frame stack, the RNG); the replayed return and
-/// the RNG after it must equal the checkpoint's, bit for bit. Returns (return, open, journal).
-fn replay_episode(env: &mut RunEnv, ck: &Checkpoint, path: &Path) -> Result<OpenEpisode> {
+/// the RNG after it must equal the checkpoint's, bit for bit.
+fn replay_episode(env: &mut RunEnv, ck: &Checkpoint, path: &Path) -> Result<Journal> {
     let bad = |what: &str| {
         Error::Checkpoint(format!(
             "{}: the open episode does not replay to the checkpoint's {what}; the checkpoint is \
@@ -73,5 +96,9 @@ fn replay_episode(env: &mut RunEnv, ck: &Checkpoint, path: &Path) -> Result<Open
     if env.rng_words() != after {
         return Err(bad("RNG"));
     }
-    Ok((ret, true, words, actions))
+    Ok(Journal {
+        rng: words,
+        actions,
+        ret,
+    })
 }
