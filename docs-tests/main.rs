@@ -90,10 +90,18 @@ fn anchors(text: &str) -> HashSet<String> {
     seen
 }
 
-/// The targets of `[text](target)` and `![alt](target)` in one line of prose.
+/// The targets of `[text](target)`, `![alt](target)` and HTML's `src="target"` in one line of
+/// prose.
 fn link_targets(line: &str) -> Vec<String> {
     let mut out = Vec::new();
     let mut rest = line;
+    while let Some(i) = rest.find("src=\"") {
+        let after = &rest[i + 5..];
+        let Some(end) = after.find('"') else { break };
+        out.push(after[..end].to_string());
+        rest = &after[end..];
+    }
+    rest = line;
     while let Some(i) = rest.find("](") {
         let after = &rest[i + 2..];
         let Some(end) = after.find(')') else { break };
@@ -257,13 +265,14 @@ fn the_checker_finds_what_is_broken() {
     std::fs::create_dir_all(dir.join("docs")).expect("scratch");
     let text = "# Top\n## A `code` heading (x)\n## Top\n[ok](#top-1) [ok2](#a-code-heading-x) \
                 [gone](docs/missing.md) [no anchor](#nowhere) `[in code](nowhere.md)`\n\
-                ```\n[fenced](nowhere.md)\n```\n![pic](docs/b.md#sub)\n";
+                ```\n[fenced](nowhere.md)\n```\n![pic](docs/b.md#sub) <img src=\"docs/no.gif\">\n";
     std::fs::write(dir.join("README.md"), text).expect("write");
     std::fs::write(dir.join("docs/b.md"), "# B\n### Sub\n").expect("write");
     let bad = broken_links(&dir, &dir.join("README.md"));
-    assert_eq!(bad.len(), 2, "{bad:?}");
+    assert_eq!(bad.len(), 3, "{bad:?}");
     assert!(bad[0].contains("(docs/missing.md)"), "{bad:?}");
     assert!(bad[1].contains("(#nowhere)"), "{bad:?}");
+    assert!(bad[2].contains("(docs/no.gif)"), "{bad:?}");
     assert_eq!(
         docs_citations("see docs/a.md#x, docs/b.md. and my-docs/c.md or docs/results/"),
         vec!["docs/a.md#x", "docs/b.md"]
