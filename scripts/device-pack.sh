@@ -17,8 +17,14 @@ scripts/setup >/dev/null
 profile=release
 [ "$debug" = 1 ] && profile=debug
 cargo_flags=()
-[ "$debug" = 1 ] || cargo_flags=(--release)
-cargo build "${cargo_flags[@]}" --bin pcr-gpu
+if [ "$debug" = 1 ]; then
+    # The binary `cargo test` builds beside the integration tests, with the dev-dependencies'
+    # features unified: a plain `cargo build` would rebuild wgpu and naga without them (minutes).
+    cargo test --no-run --quiet --test train
+else
+    cargo_flags=(--release)
+    cargo build --release --bin pcr-gpu
+fi
 rm -rf "$pack"
 mkdir -p "$pack/bin" "$pack/assets" "$pack/benches"
 # The test binaries; cargo prints their paths as JSON (and builds them if they are not there).
