@@ -8,16 +8,16 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// The markdown files: README.md and everything under docs/.
-fn markdown_files(root: &Path) -> Vec<PathBuf> {
-    let mut out = vec![root.join("README.md")];
-    let mut dirs = vec![root.join("docs")];
+/// Every file under the folders `dirs`, recursively, sorted.
+fn files_under(dirs: &[PathBuf]) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut dirs = dirs.to_vec();
     while let Some(d) = dirs.pop() {
         for e in std::fs::read_dir(&d).unwrap_or_else(|e| panic!("{}: {e}", d.display())) {
             let p = e.expect("a directory entry").path();
             if p.is_dir() {
                 dirs.push(p);
-            } else if p.extension().is_some_and(|x| x == "md") {
+            } else {
                 out.push(p);
             }
         }
@@ -26,18 +26,35 @@ fn markdown_files(root: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// The text outside fenced code blocks and inline code spans, line by line (line numbers kept).
-fn prose_lines(text: &str) -> Vec<(usize, String)> {
+/// The markdown files: README.md and everything under docs/.
+fn markdown_files(root: &Path) -> Vec<PathBuf> {
+    let mut out = vec![root.join("README.md")];
+    out.extend(
+        files_under(&[root.join("docs")])
+            .into_iter()
+            .filter(|p| p.extension().is_some_and(|x| x == "md")),
+    );
+    out
+}
+
+/// The lines outside fenced code blocks, with their numbers (from 1).
+fn unfenced(text: &str) -> Vec<(usize, &str)> {
     let mut fenced = false;
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate() {
         if line.trim_start().starts_with("```") {
             fenced = !fenced;
-            continue;
+        } else if !fenced {
+            out.push((i + 1, line));
         }
-        if fenced {
-            continue;
-        }
+    }
+    out
+}
+
+/// The text outside fenced code blocks and inline code spans, line by line (line numbers kept).
+fn prose_lines(text: &str) -> Vec<(usize, String)> {
+    let mut out = Vec::new();
+    for (i, line) in unfenced(text) {
         // Drop `code spans` (an odd backtick count leaves the rest of the line as is).
         let mut kept = String::new();
         let mut in_code = false;
@@ -56,18 +73,10 @@ fn prose_lines(text: &str) -> Vec<(usize, String)> {
 /// and `_` kept), spaces to `-`; a repeated anchor gets `-1`, `-2`, ...
 fn anchors(text: &str) -> HashSet<String> {
     let mut seen = HashSet::new();
-    let mut fenced = false;
-    for line in text.lines() {
-        if line.trim_start().starts_with("```") {
-            fenced = !fenced;
-            continue;
-        }
+    for (_, line) in unfenced(text) {
         let Some(h) = line.strip_prefix('#') else {
             continue;
         };
-        if fenced {
-            continue;
-        }
         let title = h.trim_start_matches('#');
         if !title.starts_with(' ') {
             continue;
@@ -219,18 +228,7 @@ fn every_link_of_the_readme_and_docs_resolves() {
 #[test]
 fn every_docs_section_the_sources_cite_exists() {
     let root = root();
-    let mut files = Vec::new();
-    let mut dirs = vec![root.join("src"), root.join("scripts"), root.join("benches")];
-    while let Some(d) = dirs.pop() {
-        for e in std::fs::read_dir(&d).expect("a source folder") {
-            let p = e.expect("an entry").path();
-            if p.is_dir() {
-                dirs.push(p);
-            } else {
-                files.push(p);
-            }
-        }
-    }
+    let mut files = files_under(&[root.join("src"), root.join("scripts"), root.join("benches")]);
     files.extend(markdown_files(&root));
     let mut bad = Vec::new();
     let mut cites = 0;

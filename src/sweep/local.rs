@@ -82,9 +82,8 @@ pub struct StopSweep {
 impl StopSweep {
     /// Listens for the signals on a thread of its own.
     pub fn on_signals() -> Result<Arc<StopSweep>> {
-        use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};
         let stop = Arc::new(StopSweep::default());
-        let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGUSR1])
+        let mut signals = signal_hook::iterator::Signals::new(crate::train::STOP_SIGNALS)
             .map_err(|e| Error::Report(format!("cannot listen for signals: {e}")))?;
         let s = Arc::clone(&stop);
         std::thread::spawn(move || {

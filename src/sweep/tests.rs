@@ -298,17 +298,11 @@ fn a_slurm_task_renames_itself_logs_each_attempt_and_restarts_a_run_without_chec
     let bin = root.join("bin");
     std::fs::create_dir_all(&bin).unwrap();
     let calls = root.join("scontrol-calls");
-    let fake = bin.join("scontrol");
-    std::fs::write(
-        &fake,
-        format!("#!/bin/bash\necho \"$*\" >> {}\n", calls.display()),
-    )
-    .unwrap();
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
-    }
+    let fake = stand_in(
+        &bin,
+        "scontrol",
+        &format!("echo \"$*\" >> {}", calls.display()),
+    );
     let j = &s.grid()[1];
     let d = j.dir.display().to_string();
     // The task died before its first checkpoint: its folder holds only config.toml.
@@ -474,19 +468,14 @@ fn a_stopped_array_task_requeues_itself() {
     let bin = root.join("bin");
     std::fs::create_dir_all(&bin).unwrap();
     let calls = root.join("scontrol-calls");
-    let script = |name: &str, body: &str| {
-        let p = bin.join(name);
-        std::fs::write(&p, format!("#!/bin/bash\n{body}\n")).unwrap();
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::PermissionsExt;
-            std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
-        }
-        p
-    };
-    script("scontrol", &format!("echo \"$*\" >> {}", calls.display()));
+    stand_in(
+        &bin,
+        "scontrol",
+        &format!("echo \"$*\" >> {}", calls.display()),
+    );
     // A stand-in train that stops cleanly on SIGTERM, as train does, after its step.
-    let train = script(
+    let train = stand_in(
+        &bin,
         "train",
         "trap 'echo got TERM; exit 75' TERM\nwhile true; do sleep 0.05; done",
     );
@@ -525,4 +514,16 @@ fn a_stopped_array_task_requeues_itself() {
     assert!(log.contains("requeueing 777_0 to resume"), "{log}");
     let calls = std::fs::read_to_string(&calls).unwrap();
     assert!(calls.lines().any(|l| l == "requeue 777_0"), "{calls}");
+}
+
+/// An executable bash script `bin/NAME` running `body`: a stand-in for a command.
+fn stand_in(bin: &Path, name: &str, body: &str) -> std::path::PathBuf {
+    let p = bin.join(name);
+    std::fs::write(&p, format!("#!/bin/bash\n{body}\n")).unwrap();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+    }
+    p
 }

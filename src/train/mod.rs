@@ -41,6 +41,9 @@ pub use video::*;
 /// EX_TEMPFAIL of sysexits.h; README, "Stop and resume", and docs/cli.md.
 pub const STOPPED_EXIT: i32 = 75;
 
+/// The signals that ask `train` (and a local sweep) for a clean stop.
+pub const STOP_SIGNALS: [i32; 3] = [libc::SIGINT, libc::SIGTERM, libc::SIGUSR1];
+
 /// How `train` runs.
 #[derive(Clone, Debug, Default)]
 pub struct TrainOptions {

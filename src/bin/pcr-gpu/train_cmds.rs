@@ -96,21 +96,16 @@ pub(super) fn train_cmd(adapter: Option<&str>, a: &TrainArgs) -> Result<()> {
         );
         use std::io::Write as _;
         let _ = std::io::stdout().flush();
-        std::process::exit(STOPPED_EXIT);
+        std::process::exit(pcr_gpu::train::STOPPED_EXIT);
     }
     Ok(())
 }
 
-/// `pcr-gpu train`'s exit status after a clean stop: stopped, resumable (EX_TEMPFAIL, "try
-/// again"), distinct from 0 (finished) and 1 (failed); `sweep` and the Slurm script read it.
-pub(super) const STOPPED_EXIT: i32 = pcr_gpu::train::STOPPED_EXIT;
-
 /// SIGINT, SIGTERM and SIGUSR1 ask for a clean stop (the flag); the same signal a second time
 /// ends the process at once, with 128 + the signal's number, as an unhandled one would.
 fn stop_on_signals() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
-    use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    for sig in [SIGINT, SIGTERM, SIGUSR1] {
+    for sig in pcr_gpu::train::STOP_SIGNALS {
         // Registered first, so it sees the flag as the earlier signal left it.
         signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, stop.clone())?;
         signal_hook::flag::register(sig, stop.clone())?;
