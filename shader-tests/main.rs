@@ -325,13 +325,22 @@ fn tint_compiles_every_module_pcr_gpu_shaders_writes() {
     let mut failures = Vec::new();
     for f in files {
         // One process per file: one process over every file hung here.
-        let o = Command::new("timeout")
-            .args(["120", "node"])
-            .arg(root.join("scripts/tint-check.mjs"))
-            .arg(out.join(f))
-            .env("TINT_DIR", &tint)
-            .output()
-            .unwrap();
+        let check = || {
+            Command::new("timeout")
+                .args(["120", "node"])
+                .arg(root.join("scripts/tint-check.mjs"))
+                .arg(out.join(f))
+                .env("TINT_DIR", &tint)
+                .output()
+                .unwrap()
+        };
+        let mut o = check();
+        // node has died from a signal with nothing said, once in a loaded CI run (matmul.wgsl,
+        // which passed before and after): a crash, not a verdict, so it gets one more try. A
+        // refusal exits with a code and its message, and is never retried.
+        if o.status.code().is_none() && o.stdout.is_empty() {
+            o = check();
+        }
         let said =
             String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
         if !o.status.success() || !said.starts_with(&format!("PASS {f}")) {
