@@ -9,6 +9,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod env;
 pub mod error;
+pub mod fingerprint;
 pub mod media;
 pub mod metrics;
 pub mod nn;

@@ -565,3 +565,95 @@ fn bench_env_gives_the_median_of_its_trials() {
     }
     fails(&["bench", "env", "--trials", "0"], &["--trials"]);
 }
+
+#[test]
+fn fingerprint_repeats_across_processes_and_against_names_what_differs() {
+    let dir = tmp("fingerprint");
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |args: &[&str]| bin().arg("fingerprint").args(args).output().unwrap();
+    let json = |o: &std::process::Output| -> serde_json::Value {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    // The update digests cost seconds (each agent's orthogonal initialisation): asked once.
+    let a = json(&run(&[
+        "--parts",
+        "libm,matmul,physics,update",
+        "--batch",
+        "2",
+        "--json",
+    ]));
+    let b = json(&run(&["--parts", "libm,matmul,physics", "--json"]));
+    assert_eq!(a["host"], b["host"]);
+    let (da, db) = (
+        a["digests"].as_object().unwrap(),
+        b["digests"].as_object().unwrap(),
+    );
+    assert_eq!(da.len(), db.len() + pcr_gpu::config::Variant::all().len());
+    for (k, v) in db {
+        assert_eq!(da[k], *v, "{k}: two processes, two digests");
+    }
+    // The command prints what the library computes, for every part asked and no other.
+    let d = a["digests"].as_object().unwrap();
+    for (k, v) in pcr_gpu::fingerprint::libm_digests()
+        .into_iter()
+        .chain(pcr_gpu::fingerprint::matmul_digests())
+    {
+        assert_eq!(d[&k], v, "{k}");
+    }
+    assert!(d.contains_key("physics.cheetah-run") && d.contains_key("update.drq.b2"));
+    assert!(!d.keys().any(|k| k.starts_with("render.")), "{d:?}");
+    assert_eq!(
+        a["host"],
+        serde_json::to_value(pcr_gpu::fingerprint::Host::detect()).unwrap()
+    );
+    let saved = dir.join("here.json");
+    std::fs::write(&saved, serde_json::to_string(&a).unwrap()).unwrap();
+    let same = run(&["--parts", "libm", "--against", saved.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&same.stdout).to_string();
+    assert!(same.status.success(), "{text}");
+    assert!(text.contains("15 of 15 digests agree"), "{text}");
+    // One digest changed: that line says so, and the exit is 1.
+    let mut other = a.clone();
+    other["digests"]["libm.f32.tanh"] = "0000000000000000".into();
+    other["host"]["libc"] = "glibc 0.0".into();
+    std::fs::write(&saved, serde_json::to_string(&other).unwrap()).unwrap();
+    let differs = run(&["--parts", "libm", "--against", saved.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&differs.stdout).to_string();
+    assert_eq!(differs.status.code(), Some(1), "{text}");
+    let flagged: Vec<&str> = text.lines().filter(|l| l.contains("DIFFERS")).collect();
+    assert_eq!(flagged.len(), 1, "{text}");
+    assert!(flagged[0].starts_with("libm.f32.tanh"), "{text}");
+    assert!(
+        text.contains("host libc") && text.contains("14 of 15"),
+        "{text}"
+    );
+    // Bad input: one line naming the fix.
+    fails(
+        &["fingerprint", "--parts", "libm,gemv"],
+        &["unknown part", "matmul"],
+    );
+    let missing = dir.join("missing.json");
+    fails(
+        &[
+            "fingerprint",
+            "--parts",
+            "libm",
+            "--against",
+            missing.to_str().unwrap(),
+        ],
+        &["reading --against"],
+    );
+    std::fs::write(&saved, "{\"a\": 1}").unwrap();
+    fails(
+        &[
+            "fingerprint",
+            "--parts",
+            "libm",
+            "--against",
+            saved.to_str().unwrap(),
+        ],
+        &["not a fingerprint", "--json"],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -126,6 +126,28 @@ fn resume_case_on<B: pcr_gpu::backend::Ops>(
     for (i, (x, y)) in a.iter().zip(&b).enumerate() {
         assert_eq!(x, y, "{variant} {obs}: metrics line {i}");
     }
+    // hosts.jsonl: one line per process, at the env step it began from, naming this machine.
+    let hosts = |d: &std::path::Path| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(d.join(pcr_gpu::fingerprint::RUN_HOSTS_FILE))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let (hw, hc) = (hosts(&whole), hosts(&cut));
+    assert_eq!(hw.len(), 1, "{hw:?}");
+    assert_eq!(hc.len(), 2, "{hc:?}");
+    let resumed_at = hc[1]["env_step"].as_u64().unwrap();
+    assert!(hw[0]["env_step"] == 0 && hc[0]["env_step"] == 0);
+    assert!(
+        resumed_at > 0 && resumed_at <= stop,
+        "resumed at {resumed_at}"
+    );
+    let here = serde_json::to_value(pcr_gpu::fingerprint::Host::detect()).unwrap();
+    for h in hw.iter().chain(&hc) {
+        assert_eq!(h["host"], here);
+        assert_eq!(h["digests"], hw[0]["digests"]);
+    }
     // The final checkpoints hold the same parameters, bit for bit.
     let ca = checkpoint::Checkpoint::load(&checkpoint::latest(&whole).unwrap().unwrap()).unwrap();
     let cb = checkpoint::Checkpoint::load(&checkpoint::latest(&cut).unwrap().unwrap()).unwrap();

@@ -266,6 +266,8 @@ impl<'a, B: Ops> Trainer<'a, B> {
         } else {
             metrics
         };
+        // Which machine ran each stretch of the run (a resume may move it): docs/reproducibility.md.
+        crate::fingerprint::append_host_line(out, c.env_step)?;
         let bar = Progress::new(opts.progress, cfg, &c);
         Ok(Trainer {
             b,

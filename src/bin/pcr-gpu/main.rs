@@ -103,6 +103,28 @@ enum Cmd {
         #[arg(long)]
         out: std::path::PathBuf,
     },
+    /// What this machine is (CPU, caches, C library, MuJoCo) and a digest of each part of the
+    /// computation on fixed inputs (float functions, matrix products, physics, rendering, each
+    /// variant's update): where two machines' digests differ, their runs part (docs/reproducibility.md).
+    Fingerprint {
+        /// Only these parts (default: all): libm, matmul, physics, render, update.
+        #[arg(long, value_delimiter = ',')]
+        parts: Vec<String>,
+        /// The backend of the update digests.
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: BackendKind,
+        /// Batch of the update digests (the runs' 128 by default).
+        #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(2..=4096))]
+        batch: u32,
+        /// The fingerprint as one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+        /// Compare with a fingerprint saved with --json (e.g. docs/results/fingerprint-zen5.json):
+        /// each shared digest same or different, and the host facts that differ; exits 1 when a
+        /// digest differs.
+        #[arg(long)]
+        against: Option<std::path::PathBuf>,
+    },
     /// One update of a small agent of a variant, with its batch, noise and state before and after,
     /// for an independent implementation to repeat (scripts/torch-parity):
     /// OUT/checkpoints/parity.safetensors.
@@ -169,6 +191,20 @@ fn main() {
         },
         Cmd::Report { runs, out, gifs } => report_cmd(runs, out, *gifs),
         Cmd::Sweep(a) => sweep_cmd(a),
+        Cmd::Fingerprint {
+            parts,
+            backend,
+            batch,
+            json,
+            against,
+        } => fingerprint_cmd(
+            cli.adapter.as_deref(),
+            parts,
+            *backend,
+            *batch as usize,
+            *json,
+            against.as_deref(),
+        ),
         Cmd::ParityExport {
             variant,
             backend,
@@ -198,5 +234,88 @@ fn parity_export(
     let v: pcr_gpu::config::Variant = variant.parse()?;
     let path = on_backend!(backend_kind(backend), adapter, on(v, out))?;
     println!("{}", path.display());
+    Ok(())
+}
+
+/// `fingerprint`: text or JSON on stdout; with `against`, the comparison (exit 1 on a difference).
+fn fingerprint_cmd(
+    adapter: Option<&str>,
+    parts: &[String],
+    backend: BackendKind,
+    batch: usize,
+    json: bool,
+    against: Option<&std::path::Path>,
+) -> Result<()> {
+    use pcr_gpu::fingerprint::{compare, fingerprint, Fingerprint, PARTS};
+    let theirs: Option<Fingerprint> = match against {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("reading --against {}", p.display()))?;
+            Some(serde_json::from_str(&text).with_context(|| {
+                format!(
+                    "{}: not a fingerprint (write one with pcr-gpu fingerprint --json)",
+                    p.display()
+                )
+            })?)
+        }
+        None => None,
+    };
+    let parts: Vec<String> = if parts.is_empty() {
+        PARTS.iter().map(|p| p.to_string()).collect()
+    } else {
+        parts.to_vec()
+    };
+    // The update digests need a backend; the others run on the CPU whatever it is.
+    let needs_backend = parts.iter().any(|p| p == "update");
+    let fp = if needs_backend {
+        fn on<B: pcr_gpu::backend::Ops>(
+            b: &mut B,
+            parts: &[String],
+            batch: usize,
+        ) -> pcr_gpu::Result<Fingerprint> {
+            fingerprint(b, parts, batch)
+        }
+        on_backend!(backend_kind(backend), adapter, on(&parts, batch))?
+    } else {
+        fingerprint(&mut CpuBackend::new(), &parts, batch)?
+    };
+    if json {
+        println!("{}", serde_json::to_string_pretty(&fp)?);
+    } else if theirs.is_none() {
+        let h = serde_json::to_value(&fp.host)?;
+        for (k, v) in h.as_object().expect("an object") {
+            println!("{k:<14} {v}");
+        }
+        for (k, v) in &fp.digests {
+            println!("{k:<40} {}", v.as_str().unwrap_or_default());
+        }
+    }
+    let Some(theirs) = theirs else {
+        return Ok(());
+    };
+    let (host, same) = compare(&fp, &theirs);
+    let out = |line: String| {
+        if json {
+            eprintln!("{line}")
+        } else {
+            println!("{line}")
+        }
+    };
+    for (k, ours, other) in &host {
+        out(format!("host {k:<14} here {ours}, there {other}"));
+    }
+    for (k, eq) in &same {
+        out(format!("{k:<40} {}", if *eq { "same" } else { "DIFFERS" }));
+    }
+    let differ = same.iter().filter(|(_, eq)| !eq).count();
+    out(format!(
+        "{} of {} digests agree with {}",
+        same.len() - differ,
+        same.len(),
+        against.expect("compared").display()
+    ));
+    if differ > 0 {
+        std::process::exit(1);
+    }
     Ok(())
 }
