@@ -4,7 +4,7 @@
 //!
 //! A digest is CRC-64/XZ over the little-endian bytes of a part's outputs: equal digests mean
 //! equal bits (up to a 2^-64 chance), and one differing part names where two runs will part.
-use crate::agent::Agent;
+use crate::agent::{Agent, Frame};
 use crate::backend::cpu::linear::matmul;
 use crate::backend::{MatmulShape, Ops};
 use crate::config::Variant;
@@ -413,11 +413,16 @@ pub fn render_digests() -> Result<Vec<(String, String)>> {
 }
 
 /// Two complete updates of each variant's agent at the runs' shapes (batch `batch`, 64-pixel
-/// encoder input, one action) on a replay of random frames: the parameters of every network after.
+/// encoder input, one action) on a replay of random frames: the parameters of every network after
+/// (`update.V.bB`), and then its deterministic and sampled action for one fixed observation (`act.V`).
 pub fn update_digests<B: Ops>(b: &mut B, batch: usize) -> Result<Vec<(String, String)>> {
     let mut out = Vec::new();
     for &v in Variant::all() {
         let cfg = crate::bench_update::bench_config(v, batch, 64, 1)?;
+        let render = match cfg.obs {
+            crate::agent::ObsSpec::Pixels { image, .. } => image,
+            crate::agent::ObsSpec::State { .. } => unreachable!("a pixel agent"),
+        };
         let replay = crate::bench_update::random_replay(b, &cfg, 2 * batch, 7)?;
         let mut agent = Agent::new(b, cfg)?;
         for step in 0..2 {
@@ -428,6 +433,13 @@ pub fn update_digests<B: Ops>(b: &mut B, batch: usize) -> Result<Vec<(String, St
             params.extend(b.read(set.params.view())?);
         }
         out.push((format!("update.{}.b{batch}", v.name()), digest_f32(&params)));
+        // Acting is a batch of one: other matmul paths than the update's.
+        let obs: Vec<u8> = (0..agent.cfg.obs.stack() * 3 * render * render)
+            .map(|i| (i * 7 % 251) as u8)
+            .collect();
+        let mut acts = agent.act(b, Frame::Pixels(&obs), true, 0)?;
+        acts.extend(agent.act(b, Frame::Pixels(&obs), false, 1)?);
+        out.push((format!("act.{}", v.name()), digest_f32(&acts)));
     }
     Ok(out)
 }

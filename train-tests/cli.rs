@@ -589,7 +589,10 @@ fn fingerprint_repeats_across_processes_and_against_names_what_differs() {
         a["digests"].as_object().unwrap(),
         b["digests"].as_object().unwrap(),
     );
-    assert_eq!(da.len(), db.len() + pcr_gpu::config::Variant::all().len());
+    assert_eq!(
+        da.len(),
+        db.len() + 2 * pcr_gpu::config::Variant::all().len()
+    );
     for (k, v) in db {
         assert_eq!(da[k], *v, "{k}: two processes, two digests");
     }

@@ -61,32 +61,71 @@ pub trait Scalar:
             rs: rsc,
             cs: csc,
         } = c;
-        // The crate's convention is `dst = alpha dst + beta lhs rhs`, hence the swap.
-        gemm::gemm(
-            m,
-            n,
-            k,
-            c,
-            csc,
-            rsc,
-            beta != Self::zero(),
-            a,
-            csa,
-            rsa,
-            b,
-            csb,
-            rsb,
-            beta,
-            alpha,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        )
+        // The crate cuts the depth into blocks sized from the L1 cache and its kernel's tile, and
+        // each output's sum rounds with that cut: its AVX2 kernel takes 1024 deep on a 48 KiB
+        // L1, where every other kernel and cache take 512 (docs/reproducibility.md). So the depth
+        // is cut here as the crate cuts it at 512, and each call stays within one of its blocks.
+        // Its matrix-vector and dot-product kernels (a side of 1, or m n <= 256 on operands
+        // contiguous in depth) do not block the depth: they get it whole.
+        let unblocked = m <= 1 || n <= 1 || (csa == 1 && rsb == 1 && m * n <= 256);
+        let blocks = if unblocked {
+            vec![k]
+        } else {
+            depth_blocks(m, n, k)
+        };
+        let mut k0 = 0;
+        for kb in blocks {
+            // The crate's convention is `dst = alpha dst + beta lhs rhs`, hence the swap; blocks
+            // after the first add to what the ones before left.
+            gemm::gemm(
+                m,
+                n,
+                kb,
+                c,
+                csc,
+                rsc,
+                k0 > 0 || beta != Self::zero(),
+                a.offset(k0 as isize * csa),
+                csa,
+                rsa,
+                b.offset(k0 as isize * rsb),
+                csb,
+                rsb,
+                if k0 > 0 { Self::one() } else { beta },
+                alpha,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            );
+            k0 += kb;
+        }
     }
     fn lit(x: f64) -> Self {
         Self::from_f64(x).unwrap()
     }
+}
+
+/// The depths the `gemm` crate (0.19) blocks a product of depth `k` into with a 512 cap: from the
+/// start in blocks of 512 when m and n are both at most 64, else `ceil(k / 512)` equal blocks.
+pub fn depth_blocks(m: usize, n: usize, k: usize) -> Vec<usize> {
+    const KC: usize = 512;
+    if k <= KC {
+        return vec![k];
+    }
+    if m <= 64 && n <= 64 {
+        let mut v = vec![KC; k / KC];
+        if !k.is_multiple_of(KC) {
+            v.push(k % KC);
+        }
+        return v;
+    }
+    let per = k.div_ceil(k.div_ceil(KC));
+    let mut v = vec![per; k / per];
+    if !k.is_multiple_of(per) {
+        v.push(k % per);
+    }
+    v
 }
 
 // The `gemm` crate takes exactly these two (it panics on other types).
@@ -343,5 +382,28 @@ impl Backend for CpuBackend {
 
     fn sync(&mut self) -> Result<()> {
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::depth_blocks;
+
+    #[test]
+    fn depth_blocks_cut_as_the_gemm_crate_does_at_512() {
+        assert_eq!(depth_blocks(128, 50, 512), vec![512]);
+        assert_eq!(depth_blocks(8, 8, 100), vec![100]);
+        // Both sides at most 64: blocks of 512 from the start.
+        assert_eq!(depth_blocks(32, 64, 1100), vec![512, 512, 76]);
+        assert_eq!(depth_blocks(32, 64, 2048), vec![512; 4]);
+        // Otherwise ceil(k / 512) blocks of ceil(k / that), the rest last: the encoder fc's
+        // 20000 deep in 8 parts of 2512 is 5 blocks of 503 and one of 500.
+        assert_eq!(depth_blocks(128, 128, 1100), vec![367, 367, 366]);
+        assert_eq!(depth_blocks(128, 50, 2512), vec![503, 503, 503, 503, 500]);
+        for (m, n, k) in [(65, 1, 5000), (3, 200, 513), (128, 50, 20000)] {
+            let b = depth_blocks(m, n, k);
+            assert_eq!(b.iter().sum::<usize>(), k);
+            assert!(b.iter().all(|&x| x > 0 && x <= 512), "{b:?}");
+        }
     }
 }
