@@ -474,14 +474,26 @@ pub const RUN_HOSTS_FILE: &str = "hosts.jsonl";
 
 /// Appends to `run/hosts.jsonl` the line of a start or resume at `env_step`: the time, this host,
 /// and its libm and matmul digests (a tenth of a second; the others cost seconds). One `write`
-/// of a whole line in append mode, so a crash leaves the earlier lines whole.
-pub fn append_host_line(run: &std::path::Path, env_step: u64) -> Result<()> {
+/// of a whole line in append mode, so a crash leaves the earlier lines whole. Returns the digests
+/// in which this machine differs from the one that wrote the line before (none on a start).
+pub fn append_host_line(run: &std::path::Path, env_step: u64) -> Result<Vec<String>> {
     use std::io::Write as _;
     let digests: serde_json::Map<_, _> = libm_digests()
         .into_iter()
         .chain(matmul_digests())
         .map(|(k, v)| (k, v.into()))
         .collect();
+    let path = run.join(RUN_HOSTS_FILE);
+    let before: Option<serde_json::Value> = std::fs::read_to_string(&path)
+        .ok()
+        .and_then(|t| t.lines().rev().find_map(|l| serde_json::from_str(l).ok()));
+    let changed = before.map_or_else(Vec::new, |b| {
+        digests
+            .iter()
+            .filter(|(k, v)| b["digests"].get(k.as_str()).is_some_and(|w| w != *v))
+            .map(|(k, _)| k.clone())
+            .collect()
+    });
     let unix_s = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
@@ -491,14 +503,14 @@ pub fn append_host_line(run: &std::path::Path, env_step: u64) -> Result<()> {
         "host": Host::detect(),
         "digests": digests,
     });
-    let path = run.join(RUN_HOSTS_FILE);
     let fail = |e: std::io::Error| Error::Train(format!("{}: {e}", path.display()));
     let mut f = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(&path)
         .map_err(fail)?;
-    f.write_all(format!("{line}\n").as_bytes()).map_err(fail)
+    f.write_all(format!("{line}\n").as_bytes()).map_err(fail)?;
+    Ok(changed)
 }
 
 /// A host fact that differs: its name, ours, theirs (as JSON).
@@ -563,6 +575,34 @@ mod tests {
             "{:?}",
             h.caches
         );
+    }
+
+    #[test]
+    fn a_resume_on_a_machine_that_computes_otherwise_is_named() {
+        let dir = crate::test_dirs::tmp_dir("hosts-line");
+        std::fs::create_dir_all(&dir).unwrap();
+        assert!(append_host_line(&dir, 0).unwrap().is_empty());
+        // The same machine again: nothing to say.
+        assert!(append_host_line(&dir, 10).unwrap().is_empty());
+        // As if the last stretch ran where tanh rounds otherwise.
+        let path = dir.join(RUN_HOSTS_FILE);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let mut last: serde_json::Value =
+            serde_json::from_str(text.lines().last().unwrap()).unwrap();
+        last["digests"]["libm.f32.tanh"] = "0".into();
+        std::fs::write(&path, format!("{text}{last}\n")).unwrap();
+        assert_eq!(append_host_line(&dir, 20).unwrap(), vec!["libm.f32.tanh"]);
+        let lines: Vec<serde_json::Value> = std::fs::read_to_string(&path)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        let steps: Vec<u64> = lines
+            .iter()
+            .map(|l| l["env_step"].as_u64().unwrap())
+            .collect();
+        assert_eq!(steps, [0, 10, 10, 20]);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

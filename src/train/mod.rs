@@ -267,7 +267,14 @@ impl<'a, B: Ops> Trainer<'a, B> {
             metrics
         };
         // Which machine ran each stretch of the run (a resume may move it): docs/reproducibility.md.
-        crate::fingerprint::append_host_line(out, c.env_step)?;
+        let changed = crate::fingerprint::append_host_line(out, c.env_step)?;
+        if !changed.is_empty() {
+            eprintln!(
+                "warning: {}: this machine computes {} otherwise than the one that ran the run so far; the run goes on, but no one machine will repeat it (docs/reproducibility.md)",
+                out.display(),
+                changed.join(", ")
+            );
+        }
         let bar = Progress::new(opts.progress, cfg, &c);
         Ok(Trainer {
             b,
