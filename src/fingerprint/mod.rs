@@ -343,6 +343,24 @@ mod tests {
         assert_eq!(matmul_digests(), matmul_digests());
     }
 
+    /// The reference machine's matmul bits (docs/results/fingerprint-zen5.json, AVX-512), which
+    /// any CPU with the same products must give: its blocked kernels at any L1, its lane-summing
+    /// ones summed in their AVX-512 order (docs/reproducibility.md).
+    #[test]
+    fn matmul_digests_equal_the_reference_machines() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/docs/results/fingerprint-zen5.json"
+        );
+        let fp: Fingerprint =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let ours = matmul_digests();
+        assert!(!ours.is_empty());
+        for (k, v) in ours {
+            assert_eq!(fp.digests[&k], v, "{k}");
+        }
+    }
+
     #[test]
     fn host_facts_are_read() {
         let h = Host::detect();

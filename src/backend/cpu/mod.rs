@@ -2,6 +2,7 @@
 //! (f32 for the backend, f64 for finite-difference tests); `CpuBackend` runs them at once on its
 //! buffers.
 pub mod conv;
+mod dot;
 pub mod linear;
 pub mod loss;
 pub mod nn;
@@ -31,7 +32,8 @@ pub trait Scalar:
     + 'static
 {
     /// `c = alpha * a b + beta * c` on strided matrices, on the calling thread (the `gemm` crate,
-    /// AVX-512 where the CPU has it). Callers split work across cores themselves: they know the
+    /// AVX-512 where the CPU has it; its lane-summing kernels' products summed in their AVX-512
+    /// order on any CPU, `dot.rs`). Callers split work across cores themselves: they know the
     /// shapes, and a fixed split keeps results independent of timing. `beta == 0` ignores `c`.
     /// # Safety
     /// The pointers and strides must describe valid `m x k`, `k x n` and `m x n` matrices, `c` not
@@ -44,6 +46,9 @@ pub trait Scalar:
         beta: Self,
         c: Strided<*mut Self>,
     ) {
+        if dot::lane_free((m, k, n), alpha, a, b, beta, c) {
+            return;
+        }
         let (
             Strided {
                 ptr: a,
