@@ -82,50 +82,48 @@ unsafe fn gemv_dot<T: Scalar>(a: *const T, b: *const T, k: usize) -> T {
     s
 }
 
+/// One product's arguments, as [`Scalar::gemm`] takes them.
+#[derive(Clone, Copy)]
+pub struct Product<T> {
+    pub shape: (usize, usize, usize),
+    pub alpha: T,
+    pub a: Strided<*const T>,
+    pub b: Strided<*const T>,
+    pub beta: T,
+    pub c: Strided<*mut T>,
+}
+
 /// `c = alpha a b + beta c` (as [`Scalar::gemm`]) when the crate would take a lane-summing kernel:
 /// both operands contiguous in depth and either m n <= 256 (its dot-product kernel) or, deeper
 /// than 2, a side of 1 (its matrix-vector kernel). Returns false, doing nothing, otherwise.
 ///
 /// # Safety
 /// As [`Scalar::gemm`].
-pub unsafe fn lane_free<T: Scalar>(
-    (m, k, n): (usize, usize, usize),
-    alpha: T,
-    a: Strided<*const T>,
-    b: Strided<*const T>,
-    beta: T,
-    c: Strided<*mut T>,
-) -> bool {
+pub unsafe fn lane_free<T: Scalar>(p: Product<T>) -> bool {
     #[cfg(target_arch = "x86_64")]
     if is_x86_feature_detected!("fma") {
-        return lane_free_fma((m, k, n), alpha, a, b, beta, c);
+        return lane_free_fma(p);
     }
-    lane_free_body((m, k, n), alpha, a, b, beta, c)
+    lane_free_body(p)
 }
 
 /// [`lane_free_body`] compiled with hardware FMA (the same bits as a library `fma`, faster).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "fma")]
-unsafe fn lane_free_fma<T: Scalar>(
-    shape: (usize, usize, usize),
-    alpha: T,
-    a: Strided<*const T>,
-    b: Strided<*const T>,
-    beta: T,
-    c: Strided<*mut T>,
-) -> bool {
-    lane_free_body(shape, alpha, a, b, beta, c)
+unsafe fn lane_free_fma<T: Scalar>(p: Product<T>) -> bool {
+    lane_free_body(p)
 }
 
 #[inline(always)]
-unsafe fn lane_free_body<T: Scalar>(
-    (m, k, n): (usize, usize, usize),
-    alpha: T,
-    a: Strided<*const T>,
-    b: Strided<*const T>,
-    beta: T,
-    c: Strided<*mut T>,
-) -> bool {
+unsafe fn lane_free_body<T: Scalar>(p: Product<T>) -> bool {
+    let Product {
+        shape: (m, k, n),
+        alpha,
+        a,
+        b,
+        beta,
+        c,
+    } = p;
     if m == 0 || n == 0 || k == 0 || a.cs != 1 || b.rs != 1 {
         return false;
     }
@@ -188,14 +186,14 @@ mod tests {
         let mut c = c0.clone();
         // SAFETY: the strides describe the buffers above.
         let done = unsafe {
-            lane_free(
-                (m, k, n),
-                1.0,
-                s(a.as_ptr(), k as isize, 1),
-                s(b.as_ptr(), 1, k as isize),
+            lane_free(Product {
+                shape: (m, k, n),
+                alpha: 1.0,
+                a: s(a.as_ptr(), k as isize, 1),
+                b: s(b.as_ptr(), 1, k as isize),
                 beta,
-                s(c.as_mut_ptr(), n as isize, 1),
-            )
+                c: s(c.as_mut_ptr(), n as isize, 1),
+            })
         };
         let want = (0..m * n)
             .map(|ij| {
@@ -247,14 +245,14 @@ mod tests {
                 let (mut ours, mut crates) = (c0.clone(), c0);
                 // SAFETY: the strides describe the buffers above.
                 unsafe {
-                    assert!(lane_free(
-                        (m, k, n),
-                        1.0,
-                        s(a.as_ptr(), k as isize, 1),
-                        s(b.as_ptr(), 1, k as isize),
+                    assert!(lane_free(Product {
+                        shape: (m, k, n),
+                        alpha: 1.0,
+                        a: s(a.as_ptr(), k as isize, 1),
+                        b: s(b.as_ptr(), 1, k as isize),
                         beta,
-                        s(ours.as_mut_ptr(), n as isize, 1),
-                    ));
+                        c: s(ours.as_mut_ptr(), n as isize, 1),
+                    }));
                     gemm::gemm(
                         m,
                         n,

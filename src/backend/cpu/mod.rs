@@ -46,7 +46,15 @@ pub trait Scalar:
         beta: Self,
         c: Strided<*mut Self>,
     ) {
-        if dot::lane_free((m, k, n), alpha, a, b, beta, c) {
+        let p = dot::Product {
+            shape: (m, k, n),
+            alpha,
+            a,
+            b,
+            beta,
+            c,
+        };
+        if dot::lane_free(p) {
             return;
         }
         let (
