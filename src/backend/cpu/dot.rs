@@ -176,16 +176,11 @@ mod tests {
         Strided { ptr, rs, cs }
     }
 
-    /// `c = a b + beta c` through [`lane_free`], or None where it passes the product on.
-    fn product(m: usize, k: usize, n: usize, beta: f32, seed: u64) -> Option<(Vec<f32>, Vec<f64>)> {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-        let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-1.0..1.0)).collect();
-        // b is k x n stored contiguous in depth (column j at j k): both operands dot-product ready.
-        let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let c0: Vec<f32> = (0..m * n).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let mut c = c0.clone();
-        // SAFETY: the strides describe the buffers above.
-        let done = unsafe {
+    /// [`lane_free`] on row-major `a` (m x k), `b` stored contiguous in depth (column j at j k)
+    /// and row-major `c`, with alpha 1.
+    fn ours(m: usize, k: usize, n: usize, beta: f32, a: &[f32], b: &[f32], c: &mut [f32]) -> bool {
+        // SAFETY: the strides describe the buffers, which the callers size m k, k n and m n.
+        unsafe {
             lane_free(Product {
                 shape: (m, k, n),
                 alpha: 1.0,
@@ -194,7 +189,18 @@ mod tests {
                 beta,
                 c: s(c.as_mut_ptr(), n as isize, 1),
             })
-        };
+        }
+    }
+
+    /// `c = a b + beta c` through [`lane_free`], or None where it passes the product on.
+    fn product(m: usize, k: usize, n: usize, beta: f32, seed: u64) -> Option<(Vec<f32>, Vec<f64>)> {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-1.0..1.0)).collect();
+        // b is k x n stored contiguous in depth (column j at j k): both operands dot-product ready.
+        let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let c0: Vec<f32> = (0..m * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut c = c0.clone();
+        let done = ours(m, k, n, beta, &a, &b, &mut c);
         let want = (0..m * n)
             .map(|ij| {
                 let (i, j) = (ij / n, ij % n);
@@ -242,17 +248,10 @@ mod tests {
                 let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-1.0..1.0)).collect();
                 let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-1.0..1.0)).collect();
                 let c0: Vec<f32> = (0..m * n).map(|_| rng.random_range(-1.0..1.0)).collect();
-                let (mut ours, mut crates) = (c0.clone(), c0);
+                let (mut mine, mut crates) = (c0.clone(), c0);
+                assert!(ours(m, k, n, beta, &a, &b, &mut mine));
                 // SAFETY: the strides describe the buffers above.
                 unsafe {
-                    assert!(lane_free(Product {
-                        shape: (m, k, n),
-                        alpha: 1.0,
-                        a: s(a.as_ptr(), k as isize, 1),
-                        b: s(b.as_ptr(), 1, k as isize),
-                        beta,
-                        c: s(ours.as_mut_ptr(), n as isize, 1),
-                    }));
                     gemm::gemm(
                         m,
                         n,
@@ -276,7 +275,7 @@ mod tests {
                     );
                 }
                 let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&ours), bits(&crates), "{m}x{k}x{n}");
+                assert_eq!(bits(&mine), bits(&crates), "{m}x{k}x{n}");
             }
         }
     }

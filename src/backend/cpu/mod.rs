@@ -78,10 +78,9 @@ pub trait Scalar:
         // each output's sum rounds with that cut: its AVX2 kernel takes 1024 deep on a 48 KiB
         // L1, where every other kernel and cache take 512 (docs/reproducibility.md). So the depth
         // is cut here as the crate cuts it at 512, and each call stays within one of its blocks.
-        // Its matrix-vector and dot-product kernels (a side of 1, or m n <= 256 on operands
-        // contiguous in depth) do not block the depth: they get it whole.
-        let unblocked = m <= 1 || n <= 1 || (csa == 1 && rsb == 1 && m * n <= 256);
-        let blocks = if unblocked {
+        // Its matrix-vector kernels (a side of 1) do not block the depth: they get it whole.
+        // (Its dot-product ones never get here: `dot::lane_free` took those products.)
+        let blocks = if m <= 1 || n <= 1 {
             vec![k]
         } else {
             depth_blocks(m, n, k)
