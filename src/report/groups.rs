@@ -16,10 +16,7 @@ pub fn mean_std(xs: &[f64]) -> Option<Stat> {
     }
     let n = xs.len();
     let mean = super::stats::mean(xs);
-    let std = (n > 1).then(|| {
-        let ss: f64 = xs.iter().map(|x| (x - mean) * (x - mean)).sum();
-        (ss / (n - 1) as f64).sqrt()
-    });
+    let std = (n > 1).then(|| (super::stats::sum_sq_dev(xs) / (n - 1) as f64).sqrt());
     Some(Stat { n, mean, std })
 }
 

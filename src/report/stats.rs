@@ -57,6 +57,13 @@ pub(super) fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len() as f64
 }
 
+/// The sum of squared deviations from the mean: the sample variance's numerator, for
+/// [`runs_for_power`]'s pooled variance and [`super::groups::mean_std`]'s standard deviation.
+pub(super) fn sum_sq_dev(v: &[f64]) -> f64 {
+    let m = mean(v);
+    v.iter().map(|a| (a - m) * (a - m)).sum()
+}
+
 /// The IQM over every task's samples pooled (rliable's `aggregate_iqm` over a runs x tasks
 /// matrix).
 pub fn iqm_tasks(scores: &[Vec<f64>]) -> f64 {
@@ -108,14 +115,10 @@ const POWER_Z: f64 = 1.959_963_984_540_054 + 0.841_621_233_572_914_3;
 /// has fewer than three runs of X and Y together, so no variance.
 pub fn runs_for_power(x: &[Vec<f64>], y: &[Vec<f64>]) -> Option<u64> {
     assert_eq!(x.len(), y.len(), "the same tasks for X and Y");
-    let ss = |v: &[f64]| {
-        let m = mean(v);
-        v.iter().map(|a| (a - m) * (a - m)).sum::<f64>()
-    };
     let mut var = 0.0;
     for (a, b) in x.iter().zip(y) {
         let df = (a.len() + b.len()).checked_sub(2).filter(|&d| d > 0)?;
-        var += (ss(a) + ss(b)) / df as f64;
+        var += (sum_sq_dev(a) + sum_sq_dev(b)) / df as f64;
     }
     let tasks = x.len() as f64;
     let var = var / tasks;
