@@ -1,50 +1,46 @@
-"""Classical two-sample tests on the final scores of run directories, beside `pcr-gpu report`'s
-bootstrap statistics: for each pair of variants, the mean difference with Welch's unequal-variance
+"""Classical two-sample tests on the final scores of a `pcr-gpu report`, beside its bootstrap
+statistics: for each pair of variants on a task, the mean difference with Welch's unequal-variance
 t interval and p, and the exact Mann-Whitney (rank) test's one-sided p. With three runs a side a
 bootstrap never leaves the scores' range, so these show what the same runs allow without that.
-The numbers in docs/results.md's three-seed reading come from this script.
+The finals are the report's own (its stats.json), so both judge the same scores. The numbers in
+docs/results.md's three-seed reading come from this script.
 
-Usage: .venv-rliable/bin/python benches/pair_tests.py ROOT [STEP]
-  ROOT: a sweep root laid out TASK/VARIANT-OBS/seedN/metrics.jsonl (docs/results/evidence-runs);
-  STEP: the env step of the final evaluation (100000). Needs SciPy (scripts/rliable-venv has it).
+Usage: .venv-rliable/bin/python benches/pair_tests.py STATS_JSON
+  STATS_JSON: a report's stats.json (docs/results/three-seeds/stats.json). Needs SciPy
+  (scripts/rliable-venv has it).
 """
-import glob
 import itertools
 import json
-import os
 import statistics
 import sys
 
 from scipy import stats
 
 
-def finals(root, step):
-    """{(task, variant): [final mean_return by seed]}, from each run's evaluation at `step`."""
+def finals(path):
+    """{(obs, env step, task, variant): [final mean_return by seed]}, as the report chose them."""
     out = {}
-    for m in sorted(glob.glob(os.path.join(root, "*", "*", "seed*", "metrics.jsonl"))):
-        run = os.path.dirname(m)
-        task = os.path.basename(os.path.dirname(os.path.dirname(run)))
-        variant = os.path.basename(os.path.dirname(run)).rsplit("-", 1)[0]
-        evals = [json.loads(line) for line in open(m)]
-        at = [e["mean_return"] for e in evals if e.get("kind") == "eval" and e["env_step"] == step]
-        if at:
-            out.setdefault((task, variant), []).append(at[-1])
+    for step in json.load(open(path))["steps"]:
+        for g in step["groups"]:
+            key = (step["obs"], step["target"], g["task"], g["variant"])
+            out[key] = [r["mean_return"] for r in g["runs"]]
     return out
 
 
 def main():
-    if len(sys.argv) not in (2, 3):
+    if len(sys.argv) != 2:
         sys.exit(__doc__)
-    root = sys.argv[1]
-    step = int(sys.argv[2]) if len(sys.argv) == 3 else 100000
-    scores = finals(root, step)
-    if not scores:
-        sys.exit(f"pair_tests: no run under {root} has an evaluation at env step {step}")
-    print("| task | X vs Y | n | mean X - Y | Welch 95% CI | Welch p | rank test one-sided p (X > Y) | pairs X > Y |")
-    print("|---|---|---|---:|---|---:|---:|---:|")
-    for (task, a), (task_b, b) in itertools.combinations(sorted(scores), 2):
-        x, y = scores[(task, a)], scores[(task_b, b)]
-        if task != task_b or len(x) < 2 or len(y) < 2:
+    try:
+        scores = finals(sys.argv[1])
+    except (OSError, ValueError, KeyError) as e:
+        sys.exit(f"pair_tests: cannot read {sys.argv[1]} as a report's stats.json ({e!r}); "
+                 "make one with pcr-gpu report")
+    print("| obs | env step | task | X vs Y | n | mean X - Y | Welch 95% CI | Welch p "
+          "| rank test one-sided p (X > Y) | pairs X > Y |")
+    print("|---|---:|---|---|---|---:|---|---:|---:|---:|")
+    for ka, kb in itertools.combinations(sorted(scores), 2):
+        (x, a), (y, b) = (scores[ka], ka[3]), (scores[kb], kb[3])
+        if ka[:3] != kb[:3] or len(x) < 2 or len(y) < 2:
             continue
         if statistics.mean(x) < statistics.mean(y):
             (a, x), (b, y) = (b, y), (a, x)
@@ -53,9 +49,10 @@ def main():
         rank = stats.mannwhitneyu(x, y, alternative="greater", method="exact")
         wins = sum(xi > yi for xi in x for yi in y)
         d = statistics.mean(x) - statistics.mean(y)
+        obs, step, task = ka[:3]
         print(
-            f"| {task} | {a} vs {b} | {len(x)}, {len(y)} | {d:.1f} | [{ci.low:.1f}, {ci.high:.1f}] "
-            f"| {w.pvalue:.3f} | {rank.pvalue:.3f} | {wins} of {len(x) * len(y)} |"
+            f"| {obs} | {step} | {task} | {a} vs {b} | {len(x)}, {len(y)} | {d:.1f} "
+            f"| [{ci.low:.1f}, {ci.high:.1f}] | {w.pvalue:.3f} | {rank.pvalue:.3f} | {wins} of {len(x) * len(y)} |"
         )
 
 
